@@ -1,0 +1,109 @@
+"""Control schedules: angle of attack and bank angle as functions of time, energy or speed.
+
+A :class:`Schedule` holds node values evenly spaced over a span of its independent
+variable and interpolates them piecewise-linearly; outside the span the end values are
+held. The node values are projected onto the bounds (clipped) before interpolation, so a
+flown control never leaves them, whatever an optimiser does to the nodes. The same
+objects are what the optimiser tunes: the node values (and the span) are array leaves.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+from jax import Array
+from jax.typing import ArrayLike
+
+from .dynamics import H, V
+from .planet import Planet
+
+INDEPENDENT_VARIABLES = ("time", "energy", "speed")
+
+
+def specific_energy_J_kg(state: Array, planet: Planet) -> Array:
+    """Specific mechanical energy v^2/2 - mu/r of the relative motion, J/kg."""
+    return 0.5 * state[V] ** 2 - planet.mu_m3_s2 / (planet.radius_m + state[H])
+
+
+class Schedule(eqx.Module):
+    """One control, piecewise-linear in time (s), energy (J/kg) or relative speed (m/s).
+
+    Attributes:
+        values_rad: node values, rad; one node is a constant control.
+        start, end: first and last node in the independent variable (either order:
+            an energy or speed span usually decreases along the flight).
+        lower_rad, upper_rad: bounds; nodes are clipped onto them.
+        independent: ``"time"``, ``"energy"`` or ``"speed"`` (static).
+    """
+
+    values_rad: Array
+    start: Array
+    end: Array
+    lower_rad: Array
+    upper_rad: Array
+    independent: str = eqx.field(static=True)
+
+    def __init__(
+        self,
+        values_rad: ArrayLike,
+        start: ArrayLike = 0.0,
+        end: ArrayLike = 1.0,
+        lower_rad: ArrayLike = -jnp.inf,
+        upper_rad: ArrayLike = jnp.inf,
+        independent: str = "time",
+    ):
+        self.values_rad = jnp.atleast_1d(jnp.asarray(values_rad, dtype=float))
+        self.start = jnp.asarray(start, dtype=float)
+        self.end = jnp.asarray(end, dtype=float)
+        self.lower_rad = jnp.asarray(lower_rad, dtype=float)
+        self.upper_rad = jnp.asarray(upper_rad, dtype=float)
+        self.independent = independent
+
+    def __check_init__(self):
+        if self.independent not in INDEPENDENT_VARIABLES:
+            raise ValueError(f"independent must be one of {INDEPENDENT_VARIABLES}, got {self.independent!r}")
+        if self.values_rad.ndim != 1:
+            raise ValueError("values_rad must be one-dimensional")
+
+    @property
+    def nodes_rad(self) -> Array:
+        """The node values projected onto [lower_rad, upper_rad], rad."""
+        return jnp.clip(self.values_rad, self.lower_rad, self.upper_rad)
+
+    def __call__(self, s: ArrayLike) -> Array:
+        """Control value at ``s`` of the independent variable, rad."""
+        nodes = self.nodes_rad
+        n = nodes.shape[0]
+        if n == 1:
+            return nodes[0] * jnp.ones_like(jnp.asarray(s, dtype=float))
+        # Fractional node index; clipping holds the end values outside the span.
+        x = jnp.clip((s - self.start) / (self.end - self.start), 0.0, 1.0) * (n - 1)
+        i = jnp.clip(jnp.floor(x), 0, n - 2).astype(int)
+        frac = x - i
+        return nodes[i] + frac * (nodes[i + 1] - nodes[i])
+
+    def independent_value(self, t_s: ArrayLike, state: Array, planet: Planet) -> Array:
+        """The schedule's independent variable at time ``t_s`` and ``state``."""
+        if self.independent == "time":
+            return jnp.asarray(t_s, dtype=float)
+        if self.independent == "speed":
+            return state[V]
+        return specific_energy_J_kg(state, planet)
+
+
+class ControlSchedules(eqx.Module):
+    """Angle of attack and bank angle schedules of a trajectory."""
+
+    alpha: Schedule
+    bank: Schedule
+
+    def __call__(self, t_s: ArrayLike, state: Array, planet: Planet) -> tuple[Array, Array]:
+        """(alpha_rad, sigma_rad) at time ``t_s`` (s) and ``state``."""
+        alpha = self.alpha(self.alpha.independent_value(t_s, state, planet))
+        bank = self.bank(self.bank.independent_value(t_s, state, planet))
+        return alpha, bank
+
+
+def constant_controls(alpha_rad: ArrayLike = 0.0, bank_rad: ArrayLike = 0.0) -> ControlSchedules:
+    """Constant angle of attack and bank, rad."""
+    return ControlSchedules(Schedule(alpha_rad), Schedule(bank_rad))
