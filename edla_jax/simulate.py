@@ -1,0 +1,250 @@
+"""Trajectory simulation: adaptive diffrax integration that ends on events.
+
+One trajectory is integrated with an explicit Runge–Kutta solver (Tsit5) under a PID
+step-size controller, with the heat load ``Q = integral of q dt`` carried as an extra
+state so that it is exact (not a quadrature of saved points) and differentiable.
+
+Termination (the first reached ends the run):
+    * altitude at or below ``Termination.altitude_m``  -> ``altitude_reached``
+    * speed at or below ``Termination.speed_mps``       -> ``speed_reached``
+    * altitude climbing above ``skip_altitude_m``      -> ``skip_out``
+    * a non-finite state                               -> ``non_finite``
+    * ``max_time_s`` with none of the above            -> ``max_time``
+    * the step budget exhausted                        -> ``solver_failure``
+
+The event time is located by a Newton root find on the solver's dense interpolant of the
+last step, so the final state is the state *at* the event, not at the next step. Its
+derivative includes the event time's own sensitivity: the root find is differentiated
+implicitly (optimistix), ``dt_e/dp = -(dg/dp)/(dg/dt)`` for the event function g, which
+freezing the state at the first step past the event would miss.
+
+Errors are values: ``Trajectory.status`` is an integer code per trajectory (see
+:data:`STATUS_NAMES`); nothing raises inside traced code.
+"""
+
+from __future__ import annotations
+
+import math
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+from jax import Array
+from jax.typing import ArrayLike
+
+from .atmosphere import AbstractAtmosphere
+from .controls import ControlSchedules
+from .dynamics import H, MODELS, STATE_SIZE, V
+from .planet import Planet
+from .vehicle import FlightCondition, Vehicle, flight_condition
+
+STATUS_NAMES = ("altitude_reached", "speed_reached", "max_time", "skip_out", "non_finite", "solver_failure")
+STATUS_CODES = {name: code for code, name in enumerate(STATUS_NAMES)}
+HEAT_LOAD = STATE_SIZE  # index of the heat load in the integrated state
+
+
+class Termination(eqx.Module):
+    """When a trajectory ends.
+
+    Attributes:
+        altitude_m: end when the altitude falls to this value, m.
+        speed_mps: end when the relative speed falls to this value, m/s.
+        skip_altitude_m: end (as a skip-out) when the altitude rises above this, m;
+            ``inf`` disables it.
+        max_time_s: the longest flight time, s (static: it sizes the output grid).
+    """
+
+    altitude_m: Array
+    speed_mps: Array
+    skip_altitude_m: Array
+    max_time_s: float = eqx.field(static=True)
+
+    def __init__(
+        self,
+        altitude_m: ArrayLike = 0.0,
+        speed_mps: ArrayLike = 0.0,
+        skip_altitude_m: ArrayLike = jnp.inf,
+        max_time_s: float = 4000.0,
+    ):
+        self.altitude_m = jnp.asarray(altitude_m, dtype=float)
+        self.speed_mps = jnp.asarray(speed_mps, dtype=float)
+        self.skip_altitude_m = jnp.asarray(skip_altitude_m, dtype=float)
+        self.max_time_s = float(max_time_s)
+
+
+class SolverSettings(eqx.Module):
+    """Integration settings (all static: they shape the compiled program).
+
+    Attributes:
+        dynamics: equations of motion, a key of :data:`edla_jax.dynamics.MODELS`.
+        rtol, atol: tolerances of the adaptive step-size controller.
+        save_dt_s: spacing of the saved uniform time grid, s.
+        max_steps: step budget; exhausting it gives ``solver_failure``.
+    """
+
+    dynamics: str = eqx.field(static=True, default="rotating")
+    rtol: float = eqx.field(static=True, default=1e-8)
+    atol: float = eqx.field(static=True, default=1e-8)
+    save_dt_s: float = eqx.field(static=True, default=1.0)
+    max_steps: int = eqx.field(static=True, default=100_000)
+
+    def __check_init__(self):
+        if self.dynamics not in MODELS:
+            raise ValueError(f"unknown dynamics model {self.dynamics!r}; expected one of {sorted(MODELS)}")
+
+    def num_saved(self, max_time_s: float) -> int:
+        """Number of points of the uniform save grid over [0, max_time_s]."""
+        return int(math.floor(max_time_s / self.save_dt_s + 1e-9)) + 1
+
+
+class EntryProblem(eqx.Module):
+    """Everything that defines one trajectory: a pytree, so every array in it
+    (initial state, vehicle data, control nodes, model constants) can be
+    differentiated or vmapped over.
+
+    ``initial_state`` is ``[h_m, lon_rad, lat_rad, v_mps, gamma_rad, psi_rad, m_kg]``.
+    """
+
+    planet: Planet
+    atmosphere: AbstractAtmosphere
+    vehicle: Vehicle
+    controls: ControlSchedules
+    initial_state: Array
+    termination: Termination
+    settings: SolverSettings = SolverSettings()
+
+
+class Trajectory(eqx.Module):
+    """A simulated trajectory (SI; the suffix is the unit).
+
+    The ``(N,)`` arrays are on the uniform grid ``t_s = k save_dt_s`` up to ``max_time_s``;
+    ``valid`` marks the points flown (before the end). ``final_*`` is the exact state at
+    the end (at the event). ``state`` columns are the 7 states of
+    :mod:`edla_jax.dynamics` followed by the heat load in J/m^2.
+    """
+
+    t_s: Array
+    state: Array
+    valid: Array
+    condition: FlightCondition
+    t_final_s: Array
+    final_state: Array
+    final_condition: FlightCondition
+    status: Array
+    num_steps: Array
+    peak_heat_rate_W_m2: Array
+    peak_load_factor_g: Array
+    peak_dynamic_pressure_Pa: Array
+    heat_load_J_m2: Array
+
+
+def _vector_field(t, y, problem: EntryProblem):
+    state = y[:STATE_SIZE]
+    force, condition = flight_condition(
+        t, state, problem.vehicle, problem.controls, problem.atmosphere, problem.planet
+    )
+    d_state = MODELS[problem.settings.dynamics](state, force, problem.planet)
+    return jnp.concatenate([d_state, condition.heat_rate_W_m2[None]])
+
+
+def _events(termination: Termination) -> diffrax.Event:
+    del termination  # the thresholds are read from `args` so they stay differentiable
+    cond_fns = {
+        "altitude": lambda t, y, args, **kw: y[H] - args.termination.altitude_m,
+        "speed": lambda t, y, args, **kw: y[V] - args.termination.speed_mps,
+        "skip": lambda t, y, args, **kw: y[H] - args.termination.skip_altitude_m,
+        "non_finite": lambda t, y, args, **kw: jnp.logical_not(jnp.all(jnp.isfinite(y))),
+    }
+    directions = {"altitude": False, "speed": False, "skip": True, "non_finite": None}
+    return diffrax.Event(
+        cond_fns, root_finder=optx.Newton(rtol=1e-12, atol=1e-12), direction=directions
+    )
+
+
+def _refined_peak(values: Array, valid: Array, final_value: Array) -> Array:
+    """Peak of a sampled quantity: the largest grid value refined by the vertex of the
+    parabola through it and its neighbours (smooth in the data, error O(dt^3) for a
+    smooth peak), compared with the value at the exact end of the trajectory."""
+    masked = jnp.where(valid, values, -jnp.inf)
+    k = jnp.argmax(masked)
+    n = values.shape[0]
+    km, kp = jnp.clip(k - 1, 0, n - 1), jnp.clip(k + 1, 0, n - 1)
+    y0, y1, y2 = values[km], values[k], values[kp]
+    curvature = y0 - 2.0 * y1 + y2
+    interior = (k > 0) & (k < n - 1) & valid[km] & valid[kp] & (curvature < 0.0)
+    safe_curvature = jnp.where(interior, curvature, -1.0)
+    vertex = y1 - (y2 - y0) ** 2 / (8.0 * safe_curvature)
+    peak = jnp.where(interior, vertex, y1)
+    return jnp.maximum(peak, final_value)
+
+
+def _status(sol: diffrax.Solution, final_state: Array) -> Array:
+    mask = sol.event_mask
+    code = jnp.asarray(STATUS_CODES["max_time"])
+    # Later assignments win: a non-finite state overrides everything.
+    for name, status in (("skip", "skip_out"), ("speed", "speed_reached"), ("altitude", "altitude_reached")):
+        code = jnp.where(mask[name], STATUS_CODES[status], code)
+    failed = sol.result == diffrax.RESULTS.max_steps_reached
+    code = jnp.where(failed, STATUS_CODES["solver_failure"], code)
+    non_finite = mask["non_finite"] | jnp.logical_not(jnp.all(jnp.isfinite(final_state)))
+    return jnp.where(non_finite, STATUS_CODES["non_finite"], code).astype(jnp.int32)
+
+
+def simulate(problem: EntryProblem) -> Trajectory:
+    """Integrate one trajectory until its first terminating event.
+
+    Pure and jit/vmap/grad compatible; wrap it in ``jax.jit`` (or ``eqx.filter_jit``)
+    at the call site. Gradients use diffrax's recursive checkpointing adjoint.
+    """
+    settings = problem.settings
+    max_time = problem.termination.max_time_s
+    n_saved = settings.num_saved(max_time)
+    grid = jnp.arange(n_saved) * settings.save_dt_s
+    y0 = jnp.concatenate([problem.initial_state, jnp.zeros(1)])
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(_vector_field),
+        diffrax.Tsit5(),
+        t0=0.0,
+        t1=max_time,
+        dt0=None,
+        y0=y0,
+        args=problem,
+        saveat=diffrax.SaveAt(subs=[diffrax.SubSaveAt(ts=grid), diffrax.SubSaveAt(t1=True)]),
+        stepsize_controller=diffrax.PIDController(rtol=settings.rtol, atol=settings.atol),
+        event=_events(problem.termination),
+        max_steps=settings.max_steps,
+        throw=False,
+    )
+    (ts, ys), (t_end, y_end) = (sol.ts[0], sol.ys[0]), (sol.ts[1][0], sol.ys[1][0])
+    valid = jnp.isfinite(ts) & (ts <= t_end)
+    # Points past the end hold inf: replace them by the final state so the derived
+    # quantities stay finite (and their gradients zero) before masking.
+    ys = jnp.where(valid[:, None], ys, y_end[None, :])
+    ts = jnp.where(valid, ts, grid)
+
+    def condition_at(t, y):
+        return flight_condition(
+            t, y[:STATE_SIZE], problem.vehicle, problem.controls, problem.atmosphere, problem.planet
+        )[1]
+
+    conditions = jax.vmap(condition_at)(ts, ys)
+    final_condition = condition_at(t_end, y_end)
+    return Trajectory(
+        t_s=grid,
+        state=ys,
+        valid=valid,
+        condition=conditions,
+        t_final_s=t_end,
+        final_state=y_end,
+        final_condition=final_condition,
+        status=_status(sol, y_end),
+        num_steps=sol.stats["num_steps"],
+        peak_heat_rate_W_m2=_refined_peak(conditions.heat_rate_W_m2, valid, final_condition.heat_rate_W_m2),
+        peak_load_factor_g=_refined_peak(conditions.load_factor_g, valid, final_condition.load_factor_g),
+        peak_dynamic_pressure_Pa=_refined_peak(
+            conditions.dynamic_pressure_Pa, valid, final_condition.dynamic_pressure_Pa
+        ),
+        heat_load_J_m2=y_end[HEAT_LOAD],
+    )
