@@ -1,0 +1,68 @@
+"""edla_jax: differentiable trajectory analysis and optimisation for atmospheric entry,
+descent, landing and ascent, in JAX.
+
+Importing the package turns on float64 (``jax_enable_x64``): entry trajectories span
+speeds of 10 km/s down to metres per second and densities over eight decades, and the
+gradient checks need double precision. Set ``EDLA_JAX_FLOAT32=1`` before importing to
+keep JAX's float32 default (for large batches on accelerators).
+"""
+
+import os as _os
+from importlib.metadata import PackageNotFoundError as _NotFound
+from importlib.metadata import version as _version
+
+import jax as _jax
+
+if _os.environ.get("EDLA_JAX_FLOAT32", "") not in ("1", "true", "yes"):
+    _jax.config.update("jax_enable_x64", True)
+
+from .aero import AbstractAero as AbstractAero
+from .aero import ConstantAero as ConstantAero
+from .aero import PolynomialAero as PolynomialAero
+from .aero import TableAero as TableAero
+from .atmosphere import AbstractAtmosphere as AbstractAtmosphere
+from .atmosphere import AtmosphereState as AtmosphereState
+from .atmosphere import Exponential as Exponential
+from .atmosphere import Isothermal as Isothermal
+from .atmosphere import USSA1976 as USSA1976
+from .atmosphere import Vacuum as Vacuum
+from .atmosphere import mars_exponential as mars_exponential
+from .atmosphere import ussa1976 as ussa1976
+from .commands import SimulationResult as SimulationResult
+from .commands import run_simulate as run_simulate
+from .config import Config as Config
+from .config import ConfigError as ConfigError
+from .config import build_problem as build_problem
+from .config import load_config as load_config
+from .controls import ControlSchedules as ControlSchedules
+from .controls import Schedule as Schedule
+from .controls import constant_controls as constant_controls
+from .dynamics import MODELS as DYNAMICS_MODELS
+from .dynamics import SpecificForce as SpecificForce
+from .frames import inertial_to_relative as inertial_to_relative
+from .frames import relative_to_inertial as relative_to_inertial
+from .heating import AbstractHeating as AbstractHeating
+from .heating import Chapman as Chapman
+from .heating import NoHeating as NoHeating
+from .heating import PolynomialAlpha as PolynomialAlpha
+from .heating import SuttonGraves as SuttonGraves
+from .planet import EARTH as EARTH
+from .planet import MARS as MARS
+from .planet import MOON as MOON
+from .planet import Planet as Planet
+from .planet import planet_preset as planet_preset
+from .simulate import STATUS_NAMES as STATUS_NAMES
+from .simulate import EntryProblem as EntryProblem
+from .simulate import SolverSettings as SolverSettings
+from .simulate import Termination as Termination
+from .simulate import Trajectory as Trajectory
+from .simulate import simulate as simulate
+from .vehicle import FlightCondition as FlightCondition
+from .vehicle import Propulsion as Propulsion
+from .vehicle import Vehicle as Vehicle
+from .vehicle import flight_condition as flight_condition
+
+try:
+    __version__ = _version("edla_jax")
+except _NotFound:  # running from a source tree that was not installed
+    __version__ = "0.0.0"
