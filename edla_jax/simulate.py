@@ -163,10 +163,34 @@ def _events(termination: Termination) -> diffrax.Event:
     )
 
 
-def _refined_peak(values: Array, valid: Array, final_value: Array) -> Array:
-    """Peak of a sampled quantity: the largest grid value refined by the vertex of the
-    parabola through it and its neighbours (smooth in the data, error O(dt^3) for a
-    smooth peak), compared with the value at the exact end of the trajectory."""
+def _rk4_propagate(problem: EntryProblem, t0: Array, y0: Array, tau: Array, substeps: int = 8) -> Array:
+    """State at ``t0 + tau`` by ``substeps`` classical RK4 steps from ``(t0, y0)``;
+    ``tau`` may be negative. Used over at most one save interval, where its error
+    (~(tau/substeps)^4 of the dynamics' time scale) is far below the solver tolerance."""
+    h = tau / substeps
+
+    def step(i, y):
+        t = t0 + i * h
+        k1 = _vector_field(t, y, problem)
+        k2 = _vector_field(t + 0.5 * h, y + 0.5 * h * k1, problem)
+        k3 = _vector_field(t + 0.5 * h, y + 0.5 * h * k2, problem)
+        k4 = _vector_field(t + h, y + h * k3, problem)
+        return y + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+    return jax.lax.fori_loop(0, substeps, step, y0)
+
+
+def _refined_peak(quantity, problem: EntryProblem, ts, ys, values, valid, final_value, dt) -> Array:
+    """Peak of ``quantity(t, y)`` along the trajectory, located between the save points.
+
+    The largest grid value is refined by Newton's method on ``phi(tau)``, the quantity
+    ``tau`` seconds from that grid point (the state propagated there by RK4), started
+    from the vertex of the parabola through the grid point and its neighbours. The
+    value returned is ``phi(stop_gradient(tau*))``: at a maximum ``dphi/dtau = 0``, so
+    its derivative with respect to any parameter is the partial one at fixed time (the
+    envelope theorem), and it does not jump when the largest grid point moves to a
+    neighbour. Peaks at the ends of the trajectory keep the end value.
+    """
     masked = jnp.where(valid, values, -jnp.inf)
     k = jnp.argmax(masked)
     n = values.shape[0]
@@ -175,8 +199,34 @@ def _refined_peak(values: Array, valid: Array, final_value: Array) -> Array:
     curvature = y0 - 2.0 * y1 + y2
     interior = (k > 0) & (k < n - 1) & valid[km] & valid[kp] & (curvature < 0.0)
     safe_curvature = jnp.where(interior, curvature, -1.0)
-    vertex = y1 - (y2 - y0) ** 2 / (8.0 * safe_curvature)
-    peak = jnp.where(interior, vertex, y1)
+    t_k, state_k = ts[k], ys[k]
+
+    def phi(tau, state_k, problem):
+        return quantity(t_k + tau, _rk4_propagate(problem, t_k, state_k, tau), problem)
+
+    # The Newton iterations only locate tau*: run them on gradient-stopped inputs so no
+    # derivative of them is ever traced. d phi/d tau is the rate of change of the
+    # quantity along the trajectory, (d/dt + f . grad) q, taken by a JVP with tangent
+    # (1, f), and d2 phi/d tau2 by a second JVP of that.
+    state_c, problem_c = jax.lax.stop_gradient((state_k, problem))
+
+    def rate(t, y):
+        f = _vector_field(t, y, problem_c)
+        return jax.jvp(lambda t, y: quantity(t, y, problem_c), (t, y), (jnp.ones_like(t), f))[1]
+
+    def rate_and_bend(tau):
+        t = t_k + tau
+        y = _rk4_propagate(problem_c, t_k, state_c, tau)
+        f = _vector_field(t, y, problem_c)
+        return jax.jvp(rate, (t, y), (jnp.ones_like(t), f))
+
+    tau = jnp.clip(-0.5 * dt * (y2 - y0) / safe_curvature, -dt, dt)
+    for _ in range(3):
+        slope, bend = rate_and_bend(tau)
+        concave = bend < 0.0
+        tau = jnp.where(concave, jnp.clip(tau - slope / jnp.where(concave, bend, -1.0), -dt, dt), tau)
+    tau = jax.lax.stop_gradient(jnp.where(interior, tau, 0.0))
+    peak = jnp.where(interior, jnp.maximum(phi(tau, state_k, problem), y1), y1)
     return jnp.maximum(peak, final_value)
 
 
@@ -192,6 +242,21 @@ def _status(sol: diffrax.Solution, final_state: Array) -> Array:
     return jnp.where(non_finite, STATUS_CODES["non_finite"], code).astype(jnp.int32)
 
 
+def _control_kinks_s(controls: ControlSchedules, max_time_s: float) -> Array | None:
+    """Node times of the time-scheduled controls: the vector field has a kink there, so
+    the step-size controller is told to step onto them (an adaptive step straddling a
+    kink loses an order of accuracy and makes the error depend non-smoothly on the
+    parameters)."""
+    times = []
+    for schedule in (controls.alpha, controls.bank):
+        n = schedule.values_rad.shape[0]
+        if schedule.independent == "time" and n > 1:
+            times.append(schedule.start + (schedule.end - schedule.start) * jnp.linspace(0.0, 1.0, n))
+    if not times:
+        return None
+    return jnp.clip(jnp.concatenate(times), 0.0, max_time_s)
+
+
 def simulate(problem: EntryProblem) -> Trajectory:
     """Integrate one trajectory until its first terminating event.
 
@@ -201,7 +266,7 @@ def simulate(problem: EntryProblem) -> Trajectory:
     settings = problem.settings
     max_time = problem.termination.max_time_s
     n_saved = settings.num_saved(max_time)
-    grid = jnp.arange(n_saved) * settings.save_dt_s
+    grid = jnp.arange(n_saved, dtype=float) * settings.save_dt_s
     y0 = jnp.concatenate([problem.initial_state, jnp.zeros(1)])
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(_vector_field),
@@ -212,7 +277,9 @@ def simulate(problem: EntryProblem) -> Trajectory:
         y0=y0,
         args=problem,
         saveat=diffrax.SaveAt(subs=[diffrax.SubSaveAt(ts=grid), diffrax.SubSaveAt(t1=True)]),
-        stepsize_controller=diffrax.PIDController(rtol=settings.rtol, atol=settings.atol),
+        stepsize_controller=diffrax.PIDController(
+            rtol=settings.rtol, atol=settings.atol, jump_ts=_control_kinks_s(problem.controls, max_time)
+        ),
         event=_events(problem.termination),
         max_steps=settings.max_steps,
         throw=False,
@@ -224,13 +291,18 @@ def simulate(problem: EntryProblem) -> Trajectory:
     ys = jnp.where(valid[:, None], ys, y_end[None, :])
     ts = jnp.where(valid, ts, grid)
 
-    def condition_at(t, y):
-        return flight_condition(
-            t, y[:STATE_SIZE], problem.vehicle, problem.controls, problem.atmosphere, problem.planet
-        )[1]
+    def condition_at(t, y, prob=problem):
+        return flight_condition(t, y[:STATE_SIZE], prob.vehicle, prob.controls, prob.atmosphere, prob.planet)[1]
 
     conditions = jax.vmap(condition_at)(ts, ys)
     final_condition = condition_at(t_end, y_end)
+
+    def peak(field):
+        return _refined_peak(
+            lambda t, y, prob: field(condition_at(t, y, prob)),
+            problem, ts, ys, field(conditions), valid, field(final_condition), settings.save_dt_s,
+        )
+
     return Trajectory(
         t_s=grid,
         state=ys,
@@ -241,10 +313,8 @@ def simulate(problem: EntryProblem) -> Trajectory:
         final_condition=final_condition,
         status=_status(sol, y_end),
         num_steps=sol.stats["num_steps"],
-        peak_heat_rate_W_m2=_refined_peak(conditions.heat_rate_W_m2, valid, final_condition.heat_rate_W_m2),
-        peak_load_factor_g=_refined_peak(conditions.load_factor_g, valid, final_condition.load_factor_g),
-        peak_dynamic_pressure_Pa=_refined_peak(
-            conditions.dynamic_pressure_Pa, valid, final_condition.dynamic_pressure_Pa
-        ),
+        peak_heat_rate_W_m2=peak(lambda c: c.heat_rate_W_m2),
+        peak_load_factor_g=peak(lambda c: c.load_factor_g),
+        peak_dynamic_pressure_Pa=peak(lambda c: c.dynamic_pressure_Pa),
         heat_load_J_m2=y_end[HEAT_LOAD],
     )
