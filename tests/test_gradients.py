@@ -149,7 +149,12 @@ def test_event_variable_has_zero_gradient(case):
     end, _, jac, _, values = case
     i = OUTPUT_NAMES.index("h_m" if end == "altitude" else "v_mps")
     assert values[i] == pytest.approx(30_000.0 if end == "altitude" else 2_000.0, rel=1e-9)
-    assert np.all(np.abs(jac[i]) < 1e-6 * np.abs(jac).max(axis=0) + 1e-9), jac[i]
+    # ... except the threshold itself: d h_final / d h_end = 1.
+    j_end = list(PARAMETERS).index("h_end")
+    others = np.delete(jac[i], j_end)
+    scale = np.delete(np.abs(jac).max(axis=0), j_end)
+    assert np.all(np.abs(others) < 1e-6 * scale + 1e-9), jac[i]
+    assert jac[i, j_end] == pytest.approx(1.0 if end == "altitude" else 0.0, abs=1e-9)
 
 
 def test_event_time_gradient_is_not_the_frozen_state_gradient(case):
