@@ -38,7 +38,9 @@ class ConfigError(Exception):
 
 
 class _Table(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=False, validate_default=True)
+    # strict: a string is not a number and "yes" is not a boolean (TOML has types; a
+    # wrong one is an error, not something to coerce). Integers are accepted as floats.
+    model_config = ConfigDict(extra="forbid", strict=True, validate_default=True)
 
 
 
@@ -313,7 +315,9 @@ def parse_config(data: dict, source: str = "<memory>") -> Config:
     try:
         cfg = Config.model_validate(data)
     except ValidationError as err:
-        errors = err.errors()
+        # A misspelt key is reported twice by pydantic: as unknown, and its intended
+        # name as missing. The unknown one (with its "did you mean") says more.
+        errors = sorted(err.errors(), key=lambda e: e["type"] != "extra_forbidden")
         first = errors[0]
         key, expected = _describe(first, Config)
         more = f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})" if len(errors) > 1 else ""
@@ -326,6 +330,12 @@ def parse_config(data: dict, source: str = "<memory>") -> Config:
         raise ConfigError(source, "initial.altitude_m", "expected a finite altitude")
     if t.skip_altitude_m is not None and t.skip_altitude_m <= h0:
         raise ConfigError(source, "termination.skip_altitude_m", f"expected a value above the initial altitude {h0} m")
+    # Terminal conditions fire on a downward crossing: one already met at the start
+    # would never fire and the trajectory would fly through it.
+    if t.altitude_m >= h0:
+        raise ConfigError(source, "termination.altitude_m", f"expected a value below the initial altitude {h0} m")
+    if t.speed_mps >= cfg.initial.speed_mps:
+        raise ConfigError(source, "termination.speed_mps", f"expected a value below the initial speed {cfg.initial.speed_mps} m/s")
     return cfg
 
 
@@ -375,7 +385,7 @@ def build_atmosphere(cfg: Config, planet=None):
             gas_constant_J_kgK=a.gas_constant_J_kgK or float(base.gas_constant_J_kgK),
             heat_capacity_ratio=a.heat_capacity_ratio or float(base.heat_capacity_ratio),
         )
-    return atmosphere.Vacuum(**{k: v for k, v in optional.items() if k == "temperature_K"})
+    return atmosphere.Vacuum(**optional)
 
 
 def build_aero(cfg: Config):
@@ -475,5 +485,23 @@ def build_problem(cfg: Config) -> EntryProblem:
 
 
 def resolved(cfg: Config) -> dict:
-    """The config as run, every default filled in (for ``summary.json``)."""
-    return cfg.model_dump(exclude_none=True)
+    """The config as run, every default filled in (for ``summary.json``), including the
+    values ``build_problem`` derives: the planet's constants, the heating constant, the
+    controls span, the initial altitude and mass, and the skip-out altitude (``None``
+    where the skip-out event is off)."""
+    out = cfg.model_dump()
+    planet = build_planet(cfg)
+    out["planet"].update(
+        radius_m=float(planet.radius_m), mu_m3_s2=float(planet.mu_m3_s2),
+        omega_rad_s=float(planet.omega_rad_s), g0_mps2=float(planet.g0_mps2),
+    )
+    heat = build_heating(cfg)
+    if cfg.vehicle.heating.model == "sutton_graves":
+        out["vehicle"]["heating"]["k"] = float(heat.k)
+    controls = cfg.controls
+    out["controls"]["span"] = list(controls.span) if controls.span is not None else [0.0, cfg.termination.max_time_s]
+    out["initial"]["altitude_m"] = _initial_altitude_m(cfg)
+    out["initial"]["mass_kg"] = cfg.initial.mass_kg if cfg.initial.mass_kg is not None else cfg.vehicle.mass_kg
+    skip = float(build_termination(cfg).skip_altitude_m)
+    out["termination"]["skip_altitude_m"] = skip if math.isfinite(skip) else None
+    return out

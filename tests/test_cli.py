@@ -58,6 +58,10 @@ BAD_CONFIGS = {
     "missing key": (_apollo_with("mass_kg = 5498.22\n", ""), "vehicle.mass_kg", "missing"),
     "misspelt key": (_apollo_with("mass_kg = 5498.22", "mas_kg = 5498.22"), "vehicle.mas_kg", "mass_kg"),
     "wrong type": (_apollo_with("mass_kg = 5498.22", 'mass_kg = "heavy"'), "vehicle.mass_kg", "number"),
+    "number as a string": (_apollo_with("mass_kg = 5498.22", 'mass_kg = "5498.22"'), "vehicle.mass_kg", "number"),
+    "end above the start": (
+        _apollo_with("altitude_m = 5683.0", "altitude_m = 200000.0"), "termination.altitude_m", "below the initial",
+    ),
     "negative mass": (_apollo_with("mass_kg = 5498.22", "mass_kg = -5498.22"), "vehicle.mass_kg", "> 0"),
     "unknown model": (_apollo_with('model = "ussa1976"', 'model = "ussa1962"'), "atmosphere.model", "ussa1976"),
     "unknown dynamics": (_apollo_with('model = "rotating"', 'model = "spinning"'), "dynamics.model", "rotating"),

@@ -416,7 +416,6 @@ def test_resolved_fills_defaults():
     assert r["termination"]["altitude_m"] == 24384.0
 
 
-@pytest.mark.xfail(strict=True, reason="library gap: resolved() drops the derived defaults (exclude_none)")
 def test_resolved_records_derived_defaults():
     r = resolved(load_config(CONFIGS / "msl.toml"))
     # What build_problem actually ran with: skip altitude h0 + 10 km, the controls span,
