@@ -330,6 +330,8 @@ def parse_config(data: dict, source: str = "<memory>") -> Config:
         raise ConfigError(source, "initial.altitude_m", "expected a finite altitude")
     if t.skip_altitude_m is not None and t.skip_altitude_m <= h0:
         raise ConfigError(source, "termination.skip_altitude_m", f"expected a value above the initial altitude {h0} m")
+    if cfg.dynamics.model == "free_flight" and cfg.vehicle.propulsion.thrust_N > 0.0:
+        raise ConfigError(source, "dynamics.model", "'free_flight' (section 1.4.1) has no thrust: use 'rotating' with vehicle.propulsion.thrust_N > 0")
     # Terminal conditions fire on a downward crossing: one already met at the start
     # would never fire and the trajectory would fly through it.
     if t.altitude_m >= h0:

@@ -62,6 +62,10 @@ BAD_CONFIGS = {
     "end above the start": (
         _apollo_with("altitude_m = 5683.0", "altitude_m = 200000.0"), "termination.altitude_m", "below the initial",
     ),
+    "thrust in free flight": (
+        _apollo_with('model = "rotating"', 'model = "free_flight"') + "\n[vehicle.propulsion]\nthrust_N = 1000.0\n",
+        "dynamics.model", "no thrust",
+    ),
     "negative mass": (_apollo_with("mass_kg = 5498.22", "mass_kg = -5498.22"), "vehicle.mass_kg", "> 0"),
     "unknown model": (_apollo_with('model = "ussa1976"', 'model = "ussa1962"'), "atmosphere.model", "ussa1976"),
     "unknown dynamics": (_apollo_with('model = "rotating"', 'model = "spinning"'), "dynamics.model", "rotating"),
