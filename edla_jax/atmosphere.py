@@ -203,7 +203,8 @@ class USSA1976(AbstractAtmosphere):
         r0 = USSA_EARTH_RADIUS_M
         H = r0 * h_layer / (r0 + h_layer)
         H_bases = jnp.asarray(_H_BASE_M[1:7], dtype=H.dtype)
-        index = jnp.sum(H[..., None] >= H_bases, axis=-1)  # 0..6; below 0 km -> layer 0
+        bases = jnp.broadcast_to(H_bases, H.shape + H_bases.shape)
+        index = jnp.sum(H[..., None] >= bases, axis=-1)  # 0..6; below 0 km -> layer 0
         T_b = jnp.asarray(_T_BASE_K[:7], dtype=H.dtype)[index]
         L = jnp.asarray(_LAPSE_K_M, dtype=H.dtype)[index]
         p_b = jnp.asarray(_P_BASE_PA[:7], dtype=H.dtype)[index]

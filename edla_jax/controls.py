@@ -79,7 +79,7 @@ class Schedule(eqx.Module):
         # Fractional node index; clipping holds the end values outside the span.
         x = jnp.clip((s - self.start) / (self.end - self.start), 0.0, 1.0) * (n - 1)
         i = jnp.clip(jnp.floor(x), 0, n - 2).astype(int)
-        frac = x - i
+        frac = x - i.astype(x.dtype)
         return nodes[i] + frac * (nodes[i + 1] - nodes[i])
 
     def independent_value(self, t_s: ArrayLike, state: Array, planet: Planet) -> Array:

@@ -30,5 +30,7 @@ def test_dynamic_pressure_and_mach():
     np.testing.assert_allclose(dynamic_pressure_Pa(1.225, 100.0), 6125.0, rtol=1e-15)
     np.testing.assert_allclose(mach_number(680.58, 340.29), 2.0, rtol=1e-15)
     assert mach is mach_number
-    q = dynamic_pressure_Pa(jnp.array([0.0, 1.0]), jnp.array([[1.0], [2.0]]))
+    # Broadcasting of different ranks is deliberate here (the suite raises on it).
+    with jax.numpy_rank_promotion("allow"):
+        q = dynamic_pressure_Pa(jnp.array([0.0, 1.0]), jnp.array([[1.0], [2.0]]))
     np.testing.assert_allclose(q, [[0.0, 0.5], [0.0, 2.0]])
