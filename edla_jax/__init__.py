@@ -20,11 +20,11 @@ from .aero import AbstractAero as AbstractAero
 from .aero import ConstantAero as ConstantAero
 from .aero import PolynomialAero as PolynomialAero
 from .aero import TableAero as TableAero
+from .atmosphere import USSA1976 as USSA1976
 from .atmosphere import AbstractAtmosphere as AbstractAtmosphere
 from .atmosphere import AtmosphereState as AtmosphereState
 from .atmosphere import Exponential as Exponential
 from .atmosphere import Isothermal as Isothermal
-from .atmosphere import USSA1976 as USSA1976
 from .atmosphere import Vacuum as Vacuum
 from .atmosphere import mars_exponential as mars_exponential
 from .atmosphere import ussa1976 as ussa1976
@@ -37,7 +37,7 @@ from .config import load_config as load_config
 from .controls import ControlSchedules as ControlSchedules
 from .controls import Schedule as Schedule
 from .controls import constant_controls as constant_controls
-from .dynamics import MODELS as DYNAMICS_MODELS
+from .dynamics import MODELS as DYNAMICS_MODELS  # noqa: F401  (public name)
 from .dynamics import SpecificForce as SpecificForce
 from .frames import inertial_to_relative as inertial_to_relative
 from .frames import relative_to_inertial as relative_to_inertial

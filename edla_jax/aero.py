@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from ._fields import real_field
 from .constants import RAD_DEG
 
 __all__ = ["AbstractAero", "ConstantAero", "PolynomialAero", "TableAero", "hermite_weights"]
@@ -59,12 +60,8 @@ class ConstantAero(AbstractAero):
         drag_coefficient: CD, dimensionless.
     """
 
-    lift_coefficient: Float[Array, ""]
-    drag_coefficient: Float[Array, ""]
-
-    def __init__(self, lift_coefficient: ArrayLike, drag_coefficient: ArrayLike):
-        self.lift_coefficient = jnp.asarray(lift_coefficient, dtype=float)
-        self.drag_coefficient = jnp.asarray(drag_coefficient, dtype=float)
+    lift_coefficient: Float[Array, ""] = real_field()
+    drag_coefficient: Float[Array, ""] = real_field()
 
     def __check_init__(self):
         if self.lift_coefficient.shape != () or self.drag_coefficient.shape != ():
@@ -98,12 +95,8 @@ class PolynomialAero(AbstractAero):
         drag_coefficients: (n_drag,) coefficients of alpha_deg^k in CD, per degree^k.
     """
 
-    lift_coefficients: Float[Array, " n_lift"]
-    drag_coefficients: Float[Array, " n_drag"]
-
-    def __init__(self, lift_coefficients: ArrayLike, drag_coefficients: ArrayLike):
-        self.lift_coefficients = jnp.atleast_1d(jnp.asarray(lift_coefficients, dtype=float))
-        self.drag_coefficients = jnp.atleast_1d(jnp.asarray(drag_coefficients, dtype=float))
+    lift_coefficients: Float[Array, " n_lift"] = real_field(vector=True)
+    drag_coefficients: Float[Array, " n_drag"] = real_field(vector=True)
 
     def __check_init__(self):
         for name in ("lift_coefficients", "drag_coefficients"):
@@ -211,16 +204,10 @@ class TableAero(AbstractAero):
         drag: (n_alpha, n_mach) drag coefficients, dimensionless.
     """
 
-    alpha_deg: Float[Array, " n_alpha"]
-    mach: Float[Array, " n_mach"]
-    lift: Float[Array, "n_alpha n_mach"]
-    drag: Float[Array, "n_alpha n_mach"]
-
-    def __init__(self, alpha_deg: ArrayLike, mach: ArrayLike, lift: ArrayLike, drag: ArrayLike):
-        self.alpha_deg = jnp.atleast_1d(jnp.asarray(alpha_deg, dtype=float))
-        self.mach = jnp.atleast_1d(jnp.asarray(mach, dtype=float))
-        self.lift = jnp.asarray(lift, dtype=float)
-        self.drag = jnp.asarray(drag, dtype=float)
+    alpha_deg: Float[Array, " n_alpha"] = real_field(vector=True)
+    mach: Float[Array, " n_mach"] = real_field(vector=True)
+    lift: Float[Array, "n_alpha n_mach"] = real_field()
+    drag: Float[Array, "n_alpha n_mach"] = real_field()
 
     def __check_init__(self):
         for name in ("alpha_deg", "mach"):

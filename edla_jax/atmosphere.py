@@ -32,6 +32,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from ._fields import real_field
+
 __all__ = [
     "AtmosphereState",
     "AbstractAtmosphere",
@@ -186,10 +188,7 @@ class USSA1976(AbstractAtmosphere):
             dispersions); 1 is the standard.
     """
 
-    density_scale: Float[Array, ""]
-
-    def __init__(self, density_scale: ArrayLike = 1.0):
-        self.density_scale = jnp.asarray(density_scale, dtype=float)
+    density_scale: Float[Array, ""] = real_field(1.0)
 
     def __call__(self, altitude_m: ArrayLike) -> AtmosphereState:
         h = _as_float_array(altitude_m)
@@ -256,25 +255,11 @@ class Exponential(AbstractAtmosphere):
         heat_capacity_ratio: gamma (dimensionless).
     """
 
-    rho0_kg_m3: Float[Array, ""]
-    scale_height_m: Float[Array, ""]
-    temperature_K: Float[Array, ""]
-    gas_constant_J_kgK: Float[Array, ""]
-    heat_capacity_ratio: Float[Array, ""]
-
-    def __init__(
-        self,
-        rho0_kg_m3: ArrayLike,
-        scale_height_m: ArrayLike,
-        temperature_K: ArrayLike = 288.15,
-        gas_constant_J_kgK: ArrayLike = _AIR_GAS_CONSTANT_J_KGK,
-        heat_capacity_ratio: ArrayLike = 1.4,
-    ):
-        self.rho0_kg_m3 = jnp.asarray(rho0_kg_m3, dtype=float)
-        self.scale_height_m = jnp.asarray(scale_height_m, dtype=float)
-        self.temperature_K = jnp.asarray(temperature_K, dtype=float)
-        self.gas_constant_J_kgK = jnp.asarray(gas_constant_J_kgK, dtype=float)
-        self.heat_capacity_ratio = jnp.asarray(heat_capacity_ratio, dtype=float)
+    rho0_kg_m3: Float[Array, ""] = real_field()
+    scale_height_m: Float[Array, ""] = real_field()
+    temperature_K: Float[Array, ""] = real_field(288.15)
+    gas_constant_J_kgK: Float[Array, ""] = real_field(_AIR_GAS_CONSTANT_J_KGK)
+    heat_capacity_ratio: Float[Array, ""] = real_field(1.4)
 
     def __call__(self, altitude_m: ArrayLike) -> AtmosphereState:
         h = _as_float_array(altitude_m)
@@ -305,28 +290,12 @@ class Isothermal(AbstractAtmosphere):
         heat_capacity_ratio: gamma (dimensionless).
     """
 
-    rho0_kg_m3: Float[Array, ""]
-    temperature_K: Float[Array, ""]
-    radius_m: Float[Array, ""]
-    g0_mps2: Float[Array, ""]
-    gas_constant_J_kgK: Float[Array, ""]
-    heat_capacity_ratio: Float[Array, ""]
-
-    def __init__(
-        self,
-        rho0_kg_m3: ArrayLike,
-        temperature_K: ArrayLike,
-        radius_m: ArrayLike,
-        g0_mps2: ArrayLike,
-        gas_constant_J_kgK: ArrayLike = _AIR_GAS_CONSTANT_J_KGK,
-        heat_capacity_ratio: ArrayLike = 1.4,
-    ):
-        self.rho0_kg_m3 = jnp.asarray(rho0_kg_m3, dtype=float)
-        self.temperature_K = jnp.asarray(temperature_K, dtype=float)
-        self.radius_m = jnp.asarray(radius_m, dtype=float)
-        self.g0_mps2 = jnp.asarray(g0_mps2, dtype=float)
-        self.gas_constant_J_kgK = jnp.asarray(gas_constant_J_kgK, dtype=float)
-        self.heat_capacity_ratio = jnp.asarray(heat_capacity_ratio, dtype=float)
+    rho0_kg_m3: Float[Array, ""] = real_field()
+    temperature_K: Float[Array, ""] = real_field()
+    radius_m: Float[Array, ""] = real_field()
+    g0_mps2: Float[Array, ""] = real_field()
+    gas_constant_J_kgK: Float[Array, ""] = real_field(_AIR_GAS_CONSTANT_J_KGK)
+    heat_capacity_ratio: Float[Array, ""] = real_field(1.4)
 
     def __call__(self, altitude_m: ArrayLike) -> AtmosphereState:
         h = _as_float_array(altitude_m)
@@ -357,19 +326,9 @@ class Vacuum(AbstractAtmosphere):
         heat_capacity_ratio: gamma (dimensionless).
     """
 
-    temperature_K: Float[Array, ""]
-    gas_constant_J_kgK: Float[Array, ""]
-    heat_capacity_ratio: Float[Array, ""]
-
-    def __init__(
-        self,
-        temperature_K: ArrayLike = 288.15,
-        gas_constant_J_kgK: ArrayLike = _AIR_GAS_CONSTANT_J_KGK,
-        heat_capacity_ratio: ArrayLike = 1.4,
-    ):
-        self.temperature_K = jnp.asarray(temperature_K, dtype=float)
-        self.gas_constant_J_kgK = jnp.asarray(gas_constant_J_kgK, dtype=float)
-        self.heat_capacity_ratio = jnp.asarray(heat_capacity_ratio, dtype=float)
+    temperature_K: Float[Array, ""] = real_field(288.15)
+    gas_constant_J_kgK: Float[Array, ""] = real_field(_AIR_GAS_CONSTANT_J_KGK)
+    heat_capacity_ratio: Float[Array, ""] = real_field(1.4)
 
     def __call__(self, altitude_m: ArrayLike) -> AtmosphereState:
         h = _as_float_array(altitude_m)

@@ -13,17 +13,24 @@ from __future__ import annotations
 
 import difflib
 import math
-import tomllib
 from pathlib import Path
 from typing import Any, Literal, Optional
 
 import jax.numpy as jnp
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+import tomllib
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from . import aero, atmosphere, heating
 from .controls import ControlSchedules, Schedule
 from .frames import inertial_to_relative
-from .planet import PLANET_PRESETS, planet_preset
+from .planet import planet_preset
 from .simulate import EntryProblem, SolverSettings, Termination
 from .vehicle import Propulsion, Vehicle
 

@@ -20,6 +20,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
+from ._fields import real_field
 from .constants import BTU_FT2_S_TO_W_M2, FT_M, RAD_DEG, SLUG_FT3_KG_M3
 
 __all__ = [
@@ -101,12 +102,8 @@ class SuttonGraves(AbstractHeating):
         nose_radius_m: nose (stagnation-point) radius of curvature Rn, m.
     """
 
-    k: Float[Array, ""]
-    nose_radius_m: Float[Array, ""]
-
-    def __init__(self, k: ArrayLike = SUTTON_GRAVES_K_EARTH, nose_radius_m: ArrayLike = 1.0):
-        self.k = jnp.asarray(k, dtype=float)
-        self.nose_radius_m = jnp.asarray(nose_radius_m, dtype=float)
+    k: Float[Array, ""] = real_field(SUTTON_GRAVES_K_EARTH)
+    nose_radius_m: Float[Array, ""] = real_field(1.0)
 
     def __call__(self, density_kg_m3, speed_mps, alpha_rad, circular_speed_mps) -> Array:
         shape = _broadcast(density_kg_m3, speed_mps, alpha_rad, circular_speed_mps)
@@ -136,25 +133,11 @@ class Chapman(AbstractHeating):
         rho_ref_kg_m3: reference density rho_ref (the notes' rho_0, e.g. sea level), kg/m^3.
     """
 
-    K: Float[Array, ""]
-    n: Float[Array, ""]
-    m: Float[Array, ""]
-    nose_radius_m: Float[Array, ""]
-    rho_ref_kg_m3: Float[Array, ""]
-
-    def __init__(
-        self,
-        K: ArrayLike,
-        n: ArrayLike = 0.5,
-        m: ArrayLike = 3.0,
-        nose_radius_m: ArrayLike = 1.0,
-        rho_ref_kg_m3: ArrayLike = 1.225,
-    ):
-        self.K = jnp.asarray(K, dtype=float)
-        self.n = jnp.asarray(n, dtype=float)
-        self.m = jnp.asarray(m, dtype=float)
-        self.nose_radius_m = jnp.asarray(nose_radius_m, dtype=float)
-        self.rho_ref_kg_m3 = jnp.asarray(rho_ref_kg_m3, dtype=float)
+    K: Float[Array, ""] = real_field()
+    n: Float[Array, ""] = real_field(0.5)
+    m: Float[Array, ""] = real_field(3.0)
+    nose_radius_m: Float[Array, ""] = real_field(1.0)
+    rho_ref_kg_m3: Float[Array, ""] = real_field(1.225)
 
     def __call__(self, density_kg_m3, speed_mps, alpha_rad, circular_speed_mps) -> Array:
         shape = _broadcast(density_kg_m3, speed_mps, alpha_rad, circular_speed_mps)
@@ -187,25 +170,11 @@ class PolynomialAlpha(AbstractHeating):
         speed_scale_fps: 1e-4, (ft/s)^-1: the speed enters as 1e-4 v[ft/s].
     """
 
-    alpha_coefficients: Float[Array, " n"]
-    coefficient: Float[Array, ""]
-    density_exponent: Float[Array, ""]
-    speed_exponent: Float[Array, ""]
-    speed_scale_fps: Float[Array, ""]
-
-    def __init__(
-        self,
-        alpha_coefficients: ArrayLike = (1.0672181, -0.19213774e-1, 0.21286289e-3, -0.10117249e-5),
-        coefficient: ArrayLike = 17700.0,
-        density_exponent: ArrayLike = 0.5,
-        speed_exponent: ArrayLike = 3.07,
-        speed_scale_fps: ArrayLike = 1e-4,
-    ):
-        self.alpha_coefficients = jnp.atleast_1d(jnp.asarray(alpha_coefficients, dtype=float))
-        self.coefficient = jnp.asarray(coefficient, dtype=float)
-        self.density_exponent = jnp.asarray(density_exponent, dtype=float)
-        self.speed_exponent = jnp.asarray(speed_exponent, dtype=float)
-        self.speed_scale_fps = jnp.asarray(speed_scale_fps, dtype=float)
+    alpha_coefficients: Float[Array, " n"] = real_field((1.0672181, -0.19213774e-1, 0.21286289e-3, -0.10117249e-5), vector=True)
+    coefficient: Float[Array, ""] = real_field(17700.0)
+    density_exponent: Float[Array, ""] = real_field(0.5)
+    speed_exponent: Float[Array, ""] = real_field(3.07)
+    speed_scale_fps: Float[Array, ""] = real_field(1e-4)
 
     def __check_init__(self):
         if self.alpha_coefficients.ndim != 1 or self.alpha_coefficients.shape[0] == 0:

@@ -19,8 +19,8 @@ import csv
 import json
 import math
 import os
-import shutil
 import secrets
+import shutil
 import signal
 import threading
 from collections.abc import Iterable, Mapping, Sequence

@@ -11,6 +11,8 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
+from ._fields import real_field
+
 
 class Planet(eqx.Module):
     """A spherical, uniformly rotating planet.
@@ -21,14 +23,9 @@ class Planet(eqx.Module):
         omega_rad_s: rotation rate about the polar axis, rad/s (positive eastward).
     """
 
-    radius_m: Float[Array, ""]
-    mu_m3_s2: Float[Array, ""]
-    omega_rad_s: Float[Array, ""]
-
-    def __init__(self, radius_m: ArrayLike, mu_m3_s2: ArrayLike, omega_rad_s: ArrayLike = 0.0):
-        self.radius_m = jnp.asarray(radius_m, dtype=float)
-        self.mu_m3_s2 = jnp.asarray(mu_m3_s2, dtype=float)
-        self.omega_rad_s = jnp.asarray(omega_rad_s, dtype=float)
+    radius_m: Float[Array, ""] = real_field()
+    mu_m3_s2: Float[Array, ""] = real_field()
+    omega_rad_s: Float[Array, ""] = real_field(0.0)
 
     @property
     def g0_mps2(self) -> Float[Array, ""]:

@@ -36,7 +36,7 @@ from jax.typing import ArrayLike
 
 from .atmosphere import AbstractAtmosphere
 from .controls import ControlSchedules
-from .dynamics import H, MODELS, STATE_SIZE, V
+from .dynamics import MODELS, STATE_SIZE, H, V
 from .planet import Planet
 from .vehicle import FlightCondition, Vehicle, flight_condition
 

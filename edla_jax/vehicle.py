@@ -14,11 +14,12 @@ import jax.numpy as jnp
 from jax import Array
 from jax.typing import ArrayLike
 
+from ._fields import real_field
 from .aero import AbstractAero
 from .atmosphere import AbstractAtmosphere
 from .constants import G0_STANDARD_MPS2
 from .controls import ControlSchedules
-from .dynamics import H, MASS, V, SpecificForce
+from .dynamics import MASS, H, SpecificForce, V
 from .heating import AbstractHeating
 from .loads import dynamic_pressure_Pa, load_factor_g, mach_number
 from .planet import Planet
@@ -35,14 +36,9 @@ class Propulsion(eqx.Module):
             symmetry plane, rad.
     """
 
-    thrust_N: Array
-    isp_s: Array
-    thrust_angle_rad: Array
-
-    def __init__(self, thrust_N: ArrayLike = 0.0, isp_s: ArrayLike = 300.0, thrust_angle_rad: ArrayLike = 0.0):
-        self.thrust_N = jnp.asarray(thrust_N, dtype=float)
-        self.isp_s = jnp.asarray(isp_s, dtype=float)
-        self.thrust_angle_rad = jnp.asarray(thrust_angle_rad, dtype=float)
+    thrust_N: Array = real_field(0.0)
+    isp_s: Array = real_field(300.0)
+    thrust_angle_rad: Array = real_field(0.0)
 
     def mass_rate_kg_s(self) -> Array:
         """dm/dt = -T / (g0 Isp), kg/s."""

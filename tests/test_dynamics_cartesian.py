@@ -36,7 +36,13 @@ from edla_jax.controls import ControlSchedules, Schedule, constant_controls  # n
 from edla_jax.frames import inertial_to_relative, relative_to_inertial  # noqa: E402
 from edla_jax.heating import NoHeating  # noqa: E402
 from edla_jax.planet import Planet, planet_preset  # noqa: E402
-from edla_jax.simulate import STATUS_CODES, EntryProblem, SolverSettings, Termination, simulate  # noqa: E402
+from edla_jax.simulate import (  # noqa: E402
+    STATUS_CODES,
+    EntryProblem,
+    SolverSettings,
+    Termination,
+    simulate,
+)
 from edla_jax.vehicle import Propulsion, Vehicle  # noqa: E402
 
 DEG = np.pi / 180.0

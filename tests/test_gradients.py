@@ -25,7 +25,13 @@ from edla_jax.atmosphere import Exponential
 from edla_jax.controls import ControlSchedules, Schedule
 from edla_jax.heating import SuttonGraves
 from edla_jax.planet import EARTH
-from edla_jax.simulate import STATUS_CODES, EntryProblem, SolverSettings, Termination, simulate
+from edla_jax.simulate import (
+    STATUS_CODES,
+    EntryProblem,
+    SolverSettings,
+    Termination,
+    simulate,
+)
 from edla_jax.vehicle import Vehicle
 
 OUTPUT_NAMES = (

@@ -17,17 +17,17 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from edla_jax.aero import ConstantAero  # noqa: E402
-from edla_jax.atmosphere import Exponential, USSA1976  # noqa: E402
+from edla_jax.atmosphere import USSA1976, Exponential  # noqa: E402
 from edla_jax.controls import constant_controls  # noqa: E402
 from edla_jax.dynamics import (  # noqa: E402
     GAMMA,
-    H,
     LAT,
     LON,
     MASS,
     PSI,
-    V,
+    H,
     SpecificForce,
+    V,
     equatorial,
     flat,
     free_flight,
@@ -36,7 +36,13 @@ from edla_jax.dynamics import (  # noqa: E402
 )
 from edla_jax.heating import NoHeating  # noqa: E402
 from edla_jax.planet import planet_preset  # noqa: E402
-from edla_jax.simulate import STATUS_CODES, EntryProblem, SolverSettings, Termination, simulate  # noqa: E402
+from edla_jax.simulate import (  # noqa: E402
+    STATUS_CODES,
+    EntryProblem,
+    SolverSettings,
+    Termination,
+    simulate,
+)
 from edla_jax.vehicle import Propulsion, Vehicle  # noqa: E402
 
 DEG = np.pi / 180.0

@@ -20,12 +20,24 @@ import pytest
 
 from edla_jax.aero import ConstantAero
 from edla_jax.atmosphere import Exponential
-from edla_jax.config import build_problem, build_termination, load_config, parse_config, resolved
-from edla_jax.config import ConfigError
+from edla_jax.config import (
+    ConfigError,
+    build_problem,
+    build_termination,
+    load_config,
+    parse_config,
+    resolved,
+)
 from edla_jax.controls import ControlSchedules, Schedule, specific_energy_J_kg
 from edla_jax.heating import SuttonGraves
 from edla_jax.planet import Planet, planet_preset
-from edla_jax.simulate import STATUS_CODES, EntryProblem, SolverSettings, Termination, simulate
+from edla_jax.simulate import (
+    STATUS_CODES,
+    EntryProblem,
+    SolverSettings,
+    Termination,
+    simulate,
+)
 from edla_jax.vehicle import Vehicle
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
