@@ -35,6 +35,11 @@ from .simulate import EntryProblem, SolverSettings, Termination
 from .vehicle import Propulsion, Vehicle
 
 
+# The saved grid is allocated for the whole of max_time_s: bound it so that a typo in
+# save_dt_s cannot ask for gigabytes (10^6 points x 8 states x 8 bytes = 64 MB).
+MAX_SAVED_POINTS = 1_000_000
+
+
 class ConfigError(Exception):
     """A config that cannot be used; ``str(err)`` is the one-line message."""
 
@@ -337,6 +342,13 @@ def parse_config(data: dict, source: str = "<memory>") -> Config:
         raise ConfigError(source, "initial.altitude_m", "expected a finite altitude")
     if t.skip_altitude_m is not None and t.skip_altitude_m <= h0:
         raise ConfigError(source, "termination.skip_altitude_m", f"expected a value above the initial altitude {h0} m")
+    n_saved = t.max_time_s / cfg.simulation.save_dt_s
+    if n_saved > MAX_SAVED_POINTS:
+        raise ConfigError(
+            source, "simulation.save_dt_s",
+            f"expected at most {MAX_SAVED_POINTS} saved points over termination.max_time_s = {t.max_time_s} s "
+            f"(save_dt_s >= {t.max_time_s / MAX_SAVED_POINTS:g}), got {n_saved:.0f}",
+        )
     if cfg.dynamics.model == "free_flight" and cfg.vehicle.propulsion.thrust_N > 0.0:
         raise ConfigError(source, "dynamics.model", "'free_flight' (section 1.4.1) has no thrust: use 'rotating' with vehicle.propulsion.thrust_N > 0")
     # Terminal conditions fire on a downward crossing: one already met at the start

@@ -66,6 +66,7 @@ BAD_CONFIGS = {
         _apollo_with('model = "rotating"', 'model = "free_flight"') + "\n[vehicle.propulsion]\nthrust_N = 1000.0\n",
         "dynamics.model", "no thrust",
     ),
+    "save grid too fine": (_apollo_with("save_dt_s = 1.0", "save_dt_s = 1e-6"), "simulation.save_dt_s", "at most"),
     "negative mass": (_apollo_with("mass_kg = 5498.22", "mass_kg = -5498.22"), "vehicle.mass_kg", "> 0"),
     "unknown model": (_apollo_with('model = "ussa1976"', 'model = "ussa1962"'), "atmosphere.model", "ussa1976"),
     "unknown dynamics": (_apollo_with('model = "rotating"', 'model = "spinning"'), "dynamics.model", "rotating"),
