@@ -189,7 +189,8 @@ def flat(state: Array, force: SpecificForce, planet: Planet) -> Array:
 
     All apparent forces and v^2/r are dropped. The planar position (x East, y North,
     from the initial point) is carried in the longitude and latitude slots as
-    ``x / r0`` and ``y / r0``, so every model shares one state layout; gravity keeps
+    ``lon = lon0 + x / r0`` and ``lat = lat0 + y / r0``, so every model shares one state
+    layout; gravity keeps
     its inverse-square variation with altitude, g = g0 (r0/(r0+h))^2::
 
         dv/dt = f_t - g sin(gamma);  v dgamma/dt = f_n cos(sigma) - g cos(gamma)
