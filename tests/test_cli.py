@@ -121,3 +121,15 @@ def test_console_script_runs_without_traceback(tmp_path):
     proc = subprocess.run([*cmd, "simulate", str(path)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and "vehicle.mass_kg" in proc.stderr
+
+
+def test_design_skeleton_config_loads():
+    """The contract keys of the design document's config skeleton all load (other
+    programs write them), including the tables the later commands read."""
+    cfg = load_config(Path(__file__).parent / "data" / "design_skeleton.toml")
+    from edla_jax.config import build_problem
+
+    problem = build_problem(cfg)
+    assert float(problem.initial_state[0]) == 121900.0
+    assert cfg.dispersion["vary"]["vehicle.mass_kg"]["distribution"] == "uniform"
+    assert cfg.stages[0]["structural_ratio"] == 0.1
