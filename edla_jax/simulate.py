@@ -180,54 +180,62 @@ def _rk4_propagate(problem: EntryProblem, t0: Array, y0: Array, tau: Array, subs
     return jax.lax.fori_loop(0, substeps, step, y0)
 
 
-def _refined_peak(quantity, problem: EntryProblem, ts, ys, values, valid, final_value, dt) -> Array:
-    """Peak of ``quantity(t, y)`` along the trajectory, located between the save points.
+def _refined_peaks(quantities, problem: EntryProblem, ts, ys, values, valid, final_values, dt) -> Array:
+    """Peaks of the quantities ``quantities(t, y, problem) -> (Q,)`` along the trajectory,
+    located between the save points.
 
-    The largest grid value is refined by Newton's method on ``phi(tau)``, the quantity
-    ``tau`` seconds from that grid point (the state propagated there by RK4), started
-    from the vertex of the parabola through the grid point and its neighbours. The
-    value returned is ``phi(stop_gradient(tau*))``: at a maximum ``dphi/dtau = 0``, so
+    Each quantity's largest grid value is refined by Newton's method on ``phi(tau)``, the
+    quantity ``tau`` seconds from that grid point (the state propagated there by RK4),
+    started from the vertex of the parabola through the grid point and its neighbours.
+    The value returned is ``phi(stop_gradient(tau*))``: at a maximum ``dphi/dtau = 0``, so
     its derivative with respect to any parameter is the partial one at fixed time (the
     envelope theorem), and it does not jump when the largest grid point moves to a
-    neighbour. Peaks at the ends of the trajectory keep the end value.
+    neighbour. Peaks at the ends of the trajectory keep the end value. The quantities
+    are refined together (vmapped over the quantity index), which traces the refinement
+    once.
+
+    Args:
+        values: (N, Q) the quantities at the save points; final_values: (Q,) at the end.
     """
-    masked = jnp.where(valid, values, -jnp.inf)
-    k = jnp.argmax(masked)
     n = values.shape[0]
-    km, kp = jnp.clip(k - 1, 0, n - 1), jnp.clip(k + 1, 0, n - 1)
-    y0, y1, y2 = values[km], values[k], values[kp]
-    curvature = y0 - 2.0 * y1 + y2
-    interior = (k > 0) & (k < n - 1) & valid[km] & valid[kp] & (curvature < 0.0)
-    safe_curvature = jnp.where(interior, curvature, -1.0)
-    t_k, state_k = ts[k], ys[k]
 
-    def phi(tau, state_k, problem):
-        return quantity(t_k + tau, _rk4_propagate(problem, t_k, state_k, tau), problem)
+    def one(i, values_i, final_i):
+        def quantity(t, y, prob):
+            return quantities(t, y, prob)[i]
 
-    # The Newton iterations only locate tau*: run them on gradient-stopped inputs so no
-    # derivative of them is ever traced. d phi/d tau is the rate of change of the
-    # quantity along the trajectory, (d/dt + f . grad) q, taken by a JVP with tangent
-    # (1, f), and d2 phi/d tau2 by a second JVP of that.
-    state_c, problem_c = jax.lax.stop_gradient((state_k, problem))
+        masked = jnp.where(valid, values_i, -jnp.inf)
+        k = jnp.argmax(masked)
+        km, kp = jnp.clip(k - 1, 0, n - 1), jnp.clip(k + 1, 0, n - 1)
+        y0, y1, y2 = values_i[km], values_i[k], values_i[kp]
+        curvature = y0 - 2.0 * y1 + y2
+        interior = (k > 0) & (k < n - 1) & valid[km] & valid[kp] & (curvature < 0.0)
+        safe_curvature = jnp.where(interior, curvature, -1.0)
+        t_k, state_k = ts[k], ys[k]
 
-    def rate(t, y):
-        f = _vector_field(t, y, problem_c)
-        return jax.jvp(lambda t, y: quantity(t, y, problem_c), (t, y), (jnp.ones_like(t), f))[1]
+        # The Newton iterations only locate tau*: run them on gradient-stopped inputs so
+        # no derivative of them is ever traced. d phi/d tau is the rate of change of the
+        # quantity along the trajectory, (d/dt + f . grad) q, taken by a JVP with tangent
+        # (1, f), and d2 phi/d tau2 by a second JVP of that.
+        state_c, problem_c = jax.lax.stop_gradient((state_k, problem))
 
-    def rate_and_bend(tau):
-        t = t_k + tau
-        y = _rk4_propagate(problem_c, t_k, state_c, tau)
-        f = _vector_field(t, y, problem_c)
-        return jax.jvp(rate, (t, y), (jnp.ones_like(t), f))
+        def rate(t, y):
+            f = _vector_field(t, y, problem_c)
+            return jax.jvp(lambda t, y: quantity(t, y, problem_c), (t, y), (jnp.ones_like(t), f))[1]
 
-    tau = jnp.clip(-0.5 * dt * (y2 - y0) / safe_curvature, -dt, dt)
-    for _ in range(3):
-        slope, bend = rate_and_bend(tau)
-        concave = bend < 0.0
-        tau = jnp.where(concave, jnp.clip(tau - slope / jnp.where(concave, bend, -1.0), -dt, dt), tau)
-    tau = jax.lax.stop_gradient(jnp.where(interior, tau, 0.0))
-    peak = jnp.where(interior, jnp.maximum(phi(tau, state_k, problem), y1), y1)
-    return jnp.maximum(peak, final_value)
+        def newton_step(_, tau):
+            t = t_k + tau
+            y = _rk4_propagate(problem_c, t_k, state_c, tau)
+            slope, bend = jax.jvp(rate, (t, y), (jnp.ones_like(t), _vector_field(t, y, problem_c)))
+            concave = bend < 0.0
+            return jnp.where(concave, jnp.clip(tau - slope / jnp.where(concave, bend, -1.0), -dt, dt), tau)
+
+        tau = jax.lax.fori_loop(0, 3, newton_step, jnp.clip(-0.5 * dt * (y2 - y0) / safe_curvature, -dt, dt))
+        tau = jax.lax.stop_gradient(jnp.where(interior, tau, 0.0))
+        refined = quantity(t_k + tau, _rk4_propagate(problem, t_k, state_k, tau), problem)
+        peak = jnp.where(interior, jnp.maximum(refined, y1), y1)
+        return jnp.maximum(peak, final_i)
+
+    return jax.vmap(one, in_axes=(0, 1, 0))(jnp.arange(values.shape[1]), values, final_values)
 
 
 def _status(sol: diffrax.Solution, final_state: Array) -> Array:
@@ -297,11 +305,13 @@ def simulate(problem: EntryProblem) -> Trajectory:
     conditions = jax.vmap(condition_at)(ts, ys)
     final_condition = condition_at(t_end, y_end)
 
-    def peak(field):
-        return _refined_peak(
-            lambda t, y, prob: field(condition_at(t, y, prob)),
-            problem, ts, ys, field(conditions), valid, field(final_condition), settings.save_dt_s,
-        )
+    def peak_quantities(c: FlightCondition) -> Array:
+        return jnp.stack([c.heat_rate_W_m2, c.load_factor_g, c.dynamic_pressure_Pa], axis=-1)
+
+    peaks = _refined_peaks(
+        lambda t, y, prob: peak_quantities(condition_at(t, y, prob)),
+        problem, ts, ys, peak_quantities(conditions), valid, peak_quantities(final_condition), settings.save_dt_s,
+    )
 
     return Trajectory(
         t_s=grid,
@@ -313,8 +323,8 @@ def simulate(problem: EntryProblem) -> Trajectory:
         final_condition=final_condition,
         status=_status(sol, y_end),
         num_steps=sol.stats["num_steps"],
-        peak_heat_rate_W_m2=peak(lambda c: c.heat_rate_W_m2),
-        peak_load_factor_g=peak(lambda c: c.load_factor_g),
-        peak_dynamic_pressure_Pa=peak(lambda c: c.dynamic_pressure_Pa),
+        peak_heat_rate_W_m2=peaks[0],
+        peak_load_factor_g=peaks[1],
+        peak_dynamic_pressure_Pa=peaks[2],
         heat_load_J_m2=y_end[HEAT_LOAD],
     )
