@@ -13,17 +13,17 @@ from __future__ import annotations
 
 import difflib
 import math
+import tomllib
 from pathlib import Path
 from typing import Any, Literal, Optional
 
 import jax.numpy as jnp
-import tomllib
 from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    PrivateAttr,
     ValidationError,
-    field_validator,
     model_validator,
 )
 
@@ -33,7 +33,6 @@ from .frames import inertial_to_relative
 from .planet import planet_preset
 from .simulate import EntryProblem, SolverSettings, Termination
 from .vehicle import Propulsion, Vehicle
-
 
 # The saved grid is allocated for the whole of max_time_s: bound it so that a typo in
 # save_dt_s cannot ask for gigabytes (10^6 points x 8 states x 8 bytes = 64 MB).
@@ -245,13 +244,13 @@ class Config(_Table):
     dispersion: Optional[dict[str, Any]] = None
     staging: Optional[dict[str, Any]] = None
     stages: Optional[list[dict[str, Any]]] = None
-    # Where the config came from (not a TOML key).
-    source: str = Field("<memory>", exclude=True)
+    # Where the config came from: a private attribute, so it is not a TOML key.
+    _source: str = PrivateAttr("<memory>")
 
-    @field_validator("source")
-    @classmethod
-    def _str(cls, v):
-        return str(v)
+    @property
+    def source(self) -> str:
+        """The file the config was read from (``<memory>`` for a dict)."""
+        return self._source
 
 
 class _MissingFor(ValueError):
@@ -334,7 +333,7 @@ def parse_config(data: dict, source: str = "<memory>") -> Config:
         key, expected = _describe(first, Config)
         more = f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})" if len(errors) > 1 else ""
         raise ConfigError(source, key, expected + more) from None
-    cfg.source = source
+    cfg._source = source
     # Cross-table checks.
     t = cfg.termination
     h0 = _initial_altitude_m(cfg)

@@ -149,8 +149,8 @@ def _vector_field(t, y, problem: EntryProblem):
     return jnp.concatenate([d_state, condition.heat_rate_W_m2[None]])
 
 
-def _events(termination: Termination) -> diffrax.Event:
-    del termination  # the thresholds are read from `args` so they stay differentiable
+def _events() -> diffrax.Event:
+    # The thresholds are read from `args` (the problem), so they stay differentiable.
     cond_fns = {
         "altitude": lambda t, y, args, **kw: y[H] - args.termination.altitude_m,
         "speed": lambda t, y, args, **kw: y[V] - args.termination.speed_mps,
@@ -288,7 +288,7 @@ def simulate(problem: EntryProblem) -> Trajectory:
         stepsize_controller=diffrax.PIDController(
             rtol=settings.rtol, atol=settings.atol, jump_ts=_control_kinks_s(problem.controls, max_time)
         ),
-        event=_events(problem.termination),
+        event=_events(),
         max_steps=settings.max_steps,
         throw=False,
     )
