@@ -11,6 +11,7 @@ import time
 from dataclasses import dataclass
 
 import equinox as eqx
+import jax
 import numpy as np
 
 from .config import Config, build_problem, resolved
@@ -33,8 +34,7 @@ def run_simulate(config: Config) -> SimulationResult:
     """Simulate the config's trajectory with its controls (``edla-jax simulate``)."""
     problem = build_problem(config)
     start = time.perf_counter()
-    traj = _simulate_jit(problem)
-    traj = eqx.tree_at(lambda t: t.status, traj, traj.status.block_until_ready())
+    traj = jax.block_until_ready(_simulate_jit(problem))
     wall = time.perf_counter() - start
     summary = trajectory_summary(traj, STATUS_NAMES, radius_m=float(problem.planet.radius_m))
     summary["wall_time_s"] = wall
