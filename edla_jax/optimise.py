@@ -218,9 +218,102 @@ class Outcome(eqx.Module):
     ok: Array
 
 
+class _FlownControls(eqx.Module):
+    """Control values already evaluated (rad): what :func:`flight_condition` calls with
+    ``(t, state, planet)`` inside one RK4 stage of the fixed-step flight."""
+
+    alpha_rad: Array
+    bank_rad: Array
+
+    def __call__(self, t_s, state, planet):
+        return self.alpha_rad, self.bank_rad
+
+
+def _time_schedules(problem: EntryProblem) -> bool:
+    return problem.controls.alpha.independent == "time" and problem.controls.bank.independent == "time"
+
+
+def _stage_controls(problem: EntryProblem, t_final_s: Array, steps: int) -> tuple[Array, Array]:
+    """(alpha, bank) in rad at the RK4 stage times ``j dt/2``, ``j = 0 .. 2 steps``, of
+    time schedules: evaluated once, vectorised, outside the integration loop."""
+    t = jnp.arange(2 * steps + 1, dtype=float) * (0.5 * t_final_s / steps)
+    return jax.vmap(problem.controls.alpha)(t), jax.vmap(problem.controls.bank)(t)
+
+
+def _with_controls(problem: EntryProblem, alpha, bank) -> EntryProblem:
+    return eqx.tree_at(lambda p: p.controls, problem, _FlownControls(alpha, bank))
+
+
+def _rk4_flight(problem: EntryProblem, t_final_s: Array, steps: int, alpha: Array, bank: Array):
+    """The RK4 scan with the controls given at the stage times. Returns the states
+    (steps + 1, 8) and, per step, the four stage inputs and slopes (steps, 4, 8)."""
+    dt = t_final_s / steps
+    y0 = jnp.concatenate([problem.initial_state, jnp.zeros(1)])
+
+    def f(y, a, b):
+        return _vector_field(0.0, y, _with_controls(problem, a, b))
+
+    def rk4(y, u):
+        a0, a1, a2, b0, b1, b2 = u
+        k1 = f(y, a0, b0)
+        y2 = y + 0.5 * dt * k1
+        k2 = f(y2, a1, b1)
+        y3 = y + 0.5 * dt * k2
+        k3 = f(y3, a1, b1)
+        y4 = y + dt * k3
+        k4 = f(y4, a2, b2)
+        y_next = y + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return y_next, (y_next, jnp.stack([y, y2, y3, y4]), jnp.stack([k1, k2, k3, k4]))
+
+    u = (alpha[0:-1:2], alpha[1::2], alpha[2::2], bank[0:-1:2], bank[1::2], bank[2::2])
+    _, (ys, stage_y, stage_k) = jax.lax.scan(rk4, y0, u)
+    return jnp.concatenate([y0[None, :], ys]), stage_y, stage_k
+
+
+def _path_conditions(problem: EntryProblem, ys: Array, alpha: Array, bank: Array):
+    """(heat rate, load factor, dynamic pressure) at the states ``ys`` flown with the
+    controls ``alpha``, ``bank`` (one per state)."""
+
+    def one(y, a, b):
+        c = flight_condition(0.0, y[:STATE_SIZE], problem.vehicle, _FlownControls(a, b), problem.atmosphere,
+                             problem.planet)[1]
+        return jnp.stack([c.heat_rate_W_m2, c.load_factor_g, c.dynamic_pressure_Pa])
+
+    return jax.vmap(one)(ys, alpha, bank)
+
+
 def fixed_step_outcome(problem: EntryProblem, t_final_s: Array, steps: int) -> Outcome:
     """Fly ``problem`` over ``[0, t_final_s]`` by ``steps`` classical RK4 steps (global
-    error O(dt^4); the integrated heat load rides along as a state)."""
+    error O(dt^4); the integrated heat load rides along as a state).
+
+    Time schedules are evaluated once at the 2 steps + 1 stage times, outside the loop
+    (the loop body is then the equations of motion only: smaller to compile, cheaper to
+    differentiate); energy or speed schedules are evaluated at each stage's state."""
+    ts = jnp.arange(steps + 1, dtype=float) * (t_final_s / steps)
+    if _time_schedules(problem):
+        alpha, bank = _stage_controls(problem, t_final_s, steps)
+        ys, _, _ = _rk4_flight(problem, t_final_s, steps, alpha, bank)
+        p = _path_conditions(problem, ys, alpha[::2], bank[::2])
+        heat, load, qdyn = p[:, 0], p[:, 1], p[:, 2]
+    else:
+        ys = _state_scheduled_flight(problem, t_final_s, steps)
+
+        def condition_at(t, y):
+            return flight_condition(t, y[:STATE_SIZE], problem.vehicle, problem.controls, problem.atmosphere,
+                                    problem.planet)[1]
+
+        c = jax.vmap(condition_at)(ts, ys)
+        heat, load, qdyn = c.heat_rate_W_m2, c.load_factor_g, c.dynamic_pressure_Pa
+    ok = jnp.all(jnp.isfinite(ys)) & jnp.isfinite(t_final_s)
+    return Outcome(
+        t_final_s=t_final_s, final_state=ys[-1], t_s=ts, heat_rate_W_m2=heat,
+        load_factor_g=load, dynamic_pressure_Pa=qdyn,
+        valid=jnp.ones(steps + 1, dtype=bool), ok=ok,
+    )
+
+
+def _state_scheduled_flight(problem: EntryProblem, t_final_s: Array, steps: int) -> Array:
+    """RK4 with the schedules evaluated at each stage (energy or speed schedules)."""
     dt = t_final_s / steps
     y0 = jnp.concatenate([problem.initial_state, jnp.zeros(1)])
 
@@ -234,19 +327,125 @@ def fixed_step_outcome(problem: EntryProblem, t_final_s: Array, steps: int) -> O
         return y_next, y_next
 
     _, ys = jax.lax.scan(rk4, y0, jnp.arange(steps, dtype=float))
-    ys = jnp.concatenate([y0[None, :], ys])
+    return jnp.concatenate([y0[None, :], ys])
+
+
+def _rk4_step_jacobians(problem: EntryProblem, dt, alpha, bank, stage_y, stage_k):
+    """Jacobians of every RK4 step map ``y_{k+1} = Phi(y_k, u_k, dt)`` with respect to
+    ``y_k`` (steps, 8, 8) and to ``(a0, a1, a2, b0, b1, b2, dt)`` (steps, 8, 7), where a, b
+    are alpha and bank at the step's start, middle and end.
+
+    The vector field's Jacobian is evaluated at all 4 steps stage points at once (one
+    vectorised program, no loop), and the step's Jacobian follows by the chain rule
+    through the four stages: dk1 = J1 dy + G1 du0, dY2 = dy + dt/2 dk1 + k1/2 d(dt), ...,
+    dy' = dy + dt/6 (dk1 + 2 dk2 + 2 dk3 + dk4) + (k1 + 2 k2 + 2 k3 + k4)/6 d(dt)."""
+    n_steps, ny = stage_y.shape[0], stage_y.shape[2]
+    a = jnp.stack([alpha[0:-1:2], alpha[1::2], alpha[1::2], alpha[2::2]], axis=1)
+    b = jnp.stack([bank[0:-1:2], bank[1::2], bank[1::2], bank[2::2]], axis=1)
+
+    def f(y, u):
+        return _vector_field(0.0, y, _with_controls(problem, u[0], u[1]))
+
+    jac = jax.vmap(jax.jacfwd(f, argnums=(0, 1)))
+    Jy, Ju = jac(stage_y.reshape(-1, ny), jnp.stack([a.reshape(-1), b.reshape(-1)], axis=1))
+    Jy = Jy.reshape(n_steps, 4, ny, ny)
+    Ju = Ju.reshape(n_steps, 4, ny, 2)
+    m = ny + 7  # columns: y (8), a0 a1 a2 b0 b1 b2 (6), dt (1)
+    eye = jnp.eye(m)
+    dy = jnp.broadcast_to(eye[:ny], (n_steps, ny, m))
+    e_dt = eye[m - 1][None, None, :]
+    # Stage i reads alpha/bank columns (start, mid, mid, end).
+    sel = [(ny + 0, ny + 3), (ny + 1, ny + 4), (ny + 1, ny + 4), (ny + 2, ny + 5)]
+    dtv = jnp.reshape(dt, ())
+
+    def dk(i, dY):
+        du = jnp.stack([eye[sel[i][0]], eye[sel[i][1]]])  # (2, m)
+        return jnp.einsum("nij,njm->nim", Jy[:, i], dY) + jnp.einsum("nij,jm->nim", Ju[:, i], du)
+
+    k = stage_k
+    dk1 = dk(0, dy)
+    dk2 = dk(1, dy + 0.5 * dtv * dk1 + 0.5 * k[:, 0, :, None] * e_dt)
+    dk3 = dk(2, dy + 0.5 * dtv * dk2 + 0.5 * k[:, 1, :, None] * e_dt)
+    dk4 = dk(3, dy + dtv * dk3 + k[:, 2, :, None] * e_dt)
+    incr = (k[:, 0] + 2.0 * k[:, 1] + 2.0 * k[:, 2] + k[:, 3]) / 6.0
+    d_next = dy + dtv / 6.0 * (dk1 + 2.0 * dk2 + 2.0 * dk3 + dk4) + incr[:, :, None] * e_dt
+    return d_next[:, :, :ny], d_next[:, :, ny:]
+
+
+def fixed_step_jacobian(prob: "TrajectoryOptimisation", z: Array) -> tuple[Array, Array, dict]:
+    """Rows ``F = [f, c, g]`` of :func:`_flat_evaluation` and their Jacobian ``dF/dz``
+    for the fixed-step transcription with time schedules, by discrete forward
+    sensitivities (the exact derivative of the RK4 recursion, as forward-mode AD would
+    give, but structured):
+
+    * the controls at the stage times and t_f as functions of z: one small Jacobian;
+    * the vector field's Jacobian at every stage point, all at once, composed into each
+      step's Jacobians ``A_k = dy_{k+1}/dy_k``, ``B_k = dy_{k+1}/du_k``
+      (:func:`_rk4_step_jacobians`);
+    * the sensitivities ``S_{k+1} = A_k S_k + B_k du_k/dz`` (one scan of small matrix
+      products), the path quantities' by their pointwise Jacobians;
+    * the rows by one forward-mode product through :meth:`evaluate_outcome`.
+
+    Only the plain RK4 scan and small matrix recursions run in a loop, so it compiles in
+    a fraction of the time of ``jacfwd`` through the flight and runs several times
+    faster (``experiments/bench_optimise.py``)."""
+    steps = prob.steps
+    n = z.shape[0]
+
+    def controls_of(zz):
+        problem_, t_final_, _ = prob.unpack(zz)
+        a_, b_ = _stage_controls(problem_, t_final_, steps)
+        return a_, b_, t_final_
+
+    problem, _, _ = prob.unpack(z)
+    alpha, bank, t_final = controls_of(z)
+    d_alpha, d_bank, d_tf = jax.jacfwd(controls_of)(z)  # (2N+1, n), (2N+1, n), (n,)
+    ys, stage_y, stage_k = _rk4_flight(problem, t_final, steps, alpha, bank)
+    dt = t_final / steps
+    A, B = _rk4_step_jacobians(problem, dt, alpha, bank, stage_y, stage_k)
+    Q = jnp.stack([d_alpha[0:-1:2], d_alpha[1::2], d_alpha[2::2], d_bank[0:-1:2], d_bank[1::2], d_bank[2::2],
+                   jnp.broadcast_to(d_tf / steps, (steps, n))], axis=1)  # (N, 7, n)
+    BQ = jnp.einsum("kij,kjm->kim", B, Q)
+
+    def sens(S, x):
+        a_k, bq_k = x
+        S_next = a_k @ S + bq_k
+        return S_next, S_next
+
+    ny = ys.shape[1]
+    _, S = jax.lax.scan(sens, jnp.zeros((ny, n)), (A, BQ))
+    S = jnp.concatenate([jnp.zeros((1, ny, n)), S])  # (N+1, 8, n)
+
+    a_pts, b_pts = alpha[::2], bank[::2]
+    paths = _path_conditions(problem, ys, a_pts, b_pts)  # (N+1, 3)
+    if any(prob.path_active) or prob.peak_terms:
+        def one(y, a, b):
+            return _path_conditions(problem, y[None], a[None], b[None])[0]
+
+        Cy, Ca, Cb = jax.vmap(jax.jacfwd(one, argnums=(0, 1, 2)))(ys, a_pts, b_pts)
+        d_paths = (jnp.einsum("kpi,kin->kpn", Cy, S) + Ca[:, :, None] * d_alpha[::2][:, None, :]
+                   + Cb[:, :, None] * d_bank[::2][:, None, :])
+    else:
+        d_paths = jnp.zeros(paths.shape + (n,))
     ts = jnp.arange(steps + 1, dtype=float) * dt
+    d_ts = (jnp.arange(steps + 1, dtype=float) / steps)[:, None] * d_tf[None, :]
+    ok = jnp.all(jnp.isfinite(ys)) & jnp.isfinite(t_final)
+    valid = jnp.ones(steps + 1, dtype=bool)
 
-    def condition_at(t, y):
-        return flight_condition(t, y[:STATE_SIZE], problem.vehicle, problem.controls, problem.atmosphere, problem.planet)[1]
+    def rows(zz, tf, fs, tt, p):
+        out = Outcome(t_final_s=tf, final_state=fs, t_s=tt, heat_rate_W_m2=p[:, 0], load_factor_g=p[:, 1],
+                      dynamic_pressure_Pa=p[:, 2], valid=valid, ok=ok)
+        f, c, g, info = prob.evaluate_outcome(zz, out)
+        return jnp.concatenate([f[None], c, g]), info
 
-    c = jax.vmap(condition_at)(ts, ys)
-    ok = jnp.all(jnp.isfinite(ys)) & jnp.isfinite(t_final_s)
-    return Outcome(
-        t_final_s=t_final_s, final_state=ys[-1], t_s=ts, heat_rate_W_m2=c.heat_rate_W_m2,
-        load_factor_g=c.load_factor_g, dynamic_pressure_Pa=c.dynamic_pressure_Pa,
-        valid=jnp.ones(steps + 1, dtype=bool), ok=ok,
-    )
+    primals = (z, t_final, ys[-1], ts, paths)
+    F, info = rows(*primals)
+
+    def column(e, dtf_i, dfs_i, dts_i, dp_i):
+        return jax.jvp(lambda *a: rows(*a)[0], primals, (e, dtf_i, dfs_i, dts_i, dp_i))[1]
+
+    jac = jax.vmap(column, out_axes=1)(jnp.eye(n), d_tf, S[-1].T, d_ts.T, jnp.moveaxis(d_paths, 2, 0))
+    return F, jac, info
 
 
 def adaptive_outcome(problem: EntryProblem) -> Outcome:
@@ -371,7 +570,13 @@ class TrajectoryOptimisation(eqx.Module):
     # ---- objective and constraints
     def evaluate(self, z: Array) -> tuple[Array, Array, Array, dict]:
         """(objective f, equalities c, inequalities g <= 0, named raw quantities)."""
-        problem, out, peaks = self.fly(z)
+        _, out, _ = self.fly(z)
+        return self.evaluate_outcome(z, out)
+
+    def evaluate_outcome(self, z: Array, out: Outcome) -> tuple[Array, Array, Array, dict]:
+        """:func:`evaluate` given the flown outcome of ``z`` (the rows as a function of
+        the decision vector and of the trajectory: see :func:`fixed_step_jacobian`)."""
+        problem, _, peaks = self.unpack(z)
         fs = out.final_state
         radius = problem.planet.radius_m
         lat0, lon0 = self.base.initial_state[LAT], self.base.initial_state[LON]
@@ -553,13 +758,14 @@ def init_state(prob: TrajectoryOptimisation, options: SolverOptions, z0: Array |
     z = prob.initial_z() if z0 is None else jnp.asarray(z0, float)
     _, c, g, _ = jax.eval_shape(prob.evaluate, z)
     n_rec = len(history_columns(prob))
-    return SolverState(
+    state = SolverState(
         z=z, opt_state=_init_optimiser(options, z), lam=jnp.zeros(c.shape), nu=jnp.zeros(g.shape),
         mu=jnp.asarray(options.penalty_initial, float), inner=jnp.asarray(0), outer=jnp.asarray(0),
         iteration=jnp.asarray(0), last_value=jnp.asarray(jnp.inf), last_violation=jnp.asarray(jnp.inf),
         best_z=z, best_objective=jnp.asarray(jnp.inf), best_violation=jnp.asarray(jnp.inf),
         status=jnp.asarray(0), record=jnp.full(n_rec, jnp.nan),
     )
+    return _strong(state)
 
 
 def step(prob: TrajectoryOptimisation, options: SolverOptions, state):
@@ -841,14 +1047,22 @@ def sqp_init_state(prob: TrajectoryOptimisation, options: SolverOptions, z0: Arr
     F = jax.eval_shape(lambda z: _flat_evaluation(prob, z)[0], z)
     n, m = z.shape[0], F.shape[0]
     me = sum(prob.final_active)
-    return SQPState(
-        z=z, hessian=jnp.eye(n), lam=jnp.zeros(me), nu=jnp.zeros(m - 1 - me), rho=jnp.asarray(1.0),
+    state = SQPState(
+        z=z, hessian=jnp.eye(n), lam=jnp.zeros(me), nu=jnp.zeros(m - 1 - me), rho=jnp.asarray(1.0, float),
         prev_z=z, prev_grad_lagrangian=jnp.zeros((m, n)), prev_valid=jnp.asarray(False),
-        iteration=jnp.asarray(0), best_z=z, best_objective=jnp.asarray(jnp.inf),
-        best_violation=jnp.asarray(jnp.inf), status=jnp.asarray(0),
-        record=jnp.full(len(history_columns(prob)), jnp.nan),
-        last_objective=jnp.asarray(jnp.inf), quiet=jnp.asarray(0),
+        iteration=jnp.asarray(0), best_z=z, best_objective=jnp.asarray(jnp.inf, float),
+        best_violation=jnp.asarray(jnp.inf, float), status=jnp.asarray(0),
+        record=jnp.full(len(history_columns(prob)), jnp.nan, dtype=float),
+        last_objective=jnp.asarray(jnp.inf, float), quiet=jnp.asarray(0),
     )
+    # Every leaf has the dtype and weak type of step's output, so the jitted step
+    # compiles once (a weakly typed leaf in the first state made the second call
+    # compile the whole step again).
+    return _strong(state)
+
+
+def _strong(state):
+    return jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.asarray(x).dtype) if isinstance(x, jax.Array) else x, state)
 
 
 def sqp_step(prob: TrajectoryOptimisation, options: SolverOptions, st: SQPState) -> SQPState:
@@ -860,8 +1074,11 @@ def sqp_step(prob: TrajectoryOptimisation, options: SolverOptions, st: SQPState)
     # Fixed step: forward mode, one batched JVP of the flight per unknown (measured
     # cheaper to compile and to run than reverse mode here, even with terminal
     # constraints only). Adaptive: reverse mode (diffrax's checkpointed adjoint).
-    jacobian = jax.jacfwd if prob.transcription == "fixed_step" else jax.jacrev
-    jac, (F, info) = jacobian(lambda z: _flat_evaluation(prob, z), has_aux=True)(st.z)
+    if prob.transcription == "fixed_step" and _time_schedules(prob.base):
+        F, jac, info = fixed_step_jacobian(prob, st.z)
+    else:
+        jacobian = jax.jacfwd if prob.transcription == "fixed_step" else jax.jacrev
+        jac, (F, info) = jacobian(lambda z: _flat_evaluation(prob, z), has_aux=True)(st.z)
     f, c, g = _sqp_split(prob, F)
     gf, J, G = _sqp_split(prob, jac)
     finite = jnp.all(jnp.isfinite(F)) & jnp.all(jnp.isfinite(jac)) & info["ok"]
@@ -916,46 +1133,50 @@ def sqp_step(prob: TrajectoryOptimisation, options: SolverOptions, st: SQPState)
     phi0 = _merit_at(f, c, g)
     slope = jnp.dot(gf + J.T @ (lam_qp + rho * c) + G.T @ jnp.maximum(0.0, nu_qp + rho * g), d)
 
-    def trial_point(zt):
-        Ft, (_, it) = _flat_evaluation(prob, zt)
-        ft, ct, gt = _sqp_split(prob, Ft)
-        phi = _merit_at(ft, ct, gt)
-        return jnp.where(it["ok"] & jnp.isfinite(phi), phi, jnp.inf)
-
-    def trial(alpha):
-        return trial_point(st.z + alpha * d)
-
-    def ls_cond(carry):
-        alpha, phi, k = carry
-        return (phi > phi0 + 1e-4 * alpha * jnp.minimum(slope, 0.0)) & (k < 20) & jnp.logical_not(soc_ok)
-
-    def ls_body(carry):
-        alpha, _, k = carry
-        alpha = 0.5 * alpha
-        return alpha, trial(alpha), k + 1
+    def accept(phi, alpha):
+        return phi <= phi0 + 1e-4 * alpha * jnp.minimum(slope, 0.0)
 
     # Second-order correction (Nocedal & Wright §18.3): when the full step is rejected
     # (the Maratos effect of curved terminal constraints), add the least-norm step back
     # onto the linearised equalities and active inequalities evaluated at z + d.
-    F1, (_, it1) = _flat_evaluation(prob, st.z + d)
-    f1, c1, g1 = _sqp_split(prob, F1)
-    phi1 = jnp.where(it1["ok"] & jnp.isfinite(_merit_at(f1, c1, g1)), _merit_at(f1, c1, g1), jnp.inf)
-    full_ok = phi1 <= phi0 + 1e-4 * jnp.minimum(slope, 0.0)
     active = (g + G @ d) >= -1e-8
-    R = jnp.concatenate([J, jnp.where(active[:, None], G, 0.0)])
-    res = jnp.concatenate([c1, jnp.where(active, g1, 0.0)])
-    res = jnp.where(jnp.isfinite(res), res, 0.0)
-    gram = R @ R.T + jnp.diag(jnp.where(jnp.concatenate([jnp.ones(c.shape[0], bool), active]), 1e-12, 1.0))
-    d_soc = -R.T @ jnp.linalg.solve(gram, res)
-    d_soc = jnp.where(jnp.all(jnp.isfinite(d_soc)) & (jnp.max(jnp.abs(d_soc)) <= jnp.max(jnp.abs(d))), d_soc, 0.0)
-    phi_soc = trial_point(st.z + d + d_soc)
-    soc_ok = jnp.logical_not(full_ok) & (phi_soc <= phi0 + 1e-4 * jnp.minimum(slope, 0.0))
 
-    alpha, phi, k = jax.lax.while_loop(ls_cond, ls_body, (jnp.asarray(1.0), phi1, jnp.asarray(0)))
-    accepted = ((phi <= phi0 + 1e-4 * alpha * jnp.minimum(slope, 0.0)) | soc_ok) & qp_ok
+    def soc_direction(F1):
+        _, c1, g1 = _sqp_split(prob, F1)
+        R = jnp.concatenate([J, jnp.where(active[:, None], G, 0.0)])
+        res = jnp.concatenate([c1, jnp.where(active, g1, 0.0)])
+        res = jnp.where(jnp.isfinite(res), res, 0.0)
+        gram = R @ R.T + jnp.diag(jnp.where(jnp.concatenate([jnp.ones(c.shape[0], bool), active]), 1e-12, 1.0))
+        d_soc = -R.T @ jnp.linalg.solve(gram, res)
+        return jnp.where(jnp.all(jnp.isfinite(d_soc)) & (jnp.max(jnp.abs(d_soc)) <= jnp.max(jnp.abs(d))), d_soc, 0.0)
+
+    # One loop, one flight per pass (one copy of the flight in the compiled step):
+    # phase 0 tries the full step z + d; when it is rejected, phase 1 tries the
+    # corrected step z + d + d_soc; then phase 2 halves alpha (at most 20 halvings).
+    def ls_body(carry):
+        phase, alpha, k, d_soc, _, _ = carry
+        trial_step = jnp.where(phase == 1, d + d_soc, alpha * d)
+        Ft, (_, it) = _flat_evaluation(prob, st.z + trial_step)
+        ft, ct, gt = _sqp_split(prob, Ft)
+        phi_t = _merit_at(ft, ct, gt)
+        phi_t = jnp.where(it["ok"] & jnp.isfinite(phi_t), phi_t, jnp.inf)
+        ok_t = accept(phi_t, jnp.where(phase == 1, 1.0, alpha))
+        d_soc = jax.lax.cond((phase == 0) & jnp.logical_not(ok_t), soc_direction, lambda _: d_soc, Ft)
+        has_soc = jnp.any(d_soc != 0.0)
+        k = jnp.where(phase == 2, k + 1, k)
+        done = ok_t | (k >= 20)
+        next_phase = jnp.where((phase == 0) & has_soc, 1, 2)
+        next_alpha = jnp.where((phase == 0) & has_soc, 1.0, 0.5 * jnp.where(phase == 2, alpha, 1.0))
+        flags = jnp.stack([ok_t, done])  # (accepted, finished)
+        return jnp.where(done, phase, next_phase), jnp.where(done, alpha, next_alpha), k, d_soc, flags, phi_t
+
+    init = (jnp.asarray(0), jnp.asarray(1.0, float), jnp.asarray(0), jnp.zeros_like(d), jnp.zeros(2, bool),
+            jnp.asarray(jnp.inf, float))
+    phase, alpha, k, d_soc, flags, phi = jax.lax.while_loop(lambda cr: jnp.logical_not(cr[4][1]), ls_body, init)
+    soc_ok = (phase == 1) & flags[0]
+    accepted = flags[0] & qp_ok
     d = jnp.where(soc_ok, d + d_soc, d)
     alpha = jnp.where(soc_ok, 1.0, alpha)
-    phi = jnp.where(soc_ok, phi_soc, phi)
     step_norm = jnp.max(jnp.abs(d))
 
     feasible, best_feasible = worst <= tol, st.best_violation <= tol
