@@ -65,7 +65,7 @@ from .config import (
     validate_model,
 )
 from .controls import ControlSchedules, Schedule
-from .dynamics import GAMMA, LAT, LON, PSI, STATE_SIZE, H, V
+from .dynamics import GAMMA, LAT, LON, MODELS, PSI, STATE_SIZE, H, V
 from .simulate import EntryProblem, _vector_field, simulate
 from .vehicle import flight_condition
 
@@ -244,6 +244,24 @@ def _with_controls(problem: EntryProblem, alpha, bank) -> EntryProblem:
     return eqx.tree_at(lambda p: p.controls, problem, _FlownControls(alpha, bank))
 
 
+N_FIELD = STATE_SIZE + 1  # the 7 states and the heat load
+
+
+def _extended_field(problem: EntryProblem, y: Array, a: Array, b: Array) -> Array:
+    """``[dy/dt (8), load factor (g), dynamic pressure (Pa)]`` at state ``y`` flown with
+    alpha ``a`` and bank ``b`` (rad): :func:`edla_jax.simulate._vector_field` (whose last
+    entry, the heat load's rate, is the heat rate) and the path quantities from the same
+    :func:`flight_condition`, so one program and its Jacobian serve both."""
+    state = y[:STATE_SIZE]
+    force, cond = flight_condition(0.0, state, problem.vehicle, _FlownControls(a, b), problem.atmosphere,
+                                   problem.planet)
+    d_state = MODELS[problem.settings.dynamics](state, force, problem.planet)
+    return jnp.concatenate([d_state, jnp.stack([cond.heat_rate_W_m2, cond.load_factor_g, cond.dynamic_pressure_Pa])])
+
+
+PATH_ROWS = slice(STATE_SIZE, STATE_SIZE + 3)  # heat rate, load factor, dynamic pressure in _extended_field
+
+
 def _rk4_flight(problem: EntryProblem, t_final_s: Array, steps: int, alpha: Array, bank: Array):
     """The RK4 scan with the controls given at the stage times. Returns the states
     (steps + 1, 8) and, per step, the four stage inputs and slopes (steps, 4, 8)."""
@@ -251,35 +269,38 @@ def _rk4_flight(problem: EntryProblem, t_final_s: Array, steps: int, alpha: Arra
     y0 = jnp.concatenate([problem.initial_state, jnp.zeros(1)])
 
     def f(y, a, b):
-        return _vector_field(0.0, y, _with_controls(problem, a, b))
+        return _extended_field(problem, y, a, b)[:N_FIELD]
 
-    def rk4(y, u):
-        a0, a1, a2, b0, b1, b2 = u
-        k1 = f(y, a0, b0)
-        y2 = y + 0.5 * dt * k1
-        k2 = f(y2, a1, b1)
-        y3 = y + 0.5 * dt * k2
-        k3 = f(y3, a1, b1)
-        y4 = y + dt * k3
-        k4 = f(y4, a2, b2)
-        y_next = y + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        return y_next, (y_next, jnp.stack([y, y2, y3, y4]), jnp.stack([k1, k2, k3, k4]))
+    # One RK4 stage per pass (the loop body holds one copy of the equations of motion,
+    # a quarter of the program a four-stage body compiles to): stage i of a step reads
+    # the state y + c_i dt k_{i-1}, c = (0, 1/2, 1/2, 1), adds w_i k_i, w = (1, 2, 2, 1),
+    # to the step's sum, and the last stage advances y by dt/6 times the sum.
+    def stage(carry, x):
+        y, acc, k_prev = carry
+        a, b, c, w, last = x
+        y_in = y + c * dt * k_prev
+        k = f(y_in, a, b)
+        acc = acc + w * k
+        y_out = jnp.where(last, y + dt / 6.0 * acc, y)
+        return (y_out, jnp.where(last, 0.0, acc), k), (y_in, k, y_out)
 
-    u = (alpha[0:-1:2], alpha[1::2], alpha[2::2], bank[0:-1:2], bank[1::2], bank[2::2])
-    _, (ys, stage_y, stage_k) = jax.lax.scan(rk4, y0, u)
-    return jnp.concatenate([y0[None, :], ys]), stage_y, stage_k
+    stage_a = jnp.stack([alpha[0:-1:2], alpha[1::2], alpha[1::2], alpha[2::2]], axis=1).reshape(-1)
+    stage_b = jnp.stack([bank[0:-1:2], bank[1::2], bank[1::2], bank[2::2]], axis=1).reshape(-1)
+    c = jnp.tile(jnp.asarray([0.0, 0.5, 0.5, 1.0]), steps)
+    w = jnp.tile(jnp.asarray([1.0, 2.0, 2.0, 1.0]), steps)
+    last = jnp.tile(jnp.asarray([False, False, False, True]), steps)
+    zero = jnp.zeros_like(y0)
+    _, (y_in, k, y_out) = jax.lax.scan(stage, (y0, zero, zero), (stage_a, stage_b, c, w, last))
+    ny = y0.shape[0]
+    ys = y_out[3::4]
+    return jnp.concatenate([y0[None, :], ys]), y_in.reshape(steps, 4, ny), k.reshape(steps, 4, ny)
 
 
 def _path_conditions(problem: EntryProblem, ys: Array, alpha: Array, bank: Array):
     """(heat rate, load factor, dynamic pressure) at the states ``ys`` flown with the
     controls ``alpha``, ``bank`` (one per state)."""
 
-    def one(y, a, b):
-        c = flight_condition(0.0, y[:STATE_SIZE], problem.vehicle, _FlownControls(a, b), problem.atmosphere,
-                             problem.planet)[1]
-        return jnp.stack([c.heat_rate_W_m2, c.load_factor_g, c.dynamic_pressure_Pa])
-
-    return jax.vmap(one)(ys, alpha, bank)
+    return jax.vmap(lambda y, a, b: _extended_field(problem, y, a, b)[PATH_ROWS])(ys, alpha, bank)
 
 
 def fixed_step_outcome(problem: EntryProblem, t_final_s: Array, steps: int) -> Outcome:
@@ -330,24 +351,24 @@ def _state_scheduled_flight(problem: EntryProblem, t_final_s: Array, steps: int)
     return jnp.concatenate([y0[None, :], ys])
 
 
-def _rk4_step_jacobians(problem: EntryProblem, dt, alpha, bank, stage_y, stage_k):
+def _field_jacobians(problem: EntryProblem, points: Array, a: Array, b: Array) -> tuple[Array, Array]:
+    """Jacobians of :func:`_extended_field` with respect to the state (P, 10, 8) and to
+    (alpha, bank) (P, 10, 2) at P points at once (one vectorised program, no loop)."""
+    def f(y, u):
+        return _extended_field(problem, y, u[0], u[1])
+
+    return jax.vmap(jax.jacfwd(f, argnums=(0, 1)))(points, jnp.stack([a, b], axis=1))
+
+
+def _rk4_step_jacobians(dt, Jy, Ju, stage_k):
     """Jacobians of every RK4 step map ``y_{k+1} = Phi(y_k, u_k, dt)`` with respect to
     ``y_k`` (steps, 8, 8) and to ``(a0, a1, a2, b0, b1, b2, dt)`` (steps, 8, 7), where a, b
-    are alpha and bank at the step's start, middle and end.
-
-    The vector field's Jacobian is evaluated at all 4 steps stage points at once (one
-    vectorised program, no loop), and the step's Jacobian follows by the chain rule
+    are alpha and bank at the step's start, middle and end, from the vector field's
+    Jacobians ``Jy`` (4 steps, 8, 8) and ``Ju`` (4 steps, 8, 2) at the stage points
+    (:func:`_field_jacobians`). The step's Jacobian follows by the chain rule
     through the four stages: dk1 = J1 dy + G1 du0, dY2 = dy + dt/2 dk1 + k1/2 d(dt), ...,
     dy' = dy + dt/6 (dk1 + 2 dk2 + 2 dk3 + dk4) + (k1 + 2 k2 + 2 k3 + k4)/6 d(dt)."""
-    n_steps, ny = stage_y.shape[0], stage_y.shape[2]
-    a = jnp.stack([alpha[0:-1:2], alpha[1::2], alpha[1::2], alpha[2::2]], axis=1)
-    b = jnp.stack([bank[0:-1:2], bank[1::2], bank[1::2], bank[2::2]], axis=1)
-
-    def f(y, u):
-        return _vector_field(0.0, y, _with_controls(problem, u[0], u[1]))
-
-    jac = jax.vmap(jax.jacfwd(f, argnums=(0, 1)))
-    Jy, Ju = jac(stage_y.reshape(-1, ny), jnp.stack([a.reshape(-1), b.reshape(-1)], axis=1))
+    n_steps, ny = stage_k.shape[0], stage_k.shape[2]
     Jy = Jy.reshape(n_steps, 4, ny, ny)
     Ju = Ju.reshape(n_steps, 4, ny, 2)
     m = ny + 7  # columns: y (8), a0 a1 a2 b0 b1 b2 (6), dt (1)
@@ -402,7 +423,14 @@ def fixed_step_jacobian(prob: "TrajectoryOptimisation", z: Array) -> tuple[Array
     d_alpha, d_bank, d_tf = jax.jacfwd(controls_of)(z)  # (2N+1, n), (2N+1, n), (n,)
     ys, stage_y, stage_k = _rk4_flight(problem, t_final, steps, alpha, bank)
     dt = t_final / steps
-    A, B = _rk4_step_jacobians(problem, dt, alpha, bank, stage_y, stage_k)
+    ny = ys.shape[1]
+    # The stage points of every step, then the last state (for the path quantities).
+    stage_a = jnp.stack([alpha[0:-1:2], alpha[1::2], alpha[1::2], alpha[2::2]], axis=1).reshape(-1)
+    stage_b = jnp.stack([bank[0:-1:2], bank[1::2], bank[1::2], bank[2::2]], axis=1).reshape(-1)
+    points = jnp.concatenate([stage_y.reshape(-1, ny), ys[-1:]])
+    Jy, Ju = _field_jacobians(problem, points, jnp.concatenate([stage_a, alpha[-1:]]),
+                              jnp.concatenate([stage_b, bank[-1:]]))
+    A, B = _rk4_step_jacobians(dt, Jy[:-1, :ny], Ju[:-1, :ny], stage_k)
     Q = jnp.stack([d_alpha[0:-1:2], d_alpha[1::2], d_alpha[2::2], d_bank[0:-1:2], d_bank[1::2], d_bank[2::2],
                    jnp.broadcast_to(d_tf / steps, (steps, n))], axis=1)  # (N, 7, n)
     BQ = jnp.einsum("kij,kjm->kim", B, Q)
@@ -412,19 +440,17 @@ def fixed_step_jacobian(prob: "TrajectoryOptimisation", z: Array) -> tuple[Array
         S_next = a_k @ S + bq_k
         return S_next, S_next
 
-    ny = ys.shape[1]
     _, S = jax.lax.scan(sens, jnp.zeros((ny, n)), (A, BQ))
     S = jnp.concatenate([jnp.zeros((1, ny, n)), S])  # (N+1, 8, n)
 
     a_pts, b_pts = alpha[::2], bank[::2]
     paths = _path_conditions(problem, ys, a_pts, b_pts)  # (N+1, 3)
     if any(prob.path_active) or prob.peak_terms:
-        def one(y, a, b):
-            return _path_conditions(problem, y[None], a[None], b[None])[0]
-
-        Cy, Ca, Cb = jax.vmap(jax.jacfwd(one, argnums=(0, 1, 2)))(ys, a_pts, b_pts)
-        d_paths = (jnp.einsum("kpi,kin->kpn", Cy, S) + Ca[:, :, None] * d_alpha[::2][:, None, :]
-                   + Cb[:, :, None] * d_bank[::2][:, None, :])
+        # Point k is the first stage of step k (the last state: the extra point).
+        at_points = jnp.concatenate([jnp.arange(steps) * 4, jnp.asarray([4 * steps])])
+        Cy, Cu = Jy[at_points][:, PATH_ROWS], Ju[at_points][:, PATH_ROWS]
+        d_paths = (jnp.einsum("kpi,kin->kpn", Cy, S) + Cu[:, :, 0, None] * d_alpha[::2][:, None, :]
+                   + Cu[:, :, 1, None] * d_bank[::2][:, None, :])
     else:
         d_paths = jnp.zeros(paths.shape + (n,))
     ts = jnp.arange(steps + 1, dtype=float) * dt
@@ -531,6 +557,22 @@ class TrajectoryOptimisation(eqx.Module):
             parts.append(jnp.zeros(1))
         parts.append(jnp.zeros(len(self.peak_terms)))  # peak bound = its scale at z = 0
         return jnp.concatenate(parts)
+
+    def z_bounds(self) -> tuple[Array, Array]:
+        """Bounds on the decision vector (rad for the nodes; -inf/+inf where none): the
+        node bounds with ``bounds = "clip"`` (the unknown is the node value), none with
+        ``"squash"`` (the unknown is unbounded) and for t_f and the peak bounds."""
+        lo, hi = [], []
+        for free, s, n in ((self.free_alpha, self.base.controls.alpha, self.n_alpha),
+                           (self.free_bank, self.base.controls.bank, self.n_bank)):
+            if free:
+                clip = self.bounds == "clip"
+                lo.append(jnp.full(n, s.lower_rad if clip else -jnp.inf, dtype=float))
+                hi.append(jnp.full(n, s.upper_rad if clip else jnp.inf, dtype=float))
+        rest = int(self.free_final_time) + len(self.peak_terms)
+        lo.append(jnp.full(rest, -jnp.inf))
+        hi.append(jnp.full(rest, jnp.inf))
+        return jnp.concatenate(lo), jnp.concatenate(hi)
 
     def unpack(self, z: Array) -> tuple[EntryProblem, Array, Array]:
         """(problem with the free nodes, t_f in s, peak bounds (normalised))."""
@@ -993,41 +1035,79 @@ class SQPState(eqx.Module):
     quiet: Array  # consecutive accepted iterations that changed the objective by < tolerance
 
 
-def _qp_interior_point(B, q, E, e, A, b, iterations: int = 40):
-    """min 1/2 d'Bd + q'd  s.t.  E d = e,  A d <= b  by an infeasible-start primal-dual
-    interior-point method (Nocedal & Wright §16.6) with a fixed iteration count (static
-    shape, jittable). B must be positive definite. Returns (d, lambda_E, y_A)."""
-    n, me, mi = B.shape[0], E.shape[0], A.shape[0]
-    d = jnp.zeros(n)
-    s = jnp.maximum(b, 1.0)
-    y = jnp.ones(mi)
-    lam = jnp.zeros(me)
+def _qp_interior_point(B, q, E, e, G, h, lo, hi, iterations: int = 40, tolerance: float = 1e-11):
+    """min 1/2 d'Bd + q'd  s.t.  E d = e,  G d <= h,  lo <= d <= hi  by an
+    infeasible-start primal-dual interior-point method (Nocedal & Wright §16.6), at most
+    ``iterations`` Newton steps (static shapes, jittable), stopping early once the
+    complementarity and the residuals are below ``tolerance`` (relative to the data).
+    B must be positive definite. The bounds are rows of the inequality system
+    ``A = [G; I; -I]`` whose products are done without forming them. Returns
+    (d, lambda_E, y) with y the multipliers of ``[G d <= h, d <= hi, -d <= -lo]``."""
+    n, me, mg = B.shape[0], E.shape[0], G.shape[0]
+    b = jnp.concatenate([h, hi, -lo])
+    mi = b.shape[0]
 
-    def body(_, carry):
-        d, s, y, lam = carry
-        r_d = B @ d + q + E.T @ lam + A.T @ y
+    def A_mul(v):
+        return jnp.concatenate([G @ v, v, -v])
+
+    def AT_mul(y):
+        return G.T @ y[:mg] + y[mg:mg + n] - y[mg + n:]
+
+    scale_d = 1.0 + jnp.max(jnp.abs(q))
+    scale_p = 1.0 + jnp.max(jnp.abs(b))
+    scale_e = 1.0 + (jnp.max(jnp.abs(e)) if me else 0.0)
+
+    def residuals(d, s, y, lam):
+        r_d = B @ d + q + E.T @ lam + AT_mul(y)
         r_e = E @ d - e
-        r_p = A @ d + s - b
-        mu = jnp.dot(s, y) / mi
-        target = 0.1 * mu
-        # Eliminate ds = -r_p - A dd and dy = (target - s y - y ds)/s.
-        w = y / s
-        # dy = rhs_y + w A dd after eliminating ds = -r_p - A dd.
-        rhs_y = (target - s * y) / s + w * r_p
-        K = jnp.block([[B + A.T @ (w[:, None] * A), E.T], [E, jnp.zeros((me, me))]])
-        rhs = jnp.concatenate([-(r_d + A.T @ rhs_y), -r_e])
-        sol = jnp.linalg.solve(K + 1e-12 * jnp.eye(n + me), rhs)
-        dd, dlam = sol[:n], sol[n:]
-        ds = -r_p - A @ dd
-        dy = rhs_y + w * (A @ dd)
-        # Fraction to the boundary: keep s, y > 0.
-        def max_step(v, dv):
-            ratio = jnp.where(dv < 0, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
-            return jnp.minimum(1.0, 0.99 * jnp.min(ratio, initial=jnp.inf))
-        alpha = jnp.minimum(max_step(s, ds), max_step(y, dy))
-        return d + alpha * dd, s + alpha * ds, y + alpha * dy, lam + alpha * dlam
+        r_p = A_mul(d) + s - b
+        return r_d, r_e, r_p
 
-    d, s, y, lam = jax.lax.fori_loop(0, iterations, body, (d, s, y, lam))
+    def not_done(carry):
+        k, d, s, y, lam = carry
+        r_d, r_e, r_p = residuals(d, s, y, lam)
+        big = ((jnp.dot(s, y) / mi > tolerance * scale_d) | (jnp.max(jnp.abs(r_d)) > tolerance * scale_d)
+               | (jnp.max(jnp.abs(r_p)) > tolerance * scale_p))
+        if me:
+            big = big | (jnp.max(jnp.abs(r_e)) > tolerance * scale_e)
+        return (k < iterations) & big
+
+    def max_step(v, dv):
+        # Largest step in (0, 1] keeping v + step dv >= 0.
+        ratio = jnp.where(dv < 0, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
+        return jnp.minimum(1.0, jnp.min(ratio, initial=jnp.inf))
+
+    def body(carry):
+        # Mehrotra's predictor-corrector (Nocedal & Wright Algorithm 16.4): one
+        # factorisation, an affine-scaling predictor and a centred corrector.
+        k, d, s, y, lam = carry
+        r_d, r_e, r_p = residuals(d, s, y, lam)
+        mu = jnp.dot(s, y) / mi
+        # Eliminating ds = -r_p - A dd and dy = (-r_c + y r_p)/s + w A dd, w = y/s,
+        # leaves [[B + A'WA, E'], [E, 0]] [dd; dlam] = [-r_d - A'((-r_c + y r_p)/s); -r_e].
+        w = y / s
+        BW = B + G.T @ (w[:mg, None] * G) + jnp.diag(w[mg:mg + n] + w[mg + n:])
+        K = jnp.block([[BW, E.T], [E, jnp.zeros((me, me))]]) + 1e-12 * jnp.eye(n + me)
+        lu = jax.scipy.linalg.lu_factor(K)
+
+        def direction(r_c):
+            rhs_y = (-r_c + y * r_p) / s
+            sol = jax.scipy.linalg.lu_solve(lu, jnp.concatenate([-(r_d + AT_mul(rhs_y)), -r_e]))
+            dd, dlam = sol[:n], sol[n:]
+            Add = A_mul(dd)
+            return dd, dlam, -r_p - Add, rhs_y + w * Add
+
+        _, _, ds_a, dy_a = direction(s * y)
+        alpha_a = jnp.minimum(max_step(s, ds_a), max_step(y, dy_a))
+        mu_aff = jnp.dot(s + alpha_a * ds_a, y + alpha_a * dy_a) / mi
+        sigma = jnp.clip((mu_aff / mu) ** 3, 0.0, 1.0)
+        dd, dlam, ds, dy = direction(s * y + ds_a * dy_a - sigma * mu)
+        # Fraction to the boundary: keep s, y > 0.
+        alpha = 0.99 * jnp.minimum(max_step(s, ds), max_step(y, dy))
+        return k + 1, d + alpha * dd, s + alpha * ds, y + alpha * dy, lam + alpha * dlam
+
+    init = (jnp.asarray(0), jnp.zeros(n), jnp.maximum(b, 1.0), jnp.ones(mi), jnp.zeros(me))
+    _, d, s, y, lam = jax.lax.while_loop(not_done, body, init)
     return d, lam, y
 
 
@@ -1109,9 +1189,12 @@ def sqp_step(prob: TrajectoryOptimisation, options: SolverOptions, st: SQPState)
     kkt = jnp.max(jnp.abs(grad_lagr))
 
     trust = options.learning_rate if options.method == "sqp_fixed_trust" else 1.0
-    A = jnp.concatenate([G, jnp.eye(n), -jnp.eye(n)])
-    b = jnp.concatenate([-g, jnp.full(2 * n, trust)])
-    d, lam_qp, y_qp = _qp_interior_point(B, gf, J, -c, A, b)
+    # The step box |d| <= trust, within the node bounds (bounds = "clip": the iterate
+    # stays inside them, so the flown controls are never clipped).
+    z_lo, z_hi = prob.z_bounds()
+    box_lo = jnp.minimum(jnp.maximum(-trust, z_lo - st.z), 0.0)
+    box_hi = jnp.maximum(jnp.minimum(trust, z_hi - st.z), 0.0)
+    d, lam_qp, y_qp = _qp_interior_point(B, gf, J, -c, G, -g, box_lo, box_hi)
     nu_qp = y_qp[:g.shape[0]]
     # Augmented-Lagrangian merit (Schittkowski's NLPQL; Nocedal & Wright eq. 18.51) with
     # the QP's multipliers: smooth, so the curvature of the terminal constraints does not
@@ -1155,7 +1238,7 @@ def sqp_step(prob: TrajectoryOptimisation, options: SolverOptions, st: SQPState)
     # corrected step z + d + d_soc; then phase 2 halves alpha (at most 20 halvings).
     def ls_body(carry):
         phase, alpha, k, d_soc, _, _ = carry
-        trial_step = jnp.where(phase == 1, d + d_soc, alpha * d)
+        trial_step = jnp.where(phase == 1, jnp.clip(d + d_soc, box_lo, box_hi), alpha * d)
         Ft, (_, it) = _flat_evaluation(prob, st.z + trial_step)
         ft, ct, gt = _sqp_split(prob, Ft)
         phi_t = _merit_at(ft, ct, gt)
@@ -1175,7 +1258,7 @@ def sqp_step(prob: TrajectoryOptimisation, options: SolverOptions, st: SQPState)
     phase, alpha, k, d_soc, flags, phi = jax.lax.while_loop(lambda cr: jnp.logical_not(cr[4][1]), ls_body, init)
     soc_ok = (phase == 1) & flags[0]
     accepted = flags[0] & qp_ok
-    d = jnp.where(soc_ok, d + d_soc, d)
+    d = jnp.where(soc_ok, jnp.clip(d + d_soc, box_lo, box_hi), d)
     alpha = jnp.where(soc_ok, 1.0, alpha)
     step_norm = jnp.max(jnp.abs(d))
 
