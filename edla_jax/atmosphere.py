@@ -80,6 +80,13 @@ class AbstractAtmosphere(eqx.Module):
         """The state at geometric altitude ``altitude_m`` (m above the reference surface, any shape)."""
         raise NotImplementedError
 
+    def log_density_kg_m3(self, altitude_m: ArrayLike) -> Array:
+        """ln(density / (kg/m^3)) at ``altitude_m`` (m): what a density perturbation adds
+        to (:class:`edla_jax.atmosphere_perturbation.PerturbedAtmosphere`). Models with a
+        closed form override this to skip the ``exp``/``log`` round trip; the default takes
+        the log of :meth:`__call__`'s density (``-inf`` where it is zero)."""
+        return jnp.log(self(altitude_m).density_kg_m3)
+
 
 # --------------------------------------------------------------------------------------
 # U.S. Standard Atmosphere 1976
@@ -147,6 +154,10 @@ def _top_state():
 
 USSA_TOP_TEMPERATURE_K, USSA_TOP_PRESSURE_PA, USSA_TOP_DENSITY_KG_M3, USSA_TOP_SCALE_HEIGHT_M = _top_state()
 
+# Per layer (0..6): base geopotential altitude m', base temperature K, lapse rate K/m',
+# ln(base pressure / Pa).
+_LAYER_CONSTANTS = (_H_BASE_M[:7], _T_BASE_K[:7], _LAPSE_K_M, np.log(_P_BASE_PA[:7]))
+
 
 def geopotential_altitude_m(altitude_m: ArrayLike, radius_m: float = USSA_EARTH_RADIUS_M) -> Array:
     """Geopotential altitude H = r0 h / (r0 + h), m', of geometric altitude ``altitude_m`` (m)."""
@@ -190,7 +201,16 @@ class USSA1976(AbstractAtmosphere):
 
     density_scale: Float[Array, ""] = real_field(1.0)
 
-    def __call__(self, altitude_m: ArrayLike) -> AtmosphereState:
+    def _temperature_log_density(self, altitude_m: ArrayLike) -> tuple[Array, Array]:
+        """(T in K, ln(rho / (kg/m^3))) at geometric altitude ``altitude_m``.
+
+        The hydrostatic law of a layer, ``ln(p/p_b) = -(g0/R) F`` with ``F = dH/T_b``
+        (isothermal) or ``ln(T/T_b)/L`` (L != 0), is written in logarithms so that the
+        density costs one ``log`` and (in :meth:`__call__`) one ``exp``, instead of a
+        ``pow`` and two ``exp``: a fixed-step batch spends most of its time in these
+        (``experiments/bench_dispersion.py``). Layer constants are picked by a chain of
+        ``where`` (cheaper on a CPU than a gather from a table).
+        """
         h = _as_float_array(altitude_m)
         top = USSA_TOP_ALTITUDE_M
         # Layered model evaluated at min(h, 86 km); written so that the derivative at
@@ -201,28 +221,35 @@ class USSA1976(AbstractAtmosphere):
 
         r0 = USSA_EARTH_RADIUS_M
         H = r0 * h_layer / (r0 + h_layer)
-        H_bases = jnp.asarray(_H_BASE_M[1:7], dtype=H.dtype)
-        bases = jnp.broadcast_to(H_bases, H.shape + H_bases.shape)
-        index = jnp.sum(H[..., None] >= bases, axis=-1)  # 0..6; below 0 km -> layer 0
-        T_b = jnp.asarray(_T_BASE_K[:7], dtype=H.dtype)[index]
-        L = jnp.asarray(_LAPSE_K_M, dtype=H.dtype)[index]
-        p_b = jnp.asarray(_P_BASE_PA[:7], dtype=H.dtype)[index]
-        dH = H - jnp.asarray(_H_BASE_M[:7], dtype=H.dtype)[index]
-
+        # Layer 0 below 11 km' (and below 0 km, where its formula is extended).
+        H_b, T_b, L, lnp_b = (jnp.full_like(H, c[0]) for c in _LAYER_CONSTANTS)
+        for i in range(1, 7):
+            above = H >= _H_BASE_M[i]
+            H_b, T_b, L, lnp_b = (jnp.where(above, float(c[i]), x) for c, x in zip(_LAYER_CONSTANTS, (H_b, T_b, L, lnp_b)))
+        dH = H - H_b
         R = USSA_GAS_CONSTANT_J_KGK
         g0 = USSA_G0_MPS2
         T = T_b + L * dH
         isothermal = L == 0.0
-        # Double where: the power-law branch uses a non-zero lapse rate in isothermal
-        # layers so that it (and its derivative) stays finite where it is discarded.
+        # Double where: the log branch uses a non-zero lapse rate in isothermal layers so
+        # that it (and its derivative) stays finite where it is discarded.
         L_safe = jnp.where(isothermal, 1e-3, L)
-        T_safe = T_b + L_safe * dH
-        p_power = p_b * (T_b / T_safe) ** (g0 / (R * L_safe))
-        p_exp = p_b * jnp.exp(-g0 * dH / (R * T_b))
-        p_layer = jnp.where(isothermal, p_exp, p_power)
-        rho_layer = p_layer / (R * T)
+        log_T_ratio = jnp.where(isothermal, 0.0, jnp.log((T_b + L_safe * dH) / T_b))
+        F = jnp.where(isothermal, dH / T_b, log_T_ratio / L_safe)
+        # ln(rho) = ln(p) - ln(R T), ln(T) = ln(T_b) + ln(T/T_b).
+        log_rho = (
+            lnp_b - (g0 / R) * F - jnp.log(R) - jnp.log(T_b) - log_T_ratio
+            - dz_above / USSA_TOP_SCALE_HEIGHT_M + jnp.log(self.density_scale)
+        )
+        return T, log_rho
 
-        rho = self.density_scale * rho_layer * jnp.exp(-dz_above / USSA_TOP_SCALE_HEIGHT_M)
+    def log_density_kg_m3(self, altitude_m: ArrayLike) -> Array:
+        return self._temperature_log_density(altitude_m)[1]
+
+    def __call__(self, altitude_m: ArrayLike) -> AtmosphereState:
+        T, log_rho = self._temperature_log_density(altitude_m)
+        R = USSA_GAS_CONSTANT_J_KGK
+        rho = jnp.exp(log_rho)
         p = rho * R * T
         a = jnp.sqrt(USSA_HEAT_CAPACITY_RATIO * R * T)
         return AtmosphereState(temperature_K=T, pressure_Pa=p, density_kg_m3=rho, speed_of_sound_mps=a)
@@ -262,12 +289,16 @@ class Exponential(AbstractAtmosphere):
     heat_capacity_ratio: Float[Array, ""] = real_field(1.4)
 
     def __call__(self, altitude_m: ArrayLike) -> AtmosphereState:
-        h = _as_float_array(altitude_m)
-        rho = self.rho0_kg_m3 * jnp.exp(-h / self.scale_height_m)
+        # Through the logarithm, as a perturbation of it computes it (so that the
+        # unperturbed PerturbedAtmosphere gives the same bits).
+        rho = jnp.exp(self.log_density_kg_m3(altitude_m))
         T = jnp.broadcast_to(self.temperature_K, rho.shape).astype(rho.dtype)
         p = rho * self.gas_constant_J_kgK * T
         a = jnp.sqrt(self.heat_capacity_ratio * self.gas_constant_J_kgK * T)
         return AtmosphereState(temperature_K=T, pressure_Pa=p, density_kg_m3=rho, speed_of_sound_mps=a)
+
+    def log_density_kg_m3(self, altitude_m: ArrayLike) -> Array:
+        return jnp.log(self.rho0_kg_m3) - _as_float_array(altitude_m) / self.scale_height_m
 
 
 class Isothermal(AbstractAtmosphere):

@@ -75,13 +75,18 @@ class PerturbedAtmosphere(AbstractAtmosphere):
         h = jnp.asarray(altitude_m, dtype=float)
         return catmull_rom(self.log_density_nodes, self.start_m, self.spacing_m, h)
 
+    def log_density_kg_m3(self, altitude_m: ArrayLike) -> Array:
+        return self.base.log_density_kg_m3(altitude_m) + jnp.log(self.scale) + self.log_density_ratio(altitude_m)
+
     def __call__(self, altitude_m: ArrayLike) -> AtmosphereState:
         air = self.base(altitude_m)
-        factor = self.scale * jnp.exp(self.log_density_ratio(altitude_m))
+        # The density through the logarithms (one exp for the base model's and the
+        # perturbation's factors together); the pressure scales with it at the base's T.
+        density = jnp.exp(self.log_density_kg_m3(altitude_m))
         return AtmosphereState(
             temperature_K=air.temperature_K,
-            pressure_Pa=air.pressure_Pa * factor,
-            density_kg_m3=air.density_kg_m3 * factor,
+            pressure_Pa=air.pressure_Pa * (density / air.density_kg_m3),
+            density_kg_m3=density,
             speed_of_sound_mps=air.speed_of_sound_mps,
         )
 

@@ -40,7 +40,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .dispersion import DispersionInputs, DispersionModel
 from .dynamics import STATE_SIZE
-from .fixed_step import simulate_fixed_step
+from .fixed_step import simulate_fixed_step, simulate_fixed_step_lanes
 from .simulate import EntryProblem, simulate
 
 __all__ = ["RunRecord", "SampleOutcome", "first_crossing", "make_batch_function", "outcomes_for_inputs", "run_samples", "sample_outcome"]
@@ -134,6 +134,48 @@ def outcomes_for_inputs(model: DispersionModel, problem: EntryProblem, levels_m,
     return jax.vmap(lambda x: sample_outcome(model.apply(problem, x), integrator, rk4_dt_s, levels_m))(inputs)
 
 
+def _lanes_batch(model: DispersionModel, problem: EntryProblem, levels_m, indices, rk4_dt_s: float, lanes: int):
+    # One device's share of a batch on the rk4 path: the samples stream through `lanes`
+    # trajectories at a time (edla_jax.fixed_step.simulate_fixed_step_lanes), so no lane
+    # waits for the longest flight of the batch; the outcomes equal sample_outcome's.
+    inputs = jax.vmap(model.sample)(indices)
+    r = simulate_fixed_step_lanes(lambda x: model.apply(problem, x), inputs, rk4_dt_s, levels_m, lanes=lanes)
+    return inputs, jax.vmap(_outcome_of)(r, r.envelope_altitude_m)
+
+
+@functools.lru_cache(maxsize=16)
+def _sharded_lanes_batch(mesh: Mesh, rk4_dt_s: float, lanes: int):
+    # Cached per (mesh, step, lanes), so that later runs of the same process (another
+    # dispersion, a resume, a test) reuse the traced and compiled program, as _batch's
+    # module-level jit does for the vmapped path.
+    return jax.jit(
+        jax.shard_map(
+            functools.partial(_lanes_batch, rk4_dt_s=rk4_dt_s, lanes=lanes),
+            mesh=mesh,
+            in_specs=(PartitionSpec(), PartitionSpec(), PartitionSpec(), PartitionSpec("samples")),
+            out_specs=PartitionSpec("samples"),
+            # The per-device loop carries values that differ per device; nothing in it
+            # communicates across devices.
+            check_vma=False,
+        )
+    )
+
+
+#: Trajectories in flight at once per device on the rk4 path. On a CPU device (one core)
+#: 1 024 lanes ran fastest for the Apollo 10 dispersion: larger ones are split across
+#: the cores' threads and compete with the other devices, smaller ones pay the loop's
+#: per-operation overhead (experiments/bench_dispersion.py). An accelerator wants the
+#: whole per-device batch in flight.
+CPU_LANES = 1024
+ACCELERATOR_LANES = 1 << 16
+
+
+def default_lanes(devices=None) -> int:
+    """The rk4 lane count for the platform of ``devices`` (default: JAX's devices)."""
+    devices = jax.devices() if devices is None else list(devices)
+    return CPU_LANES if devices[0].platform == "cpu" else ACCELERATOR_LANES
+
+
 def make_batch_function(
     model: DispersionModel,
     problem: EntryProblem,
@@ -141,23 +183,32 @@ def make_batch_function(
     rk4_dt_s: float,
     levels_m: np.ndarray,
     devices=None,
+    lanes: int | None = None,
 ) -> tuple[Callable[[np.ndarray], tuple[DispersionInputs, SampleOutcome]], int]:
     """A compiled ``indices (B,) -> (inputs, outcomes)`` sharded over ``devices`` (default:
     every device), and the device count (B must be a multiple of it).
 
     The index array is sharded along the mesh axis ``samples``; the model, the problem
     and the levels are replicated; the outputs come back sharded like the indices and
-    are gathered to the host (from every process, under ``jax.distributed``).
+    are gathered to the host (from every process, under ``jax.distributed``). The
+    ``diffrax`` path is one vmap partitioned by XLA; the ``rk4`` path runs
+    :func:`edla_jax.fixed_step.simulate_fixed_step_lanes` on each device's share
+    (``shard_map``) with ``lanes`` trajectories in flight (default :func:`default_lanes`).
     """
     mesh = _mesh(devices)
     sharded = NamedSharding(mesh, PartitionSpec("samples"))
     replicated = NamedSharding(mesh, PartitionSpec())
     model_r, problem_r, levels_r = jax.device_put((model, problem, jnp.asarray(levels_m, dtype=float)), replicated)
+    if integrator == "rk4":
+        lanes = default_lanes(mesh.devices.flat) if lanes is None else int(lanes)
+        compiled = _sharded_lanes_batch(mesh, float(rk4_dt_s), lanes)
+    else:
+        compiled = functools.partial(_batch, integrator=integrator, rk4_dt_s=float(rk4_dt_s))
 
     def run(indices: np.ndarray):
         indices = np.asarray(indices, dtype=np.int64)
         global_indices = jax.make_array_from_callback(indices.shape, sharded, lambda idx: indices[idx])
-        out = _batch(model_r, problem_r, levels_r, global_indices, integrator, float(rk4_dt_s))
+        out = compiled(model_r, problem_r, levels_r, global_indices)
         if jax.process_count() > 1:
             from jax.experimental import multihost_utils
 
@@ -238,6 +289,7 @@ def run_samples(
     progress: bool = True,
     stop_rule: Callable[[dict[str, np.ndarray], dict[str, np.ndarray]], tuple[bool, dict]] | None = None,
     on_batch: Callable[[int, int], None] | None = None,
+    lanes: int | None = None,
 ) -> RunRecord:
     """Run samples ``0 .. num_samples-1`` in batches; see the module docstring.
 
@@ -246,9 +298,11 @@ def run_samples(
             (stop now?, a record for the convergence history) — adaptive stopping.
         on_batch: called with (samples done, num_samples) after each checkpoint is
             written (tests interrupt a run from it).
+        lanes: rk4 only: trajectories in flight per device (default :func:`default_lanes`);
+            it changes the speed, not the results.
     """
     levels = np.zeros(2) if levels_m is None else np.asarray(levels_m, dtype=float)
-    run, n_dev = make_batch_function(model, problem, integrator, rk4_dt_s, levels, devices)
+    run, n_dev = make_batch_function(model, problem, integrator, rk4_dt_s, levels, devices, lanes)
     batch = max(n_dev, -(-batch_size // n_dev) * n_dev)
     folder = Path(checkpoint_dir) if checkpoint_dir is not None else None
     done_inputs: list[dict] = []

@@ -7,7 +7,12 @@ a dispersion needs, with the same vector field (:func:`edla_jax.vehicle.flight_c
 and :data:`edla_jax.dynamics.MODELS`) and the same events:
 
 * classical RK4 with a constant step ``dt`` (the last step lands on ``max_time_s``), the
-  state stacked as one array ``[h, lon, lat, v, gamma, psi, m, Q]`` (Q the heat load);
+  state stacked as one array: for the ``rotating``, ``nonrotating`` and ``free_flight``
+  models by default the planet-fixed Cartesian state of :mod:`edla_jax.cartesian`
+  ``[x, y, z, w_x, w_y, w_z, m, Q, lon]`` (no sines and cosines of the state: 2.xx times
+  fewer nanoseconds per step, ``experiments/bench_dispersion.py``), otherwise (or with
+  ``state_form="spherical"``) ``[h, lon, lat, v, gamma, psi, m, Q]`` (Q the heat load);
+  the result is given in the spherical state either way;
 * a ``lax.while_loop`` that stops when the trajectory has ended (vmapped, it runs until
   the last trajectory of the batch has ended, the ended ones frozen);
 * the events of :mod:`edla_jax.simulate` (altitude, speed, skip-out, non-finite, max
@@ -31,17 +36,29 @@ through the ``while_loop``; reverse mode needs :func:`edla_jax.simulate.simulate
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jax import Array
 
-from .dynamics import MODELS, STATE_SIZE, H, V
+from .cartesian import (
+    CARTESIAN_MODELS,
+    Q_INDEX,
+    altitude_speed,
+    cartesian_vector_field,
+    from_spherical,
+    heading_rad,
+    pseudo_spherical,
+    to_spherical,
+)
+from .dynamics import MASS, MODELS, PSI, STATE_SIZE, H, V
 from .simulate import STATUS_CODES, EntryProblem
 from .vehicle import flight_condition
 
-__all__ = ["FixedStepResult", "simulate_fixed_step"]
+__all__ = ["STATE_FORMS", "FixedStepResult", "simulate_fixed_step", "simulate_fixed_step_lanes"]
 
 
 class FixedStepResult(eqx.Module):
@@ -63,28 +80,66 @@ class FixedStepResult(eqx.Module):
     envelope_altitude_m: Array
 
 
-def _rhs(t, y, p: EntryProblem):
+STATE_FORMS = ("auto", "spherical", "cartesian")
+
+
+def _form(problem: EntryProblem, state_form: str) -> str:
+    """The state the integrator carries: ``"cartesian"`` or ``"spherical"`` (static)."""
+    if state_form not in STATE_FORMS:
+        raise ValueError(f"state_form must be one of {STATE_FORMS}, got {state_form!r}")
+    allowed = problem.settings.dynamics in CARTESIAN_MODELS
+    if state_form == "cartesian" and not allowed:
+        raise ValueError(f"state_form 'cartesian' covers the models {CARTESIAN_MODELS}, not {problem.settings.dynamics!r}")
+    if state_form == "auto":
+        return "cartesian" if allowed else "spherical"
+    return state_form
+
+
+def _altitude_speed(y, p: EntryProblem, form: str):
+    if form == "cartesian":
+        return altitude_speed(y, p.planet)
+    return y[H], y[V]
+
+
+def _rhs(t, y, p: EntryProblem, form: str):
     """d(state, Q)/dt and the (heat rate, load factor, dynamic pressure) at (t, y)."""
-    state = y[:STATE_SIZE]
-    force, c = flight_condition(t, state, p.vehicle, p.controls, p.atmosphere, p.planet)
-    d = MODELS[p.settings.dynamics](state, force, p.planet)
+    if form == "cartesian":
+        h, v = altitude_speed(y, p.planet)
+        force, c = flight_condition(t, pseudo_spherical(h, v, y[MASS]), p.vehicle, p.controls, p.atmosphere, p.planet)
+        d = cartesian_vector_field(y, h, v, force, p.planet, p.settings.dynamics)
+        d = (*(d[i] for i in range(Q_INDEX)), c.heat_rate_W_m2, *(d[i] for i in range(Q_INDEX, d.shape[0])))
+    else:
+        state = jnp.stack(y[:STATE_SIZE])
+        force, c = flight_condition(t, state, p.vehicle, p.controls, p.atmosphere, p.planet)
+        d = MODELS[p.settings.dynamics](state, force, p.planet)
+        d = (*(d[i] for i in range(STATE_SIZE)), c.heat_rate_W_m2)
     loads = jnp.stack([c.heat_rate_W_m2, c.load_factor_g, c.dynamic_pressure_Pa])
-    return jnp.concatenate([d, c.heat_rate_W_m2[None]]), loads
+    return d, loads
 
 
-def _rk4(t, y, h, p, k1=None):
+def _combine(coefficients, states):
+    """sum_j c_j states_j, component by component (states are tuples of scalars)."""
+    return tuple(sum(c * x[i] for c, x in zip(coefficients, states)) for i in range(len(states[0])))
+
+
+def _select(condition, a, b):
+    return tuple(jnp.where(condition, x, y) for x, y in zip(a, b))
+
+
+def _rk4(t, y, h, p, form, k1=None):
     if k1 is None:
-        k1 = _rhs(t, y, p)[0]
-    k2 = _rhs(t + 0.5 * h, y + 0.5 * h * k1, p)[0]
-    k3 = _rhs(t + 0.5 * h, y + 0.5 * h * k2, p)[0]
-    k4 = _rhs(t + h, y + h * k3, p)[0]
-    return y + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        k1 = _rhs(t, y, p, form)[0]
+    k2 = _rhs(t + 0.5 * h, _combine((1.0, 0.5 * h), (y, k1)), p, form)[0]
+    k3 = _rhs(t + 0.5 * h, _combine((1.0, 0.5 * h), (y, k2)), p, form)[0]
+    k4 = _rhs(t + h, _combine((1.0, h), (y, k3)), p, form)[0]
+    return _combine((1.0, h / 6.0, h / 3.0, h / 3.0, h / 6.0), (y, k1, k2, k3, k4))
 
 
-def _event_values(y, p: EntryProblem):
+def _event_values(y, p: EntryProblem, form: str):
     """Event functions (altitude, speed, skip): each crosses zero in its direction."""
     term = p.termination
-    return jnp.stack([y[H] - term.altitude_m, y[V] - term.speed_mps, term.skip_altitude_m - y[H]])
+    h, v = _altitude_speed(y, p, form)
+    return jnp.stack([h - term.altitude_m, v - term.speed_mps, term.skip_altitude_m - h])
 
 
 def _setup(problem: EntryProblem, dt_s: float, envelope_speeds_mps):
@@ -95,22 +150,32 @@ def _setup(problem: EntryProblem, dt_s: float, envelope_speeds_mps):
     return n_steps, dt, levels
 
 
-def _start(problem: EntryProblem, levels: Array):
+def _start(problem: EntryProblem, levels: Array, form: str):
     """Initial (y, f, peak tracker, envelope) of a trajectory."""
-    y0 = jnp.concatenate([problem.initial_state, jnp.zeros(1, dtype=float)])
-    f0, loads0 = _rhs(0.0, y0, problem)
+    q0 = jnp.zeros((), dtype=float)
+    if form == "cartesian":
+        y0 = from_spherical(problem.initial_state, q0, problem.planet)
+    else:
+        y0 = jnp.concatenate([problem.initial_state, q0[None]])
+    # The state is carried as a tuple of scalars, not one array: vmapped, each component
+    # is then a contiguous (batch,) array and XLA's CPU loops over it vectorise; a
+    # (batch, 9) array's concatenated rows did not (2.xx times slower per step).
+    y0 = tuple(y0[i] for i in range(y0.shape[0]))
+    f0, loads0 = _rhs(0.0, y0, problem, form)
     peak0 = (loads0, jnp.full((3,), jnp.nan), jnp.full((3,), jnp.nan), loads0, jnp.zeros((3,), dtype=int))
-    return y0, f0, peak0, jnp.full(levels.shape, jnp.nan)
+    # "env": the envelope altitudes and the heading of the last step point (the branch
+    # of the Cartesian state's heading, see edla_jax.cartesian.heading_rad).
+    return y0, f0, peak0, (jnp.full(levels.shape, jnp.nan), problem.initial_state[PSI])
 
 
-def _step(problem: EntryProblem, dt: float, levels: Array, k, y, f, peak, env):
+def _step(problem: EntryProblem, dt: float, levels: Array, form: str, k, y, f, peak, env):
     """One RK4 step from step point k; returns the carry after it, the event code of the
     step (-1: none) and the state and rate at the new step point."""
     t = k.astype(float) * dt
-    y_new = _rk4(t, y, dt, problem, k1=f)
-    f_new, loads_new = _rhs(t + dt, y_new, problem)
-    finite = jnp.all(jnp.isfinite(y_new)) & jnp.all(jnp.isfinite(f_new))
-    g_old, g_new = _event_values(y, problem), _event_values(y_new, problem)
+    y_new = _rk4(t, y, dt, problem, form, k1=f)
+    f_new, loads_new = _rhs(t + dt, y_new, problem, form)
+    finite = jnp.all(jnp.isfinite(jnp.stack(y_new))) & jnp.all(jnp.isfinite(jnp.stack(f_new)))
+    g_old, g_new = _event_values(y, problem, form), _event_values(y_new, problem, form)
     crossed = (g_new <= 0.0) & (g_old > 0.0)
     frac = jnp.where(crossed, g_old / jnp.where(crossed, g_old - g_new, 1.0), jnp.inf)
     first = jnp.argmin(frac)
@@ -129,24 +194,29 @@ def _step(problem: EntryProblem, dt: float, levels: Array, k, y, f, peak, env):
     k_best = jnp.where(better, k + 1, k_best)
     last = jnp.where(ended, last, loads_new)
     # Envelope: first downward crossing of each speed level inside this step.
-    down = (y[V] > levels) & (y_new[V] <= levels) & jnp.isnan(env) & ~ended
-    w = (y[V] - levels) / jnp.where(down, y[V] - y_new[V], 1.0)
-    env = jnp.where(down, y[H] + w * (y_new[H] - y[H]), env)
+    env, heading = env
+    (h_old, v_old), (h_new, v_new) = _altitude_speed(y, problem, form), _altitude_speed(y_new, problem, form)
+    down = (v_old > levels) & (v_new <= levels) & jnp.isnan(env) & ~ended
+    w = (v_old - levels) / jnp.where(down, v_old - v_new, 1.0)
+    env = jnp.where(down, h_old + w * (h_new - h_old), env)
+    if form == "cartesian":
+        heading = jnp.where(ended, heading, heading_rad(y_new, heading))
     return (
         jnp.where(ended, k, k + 1),
-        jnp.where(ended, y, y_new),
-        jnp.where(ended, f, f_new),
+        _select(ended, y, y_new),
+        _select(ended, f, f_new),
         (best, before, after, last, k_best),
         new_code,
-        env,
+        (env, heading),
         y_new,
         f_new,
     )
 
 
-def _finish(problem: EntryProblem, dt: float, k, y, f, y_next, f_next, code, peak, env) -> FixedStepResult:
+def _finish(problem: EntryProblem, dt: float, form: str, k, y, f, y_next, f_next, code, peak, env) -> FixedStepResult:
     """The result from the end of the loop: the event located inside its step, the peaks
     refined."""
+    env, heading = env
     t = k.astype(float) * dt
     # Locate the event inside the step on the cubic Hermite interpolant through
     # (y, f) and (y_next, f_next): its error, O(dt^4) times the fourth derivative, is of
@@ -158,10 +228,10 @@ def _finish(problem: EntryProblem, dt: float, k, y, f, y_next, f_next, code, pea
 
     def hermite(s):
         s2, s3 = s * s, s * s * s
-        return (2 * s3 - 3 * s2 + 1) * y + (s3 - 2 * s2 + s) * dt * f + (-2 * s3 + 3 * s2) * y_next + (s3 - s2) * dt * f_next
+        return _combine(((2 * s3 - 3 * s2 + 1), (s3 - 2 * s2 + s) * dt, (-2 * s3 + 3 * s2), (s3 - s2) * dt), (y, f, y_next, f_next))
 
     def g_of(s):
-        return _event_values(hermite(s), problem)[which]
+        return _event_values(hermite(s), problem, form)[which]
 
     g0, g1 = g_of(jnp.asarray(0.0)), g_of(jnp.asarray(1.0))
     s0 = jnp.clip(g0 / jnp.where(is_event & (g0 != g1), g0 - g1, 1.0), 0.0, 1.0)
@@ -175,9 +245,13 @@ def _finish(problem: EntryProblem, dt: float, k, y, f, y_next, f_next, code, pea
     max_time_code = jnp.asarray(STATUS_CODES["max_time"], dtype=jnp.int32)
     status = jnp.where(code < 0, max_time_code, code)
     non_finite = code == STATUS_CODES["non_finite"]
-    final_state = jnp.where(is_event, y_event, jnp.where(non_finite, y_next, y))
+    y_final = _select(is_event, y_event, _select(non_finite, y_next, y))
     t_final = jnp.where(is_event, t + s_event * dt, jnp.where(non_finite, t + dt, t))
-    loads_final = _rhs(t_final, final_state, problem)[1]
+    loads_final = _rhs(t_final, y_final, problem, form)[1]
+    if form == "cartesian":
+        final_state = to_spherical(y_final, problem.planet, heading)
+    else:
+        final_state = jnp.stack(y_final)
 
     best, before, after, _last, _ = peak
     # Parabola vertex through (before, best, after) at unit spacing: the peak value is
@@ -201,7 +275,9 @@ def _finish(problem: EntryProblem, dt: float, k, y, f, y_next, f_next, code, pea
     )
 
 
-def simulate_fixed_step(problem: EntryProblem, dt_s: float, envelope_speeds_mps: Array | None = None) -> FixedStepResult:
+def simulate_fixed_step(
+    problem: EntryProblem, dt_s: float, envelope_speeds_mps: Array | None = None, state_form: str = "auto"
+) -> FixedStepResult:
     """Integrate one trajectory with fixed RK4 steps of about ``dt_s`` seconds until its
     first event (the events and statuses of :func:`edla_jax.simulate.simulate`).
 
@@ -210,9 +286,14 @@ def simulate_fixed_step(problem: EntryProblem, dt_s: float, envelope_speeds_mps:
             rtol/atol/save grid are not used).
         dt_s: step, s (static); reduced so that a whole number of steps spans max_time_s.
         envelope_speeds_mps: (L,) speed levels for ``envelope_altitude_m``, m/s.
+        state_form: the integrated state (static): ``"auto"`` (Cartesian for the models of
+            :data:`edla_jax.cartesian.CARTESIAN_MODELS`, spherical otherwise),
+            ``"spherical"`` or ``"cartesian"``. The two forms are the same equations; they
+            differ by the RK4 truncation error only.
     """
+    form = _form(problem, state_form)
     n_steps, dt, levels = _setup(problem, dt_s, envelope_speeds_mps)
-    y0, f0, peak0, env0 = _start(problem, levels)
+    y0, f0, peak0, env0 = _start(problem, levels, form)
 
     # carry: step index, y, f(y), peak tracker, event code (-1 while flying), envelope,
     # and the state and rate just past the event (for locating it inside the step).
@@ -221,8 +302,114 @@ def simulate_fixed_step(problem: EntryProblem, dt_s: float, envelope_speeds_mps:
 
     def body(c):
         k, y, f, peak, _code, env, _, _ = c
-        return _step(problem, dt, levels, k, y, f, peak, env)
+        return _step(problem, dt, levels, form, k, y, f, peak, env)
 
     init = (jnp.asarray(0), y0, f0, peak0, jnp.asarray(-1, dtype=jnp.int32), env0, y0, f0)
     k, y, f, peak, code, env, y_next, f_next = jax.lax.while_loop(cond, body, init)
-    return _finish(problem, dt, k, y, f, y_next, f_next, code, peak, env)
+    return _finish(problem, dt, form, k, y, f, y_next, f_next, code, peak, env)
+
+
+def simulate_fixed_step_lanes(
+    problem_of: Callable[[Any], EntryProblem],
+    inputs: Any,
+    dt_s: float,
+    envelope_speeds_mps: Array | None = None,
+    state_form: str = "auto",
+    lanes: int = 2048,
+    refill_every: int = 8,
+) -> FixedStepResult:
+    """:func:`simulate_fixed_step` of ``problem_of(x)`` for every ``x`` of the batch
+    ``inputs`` (a pytree with a leading axis B), with the batch streamed through a fixed
+    number of lanes. Not differentiable: it is the throughput path of a dispersion.
+
+    A vmapped ``while_loop`` runs every trajectory until the longest of the batch has
+    ended (an Apollo 10 dispersion: 129 steps on average, up to 200): a third of the
+    work is done on trajectories already finished. Here ``lanes`` trajectories fly at a
+    time; every ``refill_every`` steps the lanes whose trajectory has ended hand its
+    loop state to a per-sample buffer and take the next sample of the batch, so the
+    lanes stay busy until the queue is empty. The per-sample arithmetic is that of
+    :func:`simulate_fixed_step` (the same step function on the same values), so the
+    results are the same whatever the lane count; the event location and the peak
+    refinement run once per sample on the buffered states after the loop.
+
+    Args:
+        problem_of: ``x -> EntryProblem`` for one element of ``inputs`` (traced under
+            ``vmap``; e.g. a dispersion model's ``apply``). Every problem must share the
+            structure (dynamics, max time, event thresholds of the first are used for
+            the step count).
+        inputs: the batch, leading axis B.
+        dt_s, envelope_speeds_mps, state_form: as :func:`simulate_fixed_step`.
+        lanes: trajectories integrated at once (static; at most B).
+        refill_every: steps between refills (static): an ended lane idles up to this many
+            steps, and each refill gathers a new sample's start state for every lane.
+    """
+    batch = jax.tree_util.tree_leaves(inputs)[0].shape[0]
+    lanes = max(1, min(int(lanes), batch))
+    template = jax.eval_shape(problem_of, jax.tree_util.tree_map(lambda a: a[0], inputs))
+    form = _form(template, state_form)
+    n_steps = max(math.ceil(template.termination.max_time_s / dt_s - 1e-9), 1)
+    levels = jnp.zeros((0,), dtype=float) if envelope_speeds_mps is None else jnp.asarray(envelope_speeds_mps, dtype=float)
+
+    def start(x):
+        p = problem_of(x)
+        _, dt, _ = _setup(p, dt_s, envelope_speeds_mps)
+        y0, f0, peak0, env0 = _start(p, levels, form)
+        return (jnp.asarray(0), y0, f0, peak0, jnp.asarray(-1, dtype=jnp.int32), env0, y0, f0)
+
+    def step(x, c):
+        p = problem_of(x)
+        _, dt, _ = _setup(p, dt_s, envelope_speeds_mps)
+        k, y, f, peak, code, env, _, _ = c
+        new = _step(p, dt, levels, form, k, y, f, peak, env)
+        flying = (code < 0) & (k < n_steps)
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(flying, a, b), new, c)
+
+    def flying(c):
+        return (c[4] < 0) & (c[0] < n_steps)
+
+    take = lambda tree, idx: jax.tree_util.tree_map(lambda a: a[idx], tree)
+    starts = jax.vmap(start)(inputs)  # every sample's loop state at t = 0, (B, ...)
+    lane_ids = jnp.arange(lanes)
+    # loop carry: the lanes' inputs and loop states, their sample index (B = none), the
+    # next sample to start, the buffer of finished loop states, and a step counter.
+    init = (take(inputs, lane_ids), take(starts, lane_ids), lane_ids, jnp.asarray(lanes), starts, jnp.asarray(0))
+
+    def refill(carry):
+        x, c, ids, nxt, buf, it = carry
+        done = ~jax.vmap(flying)(c) & (ids < batch)
+        slot = jnp.where(done, ids, batch)  # out of range: dropped
+        buf = jax.tree_util.tree_map(lambda b, a: b.at[slot].set(a, mode="drop"), buf, c)
+        rank = jnp.cumsum(done) - 1
+        new_ids = jnp.where(done, nxt + rank, ids)
+        new_ids = jnp.where(done & (new_ids >= batch), batch, new_ids)
+        fetch = jnp.minimum(new_ids, batch - 1)
+        refresh = done & (new_ids < batch)
+        x = jax.tree_util.tree_map(lambda a, b: jnp.where(_bcast(refresh, a), b, a), x, take(inputs, fetch))
+        c = jax.tree_util.tree_map(lambda a, b: jnp.where(_bcast(refresh, a), b, a), c, take(starts, fetch))
+        return x, c, new_ids, nxt + jnp.sum(done), buf, it
+
+    def body(carry):
+        # refill_every steps of every lane, then the refill (a nested loop rather than a
+        # lax.cond inside one loop: a cond made XLA copy the loop state every step).
+        x, c, ids, nxt, buf, it = carry
+        c = jax.lax.fori_loop(0, refill_every, lambda _, c: jax.vmap(step)(x, c), c)
+        return refill((x, c, ids, nxt, buf, it + refill_every))
+
+    def cond(carry):
+        x, c, ids, nxt, buf, it = carry
+        return jnp.any(jax.vmap(flying)(c) & (ids < batch)) | (nxt < batch)
+
+    x, c, ids, nxt, buf, it = jax.lax.while_loop(cond, body, init)
+
+    def finish(x, c):
+        p = problem_of(x)
+        _, dt, _ = _setup(p, dt_s, envelope_speeds_mps)
+        k, y, f, peak, code, env, y_next, f_next = c
+        return _finish(p, dt, form, k, y, f, y_next, f_next, code, peak, env)
+
+    return jax.vmap(finish)(inputs, buf)
+
+
+def _bcast(mask: Array, a: Array) -> Array:
+    """``mask`` (lanes,) shaped to broadcast against ``a`` (lanes, ...)."""
+    return mask.reshape(mask.shape + (1,) * (a.ndim - 1))

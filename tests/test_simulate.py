@@ -332,7 +332,10 @@ def test_vmap_matches_single_calls():
         np.testing.assert_allclose(batched.final_state[i], single.final_state, rtol=1e-10, atol=1e-12)
         np.testing.assert_array_equal(batched.valid[i], single.valid)
         v = np.asarray(single.valid)
-        np.testing.assert_allclose(np.asarray(batched.state[i])[v], np.asarray(single.state)[v], rtol=1e-10, atol=1e-12)
+        # The saved grid differs by rounding only (vector and scalar code round differently);
+        # the adaptive controller may turn that into differences up to its own atol = 1e-10
+        # (seen: 6e-11 rad in gamma where gamma ~ -0.01 rad).
+        np.testing.assert_allclose(np.asarray(batched.state[i])[v], np.asarray(single.state)[v], rtol=1e-10, atol=1e-10)
     # The three angles give three different flights.
     assert len({round(float(x), 3) for x in batched.t_final_s}) == 3
 
