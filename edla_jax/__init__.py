@@ -41,89 +41,114 @@ import jax as _jax  # noqa: E402  (after the device count above)
 if _os.environ.get("EDLA_JAX_FLOAT32", "") not in ("1", "true", "yes"):
     _jax.config.update("jax_enable_x64", True)
 
-from . import (
-    entry_theory as entry_theory,  # chapter 2 closed forms (a namespace, like jax-md's)
-)
-from .aero import AbstractAero as AbstractAero
-from .aero import ConstantAero as ConstantAero
-from .aero import PolynomialAero as PolynomialAero
-from .aero import TableAero as TableAero
-from .ascent import AscentProblem as AscentProblem
-from .ascent import AscentSettings as AscentSettings
-from .ascent import Guidance as Guidance
-from .ascent import Stage as Stage
-from .ascent import delta_v_budget as delta_v_budget
-from .ascent import simulate_ascent as simulate_ascent
-from .ascent_command import run_ascent as run_ascent
-from .ascent_command import run_staging as run_staging
-from .ascent_config import load_ascent_config as load_ascent_config
-from .ascent_optimise import AscentTarget as AscentTarget
-from .ascent_optimise import optimise_ascent as optimise_ascent
-from .atmosphere import USSA1976 as USSA1976
-from .atmosphere import AbstractAtmosphere as AbstractAtmosphere
-from .atmosphere import AtmosphereState as AtmosphereState
-from .atmosphere import Exponential as Exponential
-from .atmosphere import Isothermal as Isothermal
-from .atmosphere import Vacuum as Vacuum
-from .atmosphere import mars_exponential as mars_exponential
-from .atmosphere import ussa1976 as ussa1976
-from .atmosphere_perturbation import PerturbedAtmosphere as PerturbedAtmosphere
-from .commands import SimulationResult as SimulationResult
-from .commands import run_simulate as run_simulate
-from .config import Config as Config
-from .config import ConfigError as ConfigError
-from .config import build_problem as build_problem
-from .config import load_config as load_config
-from .controls import ControlSchedules as ControlSchedules
-from .controls import Schedule as Schedule
-from .controls import constant_controls as constant_controls
-from .dispersion import DispersionInputs as DispersionInputs
-from .dispersion import DispersionModel as DispersionModel
-from .dispersion import parse_dispersion as parse_dispersion
-from .dispersion_command import DispersionResult as DispersionResult
-from .dispersion_command import run_dispersion as run_dispersion
-from .dynamics import MODELS as DYNAMICS_MODELS  # noqa: F401  (public name)
-from .dynamics import SpecificForce as SpecificForce
-from .fixed_step import FixedStepResult as FixedStepResult
-from .fixed_step import simulate_fixed_step as simulate_fixed_step
-from .frames import inertial_to_relative as inertial_to_relative
-from .frames import relative_to_inertial as relative_to_inertial
-from .heating import AbstractHeating as AbstractHeating
-from .heating import Chapman as Chapman
-from .heating import NoHeating as NoHeating
-from .heating import PolynomialAlpha as PolynomialAlpha
-from .heating import SuttonGraves as SuttonGraves
-from .optimise import SolverOptions as SolverOptions
-from .optimise import TrajectoryOptimisation as TrajectoryOptimisation
-from .optimise import build_optimisation as build_optimisation
-from .optimise import init_state as init_optimisation_state  # noqa: F401  (public name)
-from .optimise import solve as solve_optimisation  # noqa: F401  (public name)
-from .optimise import step as optimisation_step  # noqa: F401  (public name)
-from .optimise_command import OptimiseResult as OptimiseResult
-from .optimise_command import run_optimise as run_optimise
-from .planet import EARTH as EARTH
-from .planet import MARS as MARS
-from .planet import MOON as MOON
-from .planet import Planet as Planet
-from .planet import planet_preset as planet_preset
-from .rocket import PROPELLANTS as PROPELLANTS
-from .rocket import delta_v_mps as tsiolkovsky_delta_v_mps  # noqa: F401  (public name)
-from .rocket import ideal_velocity_increment_mps as ideal_velocity_increment_mps
-from .simulate import STATUS_NAMES as STATUS_NAMES
-from .simulate import EntryProblem as EntryProblem
-from .simulate import SolverSettings as SolverSettings
-from .simulate import Termination as Termination
-from .simulate import Trajectory as Trajectory
-from .simulate import simulate as simulate
-from .staging import StagingSolution as StagingSolution
-from .staging import equal_stage_staging as equal_stage_staging
-from .staging import gradient_staging as gradient_staging
-from .staging import lagrange_staging as lagrange_staging
-from .staging import two_stage_staging as two_stage_staging
-from .vehicle import FlightCondition as FlightCondition
-from .vehicle import Propulsion as Propulsion
-from .vehicle import Vehicle as Vehicle
-from .vehicle import flight_condition as flight_condition
+# Public names -> (module, attribute), imported on first use (PEP 562): the console
+# commands import only what they run (the whole package costs ~0.8 s more at start).
+_PUBLIC = {
+    "entry_theory": ("entry_theory", None),  # chapter 2 closed forms (a namespace, like jax-md's)
+    "AbstractAero": ("aero", "AbstractAero"),
+    "ConstantAero": ("aero", "ConstantAero"),
+    "PolynomialAero": ("aero", "PolynomialAero"),
+    "TableAero": ("aero", "TableAero"),
+    "AscentProblem": ("ascent", "AscentProblem"),
+    "AscentSettings": ("ascent", "AscentSettings"),
+    "Guidance": ("ascent", "Guidance"),
+    "Stage": ("ascent", "Stage"),
+    "delta_v_budget": ("ascent", "delta_v_budget"),
+    "simulate_ascent": ("ascent", "simulate_ascent"),
+    "run_ascent": ("ascent_command", "run_ascent"),
+    "run_staging": ("ascent_command", "run_staging"),
+    "load_ascent_config": ("ascent_config", "load_ascent_config"),
+    "AscentTarget": ("ascent_optimise", "AscentTarget"),
+    "optimise_ascent": ("ascent_optimise", "optimise_ascent"),
+    "USSA1976": ("atmosphere", "USSA1976"),
+    "AbstractAtmosphere": ("atmosphere", "AbstractAtmosphere"),
+    "AtmosphereState": ("atmosphere", "AtmosphereState"),
+    "Exponential": ("atmosphere", "Exponential"),
+    "Isothermal": ("atmosphere", "Isothermal"),
+    "Vacuum": ("atmosphere", "Vacuum"),
+    "mars_exponential": ("atmosphere", "mars_exponential"),
+    "ussa1976": ("atmosphere", "ussa1976"),
+    "PerturbedAtmosphere": ("atmosphere_perturbation", "PerturbedAtmosphere"),
+    "SimulationResult": ("commands", "SimulationResult"),
+    "run_simulate": ("commands", "run_simulate"),
+    "Config": ("config", "Config"),
+    "ConfigError": ("config", "ConfigError"),
+    "build_problem": ("config", "build_problem"),
+    "load_config": ("config", "load_config"),
+    "ControlSchedules": ("controls", "ControlSchedules"),
+    "Schedule": ("controls", "Schedule"),
+    "constant_controls": ("controls", "constant_controls"),
+    "DispersionInputs": ("dispersion", "DispersionInputs"),
+    "DispersionModel": ("dispersion", "DispersionModel"),
+    "parse_dispersion": ("dispersion", "parse_dispersion"),
+    "DispersionResult": ("dispersion_command", "DispersionResult"),
+    "run_dispersion": ("dispersion_command", "run_dispersion"),
+    "DYNAMICS_MODELS": ("dynamics", "MODELS"),
+    "SpecificForce": ("dynamics", "SpecificForce"),
+    "FixedStepResult": ("fixed_step", "FixedStepResult"),
+    "simulate_fixed_step": ("fixed_step", "simulate_fixed_step"),
+    "inertial_to_relative": ("frames", "inertial_to_relative"),
+    "relative_to_inertial": ("frames", "relative_to_inertial"),
+    "AbstractHeating": ("heating", "AbstractHeating"),
+    "Chapman": ("heating", "Chapman"),
+    "NoHeating": ("heating", "NoHeating"),
+    "PolynomialAlpha": ("heating", "PolynomialAlpha"),
+    "SuttonGraves": ("heating", "SuttonGraves"),
+    "SolverOptions": ("optimise", "SolverOptions"),
+    "TrajectoryOptimisation": ("optimise", "TrajectoryOptimisation"),
+    "build_optimisation": ("optimise", "build_optimisation"),
+    "init_optimisation_state": ("optimise", "init_state"),
+    "solve_optimisation": ("optimise", "solve"),
+    "optimisation_step": ("optimise", "step"),
+    "OptimiseResult": ("optimise_command", "OptimiseResult"),
+    "run_optimise": ("optimise_command", "run_optimise"),
+    "EARTH": ("planet", "EARTH"),
+    "MARS": ("planet", "MARS"),
+    "MOON": ("planet", "MOON"),
+    "Planet": ("planet", "Planet"),
+    "planet_preset": ("planet", "planet_preset"),
+    "PROPELLANTS": ("rocket", "PROPELLANTS"),
+    "tsiolkovsky_delta_v_mps": ("rocket", "delta_v_mps"),
+    "ideal_velocity_increment_mps": ("rocket", "ideal_velocity_increment_mps"),
+    "STATUS_NAMES": ("simulate", "STATUS_NAMES"),
+    "EntryProblem": ("simulate", "EntryProblem"),
+    "SolverSettings": ("simulate", "SolverSettings"),
+    "Termination": ("simulate", "Termination"),
+    "Trajectory": ("simulate", "Trajectory"),
+    "StagingSolution": ("staging", "StagingSolution"),
+    "equal_stage_staging": ("staging", "equal_stage_staging"),
+    "gradient_staging": ("staging", "gradient_staging"),
+    "lagrange_staging": ("staging", "lagrange_staging"),
+    "two_stage_staging": ("staging", "two_stage_staging"),
+    "FlightCondition": ("vehicle", "FlightCondition"),
+    "Propulsion": ("vehicle", "Propulsion"),
+    "Vehicle": ("vehicle", "Vehicle"),
+    "flight_condition": ("vehicle", "flight_condition"),
+}
+
+# `simulate` is also a submodule's name: importing the submodule (as most modules do)
+# binds the package attribute to the module, so the function is bound here, eagerly.
+from .simulate import simulate as simulate  # noqa: E402
+
+__all__ = sorted([*_PUBLIC, "simulate"])
+
+
+def __getattr__(name: str):
+    try:
+        module_name, attribute = _PUBLIC[name]
+    except KeyError:
+        raise AttributeError(f"module 'edla_jax' has no attribute {name!r}") from None
+    import importlib
+
+    module = importlib.import_module(f".{module_name}", __name__)
+    value = module if attribute is None else getattr(module, attribute)
+    globals()[name] = value  # later lookups skip __getattr__
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_PUBLIC))
+
 
 try:
     __version__ = _version("edla_jax")

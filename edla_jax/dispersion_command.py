@@ -194,6 +194,7 @@ def run_dispersion(
     progress: bool = False,
     devices=None,
     on_batch=None,
+    parsed: tuple[DispersionSpec, DispersionModel] | None = None,
 ) -> DispersionResult:
     """Run the config's dispersion (``edla-jax dispersion``) and return what it writes.
 
@@ -203,8 +204,10 @@ def run_dispersion(
             ``resume``).
         devices: the devices to shard over (default: all of ``jax.devices()``).
         on_batch: ``f(done, total)`` after each batch.
+        parsed: ``parse_dispersion(config)`` if the caller has it already (building the
+            model runs its conversions eagerly: not worth doing twice).
     """
-    spec, model = parse_dispersion(config)
+    spec, model = parse_dispersion(config) if parsed is None else parsed
     source = config.source
     if samples is not None:
         if samples <= 0:
@@ -243,21 +246,21 @@ def command_dispersion(args) -> int:
     """CLI handler of ``edla-jax dispersion CONFIG [--out DIR] [--samples N]
     [--batch-size B] [--resume] [--no-plots]``."""
     config = load_config(args.config)
-    parse_dispersion(config)  # bad input ends here, before anything is written
-    from .dispersion_plots import plot_dispersion
+    parsed = parse_dispersion(config)  # bad input ends here, before anything is written
     from .io import ResultWriter
 
     out = Path(args.out)
     checkpoints = out / "checkpoints"
     result = run_dispersion(
         config, samples=args.samples, batch_size=args.batch_size, checkpoint_dir=checkpoints,
-        resume=args.resume, progress=True,
+        resume=args.resume, progress=True, parsed=parsed,
     )
-    _spec, _ = parse_dispersion(config)
     with ResultWriter(out) as w:
         w.write_npz("samples.npz", result.samples)
         w.write_json("summary.json", result.summary)
         if not args.no_plots:
+            from .dispersion_plots import plot_dispersion  # matplotlib: only when plotting
+
             plot_dispersion(result.samples, result.summary, w.path)
     shutil.rmtree(checkpoints, ignore_errors=True)
     s = result.summary

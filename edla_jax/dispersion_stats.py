@@ -54,6 +54,27 @@ def describe(x: np.ndarray, percentiles=PERCENTILES) -> dict:
     }
 
 
+def binomial_quantile(q: float, n: int, p: float) -> int:
+    """The smallest k in 0..n with P(K <= k) >= q for K ~ Binomial(n, p) (``scipy.stats.binom.ppf``).
+
+    By bisection on ``scipy.special.bdtr`` (the binomial cdf): scipy.special imports in a
+    third of the time of scipy.stats, which a dispersion's command would otherwise pay
+    for two functions.
+    """
+    from scipy.special import bdtr
+
+    if q <= 0.0:
+        return -1 if q < 0.0 else 0
+    lo, hi = -1, n  # cdf(lo) < q <= cdf(hi) (cdf(-1) = 0, cdf(n) = 1)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if bdtr(mid, n, p) >= q:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
 def percentile_interval(x: np.ndarray, percentile: float, confidence: float = 0.95) -> tuple[float, float, float]:
     """(estimate, lower, upper) of the ``percentile`` (0-100) of ``x``: the sample
     quantile and a distribution-free ``confidence`` interval from order statistics.
@@ -67,10 +88,8 @@ def percentile_interval(x: np.ndarray, percentile: float, confidence: float = 0.
     est = float(np.percentile(x, percentile))
     # P(x_(l) <= q_p <= x_(u)) >= confidence with l = B^-1(alpha/2), u = B^-1(1 - alpha/2) + 1
     # (1-based order statistics; B the Binomial(n, p) cdf).
-    from scipy import stats as _st  # imported here: scipy.stats costs ~1 s at package import
-
-    lo = int(_st.binom.ppf(alpha / 2.0, n, p))
-    hi = int(_st.binom.ppf(1.0 - alpha / 2.0, n, p)) + 1
+    lo = binomial_quantile(alpha / 2.0, n, p)
+    hi = binomial_quantile(1.0 - alpha / 2.0, n, p) + 1
     lower = float(x[lo - 1]) if lo >= 1 else math.nan
     upper = float(x[hi - 1]) if hi <= n else math.nan
     return est, lower, upper
@@ -84,10 +103,10 @@ def exceedance(x: np.ndarray, limit: float, confidence: float = 0.95) -> dict:
     alpha = 1.0 - confidence
     if n == 0:
         return {"limit": float(limit), "count": 0, "samples": 0, "probability": None, "lower": None, "upper": None}
-    from scipy import stats as _st
+    from scipy.special import betaincinv  # the Beta quantile
 
-    lower = 0.0 if k == 0 else float(_st.beta.ppf(alpha / 2.0, k, n - k + 1))
-    upper = 1.0 if k == n else float(_st.beta.ppf(1.0 - alpha / 2.0, k + 1, n - k))
+    lower = 0.0 if k == 0 else float(betaincinv(k, n - k + 1, alpha / 2.0))
+    upper = 1.0 if k == n else float(betaincinv(k + 1, n - k, 1.0 - alpha / 2.0))
     return {
         "limit": float(limit),
         "count": k,

@@ -100,3 +100,18 @@ def test_convergence_ends_at_the_full_sample_statistics():
     assert conv["n"][-1] == 5000
     assert conv["mean"][-1] == pytest.approx(x.mean())
     assert conv["percentiles"]["99"][-1] == pytest.approx(np.percentile(x, 99))
+
+
+def test_binomial_quantile_is_scipy_stats_binom_ppf():
+    """The bisection on scipy.special.bdtr gives scipy.stats' binomial quantile exactly,
+    including the tails the percentile intervals use."""
+    from scipy import stats
+
+    from edla_jax.dispersion_stats import binomial_quantile
+
+    rng = np.random.default_rng(1)
+    for _ in range(400):
+        n = int(rng.integers(1, 300_000))
+        p = float(rng.choice([0.0013, 0.01, 0.5, 0.99, 0.9987, rng.uniform()]))
+        q = float(rng.choice([0.025, 0.975, 0.0005, 0.9995, rng.uniform()]))
+        assert binomial_quantile(q, n, p) == int(stats.binom.ppf(q, n, p)), (q, n, p)
