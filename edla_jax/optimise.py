@@ -1035,14 +1035,18 @@ class SQPState(eqx.Module):
     quiet: Array  # consecutive accepted iterations that changed the objective by < tolerance
 
 
-def _qp_interior_point(B, q, E, e, G, h, lo, hi, iterations: int = 40, tolerance: float = 1e-11):
+def _qp_interior_point(B, q, E, e, G, h, lo, hi, iterations: int = 40):
     """min 1/2 d'Bd + q'd  s.t.  E d = e,  G d <= h,  lo <= d <= hi  by an
-    infeasible-start primal-dual interior-point method (Nocedal & Wright §16.6), at most
-    ``iterations`` Newton steps (static shapes, jittable), stopping early once the
-    complementarity and the residuals are below ``tolerance`` (relative to the data).
-    B must be positive definite. The bounds are rows of the inequality system
-    ``A = [G; I; -I]`` whose products are done without forming them. Returns
-    (d, lambda_E, y) with y the multipliers of ``[G d <= h, d <= hi, -d <= -lo]``."""
+    infeasible-start primal-dual interior-point method with Mehrotra's predictor-corrector
+    (Nocedal & Wright §16.6, Algorithm 16.4), a fixed number of iterations (static
+    shapes, jittable). B must be positive definite. The bounds are rows of the
+    inequality system ``A = [G; I; -I]`` whose products are done without forming them.
+    Returns (d, lambda_E, y) with y the multipliers of ``[G d <= h, d <= hi, -d <= -lo]``.
+
+    Stopping early on a KKT-residual test (it converges to round-off in ~20 iterations
+    on the Shuttle) was tried and reverted: the Apollo 10 case's SQP path is sensitive
+    to the QP's last digits and then needed 80-400 SQP iterations instead of 28, or
+    stopped at a 33 km miss."""
     n, me, mg = B.shape[0], E.shape[0], G.shape[0]
     b = jnp.concatenate([h, hi, -lo])
     mi = b.shape[0]
@@ -1053,34 +1057,21 @@ def _qp_interior_point(B, q, E, e, G, h, lo, hi, iterations: int = 40, tolerance
     def AT_mul(y):
         return G.T @ y[:mg] + y[mg:mg + n] - y[mg + n:]
 
-    scale_d = 1.0 + jnp.max(jnp.abs(q))
-    scale_p = 1.0 + jnp.max(jnp.abs(b))
-    scale_e = 1.0 + (jnp.max(jnp.abs(e)) if me else 0.0)
-
     def residuals(d, s, y, lam):
         r_d = B @ d + q + E.T @ lam + AT_mul(y)
         r_e = E @ d - e
         r_p = A_mul(d) + s - b
         return r_d, r_e, r_p
 
-    def not_done(carry):
-        k, d, s, y, lam = carry
-        r_d, r_e, r_p = residuals(d, s, y, lam)
-        big = ((jnp.dot(s, y) / mi > tolerance * scale_d) | (jnp.max(jnp.abs(r_d)) > tolerance * scale_d)
-               | (jnp.max(jnp.abs(r_p)) > tolerance * scale_p))
-        if me:
-            big = big | (jnp.max(jnp.abs(r_e)) > tolerance * scale_e)
-        return (k < iterations) & big
-
     def max_step(v, dv):
         # Largest step in (0, 1] keeping v + step dv >= 0.
         ratio = jnp.where(dv < 0, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
         return jnp.minimum(1.0, jnp.min(ratio, initial=jnp.inf))
 
-    def body(carry):
+    def body(_, carry):
         # Mehrotra's predictor-corrector (Nocedal & Wright Algorithm 16.4): one
         # factorisation, an affine-scaling predictor and a centred corrector.
-        k, d, s, y, lam = carry
+        d, s, y, lam = carry
         r_d, r_e, r_p = residuals(d, s, y, lam)
         mu = jnp.dot(s, y) / mi
         # Eliminating ds = -r_p - A dd and dy = (-r_c + y r_p)/s + w A dd, w = y/s,
@@ -1104,10 +1095,10 @@ def _qp_interior_point(B, q, E, e, G, h, lo, hi, iterations: int = 40, tolerance
         dd, dlam, ds, dy = direction(s * y + ds_a * dy_a - sigma * mu)
         # Fraction to the boundary: keep s, y > 0.
         alpha = 0.99 * jnp.minimum(max_step(s, ds), max_step(y, dy))
-        return k + 1, d + alpha * dd, s + alpha * ds, y + alpha * dy, lam + alpha * dlam
+        return d + alpha * dd, s + alpha * ds, y + alpha * dy, lam + alpha * dlam
 
-    init = (jnp.asarray(0), jnp.zeros(n), jnp.maximum(b, 1.0), jnp.ones(mi), jnp.zeros(me))
-    _, d, s, y, lam = jax.lax.while_loop(not_done, body, init)
+    start = (jnp.zeros(n), jnp.maximum(b, 1.0), jnp.ones(mi), jnp.zeros(me))
+    d, s, y, lam = jax.lax.fori_loop(0, iterations, body, start)
     return d, lam, y
 
 
@@ -1173,9 +1164,9 @@ def sqp_step(prob: TrajectoryOptimisation, options: SolverOptions, st: SQPState)
     y = (jac - st.prev_grad_lagrangian).T @ mult
     sk = st.z - st.prev_z
     B = st.hessian
+    sy = jnp.dot(sk, y)
     Bs = B @ sk
     sBs = jnp.dot(sk, Bs)
-    sy = jnp.dot(sk, y)
     theta = jnp.where(sy >= 0.2 * sBs, 1.0, 0.8 * sBs / jnp.where(sBs - sy != 0, sBs - sy, 1.0))
     r = theta * y + (1.0 - theta) * Bs
     sr = jnp.dot(sk, r)

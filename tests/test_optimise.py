@@ -232,3 +232,29 @@ def test_shuttle_benchmark_converges_and_meets_the_end_conditions(name):
     # Betts' optima: 34.1412 deg (no heating limit), about 30.6 deg (q <= 70 BTU/ft^2/s).
     expected = 30.6 if name.endswith("heat") else 34.1412
     assert abs(s["final_lat_deg"] - expected) < 0.1, s["final_lat_deg"]
+
+
+def test_qp_subproblem_matches_a_reference_solution():
+    """The SQP's interior-point QP (equalities, general inequalities and bounds) against
+    scipy's SLSQP on a small convex QP whose solution has active bounds and rows."""
+    from scipy.optimize import minimize
+
+    from edla_jax.optimise import _qp_interior_point
+
+    B = np.array([[2.0, 0.5, 0.0], [0.5, 1.0, 0.2], [0.0, 0.2, 3.0]])
+    q = np.array([-1.0, -2.0, -3.0])
+    E, e = np.array([[1.0, 1.0, 1.0]]), np.array([1.0])
+    G, h = np.array([[1.0, -1.0, 0.0]]), np.array([-0.1])
+    lo, hi = np.array([-1.0, -1.0, -1.0]), np.array([1.0, 1.0, 0.3])
+    d, lam, y = jax.jit(_qp_interior_point)(*(jnp.asarray(a) for a in (B, q, E, e, G, h, lo, hi)))
+    ref = minimize(lambda x: 0.5 * x @ B @ x + q @ x, np.zeros(3), jac=lambda x: B @ x + q, method="SLSQP",
+                   bounds=list(zip(lo, hi)), tol=1e-14,
+                   constraints=[{"type": "eq", "fun": lambda x: E @ x - e, "jac": lambda x: E},
+                                {"type": "ineq", "fun": lambda x: h - G @ x, "jac": lambda x: -G}])
+    np.testing.assert_allclose(np.asarray(d), ref.x, atol=1e-8)
+    assert abs(float(d[2]) - 0.3) < 1e-8  # the bound is active
+    # KKT: stationarity with the returned multipliers, y >= 0.
+    y = np.asarray(y)
+    A = np.concatenate([G, np.eye(3), -np.eye(3)])
+    np.testing.assert_allclose(B @ np.asarray(d) + q + E.T @ np.asarray(lam) + A.T @ y, 0.0, atol=1e-8)
+    assert np.all(y >= 0.0)

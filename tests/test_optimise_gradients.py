@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from edla_jax.config import parse_config, read_toml
-from edla_jax.optimise import _flat_evaluation, _lagrangian, build_optimisation
+from edla_jax.optimise import _flat_evaluation, _lagrangian, build_optimisation, fixed_step_jacobian
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -90,6 +90,26 @@ def test_fixed_step_every_row_matches_central_differences(fixed):
     assert np.all(np.abs(jac[~live]) < 1e-10)
     # The t_f column is in there: it moves every row through the time scale.
     assert np.abs(jac[:, prob.n_alpha + prob.n_bank]).max() > 1e-3
+
+
+def test_structured_sqp_jacobian_matches_forward_mode(fixed):
+    """The SQP's Jacobian (discrete forward sensitivities, :func:`fixed_step_jacobian`)
+    is the derivative of the same RK4 recursion that forward-mode AD differentiates
+    (itself checked against central differences above): equal to rounding, every row
+    type included (the node coordinate, squashed or clipped, enters through the same
+    jacfwd of the stage controls, so one of them is checked: the Shuttle configs' clip)."""
+    import dataclasses
+
+    prob, _, z = fixed
+    prob = dataclasses.replace(prob, bounds="clip")
+    z = prob.initial_z() + 0.02 * jnp.cos(jnp.arange(z.shape[0], dtype=float))
+    F, jac, _ = jax.jit(lambda z: fixed_step_jacobian(prob, z))(z)
+    F0 = np.asarray(jax.jit(lambda z: _flat_evaluation(prob, z)[0])(z))
+    jac0 = np.asarray(jax.jit(jax.jacfwd(lambda z: _flat_evaluation(prob, z)[0]))(z))
+    np.testing.assert_allclose(np.asarray(F), F0, rtol=1e-12, atol=1e-12)
+    live = np.abs(jac0).max(axis=1) > 1e-12
+    _compare(np.asarray(jac)[live], jac0[live], 1e-10, "structured vs jacfwd")
+    assert np.all(np.abs(np.asarray(jac)[~live]) < 1e-10)
 
 
 def test_fixed_step_augmented_lagrangian_gradient_matches_central_differences(fixed):
