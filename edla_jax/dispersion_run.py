@@ -40,6 +40,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .dispersion import DispersionInputs, DispersionModel
 from .dynamics import STATE_SIZE
+from .executable_cache import compile_cached
 from .fixed_step import simulate_fixed_step, simulate_fixed_step_lanes
 from .simulate import EntryProblem, simulate
 
@@ -161,6 +162,12 @@ def _sharded_lanes_batch(mesh: Mesh, rk4_dt_s: float, lanes: int):
     )
 
 
+# What a batch returns, as a tree definition built without tracing the program.
+_OUTPUT_STRUCTURE = jax.tree_util.tree_structure(
+    (DispersionInputs(0.0, 0.0), SampleOutcome(*([0.0] * len(SampleOutcome.__dataclass_fields__))))
+)
+
+
 #: Trajectories in flight at once per device on the rk4 path. On a CPU device (one core)
 #: 1 024 lanes ran fastest for the Apollo 10 dispersion: larger ones are split across
 #: the cores' threads and compete with the other devices, smaller ones pay the loop's
@@ -201,14 +208,22 @@ def make_batch_function(
     model_r, problem_r, levels_r = jax.device_put((model, problem, jnp.asarray(levels_m, dtype=float)), replicated)
     if integrator == "rk4":
         lanes = default_lanes(mesh.devices.flat) if lanes is None else int(lanes)
-        compiled = _sharded_lanes_batch(mesh, float(rk4_dt_s), lanes)
+        program = _sharded_lanes_batch(mesh, float(rk4_dt_s), lanes)
     else:
-        compiled = functools.partial(_batch, integrator=integrator, rk4_dt_s=float(rk4_dt_s))
+        program = functools.partial(_batch, integrator=integrator, rk4_dt_s=float(rk4_dt_s))
+    compiled: dict[tuple, Callable] = {}
 
     def run(indices: np.ndarray):
         indices = np.asarray(indices, dtype=np.int64)
         global_indices = jax.make_array_from_callback(indices.shape, sharded, lambda idx: indices[idx])
-        out = compiled(model_r, problem_r, levels_r, global_indices)
+        args = (model_r, problem_r, levels_r, global_indices)
+        if integrator == "rk4" and indices.shape not in compiled:
+            # Kept on disk when the persistent cache is on (the CLI): a repeated run
+            # loads the executable instead of tracing the program again.
+            compiled[indices.shape] = compile_cached(
+                program, args, _OUTPUT_STRUCTURE, name="dispersion-rk4", extra=f"dt={float(rk4_dt_s)!r} lanes={lanes}"
+            )
+        out = compiled.get(indices.shape, program)(*args)
         if jax.process_count() > 1:
             from jax.experimental import multihost_utils
 

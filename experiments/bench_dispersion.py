@@ -12,7 +12,9 @@ Sutton–Graves heating) for all, each integrated to the same terminal event:
    batch from its summary.
 2. A NumPy-vectorised RK4 of the same equations (written here, independently, in NumPy:
    USSA 1976 layers, the perturbation spline, the bank schedule, the rotating-planet
-   equations of §1.3.4), with the same step and event location, on ``--numpy-samples``.
+   equations), with the same step and event location, on ``--numpy-samples``: in the
+   spherical state of §1.3.4 and in the planet-fixed Cartesian state that edla_jax
+   integrates; the ratios are against the faster of the two.
 3. A SciPy ``solve_ivp`` (RK45, rtol 1e-8) loop over ``--scipy-samples`` samples, with
    the same right-hand side (one sample at a time) and terminal events.
 
@@ -78,7 +80,7 @@ class NumpyApollo:
         self.h_skip = float(termination.skip_altitude_m)
 
     def take(self, idx):
-        out = object.__new__(NumpyApollo)
+        out = object.__new__(type(self))
         out.__dict__ = {k: (v[idx] if isinstance(v, np.ndarray) and v.shape[:1] == self.S.shape else v) for k, v in self.__dict__.items()}
         return out
 
@@ -137,6 +139,57 @@ class NumpyApollo:
 
     def events(self, y):
         return np.stack([y[0] - self.h_end, y[3] - self.v_end, self.h_skip - y[0]])
+
+
+class NumpyApolloCartesian(NumpyApollo):
+    """The same model in the planet-fixed Cartesian state ``[x, y, z, w_x, w_y, w_z, m, Q, lon]``
+    (the equations edla_jax.fixed_step integrates by default: no sines of the state),
+    written here again in NumPy."""
+
+    def to_cartesian(self, y):
+        h, lon, lat, v, gam, psi, m, q = y
+        r = self.R + h
+        cl, sl, co, so = np.cos(lat), np.sin(lat), np.cos(lon), np.sin(lon)
+        vu, ve, vn = v * np.sin(gam), v * np.cos(gam) * np.sin(psi), v * np.cos(gam) * np.cos(psi)
+        up, east, north = (cl * co, cl * so, sl), (-so, co, 0 * co), (-sl * co, -sl * so, cl)
+        pos = [r * up[i] for i in range(3)]
+        vel = [vu * up[i] + ve * east[i] + vn * north[i] for i in range(3)]
+        return np.stack(pos + vel + [m, q, lon])
+
+    def to_spherical(self, y):
+        """h, lon, lat, v (the rows the landing error reads), lon on the integrated branch."""
+        x, yy, z = y[0], y[1], y[2]
+        rxy = np.hypot(x, yy)
+        lon = np.arctan2(yy, x)
+        lon = lon + 2 * np.pi * np.round((y[8] - lon) / (2 * np.pi))
+        return np.stack([np.hypot(rxy, z) - self.R, lon, np.arctan2(z, rxy), np.sqrt(y[3] ** 2 + y[4] ** 2 + y[5] ** 2)])
+
+    def rhs(self, t, y):
+        x, yy, z, wx, wy, wz, m = y[0], y[1], y[2], y[3], y[4], y[5], y[6]
+        rn = np.sqrt(x * x + yy * yy + z * z)
+        v = np.sqrt(wx * wx + wy * wy + wz * wz)
+        rho = self.density(rn - self.R)
+        q = 0.5 * rho * v * v
+        lift, drag = q * self.S * self.cl / m, q * self.S * self.cd / m
+        sigma = self.bank(t)
+        inv = 1.0 / (rn * v)
+        cx, cy, cz = (yy * wz - z * wy) * inv, (z * wx - x * wz) * inv, (x * wy - yy * wx) * inv
+        sg = (x * wx + yy * wy + z * wz) * inv
+        cg = np.sqrt(cx * cx + cy * cy + cz * cz)
+        fv, fs = lift * np.cos(sigma) / cg, lift * np.sin(sigma) / cg
+        kr = fv / rn - self.mu / rn**3
+        kw = (-drag - fv * sg) / v
+        w = self.w
+        ax = kr * x + kw * wx + fs * cx + 2 * w * wy + w * w * x
+        ay = kr * yy + kw * wy + fs * cy - 2 * w * wx + w * w * yy
+        az = kr * z + kw * wz + fs * cz
+        heat = self.k * np.sqrt(rho / self.rn) * v**3
+        return np.stack([wx, wy, wz, ax, ay, az, np.zeros_like(v), heat, (x * wy - yy * wx) / (x * x + yy * yy)])
+
+    def events(self, y):
+        h = np.sqrt(y[0] ** 2 + y[1] ** 2 + y[2] ** 2) - self.R
+        v = np.sqrt(y[3] ** 2 + y[4] ** 2 + y[5] ** 2)
+        return np.stack([h - self.h_end, v - self.v_end, self.h_skip - h])
 
 
 def numpy_rk4(model: NumpyApollo, y0: np.ndarray, dt_s: float, max_time_s: float):
@@ -315,17 +368,26 @@ def main() -> None:
         print(f"  nominal, RK4 dt {dt_s:g} s: landing point {d:.3f} m from the reference; relative errors "
               + ", ".join(f"{k} {v:+.1e}" for k, v in rel.items()))
 
-    # 2. NumPy-vectorised RK4.
-    m = np_model.take(np.arange(args.numpy_samples))
-    start = time.perf_counter()
-    final_np, code_np = numpy_rk4(m, y0[:, : args.numpy_samples], spec.rk4_dt_s, problem.termination.max_time_s)
-    t_np = time.perf_counter() - start
-    rate_np = args.numpy_samples / t_np
-    err_np = position_error_m(final_np[:, :k], ref, radius)
-    same = position_error_m(final_np[:, : args.numpy_samples], cmd_final[:, : args.numpy_samples], radius)
-    print(f"NumPy RK4 (dt {spec.rk4_dt_s} s), {args.numpy_samples} samples: {t_np:.1f} s = {rate_np:.0f} samples/s; "
-          f"vs reference max {err_np.max():.2f} m; vs edla-jax max {np.nanmax(same):.2e} m; "
-          f"statuses {np.bincount(code_np, minlength=6).tolist()}")
+    # 2. NumPy-vectorised RK4, in both state forms (the spherical equations of §1.3.4 and
+    # the Cartesian ones edla_jax integrates); the faster one is the baseline.
+    numpy_rates = {}
+    for form, cls in (("spherical", NumpyApollo), ("cartesian", NumpyApolloCartesian)):
+        m = cls(problems, problem.termination).take(np.arange(args.numpy_samples))
+        y_start = y0[:, : args.numpy_samples]
+        if form == "cartesian":
+            y_start = m.to_cartesian(y_start)
+        start = time.perf_counter()
+        final_np, code_np = numpy_rk4(m, y_start, spec.rk4_dt_s, problem.termination.max_time_s)
+        t_np = time.perf_counter() - start
+        if form == "cartesian":
+            final_np = m.to_spherical(final_np)
+        numpy_rates[form] = args.numpy_samples / t_np
+        err_np = position_error_m(final_np[:, :k], ref, radius)
+        same = position_error_m(final_np[:, : args.numpy_samples], cmd_final[:, : args.numpy_samples], radius)
+        print(f"NumPy RK4 {form} state (dt {spec.rk4_dt_s} s), {args.numpy_samples} samples: {t_np:.1f} s = "
+              f"{numpy_rates[form]:.0f} samples/s; vs reference max {err_np.max():.2f} m; vs edla-jax max "
+              f"{np.nanmax(same):.2e} m; statuses {np.bincount(code_np, minlength=6).tolist()}")
+    rate_np = max(numpy_rates.values())
 
     # 3. SciPy solve_ivp loop.
     start = time.perf_counter()

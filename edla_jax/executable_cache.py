@@ -1,0 +1,102 @@
+"""Compiled programs kept on disk across processes, so that a repeated command starts warm.
+
+JAX's persistent compilation cache (turned on by the CLI, ``EDLA_JAX_CACHE_DIR``) skips
+XLA's compilation of a program it has seen, but every process still traces the Python
+function and lowers it to HLO before it can look the program up: for the dispersion's
+lane-streamed RK4 program that is ~2.5 s of a warm ``edla-jax dispersion`` run
+(``experiments/bench_dispersion.py``), more than the 10^5 trajectories' integration
+takes on an accelerator. Here the *compiled executable* itself is serialised
+(:mod:`jax.experimental.serialize_executable`) under a key of everything that can change
+the program, and a later process loads it in ~0.3 s without tracing.
+
+The key: the package's source (every ``.py`` file of ``edla_jax``), the JAX and jaxlib
+versions, the argument structure (tree definition, shapes, dtypes, shardings), the
+devices and what the caller adds (its static settings). Anything unreadable or stale is
+ignored and rebuilt: the cache can only cost a compilation, never change a result.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+from collections.abc import Callable
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import jax
+
+__all__ = ["cache_directory", "compile_cached"]
+
+
+def cache_directory() -> Path | None:
+    """Where executables are kept: ``<jax_compilation_cache_dir>/edla_executables``, or None
+    when JAX's persistent cache is off (library use, tests: plain ``jax.jit`` then)."""
+    where = jax.config.jax_compilation_cache_dir
+    return None if not where else Path(where) / "edla_executables"
+
+
+@lru_cache(maxsize=1)
+def _source_hash() -> str:
+    digest = hashlib.sha256()
+    root = Path(__file__).resolve().parent
+    for path in sorted(root.rglob("*.py")):
+        digest.update(path.relative_to(root).as_posix().encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def _key(name: str, leaves: list, treedef, extra: str) -> str:
+    import jaxlib
+
+    parts = [name, extra, _source_hash(), jax.__version__, jaxlib.__version__, str(treedef)]
+    for leaf in leaves:
+        sharding = getattr(leaf, "sharding", None)
+        parts.append(f"{getattr(leaf, 'shape', ())}:{getattr(leaf, 'dtype', type(leaf))}:{sharding}")
+    parts.append(",".join(f"{d.platform}:{d.device_kind}:{d.id}" for d in jax.devices()))
+    parts.append(str(jax.process_count()))
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
+
+
+def compile_cached(fn: Callable, args: tuple, out_treedef, *, name: str, extra: str = "") -> Callable:
+    """``fn`` compiled for ``args`` (a tuple of pytrees of arrays, shardings as they will be
+    called with), as a callable of arguments of the same structure.
+
+    ``out_treedef`` is the tree definition of ``fn``'s result (the caller builds it
+    without tracing ``fn``: not tracing is the point). Without a cache directory this is
+    ``jax.jit(fn)``. ``extra`` names static settings that the arguments do not show.
+    """
+    folder = cache_directory()
+    if folder is None:
+        return jax.jit(fn)
+    from jax.experimental import serialize_executable
+
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+
+    def flat(*flat_leaves):
+        out = fn(*jax.tree_util.tree_unflatten(treedef, list(flat_leaves)))
+        return jax.tree_util.tree_leaves(out)
+
+    path = folder / f"{name}-{_key(name, leaves, treedef, extra)}.bin"
+    compiled = None
+    if path.exists():
+        try:
+            payload, in_tree, out_tree = pickle.loads(path.read_bytes())
+            compiled = serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
+        except Exception:  # stale or truncated: rebuild below
+            compiled = None
+    if compiled is None:
+        compiled = jax.jit(flat).lower(*leaves).compile()
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".tmp{os.getpid()}")
+            tmp.write_bytes(pickle.dumps(serialize_executable.serialize(compiled)))
+            tmp.replace(path)
+        except Exception:  # a read-only or full disk: run without keeping it
+            pass
+
+    def call(*call_args: Any):
+        return jax.tree_util.tree_unflatten(out_treedef, compiled(*jax.tree_util.tree_leaves(call_args)))
+
+    return call
