@@ -264,12 +264,10 @@ PATH_ROWS = slice(STATE_SIZE, STATE_SIZE + 3)  # heat rate, load factor, dynamic
 
 def _rk4_flight(problem: EntryProblem, t_final_s: Array, steps: int, alpha: Array, bank: Array):
     """The RK4 scan with the controls given at the stage times. Returns the states
-    (steps + 1, 8) and, per step, the four stage inputs and slopes (steps, 4, 8)."""
+    (steps + 1, 8), per step the four stage inputs and slopes (steps, 4, 8), and the
+    heat rate, load factor and dynamic pressure at the states (steps + 1, 3)."""
     dt = t_final_s / steps
     y0 = jnp.concatenate([problem.initial_state, jnp.zeros(1)])
-
-    def f(y, a, b):
-        return _extended_field(problem, y, a, b)[:N_FIELD]
 
     # One RK4 stage per pass (the loop body holds one copy of the equations of motion,
     # a quarter of the program a four-stage body compiles to): stage i of a step reads
@@ -279,28 +277,27 @@ def _rk4_flight(problem: EntryProblem, t_final_s: Array, steps: int, alpha: Arra
         y, acc, k_prev = carry
         a, b, c, w, last = x
         y_in = y + c * dt * k_prev
-        k = f(y_in, a, b)
+        out = _extended_field(problem, y_in, a, b)
+        k = out[:N_FIELD]
         acc = acc + w * k
         y_out = jnp.where(last, y + dt / 6.0 * acc, y)
-        return (y_out, jnp.where(last, 0.0, acc), k), (y_in, k, y_out)
+        return (y_out, jnp.where(last, 0.0, acc), k), (y_in, k, y_out, out[PATH_ROWS])
 
     stage_a = jnp.stack([alpha[0:-1:2], alpha[1::2], alpha[1::2], alpha[2::2]], axis=1).reshape(-1)
     stage_b = jnp.stack([bank[0:-1:2], bank[1::2], bank[1::2], bank[2::2]], axis=1).reshape(-1)
-    c = jnp.tile(jnp.asarray([0.0, 0.5, 0.5, 1.0]), steps)
-    w = jnp.tile(jnp.asarray([1.0, 2.0, 2.0, 1.0]), steps)
-    last = jnp.tile(jnp.asarray([False, False, False, True]), steps)
+    # A last pass at the final state (c = w = 0) gives its path quantities: those of
+    # every state y_k are read off the first stage of step k, from the same program.
+    stage_a = jnp.concatenate([stage_a, alpha[-1:]])
+    stage_b = jnp.concatenate([stage_b, bank[-1:]])
+    c = jnp.concatenate([jnp.tile(jnp.asarray([0.0, 0.5, 0.5, 1.0]), steps), jnp.zeros(1)])
+    w = jnp.concatenate([jnp.tile(jnp.asarray([1.0, 2.0, 2.0, 1.0]), steps), jnp.zeros(1)])
+    last = jnp.concatenate([jnp.tile(jnp.asarray([False, False, False, True]), steps), jnp.zeros(1, bool)])
     zero = jnp.zeros_like(y0)
-    _, (y_in, k, y_out) = jax.lax.scan(stage, (y0, zero, zero), (stage_a, stage_b, c, w, last))
+    _, (y_in, k, y_out, paths) = jax.lax.scan(stage, (y0, zero, zero), (stage_a, stage_b, c, w, last))
     ny = y0.shape[0]
-    ys = y_out[3::4]
-    return jnp.concatenate([y0[None, :], ys]), y_in.reshape(steps, 4, ny), k.reshape(steps, 4, ny)
-
-
-def _path_conditions(problem: EntryProblem, ys: Array, alpha: Array, bank: Array):
-    """(heat rate, load factor, dynamic pressure) at the states ``ys`` flown with the
-    controls ``alpha``, ``bank`` (one per state)."""
-
-    return jax.vmap(lambda y, a, b: _extended_field(problem, y, a, b)[PATH_ROWS])(ys, alpha, bank)
+    ys = jnp.concatenate([y0[None, :], y_out[3:-1:4]])
+    path_at_states = paths[0::4]  # stages 0, 4, ..., 4N: the first stage of each step, then y_N
+    return ys, y_in[:-1].reshape(steps, 4, ny), k[:-1].reshape(steps, 4, ny), path_at_states
 
 
 def fixed_step_outcome(problem: EntryProblem, t_final_s: Array, steps: int) -> Outcome:
@@ -313,8 +310,7 @@ def fixed_step_outcome(problem: EntryProblem, t_final_s: Array, steps: int) -> O
     ts = jnp.arange(steps + 1, dtype=float) * (t_final_s / steps)
     if _time_schedules(problem):
         alpha, bank = _stage_controls(problem, t_final_s, steps)
-        ys, _, _ = _rk4_flight(problem, t_final_s, steps, alpha, bank)
-        p = _path_conditions(problem, ys, alpha[::2], bank[::2])
+        ys, _, _, p = _rk4_flight(problem, t_final_s, steps, alpha, bank)
         heat, load, qdyn = p[:, 0], p[:, 1], p[:, 2]
     else:
         ys = _state_scheduled_flight(problem, t_final_s, steps)
@@ -421,7 +417,7 @@ def fixed_step_jacobian(prob: "TrajectoryOptimisation", z: Array) -> tuple[Array
     problem, _, _ = prob.unpack(z)
     alpha, bank, t_final = controls_of(z)
     d_alpha, d_bank, d_tf = jax.jacfwd(controls_of)(z)  # (2N+1, n), (2N+1, n), (n,)
-    ys, stage_y, stage_k = _rk4_flight(problem, t_final, steps, alpha, bank)
+    ys, stage_y, stage_k, paths = _rk4_flight(problem, t_final, steps, alpha, bank)
     dt = t_final / steps
     ny = ys.shape[1]
     # The stage points of every step, then the last state (for the path quantities).
@@ -443,8 +439,6 @@ def fixed_step_jacobian(prob: "TrajectoryOptimisation", z: Array) -> tuple[Array
     _, S = jax.lax.scan(sens, jnp.zeros((ny, n)), (A, BQ))
     S = jnp.concatenate([jnp.zeros((1, ny, n)), S])  # (N+1, 8, n)
 
-    a_pts, b_pts = alpha[::2], bank[::2]
-    paths = _path_conditions(problem, ys, a_pts, b_pts)  # (N+1, 3)
     if any(prob.path_active) or prob.peak_terms:
         # Point k is the first stage of step k (the last state: the extra point).
         at_points = jnp.concatenate([jnp.arange(steps) * 4, jnp.asarray([4 * steps])])
@@ -1037,16 +1031,17 @@ class SQPState(eqx.Module):
 
 def _qp_interior_point(B, q, E, e, G, h, lo, hi, iterations: int = 40):
     """min 1/2 d'Bd + q'd  s.t.  E d = e,  G d <= h,  lo <= d <= hi  by an
-    infeasible-start primal-dual interior-point method with Mehrotra's predictor-corrector
-    (Nocedal & Wright §16.6, Algorithm 16.4), a fixed number of iterations (static
-    shapes, jittable). B must be positive definite. The bounds are rows of the
-    inequality system ``A = [G; I; -I]`` whose products are done without forming them.
-    Returns (d, lambda_E, y) with y the multipliers of ``[G d <= h, d <= hi, -d <= -lo]``.
+    infeasible-start primal-dual interior-point method (Nocedal & Wright §16.6) with a
+    fixed iteration count (static shape, jittable). B must be positive definite. The
+    bounds are rows of the inequality system ``A = [G; I; -I]`` whose products are done
+    without forming them. Returns (d, lambda_E, y) with y the multipliers of
+    ``[G d <= h, d <= hi, -d <= -lo]``.
 
-    Stopping early on a KKT-residual test (it converges to round-off in ~20 iterations
-    on the Shuttle) was tried and reverted: the Apollo 10 case's SQP path is sensitive
-    to the QP's last digits and then needed 80-400 SQP iterations instead of 28, or
-    stopped at a 33 km miss."""
+    Tried and reverted: Mehrotra's predictor-corrector (no fewer SQP iterations, the
+    same compile time) and stopping early on a KKT-residual test (it converges to
+    round-off in ~20 iterations on the Shuttle, but the Apollo 10 case's SQP path is
+    sensitive to the QP's last digits: 80-400 SQP iterations instead of 28, or a stop at
+    a 33 km miss)."""
     n, me, mg = B.shape[0], E.shape[0], G.shape[0]
     b = jnp.concatenate([h, hi, -lo])
     mi = b.shape[0]
@@ -1069,30 +1064,21 @@ def _qp_interior_point(B, q, E, e, G, h, lo, hi, iterations: int = 40):
         return jnp.minimum(1.0, jnp.min(ratio, initial=jnp.inf))
 
     def body(_, carry):
-        # Mehrotra's predictor-corrector (Nocedal & Wright Algorithm 16.4): one
-        # factorisation, an affine-scaling predictor and a centred corrector.
         d, s, y, lam = carry
         r_d, r_e, r_p = residuals(d, s, y, lam)
         mu = jnp.dot(s, y) / mi
-        # Eliminating ds = -r_p - A dd and dy = (-r_c + y r_p)/s + w A dd, w = y/s,
-        # leaves [[B + A'WA, E'], [E, 0]] [dd; dlam] = [-r_d - A'((-r_c + y r_p)/s); -r_e].
+        # Newton step towards the centred complementarity s y = mu / 10. Eliminating
+        # ds = -r_p - A dd and dy = rhs_y + w A dd (w = y/s) leaves
+        # [[B + A'WA, E'], [E, 0]] [dd; dlam] = [-(r_d + A' rhs_y); -r_e].
         w = y / s
+        rhs_y = (0.1 * mu - s * y) / s + w * r_p
         BW = B + G.T @ (w[:mg, None] * G) + jnp.diag(w[mg:mg + n] + w[mg + n:])
         K = jnp.block([[BW, E.T], [E, jnp.zeros((me, me))]]) + 1e-12 * jnp.eye(n + me)
-        lu = jax.scipy.linalg.lu_factor(K)
-
-        def direction(r_c):
-            rhs_y = (-r_c + y * r_p) / s
-            sol = jax.scipy.linalg.lu_solve(lu, jnp.concatenate([-(r_d + AT_mul(rhs_y)), -r_e]))
-            dd, dlam = sol[:n], sol[n:]
-            Add = A_mul(dd)
-            return dd, dlam, -r_p - Add, rhs_y + w * Add
-
-        _, _, ds_a, dy_a = direction(s * y)
-        alpha_a = jnp.minimum(max_step(s, ds_a), max_step(y, dy_a))
-        mu_aff = jnp.dot(s + alpha_a * ds_a, y + alpha_a * dy_a) / mi
-        sigma = jnp.clip((mu_aff / mu) ** 3, 0.0, 1.0)
-        dd, dlam, ds, dy = direction(s * y + ds_a * dy_a - sigma * mu)
+        sol = jnp.linalg.solve(K, jnp.concatenate([-(r_d + AT_mul(rhs_y)), -r_e]))
+        dd, dlam = sol[:n], sol[n:]
+        Add = A_mul(dd)
+        ds = -r_p - Add
+        dy = rhs_y + w * Add
         # Fraction to the boundary: keep s, y > 0.
         alpha = 0.99 * jnp.minimum(max_step(s, ds), max_step(y, dy))
         return d + alpha * dd, s + alpha * ds, y + alpha * dy, lam + alpha * dlam

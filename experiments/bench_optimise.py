@@ -3,26 +3,36 @@
 For both cases (no heating limit; q <= 70 BTU/ft^2/s) it measures, in one process:
   * compile: the first iteration (trace + XLA compile of the SQP step + one iteration);
   * solve: the remaining iterations to convergence, and their number;
-  * re-simulation: the dense adaptive re-simulation of the optimum (compile + run);
-and, for the transcription, the cost of one gradient (value_and_grad of the objective)
-and of the SQP Jacobian (jacfwd of every row) relative to one forward flight, for the
-fixed-step RK4 transcription and for the adaptive diffrax one.
+  * re-simulation: the dense adaptive re-simulation of the optimum (compile + run),
+    reported apart: it checks the answer;
+and, for the transcription, the cost of one gradient (value_and_grad of the objective),
+of the SQP's structured Jacobian of every row (`fixed_step_jacobian`) and of jacfwd of
+every row, relative to one forward flight, for the fixed-step RK4 transcription (and
+value_and_grad / jacrev for the adaptive diffrax one).
 
 Ratios are printed against the peer measured on the same kind of machine: CasADi + IPOPT
-on a Hermite-Simpson collocation (200 intervals), 0.3 s solve after a 0.5-0.9 s build.
+on a Hermite-Simpson collocation (200 intervals), 0.3 s solve after a 0.5-0.9 s build;
+the target is 5x the peer's build + solve (4-6 s), compile included.
 
     python experiments/bench_optimise.py            # both cases, full
     python experiments/bench_optimise.py --quick    # case (a) only, fewer timing repeats
+    python experiments/bench_optimise.py --warm     # also: each case in a fresh process,
+                                                    # cold then warm persistent cache
 
-The persistent compilation cache is off here (cold compile); the CLI turns it on, so a
-repeated `edla-jax optimise` skips most of the compile (run it twice to see).
+The persistent compilation cache is off in the main run (cold compile). The CLI turns it
+on (EDLA_JAX_CACHE_DIR); `--warm` shows what a repeated run gains (tracing and lowering
+still run; XLA compilation is read from the cache).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -37,7 +47,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from edla_jax.config import load_config
-from edla_jax.optimise import build_optimisation, finish, init_state, step
+from edla_jax.optimise import build_optimisation, finish, fixed_step_jacobian, init_state, step
 from edla_jax.simulate import simulate
 
 PEER_SOLVE_S = 0.3
@@ -88,8 +98,8 @@ def optimise_case(name: str) -> dict:
 
 
 def gradient_costs(prob, z, repeats) -> dict:
-    """Forward flight, value_and_grad of the objective and the SQP Jacobian, fixed-step
-    and adaptive transcriptions, at the same decision vector."""
+    """Forward flight, value_and_grad of the objective and the Jacobian of every row,
+    fixed-step and adaptive transcriptions, at the same decision vector."""
     out = {}
     for transcription in ("fixed_step", "adaptive"):
         p = _with_transcription(prob, transcription)
@@ -105,7 +115,9 @@ def gradient_costs(prob, z, repeats) -> dict:
         vg = _time(jax.jit(jax.value_and_grad(objective)), z, repeats=repeats)
         jac_fn = jax.jacfwd if transcription == "fixed_step" else jax.jacrev
         jac = _time(jax.jit(jac_fn(rows)), z, repeats=max(1, repeats // 2))
-        out[transcription] = (fwd, vg, jac)
+        structured = (_time(jax.jit(lambda z, p=p: fixed_step_jacobian(p, z)[:2]), z, repeats=repeats)
+                      if transcription == "fixed_step" else None)
+        out[transcription] = (fwd, vg, jac, structured)
     return out
 
 
@@ -116,10 +128,40 @@ def _with_transcription(prob, transcription):
     return dataclasses.replace(prob, transcription=transcription)
 
 
+def _warm_runs(case: str) -> list[dict]:
+    """The case in two fresh processes sharing a new persistent compilation cache:
+    cold (it fills the cache), then warm."""
+    out = []
+    with tempfile.TemporaryDirectory() as cache:
+        for label in ("cold", "warm"):
+            env = dict(os.environ, EDLA_JAX_BENCH_CACHE=cache)
+            res = subprocess.run([sys.executable, __file__, "--one", case], env=env, capture_output=True, text=True)
+            line = [ln for ln in res.stdout.splitlines() if ln.startswith("{")]
+            if res.returncode != 0 or not line:
+                raise RuntimeError(res.stderr[-2000:])
+            out.append({"label": label, **json.loads(line[-1])})
+    return out
+
+
+def _one(case: str) -> None:
+    cache = os.environ.get("EDLA_JAX_BENCH_CACHE")
+    if cache:  # as the CLI sets it up (edla_jax.cli._enable_compilation_cache)
+        jax.config.update("jax_compilation_cache_dir", cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    r = optimise_case(case)
+    print(json.dumps({k: v for k, v in r.items() if k not in ("prob", "z")}))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="case (a) only, fewer repeats")
+    parser.add_argument("--warm", action="store_true", help="also run each case cold and warm (persistent cache)")
+    parser.add_argument("--one", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.one:
+        _one(args.one)
+        return
     cases = ["shuttle_crossrange"] if args.quick else ["shuttle_crossrange", "shuttle_crossrange_heat"]
     print(f"jax {jax.__version__}, devices {jax.devices()}")
     results = [optimise_case(c) for c in cases]
@@ -133,15 +175,27 @@ def main() -> None:
               f"gamma {r['gamma_err_deg']:+.2e} deg")
         print(f"   setup {r['setup_s']:.2f} s, compile (first iteration) {r['compile_s']:.2f} s, "
               f"solve {r['solve_s']:.2f} s ({1e3 * r['solve_s'] / max(r['iterations'] - 1, 1):.1f} ms/iteration), "
-              f"re-simulation {r['resim_s']:.2f} s")
-        print(f"   total {total:.2f} s; vs peer build+solve {peer_total[0]:.1f}-{peer_total[1]:.1f} s: "
-              f"{total / peer_total[1]:.1f}-{total / peer_total[0]:.1f}x; solve only vs peer solve: "
-              f"{r['solve_s'] / PEER_SOLVE_S:.1f}x")
+              f"re-simulation {r['resim_s']:.2f} s (apart)")
+        print(f"   total (setup + compile + solve) {total:.2f} s; vs peer build+solve {peer_total[0]:.1f}-"
+              f"{peer_total[1]:.1f} s: {total / peer_total[1]:.1f}-{total / peer_total[0]:.1f}x (target 5x); "
+              f"solve only vs peer solve: {r['solve_s'] / PEER_SOLVE_S:.1f}x")
     costs = gradient_costs(results[0]["prob"], results[0]["z"], repeats=3 if args.quick else 10)
     print("\n== cost of derivatives relative to one forward flight (at the case (a) optimum)")
-    for transcription, (fwd, vg, jac) in costs.items():
-        print(f"   {transcription:10s}: forward {1e3 * fwd:.2f} ms; value_and_grad {1e3 * vg:.2f} ms "
-              f"= {vg / fwd:.1f}x forward; full Jacobian {1e3 * jac:.2f} ms = {jac / fwd:.1f}x forward")
+    for transcription, (fwd, vg, jac, structured) in costs.items():
+        name = "jacfwd" if transcription == "fixed_step" else "jacrev"
+        line = (f"   {transcription:10s}: forward {1e3 * fwd:.2f} ms; value_and_grad {1e3 * vg:.2f} ms "
+                f"= {vg / fwd:.1f}x forward; {name} of every row {1e3 * jac:.2f} ms = {jac / fwd:.1f}x forward")
+        if structured is not None:
+            line += f"; SQP's structured Jacobian {1e3 * structured:.2f} ms = {structured / fwd:.1f}x forward"
+        print(line)
+    if args.warm:
+        print("\n== fresh processes, persistent compilation cache cold then warm")
+        for case in cases:
+            for r in _warm_runs(case):
+                total = r["setup_s"] + r["compile_s"] + r["solve_s"]
+                print(f"   {case} {r['label']}: compile (first iteration) {r['compile_s']:.2f} s, solve "
+                      f"{r['solve_s']:.2f} s, total {total:.2f} s ({total / peer_total[1]:.1f}-"
+                      f"{total / peer_total[0]:.1f}x the peer); re-simulation {r['resim_s']:.2f} s")
 
 
 if __name__ == "__main__":
