@@ -11,8 +11,13 @@ the program, and a later process loads it in ~0.3 s without tracing.
 
 The key: the package's source (every ``.py`` file of ``edla_jax``), the JAX and jaxlib
 versions, the argument structure (tree definition, shapes, dtypes, shardings), the
-devices and what the caller adds (its static settings). Anything unreadable or stale is
-ignored and rebuilt: the cache can only cost a compilation, never change a result.
+devices and what the caller adds (its static settings). Anything unreadable, stale or
+not runnable is ignored and rebuilt: the cache can only cost a compilation, never change
+a result. An executable is kept only after it has run as a later process will load it
+(deserialised): one that JAX itself served from its persistent cache serialises, on XLA
+CPU with jaxlib 0.10, into one that cannot run ("Function ... not found"), so when JAX's
+cache has the program but this one does not (after an edit of the package that leaves
+the program unchanged), the run falls back to JAX's cache, as without this module.
 """
 
 from __future__ import annotations
@@ -86,17 +91,45 @@ def compile_cached(fn: Callable, args: tuple, out_treedef, *, name: str, extra: 
             compiled = serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
         except Exception:  # stale or truncated: rebuild below
             compiled = None
+    fallback = None
     if compiled is None:
-        compiled = jax.jit(flat).lower(*leaves).compile()
+        fallback = jax.jit(flat).lower(*leaves).compile()
+        compiled = fallback
         try:
-            folder.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".tmp{os.getpid()}")
-            tmp.write_bytes(pickle.dumps(serialize_executable.serialize(compiled)))
-            tmp.replace(path)
-        except Exception:  # a read-only or full disk: run without keeping it
-            pass
+            payload = serialize_executable.serialize(fallback)
+            # Run the batch with the executable as a later process will load it (an
+            # executable that JAX itself loaded from its persistent cache serialises into
+            # one that cannot run on XLA CPU, jaxlib 0.10: "Function ... not found"); it
+            # is kept only once it has run.
+            compiled = serialize_executable.deserialize_and_load(*payload)
+        except Exception:
+            payload = None
+    state = {"compiled": compiled, "checked": False}
 
     def call(*call_args: Any):
-        return jax.tree_util.tree_unflatten(out_treedef, compiled(*jax.tree_util.tree_leaves(call_args)))
+        flat_args = jax.tree_util.tree_leaves(call_args)
+        if state["checked"]:
+            out = state["compiled"](*flat_args)
+        else:
+            try:
+                out = jax.block_until_ready(state["compiled"](*flat_args))
+                if fallback is not None and payload is not None:
+                    _write(path, payload)
+            except Exception:
+                path.unlink(missing_ok=True)
+                state["compiled"] = fallback if fallback is not None else jax.jit(flat).lower(*leaves).compile()
+                out = state["compiled"](*flat_args)
+            state["checked"] = True
+        return jax.tree_util.tree_unflatten(out_treedef, out)
 
     return call
+
+
+def _write(path: Path, payload) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_bytes(pickle.dumps(payload))
+        tmp.replace(path)
+    except Exception:  # a read-only or full disk: run without keeping it
+        pass

@@ -22,8 +22,8 @@ def test_compiled_program_is_kept_loaded_and_rebuilt_when_damaged(tmp_path, monk
     want = _fn(*args)
 
     first = ec.compile_cached(_fn, args, out_treedef, name="t")
-    (path,) = tmp_path.glob("t-*.bin")
     np.testing.assert_array_equal(first(*args)["y"], want["y"])
+    (path,) = tmp_path.glob("t-*.bin")  # kept once it has run
 
     stamp = path.stat().st_mtime_ns
     second = ec.compile_cached(_fn, args, out_treedef, name="t")  # loaded, not rebuilt
@@ -34,7 +34,7 @@ def test_compiled_program_is_kept_loaded_and_rebuilt_when_damaged(tmp_path, monk
     np.testing.assert_array_equal(got["n"], _fn(*other)["n"])
 
     # A different static setting is a different program.
-    ec.compile_cached(_fn, args, out_treedef, name="t", extra="lanes=8")
+    ec.compile_cached(_fn, args, out_treedef, name="t", extra="lanes=8")(*args)
     assert len(list(tmp_path.glob("t-*.bin"))) == 2
 
     path.write_bytes(b"not an executable")
@@ -48,3 +48,24 @@ def test_without_a_cache_directory_it_is_plain_jit(monkeypatch):
     args = ({"a": jnp.asarray(2.0), "b": jnp.arange(3.0)}, jnp.linspace(0.0, 1.0, 3))
     f = ec.compile_cached(_fn, args, None, name="t")
     np.testing.assert_array_equal(f(*args)["y"], _fn(*args)["y"])
+
+
+def test_an_executable_that_does_not_run_is_dropped_and_not_kept(tmp_path, monkeypatch):
+    """As an executable served from JAX's own cache serialises (see the module): the run
+    falls back to the compiled program and nothing is written."""
+    from jax.experimental import serialize_executable
+
+    monkeypatch.setattr(ec, "cache_directory", lambda: tmp_path)
+
+    def broken(*a, **k):
+        def run(*args):
+            raise RuntimeError("Function fusion.1 not found")
+
+        return run
+
+    monkeypatch.setattr(serialize_executable, "deserialize_and_load", broken)
+    args = ({"a": jnp.asarray(2.0), "b": jnp.arange(3.0)}, jnp.linspace(0.0, 1.0, 3))
+    out_treedef = jax.tree_util.tree_structure({"y": 0.0, "n": 0.0})
+    f = ec.compile_cached(_fn, args, out_treedef, name="t")
+    np.testing.assert_array_equal(f(*args)["y"], _fn(*args)["y"])
+    assert not list(tmp_path.glob("t-*.bin"))
