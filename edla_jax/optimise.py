@@ -1202,12 +1202,19 @@ def sqp_step(prob: TrajectoryOptimisation, options: SolverOptions, st: SQPState)
     active = (g + G @ d) >= -1e-8
 
     def soc_direction(F1):
+        # The least-norm d_soc with R d_soc = -res (R: the equality rows and the active
+        # inequality rows), regularised: d_soc = -(R'R + eps I)^-1 R' res, which equals
+        # -R'(RR' + eps I)^-1 res but needs a factorisation of the unknowns' size (n)
+        # rather than of the rows' (the heat-limited case has 400 path rows: a 400 x 400
+        # solve took ~150 ms on this CPU, the n x n Cholesky 0.1 ms).
         _, c1, g1 = _sqp_split(prob, F1)
-        R = jnp.concatenate([J, jnp.where(active[:, None], G, 0.0)])
-        res = jnp.concatenate([c1, jnp.where(active, g1, 0.0)])
-        res = jnp.where(jnp.isfinite(res), res, 0.0)
-        gram = R @ R.T + jnp.diag(jnp.where(jnp.concatenate([jnp.ones(c.shape[0], bool), active]), 1e-12, 1.0))
-        d_soc = -R.T @ jnp.linalg.solve(gram, res)
+        Ga = jnp.where(active[:, None], G, 0.0)
+        res_c = jnp.where(jnp.isfinite(c1), c1, 0.0)
+        res_g = jnp.where(active & jnp.isfinite(g1), g1, 0.0)
+        M = J.T @ J + Ga.T @ Ga
+        eps = 1e-10 * jnp.maximum(jnp.max(jnp.diag(M)), 1e-300)
+        chol = jax.scipy.linalg.cho_factor(M + eps * jnp.eye(n))
+        d_soc = -jax.scipy.linalg.cho_solve(chol, J.T @ res_c + Ga.T @ res_g)
         return jnp.where(jnp.all(jnp.isfinite(d_soc)) & (jnp.max(jnp.abs(d_soc)) <= jnp.max(jnp.abs(d))), d_soc, 0.0)
 
     # One loop, one flight per pass (one copy of the flight in the compiled step):
