@@ -400,15 +400,22 @@ def main() -> None:
           f"vs reference max {err_sp.max():.2f} m")
 
     rate_cold = args.samples / cold_wall
-    print(f"\nratios (samples/s, whole command warm | cold): vs NumPy RK4 {rate_cmd / rate_np:.1f}x | "
-          f"{rate_cold / rate_np:.1f}x; vs SciPy loop {rate_cmd / rate_sp:.0f}x | {rate_cold / rate_sp:.0f}x; "
-          f"in-process after the first batch vs NumPy "
-          f"{(warm_summary['samples_per_second_after_first_batch'] or math.nan) / rate_np:.1f}x")
+    # The command's own rate (summary.json: the sampling loop, first batch included; not
+    # the interpreter's start, JAX's import and the config) is the like-for-like one for
+    # the in-process NumPy and SciPy rates; the whole command's wall time is what a user
+    # waits for.
+    rate_inproc = warm_summary["samples_per_second"]
+    rate_steady = warm_summary["samples_per_second_after_first_batch"] or math.nan
+    print(f"\nratios vs NumPy RK4 ({rate_np:.0f}/s): whole command warm {rate_cmd / rate_np:.1f}x, cold "
+          f"{rate_cold / rate_np:.1f}x; the command's own rate (warm) {rate_inproc / rate_np:.1f}x, after the first "
+          f"batch {rate_steady / rate_np:.1f}x")
+    print(f"ratios vs the SciPy loop ({rate_sp:.1f}/s): whole command warm {rate_cmd / rate_sp:.0f}x, cold "
+          f"{rate_cold / rate_sp:.0f}x; the command's own rate {rate_inproc / rate_sp:.0f}x")
     print(f"target 10^5 samples in <= 30 s (>= 3300/s): warm {'met' if rate_cmd >= 3300 else 'NOT met'} "
           f"({warm_wall:.1f} s), cold {'met' if rate_cold >= 3300 else 'NOT met'} ({cold_wall:.1f} s) for {args.samples}; "
-          f">= 3x NumPy: {'met' if rate_cmd >= 3 * rate_np else 'NOT met'}; >= 200x SciPy: "
+          f">= 3x NumPy: whole command {'met' if rate_cmd >= 3 * rate_np else 'NOT met'}, the command's own rate "
+          f"{'met' if rate_inproc >= 3 * rate_np else 'NOT met'}; >= 200x SciPy: "
           f"{'met' if rate_cmd >= 200 * rate_sp else 'NOT met'}; landing within 100 m: {'met' if err_cmd.max() <= 100 else 'NOT met'}")
-
 
 if __name__ == "__main__":
     main()
