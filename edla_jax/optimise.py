@@ -240,10 +240,6 @@ def _stage_controls(problem: EntryProblem, t_final_s: Array, steps: int) -> tupl
     return jax.vmap(problem.controls.alpha)(t), jax.vmap(problem.controls.bank)(t)
 
 
-def _with_controls(problem: EntryProblem, alpha, bank) -> EntryProblem:
-    return eqx.tree_at(lambda p: p.controls, problem, _FlownControls(alpha, bank))
-
-
 N_FIELD = STATE_SIZE + 1  # the 7 states and the heat load
 
 

@@ -258,3 +258,23 @@ def test_qp_subproblem_matches_a_reference_solution():
     A = np.concatenate([G, np.eye(3), -np.eye(3)])
     np.testing.assert_allclose(B @ np.asarray(d) + q + E.T @ np.asarray(lam) + A.T @ y, 0.0, atol=1e-8)
     assert np.all(y >= 0.0)
+
+
+def test_fixed_step_field_is_the_simulators_vector_field():
+    """The fixed-step transcription's field (controls given as values, plus the path
+    quantities) is :func:`edla_jax.simulate._vector_field` with the same controls."""
+    from edla_jax.controls import constant_controls
+    from edla_jax.optimise import PATH_ROWS, _extended_field
+    from edla_jax.simulate import _vector_field
+
+    cfg = load_config(ROOT / "configs" / "shuttle_crossrange_heat.toml")
+    prob, _ = build_optimisation(cfg)
+    problem = eqx.tree_at(lambda p: p.controls, prob.base, constant_controls(math.radians(17.0), math.radians(60.0)))
+    y = jnp.concatenate([problem.initial_state, jnp.zeros(1)]).at[0].set(60_000.0).at[4].set(math.radians(-1.5))
+    ext = _extended_field(problem, y, jnp.asarray(math.radians(17.0)), jnp.asarray(math.radians(60.0)))
+    np.testing.assert_allclose(np.asarray(ext[:8]), np.asarray(_vector_field(0.0, y, problem)), rtol=1e-14, atol=0.0)
+    from edla_jax.vehicle import flight_condition
+
+    cond = flight_condition(0.0, y[:7], problem.vehicle, problem.controls, problem.atmosphere, problem.planet)[1]
+    np.testing.assert_allclose(np.asarray(ext[PATH_ROWS]), [float(cond.heat_rate_W_m2), float(cond.load_factor_g),
+                                                             float(cond.dynamic_pressure_Pa)], rtol=1e-14)
