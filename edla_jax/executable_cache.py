@@ -13,7 +13,8 @@ The key: the package's source (every ``.py`` file of ``edla_jax``), the JAX and 
 versions, the argument structure (tree definition, shapes, dtypes, shardings), the
 devices and what the caller adds (its static settings). Anything unreadable, stale or
 not runnable is ignored and rebuilt: the cache can only cost a compilation, never change
-a result. An executable is kept only after it has run as a later process will load it
+a result. Programs with host callbacks (a progress bar, ``io_callback``) are never kept:
+their callbacks live in the process that compiled them. An executable is kept only after it has run as a later process will load it
 (deserialised): one that JAX itself served from its persistent cache serialises, on XLA
 CPU with jaxlib 0.10, into one that cannot run ("Function ... not found"), so when JAX's
 cache has the program but this one does not (after an edit of the package that leaves
@@ -52,6 +53,25 @@ def _source_hash() -> str:
     return digest.hexdigest()
 
 
+@lru_cache(maxsize=1)
+def _host_cpu() -> str:
+    """The host CPU's model and feature flags (XLA:CPU compiles for them): a cache folder
+    shared between machines must not hand one's executables to another."""
+    import platform
+
+    text = platform.processor() + platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            for line in f:
+                if line.startswith(("model name", "flags", "Features")):
+                    text += line
+                if line.startswith(("flags", "Features")):
+                    break
+    except OSError:
+        pass
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def _key(name: str, leaves: list, treedef, extra: str) -> str:
     import jaxlib
 
@@ -60,6 +80,7 @@ def _key(name: str, leaves: list, treedef, extra: str) -> str:
         sharding = getattr(leaf, "sharding", None)
         parts.append(f"{getattr(leaf, 'shape', ())}:{getattr(leaf, 'dtype', type(leaf))}:{sharding}")
     parts.append(",".join(f"{d.platform}:{d.device_kind}:{d.id}" for d in jax.devices()))
+    parts.append(_host_cpu())
     parts.append(str(jax.process_count()))
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
 
@@ -93,9 +114,14 @@ def compile_cached(fn: Callable, args: tuple, out_treedef, *, name: str, extra: 
             compiled = None
     fallback = None
     if compiled is None:
-        fallback = jax.jit(flat).lower(*leaves).compile()
+        lowered = jax.jit(flat).lower(*leaves)
+        fallback = lowered.compile()
         compiled = fallback
         try:
+            if "callback" in lowered.as_text():
+                # A host callback is a Python object of this process: such a program
+                # cannot be kept (one loaded back crashed the process).
+                raise ValueError("a program with host callbacks is not kept")
             payload = serialize_executable.serialize(fallback)
             # Run the batch with the executable as a later process will load it (an
             # executable that JAX itself loaded from its persistent cache serialises into

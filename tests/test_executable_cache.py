@@ -69,3 +69,16 @@ def test_an_executable_that_does_not_run_is_dropped_and_not_kept(tmp_path, monke
     f = ec.compile_cached(_fn, args, out_treedef, name="t")
     np.testing.assert_array_equal(f(*args)["y"], _fn(*args)["y"])
     assert not list(tmp_path.glob("t-*.bin"))
+
+
+def test_a_program_with_a_host_callback_is_not_kept(tmp_path, monkeypatch):
+    monkeypatch.setattr(ec, "cache_directory", lambda: tmp_path)
+    seen = []
+
+    def fn(x):
+        jax.debug.callback(lambda v: seen.append(float(v)), x)
+        return 2.0 * x
+
+    f = ec.compile_cached(fn, (jnp.asarray(3.0),), jax.tree_util.tree_structure(0.0), name="cb")
+    assert float(f(jnp.asarray(3.0))) == 6.0 and seen == [3.0]
+    assert not list(tmp_path.glob("cb-*.bin"))
