@@ -168,9 +168,14 @@ def _start(problem: EntryProblem, levels: Array, form: str):
     return y0, f0, peak0, (jnp.full(levels.shape, jnp.nan), problem.initial_state[PSI])
 
 
-def _step(problem: EntryProblem, dt: float, levels: Array, form: str, k, y, f, peak, env):
+def _step(problem: EntryProblem, dt: float, levels: Array, form: str, k, y, f, peak, env, frozen=None):
     """One RK4 step from step point k; returns the carry after it, the event code of the
-    step (-1: none) and the state and rate at the new step point."""
+    step (-1: none) and the state and rate at the new step point.
+
+    ``frozen``: for the lane-streamed batch, ``(flying, code, y_next, f_next)`` of the
+    carry: a lane that is not flying keeps its whole carry (one select per element, in
+    place of a second pass over the carry).
+    """
     t = k.astype(float) * dt
     y_new = _rk4(t, y, dt, problem, form, k1=f)
     f_new, loads_new = _rhs(t + dt, y_new, problem, form)
@@ -183,33 +188,43 @@ def _step(problem: EntryProblem, dt: float, levels: Array, form: str, k, y, f, p
         [STATUS_CODES["altitude_reached"], STATUS_CODES["speed_reached"], STATUS_CODES["skip_out"]], dtype=jnp.int32
     )
     new_code = jnp.where(~finite, STATUS_CODES["non_finite"], jnp.where(jnp.any(crossed), event_codes[first], -1)).astype(jnp.int32)
+    # `hold`: the step does not advance the carry (it ended on an event, or the lane is
+    # frozen); `ended` is what the step itself found.
     ended = new_code >= 0
+    hold = ended if frozen is None else ended | ~frozen[0]
     # Running maxima: `peak` holds per quantity the max over the step points, the
     # values before and after it, the last value, and the step index of the max.
     best, before, after, last, k_best = peak
-    better = (loads_new > best) & ~ended
-    after = jnp.where(better, jnp.nan, jnp.where(jnp.isnan(after) & (k_best == k) & ~ended, loads_new, after))
+    better = (loads_new > best) & ~hold
+    after = jnp.where(better, jnp.nan, jnp.where(jnp.isnan(after) & (k_best == k) & ~hold, loads_new, after))
     before = jnp.where(better, last, before)
     best = jnp.where(better, loads_new, best)
     k_best = jnp.where(better, k + 1, k_best)
-    last = jnp.where(ended, last, loads_new)
-    # Envelope: first downward crossing of each speed level inside this step.
+    last = jnp.where(hold, last, loads_new)
+    # Envelope: first downward crossing of each speed level inside this step (one
+    # reciprocal per step rather than a division per level).
     env, heading = env
     (h_old, v_old), (h_new, v_new) = _altitude_speed(y, problem, form), _altitude_speed(y_new, problem, form)
-    down = (v_old > levels) & (v_new <= levels) & jnp.isnan(env) & ~ended
-    w = (v_old - levels) / jnp.where(down, v_old - v_new, 1.0)
-    env = jnp.where(down, h_old + w * (h_new - h_old), env)
+    down = (v_old > levels) & (v_new <= levels) & jnp.isnan(env) & ~hold
+    dv = v_old - v_new
+    inv_dv = 1.0 / jnp.where(dv != 0.0, dv, 1.0)
+    env = jnp.where(down, h_old + ((v_old - levels) * inv_dv) * (h_new - h_old), env)
     if form == "cartesian":
-        heading = jnp.where(ended, heading, heading_rad(y_new, heading))
+        heading = jnp.where(hold, heading, heading_rad(y_new, heading))
+    code_out, y_next, f_next = new_code, y_new, f_new
+    if frozen is not None:
+        flying, code, y_next_old, f_next_old = frozen
+        code_out = jnp.where(flying, new_code, code)
+        y_next, f_next = _select(flying, y_new, y_next_old), _select(flying, f_new, f_next_old)
     return (
-        jnp.where(ended, k, k + 1),
-        _select(ended, y, y_new),
-        _select(ended, f, f_new),
+        jnp.where(hold, k, k + 1),
+        _select(hold, y, y_new),
+        _select(hold, f, f_new),
         (best, before, after, last, k_best),
-        new_code,
+        code_out,
         (env, heading),
-        y_new,
-        f_new,
+        y_next,
+        f_next,
     )
 
 
@@ -359,10 +374,8 @@ def simulate_fixed_step_lanes(
     def step(x, c):
         p = problem_of(x)
         _, dt, _ = _setup(p, dt_s, envelope_speeds_mps)
-        k, y, f, peak, code, env, _, _ = c
-        new = _step(p, dt, levels, form, k, y, f, peak, env)
-        flying = (code < 0) & (k < n_steps)
-        return jax.tree_util.tree_map(lambda a, b: jnp.where(flying, a, b), new, c)
+        k, y, f, peak, code, env, y_next, f_next = c
+        return _step(p, dt, levels, form, k, y, f, peak, env, frozen=((code < 0) & (k < n_steps), code, y_next, f_next))
 
     def flying(c):
         return (c[4] < 0) & (c[0] < n_steps)
