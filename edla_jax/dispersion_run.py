@@ -213,7 +213,8 @@ def make_batch_function(
         program = functools.partial(_batch, integrator=integrator, rk4_dt_s=float(rk4_dt_s))
     compiled: dict[tuple, Callable] = {}
 
-    def run(indices: np.ndarray):
+    def launch(indices: np.ndarray):
+        """Dispatch the batch (JAX runs it asynchronously); :func:`fetch` waits for it."""
         indices = np.asarray(indices, dtype=np.int64)
         global_indices = jax.make_array_from_callback(indices.shape, sharded, lambda idx: indices[idx])
         args = (model_r, problem_r, levels_r, global_indices)
@@ -223,13 +224,19 @@ def make_batch_function(
             compiled[indices.shape] = compile_cached(
                 program, args, _OUTPUT_STRUCTURE, name="dispersion-rk4", extra=f"dt={float(rk4_dt_s)!r} lanes={lanes}"
             )
-        out = compiled.get(indices.shape, program)(*args)
+        return compiled.get(indices.shape, program)(*args)
+
+    def fetch(out):
         if jax.process_count() > 1:
             from jax.experimental import multihost_utils
 
             return multihost_utils.process_allgather(out, tiled=True)
         return jax.device_get(out)
 
+    def run(indices: np.ndarray):
+        return fetch(launch(indices))
+
+    run.launch, run.fetch = launch, fetch
     return run, mesh.devices.size
 
 
@@ -362,12 +369,20 @@ def run_samples(
     history: list[dict] = []
     stopped = False
     try:
+        def padded(first: int) -> np.ndarray:
+            last = min(first + batch, num_samples) - 1
+            return np.minimum(np.arange(first, first + batch), last)  # padding repeats the last index: discarded
+
+        pending = None
         while next_start < num_samples:
             stop = min(next_start + batch, num_samples)
-            indices = np.arange(next_start, next_start + batch)
-            indices = np.minimum(indices, stop - 1)  # pad with the last index: discarded
             t0 = time.perf_counter()
-            inputs, outcome = run(indices)
+            out = pending if pending is not None else run.launch(padded(next_start))
+            # The next batch is dispatched before this one is fetched, so that the devices
+            # integrate it while the host converts, checkpoints and reports this one (a
+            # batch dispatched when the stopping rule then halts is discarded).
+            pending = run.launch(padded(stop)) if stop < num_samples else None
+            inputs, outcome = run.fetch(out)
             n = stop - next_start
             ins = {k: v[:n] for k, v in _leaves(inputs).items()}
             outs = {k: v[:n] for k, v in _leaves(outcome).items()}
