@@ -155,8 +155,10 @@ def _top_state():
 USSA_TOP_TEMPERATURE_K, USSA_TOP_PRESSURE_PA, USSA_TOP_DENSITY_KG_M3, USSA_TOP_SCALE_HEIGHT_M = _top_state()
 
 # Per layer (0..6): base geopotential altitude m', base temperature K, lapse rate K/m',
-# ln(base pressure / Pa).
-_LAYER_CONSTANTS = (_H_BASE_M[:7], _T_BASE_K[:7], _LAPSE_K_M, np.log(_P_BASE_PA[:7]))
+# ln(base density / (kg/m^3)) = ln(p_b / (R T_b)).
+_LAYER_CONSTANTS = (
+    _H_BASE_M[:7], _T_BASE_K[:7], _LAPSE_K_M, np.log(_P_BASE_PA[:7] / (USSA_GAS_CONSTANT_J_KGK * _T_BASE_K[:7]))
+)
 
 
 def geopotential_altitude_m(altitude_m: ArrayLike, radius_m: float = USSA_EARTH_RADIUS_M) -> Array:
@@ -222,10 +224,10 @@ class USSA1976(AbstractAtmosphere):
         r0 = USSA_EARTH_RADIUS_M
         H = r0 * h_layer / (r0 + h_layer)
         # Layer 0 below 11 km' (and below 0 km, where its formula is extended).
-        H_b, T_b, L, lnp_b = (jnp.full_like(H, c[0]) for c in _LAYER_CONSTANTS)
+        H_b, T_b, L, lnrho_b = (jnp.full_like(H, c[0]) for c in _LAYER_CONSTANTS)
         for i in range(1, 7):
             above = H >= _H_BASE_M[i]
-            H_b, T_b, L, lnp_b = (jnp.where(above, float(c[i]), x) for c, x in zip(_LAYER_CONSTANTS, (H_b, T_b, L, lnp_b)))
+            H_b, T_b, L, lnrho_b = (jnp.where(above, float(c[i]), x) for c, x in zip(_LAYER_CONSTANTS, (H_b, T_b, L, lnrho_b)))
         dH = H - H_b
         R = USSA_GAS_CONSTANT_J_KGK
         g0 = USSA_G0_MPS2
@@ -236,10 +238,9 @@ class USSA1976(AbstractAtmosphere):
         L_safe = jnp.where(isothermal, 1e-3, L)
         log_T_ratio = jnp.where(isothermal, 0.0, jnp.log((T_b + L_safe * dH) / T_b))
         F = jnp.where(isothermal, dH / T_b, log_T_ratio / L_safe)
-        # ln(rho) = ln(p) - ln(R T), ln(T) = ln(T_b) + ln(T/T_b).
+        # ln(rho) = ln(p / (R T)) = ln(rho_b) - (g0/R) F - ln(T/T_b).
         log_rho = (
-            lnp_b - (g0 / R) * F - jnp.log(R) - jnp.log(T_b) - log_T_ratio
-            - dz_above / USSA_TOP_SCALE_HEIGHT_M + jnp.log(self.density_scale)
+            lnrho_b - (g0 / R) * F - log_T_ratio - dz_above / USSA_TOP_SCALE_HEIGHT_M + jnp.log(self.density_scale)
         )
         return T, log_rho
 

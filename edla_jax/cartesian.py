@@ -36,11 +36,11 @@ import jax.numpy as jnp
 from jax import Array
 
 from .dynamics import MASS, STATE_SIZE, SpecificForce
+from .frames import _lvlh
 from .planet import Planet
 
 __all__ = [
     "CARTESIAN_MODELS",
-    "CARTESIAN_SIZE",
     "LON_INDEX",
     "Q_INDEX",
     "altitude_speed",
@@ -51,9 +51,9 @@ __all__ = [
     "to_spherical",
 ]
 
-#: Models whose equations this module reproduces, and the rotation rate each uses.
+#: Models whose equations this module reproduces (``nonrotating`` with omega = 0,
+#: ``free_flight`` without the mass rate).
 CARTESIAN_MODELS = ("rotating", "nonrotating", "free_flight")
-CARTESIAN_SIZE = 9
 Q_INDEX = 7
 LON_INDEX = 8
 
@@ -66,7 +66,7 @@ def from_spherical(state: Array, heat_load_J_m2: Array, planet: Planet) -> Array
     up = (cl * co, cl * so, sl)
     east = (-so, co, jnp.zeros_like(co))
     north = (-sl * co, -sl * so, cl)
-    v_up, v_e, v_n = v * jnp.sin(gamma), v * jnp.cos(gamma) * jnp.sin(psi), v * jnp.cos(gamma) * jnp.cos(psi)
+    v_up, v_e, v_n = _lvlh(v, gamma, psi)
     pos = [r * up[i] for i in range(3)]
     vel = [v_up * up[i] + v_e * east[i] + v_n * north[i] for i in range(3)]
     return jnp.stack(pos + vel + [m, heat_load_J_m2, lon])
@@ -109,6 +109,8 @@ def to_spherical(y: Array, planet: Planet, heading_reference_rad: Array) -> Arra
     lon = _nearest_branch(jnp.arctan2(y[1], y[0]), y[LON_INDEX])
     lat = jnp.arctan2(y[2], rho_xy)
     v = jnp.sqrt(y[3] * y[3] + y[4] * y[4] + y[5] * y[5])
+    # atan2 rather than frames' arcsin(v_up / v): an entry ends nearly vertical, where
+    # arcsin loses half its digits.
     gamma = jnp.arctan2(v_up, jnp.sqrt(v_e * v_e + v_n * v_n))
     psi = _nearest_branch(jnp.arctan2(v_e, v_n), heading_reference_rad)
     return jnp.stack([r - planet.radius_m, lon, lat, v, gamma, psi, y[MASS], y[Q_INDEX]])

@@ -7,7 +7,7 @@ a dispersion needs, with the same vector field (:func:`edla_jax.vehicle.flight_c
 and :data:`edla_jax.dynamics.MODELS`) and the same events:
 
 * classical RK4 with a constant step ``dt`` (the last step lands on ``max_time_s``), the
-  state stacked as one array: for the ``rotating``, ``nonrotating`` and ``free_flight``
+  state carried as a tuple of scalars: for the ``rotating``, ``nonrotating`` and ``free_flight``
   models by default the planet-fixed Cartesian state of :mod:`edla_jax.cartesian`
   ``[x, y, z, w_x, w_y, w_z, m, Q, lon]`` (no sines and cosines of the state: about 1.5x
   fewer nanoseconds per step than the spherical state, measured on Apollo 10), otherwise (or with
@@ -168,6 +168,11 @@ def _start(problem: EntryProblem, levels: Array, form: str):
     return y0, f0, peak0, (jnp.full(levels.shape, jnp.nan), problem.initial_state[PSI])
 
 
+def _flying(k, code, n_steps: int):
+    """The trajectory has not ended: no event yet and time left."""
+    return (code < 0) & (k < n_steps)
+
+
 def _step(problem: EntryProblem, dt: float, levels: Array, form: str, k, y, f, peak, env, frozen=None):
     """One RK4 step from step point k; returns the carry after it, the event code of the
     step (-1: none) and the state and rate at the new step point.
@@ -313,7 +318,7 @@ def simulate_fixed_step(
     # carry: step index, y, f(y), peak tracker, event code (-1 while flying), envelope,
     # and the state and rate just past the event (for locating it inside the step).
     def cond(c):
-        return (c[4] < 0) & (c[0] < n_steps)
+        return _flying(c[0], c[4], n_steps)
 
     def body(c):
         k, y, f, peak, _code, env, _, _ = c
@@ -362,63 +367,59 @@ def simulate_fixed_step_lanes(
     lanes = max(1, min(int(lanes), batch))
     template = jax.eval_shape(problem_of, jax.tree_util.tree_map(lambda a: a[0], inputs))
     form = _form(template, state_form)
-    n_steps = max(math.ceil(template.termination.max_time_s / dt_s - 1e-9), 1)
-    levels = jnp.zeros((0,), dtype=float) if envelope_speeds_mps is None else jnp.asarray(envelope_speeds_mps, dtype=float)
+    # max_time_s is static, so the step count and step are the same for every problem.
+    n_steps, dt, levels = _setup(template, dt_s, envelope_speeds_mps)
 
     def start(x):
-        p = problem_of(x)
-        _, dt, _ = _setup(p, dt_s, envelope_speeds_mps)
-        y0, f0, peak0, env0 = _start(p, levels, form)
+        y0, f0, peak0, env0 = _start(problem_of(x), levels, form)
         return (jnp.asarray(0), y0, f0, peak0, jnp.asarray(-1, dtype=jnp.int32), env0, y0, f0)
 
     def step(x, c):
-        p = problem_of(x)
-        _, dt, _ = _setup(p, dt_s, envelope_speeds_mps)
         k, y, f, peak, code, env, y_next, f_next = c
-        return _step(p, dt, levels, form, k, y, f, peak, env, frozen=((code < 0) & (k < n_steps), code, y_next, f_next))
+        frozen = (_flying(k, code, n_steps), code, y_next, f_next)
+        return _step(problem_of(x), dt, levels, form, k, y, f, peak, env, frozen=frozen)
 
     def flying(c):
-        return (c[4] < 0) & (c[0] < n_steps)
+        return _flying(c[0], c[4], n_steps)
 
-    take = lambda tree, idx: jax.tree_util.tree_map(lambda a: a[idx], tree)
+    def take(tree, idx):
+        return jax.tree_util.tree_map(lambda a: a[idx], tree)
+
     starts = jax.vmap(start)(inputs)  # every sample's loop state at t = 0, (B, ...)
     lane_ids = jnp.arange(lanes)
     # loop carry: the lanes' inputs and loop states, their sample index (B = none), the
-    # next sample to start, the buffer of finished loop states, and a step counter.
-    init = (take(inputs, lane_ids), take(starts, lane_ids), lane_ids, jnp.asarray(lanes), starts, jnp.asarray(0))
+    # next sample to start, and the buffer of finished loop states.
+    init = (take(inputs, lane_ids), take(starts, lane_ids), lane_ids, jnp.asarray(lanes), starts)
 
     def refill(carry):
-        x, c, ids, nxt, buf, it = carry
+        x, c, ids, nxt, buf = carry
         done = ~jax.vmap(flying)(c) & (ids < batch)
         slot = jnp.where(done, ids, batch)  # out of range: dropped
         buf = jax.tree_util.tree_map(lambda b, a: b.at[slot].set(a, mode="drop"), buf, c)
-        rank = jnp.cumsum(done) - 1
-        new_ids = jnp.where(done, nxt + rank, ids)
+        new_ids = jnp.where(done, nxt + jnp.cumsum(done) - 1, ids)
         new_ids = jnp.where(done & (new_ids >= batch), batch, new_ids)
-        fetch = jnp.minimum(new_ids, batch - 1)
         refresh = done & (new_ids < batch)
+        fetch = jnp.minimum(new_ids, batch - 1)
         x = jax.tree_util.tree_map(lambda a, b: jnp.where(_bcast(refresh, a), b, a), x, take(inputs, fetch))
         c = jax.tree_util.tree_map(lambda a, b: jnp.where(_bcast(refresh, a), b, a), c, take(starts, fetch))
-        return x, c, new_ids, nxt + jnp.sum(done), buf, it
+        return x, c, new_ids, nxt + jnp.sum(done), buf
 
     def body(carry):
         # refill_every steps of every lane, then the refill (a nested loop rather than a
         # lax.cond inside one loop: a cond made XLA copy the loop state every step).
-        x, c, ids, nxt, buf, it = carry
+        x, c, ids, nxt, buf = carry
         c = jax.lax.fori_loop(0, refill_every, lambda _, c: jax.vmap(step)(x, c), c)
-        return refill((x, c, ids, nxt, buf, it + refill_every))
+        return refill((x, c, ids, nxt, buf))
 
     def cond(carry):
-        x, c, ids, nxt, buf, it = carry
+        x, c, ids, nxt, buf = carry
         return jnp.any(jax.vmap(flying)(c) & (ids < batch)) | (nxt < batch)
 
-    x, c, ids, nxt, buf, it = jax.lax.while_loop(cond, body, init)
+    *_, buf = jax.lax.while_loop(cond, body, init)
 
     def finish(x, c):
-        p = problem_of(x)
-        _, dt, _ = _setup(p, dt_s, envelope_speeds_mps)
         k, y, f, peak, code, env, y_next, f_next = c
-        return _finish(p, dt, form, k, y, f, y_next, f_next, code, peak, env)
+        return _finish(problem_of(x), dt, form, k, y, f, y_next, f_next, code, peak, env)
 
     return jax.vmap(finish)(inputs, buf)
 

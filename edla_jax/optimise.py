@@ -258,6 +258,14 @@ def _extended_field(problem: EntryProblem, y: Array, a: Array, b: Array) -> Arra
 PATH_ROWS = slice(STATE_SIZE, STATE_SIZE + 3)  # heat rate, load factor, dynamic pressure in _extended_field
 
 
+def _per_stage_and_end(u: Array) -> Array:
+    """Values at the half-step times ``j dt/2`` (2 steps + 1) -> the value each RK4 stage
+    reads (start, middle, middle, end of every step), then the final time's: the
+    ``4 steps + 1`` points of :func:`_rk4_flight`'s stage loop."""
+    per_stage = jnp.stack([u[0:-1:2], u[1::2], u[1::2], u[2::2]], axis=1).reshape(-1)
+    return jnp.concatenate([per_stage, u[-1:]])
+
+
 def _rk4_flight(problem: EntryProblem, t_final_s: Array, steps: int, alpha: Array, bank: Array):
     """The RK4 scan with the controls given at the stage times. Returns the states
     (steps + 1, 8), per step the four stage inputs and slopes (steps, 4, 8), and the
@@ -279,12 +287,9 @@ def _rk4_flight(problem: EntryProblem, t_final_s: Array, steps: int, alpha: Arra
         y_out = jnp.where(last, y + dt / 6.0 * acc, y)
         return (y_out, jnp.where(last, 0.0, acc), k), (y_in, k, y_out, out[PATH_ROWS])
 
-    stage_a = jnp.stack([alpha[0:-1:2], alpha[1::2], alpha[1::2], alpha[2::2]], axis=1).reshape(-1)
-    stage_b = jnp.stack([bank[0:-1:2], bank[1::2], bank[1::2], bank[2::2]], axis=1).reshape(-1)
     # A last pass at the final state (c = w = 0) gives its path quantities: those of
     # every state y_k are read off the first stage of step k, from the same program.
-    stage_a = jnp.concatenate([stage_a, alpha[-1:]])
-    stage_b = jnp.concatenate([stage_b, bank[-1:]])
+    stage_a, stage_b = _per_stage_and_end(alpha), _per_stage_and_end(bank)
     c = jnp.concatenate([jnp.tile(jnp.asarray([0.0, 0.5, 0.5, 1.0]), steps), jnp.zeros(1)])
     w = jnp.concatenate([jnp.tile(jnp.asarray([1.0, 2.0, 2.0, 1.0]), steps), jnp.zeros(1)])
     last = jnp.concatenate([jnp.tile(jnp.asarray([False, False, False, True]), steps), jnp.zeros(1, bool)])
@@ -417,11 +422,8 @@ def fixed_step_jacobian(prob: "TrajectoryOptimisation", z: Array) -> tuple[Array
     dt = t_final / steps
     ny = ys.shape[1]
     # The stage points of every step, then the last state (for the path quantities).
-    stage_a = jnp.stack([alpha[0:-1:2], alpha[1::2], alpha[1::2], alpha[2::2]], axis=1).reshape(-1)
-    stage_b = jnp.stack([bank[0:-1:2], bank[1::2], bank[1::2], bank[2::2]], axis=1).reshape(-1)
     points = jnp.concatenate([stage_y.reshape(-1, ny), ys[-1:]])
-    Jy, Ju = _field_jacobians(problem, points, jnp.concatenate([stage_a, alpha[-1:]]),
-                              jnp.concatenate([stage_b, bank[-1:]]))
+    Jy, Ju = _field_jacobians(problem, points, _per_stage_and_end(alpha), _per_stage_and_end(bank))
     A, B = _rk4_step_jacobians(dt, Jy[:-1, :ny], Ju[:-1, :ny], stage_k)
     Q = jnp.stack([d_alpha[0:-1:2], d_alpha[1::2], d_alpha[2::2], d_bank[0:-1:2], d_bank[1::2], d_bank[2::2],
                    jnp.broadcast_to(d_tf / steps, (steps, n))], axis=1)  # (N, 7, n)
@@ -1115,7 +1117,8 @@ def sqp_init_state(prob: TrajectoryOptimisation, options: SolverOptions, z0: Arr
 
 
 def _strong(state):
-    return jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.asarray(x).dtype) if isinstance(x, jax.Array) else x, state)
+    """``state`` with every array strongly typed (an explicit dtype drops the weak type)."""
+    return jax.tree.map(lambda x: jnp.asarray(x, dtype=x.dtype) if isinstance(x, jax.Array) else x, state)
 
 
 def sqp_step(prob: TrajectoryOptimisation, options: SolverOptions, st: SQPState) -> SQPState:
