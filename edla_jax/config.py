@@ -234,7 +234,7 @@ class TerminationConfig(_Table):
 
 class Config(_Table):
     """A validated config. Tables of the later commands (objective, constraints,
-    optimiser, dispersion, staging, stages) are carried through unread by ``simulate``."""
+    optimiser, dispersion, robust, batch, staging, stages) are carried through unread by ``simulate``."""
 
     planet: PlanetConfig = PlanetConfig()
     atmosphere: AtmosphereConfig = AtmosphereConfig()
@@ -248,6 +248,8 @@ class Config(_Table):
     constraints: Optional[dict[str, Any]] = None
     optimiser: Optional[dict[str, Any]] = None
     dispersion: Optional[dict[str, Any]] = None
+    robust: Optional[dict[str, Any]] = None
+    batch: Optional[dict[str, Any]] = None
     staging: Optional[dict[str, Any]] = None
     stages: Optional[list[dict[str, Any]]] = None
     # Where the config came from: a private attribute, so it is not a TOML key.
