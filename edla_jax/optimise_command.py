@@ -277,6 +277,16 @@ def run_optimise(
 def command_optimise(args) -> int:
     """CLI handler of ``edla-jax optimise``."""
     config = load_config(args.config)
+    if config.batch is not None and config.robust is not None:
+        raise ConfigError(config.source, "batch", "either a [batch] or a [robust] table, not both")
+    if config.batch is not None:  # one problem for a batch of entry states / vehicles (issue 7)
+        from .optimise_batch import command_optimise_batch
+
+        return command_optimise_batch(args, config)
+    if config.robust is not None:  # statistics over dispersed samples (issue 7)
+        from .robust_command import command_optimise_robust
+
+        return command_optimise_robust(args, config)
     read_optimise_tables(config)  # bad tables: ConfigError before anything runs or is written
     from .io import ResultWriter
     from .optimise_plots import plot_optimisation
