@@ -536,6 +536,11 @@ class TrajectoryOptimisation(eqx.Module):
         return self.base.controls.bank.values_rad.shape[0] if self.free_bank else 0
 
     @property
+    def num_equalities(self) -> int:
+        """Equality rows (the active terminal conditions), first after the objective."""
+        return sum(self.final_active)
+
+    @property
     def peak_terms(self) -> tuple:
         return tuple(i for i, k in enumerate(self.term_kinds) if k in PEAK_KINDS)
 
@@ -1079,7 +1084,12 @@ def _qp_interior_point(B, q, E, e, G, h, lo, hi, iterations: int = 40):
         dy = rhs_y + w * Add
         # Fraction to the boundary: keep s, y > 0.
         alpha = 0.99 * jnp.minimum(max_step(s, ds), max_step(y, dy))
-        return d + alpha * dd, s + alpha * ds, y + alpha * dy, lam + alpha * dlam
+        new = (d + alpha * dd, s + alpha * ds, y + alpha * dy, lam + alpha * dlam)
+        # Converged to round-off, the complementarity pairs can underflow (s y -> 0,
+        # w = y/s = 0/0) before the fixed iteration count is reached: keep the last
+        # finite iterate (seen on the robust problems' few, steep inequality rows).
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in new]))
+        return tuple(jnp.where(finite, a, b) for a, b in zip(new, carry))
 
     start = (jnp.zeros(n), jnp.maximum(b, 1.0), jnp.ones(mi), jnp.zeros(me))
     d, s, y, lam = jax.lax.fori_loop(0, iterations, body, start)
@@ -1092,8 +1102,8 @@ def _flat_evaluation(prob: TrajectoryOptimisation, z):
     return F, (F, info)
 
 
-def _sqp_split(prob: TrajectoryOptimisation, F):
-    me = sum(prob.final_active)
+def _sqp_split(prob, F):
+    me = prob.num_equalities
     return F[0], F[1:1 + me], F[1 + me:]
 
 
@@ -1101,7 +1111,7 @@ def sqp_init_state(prob: TrajectoryOptimisation, options: SolverOptions, z0: Arr
     z = prob.initial_z() if z0 is None else jnp.asarray(z0, float)
     F = jax.eval_shape(lambda z: _flat_evaluation(prob, z)[0], z)
     n, m = z.shape[0], F.shape[0]
-    me = sum(prob.final_active)
+    me = prob.num_equalities
     state = SQPState(
         z=z, hessian=jnp.eye(n), lam=jnp.zeros(me), nu=jnp.zeros(m - 1 - me), rho=jnp.asarray(1.0, float),
         prev_z=z, prev_grad_lagrangian=jnp.zeros((m, n)), prev_valid=jnp.asarray(False),
@@ -1130,7 +1140,10 @@ def sqp_step(prob: TrajectoryOptimisation, options: SolverOptions, st: SQPState)
     # Fixed step: forward mode, one batched JVP of the flight per unknown (measured
     # cheaper to compile and to run than reverse mode here, even with terminal
     # constraints only). Adaptive: reverse mode (diffrax's checkpointed adjoint).
-    if prob.transcription == "fixed_step" and _time_schedules(prob.base):
+    if not isinstance(prob, TrajectoryOptimisation):
+        # Another problem with the same interface (edla_jax.robust): its own Jacobian.
+        F, jac, info = prob.rows_and_jacobian(st.z)
+    elif prob.transcription == "fixed_step" and _time_schedules(prob.base):
         F, jac, info = fixed_step_jacobian(prob, st.z)
     else:
         jacobian = jax.jacfwd if prob.transcription == "fixed_step" else jax.jacrev
