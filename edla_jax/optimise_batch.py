@@ -9,6 +9,7 @@ The config is an ordinary ``edla-jax optimise`` config plus a ``[batch]`` table:
     single_member = 0            # the member also solved alone (timing and equality check)
     driver = "steps"             # "steps": jit(vmap(step)) per iteration from Python (progress
                                  # bar, checkpoints, --resume); "one_call": jit(vmap(solve))
+    compact = true               # steps driver: step only the running members (below)
     [batch.values]
     "initial.flight_path_deg" = { start = -2.0, stop = -0.5, num = 10 }   # numpy.linspace
     "initial.speed_mps" = [7400.0, 7600.0, 7800.0]                        # or a list
@@ -43,8 +44,14 @@ by ahead-of-time lowering and compiling the same functions):
 * ``speedup = single_wall_time_s / per_member_wall_time_s`` (above 1: the batch solves a
   problem faster than one solve alone).
 
-The vmapped ``while_loop`` (and the step loop) runs until its slowest member has finished;
-finished members are carried unchanged (their iteration counts stay their own).
+The vmapped ``while_loop`` runs until its slowest member has finished, computing every
+member's step each time (finished members are carried unchanged: their iteration counts
+stay their own), so its cost is members x the slowest member's iterations. The ``steps``
+driver with ``compact = true`` steps only the running members, gathered into a batch of
+the next power of two (at most log2(members) extra compiles, each timed into
+``compile_s["step_<size>"]`` and left out of ``batch_wall_time_s``), so its cost follows
+the sum of the members' iterations; the numbers are those of the full-batch step to
+rounding (a different batch size is a different compiled program).
 """
 
 from __future__ import annotations
@@ -115,6 +122,7 @@ class BatchTable(_Table):
     values: dict[str, Any] = Field(min_length=1)
     single_member: int = Field(0, ge=0)
     driver: Literal["steps", "one_call"] = "steps"
+    compact: bool = True
 
 
 class _Linspace(_Table):
@@ -134,6 +142,7 @@ class BatchSpec:
     values: np.ndarray  # (members, keys)
     single_member: int
     driver: str
+    compact: bool = True
 
     @property
     def members(self) -> int:
@@ -206,7 +215,7 @@ def parse_batch(cfg: Config) -> BatchSpec:
         values = np.asarray(list(itertools.product(*axes)), dtype=float).reshape(size, len(keys))
     if table.single_member >= values.shape[0]:
         raise ConfigError(source, "batch.single_member", f"a member index below {values.shape[0]} (the batch's size)")
-    return BatchSpec(table.mode, keys, axes, values, table.single_member, table.driver)
+    return BatchSpec(table.mode, keys, axes, values, table.single_member, table.driver, table.compact)
 
 
 # ------------------------------------------------------------------ the batched problem
@@ -272,6 +281,25 @@ def step_members(batch: BatchProblem, options: SolverOptions, values: jax.Array,
     return jax.vmap(one)(values, states)
 
 
+def step_subset(batch: BatchProblem, options: SolverOptions, values: jax.Array, states, max_iterations: jax.Array,
+                pad: jax.Array):
+    """:func:`step_members` of the members ``pad`` (indices, repeats allowed) only, written
+    back into the full batched ``states``. A repeated index computes the same step twice
+    and writes the same numbers twice (the pad to a bucket size)."""
+    sub = jax.tree.map(lambda x: x[pad], states)
+    new = step_members(batch, options, values[pad], sub, max_iterations)
+    return jax.tree.map(lambda full, x: full.at[pad].set(x), states, new)
+
+
+def bucket_size(running: int, members: int) -> int:
+    """The compacted batch size for ``running`` members: the next power of two, at most
+    ``members`` (one compile per size: at most log2(members) of them)."""
+    size = 1
+    while size < running:
+        size *= 2
+    return min(size, members)
+
+
 def evaluate_members(batch: BatchProblem, values: jax.Array, z: jax.Array) -> dict[str, jax.Array]:
     """Objective, worst scaled violation, final state and path peaks of each member's
     decision vector ``z`` (members, n)."""
@@ -309,15 +337,20 @@ class _Compiled:
         return eqx.combine(dyn, self.static)
 
     def get(self, name: str, *args):
+        """The compiled function ``name`` (``step_<size>``: :func:`step_subset` of that many
+        members), compiled for ``args`` on first use."""
         if name not in self._fns:
             o, n = self.options, self.iterations
-            fn = {
-                "single": lambda d, v: solve_member(self._batch(d), o, n, v),
-                "solve": lambda d, v: solve_members(self._batch(d), o, n, v),
-                "init": lambda d, v: init_members(self._batch(d), o, v),
-                "step": lambda d, v, s, m: step_members(self._batch(d), o, v, s, m),
-                "evaluate": lambda d, v, z: evaluate_members(self._batch(d), v, z),
-            }[name]
+            if name.startswith("step_"):
+                fn = lambda d, v, s, m, p: step_subset(self._batch(d), o, v, s, m, p)  # noqa: E731
+            else:
+                fn = {
+                    "single": lambda d, v: solve_member(self._batch(d), o, n, v),
+                    "solve": lambda d, v: solve_members(self._batch(d), o, n, v),
+                    "init": lambda d, v: init_members(self._batch(d), o, v),
+                    "step": lambda d, v, s, m: step_members(self._batch(d), o, v, s, m),
+                    "evaluate": lambda d, v, z: evaluate_members(self._batch(d), v, z),
+                }[name]
             t0 = time.perf_counter()
             self._fns[name] = jax.jit(fn).lower(self.dyn, *args).compile()
             self.compile_s[name] = time.perf_counter() - t0
@@ -343,15 +376,16 @@ class BatchResult:
     per_member: dict[str, np.ndarray]
 
 
-HISTORY_COLUMNS = ["iteration", "running", "converged", "non_finite", "max_worst_violation_running", "wall_time_s"]
+HISTORY_COLUMNS = ["iteration", "running", "converged", "non_finite", "max_worst_violation_running", "batch_size",
+                   "wall_time_s"]
 
 
-def _history_row(states, wall: float) -> list[float]:
+def _history_row(states, wall: float, size: int) -> list[float]:
     status = np.asarray(states.status)
     running = status == 0
     worst = np.asarray(states.record)[:, 5]
     return [float(np.max(np.asarray(states.iteration))), float(running.sum()), float((status == 1).sum()),
-            float((status == 3).sum()), float(np.max(worst[running])) if running.any() else 0.0, wall]
+            float((status == 3).sum()), float(np.max(worst[running])) if running.any() else 0.0, float(size), wall]
 
 
 def run_optimise_batch(
@@ -403,7 +437,7 @@ def run_optimise_batch(
         t0 = time.perf_counter()
         states = jax.block_until_ready(fns("solve", values))
         batch_s = time.perf_counter() - t0
-        history.append(_history_row(states, batch_s))
+        history.append(_history_row(states, batch_s, spec.members))
     else:
         states = fns("init", values)
         ckpt = Path(checkpoint) if checkpoint is not None else None
@@ -430,18 +464,32 @@ def run_optimise_batch(
         if bar is not None:
             bar.update(int(spec.members - run.sum()))
         t0 = time.perf_counter()
+        compile_in_loop = 0.0
         while run.any():
-            states = fns("step", values, states, limit)
+            idx = np.flatnonzero(run)
+            size = bucket_size(len(idx), spec.members) if spec.compact else spec.members
+            if size == spec.members:
+                states = fns("step", values, states, limit)
+            else:
+                # Compaction: step only the running members (padded to a power of two by
+                # repeating one of them), so that the cost follows the running count,
+                # not the slowest member.
+                pad = jnp.asarray(np.concatenate([idx, np.full(size - len(idx), idx[0])]))
+                name = f"step_{size}"
+                if name not in fns.compile_s:
+                    fns.get(name, values, states, limit, pad)
+                    compile_in_loop += fns.compile_s[name]
+                states = fns(name, values, states, limit, pad)
             run = running(states)  # the host sync of this iteration
             now = time.perf_counter()
-            row = _history_row(states, wall0 + now - t0)
+            row = _history_row(states, wall0 + now - t0 - compile_in_loop, size)
             history.append(row)
             if bar is not None:
                 bar.update(int(spec.members - run.sum()) - bar.n)
                 bar.set_postfix(iteration=int(row[0]), running=int(row[1]), worst=f"{row[4]:.1e}")
             if ckpt is not None and int(row[0]) % every == 0:
                 save_checkpoint(ckpt, states, history, fingerprint)
-        batch_s = time.perf_counter() - t0
+        batch_s = time.perf_counter() - t0 - compile_in_loop
         if bar is not None:
             bar.close()
         states = finish(states, max_iterations)
@@ -511,9 +559,11 @@ def run_optimise_batch(
             "batch_wall_time_s": batch_s,
             "per_member_wall_time_s": per_member_s,
             "speedup": single_s / per_member_s if per_member_s > 0 else None,
+            "compact": bool(spec.compact and driver == "steps"),
             "compile_s": {
                 "single": fns.compile_s["single"],
                 "batch": fns.compile_s["solve" if driver == "one_call" else "step"],
+                **{name: t for name, t in fns.compile_s.items() if name.startswith("step_")},
                 **({"init": fns.compile_s["init"]} if "init" in fns.compile_s else {}),
                 "evaluate": fns.compile_s["evaluate"],
             },
