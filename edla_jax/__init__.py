@@ -102,6 +102,12 @@ _PUBLIC = {
     "optimisation_step": ("optimise", "step"),
     "OptimiseResult": ("optimise_command", "OptimiseResult"),
     "run_optimise": ("optimise_command", "run_optimise"),
+    "robust_stats": ("robust_stats", None),  # differentiable dispersion statistics (a namespace)
+    "RobustOptimisation": ("robust", "RobustOptimisation"),
+    "build_robust": ("robust", "build_robust"),
+    "sample_outcomes": ("robust", "sample_outcomes"),
+    "RobustResult": ("robust_command", "RobustResult"),
+    "run_robust": ("robust_command", "run_robust"),
     "EARTH": ("planet", "EARTH"),
     "MARS": ("planet", "MARS"),
     "MOON": ("planet", "MOON"),

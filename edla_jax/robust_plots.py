@@ -93,7 +93,10 @@ def plot_footprint(result, path) -> None:
     ax.set_ylabel(f"north of {lat_c:.3f} deg (km)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
-    ax.legend(markerscale=4)
+    legend = ax.legend()
+    for handle in legend.legend_handles:
+        if hasattr(handle, "set_sizes"):  # the scatters' tiny points, drawn readable
+            handle.set_sizes([25.0])
     ax.set_title("Landing points on the fresh samples")
     _save(fig, path)
 
