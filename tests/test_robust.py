@@ -115,3 +115,35 @@ def test_spec_reads_the_target_from_the_objective():
     cfg2 = parse_config(table, source="x.toml")
     with pytest.raises(ConfigError, match="robust.target_latitude_deg"):
         read_robust_spec(cfg2)
+
+
+def test_validation_path_equals_the_optimisation_path():
+    """The fresh-sample validation (the lane-streamed path of edla-jax dispersion) and the
+    optimisation's vmapped flights give the same outcomes for the same samples, and the
+    miss distance equals the great-circle angle between unit vectors (an independent
+    formula: arccos of the dot product) times the radius."""
+    import equinox as eqx
+
+    from edla_jax.robust import build_robust
+    from edla_jax.robust_command import validation_outcomes
+
+    cfg = load_config(SMALL)
+    spec = read_robust_spec(cfg)
+    prob = build_robust(cfg, spec, samples=8)
+    out, status = eqx.filter_jit(prob.outcomes)(prob.base)
+    same_seed = spec.model_copy(update={"validation_seed": spec.seed})
+    val = validation_outcomes(cfg, same_seed, prob.base.controls, samples=8)
+    np.testing.assert_array_equal(val["status"], np.asarray(status))
+    # The two paths run the same step function; vectorised code of another batch shape
+    # may round differently in the last bits (edla_jax.fixed_step), hence 1e-12.
+    for key in ("miss_distance_m", "peak_load_factor_g", "peak_heat_rate_W_m2", "heat_load_J_m2", "t_final_s"):
+        np.testing.assert_allclose(val[key], np.asarray(out[key]), rtol=1e-12, err_msg=key)
+
+    lat, lon = np.radians(val["final_latitude_deg"]), np.radians(val["final_longitude_deg"])
+    lat_t, lon_t = np.radians(spec.target_latitude_deg or -15.4121), np.radians(spec.target_longitude_deg or 194.8501)
+    u = np.stack([np.cos(lat) * np.cos(lon), np.cos(lat) * np.sin(lon), np.sin(lat)], axis=1)
+    ut = np.array([np.cos(lat_t) * np.cos(lon_t), np.cos(lat_t) * np.sin(lon_t), np.sin(lat_t)])
+    angle = np.arccos(np.clip(u @ ut, -1.0, 1.0))
+    radius = float(prob.base.planet.radius_m)
+    # arccos loses digits near zero separation (misses here are > 10 km): 1e-3 m.
+    np.testing.assert_allclose(val["miss_distance_m"], radius * angle, atol=1e-3)
