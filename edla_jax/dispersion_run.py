@@ -135,23 +135,25 @@ def outcomes_for_inputs(model: DispersionModel, problem: EntryProblem, levels_m,
     return jax.vmap(lambda x: sample_outcome(model.apply(problem, x), integrator, rk4_dt_s, levels_m))(inputs)
 
 
-def _lanes_batch(model: DispersionModel, problem: EntryProblem, levels_m, indices, rk4_dt_s: float, lanes: int):
+def _lanes_batch(model: DispersionModel, problem: EntryProblem, levels_m, indices, rk4_dt_s: float, lanes: int,
+                 state_form: str = "auto"):
     # One device's share of a batch on the rk4 path: the samples stream through `lanes`
     # trajectories at a time (edla_jax.fixed_step.simulate_fixed_step_lanes), so no lane
     # waits for the longest flight of the batch; the outcomes equal sample_outcome's.
     inputs = jax.vmap(model.sample)(indices)
-    r = simulate_fixed_step_lanes(lambda x: model.apply(problem, x), inputs, rk4_dt_s, levels_m, lanes=lanes)
+    r = simulate_fixed_step_lanes(lambda x: model.apply(problem, x), inputs, rk4_dt_s, levels_m, state_form=state_form,
+                                  lanes=lanes)
     return inputs, jax.vmap(_outcome_of)(r, r.envelope_altitude_m)
 
 
 @functools.lru_cache(maxsize=16)
-def _sharded_lanes_batch(mesh: Mesh, rk4_dt_s: float, lanes: int):
+def _sharded_lanes_batch(mesh: Mesh, rk4_dt_s: float, lanes: int, state_form: str = "auto"):
     # Cached per (mesh, step, lanes), so that later runs of the same process (another
     # dispersion, a resume, a test) reuse the traced and compiled program, as _batch's
     # module-level jit does for the vmapped path.
     return jax.jit(
         jax.shard_map(
-            functools.partial(_lanes_batch, rk4_dt_s=rk4_dt_s, lanes=lanes),
+            functools.partial(_lanes_batch, rk4_dt_s=rk4_dt_s, lanes=lanes, state_form=state_form),
             mesh=mesh,
             in_specs=(PartitionSpec(), PartitionSpec(), PartitionSpec(), PartitionSpec("samples")),
             out_specs=PartitionSpec("samples"),
@@ -191,6 +193,7 @@ def make_batch_function(
     levels_m: np.ndarray,
     devices=None,
     lanes: int | None = None,
+    state_form: str = "auto",
 ) -> tuple[Callable[[np.ndarray], tuple[DispersionInputs, SampleOutcome]], int]:
     """A compiled ``indices (B,) -> (inputs, outcomes)`` sharded over ``devices`` (default:
     every device), and the device count (B must be a multiple of it).
@@ -200,7 +203,8 @@ def make_batch_function(
     are gathered to the host (from every process, under ``jax.distributed``). The
     ``diffrax`` path is one vmap partitioned by XLA; the ``rk4`` path runs
     :func:`edla_jax.fixed_step.simulate_fixed_step_lanes` on each device's share
-    (``shard_map``) with ``lanes`` trajectories in flight (default :func:`default_lanes`).
+    (``shard_map``) with ``lanes`` trajectories in flight (default :func:`default_lanes`),
+    integrating ``state_form`` (:func:`edla_jax.fixed_step.simulate_fixed_step`).
     """
     mesh = _mesh(devices)
     sharded = NamedSharding(mesh, PartitionSpec("samples"))
@@ -208,7 +212,7 @@ def make_batch_function(
     model_r, problem_r, levels_r = jax.device_put((model, problem, jnp.asarray(levels_m, dtype=float)), replicated)
     if integrator == "rk4":
         lanes = default_lanes(mesh.devices.flat) if lanes is None else int(lanes)
-        program = _sharded_lanes_batch(mesh, float(rk4_dt_s), lanes)
+        program = _sharded_lanes_batch(mesh, float(rk4_dt_s), lanes, state_form)
     else:
         program = functools.partial(_batch, integrator=integrator, rk4_dt_s=float(rk4_dt_s))
     compiled: dict[tuple, Callable] = {}
@@ -222,7 +226,7 @@ def make_batch_function(
             # Kept on disk when the persistent cache is on (the CLI): a repeated run
             # loads the executable instead of tracing the program again.
             compiled[indices.shape] = compile_cached(
-                program, args, _OUTPUT_STRUCTURE, name="dispersion-rk4", extra=f"dt={float(rk4_dt_s)!r} lanes={lanes}"
+                program, args, _OUTPUT_STRUCTURE, name="dispersion-rk4", extra=f"dt={float(rk4_dt_s)!r} lanes={lanes} form={state_form}"
             )
         return compiled.get(indices.shape, program)(*args)
 

@@ -497,7 +497,6 @@ def run_optimise_batch(
             save_checkpoint(ckpt, states, history, fingerprint)
 
     # Each member's best iterate (its initial guess if none was finite).
-    best_objective = np.asarray(states.best_objective)
     z0 = jax.vmap(lambda v: batch.member(v).initial_z())(values)
     finite = jnp.isfinite(states.best_objective)[:, None]
     best_z = jnp.where(finite, states.best_z, z0)
@@ -682,6 +681,10 @@ def plot_batch_map(result: BatchResult, path) -> None:
                 m = ax.scatter(spec.values[:, 1], spec.values[:, 0], c=data, cmap="viridis")
             fig.colorbar(m, ax=ax, label=name)
             ax.plot(spec.values[bad, 1], spec.values[bad, 0], "x", color="red", ms=8, label="not converged")
+            k1 = spec.single_member
+            ax.plot(spec.values[k1, 1], spec.values[k1, 0], "*", color="white", mec="black", ms=11,
+                    label="single_member (solved alone too)")
+            ax.legend(loc="best", fontsize=8)
             ax.set_xlabel(spec.keys[1])
             ax.set_ylabel(spec.keys[0])
         else:  # zip or more keys: the first two keys, coloured
@@ -701,7 +704,7 @@ def plot_batch_map(result: BatchResult, path) -> None:
 
 def plot_member_controls(result: BatchResult, path) -> None:
     """``member_controls.png``: every member's optimal alpha and bank nodes against time,
-    coloured by the first varied key (dashed: not converged)."""
+    coloured by the first varied key (grey dashed: not converged)."""
     import matplotlib as mpl
 
     from .plots import _new_figure, _save
@@ -717,8 +720,10 @@ def plot_member_controls(result: BatchResult, path) -> None:
         nodes, span = c[f"{key}_nodes_deg"], c[f"{key}_span_s"]
         for i in range(spec.members):
             t = np.linspace(span[i, 0], span[i, 1], nodes.shape[1])
-            ls = "-" if result.per_member["status"][i] == "converged" else "--"
-            ax.plot(t, nodes[i], ls, lw=0.8, color=cmap(norm(colour_by[i])), alpha=0.8)
+            if result.per_member["status"][i] == "converged":
+                ax.plot(t, nodes[i], "-", lw=0.8, color=cmap(norm(colour_by[i])), alpha=0.8)
+            else:  # in the background: a failed member's nodes are not an answer
+                ax.plot(t, nodes[i], "--", lw=0.6, color="grey", alpha=0.35)
         ax.set_ylabel(f"{key} (deg)")
         ax.set_title(name, fontsize=9)
         ax.grid(True, alpha=0.3)

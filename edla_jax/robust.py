@@ -58,6 +58,14 @@ __all__ = [
     "sample_outcomes",
 ]
 
+# The integrated state of the robust flights. Measured (64 Apollo 10 samples, 10 bank
+# nodes, 2-core CPU): the vmapped forward-mode Jacobian takes 198 ms in the spherical
+# state and 1009 ms in the Cartesian one (whose forward pass is 2.6x faster: 5.5 ms
+# against 14.5 ms); one sample alone, the two are alike (4.0 and 3.5 ms). The tangents
+# of the vmapped Cartesian loop vectorise badly on XLA:CPU, so the Jacobian, which
+# dominates an iteration, sets the choice.
+DEFAULT_STATE_FORM = "spherical"
+
 # Per-sample outcomes a robust statistic can read (SI, the suffix the unit).
 OUTCOMES = (
     "miss_distance_m",
@@ -107,6 +115,7 @@ class RobustSpec(_Table):
     validation_samples: int = Field(10_000, gt=1)
     validation_seed: int = Field(2, ge=0)
     rk4_dt_s: float | None = Field(None, gt=0)
+    state_form: Literal["spherical", "cartesian", "auto"] = DEFAULT_STATE_FORM
     bandwidth_factor: float = Field(1.0, gt=0)
     nominal_first: bool = True
     iterations: int | None = Field(None, gt=0)
@@ -175,9 +184,10 @@ def outcome_arrays(final_state, t_final_s, peaks: dict, heat_load, problem_radiu
     }
 
 
-def _one_sample(problem: EntryProblem, model: DispersionModel, x: DispersionInputs, dt_s: float, target_rad: Array):
+def _one_sample(problem: EntryProblem, model: DispersionModel, x: DispersionInputs, dt_s: float, target_rad: Array,
+                state_form: str = DEFAULT_STATE_FORM):
     p = model.apply(problem, x)
-    r = simulate_fixed_step(p, dt_s)
+    r = simulate_fixed_step(p, dt_s, state_form=state_form)
     peaks = {"peak_heat_rate_W_m2": r.peak_heat_rate_W_m2, "peak_load_factor_g": r.peak_load_factor_g,
              "peak_dynamic_pressure_Pa": r.peak_dynamic_pressure_Pa}
     x0 = p.initial_state
@@ -187,13 +197,15 @@ def _one_sample(problem: EntryProblem, model: DispersionModel, x: DispersionInpu
 
 
 def sample_outcomes(problem: EntryProblem, model: DispersionModel, inputs: DispersionInputs, dt_s: float,
-                    target_rad: Array) -> tuple[dict, Array]:
+                    target_rad: Array, state_form: str = DEFAULT_STATE_FORM) -> tuple[dict, Array]:
     """Fly every sample of ``inputs`` (a leading axis of N) from ``problem`` with the
     dispersion's fixed-step RK4 (step ``dt_s``, static) and return the per-sample
     :data:`OUTCOMES` (each (N,)) and the statuses (N,). Pure and differentiable in
     forward mode with respect to every leaf of ``problem`` (the control nodes, the
-    vehicle): this is the function the robust statistics compose with."""
-    return jax.vmap(lambda x: _one_sample(problem, model, x, dt_s, target_rad))(inputs)
+    vehicle): this is the function the robust statistics compose with. ``state_form``:
+    the integrated state (:func:`edla_jax.fixed_step.simulate_fixed_step`; see
+    :data:`DEFAULT_STATE_FORM`)."""
+    return jax.vmap(lambda x: _one_sample(problem, model, x, dt_s, target_rad, state_form))(inputs)
 
 
 # ------------------------------------------------------------------ the problem
@@ -218,6 +230,7 @@ class RobustOptimisation(eqx.Module):
     success_codes: tuple = eqx.field(static=True)
     specs: tuple = eqx.field(static=True)  # (1 + m) x (outcome, statistic, percentile)
     dt_s: float = eqx.field(static=True)
+    state_form: str = eqx.field(static=True)
     free_alpha: bool = eqx.field(static=True)
     free_bank: bool = eqx.field(static=True)
 
@@ -263,7 +276,7 @@ class RobustOptimisation(eqx.Module):
 
     def outcomes(self, problem: EntryProblem) -> tuple[dict, Array]:
         """Per-sample outcomes and statuses of ``problem`` on the fixed samples."""
-        return sample_outcomes(problem, self.model, self.inputs, self.dt_s, self.target_rad)
+        return sample_outcomes(problem, self.model, self.inputs, self.dt_s, self.target_rad, self.state_form)
 
     def statistics(self, outcomes: dict) -> Array:
         """The objective's statistic and each constraint's, in the outcomes' units."""
@@ -294,7 +307,7 @@ class RobustOptimisation(eqx.Module):
         used = tuple(sorted({s[0] for s in self.specs}))
 
         def vector(zz, x):
-            out, status = _one_sample(self.unpack(zz), self.model, x, self.dt_s, self.target_rad)
+            out, status = _one_sample(self.unpack(zz), self.model, x, self.dt_s, self.target_rad, self.state_form)
             return jnp.stack([out[k] for k in used]), status
 
         def per_sample(x):
@@ -380,7 +393,7 @@ def build_robust(cfg: Config, spec: RobustSpec | None = None, controls: ControlS
         thresholds=jnp.asarray([s.threshold if s.threshold is not None else 0.0 for s in stats_cfg], dtype=float),
         success_codes=success_statuses(cfg, dspec),
         specs=tuple((s.outcome, s.statistic, s.percentile) for s in stats_cfg),
-        dt_s=dt, free_alpha=bool(cfg.controls.alpha_deg.optimise), free_bank=bool(cfg.controls.bank_deg.optimise),
+        dt_s=dt, state_form=spec.state_form, free_alpha=bool(cfg.controls.alpha_deg.optimise), free_bank=bool(cfg.controls.bank_deg.optimise),
     )
     out, _ = eqx.filter_jit(prob.outcomes)(prob.base)
     out = {k: np.asarray(v) for k, v in out.items()}

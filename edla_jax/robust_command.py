@@ -93,15 +93,15 @@ def validation_outcomes(cfg: Config, spec: RobustSpec, controls, samples: int | 
                         batch: int = VALIDATION_BATCH) -> dict[str, np.ndarray]:
     """Fly ``controls`` on the fresh validation samples (``robust.validation_seed``,
     ``samples`` default ``robust.validation_samples``) with the dispersion's
-    lane-streamed RK4 (the same integrator and step as the optimisation samples; the
-    same results as the vmapped path, bit for bit); returns per-sample outcomes and
+    lane-streamed RK4 (the same integrator, state form and step as the optimisation
+    samples; the same results as the vmapped path, bit for bit); returns per-sample outcomes and
     status (NumPy)."""
     from .dispersion import nominal_problem
 
     n = int(spec.validation_samples if samples is None else samples)
     model = validation_model(cfg, spec)
     problem = eqx.tree_at(lambda p: p.controls, nominal_problem(cfg, model), controls)
-    run, n_dev = make_batch_function(model, problem, "rk4", robust_dt_s(cfg, spec), np.zeros(0))
+    run, n_dev = make_batch_function(model, problem, "rk4", robust_dt_s(cfg, spec), np.zeros(0), state_form=spec.state_form)
     batch = max(n_dev, min(batch, n) // n_dev * n_dev)
     parts = []
     for start in range(0, n, batch):

@@ -40,19 +40,32 @@ sys.path.insert(0, str(ROOT))
 
 from edla_jax.config import load_config, parse_config, read_toml  # noqa: E402
 from edla_jax.io import ResultWriter  # noqa: E402
-from edla_jax.optimise_batch import plot_batch, run_optimise_batch  # noqa: E402
+from edla_jax.optimise_batch import parse_batch, plot_batch, run_optimise_batch  # noqa: E402
 
 
 def _subsample(path: Path, members: int):
-    """The config with each batch axis cut to about ``members ** (1/keys)`` evenly spread
-    values (a sub-grid of the full map)."""
+    """The config with its batch cut to about ``members`` members, evenly spread, always
+    keeping ``batch.single_member`` (grid: a sub-grid of about ``members ** (1/keys)``
+    values per key; zip: every k-th member)."""
+    full = parse_batch(load_config(path))
     data = read_toml(path)
-    values = data["batch"]["values"]
-    per_key = max(1, round(members ** (1.0 / len(values))))
-    for key, raw in values.items():
-        axis = np.linspace(raw["start"], raw["stop"], raw["num"]) if isinstance(raw, dict) else np.asarray(raw, float)
-        pick = np.unique(np.round(np.linspace(0, len(axis) - 1, min(per_key, len(axis)))).astype(int))
-        values[key] = axis[pick].tolist()
+    if full.mode == "grid":
+        shape = tuple(len(a) for a in full.axes)
+        keep = np.unravel_index(full.single_member, shape)
+        per_key = max(1, round(members ** (1.0 / len(shape))))
+        position = []
+        for key, axis, k in zip(full.keys, full.axes, keep):
+            pick = np.round(np.linspace(0, len(axis) - 1, min(per_key, len(axis)))).astype(int)
+            pick = np.unique(np.append(pick, k))
+            data["batch"]["values"][key] = axis[pick].tolist()
+            position.append(int(np.flatnonzero(pick == k)[0]))
+        sub_shape = tuple(len(v) for v in data["batch"]["values"].values())
+        data["batch"]["single_member"] = int(np.ravel_multi_index(position, sub_shape))
+    else:
+        pick = np.unique(np.append(np.round(np.linspace(0, full.members - 1, members)).astype(int), full.single_member))
+        for j, key in enumerate(full.keys):
+            data["batch"]["values"][key] = full.values[pick, j].tolist()
+        data["batch"]["single_member"] = int(np.flatnonzero(pick == full.single_member)[0])
     return parse_config(data, source=str(path))
 
 

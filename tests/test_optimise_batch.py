@@ -16,7 +16,6 @@ are determined to roughly the square root of the objective tolerance).
 """
 
 import json
-import shutil
 from pathlib import Path
 
 import equinox as eqx

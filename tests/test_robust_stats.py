@@ -86,7 +86,7 @@ def test_statistic_gradients_through_dispersed_flights(small_problem):
     def stats(theta):
         p = eqx.tree_at(lambda q: (q.controls.bank.values_rad, q.vehicle.reference_area_m2), prob.base,
                         (theta[:-1], area0 * theta[-1]))
-        out, _ = sample_outcomes(p, prob.model, prob.inputs, prob.dt_s, prob.target_rad)
+        out, _ = sample_outcomes(p, prob.model, prob.inputs, prob.dt_s, prob.target_rad, prob.state_form)
         rows = []
         for k in outcomes:
             x = out[k]
