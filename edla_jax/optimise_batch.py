@@ -680,7 +680,8 @@ def plot_batch_map(result: BatchResult, path) -> None:
             else:
                 m = ax.scatter(spec.values[:, 1], spec.values[:, 0], c=data, cmap="viridis")
             fig.colorbar(m, ax=ax, label=name)
-            ax.plot(spec.values[bad, 1], spec.values[bad, 0], "x", color="red", ms=8, label="not converged")
+            if bad.any():
+                ax.plot(spec.values[bad, 1], spec.values[bad, 0], "x", color="red", ms=8, label="not converged")
             k1 = spec.single_member
             ax.plot(spec.values[k1, 1], spec.values[k1, 0], "*", color="white", mec="black", ms=11,
                     label="single_member (solved alone too)")
