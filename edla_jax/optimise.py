@@ -753,6 +753,11 @@ class SolverOptions(eqx.Module):
     penalty_max: float = eqx.field(static=True, default=1e8)
     learning_rate: float = eqx.field(static=True, default=1e-2)
     memory_size: int = eqx.field(static=True, default=10)
+    # SQP: the step box |d_i| <= trust_radius in the decision vector's units (rad for the
+    # nodes). 1 rad lets the nominal problems take the QP's full steps; the robust
+    # problems use a smaller box (edla_jax.robust_command: their statistics are only
+    # piecewise smooth where samples change event, e.g. from landing to skip-out).
+    trust_radius: float = eqx.field(static=True, default=1.0)
 
     def optimiser(self) -> optax.GradientTransformationExtraArgs:
         if self.method == "adam":
@@ -1177,7 +1182,7 @@ def sqp_step(prob: TrajectoryOptimisation, options: SolverOptions, st: SQPState)
     grad_lagr = gf + J.T @ st.lam + G.T @ st.nu
     kkt = jnp.max(jnp.abs(grad_lagr))
 
-    trust = options.learning_rate if options.method == "sqp_fixed_trust" else 1.0
+    trust = options.trust_radius
     # The step box |d| <= trust, within the node bounds (bounds = "clip": the iterate
     # stays inside them, so the flown controls are never clipped).
     z_lo, z_hi = prob.z_bounds()

@@ -45,7 +45,7 @@ from .controls import ControlSchedules
 from .dispersion import DispersionInputs, DispersionModel, nominal_problem, parse_dispersion, success_statuses
 from .dynamics import LAT, LON, STATE_SIZE, V
 from .fixed_step import simulate_fixed_step
-from .robust_stats import STATISTICS, default_bandwidth, statistic
+from .robust_stats import STATISTICS, default_bandwidth, smooth_quantile, statistic
 from .simulate import EntryProblem
 
 __all__ = [
@@ -108,6 +108,14 @@ class RobustObjective(StatisticConfig):
 class RobustConstraint(StatisticConfig):
     limit: float = Field(gt=0)
 
+    @model_validator(mode="after")
+    def _probability(self):
+        if self.statistic == "exceedance" and not self.limit < 1.0:
+            raise _BadValue("limit", "a probability in (0, 1) for statistic \"exceedance\"")
+        if self.statistic == "exceedance" and not self.threshold > 0.0:
+            raise _BadValue("threshold", "a number > 0 for an exceedance constraint (it is imposed as q_(1-limit) / threshold - 1 <= 0)")
+        return self
+
 
 class RobustSpec(_Table):
     samples: int = Field(gt=1, le=1_000_000)
@@ -117,6 +125,7 @@ class RobustSpec(_Table):
     rk4_dt_s: float | None = Field(None, gt=0)
     state_form: Literal["spherical", "cartesian", "auto"] = DEFAULT_STATE_FORM
     bandwidth_factor: float = Field(1.0, gt=0)
+    trust_radius_deg: float = Field(5.0, gt=0, le=180)
     nominal_first: bool = True
     iterations: int | None = Field(None, gt=0)
     target_latitude_deg: float | None = Field(None, ge=-90, le=90)
@@ -216,7 +225,8 @@ class RobustOptimisation(eqx.Module):
 
     Decision vector: ``[alpha nodes | bank nodes]`` (rad; each part present when free),
     bounded by the schedules' bounds. Rows: ``f = stat_0 / scale`` and, per constraint,
-    ``g_k = stat_k / limit_k - 1 <= 0`` (a scaled violation of 1e-4 is 0.01 % of a limit).
+    ``g_k = stat_k / limit_k - 1 <= 0`` (a scaled violation of 1e-4 is 0.01 % of a limit),
+    an exceedance constraint in its quantile form (:meth:`rows`).
     """
 
     base: EntryProblem
@@ -286,12 +296,34 @@ class RobustOptimisation(eqx.Module):
                                   tau=self.taus[k]))
         return jnp.stack(vals)
 
+    def rows(self, outcomes: dict) -> tuple[Array, Array]:
+        """The SQP rows ``[f, g_1 .. g_m]`` and the reported statistics.
+
+        An exceedance constraint ``P(x > T) <= p`` enters in its equivalent quantile form
+        ``q_{1-p}(x) / T - 1 <= 0``: under the smoothed distribution function ``F_tau``
+        both say ``F_tau(T) >= 1 - p`` (``F_tau`` is increasing), so the feasible set is
+        the same, but the quantile's gradient is a kernel-weighted average of the samples
+        nearest the quantile, whereas the exceedance's comes from the samples within a
+        few ``tau`` of ``T`` and vanishes (sigmoid' -> 0) for the samples far past it: the
+        exceedance form stalled the SQP with 1 % of the samples well above 8 g, the
+        quantile form does not."""
+        stats = self.statistics(outcomes)
+        g = []
+        for k, (outcome, kind, _) in enumerate(self.specs[1:], start=1):
+            limit = self.limits[k - 1]
+            if kind == "exceedance":
+                q = smooth_quantile(outcomes[outcome], 1.0 - limit, self.taus[k])
+                g.append(q / self.thresholds[k] - 1.0)
+            else:
+                g.append(stats[k] / limit - 1.0)
+        g = jnp.stack(g) if g else jnp.zeros(0)
+        return jnp.concatenate([(stats[0] / self.objective_scale)[None], g]), stats
+
     def evaluate(self, z: Array):
         """(objective f, equalities (none), inequalities g <= 0, named quantities)."""
         out, status = self.outcomes(self.unpack(z))
-        stats = self.statistics(out)
-        f = stats[0] / self.objective_scale
-        g = stats[1:] / self.limits - 1.0
+        F, stats = self.rows(out)
+        f, g = F[0], F[1:]
         finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in out.values()]))
         success = jnp.isin(status, jnp.asarray(self.success_codes, dtype=status.dtype))
         info = {"statistics": stats, "failed_fraction": 1.0 - jnp.mean(success.astype(float)), "ok": finite}
@@ -321,8 +353,7 @@ class RobustOptimisation(eqx.Module):
         o, do_dz, status = jax.vmap(per_sample)(self.inputs)  # (N, K), (N, K, n), (N,)
 
         def rows_of(o_):
-            stats = self.statistics({k: o_[:, j] for j, k in enumerate(used)})
-            F_ = jnp.concatenate([(stats[0] / self.objective_scale)[None], stats[1:] / self.limits - 1.0])
+            F_, stats = self.rows({k: o_[:, j] for j, k in enumerate(used)})
             return F_, (F_, stats)
 
         dF_do, (F, stats) = jax.jacrev(rows_of, has_aux=True)(o)  # (R, N, K)

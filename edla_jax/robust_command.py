@@ -80,13 +80,18 @@ class RobustResult:
     limits: dict = field(default_factory=dict)
 
 
-def _options(cfg: Config) -> tuple[SolverOptions, OptimiserConfig]:
+def _options(cfg: Config, spec: RobustSpec) -> tuple[SolverOptions, OptimiserConfig]:
     opt = validate_model(OptimiserConfig, cfg.optimiser or {}, cfg.source, prefix="optimiser")
     if opt.method != "sqp":
         raise ConfigError(cfg.source, "optimiser.method",
                           "\"sqp\" for a robust optimisation (its Jacobian is forward mode through the samples' flights)")
+    # The SQP's step box: robust.trust_radius_deg on every node. The full QP step of the
+    # nominal problems (a 1 rad box) jumped, from the infeasible nominal optimum, into a
+    # region where many samples skip out, whose statistics are not smooth (a sample's
+    # miss jumps when it changes event), and the line search stalled there.
     return SolverOptions(method="sqp", constraint_tolerance=opt.constraint_tolerance,
-                         gradient_tolerance=opt.gradient_tolerance, objective_tolerance=opt.objective_tolerance), opt
+                         gradient_tolerance=opt.gradient_tolerance, objective_tolerance=opt.objective_tolerance,
+                         trust_radius=math.radians(spec.trust_radius_deg)), opt
 
 
 def validation_outcomes(cfg: Config, spec: RobustSpec, controls, samples: int | None = None,
@@ -171,7 +176,7 @@ def run_robust(config: Config, iterations: int | None = None, out_dir: str | Pat
     """The robust optimisation of a config with ``[robust]`` and ``[dispersion]`` (see
     the module docstring). ``out_dir`` holds the checkpoints (none if ``None``)."""
     spec = read_robust_spec(config)
-    options, opt_cfg = _options(config)
+    options, opt_cfg = _options(config, spec)
     if spec.nominal_first:
         read_optimise_tables(config)
     if iterations is not None and iterations <= 0:
@@ -325,7 +330,7 @@ def command_optimise_robust(args, config: Config | None = None) -> int:
     fresh samples) and the figures of :mod:`edla_jax.robust_plots`."""
     config = load_config(args.config) if config is None else config
     spec = read_robust_spec(config)  # bad input: ConfigError (exit 2) before anything runs
-    _options(config)
+    _options(config, spec)
     if spec.nominal_first:
         read_optimise_tables(config)
     from .io import ResultWriter

@@ -34,10 +34,10 @@ def test_robust_schedule_beats_the_nominal_on_fresh_samples(robust_run):
     # The objective statistic (smoothed 99th percentile of the miss, m) on the same fresh
     # samples, lower is better; the empirical percentile agrees in direction. The
     # nominal-optimal open-loop schedule hits the target only when nothing is dispersed
-    # (its 99th-percentile miss is ~500 km); 8 robust iterations on 24 samples cut it by
-    # well over half, so the margin asserted (0.7x) is not at the edge of the noise of
-    # 400 validation samples (the empirical 99th percentile's 95 % interval spans
-    # about +-15 % here).
+    # (its 99th-percentile miss is ~530 km); 30 robust iterations on 24 samples cut it
+    # to about half (0.50x measured), so the margin asserted (0.7x) is not at the edge of
+    # the noise of 400 validation samples (the empirical 99th percentile's 95 % interval
+    # spans about +-15 % here).
     assert robust["objective"] < 0.7 * nominal["objective"]
     assert robust["objective_empirical"] < nominal["objective_empirical"]
     # The nominal stage met its deterministic target.
@@ -63,7 +63,7 @@ def test_robust_command_files(robust_run):
     assert v["robust_miss_distance_m"].shape == (400,)
     assert float(np.percentile(v["robust_miss_distance_m"], 99)) == pytest.approx(
         s["validation"]["robust"]["miss_distance_m_percentiles"]["percentiles"]["99"], rel=1e-12)
-    assert s["optimisation"]["iterations"] <= 8
+    assert s["optimisation"]["iterations"] <= 30
     assert s["robust"]["samples"] == 24
 
 
