@@ -10,6 +10,7 @@ The config is an ordinary ``edla-jax optimise`` config plus a ``[batch]`` table:
     driver = "steps"             # "steps": jit(vmap(step)) per iteration from Python (progress
                                  # bar, checkpoints, --resume); "one_call": jit(vmap(solve))
     compact = true               # steps driver: step only the running members (below)
+    chunk = 32                   # steps driver, compact: at most this many members per compiled step
     [batch.values]
     "initial.flight_path_deg" = { start = -2.0, stop = -0.5, num = 10 }   # numpy.linspace
     "initial.speed_mps" = [7400.0, 7600.0, 7800.0]                        # or a list
@@ -123,6 +124,11 @@ class BatchTable(_Table):
     single_member: int = Field(0, ge=0)
     driver: Literal["steps", "one_call"] = "steps"
     compact: bool = True
+    # Steps driver, compact: the most members one compiled step runs at once. Measured on
+    # the Shuttle corridor (2-core CPU, per member and SQP iteration): 6.6 ms alone,
+    # 6.5 ms in batches of 4 or 8, 4.8 ms in batches of 32, 7.0 ms in one batch of 100
+    # (the batch's working set outgrows the caches).
+    chunk: int = Field(32, ge=1)
 
 
 class _Linspace(_Table):
@@ -143,6 +149,7 @@ class BatchSpec:
     single_member: int
     driver: str
     compact: bool = True
+    chunk: int = 32
 
     @property
     def members(self) -> int:
@@ -215,7 +222,7 @@ def parse_batch(cfg: Config) -> BatchSpec:
         values = np.asarray(list(itertools.product(*axes)), dtype=float).reshape(size, len(keys))
     if table.single_member >= values.shape[0]:
         raise ConfigError(source, "batch.single_member", f"a member index below {values.shape[0]} (the batch's size)")
-    return BatchSpec(table.mode, keys, axes, values, table.single_member, table.driver, table.compact)
+    return BatchSpec(table.mode, keys, axes, values, table.single_member, table.driver, table.compact, table.chunk)
 
 
 # ------------------------------------------------------------------ the batched problem
@@ -448,7 +455,8 @@ def run_optimise_batch(
             status = jnp.where(states.status == 2, 0, states.status).astype(states.status.dtype)
             states = eqx.tree_at(lambda s: s.status, states, status)
         limit = jnp.asarray(max_iterations, dtype=states.iteration.dtype)
-        fns.get("step", values, states, limit)
+        if not spec.compact:
+            fns.get("step", values, states, limit)
         wall0 = history[-1][-1] if history else 0.0
         bar = None
         if progress:
@@ -467,19 +475,25 @@ def run_optimise_batch(
         compile_in_loop = 0.0
         while run.any():
             idx = np.flatnonzero(run)
-            size = bucket_size(len(idx), spec.members) if spec.compact else spec.members
-            if size == spec.members:
+            if not spec.compact:
+                size = spec.members
                 states = fns("step", values, states, limit)
             else:
-                # Compaction: step only the running members (padded to a power of two by
-                # repeating one of them), so that the cost follows the running count,
-                # not the slowest member.
-                pad = jnp.asarray(np.concatenate([idx, np.full(size - len(idx), idx[0])]))
-                name = f"step_{size}"
-                if name not in fns.compile_s:
-                    fns.get(name, values, states, limit, pad)
-                    compile_in_loop += fns.compile_s[name]
-                states = fns(name, values, states, limit, pad)
+                # Compaction: step only the running members, in chunks of at most
+                # `batch.chunk` (each padded to a power of two by repeating one of its
+                # members), so that the cost follows the running count, not the slowest
+                # member, and each program runs at the batch size XLA:CPU runs fastest.
+                size = 0
+                for lo in range(0, len(idx), spec.chunk):
+                    part = idx[lo:lo + spec.chunk]
+                    bucket = bucket_size(len(part), min(spec.chunk, spec.members))
+                    size += bucket
+                    pad = jnp.asarray(np.concatenate([part, np.full(bucket - len(part), part[0])]))
+                    name = f"step_{bucket}"
+                    if name not in fns.compile_s:
+                        fns.get(name, values, states, limit, pad)
+                        compile_in_loop += fns.compile_s[name]
+                    states = fns(name, values, states, limit, pad)
             run = running(states)  # the host sync of this iteration
             now = time.perf_counter()
             row = _history_row(states, wall0 + now - t0 - compile_in_loop, size)
@@ -559,9 +573,11 @@ def run_optimise_batch(
             "per_member_wall_time_s": per_member_s,
             "speedup": single_s / per_member_s if per_member_s > 0 else None,
             "compact": bool(spec.compact and driver == "steps"),
+            "chunk": int(spec.chunk),
             "compile_s": {
                 "single": fns.compile_s["single"],
-                "batch": fns.compile_s["solve" if driver == "one_call" else "step"],
+                # The full-batch program (none with compaction: the chunks' are step_<size>).
+                "batch": fns.compile_s.get("solve" if driver == "one_call" else "step", 0.0),
                 **{name: t for name, t in fns.compile_s.items() if name.startswith("step_")},
                 **({"init": fns.compile_s["init"]} if "init" in fns.compile_s else {}),
                 "evaluate": fns.compile_s["evaluate"],
