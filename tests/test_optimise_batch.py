@@ -136,6 +136,19 @@ def test_step_driver_equals_the_one_call_solve(steps_result):
     np.testing.assert_allclose(a.controls["decision_vector"], b.controls["decision_vector"], atol=Z_TOL)
 
 
+def test_chunked_step_driver_equals_the_whole_batch_step(steps_result):
+    """Chunks of one member (each its own compiled step, every chunk written back into
+    the batched state) give every member the answer of the default chunking."""
+    one_by_one = run_optimise_batch(_config(batch=_batch_table(chunk=1)), driver="steps")
+    assert one_by_one.summary["batch"]["chunk"] == 1
+    a, b = steps_result, one_by_one
+    np.testing.assert_array_equal(a.per_member["status"], b.per_member["status"])
+    # A batch of one compiles to other (scalar) code than a batch of four: the rounding
+    # tolerance of the step-driver-vs-one-call test above.
+    np.testing.assert_allclose(a.per_member["objective"], b.per_member["objective"], rtol=0, atol=F_TOL)
+    np.testing.assert_allclose(a.controls["decision_vector"], b.controls["decision_vector"], atol=Z_TOL)
+
+
 def test_resume_from_a_checkpoint_gives_the_same_result(tmp_path, steps_result):
     cfg = _config()
     ckpt = tmp_path / CHECKPOINT
