@@ -492,7 +492,21 @@ def _unsquash(x, lower, upper):
     return jnp.arctanh(jnp.clip(r, -1.0 + 1e-9, 1.0 - 1e-9))
 
 
-class TrajectoryOptimisation(eqx.Module):
+class FreeNodes(eqx.Module):
+    """The free control nodes' counts of a problem with the fields ``base`` (an
+    :class:`EntryProblem`), ``free_alpha`` and ``free_bank``: shared by the nominal
+    (:class:`TrajectoryOptimisation`) and the robust (:mod:`edla_jax.robust`) problems."""
+
+    @property
+    def n_alpha(self) -> int:
+        return self.base.controls.alpha.values_rad.shape[0] if self.free_alpha else 0
+
+    @property
+    def n_bank(self) -> int:
+        return self.base.controls.bank.values_rad.shape[0] if self.free_bank else 0
+
+
+class TrajectoryOptimisation(FreeNodes):
     """One optimisation problem: the base :class:`EntryProblem`, which controls are free,
     the objective terms and the constraints. A pytree: every number is a traced leaf
     (an issue-7 batch can vmap over ``base.initial_state``); what shapes the program is
@@ -527,14 +541,6 @@ class TrajectoryOptimisation(eqx.Module):
     bounds: str = eqx.field(static=True)
 
     # ---- decision vector
-    @property
-    def n_alpha(self) -> int:
-        return self.base.controls.alpha.values_rad.shape[0] if self.free_alpha else 0
-
-    @property
-    def n_bank(self) -> int:
-        return self.base.controls.bank.values_rad.shape[0] if self.free_bank else 0
-
     @property
     def num_equalities(self) -> int:
         """Equality rows (the active terminal conditions), first after the objective."""

@@ -72,7 +72,7 @@ import numpy as np
 from pydantic import Field
 
 from .config import Config, ConfigError, _Table, resolved, validate_model
-from .dispersion import _INITIAL_KEYS, DispersionInputs, DispersionModel, nominal_problem, parse_dispersion
+from .dispersion import _INITIAL_KEYS, _SCALAR_KEYS, DispersionInputs, DispersionModel, nominal_problem, parse_dispersion
 from .dynamics import LAT, LON
 from .optimise import (
     STATUS,
@@ -88,19 +88,8 @@ from .optimise import (
 )
 from .optimise_command import CHECKPOINT, _fingerprint, load_checkpoint, save_checkpoint
 
-BATCH_KEYS = (
-    *(f"initial.{k}" for k in (*_INITIAL_KEYS, "mass_kg")),
-    "vehicle.mass_kg",
-    "vehicle.reference_area_m2",
-    "vehicle.nose_radius_m",
-    "vehicle.aero.lift_coefficient",
-    "vehicle.aero.drag_coefficient",
-    "vehicle.aero.lift_scale",
-    "vehicle.aero.drag_scale",
-    "vehicle.heating.k",
-    "vehicle.heating.scale",
-    "atmosphere.density_scale",
-)
+# The dispersion's scalar keys less the control offsets (the controls are the unknowns).
+BATCH_KEYS = tuple(k for k in _SCALAR_KEYS if not k.startswith("controls."))
 # Keys that need the models wrapped (dispersion.nominal_problem) to have a leaf to write.
 _WRAPPED_KEYS = {k for k in BATCH_KEYS if k.startswith(("vehicle.aero.", "vehicle.heating.", "atmosphere."))
                  } | {"vehicle.nose_radius_m"}

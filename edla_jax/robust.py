@@ -45,6 +45,7 @@ from .controls import ControlSchedules
 from .dispersion import DispersionInputs, DispersionModel, nominal_problem, parse_dispersion, success_statuses
 from .dynamics import LAT, LON, STATE_SIZE, V
 from .fixed_step import simulate_fixed_step
+from .optimise import FreeNodes
 from .robust_stats import STATISTICS, default_bandwidth, smooth_quantile, statistic
 from .simulate import EntryProblem
 
@@ -219,7 +220,7 @@ def sample_outcomes(problem: EntryProblem, model: DispersionModel, inputs: Dispe
 
 # ------------------------------------------------------------------ the problem
 
-class RobustOptimisation(eqx.Module):
+class RobustOptimisation(FreeNodes):
     """Statistics of N fixed dispersed samples as the objective and inequality rows of
     the SQP of :mod:`edla_jax.optimise`.
 
@@ -245,14 +246,6 @@ class RobustOptimisation(eqx.Module):
     free_bank: bool = eqx.field(static=True)
 
     num_equalities = 0
-
-    @property
-    def n_alpha(self) -> int:
-        return self.base.controls.alpha.values_rad.shape[0] if self.free_alpha else 0
-
-    @property
-    def n_bank(self) -> int:
-        return self.base.controls.bank.values_rad.shape[0] if self.free_bank else 0
 
     @property
     def num_samples(self) -> int:
