@@ -118,13 +118,11 @@ def validation_outcomes(cfg: Config, spec: RobustSpec, controls, samples: int | 
     out = jax.tree.map(lambda *a: np.concatenate(a), *[p[1] for p in parts])
     tgt = _target_deg(cfg, spec) or (0.0, 0.0)
     target = np.radians(np.asarray(tgt, dtype=float))
-    x0 = problem.initial_state
     radius = float(problem.planet.radius_m)
     peaks = {k: np.asarray(getattr(out, k)) for k in ("peak_heat_rate_W_m2", "peak_load_factor_g", "peak_dynamic_pressure_Pa")}
-    # The entry point of each sample: the dispersed initial state's latitude/longitude
-    # (the same for every sample unless they are dispersed).
-    lat0 = np.full(n, float(x0[LAT]))
-    lon0 = np.full(n, float(x0[LON]))
+    # The entry point of each sample (for the downrange): its dispersed initial state.
+    x0 = np.asarray(jax.jit(jax.vmap(lambda x: model.apply(problem, x).initial_state))(jax.tree.map(jnp.asarray, inputs)))
+    lat0, lon0 = x0[:, LAT], x0[:, LON]
     res = outcome_arrays(jnp.asarray(out.final_state), jnp.asarray(out.t_final_s), peaks, jnp.asarray(out.heat_load_J_m2),
                          radius, (lat0, lon0), jnp.asarray(target))
     res = {k: np.asarray(v) for k, v in res.items()}

@@ -136,7 +136,7 @@ def test_validation_path_equals_the_optimisation_path():
     np.testing.assert_array_equal(val["status"], np.asarray(status))
     # The two paths run the same step function; vectorised code of another batch shape
     # may round differently in the last bits (edla_jax.fixed_step), hence 1e-12.
-    for key in ("miss_distance_m", "peak_load_factor_g", "peak_heat_rate_W_m2", "heat_load_J_m2", "t_final_s"):
+    for key in ("miss_distance_m", "downrange_m", "peak_load_factor_g", "peak_heat_rate_W_m2", "heat_load_J_m2", "t_final_s"):
         np.testing.assert_allclose(val[key], np.asarray(out[key]), rtol=1e-12, err_msg=key)
 
     lat, lon = np.radians(val["final_latitude_deg"]), np.radians(val["final_longitude_deg"])
