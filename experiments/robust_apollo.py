@@ -17,7 +17,6 @@ tangent per node), in the same process.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -54,13 +53,35 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     result = run_robust(cfg, out_dir=Path(args.out), progress=True, validation_samples=args.validation_samples)
     wall = time.perf_counter() - t0
+    s = result.summary
+
+    if not args.no_cost:
+        # One forward evaluation of the rows against one evaluation of their Jacobian, at
+        # the starting point, in this process (best of 3 after compiling each).
+        prob = build_robust(cfg, read_robust_spec(cfg))
+        z = prob.initial_z()
+        fwd = eqx.filter_jit(prob.evaluate)
+        jac = eqx.filter_jit(prob.rows_and_jacobian)
+
+        def best_of(fn, k=3):
+            jax.block_until_ready(fn(z))
+            times = []
+            for _ in range(k):
+                t = time.perf_counter()
+                jax.block_until_ready(fn(z))
+                times.append(time.perf_counter() - t)
+            return min(times)
+
+        tf, tj = best_of(fwd), best_of(jac)
+        s["cost"] = {"samples": prob.num_samples, "nodes": int(z.shape[0]), "forward_s": tf, "jacobian_s": tj,
+                     "ratio": tj / tf}
+
     with ResultWriter(args.out) as w:
-        w.write_json("summary.json", result.summary)
+        w.write_json("summary.json", s)
         w.write_npz("controls.npz", result.controls)
         w.write_csv("history.csv", result.history_header, result.history)
         w.write_npz("validation_samples.npz", result.validation, compressed=True)
         plot_robust(result, w.path)
-    s = result.summary
     v, ins = s["validation"], s["optimisation_samples"]
     print(f"config {args.config}: {s['robust']['samples']} optimisation samples (seed {s['robust']['seed']}), "
           f"{v['samples']} fresh validation samples (seed {v['seed']}); robust SQP {s['optimisation']['status']} "
@@ -87,31 +108,11 @@ def main(argv=None) -> int:
         print("  ".join(c.ljust(wd) for c, wd in zip(r, widths)))
     print(f"validation objective robust / nominal = {v['objective_ratio_robust_to_nominal']:.3f} "
           f"({'robust better' if v['robust_better'] else 'robust NOT better'})")
-
-    if not args.no_cost:
-        spec = read_robust_spec(cfg)
-        prob = build_robust(cfg, spec)
-        z = prob.initial_z()
-        fwd = eqx.filter_jit(prob.evaluate)
-        jac = eqx.filter_jit(prob.rows_and_jacobian)
-        jax.block_until_ready(fwd(z))
-        jax.block_until_ready(jac(z))
-
-        def best_of(fn, k=3):
-            times = []
-            for _ in range(k):
-                t = time.perf_counter()
-                jax.block_until_ready(fn(z))
-                times.append(time.perf_counter() - t)
-            return min(times)
-
-        tf, tj = best_of(fwd), best_of(jac)
-        n = z.shape[0]
-        print(f"cost on {prob.num_samples} samples, {n} nodes: forward {tf * 1e3:.1f} ms, Jacobian {tj * 1e3:.1f} ms "
-              f"= {tj / tf:.1f} forward evaluations ({tj / tf / (n + 1):.1f} per column incl. the primal)")
-        summary = json.loads((Path(args.out) / "summary.json").read_text())
-        summary["cost"] = {"forward_s": tf, "jacobian_s": tj, "ratio": tj / tf, "nodes": n}
-        (Path(args.out) / "summary.json").write_text(json.dumps(summary, indent=2))
+    if "cost" in s:
+        c = s["cost"]
+        print(f"cost on {c['samples']} samples, {c['nodes']} nodes: forward {c['forward_s'] * 1e3:.1f} ms, "
+              f"Jacobian {c['jacobian_s'] * 1e3:.1f} ms = {c['ratio']:.1f} forward evaluations "
+              f"({c['ratio'] / (c['nodes'] + 1):.1f} per column incl. the primal)")
     print(f"results in {Path(args.out).resolve()}")
     return 0
 
