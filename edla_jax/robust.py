@@ -127,6 +127,10 @@ class RobustSpec(_Table):
     state_form: Literal["spherical", "cartesian", "auto"] = DEFAULT_STATE_FORM
     bandwidth_factor: float = Field(1.0, gt=0)
     trust_radius_deg: float = Field(5.0, gt=0, le=180)
+    # The SQP stops when three accepted iterations change the objective by less than
+    # this (relative): a statistic of a few hundred samples has no meaning in its 8th
+    # digit (optimiser.objective_tolerance suits a deterministic nominal problem).
+    objective_tolerance: float = Field(1e-4, gt=0)
     nominal_first: bool = True
     iterations: int | None = Field(None, gt=0)
     target_latitude_deg: float | None = Field(None, ge=-90, le=90)

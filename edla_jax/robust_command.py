@@ -90,7 +90,7 @@ def _options(cfg: Config, spec: RobustSpec) -> tuple[SolverOptions, OptimiserCon
     # region where many samples skip out, whose statistics are not smooth (a sample's
     # miss jumps when it changes event), and the line search stalled there.
     return SolverOptions(method="sqp", constraint_tolerance=opt.constraint_tolerance,
-                         gradient_tolerance=opt.gradient_tolerance, objective_tolerance=opt.objective_tolerance,
+                         gradient_tolerance=opt.gradient_tolerance, objective_tolerance=spec.objective_tolerance,
                          trust_radius=math.radians(spec.trust_radius_deg)), opt
 
 
