@@ -583,6 +583,10 @@ def run_optimise_batch(
         "wall_time_s": time.perf_counter() - start,
         "config": resolved(config),
     }
+    # The timing keys other programs read, also at the top level of the file (issue 7's
+    # output contract: "summary.json holds single_wall_time_s ... and per_member_wall_time_s").
+    for key in ("single_wall_time_s", "per_member_wall_time_s", "batch_wall_time_s", "speedup"):
+        summary[key] = summary["batch"][key]
     # Copy the definitions into the file, for the programs (and people) that read it.
     summary["batch"]["definitions"] = {
         "single_wall_time_s": "unbatched jitted solve of batch.single_member alone, same run, compile excluded",

@@ -175,6 +175,9 @@ def test_cli_writes_the_files_and_summary_keys(tmp_path, capsys):
     assert b["per_member_wall_time_s"] == pytest.approx(b["batch_wall_time_s"] / 2)
     assert b["single_wall_time_s"] > 0 and b["speedup"] == pytest.approx(b["single_wall_time_s"] / b["per_member_wall_time_s"])
     assert len(s["members"]) == 2 and s["members"][0]["status"] == "converged"
+    # The keys other programs read, at the top level too.
+    for key in ("single_wall_time_s", "per_member_wall_time_s"):
+        assert s[key] == b[key]
     rows = (out / "members.csv").read_text().splitlines()
     assert rows[0].split(",")[:4] == ["initial.flight_path_deg", "initial.speed_mps", "status", "iterations"]
     assert len(rows) == 3
