@@ -24,8 +24,14 @@ sample ends on its own event, and one shared ``t_f`` would not mean anything); t
 nodes keep their bounds as QP bounds (the ``bounds = "clip"`` form of the nominal
 optimiser).
 
-A robust optimum is only as good as its samples: :func:`validate` evaluates a schedule
-on fresh samples (another seed) with the throughput path of ``edla-jax dispersion``.
+An exceedance constraint ``P(x > T) <= p`` enters the SQP as the equivalent quantile
+constraint ``q_{1-p}(x) <= T`` (:meth:`RobustOptimisation.rows`). The flights carry the
+spherical state by default (:data:`DEFAULT_STATE_FORM`: the faster Jacobian).
+
+A robust optimum is only as good as its samples:
+:func:`edla_jax.robust_command.validation_outcomes` flies a schedule on fresh samples
+(another seed) with the throughput path of ``edla-jax dispersion``, and ``edla-jax
+optimise`` reports both schedules' statistics there (docs/robust.md).
 """
 
 from __future__ import annotations
