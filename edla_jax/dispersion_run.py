@@ -148,7 +148,7 @@ def _lanes_batch(model: DispersionModel, problem: EntryProblem, levels_m, indice
 
 @functools.lru_cache(maxsize=16)
 def _sharded_lanes_batch(mesh: Mesh, rk4_dt_s: float, lanes: int, state_form: str = "auto"):
-    # Cached per (mesh, step, lanes), so that later runs of the same process (another
+    # Cached per (mesh, step, lanes, state form), so that later runs of the same process (another
     # dispersion, a resume, a test) reuse the traced and compiled program, as _batch's
     # module-level jit does for the vmapped path.
     return jax.jit(

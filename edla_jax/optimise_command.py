@@ -102,6 +102,50 @@ def load_checkpoint(path: Path, template, fingerprint: str, source: str):
     return jax.tree.unflatten(treedef, new), history
 
 
+def drive_steps(prob, options, state, max_iterations: int, ckpt: Path | None, fingerprint: str, source: str,
+                resume: bool, every: int, progress: bool, desc: str):
+    """Run the jitted :func:`edla_jax.optimise.step` from Python until ``state`` finishes
+    or reaches ``max_iterations``: a tqdm bar (``desc``) with the objective and the worst
+    violation, a history row per iteration (the state's record and the cumulative wall
+    time), a checkpoint every ``every`` iterations and at the end, and with ``resume``
+    the continuation of the checkpoint ``ckpt`` (a state stopped by the iteration limit
+    goes on when more are allowed). Shared by the nominal and the robust optimisations.
+    Returns ``(state, history, first_step_s, loop_s)``."""
+    history: list[list[float]] = []
+    if resume and ckpt is not None and ckpt.exists():
+        state, history = load_checkpoint(ckpt, state, fingerprint, source)
+        if STATUS[int(state.status)] == "max_iterations":  # more iterations may be allowed now
+            state = eqx.tree_at(lambda s: s.status, state, jnp.zeros_like(state.status))
+    wall0 = history[-1][-1] if history else 0.0
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=max_iterations, initial=int(state.iteration), desc=desc, file=sys.stderr, leave=False)
+    first_step_s = None
+    loop_start = time.perf_counter()
+    while int(state.status) == 0 and int(state.iteration) < max_iterations:
+        t_step = time.perf_counter()
+        state = _step_jit(prob, options, state)
+        record = np.asarray(state.record)
+        now = time.perf_counter()
+        if first_step_s is None:
+            first_step_s = now - t_step
+        history.append([*record.tolist(), wall0 + now - loop_start])
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(objective=f"{record[2]:.6g}", worst_violation=f"{record[5]:.2e}")
+        if ckpt is not None and int(state.iteration) % every == 0:
+            save_checkpoint(ckpt, state, history, fingerprint)
+    if bar is not None:
+        bar.close()
+    state = finish(state, max_iterations)
+    loop_s = time.perf_counter() - loop_start
+    if ckpt is not None:
+        save_checkpoint(ckpt, state, history, fingerprint)
+    return state, history, first_step_s, loop_s
+
+
 def _final_errors(final_state: np.ndarray, constraints) -> dict[str, float]:
     """Errors of the terminal conditions in the config's units (m, m/s, deg)."""
     out = {}
@@ -143,43 +187,13 @@ def run_optimise(
     start = time.perf_counter()
     prob, options = build_optimisation(config, setup)
     state = init_state(prob, options)
-    history: list[list[float]] = []
-    ckpt = Path(checkpoint) if checkpoint is not None else None
-    if resume and ckpt is not None and ckpt.exists():
-        state, history = load_checkpoint(ckpt, state, fingerprint, config.source)
-        if STATUS[int(state.status)] == "max_iterations":  # more iterations may be allowed now
-            state = eqx.tree_at(lambda s: s.status, state, jnp.zeros_like(state.status))
     header = [*history_columns(prob, options.method), "wall_time_s"]
     setup_s = time.perf_counter() - start
-    wall0 = history[-1][-1] if history else 0.0
-
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=max_iterations, initial=int(state.iteration), desc="optimise", file=sys.stderr, leave=False)
-    first_step_s = None
-    loop_start = time.perf_counter()
-    every = setup.optimiser.checkpoint_every
-    while int(state.status) == 0 and int(state.iteration) < max_iterations:
-        t_step = time.perf_counter()
-        state = _step_jit(prob, options, state)
-        record = np.asarray(state.record)
-        now = time.perf_counter()
-        if first_step_s is None:
-            first_step_s = now - t_step
-        history.append([*record.tolist(), wall0 + now - loop_start])
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(objective=f"{record[2]:.6g}", worst_violation=f"{record[5]:.2e}")
-        if ckpt is not None and int(state.iteration) % every == 0:
-            save_checkpoint(ckpt, state, history, fingerprint)
-    if bar is not None:
-        bar.close()
-    state = finish(state, max_iterations)
-    loop_s = time.perf_counter() - loop_start
-    if ckpt is not None:
-        save_checkpoint(ckpt, state, history, fingerprint)
+    ckpt = Path(checkpoint) if checkpoint is not None else None
+    state, history, first_step_s, loop_s = drive_steps(
+        prob, options, state, max_iterations, ckpt, fingerprint, config.source, resume,
+        setup.optimiser.checkpoint_every, progress, "optimise",
+    )
 
     status = STATUS[int(state.status)]
     never_finite = not np.isfinite(float(state.best_objective))

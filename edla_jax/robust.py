@@ -51,7 +51,7 @@ from .controls import ControlSchedules
 from .dispersion import DispersionInputs, DispersionModel, nominal_problem, parse_dispersion, success_statuses
 from .dynamics import LAT, LON, STATE_SIZE, V
 from .fixed_step import simulate_fixed_step
-from .optimise import FreeNodes
+from .optimise import FreeNodes, _central_angle
 from .robust_stats import STATISTICS, default_bandwidth, smooth_quantile, statistic
 from .simulate import EntryProblem
 
@@ -183,24 +183,18 @@ def _target_deg(cfg: Config, spec: RobustSpec):
 
 # ------------------------------------------------------------------ outcomes
 
-def _haversine(lat1, lon1, lat2, lon2):
-    a = jnp.sin(0.5 * (lat2 - lat1)) ** 2 + jnp.cos(lat1) * jnp.cos(lat2) * jnp.sin(0.5 * (lon2 - lon1)) ** 2
-    # The floor keeps the square root differentiable at a zero miss (it adds 1e-15 m).
-    return 2.0 * jnp.arcsin(jnp.sqrt(jnp.clip(a, 1e-30, 1.0)))
-
-
 def outcome_arrays(final_state, t_final_s, peaks: dict, heat_load, problem_radius_m, initial_lat_lon, target_rad) -> dict:
     """The :data:`OUTCOMES` of one or many trajectories from their end states (SI)."""
     lat, lon = final_state[..., LAT], final_state[..., LON]
     return {
-        "miss_distance_m": problem_radius_m * _haversine(target_rad[0], target_rad[1], lat, lon),
+        "miss_distance_m": problem_radius_m * _central_angle(target_rad[0], target_rad[1], lat, lon),
         "peak_heat_rate_W_m2": peaks["peak_heat_rate_W_m2"],
         "heat_load_J_m2": heat_load,
         "peak_load_factor_g": peaks["peak_load_factor_g"],
         "peak_dynamic_pressure_Pa": peaks["peak_dynamic_pressure_Pa"],
         "t_final_s": t_final_s,
         "final_speed_mps": final_state[..., V],
-        "downrange_m": problem_radius_m * _haversine(initial_lat_lon[0], initial_lat_lon[1], lat, lon),
+        "downrange_m": problem_radius_m * _central_angle(initial_lat_lon[0], initial_lat_lon[1], lat, lon),
     }
 
 
@@ -326,11 +320,12 @@ class RobustOptimisation(FreeNodes):
         """(objective f, equalities (none), inequalities g <= 0, named quantities)."""
         out, status = self.outcomes(self.unpack(z))
         F, stats = self.rows(out)
-        f, g = F[0], F[1:]
         finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in out.values()]))
+        return F[0], jnp.zeros(0), F[1:], self._info(stats, status, finite)
+
+    def _info(self, stats: Array, status: Array, finite: Array) -> dict:
         success = jnp.isin(status, jnp.asarray(self.success_codes, dtype=status.dtype))
-        info = {"statistics": stats, "failed_fraction": 1.0 - jnp.mean(success.astype(float)), "ok": finite}
-        return f, jnp.zeros(0), g, info
+        return {"statistics": stats, "failed_fraction": 1.0 - jnp.mean(success.astype(float)), "ok": finite}
 
     def rows_and_jacobian(self, z: Array):
         """Rows ``[f, g]`` and their exact Jacobian. Forward mode per sample (one tangent
@@ -361,10 +356,7 @@ class RobustOptimisation(FreeNodes):
 
         dF_do, (F, stats) = jax.jacrev(rows_of, has_aux=True)(o)  # (R, N, K)
         jac = jnp.einsum("rnk,nkm->rm", dF_do, do_dz)
-        finite = jnp.all(jnp.isfinite(o))
-        success = jnp.isin(status, jnp.asarray(self.success_codes, dtype=status.dtype))
-        info = {"statistics": stats, "failed_fraction": 1.0 - jnp.mean(success.astype(float)), "ok": finite}
-        return F, jac, info
+        return F, jac, self._info(stats, status, jnp.all(jnp.isfinite(o)))
 
     def constraint_names(self) -> list[str]:
         return [_spec_name(s) for s in self.specs[1:]]

@@ -42,13 +42,11 @@ from .optimise import (
     STATUS,
     OptimiserConfig,
     SolverOptions,
-    finish,
     history_columns,
     read_optimise_tables,
     sqp_init_state,
-    step,
 )
-from .optimise_command import CHECKPOINT, _fingerprint, load_checkpoint, run_optimise, save_checkpoint
+from .optimise_command import CHECKPOINT, _fingerprint, drive_steps, run_optimise
 from .robust import (
     RobustSpec,
     _target_deg,
@@ -61,7 +59,6 @@ from .robust import (
 )
 from .robust_stats import statistic
 
-_step_jit = eqx.filter_jit(step)
 ROBUST_CHECKPOINT = "robust_checkpoint.npz"
 VALIDATION_BATCH = 20_000
 
@@ -197,40 +194,12 @@ def run_robust(config: Config, iterations: int | None = None, out_dir: str | Pat
     t0 = time.perf_counter()
     prob = build_robust(config, spec, controls=controls0)
     state = sqp_init_state(prob, options)
-    history: list[list[float]] = []
-    fingerprint = _fingerprint(config) + "-robust"
     ckpt = None if out_dir is None else out_dir / ROBUST_CHECKPOINT
-    if resume and ckpt is not None and ckpt.exists():
-        state, history = load_checkpoint(ckpt, state, fingerprint, config.source)
-        if STATUS[int(state.status)] == "max_iterations":
-            state = eqx.tree_at(lambda s: s.status, state, jnp.zeros_like(state.status))
     setup_s = time.perf_counter() - t0
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=max_iterations, initial=int(state.iteration), desc="robust", file=sys.stderr, leave=False)
-    loop0 = time.perf_counter()
-    wall0 = history[-1][-1] if history else 0.0
-    first_step_s = None
-    while int(state.status) == 0 and int(state.iteration) < max_iterations:
-        ts = time.perf_counter()
-        state = _step_jit(prob, options, state)
-        record = np.asarray(state.record)
-        now = time.perf_counter()
-        first_step_s = now - ts if first_step_s is None else first_step_s
-        history.append([*record.tolist(), wall0 + now - loop0])
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(objective=f"{record[2]:.6g}", worst_violation=f"{record[5]:.2e}")
-        if ckpt is not None and int(state.iteration) % opt_cfg.checkpoint_every == 0:
-            save_checkpoint(ckpt, state, history, fingerprint)
-    if bar is not None:
-        bar.close()
-    state = finish(state, max_iterations)
-    if ckpt is not None:
-        save_checkpoint(ckpt, state, history, fingerprint)
-    loop_s = time.perf_counter() - loop0
+    state, history, first_step_s, loop_s = drive_steps(
+        prob, options, state, max_iterations, ckpt, _fingerprint(config) + "-robust", config.source, resume,
+        opt_cfg.checkpoint_every, progress, "robust",
+    )
     status = STATUS[int(state.status)]
     never_finite = not np.isfinite(float(state.best_objective))
     best_z = prob.initial_z() if never_finite else state.best_z
