@@ -1,159 +1,324 @@
 """edla_jax: differentiable trajectory analysis and optimisation for atmospheric entry,
 descent, landing and ascent, in JAX.
 
-Importing the package turns on float64 (``jax_enable_x64``): entry trajectories span
-speeds of 10 km/s down to metres per second and densities over eight decades, and the
-gradient checks need double precision. Set ``EDLA_JAX_FLOAT32=1`` before importing to
-keep JAX's float32 default (for large batches on accelerators).
+The package is layered (each subpackage's docstring says what it may import): physical
+:mod:`~edla_jax.models`; the equations of motion (:mod:`~edla_jax.dynamics`); the
+integrators and the problem pytrees (:mod:`~edla_jax.simulation`); the lecture notes'
+closed forms (:mod:`~edla_jax.theory`); optimisation (:mod:`~edla_jax.optimise`) and Monte
+Carlo dispersions (:mod:`~edla_jax.dispersion`); configs (:mod:`~edla_jax.config`), result
+files (:mod:`~edla_jax.io`) and figures (:mod:`~edla_jax.plots`); one function per command
+on a loaded config (:mod:`~edla_jax.jobs`); the command line (:mod:`~edla_jax.cli`). The
+names below are the public surface, imported on first use so that a command pays only for
+what it runs.
+
+Importing the package turns on float64 (``jax_enable_x64``), the one global setting it
+changes: entry trajectories span speeds of 10 km/s down to metres per second and
+densities over eight decades, and the gradient checks need double precision. Set
+``EDLA_JAX_FLOAT32=1`` before importing to keep JAX's float32 default (for large batches on
+accelerators).
 """
 
+import importlib as _importlib
 import os as _os
 from importlib.metadata import PackageNotFoundError as _NotFound
 from importlib.metadata import version as _version
+from typing import TYPE_CHECKING
 
-
-def _one_cpu_device_per_core_for_the_dispersion_command() -> None:
-    # `edla-jax dispersion` shards its batches over jax.devices(). On a CPU, XLA makes one
-    # device, and runs a device's program on one core, so without this a dispersion uses
-    # one core of many. The count must be set before JAX's backend starts, which the
-    # package's presets do at import: hence here, only for that console command, and only
-    # when the user has not chosen a count (XLA_FLAGS) themselves. Other devices (GPUs)
-    # are unaffected by the flag.
-    import sys
-
-    argv = sys.argv
-    if len(argv) < 2 or _os.path.basename(argv[0]) not in ("edla-jax", "edla-jax.exe") or argv[1] != "dispersion":
-        return
-    flags = _os.environ.get("XLA_FLAGS", "")
-    if "xla_force_host_platform_device_count" in flags:
-        return
-    try:
-        cores = len(_os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        cores = _os.cpu_count() or 1
-    _os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores}".strip()
-
-
-_one_cpu_device_per_core_for_the_dispersion_command()
-
-import jax as _jax  # noqa: E402  (after the device count above)
+import jax as _jax
 
 if _os.environ.get("EDLA_JAX_FLOAT32", "") not in ("1", "true", "yes"):
     _jax.config.update("jax_enable_x64", True)
 
-# Public names -> (module, attribute), imported on first use (PEP 562): the console
-# commands import only what they run (the whole package costs ~0.8 s more at start).
-_PUBLIC = {
-    "entry_theory": ("entry_theory", None),  # chapter 2 closed forms (a namespace, like jax-md's)
-    "AbstractAero": ("aero", "AbstractAero"),
-    "ConstantAero": ("aero", "ConstantAero"),
-    "PolynomialAero": ("aero", "PolynomialAero"),
-    "TableAero": ("aero", "TableAero"),
-    "AscentProblem": ("ascent", "AscentProblem"),
-    "AscentSettings": ("ascent", "AscentSettings"),
-    "Guidance": ("ascent", "Guidance"),
-    "Stage": ("ascent", "Stage"),
-    "delta_v_budget": ("ascent", "delta_v_budget"),
-    "simulate_ascent": ("ascent", "simulate_ascent"),
-    "run_ascent": ("ascent_command", "run_ascent"),
-    "run_staging": ("ascent_command", "run_staging"),
-    "load_ascent_config": ("ascent_config", "load_ascent_config"),
-    "AscentTarget": ("ascent_optimise", "AscentTarget"),
-    "optimise_ascent": ("ascent_optimise", "optimise_ascent"),
-    "USSA1976": ("atmosphere", "USSA1976"),
-    "AbstractAtmosphere": ("atmosphere", "AbstractAtmosphere"),
-    "AtmosphereState": ("atmosphere", "AtmosphereState"),
-    "Exponential": ("atmosphere", "Exponential"),
-    "Isothermal": ("atmosphere", "Isothermal"),
-    "Vacuum": ("atmosphere", "Vacuum"),
-    "mars_exponential": ("atmosphere", "mars_exponential"),
-    "ussa1976": ("atmosphere", "ussa1976"),
-    "PerturbedAtmosphere": ("atmosphere_perturbation", "PerturbedAtmosphere"),
-    "SimulationResult": ("commands", "SimulationResult"),
-    "run_simulate": ("commands", "run_simulate"),
-    "Config": ("config", "Config"),
-    "ConfigError": ("config", "ConfigError"),
-    "build_problem": ("config", "build_problem"),
-    "load_config": ("config", "load_config"),
-    "ControlSchedules": ("controls", "ControlSchedules"),
-    "Schedule": ("controls", "Schedule"),
-    "constant_controls": ("controls", "constant_controls"),
-    "DispersionInputs": ("dispersion", "DispersionInputs"),
-    "DispersionModel": ("dispersion", "DispersionModel"),
-    "parse_dispersion": ("dispersion", "parse_dispersion"),
-    "DispersionResult": ("dispersion_command", "DispersionResult"),
-    "run_dispersion": ("dispersion_command", "run_dispersion"),
-    "DYNAMICS_MODELS": ("dynamics", "MODELS"),
-    "SpecificForce": ("dynamics", "SpecificForce"),
-    "FixedStepResult": ("fixed_step", "FixedStepResult"),
-    "simulate_fixed_step": ("fixed_step", "simulate_fixed_step"),
-    "inertial_to_relative": ("frames", "inertial_to_relative"),
-    "relative_to_inertial": ("frames", "relative_to_inertial"),
-    "AbstractHeating": ("heating", "AbstractHeating"),
-    "Chapman": ("heating", "Chapman"),
-    "NoHeating": ("heating", "NoHeating"),
-    "PolynomialAlpha": ("heating", "PolynomialAlpha"),
-    "SuttonGraves": ("heating", "SuttonGraves"),
-    "SolverOptions": ("optimise", "SolverOptions"),
-    "TrajectoryOptimisation": ("optimise", "TrajectoryOptimisation"),
-    "build_optimisation": ("optimise", "build_optimisation"),
-    "init_optimisation_state": ("optimise", "init_state"),
-    "solve_optimisation": ("optimise", "solve"),
-    "optimisation_step": ("optimise", "step"),
-    "OptimiseResult": ("optimise_command", "OptimiseResult"),
-    "run_optimise": ("optimise_command", "run_optimise"),
-    "robust_stats": ("robust_stats", None),  # differentiable dispersion statistics (a namespace)
-    "RobustOptimisation": ("robust", "RobustOptimisation"),
-    "build_robust": ("robust", "build_robust"),
-    "sample_outcomes": ("robust", "sample_outcomes"),
-    "RobustResult": ("robust_command", "RobustResult"),
-    "run_robust": ("robust_command", "run_robust"),
-    "EARTH": ("planet", "EARTH"),
-    "MARS": ("planet", "MARS"),
-    "MOON": ("planet", "MOON"),
-    "Planet": ("planet", "Planet"),
-    "planet_preset": ("planet", "planet_preset"),
-    "PROPELLANTS": ("rocket", "PROPELLANTS"),
-    "tsiolkovsky_delta_v_mps": ("rocket", "delta_v_mps"),
-    "ideal_velocity_increment_mps": ("rocket", "ideal_velocity_increment_mps"),
-    "STATUS_NAMES": ("simulate", "STATUS_NAMES"),
-    "EntryProblem": ("simulate", "EntryProblem"),
-    "SolverSettings": ("simulate", "SolverSettings"),
-    "Termination": ("simulate", "Termination"),
-    "Trajectory": ("simulate", "Trajectory"),
-    "StagingSolution": ("staging", "StagingSolution"),
-    "equal_stage_staging": ("staging", "equal_stage_staging"),
-    "gradient_staging": ("staging", "gradient_staging"),
-    "lagrange_staging": ("staging", "lagrange_staging"),
-    "two_stage_staging": ("staging", "two_stage_staging"),
-    "FlightCondition": ("vehicle", "FlightCondition"),
-    "Propulsion": ("vehicle", "Propulsion"),
-    "Vehicle": ("vehicle", "Vehicle"),
-    "flight_condition": ("vehicle", "flight_condition"),
+if TYPE_CHECKING:
+    from .models import EARTH as EARTH
+    from .models import MARS as MARS
+    from .models import MOON as MOON
+    from .models import USSA1976 as USSA1976
+    from .models import AbstractAero as AbstractAero
+    from .models import AbstractAtmosphere as AbstractAtmosphere
+    from .models import AbstractHeating as AbstractHeating
+    from .models import AtmosphereState as AtmosphereState
+    from .models import Chapman as Chapman
+    from .models import ConstantAero as ConstantAero
+    from .models import Exponential as Exponential
+    from .models import great_circle_angle_rad as great_circle_angle_rad
+    from .models import Isothermal as Isothermal
+    from .models import mars_exponential as mars_exponential
+    from .models import NoHeating as NoHeating
+    from .models import PerturbedAtmosphere as PerturbedAtmosphere
+    from .models import Planet as Planet
+    from .models import planet_preset as planet_preset
+    from .models import PolynomialAero as PolynomialAero
+    from .models import PolynomialAlpha as PolynomialAlpha
+    from .models import Propulsion as Propulsion
+    from .models import ScaledAero as ScaledAero
+    from .models import ScaledHeating as ScaledHeating
+    from .models import SuttonGraves as SuttonGraves
+    from .models import TableAero as TableAero
+    from .models import ussa1976 as ussa1976
+    from .models import Vacuum as Vacuum
+    from .models import Vehicle as Vehicle
+    from .dynamics import DYNAMICS_MODELS as DYNAMICS_MODELS
+    from .dynamics import inertial_to_relative as inertial_to_relative
+    from .dynamics import relative_to_inertial as relative_to_inertial
+    from .dynamics import SpecificForce as SpecificForce
+    from .simulation import RK4 as RK4
+    from .simulation import STATUS_NAMES as STATUS_NAMES
+    from .simulation import AbstractOutcome as AbstractOutcome
+    from .simulation import AscentProblem as AscentProblem
+    from .simulation import AscentSettings as AscentSettings
+    from .simulation import AscentStatus as AscentStatus
+    from .simulation import constant_controls as constant_controls
+    from .simulation import ControlSchedules as ControlSchedules
+    from .simulation import delta_v_budget as delta_v_budget
+    from .simulation import EntryProblem as EntryProblem
+    from .simulation import flight_condition as flight_condition
+    from .simulation import FlightCondition as FlightCondition
+    from .simulation import FlightOutcome as FlightOutcome
+    from .simulation import Guidance as Guidance
+    from .simulation import rk4_step as rk4_step
+    from .simulation import Schedule as Schedule
+    from .simulation import simulate as simulate
+    from .simulation import simulate_ascent as simulate_ascent
+    from .simulation import simulate_fixed_step as simulate_fixed_step
+    from .simulation import SolverSettings as SolverSettings
+    from .simulation import Stage as Stage
+    from .simulation import Termination as Termination
+    from .simulation import Trajectory as Trajectory
+    from .simulation import TrajectoryStatus as TrajectoryStatus
+    from .theory import PROPELLANTS as PROPELLANTS
+    from .theory import entry_theory as entry_theory
+    from .theory import equal_stage_staging as equal_stage_staging
+    from .theory import ideal_velocity_increment_mps as ideal_velocity_increment_mps
+    from .theory import lagrange_staging as lagrange_staging
+    from .theory import StagingSolution as StagingSolution
+    from .theory import tsiolkovsky_delta_v_mps as tsiolkovsky_delta_v_mps
+    from .theory import two_stage_staging as two_stage_staging
+    from .optimise import SQP as SQP
+    from .optimise import AbstractConstrainedProblem as AbstractConstrainedProblem
+    from .optimise import AscentTarget as AscentTarget
+    from .optimise import AugmentedLagrangian as AugmentedLagrangian
+    from .optimise import BatchProblem as BatchProblem
+    from .optimise import BestSoFar as BestSoFar
+    from .optimise import build_batch as build_batch
+    from .optimise import build_optimisation as build_optimisation
+    from .optimise import build_robust as build_robust
+    from .optimise import Constraints as Constraints
+    from .optimise import Evaluation as Evaluation
+    from .optimise import FinalConditions as FinalConditions
+    from .optimise import FreeControls as FreeControls
+    from .optimise import gradient_staging as gradient_staging
+    from .optimise import init_optimisation_state as init_optimisation_state
+    from .optimise import ObjectiveTerm as ObjectiveTerm
+    from .optimise import optimisation_step as optimisation_step
+    from .optimise import OptimisationResult as OptimisationResult
+    from .optimise import optimise_ascent as optimise_ascent
+    from .optimise import optimise_batch as optimise_batch
+    from .optimise import optimise_nominal as optimise_nominal
+    from .optimise import optimise_robust as optimise_robust
+    from .optimise import OptimiserStatus as OptimiserStatus
+    from .optimise import robust_stats as robust_stats
+    from .optimise import RobustConstraint as RobustConstraint
+    from .optimise import RobustObjective as RobustObjective
+    from .optimise import RobustOptimisation as RobustOptimisation
+    from .optimise import run_optimisation as run_optimisation
+    from .optimise import sample_outcomes as sample_outcomes
+    from .optimise import solve_optimisation as solve_optimisation
+    from .optimise import SolverOptions as SolverOptions
+    from .optimise import TrajectoryOptimisation as TrajectoryOptimisation
+    from .optimise import Transcription as Transcription
+    from .optimise import validation_outcomes as validation_outcomes
+    from .dispersion import build_dispersion_model as build_dispersion_model
+    from .dispersion import DensityPerturbation as DensityPerturbation
+    from .dispersion import Dispersion as Dispersion
+    from .dispersion import DispersionInputs as DispersionInputs
+    from .dispersion import DispersionModel as DispersionModel
+    from .dispersion import LogNormal as LogNormal
+    from .dispersion import monte_carlo as monte_carlo
+    from .dispersion import MonteCarloResult as MonteCarloResult
+    from .dispersion import MultivariateNormal as MultivariateNormal
+    from .dispersion import nominal_problem as nominal_problem
+    from .dispersion import Normal as Normal
+    from .dispersion import PercentileStop as PercentileStop
+    from .dispersion import TruncatedNormal as TruncatedNormal
+    from .dispersion import Uniform as Uniform
+    from .config import build_problem as build_problem
+    from .config import Config as Config
+    from .config import ConfigError as ConfigError
+    from .config import load_ascent_config as load_ascent_config
+    from .config import load_config as load_config
+    from .config import parse_dispersion as parse_dispersion
+    from .io import trajectory_arrays as trajectory_arrays
+    from .io import trajectory_summary as trajectory_summary
+    from .jobs import AscentResult as AscentResult
+    from .jobs import BatchResult as BatchResult
+    from .jobs import DispersionResult as DispersionResult
+    from .jobs import OptimiseResult as OptimiseResult
+    from .jobs import RobustResult as RobustResult
+    from .jobs import run_ascent as run_ascent
+    from .jobs import run_dispersion as run_dispersion
+    from .jobs import run_optimise as run_optimise
+    from .jobs import run_optimise_batch as run_optimise_batch
+    from .jobs import run_robust as run_robust
+    from .jobs import run_simulate as run_simulate
+    from .jobs import run_staging as run_staging
+    from .jobs import SimulationResult as SimulationResult
+    from .jobs import StagingResult as StagingResult
+
+# Each public name and the subpackage it lives in (the same names as above; a test
+# keeps the two lists equal).
+_SUBPACKAGE_OF = {
+    "EARTH": "models",
+    "MARS": "models",
+    "MOON": "models",
+    "USSA1976": "models",
+    "AbstractAero": "models",
+    "AbstractAtmosphere": "models",
+    "AbstractHeating": "models",
+    "AtmosphereState": "models",
+    "Chapman": "models",
+    "ConstantAero": "models",
+    "Exponential": "models",
+    "great_circle_angle_rad": "models",
+    "Isothermal": "models",
+    "mars_exponential": "models",
+    "NoHeating": "models",
+    "PerturbedAtmosphere": "models",
+    "Planet": "models",
+    "planet_preset": "models",
+    "PolynomialAero": "models",
+    "PolynomialAlpha": "models",
+    "Propulsion": "models",
+    "ScaledAero": "models",
+    "ScaledHeating": "models",
+    "SuttonGraves": "models",
+    "TableAero": "models",
+    "ussa1976": "models",
+    "Vacuum": "models",
+    "Vehicle": "models",
+    "DYNAMICS_MODELS": "dynamics",
+    "inertial_to_relative": "dynamics",
+    "relative_to_inertial": "dynamics",
+    "SpecificForce": "dynamics",
+    "RK4": "simulation",
+    "STATUS_NAMES": "simulation",
+    "AbstractOutcome": "simulation",
+    "AscentProblem": "simulation",
+    "AscentSettings": "simulation",
+    "AscentStatus": "simulation",
+    "constant_controls": "simulation",
+    "ControlSchedules": "simulation",
+    "delta_v_budget": "simulation",
+    "EntryProblem": "simulation",
+    "flight_condition": "simulation",
+    "FlightCondition": "simulation",
+    "FlightOutcome": "simulation",
+    "Guidance": "simulation",
+    "rk4_step": "simulation",
+    "Schedule": "simulation",
+    "simulate": "simulation",
+    "simulate_ascent": "simulation",
+    "simulate_fixed_step": "simulation",
+    "SolverSettings": "simulation",
+    "Stage": "simulation",
+    "Termination": "simulation",
+    "Trajectory": "simulation",
+    "TrajectoryStatus": "simulation",
+    "PROPELLANTS": "theory",
+    "entry_theory": "theory",
+    "equal_stage_staging": "theory",
+    "ideal_velocity_increment_mps": "theory",
+    "lagrange_staging": "theory",
+    "StagingSolution": "theory",
+    "tsiolkovsky_delta_v_mps": "theory",
+    "two_stage_staging": "theory",
+    "SQP": "optimise",
+    "AbstractConstrainedProblem": "optimise",
+    "AscentTarget": "optimise",
+    "AugmentedLagrangian": "optimise",
+    "BatchProblem": "optimise",
+    "BestSoFar": "optimise",
+    "build_batch": "optimise",
+    "build_optimisation": "optimise",
+    "build_robust": "optimise",
+    "Constraints": "optimise",
+    "Evaluation": "optimise",
+    "FinalConditions": "optimise",
+    "FreeControls": "optimise",
+    "gradient_staging": "optimise",
+    "init_optimisation_state": "optimise",
+    "ObjectiveTerm": "optimise",
+    "optimisation_step": "optimise",
+    "OptimisationResult": "optimise",
+    "optimise_ascent": "optimise",
+    "optimise_batch": "optimise",
+    "optimise_nominal": "optimise",
+    "optimise_robust": "optimise",
+    "OptimiserStatus": "optimise",
+    "robust_stats": "optimise",
+    "RobustConstraint": "optimise",
+    "RobustObjective": "optimise",
+    "RobustOptimisation": "optimise",
+    "run_optimisation": "optimise",
+    "sample_outcomes": "optimise",
+    "solve_optimisation": "optimise",
+    "SolverOptions": "optimise",
+    "TrajectoryOptimisation": "optimise",
+    "Transcription": "optimise",
+    "validation_outcomes": "optimise",
+    "build_dispersion_model": "dispersion",
+    "DensityPerturbation": "dispersion",
+    "Dispersion": "dispersion",
+    "DispersionInputs": "dispersion",
+    "DispersionModel": "dispersion",
+    "LogNormal": "dispersion",
+    "monte_carlo": "dispersion",
+    "MonteCarloResult": "dispersion",
+    "MultivariateNormal": "dispersion",
+    "nominal_problem": "dispersion",
+    "Normal": "dispersion",
+    "PercentileStop": "dispersion",
+    "TruncatedNormal": "dispersion",
+    "Uniform": "dispersion",
+    "build_problem": "config",
+    "Config": "config",
+    "ConfigError": "config",
+    "load_ascent_config": "config",
+    "load_config": "config",
+    "parse_dispersion": "config",
+    "trajectory_arrays": "io",
+    "trajectory_summary": "io",
+    "AscentResult": "jobs",
+    "BatchResult": "jobs",
+    "DispersionResult": "jobs",
+    "OptimiseResult": "jobs",
+    "RobustResult": "jobs",
+    "run_ascent": "jobs",
+    "run_dispersion": "jobs",
+    "run_optimise": "jobs",
+    "run_optimise_batch": "jobs",
+    "run_robust": "jobs",
+    "run_simulate": "jobs",
+    "run_staging": "jobs",
+    "SimulationResult": "jobs",
+    "StagingResult": "jobs",
 }
 
-# `simulate` is also a submodule's name: importing the submodule (as most modules do)
-# binds the package attribute to the module, so the function is bound here, eagerly.
-from .simulate import simulate as simulate  # noqa: E402
-
-__all__ = sorted([*_PUBLIC, "simulate"])
+__all__ = sorted(_SUBPACKAGE_OF)
 
 
 def __getattr__(name: str):
     try:
-        module_name, attribute = _PUBLIC[name]
+        subpackage = _SUBPACKAGE_OF[name]
     except KeyError:
         raise AttributeError(f"module 'edla_jax' has no attribute {name!r}") from None
-    import importlib
-
-    module = importlib.import_module(f".{module_name}", __name__)
-    value = module if attribute is None else getattr(module, attribute)
+    value = getattr(_importlib.import_module(f".{subpackage}", __name__), name)
     globals()[name] = value  # later lookups skip __getattr__
     return value
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_PUBLIC))
+    return sorted(set(globals()) | set(_SUBPACKAGE_OF))
 
 
 try:

@@ -29,13 +29,13 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from edla_jax.ascent import ASCENT_STATUS_NAMES, delta_v_budget, simulate_ascent
-from edla_jax.ascent_config import (
+from edla_jax.simulation.ascent import ASCENT_STATUS_NAMES, delta_v_budget, simulate_ascent
+from edla_jax.config import (
     build_ascent_problem,
     build_ascent_target,
     load_ascent_config,
 )
-from edla_jax.ascent_optimise import optimise_ascent
+from edla_jax.optimise import optimise_ascent
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -48,10 +48,10 @@ import jax
 import jax.numpy as jnp
 
 import edla_jax as ej
-from edla_jax import atmosphere as atm
+from edla_jax.models import atmosphere as atm
 from edla_jax.config import build_problem
 from edla_jax.dispersion import nominal_problem, parse_dispersion
-from edla_jax.simulate import SolverSettings, simulate
+from edla_jax.simulation import SolverSettings, simulate
 
 # ----------------------------------------------------------------- NumPy model
 
@@ -356,7 +356,7 @@ def main() -> None:
     print(f"  landing point vs rtol 1e-11 reference ({k} samples): max {err_cmd.max():.2f} m, mean {err_cmd.mean():.2f} m")
 
     # The fixed-step integrator's own accuracy on the nominal against the same reference.
-    from edla_jax.fixed_step import simulate_fixed_step
+    from edla_jax.simulation.fixed_step import simulate_fixed_step
 
     nominal = build_problem(cfg)
     nom_ref = tight(eqx.tree_at(lambda q: q.settings, nominal, settings))

@@ -48,7 +48,7 @@ sys.path.insert(0, str(ROOT))
 
 from edla_jax.config import load_config
 from edla_jax.optimise import build_optimisation, finish, fixed_step_jacobian, init_state, step
-from edla_jax.simulate import simulate
+from edla_jax.simulation import simulate
 
 PEER_SOLVE_S = 0.3
 PEER_BUILD_S = (0.5, 0.9)

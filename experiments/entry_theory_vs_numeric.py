@@ -32,10 +32,10 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 import edla_jax  # noqa: F401  (turns on float64)
-import edla_jax.entry_theory as et
-from edla_jax.entry_theory import numeric as nm
-from edla_jax.heating import SUTTON_GRAVES_K_EARTH
-from edla_jax.simulate import STATUS_NAMES
+from edla_jax.theory import entry_theory as et
+from edla_jax.theory.entry_theory import numeric as nm
+from edla_jax.models.heating import SUTTON_GRAVES_K_EARTH
+from edla_jax.simulation import STATUS_NAMES
 
 H = nm.THEORY_SCALE_HEIGHT_M
 RH = nm.THEORY_RADIUS_OVER_SCALE_HEIGHT

@@ -12,7 +12,7 @@ import argparse
 import time
 
 import edla_jax  # noqa: F401  (turns on float64)
-from edla_jax.figures import command_figures
+from edla_jax.plots.lecture_figures import command_figures
 
 
 def main() -> int:

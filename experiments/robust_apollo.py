@@ -46,7 +46,7 @@ def main(argv=None) -> int:
     from edla_jax.config import load_config
     from edla_jax.io import ResultWriter
     from edla_jax.robust import build_robust, read_robust_spec
-    from edla_jax.robust_command import run_robust
+    from edla_jax.jobs import run_robust
     from edla_jax.robust_plots import plot_robust
 
     cfg = load_config(args.config)

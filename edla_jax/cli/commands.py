@@ -1,0 +1,271 @@
+"""The handlers of the ``edla-jax`` commands: validate, run the job, write, draw, report.
+
+Each handler validates its config first (a bad one raises
+:class:`~edla_jax.config.ConfigError` before anything runs or is written), calls its job
+(:mod:`edla_jax.jobs`), writes the files atomically (:class:`~edla_jax.io.ResultWriter`)
+and prints a one-paragraph report. The jobs and plots are imported where they are used, so
+that a command pays only for what it runs.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import sys
+from pathlib import Path
+
+from ..config import (
+    ConfigError,
+    build_ascent_problem,
+    load_ascent_config,
+    load_config,
+    parse_batch,
+    parse_dispersion,
+    read_optimise_tables,
+    read_robust_spec,
+    require_staging,
+    robust_options,
+)
+from ..io import ResultWriter
+from ..simulation import TrajectoryStatus
+
+__all__ = [
+    "command_ascent",
+    "command_dispersion",
+    "command_figures",
+    "command_optimise",
+    "command_simulate",
+    "command_staging",
+]
+
+
+def _limits(config) -> dict:
+    table = config.constraints or {}
+    keys = ("max_heat_rate_W_m2", "max_load_factor_g", "max_dynamic_pressure_Pa")
+    return {k: float(table[k]) for k in keys if isinstance(table.get(k), (int, float))}
+
+
+def _status_text(name: str) -> str:
+    try:
+        return TrajectoryStatus[name].message
+    except KeyError:
+        return name
+
+
+def command_simulate(args) -> int:
+    """``edla-jax simulate CONFIG``: ``trajectory.npz``, ``summary.json`` and the figures."""
+    config = load_config(args.config)
+    from ..jobs import run_simulate
+    from ..plots import plot_trajectory
+
+    result = run_simulate(config)
+    with ResultWriter(args.out) as out:
+        out.write_npz("trajectory.npz", result.arrays)
+        out.write_json("summary.json", result.summary)
+        if not args.no_plots:
+            plot_trajectory(result.arrays, out.path, limits=_limits(config))
+    s = result.summary
+    print(
+        f"{args.config}: {_status_text(s['status'])} at t = {s['t_final_s']:.2f} s; "
+        f"peak load {s['peak_load_factor_g']:.3f} g, peak heat rate {s['peak_heat_rate_W_m2'] / 1e3:.1f} kW/m^2, "
+        f"heat load {s['heat_load_J_m2'] / 1e6:.2f} MJ/m^2, peak dynamic pressure {s['peak_dynamic_pressure_Pa'] / 1e3:.2f} kPa"
+    )
+    print(f"results in {Path(args.out).resolve()}")
+    return 0
+
+
+def command_optimise(args) -> int:
+    """``edla-jax optimise CONFIG``: the nominal optimisation, or the batched one (a
+    ``[batch]`` table) or the robust one (a ``[robust]`` table)."""
+    config = load_config(args.config)
+    if config.batch is not None and config.robust is not None:
+        raise ConfigError(config.source, "batch", "either a [batch] or a [robust] table, not both")
+    if config.batch is not None:
+        return _optimise_batch(args, config)
+    if config.robust is not None:
+        return _optimise_robust(args, config)
+    read_optimise_tables(config)  # bad tables: ConfigError before anything runs or is written
+    from ..jobs import CHECKPOINT, run_optimise
+    from ..plots import plot_optimisation
+
+    out = Path(args.out)
+    result = run_optimise(config, iterations=args.iterations, checkpoint=out / CHECKPOINT, resume=args.resume,
+                          progress=True)
+    with ResultWriter(out) as w:
+        w.write_npz("trajectory.npz", result.arrays)
+        w.write_json("summary.json", result.summary)
+        w.write_npz("controls.npz", result.controls)
+        w.write_csv("history.csv", result.history_header, result.history)
+        if not args.no_plots:
+            plot_optimisation(result, w.path)
+    o = result.summary["optimisation"]
+    if result.message:
+        print(f"{args.config}: {result.message}", file=sys.stderr)
+    print(
+        f"{args.config}: {o['status']} after {o['iterations']} iterations; objective {o['objective']:.8g}, "
+        f"final latitude {o['final_latitude_deg']:.4f} deg, t_f {o['t_final_s']:.2f} s, "
+        f"worst scaled violation {o['worst_violation']:.2e}"
+    )
+    print(f"results in {out.resolve()}")
+    return 0 if o["status"] in ("converged", "max_iterations") else 1
+
+
+def _optimise_batch(args, config) -> int:
+    """``edla-jax optimise`` for a config with ``[batch]``: ``summary.json``, ``members.csv``,
+    ``controls.npz``, ``history.csv`` and the figures."""
+    parse_batch(config)  # bad tables: ConfigError before anything runs or is written
+    import numpy as np
+
+    from ..jobs import CHECKPOINT, run_optimise_batch
+    from ..plots import plot_batch
+
+    out = Path(args.out)
+    result = run_optimise_batch(config, iterations=args.iterations, checkpoint=out / CHECKPOINT, resume=args.resume,
+                                progress=True)
+    with ResultWriter(out) as w:
+        w.write_json("summary.json", result.summary)
+        w.write_csv("members.csv", result.members_header, result.members_rows)
+        w.write_npz("controls.npz", result.controls)
+        w.write_csv("history.csv", result.history_header, result.history)
+        if not args.no_plots:
+            plot_batch(result, w.path)
+    b = result.summary["batch"]
+    c = b["status_counts"]
+    lat = result.per_member["final_latitude_deg"]
+    print(
+        f"{args.config}: {b['members']} members: {c['converged']} converged, {c['max_iterations']} at max_iterations, "
+        f"{c['non_finite']} non-finite; final latitude {np.min(lat):.4f}..{np.max(lat):.4f} deg; "
+        f"per member {b['per_member_wall_time_s']:.3g} s vs {b['single_wall_time_s']:.3g} s alone "
+        f"({b['speedup']:.2f}x)"
+    )
+    print(f"results in {out.resolve()}")
+    return 0 if c["non_finite"] == 0 else 1
+
+
+def _optimise_robust(args, config) -> int:
+    """``edla-jax optimise`` for a config with ``[robust]``: ``summary.json``,
+    ``controls.npz`` (both schedules), ``history.csv`` (the robust SQP),
+    ``validation_samples.npz`` and the figures."""
+    spec = read_robust_spec(config)  # bad input: ConfigError (exit 2) before anything runs
+    robust_options(config, spec)
+    if spec.nominal_first:
+        read_optimise_tables(config)
+    from ..jobs import run_robust
+    from ..plots import plot_robust
+
+    out = Path(args.out)
+    result = run_robust(config, iterations=args.iterations, out_dir=out, resume=args.resume, progress=True)
+    with ResultWriter(out) as w:
+        w.write_json("summary.json", result.summary)
+        w.write_npz("controls.npz", result.controls)
+        w.write_csv("history.csv", result.history_header, result.history)
+        w.write_npz("validation_samples.npz", result.validation, compressed=True)
+        if not args.no_plots:
+            plot_robust(result, w.path)
+    o, v = result.summary["optimisation"], result.summary["validation"]
+    if result.message:
+        print(f"{args.config}: {result.message}", file=sys.stderr)
+    name = result.summary["robust"]["objective"]
+    print(f"{args.config}: robust {o['status']} after {o['iterations']} iterations; {name} on {v['samples']} fresh "
+          f"samples: nominal schedule {v['nominal']['objective']:.6g}, robust schedule {v['robust']['objective']:.6g}; "
+          f"worst scaled violation {o['worst_violation']:.2e}")
+    print(f"results in {out.resolve()}")
+    return 0 if o["status"] in ("converged", "max_iterations") else 1
+
+
+def command_dispersion(args) -> int:
+    """``edla-jax dispersion CONFIG [--out DIR] [--samples N] [--batch-size B] [--resume]
+    [--no-plots]``: ``samples.npz``, ``summary.json`` and the figures."""
+    config = load_config(args.config)
+    parsed = parse_dispersion(config)  # bad input ends here, before anything is written
+    from ..jobs import run_dispersion
+    from ..plots import plot_dispersion
+
+    out = Path(args.out)
+    checkpoints = out / "checkpoints"
+    result = run_dispersion(config, samples=args.samples, batch_size=args.batch_size, checkpoint_dir=checkpoints,
+                            resume=args.resume, progress=True, parsed=parsed)
+    with ResultWriter(out) as w:
+        w.write_npz("samples.npz", result.samples)
+        w.write_json("summary.json", result.summary)
+        if not args.no_plots:
+            plot_dispersion(result.samples, result.summary, w.path)
+    shutil.rmtree(checkpoints, ignore_errors=True)
+    s = result.summary
+    stats = s["statistics"]
+
+    def p(name, q="99.87"):
+        v = stats[name]["percentiles"].get(q)
+        return math.nan if v is None else v
+
+    fails = ", ".join(f"{k} {v}" for k, v in s["failures"].items() if v) or "none"
+    ell = s["footprint"]
+    axes = (
+        f"{ell['semi_major_m'] / 1e3:.2f} x {ell['semi_minor_m'] / 1e3:.2f} km" if ell.get("semi_major_m") is not None else "n/a"
+    )
+    print(
+        f"{args.config}: {s['samples']} samples in {s['wall_time_s']:.1f} s ({s['samples_per_second']:.0f}/s on "
+        f"{s['devices']} {s['platform']} device(s)); failures: {fails}; 99.87 %: peak heat rate "
+        f"{p('peak_heat_rate_W_m2') / 1e3:.1f} kW/m^2, peak load {p('peak_load_factor_g'):.2f} g, heat load "
+        f"{p('heat_load_J_m2') / 1e6:.2f} MJ/m^2; 3-sigma footprint {axes}"
+    )
+    print(f"results in {out.resolve()}")
+    return 0
+
+
+def command_staging(args) -> int:
+    """``edla-jax staging CONFIG``: ``summary.json`` (and the figures)."""
+    config = load_ascent_config(args.config)
+    require_staging(config)
+    from ..jobs import run_staging
+    from ..plots import plot_staging
+
+    result = run_staging(config)
+    with ResultWriter(args.out) as out:
+        out.write_json("summary.json", result.summary)
+        if not getattr(args, "no_plots", False):
+            plot_staging(result.summary, out.path)
+    s = result.summary
+    line = ", ".join(f"{m:.4f}" for m in s["mass_ratios"])
+    print(f"{args.config}: mass ratios [{line}], lift-off/payload {s['total_to_payload']:.3f}"
+          f"{'' if s['feasible'] else ' (NOT feasible: see summary note)'}")
+    print(f"results in {Path(args.out).resolve()}")
+    return 0
+
+
+def command_ascent(args) -> int:
+    """``edla-jax ascent CONFIG``: ``trajectory.npz``, ``summary.json`` and the figures."""
+    config = load_ascent_config(args.config)
+    build_ascent_problem(config)  # every check of the config before any work or file
+    from ..jobs import run_ascent
+    from ..plots import plot_ascent
+
+    result = run_ascent(config)
+    with ResultWriter(args.out) as out:
+        out.write_npz("trajectory.npz", result.arrays)
+        out.write_json("summary.json", result.summary)
+        if not getattr(args, "no_plots", False):
+            plot_ascent(result.arrays, result.summary, out.path)
+    s, b = result.summary, result.summary["delta_v_budget"]
+    print(
+        f"{args.config}: {s['status']} at t = {s['t_final_s']:.1f} s, h = {s['final_altitude_km']:.1f} km, "
+        f"v = {s['final_speed_mps']:.0f} m/s, gamma = {s['final_flight_path_deg']:.2f} deg; delta-v: characteristic "
+        f"{b['characteristic_mps']:.0f}, gravity {b['gravity_loss_mps']:.0f}, drag {b['drag_loss_mps']:.0f}, "
+        f"steering {b['steering_loss_mps']:.0f}, gained {b['gained_mps']:.0f} m/s (closes to {b['closure_error_fraction']:.1e})"
+    )
+    print(f"results in {Path(args.out).resolve()}")
+    return 0
+
+
+def command_figures(args) -> int:
+    """``edla-jax figures --out DIR``: the lecture notes' figures, written all together (or
+    not at all)."""
+    from ..plots import lecture_figures
+
+    numeric = not getattr(args, "no_numeric", False)
+    # Simulate before opening the writer: nothing is created if the simulations fail.
+    overlays = lecture_figures.compute_overlays(getattr(args, "quick", False)) if numeric else None
+    with ResultWriter(args.out) as writer:
+        paths = lecture_figures.write_figures(writer.path, overlays)
+    print(f"wrote {len(paths)} files to {Path(args.out).resolve()}: " + ", ".join(p.name for p in paths))
+    return 0

@@ -1,0 +1,126 @@
+"""The ``edla-jax`` command line: the parser, and the set-up a command needs before JAX starts.
+
+Exit status: 0 on success, 2 on bad input (one line on stderr naming the file, the key
+and what was expected; no result files are left behind), 1 on an unexpected failure,
+130 on an interrupt.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+from pathlib import Path
+
+__all__ = ["build_parser", "main"]
+
+
+def _one_cpu_device_per_core() -> None:
+    """``edla-jax dispersion`` shards its batches over ``jax.devices()``. On a CPU, XLA makes
+    one device and runs a device's program on one core, so without this a dispersion uses
+    one core of many. The count must be set before JAX's backend starts; a count the user
+    chose (``XLA_FLAGS``) is left alone; other devices (GPUs) are unaffected."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" in flags:
+        return
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores}".strip()
+
+
+def _enable_compilation_cache() -> None:
+    """JAX's persistent compilation cache: a repeated run of a command skips XLA
+    compilation, which dominates the wall time of short optimisations and small
+    dispersions. ``EDLA_JAX_CACHE_DIR`` moves it; ``EDLA_JAX_CACHE_DIR=off`` turns it off."""
+    where = os.environ.get("EDLA_JAX_CACHE_DIR", str(Path.home() / ".cache" / "edla_jax" / "xla"))
+    if where.lower() in ("off", "none", "0", ""):
+        return
+    import jax
+
+    try:
+        jax.config.update("jax_compilation_cache_dir", where)
+        # Cache even the quick compiles: a command compiles many small functions.
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    except Exception:  # an old JAX without these options: run without the cache
+        pass
+
+
+def _handler(function: str):
+    """A handler that imports the command modules only when a command runs, so that
+    ``--help`` does not pay for them (or for JAX's start-up)."""
+
+    def handler(args) -> int:
+        return getattr(importlib.import_module("edla_jax.cli.commands"), function)(args)
+
+    return handler
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="edla-jax", description="Entry, descent, landing and ascent trajectories in JAX."
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def command(name: str, help: str, handler, default_out: str, config: bool = True):
+        p = sub.add_parser(name, help=help, description=help)
+        if config:
+            p.add_argument("config", help="TOML config file")
+        p.add_argument("--out", default=default_out, help=f"output folder (default: {default_out})")
+        p.set_defaults(func=handler)
+        return p
+
+    sim = command("simulate", "simulate one trajectory with the config's controls", _handler("command_simulate"),
+                  "out/simulate")
+    sim.add_argument("--no-plots", action="store_true", help="write no PNG figures")
+
+    opt = command("optimise", "optimise the control schedules (and free parameters) of the config",
+                  _handler("command_optimise"), "out/optimise")
+    opt.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
+    opt.add_argument("--iterations", type=int, default=None, help="override optimiser.iterations")
+    opt.add_argument("--no-plots", action="store_true", help="write no PNG figures")
+
+    dis = command("dispersion", "Monte Carlo dispersion over the config's [dispersion] table",
+                  _handler("command_dispersion"), "out/dispersion")
+    dis.add_argument("--resume", action="store_true", help="continue from the checkpoints in --out")
+    dis.add_argument("--samples", type=int, default=None, help="override dispersion.samples")
+    dis.add_argument("--batch-size", type=int, default=None, help="override dispersion.batch_size")
+    dis.add_argument("--no-plots", action="store_true", help="write no PNG figures")
+
+    stg = command("staging", "optimal stage mass ratios for a required delta-v (section 3.5)",
+                  _handler("command_staging"), "out/staging")
+    stg.add_argument("--no-plots", action="store_true", help="write no PNG figures")
+
+    asc = command("ascent", "a staged ascent and its delta-v budget (sections 3.3-3.4)",
+                  _handler("command_ascent"), "out/ascent")
+    asc.add_argument("--no-plots", action="store_true", help="write no PNG figures")
+
+    command("figures", "regenerate the lecture notes' figures from the theory and the full equations of motion",
+            _handler("command_figures"), "out/figures", config=False)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one command; ``argv`` defaults to the process's arguments (a console run, where
+    the process is the command's own: only then are process-wide settings made)."""
+    args = build_parser().parse_args(argv)
+    if argv is None and args.command == "dispersion":
+        _one_cpu_device_per_core()
+    _enable_compilation_cache()
+    from ..config import ConfigError
+
+    try:
+        return args.func(args)
+    except ConfigError as err:
+        print(f"edla-jax: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("edla-jax: interrupted; no partial results were kept", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

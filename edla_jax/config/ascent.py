@@ -1,0 +1,285 @@
+"""Config schema of the ``staging`` and ``ascent`` commands (chapter 3), and its builders.
+
+One TOML file can serve both commands: ``staging`` reads ``[staging]`` and ``[[stages]]``
+(``isp_s`` and ``structural_ratio`` — or the stage masses, from which β follows), ``ascent``
+reads ``[[stages]]`` (thrust, Isp, propellant and dry mass, drag area), ``[ascent]``,
+``[launch]``, ``[guidance]`` and the environment tables ``[planet]``, ``[atmosphere]``,
+``[dynamics]``, ``[aero]`` of the entry config (the same tables). The
+core ``Config`` is made for entry (it requires ``[vehicle]`` and ``[initial]``), so these
+files have their own top-level model. Every key is documented in ``docs/ascent.md``.
+
+Errors are the project's one-line :class:`~edla_jax.config.ConfigError` (file, key,
+expectation), raised before anything is computed or written.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Literal
+
+import jax.numpy as jnp
+from pydantic import Field, PrivateAttr, model_validator
+
+from ..optimise import AscentTarget
+from ..simulation import AscentProblem, AscentSettings, Guidance, Schedule, Stage
+from ..theory import PROPELLANTS
+from .entry import AeroConfig, AtmosphereConfig, DynamicsConfig, PlanetConfig, aero_of, build_atmosphere, build_planet
+from .errors import ConfigError
+from .files import read_toml
+from .schema import BadValue, MissingFor, Table, validate_model
+
+__all__ = [
+    "AscentFileConfig",
+    "build_ascent_problem",
+    "build_ascent_target",
+    "load_ascent_config",
+    "parse_ascent_config",
+    "stage_isp_s",
+    "stage_structural_ratios",
+]
+
+
+class StageConfig(Table):
+    """One ``[[stages]]`` entry (first stage first)."""
+
+    name: str | None = None
+    isp_s: float | None = Field(None, gt=0)
+    propellant: Literal[tuple(PROPELLANTS)] | None = None  # Table 3.1 preset for isp_s
+    structural_ratio: float | None = Field(None, gt=0, lt=1)
+    thrust_N: float | None = Field(None, gt=0)
+    propellant_kg: float | None = Field(None, gt=0)
+    dry_mass_kg: float | None = Field(None, gt=0)
+    reference_area_m2: float = Field(10.0, gt=0)
+    coast_s: float = Field(0.0, ge=0)
+    limit: Literal["none", "throttle", "shutdown"] = "none"
+    max_acceleration_g: float | None = Field(None, gt=0)
+    shutdown_thrust_fraction: float = Field(0.8, gt=0, le=1)
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.isp_s is None and self.propellant is None:
+            raise MissingFor("isp_s", "every stage (or give propellant = one of Table 3.1's presets)")
+        if self.isp_s is not None and self.propellant is not None:
+            raise BadValue("propellant", "isp_s or propellant, not both")
+        if self.limit != "none" and self.max_acceleration_g is None:
+            raise MissingFor("max_acceleration_g", f"limit '{self.limit}'")
+        if (self.propellant_kg is None) != (self.dry_mass_kg is None):
+            raise BadValue("dry_mass_kg", "both propellant_kg and dry_mass_kg, or neither")
+        return self
+
+    @property
+    def isp(self) -> float:
+        return self.isp_s if self.isp_s is not None else PROPELLANTS[self.propellant].isp_s
+
+    @property
+    def beta(self) -> float | None:
+        """β = dry/(dry + propellant) from the masses, else ``structural_ratio``."""
+        if self.structural_ratio is not None:
+            return self.structural_ratio
+        if self.propellant_kg is not None:
+            return self.dry_mass_kg / (self.dry_mass_kg + self.propellant_kg)
+        return None
+
+
+class StagingTable(Table):
+    delta_v_mps: float = Field(gt=0)
+    payload_kg: float | None = Field(None, gt=0)
+    methods: list[Literal["lagrange", "closed_form", "gradient"]] = Field(
+        default=["lagrange", "closed_form", "gradient"], min_length=1
+    )
+    optimiser: Literal["lbfgs", "adam"] = "lbfgs"
+    penalty_weight: float = Field(100.0, gt=0)
+    outer_iterations: int = Field(12, gt=0)
+    inner_iterations: int = Field(200, gt=0)
+    learning_rate: float = Field(0.05, gt=0)
+
+
+class AscentTable(Table):
+    payload_kg: float = Field(gt=0)
+    cutoff: Literal["burnout", "orbit"] = "burnout"
+
+
+class LaunchTable(Table):
+    altitude_m: float = 0.0
+    latitude_deg: float = Field(0.0, gt=-90, lt=90)
+    longitude_deg: float = 0.0
+    azimuth_deg: float = 90.0
+    speed_mps: float = Field(0.0, ge=0)
+    flight_path_deg: float = Field(90.0, gt=0, le=90)
+
+
+class PitchTable(Table):
+    time_s: list[float] = Field(min_length=2, max_length=2)
+    thrust_angle_deg: list[float] = Field(min_length=1)
+    lower_deg: float = -45.0
+    upper_deg: float = 45.0
+
+    @model_validator(mode="after")
+    def _span(self):
+        if self.time_s[1] <= self.time_s[0]:
+            raise BadValue("time_s", "[first, last] node times with last > first")
+        if self.lower_deg > self.upper_deg:
+            raise BadValue("lower_deg", "lower_deg <= upper_deg")
+        return self
+
+
+class GuidanceTable(Table):
+    vertical_rise_s: float = Field(0.0, ge=0)
+    kick_deg: float = Field(0.0, ge=0, lt=90)
+    pitch: PitchTable | None = None
+
+
+class TargetTable(Table):
+    altitude_m: float = Field(gt=0)
+    flight_path_deg: float = 0.0
+    optimise: bool = False
+    free: list[Literal["kick", "pitch", "coast"]] = Field(default=["kick", "pitch"], min_length=1)
+    method: Literal["levenberg_marquardt", "lbfgs", "adam"] = "levenberg_marquardt"
+    outer_iterations: int = Field(8, gt=0)
+    inner_iterations: int = Field(40, gt=0)
+    penalty_weight: float = Field(10.0, gt=0)
+    learning_rate: float = Field(0.02, gt=0)
+    dynamic_pressure_weight: float = Field(1.0, ge=0)
+    acceleration_weight: float = Field(1.0, ge=0)
+
+
+class AscentSimulationTable(Table):
+    rtol: float = Field(1e-9, gt=0, lt=1)
+    atol: float = Field(1e-9, gt=0)
+    max_steps: int = Field(20_000, gt=0)
+    points_per_segment: int = Field(100, ge=2, le=100_000)
+
+
+class AscentConstraintsTable(Table):
+    max_dynamic_pressure_Pa: float | None = Field(None, gt=0)
+    max_acceleration_g: float | None = Field(None, gt=0)
+
+
+class AscentFileConfig(Table):
+    """A chapter-3 config (``staging`` and ``ascent``)."""
+
+    planet: PlanetConfig = PlanetConfig()
+    atmosphere: AtmosphereConfig = AtmosphereConfig()
+    dynamics: DynamicsConfig = DynamicsConfig(model="nonrotating")
+    aero: AeroConfig = AeroConfig(model="constant", drag_coefficient=0.3)
+    launch: LaunchTable = LaunchTable()
+    guidance: GuidanceTable = GuidanceTable()
+    ascent: AscentTable | None = None
+    target: TargetTable | None = None
+    simulation: AscentSimulationTable = AscentSimulationTable()
+    constraints: AscentConstraintsTable = AscentConstraintsTable()
+    staging: StagingTable | None = None
+    stages: list[StageConfig] = Field(min_length=1)
+    notes: Any | None = None  # free text: data sources, uncertainty
+    _source: str = PrivateAttr("<memory>")
+
+    @property
+    def source(self) -> str:
+        return self._source
+
+
+def parse_ascent_config(data: dict, source: str = "<memory>") -> AscentFileConfig:
+    """Validate a chapter-3 config dict; raises :class:`ConfigError`."""
+    cfg = validate_model(AscentFileConfig, data, source)
+    cfg._source = source
+    return cfg
+
+
+def load_ascent_config(path: str | Path) -> AscentFileConfig:
+    """Read and validate a chapter-3 TOML config; raises :class:`ConfigError`."""
+    return parse_ascent_config(read_toml(path), source=str(path))
+
+
+def stage_isp_s(cfg: AscentFileConfig) -> list[float]:
+    return [s.isp for s in cfg.stages]
+
+
+def stage_structural_ratios(cfg: AscentFileConfig) -> list[float]:
+    """β_i of every stage; raises :class:`ConfigError` naming the first stage without one."""
+    betas = []
+    for i, s in enumerate(cfg.stages):
+        if s.beta is None:
+            raise ConfigError(cfg.source, f"stages[{i}].structural_ratio", "missing; give it or propellant_kg and dry_mass_kg")
+        betas.append(s.beta)
+    return betas
+
+
+def require_staging(cfg: AscentFileConfig):
+    """The ``[staging]`` table, checked for the ``staging`` command."""
+    if cfg.staging is None:
+        raise ConfigError(cfg.source, "staging", "missing table [staging] with delta_v_mps (and payload_kg)")
+    stage_structural_ratios(cfg)
+    return cfg.staging
+
+
+def _require_ascent(cfg: AscentFileConfig) -> None:
+    if cfg.ascent is None:
+        raise ConfigError(cfg.source, "ascent", "missing table [ascent] with payload_kg")
+    for i, s in enumerate(cfg.stages):
+        for key in ("thrust_N", "propellant_kg", "dry_mass_kg"):
+            if getattr(s, key) is None:
+                raise ConfigError(cfg.source, f"stages[{i}].{key}", "missing; required by the ascent command")
+    launch, guidance = cfg.launch, cfg.guidance
+    if launch.speed_mps == 0.0 and guidance.vertical_rise_s == 0.0:
+        raise ConfigError(
+            cfg.source, "guidance.vertical_rise_s",
+            "a vertical rise > 0 when launch.speed_mps = 0 (the flight-path equation is singular at rest, section 3.3)",
+        )
+    if cfg.target is not None and cfg.target.optimise and cfg.ascent.cutoff != "orbit":
+        raise ConfigError(cfg.source, "ascent.cutoff", "'orbit' when target.optimise = true")
+    if cfg.target is not None and "pitch" in cfg.target.free and cfg.target.optimise and guidance.pitch is None:
+        raise ConfigError(cfg.source, "guidance.pitch", "a pitch program table when target.free contains 'pitch'")
+    if cfg.dynamics.model == "free_flight":
+        raise ConfigError(cfg.source, "dynamics.model", "a powered model ('nonrotating', 'rotating', 'equatorial' or 'flat')")
+
+
+def build_ascent_problem(cfg: AscentFileConfig) -> AscentProblem:
+    """The :class:`~edla_jax.simulation.AscentProblem` a config describes."""
+    _require_ascent(cfg)
+    planet = build_planet(cfg)
+    stages = tuple(
+        Stage(
+            thrust_N=s.thrust_N, isp_s=s.isp, propellant_kg=s.propellant_kg, dry_mass_kg=s.dry_mass_kg,
+            reference_area_m2=s.reference_area_m2, coast_s=s.coast_s,
+            max_acceleration_g=s.max_acceleration_g if s.max_acceleration_g is not None else math.inf,
+            shutdown_thrust_fraction=s.shutdown_thrust_fraction, limit_mode=s.limit,
+        )
+        for s in cfg.stages
+    )
+    g = cfg.guidance
+    if g.pitch is not None:
+        pitch = Schedule(
+            values_rad=[math.radians(x) for x in g.pitch.thrust_angle_deg], start=g.pitch.time_s[0], end=g.pitch.time_s[1],
+            lower_rad=math.radians(g.pitch.lower_deg), upper_rad=math.radians(g.pitch.upper_deg),
+        )
+    else:
+        pitch = Schedule(0.0)
+    guidance = Guidance(vertical_rise_s=g.vertical_rise_s, kick_rad=math.radians(g.kick_deg), pitch=pitch)
+    launch = cfg.launch
+    initial = jnp.array([
+        launch.altitude_m, math.radians(launch.longitude_deg), math.radians(launch.latitude_deg),
+        launch.speed_mps, math.radians(launch.flight_path_deg), math.radians(launch.azimuth_deg), 0.0,
+    ])
+    c, s = cfg.constraints, cfg.simulation
+    settings = AscentSettings(
+        dynamics=cfg.dynamics.model, rtol=s.rtol, atol=s.atol, max_steps=s.max_steps,
+        points_per_segment=s.points_per_segment, cutoff=cfg.ascent.cutoff,
+        max_dynamic_pressure_Pa=c.max_dynamic_pressure_Pa if c.max_dynamic_pressure_Pa is not None else math.inf,
+        max_acceleration_g=c.max_acceleration_g if c.max_acceleration_g is not None else math.inf,
+    )
+    return AscentProblem(
+        planet=planet, atmosphere=build_atmosphere(cfg, planet), aero=aero_of(cfg.aero), stages=stages,
+        payload_kg=jnp.asarray(cfg.ascent.payload_kg, float), guidance=guidance, initial_state=initial, settings=settings,
+    )
+
+
+def build_ascent_target(cfg: AscentFileConfig):
+    """The :class:`~edla_jax.optimise.AscentTarget` of ``[target]`` (None without one)."""
+    t = cfg.target
+    if t is None:
+        return None
+    return AscentTarget(
+        altitude_m=jnp.asarray(t.altitude_m, float), flight_path_rad=jnp.asarray(math.radians(t.flight_path_deg), float),
+        dynamic_pressure_weight=t.dynamic_pressure_weight, acceleration_weight=t.acceleration_weight,
+    )

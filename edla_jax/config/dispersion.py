@@ -1,0 +1,278 @@
+"""The ``[dispersion]`` table of a config and the Monte Carlo it describes.
+
+:func:`parse_dispersion` validates the table (pydantic, one-line
+:class:`~edla_jax.config.ConfigError` naming ``dispersion.<key>``) and builds the
+:class:`~edla_jax.dispersion.DispersionModel` from it and the nominal config: the
+distributions of :mod:`edla_jax.dispersion.distributions` about the nominal values as the
+file gives them (in the config's ``initial.frame``, at its altitude or radius).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from ..dispersion import (
+    OUTCOME_LIMITS,
+    OUTCOME_NAMES,
+    DensityPerturbation,
+    Dispersion,
+    DispersionKeyError,
+    DispersionModel,
+    LogNormal,
+    MultivariateNormal,
+    Normal,
+    PercentileStop,
+    TruncatedNormal,
+    Uniform,
+    build_dispersion_model,
+    success_statuses,
+)
+from ..simulation import STATUS_NAMES, EntryProblem
+from .entry import Config, build_problem, build_termination
+from .errors import ConfigError
+from .schema import Table, validate_model
+
+__all__ = [
+    "DensityConfig",
+    "DispersionSpec",
+    "MultivariateConfig",
+    "StopConfig",
+    "VaryConfig",
+    "config_nominal_inputs",
+    "dispersion_of",
+    "limits_of",
+    "model_of",
+    "parse_dispersion",
+    "stop_rule_of",
+    "success_codes_of",
+]
+
+
+class VaryConfig(Table):
+    distribution: Literal["normal", "truncated_normal", "uniform", "lognormal"]
+    mean: float | None = None
+    std: float | None = Field(None, ge=0)
+    relative_std: float | None = Field(None, ge=0)
+    low: float | None = None
+    high: float | None = None
+    half_width: float | None = Field(None, ge=0)
+    relative_half_width: float | None = Field(None, ge=0)
+    median: float | None = Field(None, gt=0)
+    sigma: float | None = Field(None, ge=0)
+
+    @model_validator(mode="after")
+    def _parameters(self):
+        allowed = {
+            "normal": {"mean", "std", "relative_std"},
+            "truncated_normal": {"mean", "std", "relative_std", "low", "high"},
+            "uniform": {"low", "high", "half_width", "relative_half_width"},
+            "lognormal": {"median", "sigma"},
+        }[self.distribution]
+        given = {k for k in type(self).model_fields if k != "distribution" and getattr(self, k) is not None}
+        for key in sorted(given - allowed):
+            raise ValueError(f"'{key}' is not a parameter of distribution '{self.distribution}' (expected {sorted(allowed)})")
+        if self.distribution in ("normal", "truncated_normal") and (self.std is None) == (self.relative_std is None):
+            raise ValueError(f"distribution '{self.distribution}' needs exactly one of std or relative_std")
+        if self.distribution == "truncated_normal" and (self.low is None or self.high is None):
+            raise ValueError("distribution 'truncated_normal' needs low and high")
+        if self.distribution == "uniform":
+            bounds = self.low is not None or self.high is not None
+            widths = (self.half_width is not None) + (self.relative_half_width is not None)
+            if bounds and (self.low is None or self.high is None or widths):
+                raise ValueError("distribution 'uniform' needs low and high, or one of half_width / relative_half_width")
+            if not bounds and widths != 1:
+                raise ValueError("distribution 'uniform' needs low and high, or one of half_width / relative_half_width")
+        if self.low is not None and self.high is not None and not self.low < self.high:
+            raise ValueError(f"expected low < high (got low {self.low}, high {self.high})")
+        if self.distribution == "lognormal" and self.sigma is None:
+            raise ValueError("distribution 'lognormal' needs sigma (the standard deviation of the log)")
+        return self
+
+
+class MultivariateConfig(Table):
+    keys: list[str] = Field(min_length=2)
+    std: list[float] | None = None
+    correlation: list[list[float]] | None = None
+    covariance: list[list[float]] | None = None
+
+    @model_validator(mode="after")
+    def _matrix(self):
+        n = len(self.keys)
+        if len(set(self.keys)) != n:
+            raise ValueError("keys must be different")
+        if (self.covariance is None) == (self.std is None and self.correlation is None):
+            raise ValueError("give covariance, or std and correlation")
+        if self.covariance is None and (self.std is None or self.correlation is None):
+            raise ValueError("give both std and correlation (or covariance)")
+        if self.std is not None and (len(self.std) != n or any(s < 0 for s in self.std)):
+            raise ValueError(f"std must be {n} non-negative numbers, one per key")
+        matrix = self.covariance if self.covariance is not None else self.correlation
+        if len(matrix) != n or any(len(row) != n for row in matrix):
+            raise ValueError(f"expected a {n} x {n} matrix")
+        m = np.asarray(matrix, dtype=float)
+        if not np.allclose(m, m.T, rtol=0.0, atol=1e-12):
+            raise ValueError("the matrix must be symmetric")
+        if self.correlation is not None and not np.allclose(np.diag(m), 1.0):
+            raise ValueError("a correlation matrix has ones on its diagonal")
+        if np.linalg.eigvalsh(m).min() < -1e-12 * max(1.0, float(np.abs(m).max())):
+            raise ValueError("the matrix must be positive semi-definite")
+        return self
+
+
+class DensityConfig(Table):
+    sigma: float = Field(gt=0, le=2.0)
+    correlation_length_m: float = Field(gt=0)
+    bottom_m: float = 0.0
+    top_m: float | None = Field(None, gt=0)
+
+
+class StopConfig(Table):
+    outcome: str = "peak_heat_rate_W_m2"
+    percentile: float = Field(99.87, gt=0, lt=100)
+    tolerance: float | None = Field(None, gt=0)
+    relative_tolerance: float | None = Field(None, gt=0)
+    confidence: float = Field(0.95, gt=0, lt=1)
+    min_samples: int = Field(1000, gt=0)
+
+    @model_validator(mode="after")
+    def _tol(self):
+        if (self.tolerance is None) == (self.relative_tolerance is None):
+            raise ValueError("give exactly one of tolerance (in the outcome's unit) or relative_tolerance")
+        return self
+
+
+class DispersionSpec(Table):
+    samples: int = Field(gt=0)
+    batch_size: int = Field(10_000, gt=0)
+    seed: int = Field(0, ge=0)
+    integrator: Literal["diffrax", "rk4"] = "diffrax"
+    rk4_dt_s: float = Field(1.0, gt=0)
+    envelope_levels: int = Field(40, ge=2, le=400)
+    success: list[Literal[STATUS_NAMES]] | None = Field(None, min_length=1)
+    confidence: float = Field(0.95, gt=0, lt=1)
+    vary: dict[str, VaryConfig] = Field(default_factory=dict)
+    multivariate: list[MultivariateConfig] = Field(default_factory=list)
+    density: DensityConfig | None = None
+    stop: StopConfig | None = None
+    limits: dict[str, float] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _anything(self):
+        if not self.vary and not self.multivariate and self.density is None:
+            raise ValueError("nothing is dispersed: give [dispersion.vary], [[dispersion.multivariate]] or [dispersion.density]")
+        for key in self.limits:
+            if key not in OUTCOME_LIMITS:
+                raise ValueError(f"unknown limit '{key}' (expected one of {sorted(OUTCOME_LIMITS)})")
+        return self
+
+
+def _distribution(entry: VaryConfig):
+    d = entry.distribution
+    if d == "normal":
+        return Normal(std=entry.std, relative_std=entry.relative_std, mean=entry.mean)
+    if d == "truncated_normal":
+        return TruncatedNormal(low=entry.low, high=entry.high, std=entry.std, relative_std=entry.relative_std,
+                               mean=entry.mean)
+    if d == "uniform":
+        return Uniform(low=entry.low, high=entry.high, half_width=entry.half_width,
+                       relative_half_width=entry.relative_half_width)
+    return LogNormal(sigma=entry.sigma, median=entry.median)
+
+
+def dispersion_of(spec: DispersionSpec) -> Dispersion:
+    """The :class:`~edla_jax.dispersion.Dispersion` of a validated ``[dispersion]`` table."""
+    density = None
+    if spec.density is not None:
+        d = spec.density
+        density = DensityPerturbation(sigma=d.sigma, correlation_length_m=d.correlation_length_m, bottom_m=d.bottom_m,
+                                      top_m=d.top_m)
+    groups = []
+    for g in spec.multivariate:
+        groups.append(MultivariateNormal(
+            keys=tuple(g.keys), covariance=None if g.covariance is None else tuple(map(tuple, g.covariance)),
+            std=None if g.std is None else tuple(g.std),
+            correlation=None if g.correlation is None else tuple(map(tuple, g.correlation)),
+        ))
+    return Dispersion(vary={k: _distribution(v) for k, v in spec.vary.items()}, multivariate=tuple(groups),
+                      density=density, seed=spec.seed)
+
+
+def config_nominal_inputs(cfg: Config) -> dict[str, float]:
+    """The nominal values the file gives for the inputs whose value it states in another
+    form than the problem holds (the entry state in its frame, the control nodes in
+    degrees, the density scale), so that a sample of zero spread is the config's own."""
+    i = cfg.initial
+    values = {f"initial.{k}": float(getattr(i, k)) for k in
+              ("longitude_deg", "latitude_deg", "speed_mps", "flight_path_deg", "heading_deg")}
+    if i.radius_m is not None:
+        values["initial.radius_m"] = float(i.radius_m)
+    else:
+        values["initial.altitude_m"] = float(i.altitude_m)
+    for name in ("bank_deg", "alpha_deg"):
+        for k, v in enumerate(getattr(cfg.controls, name).values):
+            values[f"controls.{name}.values[{k}]"] = float(v)
+    values["atmosphere.density_scale"] = float(cfg.atmosphere.density_scale)
+    return values
+
+
+def model_of(cfg: Config, dispersion: Dispersion, problem: EntryProblem | None = None) -> DispersionModel:
+    """The :class:`~edla_jax.dispersion.DispersionModel` of ``dispersion`` about the config's
+    problem; raises :class:`ConfigError` naming ``dispersion.<key>``."""
+    problem = build_problem(cfg) if problem is None else problem
+    try:
+        return build_dispersion_model(
+            problem, dispersion, entry_frame=cfg.initial.frame,
+            entry_position="radius" if cfg.initial.radius_m is not None else "altitude",
+            nominal=config_nominal_inputs(cfg),
+            initial_mass_follows_vehicle=cfg.initial.mass_kg is None,
+        )
+    except DispersionKeyError as err:
+        where = f"dispersion.{err.key}" if err.key.startswith("density.") else f"dispersion.vary.{err.key}"
+        raise ConfigError(cfg.source, where, err.expected) from None
+
+
+def parse_dispersion(cfg: Config) -> tuple[DispersionSpec, DispersionModel]:
+    """Validate ``cfg.dispersion`` and build its :class:`~edla_jax.dispersion.DispersionModel`;
+    raises :class:`ConfigError` (naming ``dispersion.<key>``) on bad input."""
+    source = cfg.source
+    if cfg.dispersion is None:
+        raise ConfigError(source, "dispersion", "a [dispersion] table (samples, [dispersion.vary], ...)")
+    spec = validate_model(DispersionSpec, cfg.dispersion, source, prefix="dispersion")
+    grouped = [k for g in spec.multivariate for k in g.keys]
+    if len(set(grouped)) != len(grouped):
+        raise ConfigError(source, "dispersion.multivariate", "each key in at most one multivariate group")
+    both = sorted(set(grouped) & set(spec.vary))
+    if both:
+        raise ConfigError(source, f"dispersion.vary.{both[0]}", "a key either in [dispersion.vary] or in a multivariate group, not both")
+    try:
+        dispersion = dispersion_of(spec)
+    except ValueError as err:
+        raise ConfigError(source, "dispersion", str(err)) from None
+    return spec, model_of(cfg, dispersion)
+
+
+def success_codes_of(cfg: Config, spec: DispersionSpec) -> tuple[int, ...]:
+    """The status codes that count as a successful sample (``dispersion.success``, or the
+    default of :func:`~edla_jax.dispersion.success_statuses`)."""
+    return success_statuses(build_termination(cfg), None if spec.success is None else tuple(spec.success))
+
+
+def limits_of(cfg: Config, spec: DispersionSpec) -> dict[str, float]:
+    """The outcome limits: ``[constraints]`` limit keys, overridden by ``[dispersion.limits]``."""
+    table = dict(cfg.constraints or {})
+    out = {k: float(table[k]) for k in OUTCOME_LIMITS if isinstance(table.get(k), (int, float)) and not isinstance(table.get(k), bool)}
+    out.update({k: float(v) for k, v in spec.limits.items()})
+    return out
+
+
+def stop_rule_of(cfg: Config, spec: DispersionSpec) -> PercentileStop | None:
+    """The adaptive stopping rule of ``[dispersion.stop]`` (None without one)."""
+    s = spec.stop
+    if s is None:
+        return None
+    if s.outcome not in OUTCOME_NAMES:
+        raise ConfigError(cfg.source, "dispersion.stop.outcome", f"one of {list(OUTCOME_NAMES)}, got {s.outcome!r}")
+    return PercentileStop(outcome=s.outcome, percentile=s.percentile, tolerance=s.tolerance,
+                          relative_tolerance=s.relative_tolerance, confidence=s.confidence, min_samples=s.min_samples)

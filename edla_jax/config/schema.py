@@ -1,0 +1,115 @@
+"""Validation of TOML tables by pydantic models, with one-line errors naming the key.
+
+Every table of a config is a :class:`Table`: unknown keys are refused (a misspelt key
+gets a "did you mean"), types are strict (a string is not a number and "yes" is not a
+boolean), and :func:`validate_model` turns pydantic's errors into a
+:class:`~edla_jax.config.ConfigError` naming the file, the dotted key and what was expected.
+"""
+
+from __future__ import annotations
+
+import difflib
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from .errors import ConfigError
+
+__all__ = ["BadValue", "MissingFor", "Table", "validate_model"]
+
+
+class Table(BaseModel):
+    # strict: a string is not a number and "yes" is not a boolean (TOML has types; a
+    # wrong one is an error, not something to coerce). Integers are accepted as floats.
+    model_config = ConfigDict(extra="forbid", strict=True, validate_default=True)
+
+
+class MissingFor(ValueError):
+    def __init__(self, key: str, condition: str):
+        self.key = key
+        super().__init__(f"missing; required for {condition}")
+
+
+class BadValue(ValueError):
+    def __init__(self, key: str, expected: str):
+        self.key = key
+        super().__init__(f"expected {expected}")
+
+
+def _fields_of(model: type[BaseModel], loc: tuple) -> list[str]:
+    """Field names of the table at ``loc`` (for 'did you mean' suggestions)."""
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        field = model.model_fields.get(part)
+        if field is None:
+            return []
+        annotation = field.annotation
+        args = getattr(annotation, "__args__", ())
+        candidates = [annotation, *args]
+        nxt = next((c for c in candidates if isinstance(c, type) and issubclass(c, BaseModel)), None)
+        if nxt is None:
+            return []
+        model = nxt
+    return list(model.model_fields)
+
+
+def _describe(error: dict, root: type[BaseModel]) -> tuple[str, str]:
+    loc = tuple(error["loc"])
+    key = ".".join(str(p) for p in loc)
+    kind = error["type"]
+    ctx = error.get("ctx") or {}
+    got = error.get("input")
+    if kind == "missing":
+        return key, "missing required key"
+    if kind == "extra_forbidden":
+        known = _fields_of(root, loc[:-1])
+        near = difflib.get_close_matches(str(loc[-1]), known, n=1)
+        hint = f" (did you mean '{near[0]}'?)" if near else f" (expected one of: {', '.join(known)})"
+        return key, f"unknown key{hint}"
+    if kind == "literal_error":
+        return key, f"expected one of {ctx.get('expected')}, got {got!r}"
+    if kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
+        op = {"greater_than": ">", "greater_than_equal": ">=", "less_than": "<", "less_than_equal": "<="}[kind]
+        bound = next(iter(ctx.values()))
+        return key, f"expected a number {op} {bound}, got {got!r}"
+    if kind == "value_error":
+        exc = ctx.get("error")
+        if isinstance(exc, (MissingFor, BadValue)):
+            key = ".".join([*(str(p) for p in loc), exc.key]) if loc else exc.key
+            return key, str(exc)
+        return key, str(exc)
+    if kind in ("float_type", "float_parsing", "int_type", "int_parsing", "int_from_float"):
+        return key, f"expected a number, got {got!r}"
+    if kind in ("list_type",):
+        return key, f"expected a list, got {got!r}"
+    if kind in ("too_short", "too_long"):
+        return key, f"expected a list of {error['msg'].split('should have ')[-1].split(' after')[0]}"
+    if kind in ("bool_type", "bool_parsing"):
+        return key, f"expected true or false, got {got!r}"
+    if kind in ("model_type", "dict_type"):
+        return key, f"expected a table, got {got!r}"
+    return key, error["msg"]
+
+
+def validate_model(model: type[BaseModel], data: Any, source: str | Path = "<memory>", prefix: str = ""):
+    """Validate ``data`` against the pydantic ``model``; raises :class:`ConfigError`.
+
+    ``prefix`` is the dotted key of the table ``data`` came from (e.g. ``"dispersion"``),
+    so the error names the key as it is written in the file. The later commands
+    validate their own tables (``[dispersion]``, ``[optimiser]``, ``[[stages]]``) with
+    this, and get the same one-line messages as the core config.
+    """
+    try:
+        return model.model_validate(data)
+    except ValidationError as err:
+        # A misspelt key is reported twice by pydantic: as unknown, and its intended
+        # name as missing. The unknown one (with its "did you mean") says more.
+        errors = sorted(err.errors(), key=lambda e: e["type"] != "extra_forbidden")
+        first = errors[0]
+        key, expected = _describe(first, model)
+        if prefix:
+            key = f"{prefix}.{key}" if key else prefix
+        more = f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})" if len(errors) > 1 else ""
+        raise ConfigError(source, key or None, expected + more) from None

@@ -1,0 +1,351 @@
+"""Batched, sharded execution of a dispersion, with a checkpoint per batch and resume.
+
+Samples are processed in batches of a fixed size, so memory is bounded by the batch size
+whatever the sample count (10^6 samples run in the memory of one batch plus the
+per-sample outcomes, about 0.5 kB each). Every batch is one call of a single compiled
+program: ``vmap`` over sample indices of ``sample -> apply -> integrate -> outcome``,
+with the index array sharded over a 1-D :class:`jax.sharding.Mesh` of every device JAX
+sees (``jax.devices()``: one CPU, several GPUs, or every device of every host after
+``jax.distributed.initialize``); the batch is padded to a multiple of the device count
+and the last batch to the batch size (the padding repeats the last index and is
+discarded), so nothing recompiles.
+
+A sample's outcome depends only on its index (its random numbers come from
+``fold_in(key(seed), i)``), so the batch size, the device count and a resume do not
+change any result.
+
+Long runs: after each batch, ``on_batch`` receives its inputs and outcomes (a caller
+writes its checkpoint there, and shows progress); a run given the batches of an earlier
+run (``done``) continues after them. The results do not depend on where a run was
+interrupted.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from ..simulation import EntryProblem, FlightOutcome, Trajectory, simulate, simulate_fixed_step, simulate_fixed_step_lanes
+from .executable_cache import compile_cached
+from .model import DispersionInputs, DispersionModel
+
+__all__ = [
+    "ACCELERATOR_LANES",
+    "CPU_LANES",
+    "Batch",
+    "RunRecord",
+    "default_lanes",
+    "first_crossing",
+    "make_batch_function",
+    "outcome_of_trajectory",
+    "outcomes_for_inputs",
+    "run_samples",
+    "sample_outcome",
+]
+
+
+def first_crossing(x: jax.Array, y: jax.Array, levels: jax.Array) -> jax.Array:
+    """``y`` at the first downward crossing of each level by ``x`` along a sequence
+    (linear interpolation in the interval); NaN where ``x`` never crosses the level."""
+    ok = (x[None, :-1] > levels[:, None]) & (x[None, 1:] <= levels[:, None])
+    k = jnp.argmax(ok, axis=1)
+    found = jnp.any(ok, axis=1)
+    x0, x1, y0, y1 = x[k], x[k + 1], y[k], y[k + 1]
+    w = (x0 - levels) / jnp.where(found, x0 - x1, 1.0)
+    return jnp.where(found, y0 + w * (y1 - y0), jnp.nan)
+
+
+def outcome_of_trajectory(traj: Trajectory, levels_m: jax.Array) -> FlightOutcome:
+    """The :class:`~edla_jax.simulation.FlightOutcome` of an adaptive trajectory, with the
+    altitude at the first downward crossing of each speed level."""
+    # simulate() fills the grid points after the end with the final state, so the grid
+    # read in full is "flown points, then the end": its last crossing interval runs from
+    # the last flown point to the exact final state.
+    fields = {name: getattr(traj, name) for name in FlightOutcome.__dataclass_fields__ if name != "envelope_altitude_m"}
+    return FlightOutcome(**fields, envelope_altitude_m=first_crossing(traj.state[:, 3], traj.state[:, 0], levels_m))
+
+
+def sample_outcome(problem: EntryProblem, integrator: str, rk4_dt_s: float, levels_m: jax.Array) -> FlightOutcome:
+    """Integrate one (already dispersed) problem and keep its outcome.
+
+    ``integrator`` is ``"diffrax"`` (:func:`edla_jax.simulation.simulate`, the nominal's
+    solver, tolerances, events and refined peaks unchanged) or ``"rk4"``
+    (:func:`edla_jax.simulation.simulate_fixed_step` with step ``rk4_dt_s``).
+    """
+    if integrator == "diffrax":
+        return outcome_of_trajectory(simulate(problem), levels_m)
+    return simulate_fixed_step(problem, rk4_dt_s, levels_m)
+
+
+def _mesh(devices=None) -> Mesh:
+    devices = jax.devices() if devices is None else list(devices)
+    return Mesh(np.asarray(devices), ("samples",))
+
+
+@functools.partial(jax.jit, static_argnames=("integrator", "rk4_dt_s"))
+def _batch(model: DispersionModel, problem: EntryProblem, levels_m, indices, integrator: str, rk4_dt_s: float):
+    # One compiled program per (model structure, problem structure, shapes, integrator):
+    # the model and problem are arguments, not constants, so a second run (another
+    # batch, a resume, a test) reuses the compilation.
+    def one(index):
+        inputs = model.sample(index)
+        return inputs, sample_outcome(model.apply(problem, inputs), integrator, rk4_dt_s, levels_m)
+
+    return jax.vmap(one)(indices)
+
+
+@functools.partial(jax.jit, static_argnames=("integrator", "rk4_dt_s"))
+def outcomes_for_inputs(model: DispersionModel, problem: EntryProblem, levels_m, inputs: DispersionInputs,
+                        integrator: str, rk4_dt_s: float) -> FlightOutcome:
+    """The batched path for given inputs (a leading batch axis on ``inputs``) instead of
+    drawn ones: what :func:`run_samples` computes after sampling (to plant samples, or to
+    differentiate through them)."""
+    return jax.vmap(lambda x: sample_outcome(model.apply(problem, x), integrator, rk4_dt_s, levels_m))(inputs)
+
+
+def _lanes_batch(model: DispersionModel, problem: EntryProblem, levels_m, indices, rk4_dt_s: float, lanes: int,
+                 state_form: str = "auto"):
+    # One device's share of a batch on the rk4 path: the samples stream through `lanes`
+    # trajectories at a time (simulate_fixed_step_lanes), so no lane waits for the
+    # longest flight of the batch; the outcomes equal sample_outcome's.
+    inputs = jax.vmap(model.sample)(indices)
+    return inputs, simulate_fixed_step_lanes(lambda x: model.apply(problem, x), inputs, rk4_dt_s, levels_m,
+                                             state_form=state_form, lanes=lanes)
+
+
+@functools.lru_cache(maxsize=16)
+def _sharded_lanes_batch(mesh: Mesh, rk4_dt_s: float, lanes: int, state_form: str = "auto"):
+    # Cached per (mesh, step, lanes, state form), so that later runs of the same process (another
+    # dispersion, a resume, a test) reuse the traced and compiled program, as _batch's
+    # module-level jit does for the vmapped path.
+    return jax.jit(
+        jax.shard_map(
+            functools.partial(_lanes_batch, rk4_dt_s=rk4_dt_s, lanes=lanes, state_form=state_form),
+            mesh=mesh,
+            in_specs=(PartitionSpec(), PartitionSpec(), PartitionSpec(), PartitionSpec("samples")),
+            out_specs=PartitionSpec("samples"),
+            # The per-device loop carries values that differ per device; nothing in it
+            # communicates across devices.
+            check_vma=False,
+        )
+    )
+
+
+# What a batch returns, as a tree definition built without tracing the program.
+_OUTPUT_STRUCTURE = jax.tree_util.tree_structure(
+    (DispersionInputs(0.0, 0.0), FlightOutcome(*([0.0] * len(FlightOutcome.__dataclass_fields__))))
+)
+
+
+#: Trajectories in flight at once per device on the rk4 path. On a CPU device (one core)
+#: larger lane counts are split across the cores' threads and compete with the other
+#: devices, smaller ones pay the loop's per-operation overhead
+#: (experiments/bench_dispersion.py measures it). An accelerator wants the whole
+#: per-device batch in flight.
+CPU_LANES = 1024
+ACCELERATOR_LANES = 1 << 16
+
+
+def default_lanes(devices=None) -> int:
+    """The rk4 lane count for the platform of ``devices`` (default: JAX's devices)."""
+    devices = jax.devices() if devices is None else list(devices)
+    return CPU_LANES if devices[0].platform == "cpu" else ACCELERATOR_LANES
+
+
+def make_batch_function(
+    model: DispersionModel,
+    problem: EntryProblem,
+    integrator: str,
+    rk4_dt_s: float,
+    levels_m: np.ndarray,
+    devices=None,
+    lanes: int | None = None,
+    state_form: str = "auto",
+) -> tuple[Callable[[np.ndarray], tuple[DispersionInputs, FlightOutcome]], int]:
+    """A compiled ``indices (B,) -> (inputs, outcomes)`` sharded over ``devices`` (default:
+    every device), and the device count (B must be a multiple of it).
+
+    The index array is sharded along the mesh axis ``samples``; the model, the problem
+    and the levels are replicated; the outputs come back sharded like the indices and
+    are gathered to the host (from every process, under ``jax.distributed``). The
+    ``diffrax`` path is one vmap partitioned by XLA; the ``rk4`` path runs
+    :func:`edla_jax.simulation.simulate_fixed_step_lanes` on each device's share
+    (``shard_map``) with ``lanes`` trajectories in flight (default :func:`default_lanes`),
+    integrating ``state_form`` (:func:`edla_jax.simulation.simulate_fixed_step`).
+    """
+    mesh = _mesh(devices)
+    sharded = NamedSharding(mesh, PartitionSpec("samples"))
+    replicated = NamedSharding(mesh, PartitionSpec())
+    model_r, problem_r, levels_r = jax.device_put((model, problem, jnp.asarray(levels_m, dtype=float)), replicated)
+    if integrator == "rk4":
+        lanes = default_lanes(mesh.devices.flat) if lanes is None else int(lanes)
+        program = _sharded_lanes_batch(mesh, float(rk4_dt_s), lanes, state_form)
+    else:
+        program = functools.partial(_batch, integrator=integrator, rk4_dt_s=float(rk4_dt_s))
+    compiled: dict[tuple, Callable] = {}
+
+    def launch(indices: np.ndarray):
+        """Dispatch the batch (JAX runs it asynchronously); :func:`fetch` waits for it."""
+        indices = np.asarray(indices, dtype=np.int64)
+        global_indices = jax.make_array_from_callback(indices.shape, sharded, lambda idx: indices[idx])
+        args = (model_r, problem_r, levels_r, global_indices)
+        if integrator == "rk4" and indices.shape not in compiled:
+            # Kept on disk when the persistent cache is on (the CLI): a repeated run
+            # loads the executable instead of tracing the program again.
+            compiled[indices.shape] = compile_cached(
+                program, args, _OUTPUT_STRUCTURE, name="dispersion-rk4", extra=f"dt={float(rk4_dt_s)!r} lanes={lanes} form={state_form}"
+            )
+        return compiled.get(indices.shape, program)(*args)
+
+    def fetch(out):
+        if jax.process_count() > 1:
+            from jax.experimental import multihost_utils
+
+            return multihost_utils.process_allgather(out, tiled=True)
+        return jax.device_get(out)
+
+    def run(indices: np.ndarray):
+        return fetch(launch(indices))
+
+    run.launch, run.fetch = launch, fetch
+    return run, mesh.devices.size
+
+
+
+@dataclass
+class Batch:
+    """One finished batch: samples ``start .. stop - 1``, their inputs and outcomes (NumPy,
+    one leading axis entry per sample, named by the fields of
+    :class:`~edla_jax.dispersion.DispersionInputs` and :class:`~edla_jax.simulation.FlightOutcome`)."""
+
+    start: int
+    stop: int
+    inputs: dict[str, np.ndarray]
+    outcomes: dict[str, np.ndarray]
+
+
+@dataclass
+class RunRecord:
+    """The raw result of :func:`run_samples`: per-sample leaves (NumPy, leading axis the
+    sample index 0..n-1) and timings."""
+
+    inputs: dict[str, np.ndarray]
+    outcomes: dict[str, np.ndarray]
+    num_samples: int
+    wall_time_s: float
+    first_batch_s: float
+    batches: int
+    resumed_samples: int
+    devices: int
+    stopped_early: bool = False
+    history: list[dict] = field(default_factory=list)
+
+
+def _leaves(tree) -> dict[str, np.ndarray]:
+    return {name: np.asarray(getattr(tree, name)) for name in tree.__dataclass_fields__}
+
+
+def _concat(parts: list[dict]) -> dict:
+    if not parts:
+        return {}
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def run_samples(
+    model: DispersionModel,
+    problem: EntryProblem,
+    num_samples: int,
+    batch_size: int,
+    *,
+    integrator: str = "diffrax",
+    rk4_dt_s: float = 1.0,
+    levels_m: np.ndarray | None = None,
+    devices=None,
+    done: Sequence[Batch] = (),
+    on_batch: Callable[[Batch, int], None] | None = None,
+    stop_rule: Callable[[dict[str, np.ndarray], dict[str, np.ndarray]], tuple[bool, dict]] | None = None,
+    lanes: int | None = None,
+    state_form: str = "auto",
+) -> RunRecord:
+    """Run samples ``0 .. num_samples-1`` in batches; see the module docstring.
+
+    Args:
+        done: the batches an earlier run finished (from sample 0, contiguous): they are
+            kept and the run continues after them.
+        on_batch: ``on_batch(batch, num_samples)`` after each batch (a checkpoint, a
+            progress bar).
+        stop_rule: called after each batch with the inputs and outcomes so far; returns
+            (stop now?, a record for the convergence history) — adaptive stopping.
+        lanes: rk4 only: trajectories in flight per device (default :func:`default_lanes`);
+            it changes the speed, not the results.
+    """
+    levels = np.zeros(2) if levels_m is None else np.asarray(levels_m, dtype=float)
+    run, n_dev = make_batch_function(model, problem, integrator, rk4_dt_s, levels, devices, lanes, state_form)
+    batch = max(n_dev, -(-batch_size // n_dev) * n_dev)
+    done_inputs: list[dict] = []
+    done_outcomes: list[dict] = []
+    next_start = 0
+    for b in done:
+        if b.start != next_start or b.start >= num_samples:
+            break
+        keep = min(b.stop, num_samples) - b.start
+        done_inputs.append({k: v[:keep] for k, v in b.inputs.items()})
+        done_outcomes.append({k: v[:keep] for k, v in b.outcomes.items()})
+        next_start = b.start + keep
+    resumed = next_start
+    start_time = time.perf_counter()
+    first_batch_s = float("nan")
+    batches = 0
+    history: list[dict] = []
+    stopped = False
+
+    def padded(first: int) -> np.ndarray:
+        last = min(first + batch, num_samples) - 1
+        return np.minimum(np.arange(first, first + batch), last)  # padding repeats the last index: discarded
+
+    pending = None
+    while next_start < num_samples:
+        stop = min(next_start + batch, num_samples)
+        t0 = time.perf_counter()
+        out = pending if pending is not None else run.launch(padded(next_start))
+        # The next batch is dispatched before this one is fetched, so that the devices
+        # integrate it while the host converts, checkpoints and reports this one (a
+        # batch dispatched when the stopping rule then halts is discarded).
+        pending = run.launch(padded(stop)) if stop < num_samples else None
+        inputs, outcome = run.fetch(out)
+        n = stop - next_start
+        finished = Batch(next_start, stop, {k: v[:n] for k, v in _leaves(inputs).items()},
+                         {k: v[:n] for k, v in _leaves(outcome).items()})
+        if batches == 0:
+            first_batch_s = time.perf_counter() - t0
+        batches += 1
+        done_inputs.append(finished.inputs)
+        done_outcomes.append(finished.outcomes)
+        next_start = stop
+        if on_batch is not None:
+            on_batch(finished, num_samples)
+        if stop_rule is not None and next_start < num_samples:
+            halt, record = stop_rule(_concat(done_inputs), _concat(done_outcomes))
+            history.append({"samples": next_start, **record})
+            if halt:
+                stopped = True
+                break
+    return RunRecord(
+        inputs=_concat(done_inputs),
+        outcomes=_concat(done_outcomes),
+        num_samples=next_start,
+        wall_time_s=time.perf_counter() - start_time,
+        first_batch_s=first_batch_s,
+        batches=batches,
+        resumed_samples=resumed,
+        devices=n_dev,
+        stopped_early=stopped,
+        history=history,
+    )

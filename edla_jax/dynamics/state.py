@@ -1,0 +1,44 @@
+"""The state vector of a point-mass trajectory and the force that drives it (§1.3).
+
+``state = [h_m, lon_rad, lat_rad, v_mps, gamma_rad, psi_rad, m_kg]``: altitude, longitude,
+latitude, speed relative to the rotating planet, flight-path angle (positive up),
+heading (from North, positive towards East) and mass. Every equation of motion is a pure
+function ``f(state, force, planet) -> d(state)/dt`` (:data:`EquationsOfMotion`).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import equinox as eqx
+from jaxtyping import Array, Float
+
+from ..models import Planet
+
+__all__ = ["GAMMA", "H", "LAT", "LON", "MASS", "PSI", "STATE_NAMES", "STATE_SIZE", "V", "EquationsOfMotion", "SpecificForce"]
+
+# Indices into the state vector.
+H, LON, LAT, V, GAMMA, PSI, MASS = range(7)
+STATE_NAMES = ("h_m", "lon_rad", "lat_rad", "v_mps", "gamma_rad", "psi_rad", "m_kg")
+STATE_SIZE = len(STATE_NAMES)
+
+
+class SpecificForce(eqx.Module):
+    """Aerodynamic plus propulsive force per unit mass, in wind axes (§1.3.3).
+
+    Attributes:
+        tangential_mps2: along the relative velocity, ``(T cos(eps) - D) / m``, m/s^2.
+        normal_mps2: normal to the velocity in the symmetry plane,
+            ``(T sin(eps) + L) / m``, m/s^2.
+        bank_rad: bank (velocity roll) angle sigma of the normal force about the
+            velocity, rad.
+        mass_rate_kg_s: dm/dt, kg/s (``-T / (g0 Isp)``; zero without thrust).
+    """
+
+    tangential_mps2: Float[Array, ""]
+    normal_mps2: Float[Array, ""]
+    bank_rad: Float[Array, ""]
+    mass_rate_kg_s: Float[Array, ""]
+
+
+EquationsOfMotion = Callable[[Array, SpecificForce, Planet], Array]

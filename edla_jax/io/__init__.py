@@ -1,0 +1,19 @@
+"""Result files: what they hold (trajectory arrays, summaries, JSON-ready values), how
+they are written (atomically: all of a run's files or none), and the one checkpoint
+format of long runs.
+
+This layer may import the numeric layers (:mod:`edla_jax.models` ...
+:mod:`edla_jax.simulation`) only, and those only for type hints or small helpers; never
+the config, the optimiser, the dispersion, plots or the command line.
+"""
+
+from .checkpoint import CheckpointError as CheckpointError
+from .checkpoint import read_checkpoint as read_checkpoint
+from .checkpoint import read_checkpoint_header as read_checkpoint_header
+from .checkpoint import write_checkpoint as write_checkpoint
+from .results import STATE_COLUMNS as STATE_COLUMNS
+from .results import TRAJECTORY_ARRAY_NAMES as TRAJECTORY_ARRAY_NAMES
+from .results import to_jsonable as to_jsonable
+from .results import trajectory_arrays as trajectory_arrays
+from .results import trajectory_summary as trajectory_summary
+from .writer import ResultWriter as ResultWriter

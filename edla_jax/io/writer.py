@@ -1,0 +1,229 @@
+"""Atomic result files: a run's files all appear, or none do.
+
+:class:`ResultWriter` writes a run's files into a hidden folder next to the output folder
+and moves them into place only when the whole ``with`` block has succeeded: a run that
+fails or is stopped (Ctrl-C) leaves either all its files or none.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import secrets
+import shutil
+import signal
+import threading
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .results import to_jsonable
+
+__all__ = ["ResultWriter"]
+
+
+class _DeferInterrupt:
+    """Hold SIGINT while the finished files are moved into place, then deliver it: the
+    move is the one moment where an interrupt would leave a half-updated folder."""
+
+    def __enter__(self):
+        self._pending = False
+        # Python handlers can only be set from the main thread, and one installed from C
+        # (getsignal -> None) could not be restored afterwards.
+        self._active = (
+            threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGINT) is not None
+        )
+        if self._active:
+            self._previous = signal.getsignal(signal.SIGINT)
+            signal.signal(signal.SIGINT, self._hold)
+        return self
+
+    def _hold(self, signum, frame):
+        self._pending = True
+
+    def __exit__(self, *exc):
+        if self._active:
+            signal.signal(signal.SIGINT, self._previous)
+            if self._pending:
+                raise KeyboardInterrupt
+        return False
+
+
+class ResultWriter:
+    """Write a run's result files atomically: all of them or none.
+
+    Every file goes into a hidden temporary folder beside ``out_dir`` (same file
+    system, so the final move is a rename). When the ``with`` block ends normally the
+    files are moved into ``out_dir`` (created if needed; files of the same name are
+    replaced, others left alone). When it ends with an exception — a bad config, a
+    ``KeyboardInterrupt`` — the temporary folder is deleted, ``out_dir`` is not touched,
+    and the exception goes on. Temporary folders left by a killed process are cleared
+    by the next writer of the same ``out_dir``.
+
+    Example::
+
+        with ResultWriter(out) as w:
+            w.write_npz("trajectory.npz", trajectory_arrays(traj))
+            w.write_json("summary.json", summary)
+            plot_trajectory(arrays, w.path)
+
+    Names are paths relative to ``out_dir`` (subfolders allowed, no ``..``).
+    """
+
+    def __init__(self, out_dir: str | os.PathLike[str]):
+        # resolve(): through a symlinked out_dir to the real folder, so the temporary
+        # folder is on the same file system as the files' destination.
+        self.out_dir = Path(out_dir).resolve()
+        self._tmp: Path | None = None
+        self._written: list[str] = []
+        self._made_parents: list[Path] = []
+
+    # -- lifecycle -------------------------------------------------------------------
+    def __enter__(self) -> ResultWriter:
+        if self._tmp is not None:
+            raise RuntimeError("ResultWriter is already open")
+        if self.out_dir.exists() and not self.out_dir.is_dir():
+            raise NotADirectoryError(f"{self.out_dir} exists and is not a folder")
+        parent = self.out_dir.parent
+        # Remember the folders made here, to take them away again if the run fails.
+        self._made_parents = [p for p in (parent, *parent.parents) if not p.exists()]
+        parent.mkdir(parents=True, exist_ok=True)
+        self._clear_stale(parent)
+        self._tmp = self._make_tmp(parent)
+        self._written = []
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        tmp, self._tmp = self._tmp, None
+        if tmp is None:
+            return False
+        if exc_type is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+            for folder in self._made_parents:  # innermost first; only if still empty
+                try:
+                    folder.rmdir()
+                except OSError:
+                    break
+            return False
+        try:
+            with _DeferInterrupt():
+                self._commit(tmp)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        return False
+
+    @property
+    def _prefix(self) -> str:
+        return f".{self.out_dir.name}.partial-"
+
+    def _make_tmp(self, parent: Path) -> Path:
+        # Not tempfile.mkdtemp: its folder is private (0700), and when out_dir does not
+        # exist yet this folder *becomes* out_dir, so it gets the ordinary umask.
+        for _ in range(100):
+            tmp = parent / f"{self._prefix}{os.getpid()}-{secrets.token_hex(4)}"
+            try:
+                tmp.mkdir()
+            except FileExistsError:
+                continue
+            return tmp
+        raise FileExistsError(f"could not create a temporary folder in {parent}")
+
+    def _clear_stale(self, parent: Path) -> None:
+        for entry in parent.glob(f"{self._prefix}*"):
+            pid_text = entry.name[len(self._prefix) :].split("-", 1)[0]
+            if pid_text.isdigit() and not _pid_alive(int(pid_text)):
+                shutil.rmtree(entry, ignore_errors=True)
+
+    def _commit(self, tmp: Path) -> None:
+        if not self.out_dir.exists():
+            # One rename publishes the whole folder at once.
+            os.replace(tmp, self.out_dir)
+            return
+        for name in self._written:
+            if not (tmp / name).exists():  # a path() asked for but never written
+                continue
+            dest = self.out_dir / name
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(tmp / name, dest)
+
+    # -- writing ---------------------------------------------------------------------
+    @property
+    def written(self) -> list[str]:
+        """Names written so far, in order."""
+        return list(self._written)
+
+    def path(self, name: str) -> Path:
+        """Temporary path for ``name`` (for writers such as ``Figure.savefig``); the file
+        found there on a successful exit is moved to ``out_dir / name``."""
+        if self._tmp is None:
+            raise RuntimeError("ResultWriter is not open: use it in a `with` block")
+        rel = Path(name)
+        if rel.is_absolute() or ".." in rel.parts or not rel.parts:
+            raise ValueError(f"result file name must be a relative path inside the output folder, got {name!r}")
+        key = rel.as_posix()
+        if key not in self._written:
+            self._written.append(key)
+        target = self._tmp / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        return target
+
+    def final_path(self, name: str) -> Path:
+        """Where ``name`` will be once the writer has closed successfully."""
+        return self.out_dir / name
+
+    def write_npz(self, name: str, arrays: Mapping[str, Any], compressed: bool = False) -> Path:
+        """Write ``{name: array}`` as a NumPy ``.npz`` archive (JAX arrays converted)."""
+        data = {str(k): np.asarray(v) for k, v in arrays.items()}
+        save = np.savez_compressed if compressed else np.savez
+        # A file object stops NumPy from appending ".npz" to a name that lacks it.
+        with open(self.path(name), "wb") as f:
+            save(f, **data)
+        return self.final_path(name)
+
+    def write_json(self, name: str, obj: Any) -> Path:
+        """Write ``obj`` as indented JSON (see :func:`to_jsonable` for the conversions)."""
+        text = json.dumps(to_jsonable(obj), indent=2, allow_nan=False)
+        return self.write_text(name, text + "\n")
+
+    def write_csv(self, name: str, header: Sequence[str], rows: Iterable[Sequence[Any]]) -> Path:
+        """Write a CSV file: one header row, then ``rows`` (numbers written with full
+        precision, NumPy/JAX scalars converted)."""
+        with open(self.path(name), "w", newline="", encoding="utf-8") as f:
+            out = csv.writer(f)
+            out.writerow(list(header))
+            for row in rows:
+                out.writerow([_csv_cell(v) for v in row])
+        return self.final_path(name)
+
+    def write_text(self, name: str, text: str) -> Path:
+        """Write a UTF-8 text file."""
+        with open(self.path(name), "w", encoding="utf-8") as f:
+            f.write(text)
+        return self.final_path(name)
+
+
+def _csv_cell(value: Any) -> Any:
+    if isinstance(value, (str, bool, int)) or value is None:
+        return value
+    if isinstance(value, float):
+        return repr(float(value))  # shortest round-trip form, also for np.float64
+    if hasattr(value, "__array__") or isinstance(value, np.generic):
+        item = np.asarray(value)
+        if item.ndim == 0:
+            return _csv_cell(item.item())
+    return value
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):
+        return True
+    return True

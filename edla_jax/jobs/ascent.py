@@ -1,0 +1,289 @@
+"""``edla-jax staging`` and ``edla-jax ascent`` (chapter 3).
+
+:func:`run_staging` returns the ``summary.json`` dict of ``edla-jax staging``;
+:func:`run_ascent` returns the ``trajectory.npz`` arrays and the ``summary.json`` dict of
+``edla-jax ascent``. Both take a loaded chapter-3 config and write nothing.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import equinox as eqx
+import jax
+import numpy as np
+
+from .. import theory as st
+from ..config import (
+    AscentFileConfig,
+    build_ascent_problem,
+    build_ascent_target,
+    require_staging,
+    stage_isp_s,
+    stage_structural_ratios,
+)
+from ..dynamics import MASS, relative_to_inertial
+from ..models.constants import G0_STANDARD_MPS2
+from ..optimise import gradient_staging, optimise_ascent
+from ..simulation import AscentStatus, ascent_forces, delta_v_budget, inertial_speed_mps, simulate_ascent
+from ..simulation.ascent import DRAG, GRAVITY, ROTATION, STEERING, THRUST
+
+__all__ = ["AscentResult", "StagingResult", "run_ascent", "run_staging"]
+
+
+# ------------------------------------------------------------------------- staging
+
+@dataclass(frozen=True)
+class StagingResult:
+    """What ``edla-jax staging`` writes: the ``summary.json`` dict (and the data of its plots)."""
+
+    summary: dict
+
+
+def _staging_entry(sol, payload_kg: float | None, betas: list[float]) -> dict[str, Any]:
+    mu = np.asarray(sol.mass_ratios, float)
+    w = np.asarray(sol.stage_to_payload, float)
+    entry: dict[str, Any] = {
+        "mass_ratios": mu.tolist(),
+        "stage_to_payload": w.tolist(),
+        "stack_to_payload": np.asarray(sol.stack_to_payload, float).tolist(),
+        "total_to_payload": float(sol.total_to_payload),
+        "lagrange_multiplier": float(sol.lagrange_multiplier_s_m),
+        "delta_v_mps": float(sol.delta_v_mps),
+        "feasible": bool(sol.feasible),
+        "stage_ratios": (np.asarray(sol.stack_to_payload)[:-1] / np.asarray(sol.stack_to_payload)[1:]).tolist(),
+    }
+    if payload_kg is not None:
+        gross = w * payload_kg
+        beta = np.asarray(betas)
+        entry["stage_masses_kg"] = gross.tolist()
+        entry["stage_propellant_kg"] = ((1.0 - beta) * gross).tolist()
+        entry["stage_structure_kg"] = (beta * gross).tolist()
+        entry["liftoff_mass_kg"] = float(sol.total_to_payload) * payload_kg
+    return entry
+
+
+def run_staging(config: AscentFileConfig) -> StagingResult:
+    """Optimal staging of the config's ``[[stages]]`` for ``[staging] delta_v_mps`` (§3.5).
+
+    Runs each method of ``staging.methods``: ``lagrange`` (exact, any stages),
+    ``closed_form`` (equal Isp and β: the geometric series; two stages: the linear
+    relation; else reported as not applicable) and ``gradient`` (optax, penalty). The
+    top-level keys are the Lagrange solution's (DESIGN.md), the same from every method
+    under ``methods``.
+    """
+    table = require_staging(config)
+    isp = stage_isp_s(config)
+    beta = stage_structural_ratios(config)
+    n = len(isp)
+    dv, payload = table.delta_v_mps, table.payload_kg
+    start = time.perf_counter()
+    methods: dict[str, Any] = {}
+    exact = st.lagrange_staging(dv, isp, beta)
+    if "lagrange" in table.methods:
+        methods["lagrange"] = _staging_entry(exact, payload, beta)
+    if "closed_form" in table.methods:
+        if len(set(isp)) == 1 and len(set(beta)) == 1:
+            methods["closed_form"] = dict(_staging_entry(st.equal_stage_staging(dv, n, isp[0], beta[0]), payload, beta), form="equal_stages")
+        elif n == 2:
+            methods["closed_form"] = dict(_staging_entry(st.two_stage_staging(dv, isp, beta), payload, beta), form="two_stages")
+        else:
+            methods["closed_form"] = {"form": "not_applicable", "reason": "needs equal Isp and structural ratio, or two stages"}
+    if "gradient" in table.methods:
+        grad = gradient_staging(
+            dv, isp, beta, method=table.optimiser, penalty_weight=table.penalty_weight,
+            outer_iterations=table.outer_iterations, inner_iterations=table.inner_iterations,
+            learning_rate=table.learning_rate,
+        )
+        entry = _staging_entry(grad, payload, beta)
+        entry["relative_difference_from_lagrange"] = float(grad.total_to_payload / exact.total_to_payload - 1.0)
+        methods["gradient"] = dict(entry, optimiser=table.optimiser)
+    top = _staging_entry(exact, payload, beta)
+    summary: dict[str, Any] = {
+        **top,
+        "max_delta_v_mps": float(st.max_delta_v_mps(isp, beta)),
+        "isp_s": isp,
+        "structural_ratio": beta,
+        "required_delta_v_mps": dv,
+        "payload_kg": payload,
+        "methods": methods,
+        "wall_time_s": time.perf_counter() - start,
+        "config": config.model_dump(),
+    }
+    if not top["feasible"]:
+        summary["note"] = (
+            "the Lagrange optimum is not feasible: some mu_i <= 1 (a stage of non-positive mass) "
+            "or the delta-v exceeds max_delta_v_mps; the gradient method's bounded optimum "
+            "(mu_i >= 1) is the constrained answer"
+        )
+    return StagingResult(summary=summary)
+
+
+# -------------------------------------------------------------------------- ascent
+
+@dataclass(frozen=True)
+class AscentResult:
+    """What ``edla-jax ascent`` writes: ``trajectory.npz`` arrays and ``summary.json``."""
+
+    arrays: dict[str, np.ndarray]
+    summary: dict
+    problem: Any
+    trajectory: Any
+
+
+def _fly(problem):
+    traj = simulate_ascent(problem)
+    return traj, delta_v_budget(problem, traj)
+
+
+_fly_jit = eqx.filter_jit(_fly)
+
+
+def _derived(problem, traj):
+    """Thrust, thrust angle, drag, q, Mach along the saved points (vmapped)."""
+    def one_segment(seg, ts, ys):
+        def at(t, y):
+            loc = ascent_forces(t, y[:7], problem, seg)
+            return (loc.thrust_N, loc.thrust_angle_rad, loc.drag_N, loc.dynamic_pressure_Pa, loc.mach,
+                    inertial_speed_mps(y[:7], problem.planet))
+
+        return jax.vmap(at)(ts, ys)
+
+    return jax.vmap(one_segment)(traj.segments, traj.t_s, traj.state)
+
+
+_derived_jit = eqx.filter_jit(_derived)
+
+
+def _orbit(problem, y) -> dict[str, float]:
+    """Osculating orbit of the final state (inertial speed and flight-path angle)."""
+    planet = problem.planet
+    mu, radius = float(planet.mu_m3_s2), float(planet.radius_m)
+    r = radius + float(y[0])
+    v, gamma, _ = (float(x) for x in relative_to_inertial(y[3], y[4], y[5], r, y[2], planet.omega_rad_s))
+    energy = 0.5 * v**2 - mu / r
+    h = r * v * math.cos(gamma)
+    out = {"inertial_speed_mps": v, "inertial_flight_path_deg": math.degrees(gamma),
+           "circular_speed_mps": math.sqrt(mu / r), "specific_energy_J_kg": energy}
+    if energy < 0:
+        a = -mu / (2.0 * energy)
+        e = math.sqrt(max(0.0, 1.0 - h**2 / (mu * a)))
+        out.update(semi_major_axis_m=a, eccentricity=e, perigee_altitude_m=a * (1 - e) - radius,
+                   apogee_altitude_m=a * (1 + e) - radius)
+    return out
+
+
+def _arrays(problem, traj) -> dict[str, np.ndarray]:
+    thrust, eps, drag, q, mach, v_in = (np.asarray(x, float) for x in _derived_jit(problem, traj))
+    ts = np.asarray(traj.t_s, float)
+    ys = np.asarray(traj.state, float)
+    starts, ends = np.asarray(traj.segment_start_s), np.asarray(traj.segment_end_s)
+    stage = np.asarray(traj.segments.stage, float)
+    keep_seg = ends > starts
+    rows = []
+    for k in np.flatnonzero(keep_seg):
+        sl = slice(None) if not rows else slice(1, None)  # the first point repeats the last
+        rows.append((ts[k, sl], ys[k, sl], thrust[k, sl], eps[k, sl], drag[k, sl], q[k, sl], mach[k, sl], v_in[k, sl],
+                     np.full(ts[k, sl].shape, stage[k])))
+    if not rows:  # nothing flown: the initial point
+        rows.append((ts[0, :1], ys[0, :1], thrust[0, :1], eps[0, :1], drag[0, :1], q[0, :1], mach[0, :1], v_in[0, :1], stage[:1]))
+    t, y, T, e, D, qq, M, vi, st = (np.concatenate(c) for c in zip(*rows))
+    m = y[:, 6]
+    out = {
+        "t_s": t, "h_m": y[:, 0], "lon_rad": y[:, 1], "lat_rad": y[:, 2], "v_mps": y[:, 3], "gamma_rad": y[:, 4],
+        "psi_rad": y[:, 5], "m_kg": m, "alpha_rad": np.zeros_like(t), "sigma_rad": np.zeros_like(t),
+        "dynamic_pressure_Pa": qq, "load_factor_g": D / (m * G0_STANDARD_MPS2), "mach": M,
+        "thrust_N": T, "thrust_angle_rad": e, "drag_N": D,
+        "acceleration_g": T / (m * G0_STANDARD_MPS2),
+        "sensed_acceleration_g": np.hypot(T * np.cos(e) - D, T * np.sin(e)) / (m * G0_STANDARD_MPS2),
+        "inertial_speed_mps": vi, "stage": st,
+        "gravity_loss_mps": y[:, GRAVITY], "drag_loss_mps": y[:, DRAG], "steering_loss_mps": y[:, STEERING],
+        "rotation_mps": y[:, ROTATION], "thrust_integral_mps": y[:, THRUST],
+    }
+    return out
+
+
+def _events(problem, traj) -> list[dict[str, Any]]:
+    seg = traj.segments
+    starts, ends = np.asarray(traj.segment_start_s), np.asarray(traj.segment_end_s)
+    m0, m1 = np.asarray(traj.segment_start_mass_kg), np.asarray(traj.segment_end_mass_kg)
+    kinds = {0: "coast", 1: "burn", 2: "throttled_burn"}
+    events = []
+    for k in range(starts.shape[0]):
+        if ends[k] <= starts[k]:
+            continue
+        kind = "vertical_rise" if float(seg.hold[k]) > 0 else kinds[int(seg.kind[k])]
+        events.append({
+            "segment": kind, "stage": int(seg.stage[k]), "start_s": float(starts[k]), "end_s": float(ends[k]),
+            "start_mass_kg": float(m0[k]), "end_mass_kg": float(m1[k]), "thrust_N": float(seg.thrust_N[k]),
+            "dropped_at_end_kg": float(seg.drop_kg[k]),
+        })
+    return events
+
+
+def run_ascent(config: AscentFileConfig) -> AscentResult:
+    """Fly the config's staged ascent (tuning it first when ``[target] optimise = true``)."""
+    problem = build_ascent_problem(config)
+    target = build_ascent_target(config)
+    optimisation = None
+    start = time.perf_counter()
+    if target is not None and config.target.optimise:
+        t = config.target
+        result = optimise_ascent(
+            problem, target, free=tuple(t.free), method=t.method, outer_iterations=t.outer_iterations,
+            inner_iterations=t.inner_iterations, penalty_weight=t.penalty_weight, learning_rate=t.learning_rate,
+        )
+        problem = result.problem
+        optimisation = {
+            "free": list(t.free),
+            "kick_deg": math.degrees(float(problem.guidance.kick_rad)),
+            "pitch_thrust_angle_deg": np.degrees(np.asarray(problem.guidance.pitch.values_rad)).tolist(),
+            "coast_s": [float(s.coast_s) for s in problem.stages[:-1]],
+            "objective_history": np.asarray(result.objective).reshape(-1).tolist(),
+            "residual_history": np.asarray(result.residuals).tolist(),
+            "residual_scales": {"altitude_m": 1e4, "flight_path_deg": 1.0, "speed_deficit_mps": 100.0},
+        }
+    traj, budget = jax.block_until_ready(_fly_jit(problem))
+    wall = time.perf_counter() - start
+    arrays = _arrays(problem, traj)
+    y = np.asarray(traj.final_state, float)
+    status = AscentStatus(int(traj.status)).name
+    b = {k: float(getattr(budget, k)) for k in (
+        "characteristic_mps", "gravity_loss_mps", "drag_loss_mps", "steering_loss_mps", "gained_mps",
+        "rotation_mps", "thrust_integral_mps", "closure_error_mps")}
+    b["characteristic_by_stage_mps"] = np.asarray(budget.characteristic_by_stage_mps).tolist()
+    b["closure_error_fraction"] = abs(b["closure_error_mps"]) / b["characteristic_mps"] if b["characteristic_mps"] > 0 else 0.0
+    for key in ("gravity_loss_mps", "drag_loss_mps", "steering_loss_mps", "gained_mps"):
+        b[key.replace("_mps", "_fraction")] = b[key] / b["characteristic_mps"] if b["characteristic_mps"] > 0 else 0.0
+    final = {name: float(arrays[name][-1]) for name in ("t_s", "h_m", "lon_rad", "lat_rad", "v_mps", "gamma_rad", "psi_rad", "m_kg")}
+    last = problem.stages[-1]
+    final_stage_dry_plus_payload = float(problem.payload_kg + last.dry_mass_kg)
+    summary: dict[str, Any] = {
+        "status": status,
+        "t_final_s": float(traj.t_final_s),
+        "final": final,
+        "final_altitude_km": final["h_m"] / 1e3,
+        "final_speed_mps": final["v_mps"],
+        "final_flight_path_deg": math.degrees(final["gamma_rad"]),
+        "orbit": _orbit(problem, y),
+        "delta_v_budget": b,
+        "liftoff_mass_kg": float(problem.liftoff_mass_kg),
+        "payload_kg": float(problem.payload_kg),
+        "propellant_remaining_kg": float(y[MASS]) - final_stage_dry_plus_payload,
+        "peak_dynamic_pressure_Pa": float(np.max(arrays["dynamic_pressure_Pa"])),
+        "peak_acceleration_g": float(np.max(arrays["acceleration_g"])),
+        "peak_sensed_acceleration_g": float(np.max(arrays["sensed_acceleration_g"])),
+        "liftoff_thrust_to_weight": float(problem.stages[0].thrust_N / (problem.liftoff_mass_kg * 9.80665)),
+        "segments": _events(problem, traj),
+        "wall_time_s": wall,
+        "config": config.model_dump(),
+    }
+    if optimisation is not None:
+        summary["optimisation"] = optimisation
+    return AscentResult(arrays=arrays, summary=summary, problem=problem, trajectory=traj)
+
+

@@ -1,0 +1,176 @@
+"""``edla-jax dispersion``: a Monte Carlo over the config's ``[dispersion]`` table.
+
+:func:`run_dispersion` reads the table into the library's objects
+(:func:`~edla_jax.config.parse_dispersion`), runs :func:`~edla_jax.dispersion.monte_carlo`
+(with a checkpoint per batch where asked for, and a resume from them) and returns the
+``samples.npz`` arrays and the ``summary.json`` dict.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from ..config import Config, ConfigError, build_problem, limits_of, parse_dispersion, resolved, stop_rule_of
+from ..config.dispersion import DispersionSpec
+from ..dispersion import OUTCOME_NAMES, Batch, MonteCarloResult, RunRecord, monte_carlo
+from ..simulation import STATUS_NAMES, TrajectoryStatus
+from ..dispersion import describe
+from .common import fingerprint, load_dispersion_batches, progress_bar, save_dispersion_batch
+
+__all__ = ["OUTCOME_NAMES", "DispersionResult", "run_dispersion", "run_fingerprint", "samples_and_summary"]
+
+
+@dataclass(frozen=True)
+class DispersionResult:
+    """What ``edla-jax dispersion`` writes: the ``samples.npz`` arrays, ``summary.json``,
+    and the raw run record and the Monte Carlo result (for plots and tests)."""
+
+    samples: dict[str, np.ndarray]
+    summary: dict
+    record: RunRecord
+    result: MonteCarloResult | None = None
+
+
+def run_fingerprint(cfg: Config, spec: DispersionSpec) -> str:
+    """What determines sample i's outcome: everything but the sample count, the batch
+    size and the stopping rule."""
+    out = resolved(cfg)
+    disp = dict(out.get("dispersion") or {})
+    for key in ("samples", "batch_size", "stop"):
+        disp.pop(key, None)
+    out["dispersion"] = disp
+    return fingerprint(out)
+
+
+def samples_and_summary(cfg: Config, spec: DispersionSpec, mc: MonteCarloResult,
+                        samples_requested: int) -> tuple[dict[str, np.ndarray], dict]:
+    """``samples.npz`` arrays and the ``summary.json`` dict of a finished Monte Carlo."""
+    model, record, cols, ok, status = mc.model, mc.record, mc.columns, mc.ok, mc.status
+    n = record.num_samples
+    samples: dict[str, np.ndarray] = {"sample_index": np.arange(n, dtype=np.int64)}
+    samples.update(mc.inputs)
+    if model.density is not None:
+        samples["atmosphere.log_density_nodes"] = record.inputs["log_density_nodes"]
+        samples["atmosphere.log_density_altitudes_m"] = np.asarray(model.density.start_m) + np.asarray(model.density.spacing_m) * np.arange(model.num_density_nodes)
+    samples.update(cols)
+    samples["status"] = status
+    samples["success"] = ok
+    samples["num_steps"] = np.asarray(record.outcomes["num_steps"])
+    samples["landing_lon_deg"] = (np.degrees(cols["final_lon_rad"]) + 180.0) % 360.0 - 180.0
+    samples["landing_lat_deg"] = np.degrees(cols["final_lat_rad"])
+    samples["envelope_altitude_m"] = record.outcomes["envelope_altitude_m"]
+    samples["envelope_speed_mps"] = mc.envelope_speeds_mps
+    success_codes = mc.success_codes
+    wall = record.wall_time_s
+    run_samples_n = n - record.resumed_samples
+    steady = run_samples_n - min(run_samples_n, spec.batch_size if record.batches > 1 else 0)
+    summary = {
+        "samples_requested": samples_requested,
+        "samples": n,
+        "resumed_samples": record.resumed_samples,
+        "stopped_early": record.stopped_early,
+        "successful": int(ok.sum()),
+        "failed": int(n - ok.sum()),
+        "failure_probability": float((n - ok.sum()) / n) if n else None,
+        "success_statuses": [TrajectoryStatus(c).name for c in success_codes],
+        "status_codes": {name: code for code, name in enumerate(STATUS_NAMES)},
+        "status_counts": mc.status_counts,
+        "failures": mc.failures,
+        "statistics": mc.statistics,
+        "exceedance": mc.exceedance,
+        "footprint": mc.footprint,
+        "inputs": {key: describe(samples[key]) for key in model.keys},
+        "wall_time_s": wall,
+        "samples_per_second": run_samples_n / wall if wall > 0 else None,
+        "first_batch_s": record.first_batch_s,
+        "samples_per_second_after_first_batch": (
+            steady / (wall - record.first_batch_s) if record.batches > 1 and wall > record.first_batch_s else None
+        ),
+        "batches": record.batches,
+        "batch_size": spec.batch_size,
+        "devices": record.devices,
+        "device_kind": jax.devices()[0].device_kind,
+        "platform": jax.devices()[0].platform,
+        "integrator": spec.integrator,
+        "rk4_dt_s": spec.rk4_dt_s if spec.integrator == "rk4" else None,
+        "adaptive_stop": record.history,
+        "config": resolved(cfg),
+    }
+    return samples, summary
+
+
+def run_dispersion(
+    config: Config,
+    *,
+    samples: int | None = None,
+    batch_size: int | None = None,
+    checkpoint_dir: str | Path | None = None,
+    resume: bool = False,
+    progress: bool = False,
+    devices=None,
+    on_batch=None,
+    parsed: tuple | None = None,
+) -> DispersionResult:
+    """Run the config's dispersion (``edla-jax dispersion``) and return what it writes.
+
+    Args:
+        samples, batch_size: override ``dispersion.samples`` / ``dispersion.batch_size``.
+        checkpoint_dir: write a checkpoint per batch there (and resume from it when
+            ``resume``).
+        devices: the devices to shard over (default: all of ``jax.devices()``).
+        on_batch: ``f(done, total)`` after each batch (after its checkpoint is written).
+        parsed: ``parse_dispersion(config)`` if the caller has it already (building the
+            model runs its conversions eagerly: not worth doing twice).
+    """
+    spec, model = parse_dispersion(config) if parsed is None else parsed
+    source = config.source
+    if samples is not None:
+        if samples <= 0:
+            raise ConfigError(source, "dispersion.samples", f"a positive sample count (--samples), got {samples}")
+        spec = spec.model_copy(update={"samples": samples})
+    if batch_size is not None:
+        if batch_size <= 0:
+            raise ConfigError(source, "dispersion.batch_size", f"a positive batch size (--batch-size), got {batch_size}")
+        spec = spec.model_copy(update={"batch_size": batch_size})
+    stop = stop_rule_of(config, spec)
+    problem = build_problem(config)
+    run_fp = run_fingerprint(config, spec)
+    folder = Path(checkpoint_dir) if checkpoint_dir is not None else None
+    done: list[Batch] = []
+    if folder is not None:
+        if resume and folder.exists():
+            done = load_dispersion_batches(folder, run_fp)
+        elif folder.exists():
+            for old in folder.glob("samples_*_*.ckpt"):
+                old.unlink()
+        folder.mkdir(parents=True, exist_ok=True)
+    resumed = sum(min(b.stop, spec.samples) - b.start for b in done if b.start < spec.samples)
+    bar = progress_bar(spec.samples, "dispersion", unit="samples", initial=min(resumed, spec.samples)) if progress else None
+
+    def after_batch(batch: Batch, total: int) -> None:
+        if folder is not None:
+            save_dispersion_batch(folder, batch, run_fp)
+        if bar is not None:
+            bar.update(batch.stop - batch.start)
+        if on_batch is not None:
+            on_batch(batch.stop, total)
+
+    start = time.perf_counter()
+    try:
+        mc = monte_carlo(
+            problem, model, spec.samples, batch_size=spec.batch_size, integrator=spec.integrator, rk4_dt_s=spec.rk4_dt_s,
+            envelope_levels=spec.envelope_levels, success=None if spec.success is None else tuple(spec.success),
+            limits=limits_of(config, spec), confidence=spec.confidence, stop=stop, devices=devices, done=done,
+            on_batch=after_batch,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    arrays, summary = samples_and_summary(config, spec, mc, spec.samples)
+    summary["total_wall_time_s"] = time.perf_counter() - start
+    return DispersionResult(samples=arrays, summary=summary, record=mc.record, result=mc)

@@ -1,0 +1,223 @@
+"""``edla-jax optimise``: the nominal optimisation of a config's free controls.
+
+:func:`run_optimise` reads the config's optimisation tables into library objects
+(:func:`~edla_jax.config.optimisation_spec`), solves the problem
+(:func:`~edla_jax.optimise.run_optimisation`) with a progress bar and a checkpoint every
+``optimiser.checkpoint_every`` iterations where asked for, and returns what the command
+writes. The optimum is re-flown by the adaptive solver (:func:`edla_jax.simulation.simulate`,
+ending on the config's termination events): ``trajectory.npz`` and ``summary.json`` are that
+dense re-simulation, and ``summary.json["optimisation"]["dense_check"]`` reports how well it
+meets each constraint, beside the transcription's own violations.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..config import Config, ConfigError, build_problem, optimisation_spec, read_optimise_tables, resolved
+from ..config import FINAL_KEYS, OptimiseSetup
+from ..dynamics import GAMMA, LAT, LON, PSI, H, V
+from ..io import trajectory_arrays, trajectory_summary
+from ..models import great_circle_angle_rad
+from ..optimise import PATH_LIMITS, History, build_optimisation, run_optimisation
+from ..simulation import STATUS_NAMES, Trajectory, simulate
+from .common import fingerprint, load_solver_checkpoint, progress_bar, save_solver_checkpoint
+
+__all__ = ["CHECKPOINT", "OptimiseResult", "config_fingerprint", "run_optimise", "solver_run_hooks"]
+
+_simulate_jit = eqx.filter_jit(simulate)
+#: The optimiser's checkpoint file in an output folder.
+CHECKPOINT = "checkpoint.ckpt"
+
+
+@dataclass
+class OptimiseResult:
+    """What ``edla-jax optimise`` writes: ``trajectory.npz`` arrays, ``summary.json``,
+    ``controls.npz`` arrays and ``history.csv`` (header + rows)."""
+
+    arrays: dict[str, np.ndarray]
+    summary: dict
+    controls: dict[str, np.ndarray]
+    history_header: list[str]
+    history: list[list[float]]
+    trajectory: Trajectory
+    limits: dict[str, float] = field(default_factory=dict)
+    message: str = ""
+    problem: object = None  # the EntryProblem flown (the optimum)
+
+
+def config_fingerprint(config: Config) -> str:
+    """The fingerprint of an optimisation run: the resolved config."""
+    return fingerprint({"config": resolved(config)})
+
+
+def solver_run_hooks(optimisation, solver, ckpt: Path | None, run_fingerprint: str, source: str, resume: bool,
+                     every: int, progress: bool, desc: str, max_iterations: int):
+    """The state and history to continue (from ``ckpt`` with ``resume``), and the
+    ``on_step`` callback (progress bar, checkpoint every ``every`` iterations) of a solver
+    run; returns ``(state, history, on_step, close)`` where ``close(state, history)`` ends
+    the bar and writes the last checkpoint."""
+    state, history = None, None
+    if resume and ckpt is not None and ckpt.exists():
+        template = solver.init(optimisation)
+        state, rows = load_solver_checkpoint(ckpt, template, run_fingerprint, source)
+        history = History(columns=[*solver.history_columns(optimisation), "wall_time_s"], rows=rows)
+    bar = progress_bar(max_iterations, desc, initial=0 if state is None else int(state.iteration)) if progress else None
+
+    def on_step(state, report, history):
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(objective=f"{float(report.objective):.6g}", worst_violation=f"{float(report.worst_violation):.2e}")
+        if ckpt is not None and int(state.iteration) % every == 0:
+            save_solver_checkpoint(ckpt, state, history, run_fingerprint)
+
+    def close(state, history):
+        if bar is not None:
+            bar.close()
+        if ckpt is not None:
+            save_solver_checkpoint(ckpt, state, history, run_fingerprint)
+
+    return state, history, on_step, close
+
+
+def _final_errors(final_state: np.ndarray, constraints) -> dict[str, float]:
+    """Errors of the terminal conditions in the config's units (m, m/s, deg)."""
+    out = {}
+    slot = {"altitude_m": H, "speed_mps": V, "flight_path_deg": GAMMA, "heading_deg": PSI,
+            "latitude_deg": LAT, "longitude_deg": LON}
+    for key in FINAL_KEYS:
+        target = getattr(constraints.final, key)
+        if target is None:
+            continue
+        value = float(final_state[slot[key]])
+        if key.endswith("_deg"):
+            value = math.degrees(value)
+        out[f"final_{key}_error"] = value - target
+    return out
+
+
+def _node_positions(schedule) -> np.ndarray:
+    n = schedule.values_rad.shape[0]
+    return np.asarray(schedule.start + (schedule.end - schedule.start) * jnp.linspace(0.0, 1.0, n))
+
+
+def run_optimise(
+    config: Config,
+    iterations: int | None = None,
+    checkpoint: str | os.PathLike | None = None,
+    resume: bool = False,
+    progress: bool = False,
+    setup: OptimiseSetup | None = None,
+) -> OptimiseResult:
+    """Optimise the config's free controls (``edla-jax optimise``).
+
+    Args:
+        config: a loaded config with ``[objective]`` (and ``[constraints]``,
+            ``[optimiser]``) tables and at least one ``controls.*.optimise = true``.
+        iterations: overrides ``optimiser.iterations``.
+        checkpoint: where to write checkpoints (none if ``None``).
+        resume: continue from ``checkpoint`` if it exists.
+        progress: show a tqdm progress bar on stderr.
+    """
+    setup = read_optimise_tables(config) if setup is None else setup
+    if iterations is not None and iterations <= 0:
+        raise ConfigError(config.source, "optimiser.iterations", "an integer > 0 (from --iterations)")
+    spec = optimisation_spec(config, setup)
+    max_iterations = iterations if iterations is not None else spec.iterations
+    run_fingerprint = config_fingerprint(config)
+    start = time.perf_counter()
+    optimisation = build_optimisation(build_problem(config), spec.objective, spec.constraints, spec.free,
+                                      spec.transcription)
+    solver = spec.options.solver()
+    setup_s = time.perf_counter() - start
+    ckpt = Path(checkpoint) if checkpoint is not None else None
+    state, history, on_step, close = solver_run_hooks(
+        optimisation, solver, ckpt, run_fingerprint, config.source, resume, spec.checkpoint_every, progress,
+        "optimise", max_iterations,
+    )
+    result = run_optimisation(optimisation, spec.options, max_iterations, state=state, history=history, on_step=on_step)
+    close(result.state, result.history)
+
+    ev = result.evaluation
+    problem_opt = result.problem
+    t_sim = time.perf_counter()
+    traj = jax.block_until_ready(_simulate_jit(problem_opt))
+    resim_s = time.perf_counter() - t_sim
+
+    arrays = trajectory_arrays(traj)
+    radius = float(problem_opt.planet.radius_m)
+    summary = trajectory_summary(traj, STATUS_NAMES, radius_m=radius)
+    cons = setup.constraints
+    dense = _final_errors(np.asarray(traj.final_state), cons)
+    dense_peaks = {
+        "max_heat_rate_W_m2": float(traj.peak_heat_rate_W_m2),
+        "max_load_factor_g": float(traj.peak_load_factor_g),
+        "max_dynamic_pressure_Pa": float(traj.peak_dynamic_pressure_Pa),
+    }
+    for key in PATH_LIMITS:
+        limit = getattr(cons, key)
+        if limit is not None:
+            dense[f"{key}_peak_over_limit"] = dense_peaks[key] / limit
+    if cons.max_heat_load_J_m2 is not None:
+        dense["max_heat_load_J_m2_over_limit"] = float(traj.heat_load_J_m2) / cons.max_heat_load_J_m2
+    fs = np.asarray(ev.info.final_state)
+    terms = []
+    for t in setup.objective.term_list():
+        entry = {"kind": t.kind, "weight": t.weight}
+        if t.kind == "target":
+            lat_t, lon_t = math.radians(t.latitude_deg), math.radians(t.longitude_deg)
+            entry["miss_distance_m"] = radius * float(great_circle_angle_rad(lat_t, lon_t, fs[LAT], fs[LON]))
+            entry["dense_miss_distance_m"] = radius * float(great_circle_angle_rad(
+                lat_t, lon_t, float(traj.final_state[LAT]), float(traj.final_state[LON])))
+        terms.append(entry)
+    summary["optimisation"] = {
+        "status": result.status.name,
+        "message": result.message,
+        "method": spec.options.method,
+        "transcription": optimisation.transcription,
+        "iterations": result.iterations,
+        "objective": float(ev.objective),
+        "objective_terms": terms,
+        "final_latitude_deg": math.degrees(float(fs[LAT])),
+        "final_longitude_deg": math.degrees(float(fs[LON])),
+        "t_final_s": result.t_final_s,
+        "worst_violation": result.worst_violation,
+        "violations": result.violations,
+        "constraint_tolerance": spec.options.constraint_tolerance,
+        "transcription_final_errors": _final_errors(fs, cons),
+        "dense_check": dense,
+        "setup_s": setup_s,
+        "first_iteration_s": result.first_step_s,
+        "iterations_s": result.loop_s,
+        "resimulation_s": resim_s,
+    }
+    summary["wall_time_s"] = time.perf_counter() - start
+    summary["config"] = resolved(config)
+
+    alpha, bank = problem_opt.controls.alpha, problem_opt.controls.bank
+    _, t_final, _ = optimisation.unpack(result.z)
+    controls = {
+        "alpha_nodes_deg": np.degrees(np.asarray(alpha.nodes_rad)),
+        "bank_nodes_deg": np.degrees(np.asarray(bank.nodes_rad)),
+        "alpha_node_positions": _node_positions(alpha),
+        "bank_node_positions": _node_positions(bank),
+        "independent": np.asarray(alpha.independent),
+        "interpolation": np.asarray(alpha.interpolation),
+        "t_final_s": np.asarray(float(t_final)),
+        "decision_vector": np.asarray(result.z),
+        "t_s": arrays["t_s"],
+        "alpha_deg": np.degrees(arrays["alpha_rad"]),
+        "bank_deg": np.degrees(arrays["sigma_rad"]),
+    }
+    limits = {k: getattr(cons, k) for k in PATH_LIMITS if getattr(cons, k) is not None}
+    return OptimiseResult(arrays, summary, controls, result.history.columns, result.history.rows, traj, limits,
+                          result.message, problem_opt)

@@ -1,0 +1,463 @@
+"""Robust optimisation: control schedules that optimise statistics of a dispersion.
+
+The objective and the constraints are statistics (:mod:`edla_jax.optimise.robust_stats`) of
+the outcomes of a *fixed* set of N dispersed samples (drawn once: common random numbers),
+e.g. for Apollo 10::
+
+    minimise   q_0.99(miss distance)
+    subject to P(peak load factor > 8 g) <= 0.001,   q_0.9987(peak heat rate) <= limit
+
+Every evaluation flies all N samples with the dispersion's fixed-step RK4
+(:func:`edla_jax.simulation.simulate_fixed_step`), each sample to its own terminal event
+(the event time is located inside its step and differentiated through), with the free
+control nodes written into every sample. The statistics are smooth functions of the
+samples' outcomes, the outcomes smooth functions of the nodes, so the rows ``[f, g]`` have
+an exact Jacobian: forward mode, one tangent per node, through the while loop of every
+sample. :class:`RobustOptimisation` is an
+:class:`~edla_jax.optimise.AbstractConstrainedProblem`, so the SQP solves it as it solves
+the nominal problem.
+
+The schedule's span is fixed (each sample ends on its own event: one shared final time
+would not mean anything); the nodes keep their bounds as solver bounds. An exceedance
+constraint ``P(x > T) <= p`` enters as the equivalent quantile constraint
+``q_{1-p}(x) <= T`` (:meth:`RobustOptimisation.rows`). The flights carry the spherical
+state by default (:data:`DEFAULT_STATE_FORM`).
+
+A robust optimum is only as good as its samples: :func:`validation_outcomes` flies a
+schedule on fresh samples (another seed) with the throughput path of a Monte Carlo.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from ..dispersion import DispersionInputs, DispersionModel, make_batch_function, nominal_problem
+from ..dynamics import LAT, LON, STATE_SIZE, V
+from ..models import great_circle_angle_rad
+from ..simulation import ControlSchedules, EntryProblem, simulate_fixed_step
+from .nominal import FreeNodes, OptimisationResult, run_optimisation
+from .robust_stats import STATISTICS, default_bandwidth, smooth_quantile, statistic
+from .solvers import Evaluation, History, SolverOptions, StepReport
+
+__all__ = [
+    "DEFAULT_STATE_FORM",
+    "OUTCOMES",
+    "RobustConstraint",
+    "RobustInfo",
+    "RobustObjective",
+    "RobustOptimisation",
+    "build_robust",
+    "optimise_robust",
+    "outcome_arrays",
+    "sample_outcomes",
+    "validation_outcomes",
+]
+
+#: The integrated state of the robust flights: the vmapped forward-mode Jacobian through
+#: the spherical state vectorises better on a CPU than through the Cartesian one, and the
+#: Jacobian dominates an iteration.
+DEFAULT_STATE_FORM = "spherical"
+
+#: Per-sample outcomes a robust statistic can read (SI, the suffix the unit).
+OUTCOMES = (
+    "miss_distance_m",
+    "peak_heat_rate_W_m2",
+    "heat_load_J_m2",
+    "peak_load_factor_g",
+    "peak_dynamic_pressure_Pa",
+    "t_final_s",
+    "final_speed_mps",
+    "downrange_m",
+)
+
+
+@dataclass(frozen=True)
+class _Statistic:
+    outcome: str
+    statistic: str
+    percentile: float | None = None
+    threshold: float | None = None
+    bandwidth: float | None = None
+
+    def __post_init__(self):
+        if self.outcome not in OUTCOMES:
+            raise ValueError(f"outcome: expected one of {OUTCOMES}, got {self.outcome!r}")
+        if self.statistic not in STATISTICS:
+            raise ValueError(f"statistic: expected one of {STATISTICS}, got {self.statistic!r}")
+        for name in ("percentile", "threshold", "bandwidth"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value)):
+                raise ValueError(f"{name}: expected a finite number, got {value!r}")
+        if self.statistic in ("quantile", "cvar") and (self.percentile is None or not 0 < self.percentile < 100):
+            raise ValueError(f"percentile: a number in (0, 100): statistic {self.statistic!r} needs it")
+        if self.statistic not in ("quantile", "cvar") and self.percentile is not None:
+            raise ValueError(f"percentile: no percentile for statistic {self.statistic!r}")
+        if self.statistic == "exceedance" and self.threshold is None:
+            raise ValueError("threshold: statistic 'exceedance' is P(outcome > threshold) and needs it")
+        if self.statistic != "exceedance" and self.threshold is not None:
+            raise ValueError(f"threshold: no threshold for statistic {self.statistic!r} (only 'exceedance')")
+        if self.bandwidth is not None and not self.bandwidth > 0:
+            raise ValueError(f"bandwidth: expected a number > 0, got {self.bandwidth}")
+
+    @property
+    def name(self) -> str:
+        """e.g. ``quantile_99_miss_distance_m`` or ``exceedance_peak_load_factor_g_above_8``."""
+        name = _spec_name((self.outcome, self.statistic, self.percentile))
+        return f"{name}_above_{self.threshold:g}" if self.statistic == "exceedance" else name
+
+
+@dataclass(frozen=True)
+class RobustObjective(_Statistic):
+    """The statistic minimised: ``statistic`` (one of ``robust_stats.STATISTICS``) of
+    ``outcome`` (one of :data:`OUTCOMES`), with its ``percentile`` (quantile, cvar, in
+    (0, 100)) or ``threshold`` (exceedance, the outcome's unit), and its kernel scale
+    ``bandwidth`` (default: frozen from the starting point's samples). ``scale``: the
+    objective's normalisation (default: the starting value's magnitude)."""
+
+    scale: float | None = None
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.scale is not None and not (math.isfinite(self.scale) and self.scale > 0):
+            raise ValueError(f"scale: expected a finite number > 0, got {self.scale}")
+
+
+@dataclass(frozen=True)
+class RobustConstraint(_Statistic):
+    """A constraint ``statistic(outcome) <= limit`` (an exceedance's ``limit`` is a
+    probability in (0, 1); it is imposed as ``q_(1 - limit) / threshold - 1 <= 0``)."""
+
+    limit: float = math.inf
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not (math.isfinite(self.limit) and self.limit > 0):
+            raise ValueError(f"limit: expected a finite number > 0, got {self.limit}")
+        if self.statistic == "exceedance" and not self.limit < 1.0:
+            raise ValueError("limit: a probability in (0, 1) for statistic 'exceedance'")
+        if self.statistic == "exceedance" and not self.threshold > 0.0:
+            raise ValueError("threshold: a number > 0 for an exceedance constraint "
+                             "(it is imposed as q_(1-limit) / threshold - 1 <= 0)")
+
+
+class RobustInfo(eqx.Module):
+    """What a report reads from one evaluation: the statistics (objective first, in the
+    outcomes' units) and the fraction of samples that did not succeed."""
+
+    statistics: Array
+    failed_fraction: Array
+
+
+def outcome_arrays(final_state, t_final_s, peaks: dict, heat_load, problem_radius_m, initial_lat_lon, target_rad) -> dict:
+    """The :data:`OUTCOMES` of one or many trajectories from their end states (SI)."""
+    lat, lon = final_state[..., LAT], final_state[..., LON]
+    return {
+        "miss_distance_m": problem_radius_m * great_circle_angle_rad(target_rad[0], target_rad[1], lat, lon),
+        "peak_heat_rate_W_m2": peaks["peak_heat_rate_W_m2"],
+        "heat_load_J_m2": heat_load,
+        "peak_load_factor_g": peaks["peak_load_factor_g"],
+        "peak_dynamic_pressure_Pa": peaks["peak_dynamic_pressure_Pa"],
+        "t_final_s": t_final_s,
+        "final_speed_mps": final_state[..., V],
+        "downrange_m": problem_radius_m * great_circle_angle_rad(initial_lat_lon[0], initial_lat_lon[1], lat, lon),
+    }
+
+
+def _one_sample(problem: EntryProblem, model: DispersionModel, x: DispersionInputs, dt_s: float, target_rad: Array,
+                state_form: str = DEFAULT_STATE_FORM):
+    p = model.apply(problem, x)
+    r = simulate_fixed_step(p, dt_s, state_form=state_form)
+    peaks = {"peak_heat_rate_W_m2": r.peak_heat_rate_W_m2, "peak_load_factor_g": r.peak_load_factor_g,
+             "peak_dynamic_pressure_Pa": r.peak_dynamic_pressure_Pa}
+    x0 = p.initial_state
+    out = outcome_arrays(r.final_state, r.t_final_s, peaks, r.final_state[STATE_SIZE], p.planet.radius_m,
+                         (x0[LAT], x0[LON]), target_rad)
+    return out, r.status
+
+
+def sample_outcomes(problem: EntryProblem, model: DispersionModel, inputs: DispersionInputs, dt_s: float,
+                    target_rad: Array, state_form: str = DEFAULT_STATE_FORM) -> tuple[dict, Array]:
+    """Fly every sample of ``inputs`` (a leading axis of N) from ``problem`` with the
+    dispersion's fixed-step RK4 (step ``dt_s``, static) and return the per-sample
+    :data:`OUTCOMES` (each (N,)) and the statuses (N,). Pure and differentiable in
+    forward mode with respect to every leaf of ``problem`` (the control nodes, the
+    vehicle): this is the function the robust statistics compose with. ``state_form``:
+    the integrated state (:func:`edla_jax.simulation.simulate_fixed_step`; see
+    :data:`DEFAULT_STATE_FORM`)."""
+    return jax.vmap(lambda x: _one_sample(problem, model, x, dt_s, target_rad, state_form))(inputs)
+
+
+class RobustOptimisation(FreeNodes):
+    """Statistics of N fixed dispersed samples as the objective and inequality rows of a
+    constrained problem (build it with :func:`build_robust`).
+
+    Decision vector: ``[alpha nodes | bank nodes]`` (rad; each part present when free),
+    bounded by the schedules' bounds. Rows: ``f = stat_0 / scale`` and, per constraint,
+    ``g_k = stat_k / limit_k - 1 <= 0`` (a scaled violation of 1e-4 is 0.01 % of a limit),
+    an exceedance constraint in its quantile form (:meth:`rows`).
+    """
+
+    base: EntryProblem
+    model: DispersionModel
+    inputs: DispersionInputs
+    target_rad: Array  # (2,) latitude, longitude of the miss-distance target
+    objective_scale: Array
+    limits: Array  # (m,)
+    taus: Array  # (1 + m,) kernel scales of the smoothed statistics (outcome units)
+    thresholds: Array  # (1 + m,) exceedance thresholds (unused for other statistics)
+    success_codes: tuple = eqx.field(static=True)
+    specs: tuple = eqx.field(static=True)  # (1 + m) x (outcome, statistic, percentile)
+    dt_s: float = eqx.field(static=True)
+    state_form: str = eqx.field(static=True)
+    free_alpha: bool = eqx.field(static=True)
+    free_bank: bool = eqx.field(static=True)
+
+    def num_equalities(self) -> int:
+        return 0
+
+    @property
+    def num_samples(self) -> int:
+        return self.inputs.values.shape[0]
+
+    def initial_z(self) -> Array:
+        parts = []
+        for free, s in ((self.free_alpha, self.base.controls.alpha), (self.free_bank, self.base.controls.bank)):
+            if free:
+                parts.append(jnp.clip(s.values_rad, s.lower_rad, s.upper_rad))
+        return jnp.concatenate(parts)
+
+    def z_bounds(self) -> tuple[Array, Array]:
+        lo, hi = [], []
+        for free, s, n in ((self.free_alpha, self.base.controls.alpha, self.n_alpha),
+                           (self.free_bank, self.base.controls.bank, self.n_bank)):
+            if free:
+                lo.append(jnp.full(n, s.lower_rad, dtype=float))
+                hi.append(jnp.full(n, s.upper_rad, dtype=float))
+        return jnp.concatenate(lo), jnp.concatenate(hi)
+
+    def optimum(self, z: Array) -> EntryProblem:
+        """The problem with the nodes of ``z``."""
+        return self.unpack(z)
+
+    def final_time_s(self, z: Array, evaluation: Evaluation) -> float:
+        """The schedules' (fixed) span end, s (each sample ends on its own event)."""
+        return float(self.base.controls.bank.end)
+
+    def unpack(self, z: Array) -> EntryProblem:
+        """The base problem with the decision vector's nodes written in."""
+        alpha, bank, i = self.base.controls.alpha, self.base.controls.bank, 0
+        if self.free_alpha:
+            alpha = eqx.tree_at(lambda s: s.values_rad, alpha, z[i:i + self.n_alpha])
+            i += self.n_alpha
+        if self.free_bank:
+            bank = eqx.tree_at(lambda s: s.values_rad, bank, z[i:i + self.n_bank])
+        return eqx.tree_at(lambda p: p.controls, self.base, ControlSchedules(alpha=alpha, bank=bank))
+
+    def outcomes(self, problem: EntryProblem) -> tuple[dict, Array]:
+        """Per-sample outcomes and statuses of ``problem`` on the fixed samples."""
+        return sample_outcomes(problem, self.model, self.inputs, self.dt_s, self.target_rad, self.state_form)
+
+    def statistics(self, outcomes: dict) -> Array:
+        """The objective's statistic and each constraint's, in the outcomes' units."""
+        vals = []
+        for k, (outcome, kind, percentile) in enumerate(self.specs):
+            vals.append(statistic(kind, outcomes[outcome], percentile=percentile, threshold=self.thresholds[k],
+                                  tau=self.taus[k]))
+        return jnp.stack(vals)
+
+    def rows(self, outcomes: dict) -> tuple[Array, Array]:
+        """The SQP rows ``[f, g_1 .. g_m]`` and the reported statistics.
+
+        An exceedance constraint ``P(x > T) <= p`` enters in its equivalent quantile form
+        ``q_{1-p}(x) / T - 1 <= 0``: under the smoothed distribution function ``F_tau``
+        both say ``F_tau(T) >= 1 - p`` (``F_tau`` is increasing), so the feasible set is
+        the same, but the quantile's gradient is a kernel-weighted average of the samples
+        nearest the quantile, whereas the exceedance's comes from the samples within a
+        few ``tau`` of ``T`` and vanishes (sigmoid' -> 0) for the samples far past it: the
+        exceedance form stalled the SQP with 1 % of the samples well above 8 g, the
+        quantile form does not."""
+        stats = self.statistics(outcomes)
+        g = []
+        for k, (outcome, kind, _) in enumerate(self.specs[1:], start=1):
+            limit = self.limits[k - 1]
+            if kind == "exceedance":
+                q = smooth_quantile(outcomes[outcome], 1.0 - limit, self.taus[k])
+                g.append(q / self.thresholds[k] - 1.0)
+            else:
+                g.append(stats[k] / limit - 1.0)
+        g = jnp.stack(g) if g else jnp.zeros(0)
+        return jnp.concatenate([(stats[0] / self.objective_scale)[None], g]), stats
+
+    def evaluate(self, z: Array) -> Evaluation:
+        """The objective statistic (scaled) and the constraints' rows (<= 0) at ``z``."""
+        out, status = self.outcomes(self.unpack(z))
+        F, stats = self.rows(out)
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in out.values()]))
+        return self._evaluation(F, stats, status, finite)
+
+    def _evaluation(self, F: Array, stats: Array, status: Array, finite: Array) -> Evaluation:
+        success = jnp.isin(status, jnp.asarray(self.success_codes, dtype=status.dtype))
+        info = RobustInfo(statistics=stats, failed_fraction=1.0 - jnp.mean(success.astype(float)))
+        return Evaluation(objective=F[0], equalities=jnp.zeros(0), inequalities=F[1:], ok=finite, info=info)
+
+    def rows_and_jacobian(self, z: Array):
+        """Rows ``[f, g]`` and their exact Jacobian. Forward mode per sample (one tangent
+        per node through the sample's flight and its terminal event: the outcomes'
+        Jacobian (N, K, n) for the K outcomes the statistics read), then the chain rule
+        through the statistics by reverse mode (cheap: they are explicit functions of
+        the N x K outcomes): cheaper than ``jacfwd`` of the whole rows, which would carry
+        every tangent through the statistics too."""
+        used = tuple(sorted({s[0] for s in self.specs}))
+
+        def vector(zz, x):
+            out, status = _one_sample(self.unpack(zz), self.model, x, self.dt_s, self.target_rad, self.state_form)
+            return jnp.stack([out[k] for k in used]), status
+
+        def per_sample(x):
+            def with_aux(zz):
+                o_, status_ = vector(zz, x)
+                return o_, (o_, status_)
+
+            jac, (o, status) = jax.jacfwd(with_aux, has_aux=True)(z)
+            return o, jac, status
+
+        o, do_dz, status = jax.vmap(per_sample)(self.inputs)  # (N, K), (N, K, n), (N,)
+
+        def rows_of(o_):
+            F_, stats = self.rows({k: o_[:, j] for j, k in enumerate(used)})
+            return F_, (F_, stats)
+
+        dF_do, (F, stats) = jax.jacrev(rows_of, has_aux=True)(o)  # (R, N, K)
+        jac = jnp.einsum("rnk,nkm->rm", dF_do, do_dz)
+        return F, jac, self._evaluation(F, stats, status, jnp.all(jnp.isfinite(o)))
+
+    def constraint_names(self) -> list[str]:
+        return [_spec_name(s) for s in self.specs[1:]]
+
+    def violations(self, evaluation: Evaluation) -> Array:
+        return jnp.maximum(evaluation.inequalities, 0.0)
+
+
+def _spec_name(spec) -> str:
+    outcome, kind, percentile = spec
+    if kind in ("quantile", "cvar"):
+        return f"{kind}_{percentile:g}_{outcome}"
+    return f"{kind}_{outcome}"
+
+
+def build_robust(
+    problem: EntryProblem,
+    model: DispersionModel,
+    objective: RobustObjective,
+    constraints: Sequence[RobustConstraint] = (),
+    *,
+    samples: int,
+    rk4_dt_s: float,
+    target_rad: tuple[float, float] = (0.0, 0.0),
+    free_alpha: bool = False,
+    free_bank: bool = True,
+    success_codes: tuple[int, ...],
+    state_form: str = DEFAULT_STATE_FORM,
+    bandwidth_factor: float = 1.0,
+) -> RobustOptimisation:
+    """The :class:`RobustOptimisation` of ``problem``'s schedules on the first ``samples``
+    samples of ``model`` (drawn once), the kernel scales of the smoothed statistics frozen
+    from the starting schedules' outcomes (:func:`~edla_jax.optimise.robust_stats.default_bandwidth`
+    times ``bandwidth_factor``, unless a statistic gives its ``bandwidth``), and the
+    objective's scale its ``scale`` or the magnitude of the starting value.
+
+    Args:
+        problem: the nominal problem; its schedules (in time, over a fixed span) are the
+            starting point.
+        model: the dispersion model (with the seed of the optimisation samples).
+        rk4_dt_s: the samples' RK4 step, s.
+        target_rad: (latitude, longitude) of ``miss_distance_m``'s target, rad.
+        success_codes: the status codes of a successful sample.
+    """
+    if not (free_alpha or free_bank):
+        raise ValueError("free_alpha, free_bank: at least one schedule must be free")
+    for name, schedule in (("alpha", problem.controls.alpha), ("bank", problem.controls.bank)):
+        if schedule.independent != "time":
+            raise ValueError(f"problem.controls.{name}: a robust optimisation needs schedules in time (a fixed span)")
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 2:
+        raise ValueError(f"samples: expected an integer >= 2, got {samples!r}")
+    stats = [objective, *constraints]
+    base = nominal_problem(problem, model)
+    inputs = model.sample_batch(jnp.arange(samples))
+    prob = RobustOptimisation(
+        base=base, model=model, inputs=inputs, target_rad=jnp.asarray(target_rad, dtype=float),
+        objective_scale=jnp.asarray(1.0), limits=jnp.asarray([k.limit for k in constraints], dtype=float),
+        taus=jnp.ones(len(stats)),
+        thresholds=jnp.asarray([s.threshold if s.threshold is not None else 0.0 for s in stats], dtype=float),
+        success_codes=tuple(int(c) for c in success_codes),
+        specs=tuple((s.outcome, s.statistic, s.percentile) for s in stats),
+        dt_s=float(rk4_dt_s), state_form=state_form, free_alpha=free_alpha, free_bank=free_bank,
+    )
+    out, _ = eqx.filter_jit(prob.outcomes)(prob.base)
+    out = {k: np.asarray(v) for k, v in out.items()}
+    taus = [s.bandwidth if s.bandwidth is not None else default_bandwidth(out[s.outcome], bandwidth_factor)
+            for s in stats]
+    prob = eqx.tree_at(lambda p: p.taus, prob, jnp.asarray(taus, dtype=float))
+    if objective.scale is not None:
+        scale = objective.scale
+    else:
+        start = float(eqx.filter_jit(prob.statistics)({k: jnp.asarray(v) for k, v in out.items()})[0])
+        scale = abs(start) if math.isfinite(start) and start != 0.0 else 1.0
+    return eqx.tree_at(lambda p: p.objective_scale, prob, jnp.asarray(scale, dtype=float))
+
+
+def optimise_robust(
+    robust: RobustOptimisation,
+    options: SolverOptions = SolverOptions(method="sqp", trust_radius=math.radians(5.0), objective_tolerance=1e-4),
+    iterations: int = 100,
+    state=None,
+    history: History | None = None,
+    on_step: Callable[[object, StepReport, History], None] | None = None,
+) -> OptimisationResult:
+    """Solve a robust problem (the SQP's forward-mode Jacobian through the samples; the
+    step box of ``options.trust_radius`` keeps the steps where the statistics are smooth)
+    and return the best schedule found (``result.problem``, wrapped for the dispersion)."""
+    return run_optimisation(robust, options, iterations, state=state, history=history, on_step=on_step,
+                            what="robust optimisation")
+
+
+def validation_outcomes(problem: EntryProblem, model: DispersionModel, controls: ControlSchedules, samples: int,
+                        rk4_dt_s: float, target_rad: tuple[float, float], state_form: str = DEFAULT_STATE_FORM,
+                        batch: int = 20_000) -> dict[str, np.ndarray]:
+    """Fly ``controls`` on samples ``0 .. samples - 1`` of ``model`` (a seed other than the
+    optimisation's: fresh samples) with the lane-streamed RK4 of a Monte Carlo (the same
+    integrator, state form and step as the optimisation samples: the same results as the
+    vmapped path); returns per-sample :data:`OUTCOMES`, ``status``, the landing point in
+    degrees and the inputs (NumPy)."""
+    flown = eqx.tree_at(lambda p: p.controls, nominal_problem(problem, model), controls)
+    run, n_dev = make_batch_function(model, flown, "rk4", rk4_dt_s, np.zeros(0), state_form=state_form)
+    batch = max(n_dev, min(batch, samples) // n_dev * n_dev)
+    parts = []
+    for start in range(0, samples, batch):
+        idx = np.arange(start, min(start + batch, samples))
+        pad = np.concatenate([idx, np.full(batch - idx.size, idx[-1])]) if idx.size < batch else idx
+        inputs, out = run(pad)
+        parts.append((jax.tree.map(lambda a: np.asarray(a)[:idx.size], inputs),
+                      jax.tree.map(lambda a: np.asarray(a)[:idx.size], out)))
+    inputs = jax.tree.map(lambda *a: np.concatenate(a), *[p[0] for p in parts])
+    out = jax.tree.map(lambda *a: np.concatenate(a), *[p[1] for p in parts])
+    radius = float(flown.planet.radius_m)
+    peaks = {k: np.asarray(getattr(out, k)) for k in ("peak_heat_rate_W_m2", "peak_load_factor_g", "peak_dynamic_pressure_Pa")}
+    # The entry point of each sample (for the downrange): its dispersed initial state.
+    x0 = np.asarray(jax.jit(jax.vmap(lambda x: model.apply(flown, x).initial_state))(jax.tree.map(jnp.asarray, inputs)))
+    res = outcome_arrays(jnp.asarray(out.final_state), jnp.asarray(out.t_final_s), peaks, jnp.asarray(out.heat_load_J_m2),
+                         radius, (x0[:, LAT], x0[:, LON]), jnp.asarray(target_rad, dtype=float))
+    res = {k: np.asarray(v) for k, v in res.items()}
+    res["status"] = np.asarray(out.status)
+    res["final_latitude_deg"] = np.degrees(np.asarray(out.final_state[:, LAT]))
+    res["final_longitude_deg"] = np.degrees(np.asarray(out.final_state[:, LON]))
+    res["input_values"] = np.asarray(inputs.values)
+    return res

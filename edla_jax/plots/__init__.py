@@ -1,0 +1,29 @@
+"""Figures (PNG, matplotlib's Agg canvas, never pyplot) of every command: trajectories,
+optimisations (nominal, robust, batched), dispersions, ascents and staging, and the
+lecture notes' figures regenerated from the theory. One style module sets the canvas, the
+DPI and the shared line styles.
+
+This layer may import the numeric layers (:mod:`edla_jax.models` ... :mod:`edla_jax.theory`);
+never the config, the optimiser, the dispersion or the command line (the results it draws
+are passed in; their types are named for type checkers only).
+"""
+
+from .ascent import plot_ascent as plot_ascent
+from .ascent import plot_staging as plot_staging
+from .batch import plot_batch as plot_batch
+from .dispersion import plot_dispersion as plot_dispersion
+from .lecture_figures import FIGURE_NAMES as FIGURE_NAMES
+from .lecture_figures import compute_overlays as compute_overlays
+from .lecture_figures import run_figures as run_figures
+from .lecture_figures import write_figures as write_figures
+from .optimise import plot_optimisation as plot_optimisation
+from .robust import plot_robust as plot_robust
+from .style import DPI as DPI
+from .style import LIMIT_STYLE as LIMIT_STYLE
+from .style import new_figure as new_figure
+from .style import save_figure as save_figure
+from .trajectory import plot_altitude_speed as plot_altitude_speed
+from .trajectory import plot_controls as plot_controls
+from .trajectory import plot_ground_track as plot_ground_track
+from .trajectory import plot_time_histories as plot_time_histories
+from .trajectory import plot_trajectory as plot_trajectory

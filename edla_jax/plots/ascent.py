@@ -1,0 +1,155 @@
+"""Figures of the ``ascent`` and ``staging`` commands (PNG, Agg canvas, no pyplot).
+
+:func:`plot_ascent` draws from the ``trajectory.npz`` arrays and ``summary.json`` of
+``edla-jax ascent``: altitude, speed, flight-path angle, acceleration in g and mass against
+time (staging events marked), altitude against downrange, dynamic pressure and Mach number,
+and the Δv budget as a bar chart. :func:`plot_staging` draws the stage masses (or w_i) of
+each staging method and the lift-off-to-payload ratio of the Lagrange optimum against Δv.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from ..models import planet_preset
+from ..theory import lagrange_staging
+from .style import PathFn, new_figure, save_figure
+
+__all__ = ["plot_ascent", "plot_staging"]
+
+
+def _stage_changes(t: np.ndarray, stage: np.ndarray) -> list[float]:
+    idx = np.flatnonzero(np.diff(stage) != 0)
+    return [float(t[i + 1]) for i in idx]
+
+
+def plot_ascent(arrays: Mapping[str, Any], summary: Mapping[str, Any], path: PathFn) -> list[str]:
+    """Write the ascent figures; ``path(name)`` gives where each PNG goes. Returns the names."""
+    a = {k: np.asarray(v, float) for k, v in arrays.items()}
+    t = a["t_s"]
+    changes = _stage_changes(t, a["stage"])
+    names = []
+
+    fig = new_figure(9.0, 11.0)
+    axes = fig.subplots(5, 1, sharex=True)
+    panels = [
+        (a["h_m"] / 1e3, "altitude, km", None),
+        (a["v_mps"] / 1e3, "speed, km/s", a["inertial_speed_mps"] / 1e3),
+        (np.degrees(a["gamma_rad"]), "flight-path angle, deg", None),
+        (a["acceleration_g"], "acceleration, g", a["sensed_acceleration_g"]),
+        (a["m_kg"] / 1e3, "mass, t", None),
+    ]
+    for ax, (y, label, extra) in zip(axes, panels):
+        ax.plot(t, y, color="tab:blue", label="relative" if label.startswith("speed") else ("T/m" if "accel" in label else None))
+        if extra is not None:
+            ax.plot(t, extra, color="tab:orange", linestyle="--",
+                    label="inertial" if label.startswith("speed") else "sensed |T + D|/m")
+            ax.legend(loc="best", fontsize=8)
+        for tc in changes:
+            ax.axvline(tc, color="0.6", linewidth=0.8, linestyle=":")
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time since lift-off, s")
+    fig.suptitle(f"staged ascent: {summary.get('status', '')} (dotted: stage changes)")
+    save_figure(fig, path("ascent_time_histories.png"))
+    names.append("ascent_time_histories.png")
+
+    radius = float(summary["config"]["planet"].get("radius_m") or 0.0) or None
+    fig = new_figure(8.0, 4.5)
+    ax = fig.subplots()
+    lat0, lon0 = a["lat_rad"][0], a["lon_rad"][0]
+    dlat, dlon = a["lat_rad"] - lat0, a["lon_rad"] - lon0
+    hav = np.sin(dlat / 2) ** 2 + np.cos(lat0) * np.cos(a["lat_rad"]) * np.sin(dlon / 2) ** 2
+    angle = 2 * np.arcsin(np.sqrt(np.clip(hav, 0.0, 1.0)))
+    r0 = radius if radius else _radius_from(summary)
+    ax.plot(angle * r0 / 1e3, a["h_m"] / 1e3)
+    ax.set_xlabel("downrange, km")
+    ax.set_ylabel("altitude, km")
+    ax.grid(True, alpha=0.3)
+    ax.set_title("altitude against downrange")
+    save_figure(fig, path("ascent_profile.png"))
+    names.append("ascent_profile.png")
+
+    fig = new_figure(8.0, 5.5)
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    ax1.plot(t, a["dynamic_pressure_Pa"] / 1e3)
+    ax1.set_ylabel("dynamic pressure, kPa")
+    limit = summary["config"].get("constraints", {}).get("max_dynamic_pressure_Pa")
+    if limit:
+        ax1.axhline(limit / 1e3, color="tab:red", linestyle="--", label="limit")
+        ax1.legend()
+    ax2.plot(t, a["mach"])
+    ax2.set_ylabel("Mach number")
+    ax2.set_xlabel("time since lift-off, s")
+    for ax in (ax1, ax2):
+        ax.grid(True, alpha=0.3)
+    save_figure(fig, path("ascent_dynamic_pressure.png"))
+    names.append("ascent_dynamic_pressure.png")
+
+    b = summary["delta_v_budget"]
+    fig = new_figure(8.0, 4.5)
+    ax = fig.subplots()
+    labels = ["characteristic", "gravity loss", "drag loss", "steering loss", "rotation (gain)", "gained"]
+    values = [b["characteristic_mps"], b["gravity_loss_mps"], b["drag_loss_mps"], b["steering_loss_mps"],
+              b["rotation_mps"], b["gained_mps"]]
+    colours = ["tab:blue", "tab:red", "tab:orange", "tab:purple", "tab:green", "tab:cyan"]
+    bars = ax.bar(labels, values, color=colours)
+    for bar, value in zip(bars, values):
+        ax.annotate(f"{value:.0f}", (bar.get_x() + bar.get_width() / 2, bar.get_height()), ha="center", va="bottom", fontsize=8)
+    ax.set_ylabel("m/s")
+    ax.set_title(f"delta-v budget (closes to {b['closure_error_fraction']:.1e} of the characteristic velocity)")
+    ax.tick_params(axis="x", labelrotation=15)
+    save_figure(fig, path("ascent_delta_v_budget.png"))
+    names.append("ascent_delta_v_budget.png")
+    return names
+
+
+def _radius_from(summary: Mapping[str, Any]) -> float:
+    return float(planet_preset(summary["config"]["planet"]["preset"]).radius_m)
+
+
+def plot_staging(summary: Mapping[str, Any], path: PathFn) -> list[str]:
+    """Write the staging figures; returns their names."""
+    names = []
+    methods = {k: v for k, v in summary["methods"].items() if "mass_ratios" in v}
+    n = len(summary["mass_ratios"])
+    with_mass = "stage_masses_kg" in summary
+    fig = new_figure(8.0, 4.5)
+    ax = fig.subplots()
+    width = 0.8 / max(1, len(methods))
+    for j, (name, entry) in enumerate(methods.items()):
+        values = np.asarray(entry["stage_masses_kg"]) / 1e3 if with_mass else np.asarray(entry["stage_to_payload"])
+        ax.bar(np.arange(n) + j * width, values, width, label=f"{name}{'' if entry['feasible'] else ' (infeasible)'}")
+    ax.set_xticks(np.arange(n) + 0.4 - width / 2, [f"stage {i + 1}" for i in range(n)])
+    ax.set_ylabel("stage gross mass, t" if with_mass else "stage weight / payload weight")
+    ax.set_title(f"optimal staging for {summary['required_delta_v_mps']:.0f} m/s")
+    ax.legend()
+    ax.grid(True, axis="y", alpha=0.3)
+    save_figure(fig, path("staging_stage_masses.png"))
+    names.append("staging_stage_masses.png")
+
+    isp, beta = summary["isp_s"], summary["structural_ratio"]
+    dv_max = summary["max_delta_v_mps"]
+    dvs = np.linspace(0.2, 0.97, 60) * dv_max
+    totals, feasible = [], []
+    for dv in dvs:
+        sol = lagrange_staging(float(dv), isp, beta)
+        totals.append(float(sol.total_to_payload))
+        feasible.append(bool(sol.feasible))
+    totals, feasible = np.asarray(totals), np.asarray(feasible)
+    fig = new_figure(8.0, 4.5)
+    ax = fig.subplots()
+    ax.semilogy(dvs / 1e3, np.where(feasible, totals, np.nan), label="Lagrange optimum (feasible)")
+    ax.semilogy(dvs / 1e3, np.where(~feasible, totals, np.nan), linestyle=":", color="0.5", label="unconstrained (some mu_i < 1)")
+    ax.axvline(summary["required_delta_v_mps"] / 1e3, color="tab:red", linestyle="--", label="required")
+    ax.set_xlabel("delta-v, km/s")
+    ax.set_ylabel("lift-off / payload weight")
+    ax.set_title(f"{n} stages, Isp {', '.join(f'{x:g}' for x in isp)} s")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    save_figure(fig, path("staging_total_vs_delta_v.png"))
+    names.append("staging_total_vs_delta_v.png")
+    return names

@@ -1,0 +1,153 @@
+"""Figures of ``edla-jax optimise`` (PNG, Agg canvas, no pyplot).
+
+Besides the trajectory figures of ``simulate`` (:func:`edla_jax.plots.plot_trajectory`):
+
+* ``optimal_controls.png``: alpha and bank against time, the nodes marked, the bounds drawn;
+* ``altitude_speed_limits.png``: altitude against speed with the constraint boundaries
+  (heat rate, load factor, dynamic pressure limits as contours of the vehicle's own models
+  at the mean flown angle of attack) and the terminal target;
+* ``path_constraints.png``: heat rate and load factor against time with their limits;
+* ``convergence.png``: objective, worst scaled violation and gradient norm per iteration.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..simulation import constant_controls, flight_condition
+from .style import new_figure, save_figure
+from .trajectory import plot_trajectory
+
+
+def plot_optimal_controls(result, path) -> None:
+    c = result.controls
+    cfg = result.summary["config"]["controls"]
+    fig = new_figure(8.0, 6.0)
+    for k, (name, key) in enumerate((("angle of attack", "alpha"), ("bank angle", "bank"))):
+        ax = fig.add_subplot(2, 1, k + 1)
+        ax.plot(c["t_s"], c[f"{key}_deg"], label=f"{name} flown")
+        if str(c["independent"]) == "time":
+            ax.plot(c[f"{key}_node_positions"], c[f"{key}_nodes_deg"], "o", ms=3, label="nodes")
+        table = cfg["alpha_deg" if key == "alpha" else "bank_deg"]
+        for bound in (table["lower"], table["upper"]):
+            ax.axhline(bound, ls="--", lw=0.8, color="grey")
+        lo, hi = np.min(c[f"{key}_deg"]), np.max(c[f"{key}_deg"])
+        pad = max(5.0, 0.1 * (hi - lo))
+        ax.set_ylim(max(table["lower"], lo) - pad, min(table["upper"], hi) + pad)
+        ax.set_ylabel(f"{key} (deg)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    ax.set_xlabel("time (s)")
+    fig.suptitle(f"optimal controls, t_f = {float(c['t_final_s']):.1f} s")
+    save_figure(fig, path)
+
+
+def _limit_fields(result, v_grid, h_grid):
+    """Heat rate, load factor and dynamic pressure on a (h, v) mesh at the mean flown
+    alpha and zero bank, from the problem's own vehicle and atmosphere models."""
+    traj = result.trajectory
+    problem = result.problem
+    alpha = float(np.mean(result.arrays["alpha_rad"]))
+    controls = constant_controls(alpha, 0.0)
+    H, Vv = np.meshgrid(h_grid, v_grid, indexing="ij")
+    base = np.asarray(traj.final_state[:7])
+
+    def one(h, v):
+        state = jnp.asarray(base).at[0].set(h).at[3].set(v)
+        _, c = flight_condition(0.0, state, problem.vehicle, controls, problem.atmosphere, problem.planet)
+        return c.heat_rate_W_m2, c.load_factor_g, c.dynamic_pressure_Pa
+
+    q, n, p = jax.vmap(jax.vmap(one))(jnp.asarray(H), jnp.asarray(Vv))
+    return H, Vv, np.asarray(q), np.asarray(n), np.asarray(p)
+
+
+def plot_altitude_speed_limits(result, path) -> None:
+    a = result.arrays
+    fig = new_figure(8.0, 6.0)
+    ax = fig.add_subplot(1, 1, 1)
+    v, h = a["v_mps"], a["h_m"]
+    ax.plot(v / 1e3, h / 1e3, label="optimal trajectory", lw=1.5)
+    limits = result.limits
+    if limits and getattr(result, "problem", None) is not None:
+        v_grid = np.linspace(max(1.0, 0.5 * float(v.min())), 1.05 * float(v.max()), 120)
+        h_grid = np.linspace(max(0.0, 0.8 * float(h.min())), 1.05 * float(h.max()), 120)
+        Hm, Vm, q, n, p = _limit_fields(result, v_grid, h_grid)
+        styles = {"max_heat_rate_W_m2": (q, "tab:red", "heat-rate limit"),
+                  "max_load_factor_g": (n, "tab:purple", "load-factor limit"),
+                  "max_dynamic_pressure_Pa": (p, "tab:green", "dynamic-pressure limit")}
+        for key, limit in limits.items():
+            field, colour, label = styles[key]
+            if np.nanmin(field) < limit < np.nanmax(field):
+                ax.contour(Vm / 1e3, Hm / 1e3, field, levels=[limit], colors=[colour], linestyles="--")
+                ax.plot([], [], "--", color=colour, label=f"{label} (at mean alpha)")
+    final = result.summary["config"].get("constraints") or {}
+    fin = (final.get("final") or {}) if isinstance(final, dict) else {}
+    if fin.get("speed_mps") is not None and fin.get("altitude_m") is not None:
+        ax.plot(fin["speed_mps"] / 1e3, fin["altitude_m"] / 1e3, "k*", ms=10, label="terminal target")
+    ax.set_xlabel("speed (km/s)")
+    ax.set_ylabel("altitude (km)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    save_figure(fig, path)
+
+
+def plot_path_constraints(result, path) -> None:
+    a = result.arrays
+    fig = new_figure(8.0, 6.0)
+    rows = (("heat_rate_W_m2", 1e3, "heat rate (kW/m^2)", "max_heat_rate_W_m2"),
+            ("load_factor_g", 1.0, "load factor (g)", "max_load_factor_g"),
+            ("dynamic_pressure_Pa", 1e3, "dynamic pressure (kPa)", "max_dynamic_pressure_Pa"))
+    for k, (name, unit, label, key) in enumerate(rows):
+        ax = fig.add_subplot(3, 1, k + 1)
+        ax.plot(a["t_s"], a[name] / unit)
+        if key in result.limits:
+            ax.axhline(result.limits[key] / unit, color="tab:red", ls="--", label="limit")
+            ax.legend(loc="best", fontsize=8)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    ax.set_xlabel("time (s)")
+    save_figure(fig, path)
+
+
+def plot_convergence(result, path) -> None:
+    header, rows = result.history_header, np.asarray(result.history, dtype=float)
+    fig = new_figure(8.0, 7.0)
+    if rows.size == 0:
+        rows = np.full((1, len(header)), np.nan)
+    col = {n: i for i, n in enumerate(header)}
+    it = rows[:, col["iteration"]]
+    ax = fig.add_subplot(3, 1, 1)
+    ax.plot(it, rows[:, col["objective"]])
+    ax.set_ylabel("objective")
+    ax.grid(True, alpha=0.3)
+    ax = fig.add_subplot(3, 1, 2)
+    for name in header:
+        if name.startswith("violation_"):
+            ax.semilogy(it, np.maximum(rows[:, col[name]], 1e-16), label=name[len("violation_"):], lw=1)
+    tol = result.summary["optimisation"]["constraint_tolerance"]
+    ax.axhline(tol, color="k", ls="--", lw=0.8, label="tolerance")
+    ax.set_ylabel("scaled violation")
+    ax.legend(loc="best", fontsize=7)
+    ax.grid(True, alpha=0.3)
+    ax = fig.add_subplot(3, 1, 3)
+    ax.semilogy(it, np.maximum(rows[:, col["grad_norm"]], 1e-16))
+    ax.set_ylabel("gradient norm")
+    ax.set_xlabel("iteration")
+    ax.grid(True, alpha=0.3)
+    save_figure(fig, path)
+
+
+def plot_optimisation(result, out_path_fn) -> list[str]:
+    """Write every optimise figure (and the trajectory figures); returns the names."""
+    written = plot_trajectory(result.arrays, out_path_fn, limits=result.limits or None)
+    for name, draw in (
+        ("optimal_controls.png", plot_optimal_controls),
+        ("altitude_speed_limits.png", plot_altitude_speed_limits),
+        ("path_constraints.png", plot_path_constraints),
+        ("convergence.png", plot_convergence),
+    ):
+        draw(result, out_path_fn(name))
+        written.append(name)
+    return written

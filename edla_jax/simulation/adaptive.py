@@ -1,0 +1,272 @@
+"""Trajectory simulation: adaptive diffrax integration that ends on events.
+
+One trajectory is integrated with an explicit Runge–Kutta solver (Tsit5) under a PID
+step-size controller, with the heat load ``Q = integral of q dt`` carried as an extra
+state so that it is exact (not a quadrature of saved points) and differentiable.
+
+Termination (the first reached ends the run):
+    * altitude at or below ``Termination.altitude_m``  -> ``altitude_reached``
+    * speed at or below ``Termination.speed_mps``       -> ``speed_reached``
+    * altitude climbing above ``skip_altitude_m``      -> ``skip_out``
+    * a non-finite state                               -> ``non_finite``
+    * ``max_time_s`` with none of the above            -> ``max_time``
+    * the step budget exhausted                        -> ``solver_failure``
+
+The event time is located by a Newton root find on the solver's dense interpolant of the
+last step, so the final state is the state *at* the event, not at the next step. Its
+derivative includes the event time's own sensitivity: the root find is differentiated
+implicitly (optimistix), ``dt_e/dp = -(dg/dp)/(dg/dt)`` for the event function g, which
+freezing the state at the first step past the event would miss.
+
+Errors are values: ``Trajectory.status`` is a :class:`TrajectoryStatus` code per
+trajectory; nothing raises inside traced code unless ``throw=True`` asks for it.
+"""
+
+from __future__ import annotations
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+from jax import Array
+
+from ..dynamics import STATE_SIZE, H, V
+from .controls import ControlSchedules
+from .forces import FlightCondition, flight_condition
+from .outcome import AbstractOutcome
+from .problem import HEAT_LOAD, EntryProblem, vector_field
+from .rk4 import rk4_step
+from .status import TrajectoryStatus
+
+__all__ = ["Trajectory", "simulate"]
+
+
+class Trajectory(AbstractOutcome):
+    """A simulated trajectory (SI; the suffix is the unit): the outcome of
+    :class:`~edla_jax.simulation.AbstractOutcome` and its time history.
+
+    The ``(N,)`` arrays are on the uniform grid ``t_s = k save_dt_s`` up to ``max_time_s``;
+    ``valid`` marks the points flown (before the end). ``final_*`` is the exact state at
+    the end (at the event). ``state`` columns are the 7 states of
+    :mod:`edla_jax.dynamics` followed by the heat load in J/m^2. The peaks are located
+    between the save points; their times carry no gradient (their values do, by the
+    envelope theorem).
+    """
+
+    t_s: Array
+    state: Array
+    valid: Array
+    condition: FlightCondition
+    t_final_s: Array
+    final_state: Array
+    final_condition: FlightCondition
+    status: Array
+    num_steps: Array
+    heat_load_J_m2: Array
+    peak_heat_rate_W_m2: Array
+    peak_heat_rate_time_s: Array
+    peak_load_factor_g: Array
+    peak_load_factor_time_s: Array
+    peak_dynamic_pressure_Pa: Array
+    peak_dynamic_pressure_time_s: Array
+
+
+def _events() -> diffrax.Event:
+    # The thresholds are read from `args` (the problem), so they stay differentiable.
+    cond_fns = {
+        "altitude": lambda t, y, args, **kw: y[H] - args.termination.altitude_m,
+        "speed": lambda t, y, args, **kw: y[V] - args.termination.speed_mps,
+        "skip": lambda t, y, args, **kw: y[H] - args.termination.skip_altitude_m,
+        "non_finite": lambda t, y, args, **kw: jnp.logical_not(jnp.all(jnp.isfinite(y))),
+    }
+    directions = {"altitude": False, "speed": False, "skip": True, "non_finite": None}
+    return diffrax.Event(
+        cond_fns, root_finder=optx.Newton(rtol=1e-12, atol=1e-12), direction=directions
+    )
+
+
+def _rk4_propagate(problem: EntryProblem, t0: Array, y0: Array, tau: Array, substeps: int = 8) -> Array:
+    """State at ``t0 + tau`` by ``substeps`` classical RK4 steps from ``(t0, y0)``;
+    ``tau`` may be negative. Used over at most one save interval, where its error
+    (~(tau/substeps)^4 of the dynamics' time scale) is far below the solver tolerance."""
+    h = tau / substeps
+
+    def step(i, y):
+        return rk4_step(lambda t, y: vector_field(t, y, problem), t0 + i * h, y, h)
+
+    return jax.lax.fori_loop(0, substeps, step, y0)
+
+
+def _refined_peaks(quantities, problem: EntryProblem, ts, ys, values, valid, final_values, t_end, dt) -> tuple[Array, Array]:
+    """Peaks of the quantities ``quantities(t, y, problem) -> (Q,)`` along the trajectory,
+    located between the save points.
+
+    Each quantity's largest grid value is refined by Newton's method on ``phi(tau)``, the
+    quantity ``tau`` seconds from that grid point (the state propagated there by RK4),
+    started from the vertex of the parabola through the grid point and its neighbours.
+    The value returned is ``phi(stop_gradient(tau*))``: at a maximum ``dphi/dtau = 0``, so
+    its derivative with respect to any parameter is the partial one at fixed time (the
+    envelope theorem), and it does not jump when the largest grid point moves to a
+    neighbour. Peaks at the ends of the trajectory keep the end value. The quantities
+    are refined together (vmapped over the quantity index), which traces the refinement
+    once.
+
+    Args:
+        values: (N, Q) the quantities at the save points; final_values: (Q,) at the end
+            (time ``t_end``).
+
+    Returns:
+        (peaks (Q,), their times (Q,), s).
+    """
+    n = values.shape[0]
+
+    def one(i, values_i, final_i):
+        def quantity(t, y, prob):
+            return quantities(t, y, prob)[i]
+
+        masked = jnp.where(valid, values_i, -jnp.inf)
+        k = jnp.argmax(masked)
+        km, kp = jnp.clip(k - 1, 0, n - 1), jnp.clip(k + 1, 0, n - 1)
+        y0, y1, y2 = values_i[km], values_i[k], values_i[kp]
+        curvature = y0 - 2.0 * y1 + y2
+        interior = (k > 0) & (k < n - 1) & valid[km] & valid[kp] & (curvature < 0.0)
+        safe_curvature = jnp.where(interior, curvature, -1.0)
+        t_k, state_k = ts[k], ys[k]
+
+        # The Newton iterations only locate tau*: run them on gradient-stopped inputs so
+        # no derivative of them is ever traced. d phi/d tau is the rate of change of the
+        # quantity along the trajectory, (d/dt + f . grad) q, taken by a JVP with tangent
+        # (1, f), and d2 phi/d tau2 by a second JVP of that.
+        state_c, problem_c = jax.lax.stop_gradient((state_k, problem))
+
+        def rate(t, y):
+            f = vector_field(t, y, problem_c)
+            return jax.jvp(lambda t, y: quantity(t, y, problem_c), (t, y), (jnp.ones_like(t), f))[1]
+
+        def newton_step(_, tau):
+            t = t_k + tau
+            y = _rk4_propagate(problem_c, t_k, state_c, tau)
+            slope, bend = jax.jvp(rate, (t, y), (jnp.ones_like(t), vector_field(t, y, problem_c)))
+            concave = bend < 0.0
+            return jnp.where(concave, jnp.clip(tau - slope / jnp.where(concave, bend, -1.0), -dt, dt), tau)
+
+        tau = jax.lax.fori_loop(0, 3, newton_step, jnp.clip(-0.5 * dt * (y2 - y0) / safe_curvature, -dt, dt))
+        tau = jax.lax.stop_gradient(jnp.where(interior, tau, 0.0))
+        refined = quantity(t_k + tau, _rk4_propagate(problem, t_k, state_k, tau), problem)
+        moved = interior & (refined > y1)
+        peak = jnp.where(moved, refined, y1)
+        time = jnp.where(moved, t_k + tau, t_k)
+        at_end = final_i > peak
+        return jnp.where(at_end, final_i, peak), jax.lax.stop_gradient(jnp.where(at_end, t_end, time))
+
+    return jax.vmap(one, in_axes=(0, 1, 0))(jnp.arange(values.shape[1]), values, final_values)
+
+
+def _status(sol: diffrax.Solution, final_state: Array) -> Array:
+    mask = sol.event_mask
+    code = jnp.asarray(TrajectoryStatus.max_time)
+    # Later assignments win: a non-finite state overrides everything.
+    for name, status in (("skip", TrajectoryStatus.skip_out), ("speed", TrajectoryStatus.speed_reached),
+                         ("altitude", TrajectoryStatus.altitude_reached)):
+        code = jnp.where(mask[name], status, code)
+    failed = sol.result == diffrax.RESULTS.max_steps_reached
+    code = jnp.where(failed, TrajectoryStatus.solver_failure, code)
+    non_finite = mask["non_finite"] | jnp.logical_not(jnp.all(jnp.isfinite(final_state)))
+    return jnp.where(non_finite, TrajectoryStatus.non_finite, code).astype(jnp.int32)
+
+
+def _control_kinks_s(controls: ControlSchedules, max_time_s: float) -> Array | None:
+    """Node times of the time-scheduled controls: the vector field has a kink there, so
+    the step-size controller is told to step onto them (an adaptive step straddling a
+    kink loses an order of accuracy and makes the error depend non-smoothly on the
+    parameters)."""
+    times = []
+    for schedule in (controls.alpha, controls.bank):
+        n = schedule.values_rad.shape[0]
+        if schedule.independent == "time" and n > 1:
+            times.append(schedule.start + (schedule.end - schedule.start) * jnp.linspace(0.0, 1.0, n))
+    if not times:
+        return None
+    # Where the steps are placed does not change the solution (beyond the tolerance), so
+    # its derivative with respect to the placement is zero; differentiating through the
+    # clipped step instead gives a spurious term (1 % in d gamma_f / d t_f for a schedule
+    # whose span end t_f is optimised).
+    return jax.lax.stop_gradient(jnp.clip(jnp.concatenate(times), 0.0, max_time_s))
+
+
+def simulate(problem: EntryProblem, throw: bool = False) -> Trajectory:
+    """Integrate one trajectory until its first terminating event.
+
+    Pure and jit/vmap/grad compatible; wrap it in ``jax.jit`` (or ``eqx.filter_jit``)
+    at the call site. Gradients use diffrax's recursive checkpointing adjoint.
+
+    Args:
+        problem: the trajectory.
+        throw: raise (a runtime error, under ``jit`` too) when the flight fails
+            (:meth:`TrajectoryStatus.failures`: a non-finite state, the step budget) instead
+            of returning the status.
+    """
+    settings = problem.settings
+    max_time = problem.termination.max_time_s
+    n_saved = settings.num_saved(max_time)
+    grid = jnp.arange(n_saved, dtype=float) * settings.save_dt_s
+    y0 = jnp.concatenate([problem.initial_state, jnp.zeros(1)])
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(vector_field),
+        diffrax.Tsit5(),
+        t0=0.0,
+        t1=max_time,
+        dt0=None,
+        y0=y0,
+        args=problem,
+        saveat=diffrax.SaveAt(subs=[diffrax.SubSaveAt(ts=grid), diffrax.SubSaveAt(t1=True)]),
+        stepsize_controller=diffrax.PIDController(
+            rtol=settings.rtol, atol=settings.atol, jump_ts=_control_kinks_s(problem.controls, max_time)
+        ),
+        event=_events(),
+        max_steps=settings.max_steps,
+        throw=False,
+    )
+    (ts, ys), (t_end, y_end) = (sol.ts[0], sol.ys[0]), (sol.ts[1][0], sol.ys[1][0])
+    valid = jnp.isfinite(ts) & (ts <= t_end)
+    # Points past the end hold inf: replace them by the final state so the derived
+    # quantities stay finite (and their gradients zero) before masking.
+    ys = jnp.where(valid[:, None], ys, y_end[None, :])
+    ts = jnp.where(valid, ts, grid)
+
+    def condition_at(t, y, prob=problem):
+        return flight_condition(t, y[:STATE_SIZE], prob.vehicle, prob.controls, prob.atmosphere, prob.planet)[1]
+
+    conditions = jax.vmap(condition_at)(ts, ys)
+    final_condition = condition_at(t_end, y_end)
+
+    def peak_quantities(c: FlightCondition) -> Array:
+        return jnp.stack([c.heat_rate_W_m2, c.load_factor_g, c.dynamic_pressure_Pa], axis=-1)
+
+    peaks, times = _refined_peaks(
+        lambda t, y, prob: peak_quantities(condition_at(t, y, prob)),
+        problem, ts, ys, peak_quantities(conditions), valid, peak_quantities(final_condition), t_end, settings.save_dt_s,
+    )
+    status = _status(sol, y_end)
+    if throw:
+        status = TrajectoryStatus.error_if(status, status)
+
+    return Trajectory(
+        t_s=grid,
+        state=ys,
+        valid=valid,
+        condition=conditions,
+        t_final_s=t_end,
+        final_state=y_end,
+        final_condition=final_condition,
+        status=status,
+        num_steps=sol.stats["num_steps"],
+        heat_load_J_m2=y_end[HEAT_LOAD],
+        peak_heat_rate_W_m2=peaks[0],
+        peak_heat_rate_time_s=times[0],
+        peak_load_factor_g=peaks[1],
+        peak_load_factor_time_s=times[1],
+        peak_dynamic_pressure_Pa=peaks[2],
+        peak_dynamic_pressure_time_s=times[2],
+    )

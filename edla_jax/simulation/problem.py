@@ -1,0 +1,109 @@
+"""The problem pytree of one entry trajectory: planet, atmosphere, vehicle, controls,
+initial state, when it ends and how it is integrated; and its vector field.
+
+An :class:`EntryProblem` is everything that defines one trajectory, as a pytree: every
+array in it (the initial state, the vehicle's coefficients, the control nodes, the model
+constants) can be differentiated or vmapped over; what shapes the compiled program (the
+equations of motion, tolerances, the output grid) is static.
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax.numpy as jnp
+from jax import Array
+from jax.typing import ArrayLike
+
+from ..dynamics import DYNAMICS_MODELS, STATE_SIZE
+from ..models import AbstractAtmosphere, Planet, Vehicle
+from .controls import ControlSchedules
+from .forces import flight_condition
+
+__all__ = ["HEAT_LOAD", "EntryProblem", "SolverSettings", "Termination", "vector_field"]
+
+HEAT_LOAD = STATE_SIZE  # index of the heat load in the integrated state
+
+
+class Termination(eqx.Module):
+    """When a trajectory ends.
+
+    Attributes:
+        altitude_m: end when the altitude falls to this value, m.
+        speed_mps: end when the relative speed falls to this value, m/s.
+        skip_altitude_m: end (as a skip-out) when the altitude rises above this, m;
+            ``inf`` disables it.
+        max_time_s: the longest flight time, s (static: it sizes the output grid).
+    """
+
+    altitude_m: Array
+    speed_mps: Array
+    skip_altitude_m: Array
+    max_time_s: float = eqx.field(static=True)
+
+    def __init__(
+        self,
+        altitude_m: ArrayLike = 0.0,
+        speed_mps: ArrayLike = 0.0,
+        skip_altitude_m: ArrayLike = jnp.inf,
+        max_time_s: float = 4000.0,
+    ):
+        self.altitude_m = jnp.asarray(altitude_m, dtype=float)
+        self.speed_mps = jnp.asarray(speed_mps, dtype=float)
+        self.skip_altitude_m = jnp.asarray(skip_altitude_m, dtype=float)
+        self.max_time_s = float(max_time_s)
+
+
+class SolverSettings(eqx.Module):
+    """Integration settings (all static: they shape the compiled program).
+
+    Attributes:
+        dynamics: equations of motion, a key of :data:`edla_jax.dynamics.DYNAMICS_MODELS`.
+        rtol, atol: tolerances of the adaptive step-size controller.
+        save_dt_s: spacing of the saved uniform time grid, s.
+        max_steps: step budget; exhausting it gives ``solver_failure``.
+    """
+
+    dynamics: str = eqx.field(static=True, default="rotating")
+    rtol: float = eqx.field(static=True, default=1e-8)
+    atol: float = eqx.field(static=True, default=1e-8)
+    save_dt_s: float = eqx.field(static=True, default=1.0)
+    max_steps: int = eqx.field(static=True, default=100_000)
+
+    def __check_init__(self):
+        if self.dynamics not in DYNAMICS_MODELS:
+            raise ValueError(f"unknown dynamics model {self.dynamics!r}; expected one of {sorted(DYNAMICS_MODELS)}")
+
+    def num_saved(self, max_time_s: float) -> int:
+        """Number of points of the uniform save grid over [0, max_time_s]."""
+        return int(math.floor(max_time_s / self.save_dt_s + 1e-9)) + 1
+
+
+class EntryProblem(eqx.Module):
+    """Everything that defines one trajectory: a pytree, so every array in it
+    (initial state, vehicle data, control nodes, model constants) can be
+    differentiated or vmapped over.
+
+    ``initial_state`` is ``[h_m, lon_rad, lat_rad, v_mps, gamma_rad, psi_rad, m_kg]``.
+    """
+
+    planet: Planet
+    atmosphere: AbstractAtmosphere
+    vehicle: Vehicle
+    controls: ControlSchedules
+    initial_state: Array
+    termination: Termination
+    settings: SolverSettings = SolverSettings()
+
+
+def vector_field(t: ArrayLike, y: Array, problem: EntryProblem) -> Array:
+    """d/dt of the integrated state ``y = [h, lon, lat, v, gamma, psi, m, Q]`` at time
+    ``t`` (s): the problem's equations of motion driven by :func:`flight_condition`, and
+    the heat rate (W/m^2) as the rate of the heat load ``Q``."""
+    state = y[:STATE_SIZE]
+    force, condition = flight_condition(
+        t, state, problem.vehicle, problem.controls, problem.atmosphere, problem.planet
+    )
+    d_state = DYNAMICS_MODELS[problem.settings.dynamics](state, force, problem.planet)
+    return jnp.concatenate([d_state, condition.heat_rate_W_m2[None]])

@@ -1,0 +1,125 @@
+"""The classical fourth-order Runge–Kutta method: one tableau, used by every fixed-step loop.
+
+The fixed-step integrators of the project (the batch integrator of a dispersion, the
+optimiser's single-shooting transcription, the short propagations that locate peaks
+between save points) all take their steps from :data:`RK4`, as every explicit method of
+diffrax is one Butcher tableau on one base class. The coefficients are kept as fractions
+``(numerator, denominator)``: a weight is applied as ``dt * numerator / denominator``, so
+``dt/6`` is one correctly rounded division and not ``dt`` times a rounded ``1/6``.
+
+:func:`rk4_step` works on any pytree state (an array, or a tuple of scalars: the batch
+integrator carries its state as scalars so that a vmapped batch vectorises per
+component). :func:`stage_coefficients` gives the same tableau as per-stage arrays for
+loops that take one stage per pass (the optimiser's transcription, whose loop body then
+holds one copy of the equations of motion).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import numpy as np
+
+__all__ = ["RK4", "ButcherTableau", "rk4_step", "stage_coefficients"]
+
+Fraction = tuple[int, int]
+
+
+class ButcherTableau(NamedTuple):
+    """An explicit Runge–Kutta method: ``k_i = f(t + c_i dt, y + dt sum_j a_ij k_j)``,
+    ``y_next = y + dt sum_i b_i k_i``; every coefficient a fraction ``(num, den)``."""
+
+    c: tuple[Fraction, ...]
+    a: tuple[tuple[Fraction, ...], ...]
+    b: tuple[Fraction, ...]
+    order: int
+
+
+#: Kutta's classical fourth-order method (Hairer, Nørsett & Wanner, *Solving Ordinary
+#: Differential Equations I*, Table 1.2).
+RK4 = ButcherTableau(
+    c=((0, 1), (1, 2), (1, 2), (1, 1)),
+    a=((), ((1, 2),), ((0, 1), (1, 2)), ((0, 1), (0, 1), (1, 1))),
+    b=((1, 6), (1, 3), (1, 3), (1, 6)),
+    order=4,
+)
+
+
+def _scaled(dt, fraction: Fraction):
+    num, den = fraction
+    if num == 0:
+        return None
+    if den == 1:
+        return dt * num if num != 1 else dt
+    return dt * num / den if num != 1 else dt / den
+
+
+def _combine(y, terms):
+    """``y + sum_j w_j k_j`` leaf by leaf (``terms``: (w_j, k_j) with w_j not None)."""
+    if not terms:
+        return y
+    weights = [w for w, _ in terms]
+    slopes = [k for _, k in terms]
+
+    def leaf(y_leaf, *k_leaves):
+        out = y_leaf
+        for w, k in zip(weights, k_leaves):
+            out = out + w * k
+        return out
+
+    return jax.tree.map(leaf, y, *slopes)
+
+
+def rk4_step(vector_field: Callable[[Any, Any], Any], t, y, dt, k1=None, tableau: ButcherTableau = RK4):
+    """One step of ``dy/dt = vector_field(t, y)`` from ``(t, y)`` over ``dt``.
+
+    Args:
+        vector_field: ``f(t, y) -> dy/dt`` with the pytree structure of ``y``.
+        t: time at the start of the step (any unit, consistent with ``dt``).
+        y: state, any pytree of arrays.
+        dt: step (may be negative, to step backwards).
+        k1: ``f(t, y)`` if the caller has it already (the first-same-as-last reuse of a
+            loop that evaluates the rate at every step point anyway).
+
+    Returns:
+        The state at ``t + dt``.
+    """
+    slopes = [vector_field(t, y) if k1 is None else k1]
+    for i in range(1, len(tableau.c)):
+        terms = [(_scaled(dt, a), slopes[j]) for j, a in enumerate(tableau.a[i])]
+        y_i = _combine(y, [(w, k) for w, k in terms if w is not None])
+        c = _scaled(dt, tableau.c[i])
+        slopes.append(vector_field(t if c is None else t + c, y_i))
+    terms = [(_scaled(dt, b), k) for b, k in zip(tableau.b, slopes)]
+    return _combine(y, [(w, k) for w, k in terms if w is not None])
+
+
+class StageCoefficients(NamedTuple):
+    """A tableau whose stage i reads only stage i-1, as per-stage numbers.
+
+    Stage i is evaluated at ``y + input_fraction[i] dt k_{i-1}`` (time
+    ``t + input_fraction[i] dt``); the step is ``y + dt sum_i weight[i] k_i`` with
+    ``weight[i] = weight_numerator[i] / weight_denominator``.
+    """
+
+    input_fraction: np.ndarray
+    weight_numerator: np.ndarray
+    weight_denominator: float
+
+
+def stage_coefficients(tableau: ButcherTableau = RK4) -> StageCoefficients:
+    """The per-stage form of a tableau whose ``a`` has only its sub-diagonal (RK4's
+    does): what a loop taking one stage per pass needs."""
+    stages = len(tableau.c)
+    fractions = [0.0]
+    for i in range(1, stages):
+        row = tableau.a[i]
+        if any(num != 0 for num, _ in row[:-1]) or row[-1][0] * tableau.c[i][1] * 1.0 != tableau.c[i][0] * row[-1][1]:
+            raise ValueError("stage_coefficients needs a tableau whose stage i reads stage i-1 only (a_ij = 0, j < i-1; c_i = a_i,i-1)")
+        num, den = row[-1]
+        fractions.append(num / den)
+    denominator = int(np.lcm.reduce([den for _, den in tableau.b]))
+    numerators = np.asarray([num * denominator // den for num, den in tableau.b], dtype=float)
+    return StageCoefficients(np.asarray(fractions, dtype=float), numerators, float(denominator))

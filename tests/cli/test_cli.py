@@ -1,0 +1,177 @@
+"""The command line: every shipped config runs; bad configs exit 2 naming the key."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edla_jax.cli import main
+from edla_jax.config import ConfigError, load_config
+from edla_jax.io import TRAJECTORY_ARRAY_NAMES
+
+ROOT = Path(__file__).resolve().parents[2]
+ALL_CONFIGS = sorted((ROOT / "configs").glob("*.toml"))
+
+
+def _is_launch_config(path: Path) -> bool:
+    # Launch/staging configs (chapter 3) have their own schema and commands (`ascent`,
+    # `staging`); the ascent and staging tests run them.
+    import tomllib
+
+    return "stages" in tomllib.loads(path.read_text())
+
+
+CONFIGS = [p for p in ALL_CONFIGS if not _is_launch_config(p)]
+LAUNCH_CONFIGS = [p for p in ALL_CONFIGS if _is_launch_config(p)]
+APOLLO = ROOT / "configs" / "apollo10.toml"
+
+
+def test_every_launch_config_is_exercised_by_the_ascent_tests():
+    from edla_jax.config import load_ascent_config
+
+    tested = (ROOT / "tests" / "simulation" / "test_ascent.py").read_text()
+    for path in LAUNCH_CONFIGS:
+        load_ascent_config(path)  # raises ConfigError if it is not a valid launch config
+        assert path.name in tested, f"{path.name} is not run by tests/simulation/test_ascent.py"
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.stem)
+def test_every_shipped_config_runs(config, tmp_path):
+    out = tmp_path / "out"
+    assert main(["simulate", str(config), "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("final", "peak_heat_rate_W_m2", "heat_load_J_m2", "peak_load_factor_g",
+                "peak_dynamic_pressure_Pa", "t_final_s", "status", "wall_time_s", "config"):
+        assert key in summary, key
+    # A shipped config must end on its terminal condition, not by running out of time.
+    assert summary["status"] in ("altitude_reached", "speed_reached"), summary["status"]
+    arrays = np.load(out / "trajectory.npz")
+    assert set(TRAJECTORY_ARRAY_NAMES) <= set(arrays.files)
+    t = arrays["t_s"]
+    assert np.all(np.diff(t) > 0) and t[-1] == pytest.approx(summary["t_final_s"])
+    assert arrays["h_m"][-1] == pytest.approx(summary["final"]["h_m"])
+    for name in TRAJECTORY_ARRAY_NAMES:
+        assert np.all(np.isfinite(arrays[name])), name
+    for png in ("altitude_speed.png", "time_histories.png", "ground_track.png", "controls.png"):
+        assert (out / png).stat().st_size > 1000
+    # The resolved config has the defaults filled in.
+    assert summary["config"]["simulation"]["rtol"] > 0
+
+
+def _write(tmp_path, text, name="bad.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def _apollo_with(old: str, new: str) -> str:
+    text = APOLLO.read_text()
+    assert old in text, old
+    return text.replace(old, new, 1)
+
+
+BAD_CONFIGS = {
+    # name: (config text, the key the message must name, a word of the expectation)
+    "missing key": (_apollo_with("mass_kg = 5498.22\n", ""), "vehicle.mass_kg", "missing"),
+    "misspelt key": (_apollo_with("mass_kg = 5498.22", "mas_kg = 5498.22"), "vehicle.mas_kg", "mass_kg"),
+    "wrong type": (_apollo_with("mass_kg = 5498.22", 'mass_kg = "heavy"'), "vehicle.mass_kg", "number"),
+    "number as a string": (_apollo_with("mass_kg = 5498.22", 'mass_kg = "5498.22"'), "vehicle.mass_kg", "number"),
+    "end above the start": (
+        _apollo_with("altitude_m = 5683.0", "altitude_m = 200000.0"), "termination.altitude_m", "below the initial",
+    ),
+    "thrust in free flight": (
+        _apollo_with('model = "rotating"', 'model = "free_flight"') + "\n[vehicle.propulsion]\nthrust_N = 1000.0\n",
+        "dynamics.model", "no thrust",
+    ),
+    "save grid too fine": (_apollo_with("save_dt_s = 1.0", "save_dt_s = 1e-6"), "simulation.save_dt_s", "at most"),
+    "negative mass": (_apollo_with("mass_kg = 5498.22", "mass_kg = -5498.22"), "vehicle.mass_kg", "> 0"),
+    "unknown model": (_apollo_with('model = "ussa1976"', 'model = "ussa1962"'), "atmosphere.model", "ussa1976"),
+    "unknown dynamics": (_apollo_with('model = "rotating"', 'model = "spinning"'), "dynamics.model", "rotating"),
+    "lower above upper": (
+        _apollo_with("lower = -180.0\nupper = 180.0", "lower = 10.0\nupper = -10.0"),
+        "controls.bank_deg.lower", "lower <= upper",
+    ),
+    "bad table shape": (
+        (ROOT / "configs" / "stardust.toml").read_text().replace("1.4959, 1.464]]", "1.4959]]"),
+        "vehicle.aero.drag", "columns",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_CONFIGS))
+def test_bad_config_exits_2_naming_the_key(case, tmp_path, capsys):
+    text, key, expected = BAD_CONFIGS[case]
+    path = _write(tmp_path, text)
+    out = tmp_path / "out"
+    assert main(["simulate", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert str(path) in err and key in err and expected in err, err
+    assert not out.exists()  # no partial results
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_not_toml_exits_2(tmp_path, capsys):
+    path = _write(tmp_path, "this is [not toml\n", "notes.toml")
+    assert main(["simulate", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and "not valid TOML" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_missing_file_exits_2(tmp_path, capsys):
+    assert main(["simulate", str(tmp_path / "nope.toml")]) == 2
+    assert "nope.toml" in capsys.readouterr().err
+
+
+def test_config_error_message_is_one_line():
+    with pytest.raises(ConfigError) as info:
+        load_config(ROOT / "configs" / "does-not-exist.toml")
+    assert "\n" not in str(info.value)
+
+
+def test_console_script_runs_without_traceback(tmp_path):
+    """The installed entry point: a bad config gives exit 2 and no traceback."""
+    exe = shutil.which("edla-jax")
+    cmd = [exe] if exe else [sys.executable, "-m", "edla_jax"]
+    path = _write(tmp_path, _apollo_with("mass_kg = 5498.22", "mass_kg = -1.0"))
+    proc = subprocess.run([*cmd, "simulate", str(path)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr and "vehicle.mass_kg" in proc.stderr
+
+
+def test_console_dispersion_uses_one_cpu_device_per_core(tmp_path):
+    """`edla-jax dispersion` started from the console, with no XLA_FLAGS of the user's,
+    shards over one CPU device per core (XLA's default is one device, run on one core)."""
+    import os
+
+    exe = shutil.which("edla-jax")
+    if exe is None:
+        pytest.skip("the console script is not installed")
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env["EDLA_JAX_CACHE_DIR"] = "off"
+    out = tmp_path / "out"
+    config = ROOT / "tests" / "data" / "dispersion_small.toml"
+    proc = subprocess.run(
+        [exe, "dispersion", str(config), "--samples", "8", "--batch-size", "8", "--no-plots", "--out", str(out)],
+        capture_output=True, text=True, timeout=600, env=env,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["platform"] != "cpu" or summary["devices"] == len(os.sched_getaffinity(0))
+
+
+def test_design_skeleton_config_loads():
+    """The contract keys of the design document's config skeleton all load (other
+    programs write them), including the tables the later commands read."""
+    cfg = load_config(Path(__file__).resolve().parents[1] / "data" / "design_skeleton.toml")
+    from edla_jax.config import build_problem
+
+    problem = build_problem(cfg)
+    assert float(problem.initial_state[0]) == 121900.0
+    assert cfg.dispersion["vary"]["vehicle.mass_kg"]["distribution"] == "uniform"
+    assert cfg.stages[0]["structural_ratio"] == 0.1

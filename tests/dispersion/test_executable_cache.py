@@ -1,0 +1,84 @@
+"""The on-disk executable cache: a second process (here: a second call) loads the compiled
+program instead of tracing it, with the same results; a damaged file is rebuilt."""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from edla_jax.dispersion import executable_cache as ec  # noqa: E402
+
+
+def _fn(params, x):
+    return {"y": jnp.sin(params["a"] * x) + params["b"], "n": jnp.sum(x)}
+
+
+def test_compiled_program_is_kept_loaded_and_rebuilt_when_damaged(tmp_path, monkeypatch):
+    monkeypatch.setattr(ec, "cache_directory", lambda: tmp_path)
+    args = ({"a": jnp.asarray(2.0), "b": jnp.arange(3.0)}, jnp.linspace(0.0, 1.0, 3))
+    out_treedef = jax.tree_util.tree_structure({"y": 0.0, "n": 0.0})
+    want = _fn(*args)
+
+    first = ec.compile_cached(_fn, args, out_treedef, name="t")
+    np.testing.assert_array_equal(first(*args)["y"], want["y"])
+    (path,) = tmp_path.glob("t-*.bin")  # kept once it has run
+
+    stamp = path.stat().st_mtime_ns
+    second = ec.compile_cached(_fn, args, out_treedef, name="t")  # loaded, not rebuilt
+    assert path.stat().st_mtime_ns == stamp
+    other = ({"a": jnp.asarray(-1.0), "b": jnp.ones(3)}, jnp.linspace(1.0, 2.0, 3))
+    got = second(*other)
+    np.testing.assert_array_equal(got["y"], _fn(*other)["y"])
+    np.testing.assert_array_equal(got["n"], _fn(*other)["n"])
+
+    # A different static setting is a different program.
+    ec.compile_cached(_fn, args, out_treedef, name="t", extra="lanes=8")(*args)
+    assert len(list(tmp_path.glob("t-*.bin"))) == 2
+
+    path.write_bytes(b"not an executable")
+    third = ec.compile_cached(_fn, args, out_treedef, name="t")
+    np.testing.assert_array_equal(third(*args)["y"], want["y"])
+    assert path.read_bytes() != b"not an executable"
+
+
+def test_without_a_cache_directory_it_is_plain_jit(monkeypatch):
+    monkeypatch.setattr(ec, "cache_directory", lambda: None)
+    args = ({"a": jnp.asarray(2.0), "b": jnp.arange(3.0)}, jnp.linspace(0.0, 1.0, 3))
+    f = ec.compile_cached(_fn, args, None, name="t")
+    np.testing.assert_array_equal(f(*args)["y"], _fn(*args)["y"])
+
+
+def test_an_executable_that_does_not_run_is_dropped_and_not_kept(tmp_path, monkeypatch):
+    """As an executable served from JAX's own cache serialises (see the module): the run
+    falls back to the compiled program and nothing is written."""
+    from jax.experimental import serialize_executable
+
+    monkeypatch.setattr(ec, "cache_directory", lambda: tmp_path)
+
+    def broken(*a, **k):
+        def run(*args):
+            raise RuntimeError("Function fusion.1 not found")
+
+        return run
+
+    monkeypatch.setattr(serialize_executable, "deserialize_and_load", broken)
+    args = ({"a": jnp.asarray(2.0), "b": jnp.arange(3.0)}, jnp.linspace(0.0, 1.0, 3))
+    out_treedef = jax.tree_util.tree_structure({"y": 0.0, "n": 0.0})
+    f = ec.compile_cached(_fn, args, out_treedef, name="t")
+    np.testing.assert_array_equal(f(*args)["y"], _fn(*args)["y"])
+    assert not list(tmp_path.glob("t-*.bin"))
+
+
+def test_a_program_with_a_host_callback_is_not_kept(tmp_path, monkeypatch):
+    monkeypatch.setattr(ec, "cache_directory", lambda: tmp_path)
+    seen = []
+
+    def fn(x):
+        jax.debug.callback(lambda v: seen.append(float(v)), x)
+        return 2.0 * x
+
+    f = ec.compile_cached(fn, (jnp.asarray(3.0),), jax.tree_util.tree_structure(0.0), name="cb")
+    assert float(f(jnp.asarray(3.0))) == 6.0 and seen == [3.0]
+    assert not list(tmp_path.glob("cb-*.bin"))

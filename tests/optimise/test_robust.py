@@ -1,0 +1,150 @@
+"""Robust optimisation (``edla-jax optimise`` with ``[robust]``): the robust schedule beats
+the nominal-optimal one on fresh samples, the command's files and keys, resume, and bad
+input."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edla_jax.cli import main
+from edla_jax.config import ConfigError, load_config, parse_config, read_robust_spec, read_toml
+
+ROOT = Path(__file__).resolve().parents[2]
+SMALL = ROOT / "tests" / "data" / "apollo_robust_small.toml"
+
+
+@pytest.fixture(scope="module")
+def robust_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("robust")
+    code = main(["optimise", str(SMALL), "--out", str(out)])
+    return code, out, json.loads((out / "summary.json").read_text())
+
+
+def test_robust_schedule_beats_the_nominal_on_fresh_samples(robust_run):
+    code, out, s = robust_run
+    assert code == 0
+    v = s["validation"]
+    # Fresh samples: another seed than the optimisation's, and other numbers.
+    assert v["seed"] != s["robust"]["seed"]
+    assert v["samples"] == 400
+    nominal, robust = v["nominal"], v["robust"]
+    # The objective statistic (smoothed 99th percentile of the miss, m) on the same fresh
+    # samples, lower is better; the empirical percentile agrees in direction. The
+    # nominal-optimal open-loop schedule hits the target only when nothing is dispersed
+    # (its 99th-percentile miss is ~530 km); 30 robust iterations on 24 samples cut it
+    # to about half (0.50x measured), so the margin asserted (0.7x) is not at the edge of
+    # the noise of 400 validation samples (the empirical 99th percentile's 95 % interval
+    # spans about +-15 % here).
+    assert robust["objective"] < 0.7 * nominal["objective"]
+    assert robust["objective_empirical"] < nominal["objective_empirical"]
+    # The nominal stage met its deterministic target.
+    assert s["nominal_stage"]["status"] == "converged"
+    # The load-factor exceedance falls too (the constraint P(n > 8 g) <= 0.1 %).
+    key = "exceedance_peak_load_factor_g_above_8"
+    assert robust["statistics"][key]["value"] < nominal["statistics"][key]["value"]
+    # The optimisation-sample statistics are reported beside the validation's.
+    assert s["optimisation_samples"]["robust"]["objective"] < s["optimisation_samples"]["nominal"]["objective"]
+
+
+def test_robust_command_files(robust_run):
+    _, out, s = robust_run
+    for name in ("summary.json", "controls.npz", "history.csv", "validation_samples.npz",
+                 "robust_miss_distribution.png", "robust_loads.png", "robust_footprint.png",
+                 "robust_controls.png", "robust_convergence.png"):
+        assert (out / name).is_file(), name
+    c = np.load(out / "controls.npz")
+    assert c["robust_bank_nodes_deg"].shape == c["nominal_bank_nodes_deg"].shape == (10,)
+    # The robust span is the nominal optimum's [0, t_f].
+    assert c["robust_bank_node_positions_s"][-1] == pytest.approx(s["nominal_stage"]["t_final_s"], rel=1e-12)
+    v = np.load(out / "validation_samples.npz")
+    assert v["robust_miss_distance_m"].shape == (400,)
+    assert float(np.percentile(v["robust_miss_distance_m"], 99)) == pytest.approx(
+        s["validation"]["robust"]["miss_distance_m_percentiles"]["percentiles"]["99"], rel=1e-12)
+    assert s["optimisation"]["iterations"] <= 30
+    assert s["robust"]["samples"] == 24
+
+
+def test_resume_continues_from_the_checkpoint(robust_run, tmp_path):
+    """--resume after a finished run reruns no iteration and gives the same schedule."""
+    _, out, s = robust_run
+    import shutil
+
+    copy = tmp_path / "again"
+    shutil.copytree(out, copy)
+    assert main(["optimise", str(SMALL), "--out", str(copy), "--resume", "--no-plots"]) == 0
+    s2 = json.loads((copy / "summary.json").read_text())
+    assert s2["optimisation"]["iterations"] == s["optimisation"]["iterations"]
+    c1, c2 = np.load(out / "controls.npz"), np.load(copy / "controls.npz")
+    np.testing.assert_array_equal(c1["robust_bank_nodes_deg"], c2["robust_bank_nodes_deg"])
+    assert s2["validation"]["robust"]["objective"] == s["validation"]["robust"]["objective"]
+
+
+@pytest.mark.parametrize(
+    "old, new, key",
+    [
+        ("validation_seed = 2", "validation_seed = 1", "robust.validation_seed"),
+        ('outcome = "miss_distance_m"', 'outcome = "miss_m"', "robust.objective.outcome"),
+        ("percentile = 99.0\n", "\n", "robust.objective.percentile"),
+        ("threshold = 8.0\n", "\n", "robust.constraints.0.threshold"),
+        ('method = "sqp"', 'method = "lbfgs"', "optimiser.method"),
+        ("samples = 24\n", "samples = 1\n", "robust.samples"),
+    ],
+)
+def test_bad_robust_input_exits_2_naming_the_key(old, new, key, tmp_path, capsys):
+    text = SMALL.read_text()
+    assert old in text
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace(old, new, 1))
+    out = tmp_path / "out"
+    assert main(["optimise", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(bad) in err[0] and key in err[0], err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_spec_reads_the_target_from_the_objective():
+    cfg = load_config(SMALL)
+    spec = read_robust_spec(cfg)
+    assert spec.objective.percentile == 99.0
+    table = read_toml(SMALL)
+    table.pop("objective")
+    table["robust"].pop("target_latitude_deg", None)
+    cfg2 = parse_config(table, source="x.toml")
+    with pytest.raises(ConfigError, match="robust.target_latitude_deg"):
+        read_robust_spec(cfg2)
+
+
+def test_validation_path_equals_the_optimisation_path():
+    """The fresh-sample validation (the lane-streamed path of edla-jax dispersion) and the
+    optimisation's vmapped flights give the same outcomes for the same samples, and the
+    miss distance equals the great-circle angle between unit vectors (an independent
+    formula: arccos of the dot product) times the radius."""
+    import equinox as eqx
+
+    from edla_jax.config import build_problem, build_robust_problem, model_with_seed
+    from edla_jax.optimise import validation_outcomes
+
+    cfg = load_config(SMALL)
+    spec = read_robust_spec(cfg)
+    prob = build_robust_problem(cfg, spec, samples=8)
+    out, status = eqx.filter_jit(prob.outcomes)(prob.base)
+    # The validation path with the optimisation's seed: the same samples.
+    val = validation_outcomes(build_problem(cfg), model_with_seed(cfg, spec.seed), prob.base.controls, samples=8,
+                              rk4_dt_s=prob.dt_s, target_rad=tuple(float(x) for x in prob.target_rad),
+                              state_form=spec.state_form)
+    np.testing.assert_array_equal(val["status"], np.asarray(status))
+    # The two paths run the same step function; vectorised code of another batch shape
+    # may round differently in the last bits, hence 1e-12.
+    for key in ("miss_distance_m", "downrange_m", "peak_load_factor_g", "peak_heat_rate_W_m2", "heat_load_J_m2", "t_final_s"):
+        np.testing.assert_allclose(val[key], np.asarray(out[key]), rtol=1e-12, err_msg=key)
+
+    lat, lon = np.radians(val["final_latitude_deg"]), np.radians(val["final_longitude_deg"])
+    lat_t, lon_t = np.radians(spec.target_latitude_deg or -15.4121), np.radians(spec.target_longitude_deg or 194.8501)
+    u = np.stack([np.cos(lat) * np.cos(lon), np.cos(lat) * np.sin(lon), np.sin(lat)], axis=1)
+    ut = np.array([np.cos(lat_t) * np.cos(lon_t), np.cos(lat_t) * np.sin(lon_t), np.sin(lat_t)])
+    angle = np.arccos(np.clip(u @ ut, -1.0, 1.0))
+    radius = float(prob.base.planet.radius_m)
+    # arccos loses digits near zero separation (misses here are > 10 km): 1e-3 m.
+    np.testing.assert_allclose(val["miss_distance_m"], radius * angle, atol=1e-3)

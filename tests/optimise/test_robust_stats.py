@@ -1,0 +1,130 @@
+"""Differentiable dispersion statistics (edla_jax.optimise.robust_stats) and their
+gradients through the dispersed flights, with common random numbers (the robust problem)."""
+
+import math
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from helpers import central_difference_jacobian
+
+from edla_jax.config import build_robust_problem, load_config
+from edla_jax.optimise import robust_stats as rs
+from edla_jax.optimise import sample_outcomes
+
+ROOT = Path(__file__).resolve().parents[2]
+SMALL = ROOT / "tests" / "data" / "apollo_robust_small.toml"
+
+
+# ------------------------------------------------------------ the statistics alone
+
+def test_smooth_quantile_tends_to_the_empirical_quantile():
+    x = np.random.default_rng(0).normal(size=999)
+    s = np.sort(x)
+    # With a vanishing kernel, F_tau(t) = q = 0.99 puts t between the order statistics
+    # that bracket q N = 989.01: x_(989) and x_(990) (1-based).
+    t = float(rs.smooth_quantile(jnp.asarray(x), 0.99, 1e-9))
+    assert s[988] - 1e-7 <= t <= s[989] + 1e-7
+    # With the default kernel, within the binomial 95 % interval of the 99th percentile
+    # of N = 999 standard normal samples (order statistics 983..995).
+    tau = rs.default_bandwidth(x)
+    t = float(rs.smooth_quantile(jnp.asarray(x), 0.99, tau))
+    assert s[982] <= t <= s[994]
+
+
+def test_cvar_closed_form_and_exceedance_limit():
+    # 1000 equally spaced points on [0, 1): the mean of the top 10 % is 0.9495; at q =
+    # 0.9905 the tail is 9.5 samples: (sum of the 9 largest + 0.5 x_(10th)) / 9.5.
+    x = jnp.arange(1000, dtype=float) / 1000.0
+    assert float(rs.cvar(x, 0.9)) == pytest.approx(0.9495, abs=1e-12)
+    top = np.sort(np.asarray(x))[::-1]
+    assert float(rs.cvar(x, 0.9905)) == pytest.approx((top[:9].sum() + 0.5 * top[9]) / 9.5, abs=1e-12)
+    # P(x > 0.8965): 103 points are above; a vanishing kernel gives the count.
+    assert float(rs.smooth_exceedance(x, 0.8965, 1e-9)) == pytest.approx(0.103, abs=1e-12)
+    assert float(rs.std(x)) == pytest.approx(float(np.std(np.asarray(x), ddof=1)), rel=1e-13)
+
+
+@pytest.mark.parametrize("kind", ["mean", "std", "quantile", "cvar", "exceedance"])
+def test_statistic_gradients_match_central_differences(kind):
+    x = jnp.asarray(np.random.default_rng(1).lognormal(size=200))
+    tau = rs.default_bandwidth(x)
+    kw = {"percentile": 97.0, "threshold": float(np.median(np.asarray(x))), "tau": tau}
+    f = jax.jit(lambda v: rs.statistic(kind, v, **kw))
+    g_rev, g_fwd = jax.grad(f)(x), jax.jacfwd(f)(x)
+    h = 1e-6
+    idx = np.arange(0, 200, 7)
+    fd = np.array([(float(f(x.at[i].add(h))) - float(f(x.at[i].add(-h)))) / (2 * h) for i in idx])
+    # Central differences: truncation O(h^2 f''') ~ 1e-12 and round-off ~ eps |f| / h
+    # ~ 1e-10 for these O(1) statistics; the CVaR is piecewise linear (exact between
+    # kinks, and no order statistic changes within h here).
+    np.testing.assert_allclose(np.asarray(g_rev)[idx], fd, atol=1e-8)
+    np.testing.assert_allclose(np.asarray(g_fwd), np.asarray(g_rev), atol=1e-13)
+
+
+# ------------------------------------------------------------ through the flights
+
+@pytest.fixture(scope="module")
+def small_problem():
+    cfg = load_config(SMALL)
+    return build_robust_problem(cfg, samples=24)
+
+
+def test_statistic_gradients_through_dispersed_flights(small_problem):
+    """d(statistic)/d(bank nodes, reference area) through 24 dispersed Apollo 10 flights
+    (each ending on its own altitude event, whose time sensitivity is included) equals
+    central differences with the same samples (common random numbers)."""
+    prob = small_problem
+    area0 = float(prob.base.vehicle.reference_area_m2)
+    nodes0 = prob.base.controls.bank.values_rad
+    outcomes = ("miss_distance_m", "peak_load_factor_g", "peak_heat_rate_W_m2")
+    out0, _ = eqx.filter_jit(prob.outcomes)(prob.base)
+    taus = {k: rs.default_bandwidth(np.asarray(out0[k])) for k in outcomes}
+    thresholds = {k: float(np.median(np.asarray(out0[k]))) for k in outcomes}
+
+    def stats(theta):
+        p = eqx.tree_at(lambda q: (q.controls.bank.values_rad, q.vehicle.reference_area_m2), prob.base,
+                        (theta[:-1], area0 * theta[-1]))
+        out, _ = sample_outcomes(p, prob.model, prob.inputs, prob.dt_s, prob.target_rad, prob.state_form)
+        rows = []
+        for k in outcomes:
+            x = out[k]
+            rows += [rs.mean(x), rs.std(x), rs.smooth_quantile(x, 0.95, taus[k]), rs.cvar(x, 0.9),
+                     rs.smooth_exceedance(x, thresholds[k], taus[k])]
+        return jnp.stack(rows)
+
+    theta0 = jnp.concatenate([nodes0, jnp.ones(1)])
+    jac = np.asarray(jax.jit(jax.jacfwd(stats))(theta0))
+    f = jax.jit(stats)
+    h = 1e-6  # rad on a node, a relative 1e-6 on the area
+    fd = central_difference_jacobian(f, np.asarray(theta0), h)
+    # Per statistic (row), against the row's largest derivative: central differences of
+    # the fixed-step flights carry truncation O(h^2) ~ 1e-12 and round-off ~ eps |s| / h
+    # ~ 1e-10 relative; the event location (Newton on the step's Hermite interpolant)
+    # and the parabolic peak refinement converge to ~1e-14. 1e-5 leaves room for the
+    # largest of these over 24 samples without hiding a wrong term, which would be O(1).
+    scale = np.max(np.abs(jac), axis=1, keepdims=True)
+    assert np.all(scale > 0)
+    err = np.abs(jac - fd) / scale
+    assert err.max() < 1e-5, err.max(axis=1)
+
+
+def test_rows_and_jacobian_equal_central_differences(small_problem):
+    """The robust problem's SQP rows (objective and constraint statistics) and their
+    per-sample-forward, reverse-through-the-statistics Jacobian."""
+    prob = small_problem
+    z = prob.initial_z()
+    F, J, evaluation = eqx.filter_jit(prob.rows_and_jacobian)(z)
+    ev = eqx.filter_jit(prob.evaluate)
+    np.testing.assert_allclose(np.asarray(F), np.asarray(ev(z).rows()), rtol=1e-12, atol=1e-12)
+
+    def rows(zz):
+        return np.asarray(ev(jnp.asarray(zz)).rows())
+
+    fd = central_difference_jacobian(rows, np.asarray(z), 1e-6)
+    scale = np.maximum(np.max(np.abs(np.asarray(J)), axis=1, keepdims=True), 1e-12)
+    assert np.max(np.abs(np.asarray(J) - fd) / scale) < 1e-5
+    assert bool(evaluation.ok)

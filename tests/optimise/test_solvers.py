@@ -1,0 +1,121 @@
+"""The solvers on small problems of known answer, through the problem interface alone
+(as optax tests its optimisers on a parabola and Rosenbrock's function): SQP and the
+augmented Lagrangian (L-BFGS, Adam, Levenberg–Marquardt inner solvers) against SciPy's
+SLSQP, the best-iterate wrapper, and a second step that does not recompile."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from edla_jax.optimise import (
+    SQP,
+    AbstractConstrainedProblem,
+    AugmentedLagrangian,
+    BestSoFar,
+    Evaluation,
+    OptimiserStatus,
+    optimisation_step,
+    run_steps,
+    solve_optimisation,
+)
+
+
+class Rosenbrock(AbstractConstrainedProblem):
+    """min (1 - x)^2 + 100 (y - x^2)^2  s.t.  x + 2 y = 1.5 (equality), x^2 + y^2 <= 0.8."""
+
+    shift: jax.Array
+
+    def initial_z(self):
+        return jnp.asarray([-0.5, 0.8])
+
+    def num_equalities(self):
+        return 1
+
+    def evaluate(self, z):
+        x, y = z[0] + self.shift, z[1]
+        f = (1.0 - x) ** 2 + 100.0 * (y - x * x) ** 2
+        c = jnp.stack([x + 2.0 * y - 1.5])
+        g = jnp.stack([x * x + y * y - 0.8])
+        return Evaluation(objective=f, equalities=c, inequalities=g, ok=jnp.isfinite(f), info=None,
+                          objective_residuals=jnp.stack([1.0 - x, 10.0 * (y - x * x)]))
+
+
+@pytest.fixture(scope="module")
+def reference():
+    ref = minimize(lambda v: (1 - v[0]) ** 2 + 100 * (v[1] - v[0] ** 2) ** 2, np.asarray([-0.5, 0.8]), method="SLSQP",
+                   tol=1e-14, constraints=[{"type": "eq", "fun": lambda v: v[0] + 2 * v[1] - 1.5},
+                                           {"type": "ineq", "fun": lambda v: 0.8 - v[0] ** 2 - v[1] ** 2}])
+    assert ref.success
+    return ref.x
+
+
+SOLVERS = {
+    "sqp": SQP(constraint_tol=1e-10, gradient_tolerance=1e-10, objective_tolerance=0.0),
+    "lbfgs": AugmentedLagrangian(method="lbfgs", inner_iterations=60, constraint_tol=1e-9, gradient_tolerance=1e-10,
+                                 objective_tolerance=1e-15, penalty_initial=10.0),
+    "levenberg_marquardt": AugmentedLagrangian(method="levenberg_marquardt", inner_iterations=1, outer_iterations=25,
+                                               penalty_initial=100.0, penalty_growth=1.0),
+}
+
+
+@pytest.mark.parametrize("name", sorted(SOLVERS))
+def test_solvers_reach_the_constrained_minimum(name, reference):
+    problem = Rosenbrock(shift=jnp.asarray(0.0))
+    state = jax.jit(lambda p: solve_optimisation(p, BestSoFar(SOLVERS[name]), 2000))(problem)
+    assert state.status == OptimiserStatus.converged, int(state.status)
+    # The constrained optimum is a regular KKT point: every solver reaches it to its
+    # tolerances (1e-10 scaled violation), 1e-6 in z being far above that and far below
+    # the distance to any other point satisfying the constraints.
+    z = state.best.z if name != "levenberg_marquardt" else state.inner.z
+    np.testing.assert_allclose(np.asarray(z), reference, atol=1e-6)
+
+
+def test_a_solver_sees_only_the_interface():
+    """A problem class the solvers have never heard of: its evaluate is all they call."""
+    calls = []
+
+    class Counting(Rosenbrock):
+        def evaluate(self, z):
+            calls.append(1)  # at trace time only
+            return super().evaluate(z)
+
+    solver = BestSoFar(SOLVERS["sqp"])
+    problem = Counting(shift=jnp.asarray(0.0))
+    state = solver.init(problem)
+    step = eqx.filter_jit(optimisation_step)
+    state, _ = step(problem, solver, state)
+    traced = len(calls)
+    assert traced > 0
+    # A second step with new numbers in the problem and the state does not recompile.
+    state, _ = step(eqx.tree_at(lambda p: p.shift, problem, jnp.asarray(1e-3)), solver, state)
+    assert len(calls) == traced
+
+
+def test_best_so_far_returns_the_best_iterate_after_a_failure():
+    class FailsLater(Rosenbrock):
+        def evaluate(self, z):
+            ev = super().evaluate(z)
+            # Beyond x = 0.2 the "flight" fails: the objective is NaN.
+            bad = z[0] > 0.2
+            return eqx.tree_at(lambda e: (e.objective, e.ok), ev, (jnp.where(bad, jnp.nan, ev.objective), ~bad & ev.ok))
+
+    problem = FailsLater(shift=jnp.asarray(0.0))
+    run = run_steps(problem, BestSoFar(AugmentedLagrangian(method="adam", learning_rate=0.2, inner_iterations=50)), 500)
+    assert run.state.status == OptimiserStatus.non_finite
+    best = run.state.best
+    assert np.isfinite(float(best.objective)) and float(best.z[0]) <= 0.2
+    # The best is the lowest violation among the finite iterates seen (none is feasible
+    # to the tolerance here), as the history's rows show.
+    worst = run.history.column("worst_violation")
+    finite = np.isfinite(run.history.column("objective"))
+    assert float(best.violation) == pytest.approx(np.min(worst[finite]))
+
+
+def test_history_columns_are_named():
+    run = run_steps(Rosenbrock(shift=jnp.asarray(0.0)), BestSoFar(SOLVERS["sqp"]), 5)
+    assert run.history.columns[:3] == ["iteration", "line_search_halvings", "objective"]
+    assert run.history.columns[-1] == "wall_time_s"
+    np.testing.assert_array_equal(run.history.column("iteration"), np.arange(len(run.history.rows)))

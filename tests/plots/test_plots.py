@@ -1,0 +1,115 @@
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import time
+
+import numpy as np
+import pytest
+
+from edla_jax.io import TRAJECTORY_ARRAY_NAMES, ResultWriter
+from edla_jax.plots.trajectory import (
+    plot_altitude_speed,
+    plot_controls,
+    plot_ground_track,
+    plot_time_histories,
+    plot_trajectory,
+)
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+FIGURES = ["altitude_speed.png", "time_histories.png", "ground_track.png", "controls.png"]
+LIMITS = {"max_heat_rate_W_m2": 7e5, "max_load_factor_g": 4.0, "max_dynamic_pressure_Pa": 3e4}
+
+
+def synthetic_arrays(n=200, t_final=600.0):
+    """trajectory.npz-shaped arrays of a plausible entry (a heat pulse, a load peak),
+    crossing the antimeridian so the ground track's unwrapping is exercised."""
+    t = np.linspace(0.0, t_final, n)
+    s = t / t_final
+    h = 120e3 * (1 - s) ** 1.5
+    v = 7500.0 * (1 - 0.95 * s**2)
+    pulse = np.exp(-(((s - 0.4) / 0.12) ** 2))
+    return {
+        "t_s": t,
+        "h_m": h,
+        "lon_rad": np.angle(np.exp(1j * (np.pi - 0.05 + 0.1 * s))),
+        "lat_rad": -0.3 + 0.2 * s,
+        "v_mps": v,
+        "gamma_rad": -0.1 * (1 + s),
+        "psi_rad": 1.2 + 0.1 * s,
+        "m_kg": np.full(n, 5000.0),
+        "alpha_rad": np.radians(20.0 + 5.0 * s),
+        "sigma_rad": np.radians(60.0 - 120.0 * s),
+        "heat_rate_W_m2": 8e5 * pulse,
+        "heat_load_J_m2": np.cumsum(8e5 * pulse) * (t_final / max(n - 1, 1)),
+        "dynamic_pressure_Pa": 2.5e4 * np.exp(-(((s - 0.55) / 0.15) ** 2)),
+        "load_factor_g": 4.5 * np.exp(-(((s - 0.55) / 0.15) ** 2)),
+        "mach": v / 300.0,
+    }
+
+
+def _assert_png(path):
+    data = path.read_bytes()
+    assert len(data) > 1000
+    assert data.startswith(PNG_SIGNATURE)
+
+
+def test_plot_trajectory_writes_all_pngs(tmp_path):
+    arrays = synthetic_arrays()
+    assert set(arrays) == set(TRAJECTORY_ARRAY_NAMES)
+    names = plot_trajectory(arrays, lambda name: tmp_path / name, limits=LIMITS)
+    assert names == FIGURES
+    for name in names:
+        _assert_png(tmp_path / name)
+
+
+def test_plot_trajectory_through_the_result_writer(tmp_path):
+    out = tmp_path / "out"
+    with ResultWriter(out) as w:
+        names = plot_trajectory(synthetic_arrays(), w.path)
+    assert sorted(p.name for p in out.iterdir()) == sorted(names)
+    for name in names:
+        _assert_png(out / name)
+
+
+@pytest.mark.parametrize("n", [1, 2])
+def test_degenerate_trajectories_still_plot(tmp_path, n):
+    arrays = synthetic_arrays(n=n)
+    arrays["heat_rate_W_m2"] = np.zeros(n)  # constant colour value
+    for name in plot_trajectory(arrays, lambda name: tmp_path / name, limits={}):
+        _assert_png(tmp_path / name)
+
+
+def test_non_finite_values_do_not_break_the_plots(tmp_path):
+    arrays = synthetic_arrays()
+    arrays["heat_rate_W_m2"][-1] = np.nan
+    arrays["load_factor_g"][-3:] = np.inf
+    for name in plot_trajectory(arrays, lambda name: tmp_path / name, limits=LIMITS):
+        _assert_png(tmp_path / name)
+
+
+def test_individual_plot_functions(tmp_path):
+    arrays = synthetic_arrays()
+    plot_altitude_speed(arrays, tmp_path / "a.png")
+    plot_time_histories(arrays, tmp_path / "b.png", limits={"max_load_factor_g": 4.0})
+    plot_ground_track(arrays, tmp_path / "c.png")
+    plot_controls(arrays, tmp_path / "d.png")
+    for name in "abcd":
+        _assert_png(tmp_path / f"{name}.png")
+
+
+def test_limit_lines_change_the_figure(tmp_path):
+    arrays = synthetic_arrays()
+    plot_time_histories(arrays, tmp_path / "plain.png")
+    plot_time_histories(arrays, tmp_path / "limits.png", limits=LIMITS)
+    assert (tmp_path / "plain.png").read_bytes() != (tmp_path / "limits.png").read_bytes()
+
+
+def test_plots_are_fast_for_long_trajectories(tmp_path):
+    arrays = synthetic_arrays(n=5000)
+    plot_trajectory(arrays, lambda name: tmp_path / "warm.png")  # font cache, imports
+    start = time.perf_counter()
+    plot_trajectory(arrays, lambda name: tmp_path / name, limits=LIMITS)
+    elapsed = time.perf_counter() - start
+    # The target is < 2 s; the bound leaves room for a loaded CI machine.
+    assert elapsed < 6.0, f"plotting 5000 points took {elapsed:.2f} s"

@@ -1,0 +1,74 @@
+"""The one RK4 of the project: its order (the log-log slope of the error against the step,
+as diffrax's tests check their tableaux), the tuple-of-scalars form of the batch
+integrator, and the per-stage form of the optimiser's transcription."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from edla_jax.simulation import RK4, rk4_step, stage_coefficients
+
+
+def kepler(t, y):
+    """A planar orbit, mu = 1: state (x, y, vx, vy)."""
+    x, yy, vx, vy = y[0], y[1], y[2], y[3]
+    r3 = (x * x + yy * yy) ** 1.5
+    return jnp.stack([vx, vy, -x / r3, -yy / r3])
+
+
+def _integrate(f, y0, t1, steps, state=lambda y: y):
+    h = t1 / steps
+
+    def body(k, y):
+        return rk4_step(f, k * h, y, h)
+
+    return jax.lax.fori_loop(0, steps, body, state(y0))
+
+
+def test_convergence_order_is_four():
+    # An eccentric orbit (e = 0.5) over one period: the exact end state is the start.
+    e = 0.5
+    y0 = jnp.asarray([1.0 - e, 0.0, 0.0, np.sqrt((1.0 + e) / (1.0 - e))])
+    period = 2.0 * np.pi  # semi-major axis 1
+    steps = np.asarray([200, 400, 800, 1600])
+    errors = [float(jnp.max(jnp.abs(jax.jit(_integrate, static_argnums=(3,))(kepler, y0, period, int(n)) - y0)))
+              for n in steps]
+    slope = np.polyfit(np.log(period / steps), np.log(errors), 1)[0]
+    # The asymptotic slope is the order: 4 for RK4 (2nd or 3rd order would be off by 1+).
+    assert slope == pytest.approx(RK4.order, abs=0.1), (slope, errors)
+
+
+def test_tuple_state_takes_the_same_steps_as_the_array_state():
+    # The batch integrator carries its state as a tuple of scalars (one array per
+    # component when vmapped): the same arithmetic, so the same bits.
+    y0 = jnp.asarray([0.5, 0.0, 0.0, np.sqrt(3.0)])
+
+    def tuple_field(t, y):
+        return tuple(kepler(t, jnp.stack(y)))
+
+    a = _integrate(kepler, y0, 3.0, 50)
+    b = _integrate(tuple_field, y0, 3.0, 50, state=lambda y: tuple(y))
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(jnp.stack(b)))
+
+
+def test_stage_form_is_the_same_step():
+    """One stage per pass (``y + c_i dt k_{i-1}``, weights ``w_i / W``), as the optimiser's
+    transcription loops, is the tableau's step."""
+    c = stage_coefficients()
+    y = jnp.asarray([0.5, 0.1, 0.2, 1.5])
+    h = 0.05
+    k_prev = jnp.zeros_like(y)
+    acc = jnp.zeros_like(y)
+    for i in range(4):
+        k_prev = kepler(c.input_fraction[i] * h, y + c.input_fraction[i] * h * k_prev)
+        acc = acc + c.weight_numerator[i] * k_prev
+    staged = y + h / c.weight_denominator * acc
+    np.testing.assert_allclose(np.asarray(staged), np.asarray(rk4_step(kepler, 0.0, y, h)), rtol=1e-15, atol=1e-16)
+
+
+def test_the_tableau_is_consistent():
+    # sum b = 1 and c_i = sum_j a_ij: a consistent explicit method.
+    assert sum(n / d for n, d in RK4.b) == pytest.approx(1.0, abs=1e-15)
+    for ci, row in zip(RK4.c, RK4.a):
+        assert ci[0] / ci[1] == pytest.approx(sum(n / d for n, d in row), abs=1e-15)
