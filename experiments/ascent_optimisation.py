@@ -69,9 +69,9 @@ def main() -> None:
         timings.append(time.perf_counter() - t0)
     print(f"config {args.config}, method {args.method}, free {free}, {args.outer} x {args.inner} iterations")
     print(f"wall time: first run (with compilation) {timings[0]:.1f} s, second run {timings[1]:.1f} s")
-    print("outer iteration: residuals (altitude / 10 km, gamma / 1 deg, speed deficit / 100 m/s)")
+    print("multiplier update: |residuals| (altitude / 10 km, gamma / 1 deg, speed deficit / 100 m/s)")
     for k, r in enumerate(np.asarray(result.residuals)):
-        print(f"  {k}: {r[0]:+.3e} {r[1]:+.3e} {r[2]:+.3e}")
+        print(f"  {k}: {r[0]:.3e} {r[1]:.3e} {r[2]:.3e}")
     tuned = result.problem
     traj = eqx.filter_jit(simulate_ascent)(tuned)
     b = delta_v_budget(tuned, traj)

@@ -5,7 +5,7 @@ Earth, USSA 1976 with the altitude-correlated density perturbation, bank schedul
 Sutton–Graves heating) for all, each integrated to the same terminal event:
 
 1. ``edla-jax dispersion`` on ``--samples`` samples (default 10^5): the command itself,
-   run as a subprocess (``python -m edla_jax.cli dispersion ... --no-plots``) twice with a
+   run as a subprocess (``python -m edla_jax dispersion ... --no-plots``) twice with a
    fresh persistent compilation cache: cold (JAX's start and compilation included) and
    warm (compilation cached, as every later run of the same config), with one forced host
    device per CPU core (``--host-devices``); and the in-process samples/s after the first
@@ -50,7 +50,8 @@ import jax.numpy as jnp
 import edla_jax as ej
 from edla_jax.models import atmosphere as atm
 from edla_jax.config import build_problem
-from edla_jax.dispersion import nominal_problem, parse_dispersion
+from edla_jax.config import parse_dispersion
+from edla_jax.dispersion import nominal_problem
 from edla_jax.simulation import SolverSettings, simulate
 
 # ----------------------------------------------------------------- NumPy model
@@ -297,7 +298,7 @@ def main() -> None:
 
     cfg = ej.load_config(args.config)
     spec, model = parse_dispersion(cfg)
-    problem = nominal_problem(cfg, model)
+    problem = nominal_problem(build_problem(cfg), model)
     print(f"device: {jax.devices()[0].device_kind} ({jax.devices()[0].platform}), {os.cpu_count()} CPU cores")
     print(f"config: {args.config}; integrator {spec.integrator}, rk4_dt_s {spec.rk4_dt_s}")
 
@@ -310,7 +311,7 @@ def main() -> None:
         host_devices = args.host_devices or (os.cpu_count() or 1)
         if jax.devices()[0].platform == "cpu" and host_devices > 1:
             env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={host_devices}").strip()
-        cmd = [sys.executable, "-m", "edla_jax.cli", "dispersion", args.config, "--samples", str(args.samples),
+        cmd = [sys.executable, "-m", "edla_jax", "dispersion", args.config, "--samples", str(args.samples),
                "--no-plots", "--out", str(Path(tmp) / out)]
         if args.batch_size:
             cmd += ["--batch-size", str(args.batch_size)]

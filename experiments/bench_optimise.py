@@ -46,8 +46,8 @@ import jax.numpy as jnp
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from edla_jax.config import load_config
-from edla_jax.optimise import build_optimisation, finish, fixed_step_jacobian, init_state, step
+from edla_jax.config import load_config, optimisation_of, optimisation_spec
+from edla_jax.optimise import finish, fixed_step_jacobian, init_optimisation_state, optimisation_step
 from edla_jax.simulation import simulate
 
 PEER_SOLVE_S = 0.3
@@ -67,21 +67,27 @@ def _time(fn, *args, repeats=5):
 def optimise_case(name: str) -> dict:
     cfg = load_config(ROOT / "configs" / f"{name}.toml")
     t0 = time.perf_counter()
-    prob, options = build_optimisation(cfg)
+    prob, options = optimisation_of(cfg)
+    solver = options.solver()
     setup_s = time.perf_counter() - t0
-    stepj = eqx.filter_jit(step)
-    state = init_state(prob, options)
+
+    @eqx.filter_jit
+    def stepj(state):
+        return optimisation_step(prob, solver, state)[0]
+
+    state = init_optimisation_state(prob, solver)
     t = time.perf_counter()
-    state = jax.block_until_ready(stepj(prob, options, state))
+    state = jax.block_until_ready(stepj(state))
     compile_s = time.perf_counter() - t
     t = time.perf_counter()
-    iterations = cfg.optimiser["iterations"]
+    iterations = optimisation_spec(cfg).iterations
     while int(state.status) == 0 and int(state.iteration) < iterations:
-        state = stepj(prob, options, state)
+        state = stepj(state)
     state = jax.block_until_ready(finish(state, iterations))
     solve_s = time.perf_counter() - t
-    *_, info = eqx.filter_jit(prob.evaluate)(state.best_z)
-    problem, _, _ = prob.unpack(state.best_z)
+    best_z = state.best.z
+    info = eqx.filter_jit(prob.evaluate)(best_z).info
+    problem = prob.optimum(best_z)
     t = time.perf_counter()
     traj = jax.block_until_ready(eqx.filter_jit(simulate)(problem))
     resim_s = time.perf_counter() - t
@@ -89,11 +95,11 @@ def optimise_case(name: str) -> dict:
         "case": name, "status": int(state.status), "iterations": int(state.iteration),
         "setup_s": setup_s, "compile_s": compile_s, "solve_s": solve_s, "resim_s": resim_s,
         "lat_deg": math.degrees(float(traj.final_state[2])), "t_final_s": float(traj.t_final_s),
-        "transcription_lat_deg": math.degrees(float(info["final_state"][2])),
+        "transcription_lat_deg": math.degrees(float(info.final_state[2])),
         "h_err_m": float(traj.final_state[0]) - 24384.0, "v_err_mps": float(traj.final_state[3]) - 762.0,
         "gamma_err_deg": math.degrees(float(traj.final_state[4])) + 5.0,
         "peak_q_btu": float(traj.peak_heat_rate_W_m2) / 11356.53,
-        "prob": prob, "z": state.best_z,
+        "prob": prob, "z": best_z,
     }
 
 
@@ -105,11 +111,11 @@ def gradient_costs(prob, z, repeats) -> dict:
         p = _with_transcription(prob, transcription)
 
         def objective(z, p=p):
-            return p.evaluate(z)[0]
+            return p.evaluate(z).objective
 
         def rows(z, p=p):
-            f, c, g, _ = p.evaluate(z)
-            return jnp.concatenate([f[None], c, g])
+            e = p.evaluate(z)
+            return jnp.concatenate([e.objective[None], e.equalities, e.inequalities])
 
         fwd = _time(jax.jit(objective), z, repeats=repeats)
         vg = _time(jax.jit(jax.value_and_grad(objective)), z, repeats=repeats)
@@ -145,7 +151,7 @@ def _warm_runs(case: str) -> list[dict]:
 
 def _one(case: str) -> None:
     cache = os.environ.get("EDLA_JAX_BENCH_CACHE")
-    if cache:  # as the CLI sets it up (edla_jax.cli._enable_compilation_cache)
+    if cache:  # as the CLI sets it up (edla_jax.cli.main)
         jax.config.update("jax_compilation_cache_dir", cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import edla_jax  # noqa: F401  (turns on float64)
-from edla_jax.plots.lecture_figures import command_figures
+from edla_jax.plots import lecture_figures
 
 
 def main() -> int:
@@ -22,9 +23,9 @@ def main() -> int:
     parser.add_argument("--no-numeric", action="store_true", help="analytic curves only")
     args = parser.parse_args()
     start = time.perf_counter()
-    status = command_figures(args)
-    print(f"{time.perf_counter() - start:.1f} s")
-    return status
+    paths = lecture_figures.run_figures(args.out, numeric=not args.no_numeric, quick=args.quick)
+    print(f"wrote {len(paths)} files to {Path(args.out).resolve()} in {time.perf_counter() - start:.1f} s")
+    return 0
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Nominal-optimal vs robust-optimal Apollo 10 bank schedules (issue 7).
+"""Nominal-optimal vs robust-optimal Apollo 10 bank schedules.
 
 Runs ``edla-jax optimise configs/apollo_robust.toml`` (the nominal optimisation, the
 robust one on common random numbers, the validation of both schedules on fresh
@@ -43,11 +43,10 @@ def main(argv=None) -> int:
     import equinox as eqx
     import jax
 
-    from edla_jax.config import load_config
+    from edla_jax.config import build_robust_problem, load_config, read_robust_spec
     from edla_jax.io import ResultWriter
-    from edla_jax.robust import build_robust, read_robust_spec
     from edla_jax.jobs import run_robust
-    from edla_jax.robust_plots import plot_robust
+    from edla_jax.plots import plot_robust
 
     cfg = load_config(args.config)
     t0 = time.perf_counter()
@@ -58,7 +57,7 @@ def main(argv=None) -> int:
     if not args.no_cost:
         # One forward evaluation of the rows against one evaluation of their Jacobian, at
         # the starting point, in this process (best of 3 after compiling each).
-        prob = build_robust(cfg, read_robust_spec(cfg))
+        prob = build_robust_problem(cfg, read_robust_spec(cfg))
         z = prob.initial_z()
         fwd = eqx.filter_jit(prob.evaluate)
         jac = eqx.filter_jit(prob.rows_and_jacobian)

@@ -1,13 +1,13 @@
 """Shuttle entry corridor: the batched maximum-crossrange map, and the benchmark of the
-batched solve against one solve alone (issue 7).
+batched solve against one solve alone.
 
 Runs configs/shuttle_corridor.toml (Betts' Shuttle maximum-crossrange case (a) over a
 10 x 10 grid of entry flight-path angles and speeds) through
-:func:`edla_jax.optimise_batch.run_optimise_batch`, which in one process
+:func:`edla_jax.jobs.run_optimise_batch`, which in one process
 
   * solves member ``batch.single_member`` alone (the unbatched jitted ``solve``) and times it
     after its compile;
-  * solves every member batched (``--driver one_call``: one ``jit(vmap(solve))`` call;
+  * solves every member batched (``--driver one_call``: one ``jit(vmap(solve_optimisation))`` call;
     ``steps``: ``jit(vmap(step))`` per iteration from Python, as the CLI does) and times it
     after its compile;
 
@@ -40,7 +40,9 @@ sys.path.insert(0, str(ROOT))
 
 from edla_jax.config import load_config, parse_config, read_toml  # noqa: E402
 from edla_jax.io import ResultWriter  # noqa: E402
-from edla_jax.optimise_batch import parse_batch, plot_batch, run_optimise_batch  # noqa: E402
+from edla_jax.config import parse_batch  # noqa: E402
+from edla_jax.jobs import run_optimise_batch  # noqa: E402
+from edla_jax.plots import plot_batch  # noqa: E402
 
 
 def _subsample(path: Path, members: int):

@@ -5,7 +5,7 @@ or vehicle parameters::
     mode = "grid"                # Cartesian product, first key slowest; "zip": equal-length lists
     single_member = 0            # the member also solved alone (timing and equality check)
     driver = "steps"             # "steps": jit(vmap(step)) per iteration from Python (progress
-                                 # bar, checkpoints, --resume); "one_call": jit(vmap(solve))
+                                 # bar, checkpoints, --resume); "one_call": jit(vmap(solve_optimisation))
     compact = true               # steps driver: step only the running members
     chunk = 32                   # steps driver, compact: at most this many members per compiled step
     [batch.values]
@@ -55,10 +55,9 @@ class BatchTable(Table):
     single_member: int = Field(0, ge=0)
     driver: Literal["steps", "one_call"] = "steps"
     compact: bool = True
-    # Steps driver, compact: the most members one compiled step runs at once. Measured on
-    # the Shuttle corridor (2-core CPU, per member and SQP iteration): 6.6 ms alone,
-    # 6.5 ms in batches of 4 or 8, 4.8 ms in batches of 32, 7.0 ms in one batch of 100
-    # (the batch's working set outgrows the caches).
+    # Steps driver, compact: the most members one compiled step runs at once. Beyond a few
+    # dozen members the batch's working set outgrows the CPU caches and each member's
+    # step gets slower again (docs/batch_optimisation.md gives the measurements).
     chunk: int = Field(32, ge=1)
 
 

@@ -33,7 +33,7 @@ from ..config import read_optimise_tables, resolved
 from ..dynamics import LAT, LON
 from ..optimise import HISTORY_COLUMNS, OptimiserStatus, build_optimisation, optimise_batch
 from .common import load_solver_checkpoint, progress_bar, save_solver_checkpoint
-from .optimise import CHECKPOINT, config_fingerprint
+from .optimise import config_fingerprint
 
 __all__ = ["MEMBER_COLUMNS", "BatchResult", "run_optimise_batch"]
 

@@ -36,7 +36,6 @@ from typing import NamedTuple
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import optimistix as optx
 from jax import Array
 
 from ..dynamics import GAMMA, MASS, H

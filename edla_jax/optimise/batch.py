@@ -11,7 +11,7 @@ problem's, for every member.
 
 Drivers (:func:`optimise_batch`):
 
-* ``"one_call"``: ``jit(vmap(solve))``: a vmapped ``while_loop`` runs until its slowest
+* ``"one_call"``: ``jit(vmap(solve_optimisation))``: a vmapped ``while_loop`` runs until its slowest
   member has finished, computing every member's step each time (finished members are
   carried unchanged), so its cost is members x the slowest member's iterations;
 * ``"steps"``: ``jit(vmap(step))`` per iteration from Python, with a callback after each

@@ -23,7 +23,6 @@ its limit or by a stated unit, so a scaled violation of 1e-4 means 0.01 % of a l
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -45,7 +44,6 @@ from .solvers import (
     SolverOptions,
     StepReport,
     run_steps,
-    worst_violation,
 )
 from .specs import (
     DEFAULT_TARGET_SCALE_M,

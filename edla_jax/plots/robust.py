@@ -51,7 +51,7 @@ def plot_miss(result, path) -> None:
 
 
 def plot_loads(result, path) -> None:
-    v, s = result.validation, result.summary
+    v = result.validation
     fig = new_figure(11.0, 4.5)
     axes = fig.subplots(1, 2)
     items = (("peak_load_factor_g", 1.0, "peak load factor (g)"), ("peak_heat_rate_W_m2", 1e-6, "peak heat rate (MW/m$^2$)"))

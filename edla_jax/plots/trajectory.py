@@ -11,14 +11,14 @@ and plots in engineering units (km, km/s, kW/m^2, g, kPa, degrees).
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
-from .style import DPI, LIMIT_STYLE, PathFn, new_figure, save_figure
+from .style import LIMIT_STYLE, PathFn, new_figure, save_figure
 
 __all__ = [
     "plot_trajectory",

@@ -25,7 +25,6 @@ trajectory; nothing raises inside traced code unless ``throw=True`` asks for it.
 from __future__ import annotations
 
 import diffrax
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import optimistix as optx

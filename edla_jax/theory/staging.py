@@ -34,7 +34,6 @@ by the project's augmented Lagrangian) is :func:`edla_jax.optimise.gradient_stag
 
 from __future__ import annotations
 
-from typing import Literal
 
 import equinox as eqx
 import jax

@@ -55,7 +55,7 @@ def make_trajectory(t_final=T_FINAL, n_valid=N_VALID, status=0):
     """A hand-built Trajectory laid out as simulate() lays it out: a uniform grid, the
     points past the end marked invalid and filled with the final state."""
     from edla_jax.simulation import Trajectory
-    from edla_jax.models.vehicle import FlightCondition
+    from edla_jax.simulation import FlightCondition
 
     grid = np.arange(N_GRID, dtype=float)
     valid = np.arange(N_GRID) < n_valid
@@ -89,8 +89,11 @@ def make_trajectory(t_final=T_FINAL, n_valid=N_VALID, status=0):
         status=jnp.asarray(status, dtype=jnp.int32),
         num_steps=jnp.asarray(42, dtype=jnp.int32),
         peak_heat_rate_W_m2=jnp.asarray(float(final["heat_rate_W_m2"])),
+        peak_heat_rate_time_s=jnp.asarray(t_final),
         peak_load_factor_g=jnp.asarray(float(final["load_factor_g"])),
+        peak_load_factor_time_s=jnp.asarray(t_final),
         peak_dynamic_pressure_Pa=jnp.asarray(float(final["dynamic_pressure_Pa"])),
+        peak_dynamic_pressure_time_s=jnp.asarray(t_final),
         heat_load_J_m2=jnp.asarray(float(final["heat_load_J_m2"])),
     )
 

@@ -1,7 +1,6 @@
 """Differentiable dispersion statistics (edla_jax.optimise.robust_stats) and their
 gradients through the dispersed flights, with common random numbers (the robust problem)."""
 
-import math
 from pathlib import Path
 
 import equinox as eqx
