@@ -77,16 +77,16 @@ def _layer(module: str) -> str | None:
 
 
 def _targets(module: str, names: list[str]) -> list[str]:
-    """The project modules an import statement reaches (a ``from pkg import submodule``
+    """The project modules an import statement reaches (``from pkg import submodule``
     reaches the submodule)."""
     if not module.startswith("edla_jax"):
         return []
-    out = [module]
-    for name in names:
-        candidate = f"{module}.{name}"
-        if candidate in PATHS:
-            out.append(candidate)
-    return out
+    submodules = [f"{module}.{name}" for name in names if f"{module}.{name}" in PATHS]
+    # Importing a submodule runs its package's __init__ first, as ``from pkg.sub import
+    # x`` does; neither is counted as an edge to the package (it is the parent).
+    if names and len(submodules) == len(names):
+        return submodules
+    return [module, *submodules]
 
 
 def _dependencies(module: str) -> set[str]:

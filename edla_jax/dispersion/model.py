@@ -139,10 +139,6 @@ class DispersionModel(eqx.Module):
     nominal_density_scale: float = eqx.field(static=True)
 
     @property
-    def num_inputs(self) -> int:
-        return len(self.keys)
-
-    @property
     def num_density_nodes(self) -> int:
         return 0 if self.density is None else self.density.num_nodes
 

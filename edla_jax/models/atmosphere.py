@@ -140,19 +140,18 @@ def _layer_bases():
 _T_BASE_K, _P_BASE_PA = _layer_bases()
 
 
-def _top_state():
-    """T, p, rho and the density scale height at the top of the layered model (86 km)."""
+def _top_scale_height_m():
+    """The density scale height at the top of the layered model (86 km), m."""
     r0 = USSA_EARTH_RADIUS_M
     h = USSA_TOP_ALTITUDE_M
     H = r0 * h / (r0 + h)
     T, p = _layer_hydrostatics(H - _H_BASE_M[6], _T_BASE_K[6], _LAPSE_K_M[6], _P_BASE_PA[6])
-    rho = p / (USSA_GAS_CONSTANT_J_KGK * T)
     # d ln(rho)/dH = d ln(p)/dH - d ln(T)/dH = -g0/(R T) - L/T;  dH/dh = (r0/(r0+h))^2.
     dlnrho_dh = -(USSA_G0_MPS2 / (USSA_GAS_CONSTANT_J_KGK * T) + _LAPSE_K_M[6] / T) * (r0 / (r0 + h)) ** 2
-    return T, p, rho, -1.0 / dlnrho_dh
+    return -1.0 / dlnrho_dh
 
 
-USSA_TOP_TEMPERATURE_K, USSA_TOP_PRESSURE_PA, USSA_TOP_DENSITY_KG_M3, USSA_TOP_SCALE_HEIGHT_M = _top_state()
+USSA_TOP_SCALE_HEIGHT_M = _top_scale_height_m()
 
 # Per layer (0..6): base geopotential altitude m', base temperature K, lapse rate K/m',
 # ln(base density / (kg/m^3)) = ln(p_b / (R T_b)).

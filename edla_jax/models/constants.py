@@ -46,8 +46,3 @@ BTU_FT2_TO_J_M2 = BTU_FT2_S_TO_W_M2
 # Angles: one degree in radians (exact, pi/180), and one radian in degrees.
 DEG = math.pi / 180.0
 RAD_DEG = 180.0 / math.pi
-
-# Ratio of specific heats and specific gas constant of air (US Standard Atmosphere
-# 1976: R* / M0 = 8314.32 / 28.9644 J/(kg K)), for the speed of sound a = sqrt(gamma R T).
-GAMMA_AIR = 1.4
-R_AIR_J_KG_K = 8314.32 / 28.9644

@@ -21,11 +21,6 @@ from .style import new_figure, save_figure
 _COLOURS = {"nominal": "tab:orange", "robust": "tab:blue"}
 
 
-def _ok(v, name):
-    x = np.asarray(v[f"{name}_miss_distance_m"], dtype=float)
-    return np.isfinite(x)
-
-
 def plot_miss(result, path) -> None:
     v, s = result.validation, result.summary
     fig = new_figure(11.0, 4.5)

@@ -177,9 +177,9 @@ class AscentProblem(eqx.Module):
     atmosphere: AbstractAtmosphere
     aero: AbstractAero
     stages: tuple[Stage, ...]
-    payload_kg: Array
+    payload_kg: Array = real_field()
     guidance: Guidance
-    initial_state: Array
+    initial_state: Array = real_field()
     settings: AscentSettings = AscentSettings()
 
     @property

@@ -17,7 +17,7 @@ from jax import Array
 from jax.typing import ArrayLike
 
 from ..dynamics import DYNAMICS_MODELS, STATE_SIZE
-from ..models import AbstractAtmosphere, Planet, Vehicle
+from ..models import AbstractAtmosphere, Planet, Vehicle, real_field
 from .controls import ControlSchedules
 from .forces import flight_condition
 
@@ -92,7 +92,7 @@ class EntryProblem(eqx.Module):
     atmosphere: AbstractAtmosphere
     vehicle: Vehicle
     controls: ControlSchedules
-    initial_state: Array
+    initial_state: Array = real_field()
     termination: Termination
     settings: SolverSettings = SolverSettings()
 
