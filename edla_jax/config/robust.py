@@ -18,6 +18,7 @@ from ..dispersion import DispersionModel
 from ..optimise import (
     DEFAULT_STATE_FORM,
     OUTCOMES,
+    QP_RELAXATION_WEIGHT,
     RobustConstraint,
     RobustObjective,
     RobustOptimisation,
@@ -178,10 +179,12 @@ def robust_options(cfg: Config, spec: RobustSpec) -> tuple[SolverOptions, Optimi
     # The SQP's step box: robust.trust_radius_deg on every node. A full QP step (a 1 rad
     # box) can jump from an infeasible nominal optimum into a region where many samples
     # skip out, whose statistics are not smooth (a sample's miss jumps when it changes
-    # event), where the line search stalls.
+    # event), where the line search stalls. Inside the box the linearised constraints
+    # often cannot be met from such a start: the relaxed QP takes over there.
     return SolverOptions(method="sqp", constraint_tolerance=opt.constraint_tolerance,
                          gradient_tolerance=opt.gradient_tolerance, objective_tolerance=spec.objective_tolerance,
-                         trust_radius=math.radians(spec.trust_radius_deg)), opt
+                         trust_radius=math.radians(spec.trust_radius_deg),
+                         qp_relaxation_weight=QP_RELAXATION_WEIGHT), opt
 
 
 def build_robust_problem(cfg: Config, spec: RobustSpec | None = None, controls: ControlSchedules | None = None,

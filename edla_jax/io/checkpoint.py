@@ -109,6 +109,6 @@ def read_checkpoint(path: str | os.PathLike, like: Any = None, *, kind: str, fin
     except Exception as err:  # truncated arrays: numpy raises several kinds
         raise CheckpointError(path, f"a damaged checkpoint ({type(err).__name__})") from None
     for got, want in zip(jax.tree.leaves(tree), jax.tree.leaves(template)):
-        if np.shape(got) != np.shape(want) or np.result_type(got) != np.result_type(want):
+        if np.shape(got) != np.shape(want) or np.asarray(got).dtype != np.asarray(want).dtype:
             raise CheckpointError(path, "a checkpoint of another problem size (run without --resume to start afresh)")
     return tree, header

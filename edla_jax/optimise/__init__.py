@@ -44,6 +44,7 @@ from .nominal import run_optimisation as run_optimisation
 from .nominal import TrajectoryOptimisation as TrajectoryOptimisation
 from .robust import DEFAULT_STATE_FORM as DEFAULT_STATE_FORM
 from .robust import OUTCOMES as OUTCOMES
+from .robust import QP_RELAXATION_WEIGHT as QP_RELAXATION_WEIGHT
 from .robust import build_robust as build_robust
 from .robust import optimise_robust as optimise_robust
 from .robust import outcome_arrays as outcome_arrays
@@ -68,6 +69,8 @@ from .solvers import finish as finish
 from .solvers import History as History
 from .solvers import init_optimisation_state as init_optimisation_state
 from .solvers import interior_point_qp as interior_point_qp
+from .solvers import qp_residual as qp_residual
+from .solvers import relaxed_qp as relaxed_qp
 from .solvers import optimisation_step as optimisation_step
 from .solvers import OptimiserStatus as OptimiserStatus
 from .solvers import restart as restart

@@ -50,6 +50,7 @@ from .solvers import Evaluation, History, SolverOptions, StepReport
 __all__ = [
     "DEFAULT_STATE_FORM",
     "OUTCOMES",
+    "QP_RELAXATION_WEIGHT",
     "RobustConstraint",
     "RobustInfo",
     "RobustObjective",
@@ -60,6 +61,13 @@ __all__ = [
     "sample_outcomes",
     "validation_outcomes",
 ]
+
+#: The SQP's relaxed-QP weight for robust problems (``SolverOptions.qp_relaxation_weight``).
+#: Started from an infeasible point (a nominal optimum that violates the statistics'
+#: limits), a step box often cannot meet the linearised rows; with this weight a row's
+#: multiplier is 1e3 times its remaining linearised violation, so the relaxed step is
+#: all but the most feasible one in the box (the statistics' rows are O(1)).
+QP_RELAXATION_WEIGHT = 1e3
 
 #: The integrated state of the robust flights: the vmapped forward-mode Jacobian through
 #: the spherical state vectorises better on a CPU than through the Cartesian one, and the

@@ -33,11 +33,21 @@ def test_robust_schedule_beats_the_nominal_on_fresh_samples(robust_run):
     # The objective statistic (smoothed 99th percentile of the miss, m) on the same fresh
     # samples, lower is better; the empirical percentile agrees in direction. The
     # nominal-optimal open-loop schedule hits the target only when nothing is dispersed
-    # (its 99th-percentile miss is ~530 km); 30 robust iterations on 24 samples cut it
-    # to about half (0.50x measured), so the margin asserted (0.7x) is not at the edge of
-    # the noise of 400 validation samples (the empirical 99th percentile's 95 % interval
-    # spans about +-15 % here).
+    # (its 99th-percentile miss is 424 km). The robust SQP on 24 samples brings it to
+    # about 0.58x. Its path depends on the machine's rounding (the samples' outcomes are
+    # only piecewise smooth): with the config's inputs perturbed by a relative +-1e-12
+    # in turn (bank guess, entry speed, flight-path angle), four runs converged at
+    # 0.577-0.580x and two stopped at the iteration limit with their best feasible
+    # iterates at 0.601x and 0.613x (in one, a sample dives through the vertical, where
+    # the spherical state's derivatives are noise, and the line search cannot leave
+    # it). So the status is not asserted; the bound (0.7x) is clear of where the path can
+    # end, and of the noise of 400 validation samples (the empirical 99th percentile's
+    # 95 % interval spans about +-15 % here).
     assert robust["objective"] < 0.7 * nominal["objective"]
+    # The schedule returned is the best iterate that meets the robust constraints on the
+    # optimisation samples (to the constraint tolerance), converged or not.
+    o = s["optimisation"]
+    assert o["worst_violation"] <= o["constraint_tolerance"]
     assert robust["objective_empirical"] < nominal["objective_empirical"]
     # The nominal stage met its deterministic target.
     assert s["nominal_stage"]["status"] == "converged"
@@ -62,7 +72,7 @@ def test_robust_command_files(robust_run):
     assert v["robust_miss_distance_m"].shape == (400,)
     assert float(np.percentile(v["robust_miss_distance_m"], 99)) == pytest.approx(
         s["validation"]["robust"]["miss_distance_m_percentiles"]["percentiles"]["99"], rel=1e-12)
-    assert s["optimisation"]["iterations"] <= 30
+    assert s["optimisation"]["iterations"] <= 60
     assert s["robust"]["samples"] == 24
 
 

@@ -119,3 +119,43 @@ def test_history_columns_are_named():
     assert run.history.columns[:3] == ["iteration", "line_search_halvings", "objective"]
     assert run.history.columns[-1] == "wall_time_s"
     np.testing.assert_array_equal(run.history.column("iteration"), np.arange(len(run.history.rows)))
+
+
+def test_relaxed_qp_solves_a_linearisation_the_box_cannot_meet():
+    """A row that no step inside the box can meet (d0 + d1 <= -1 with |d| <= 0.1): the
+    plain interior point returns a point outside its constraints (what the SQP's
+    inconsistency test sees), the relaxed QP the solution of the elastic problem (scipy's
+    SLSQP on the QP with one slack per row), inside the box, with multipliers weight x
+    slack; a 1e-12 relative change of the data moves it by rounding only."""
+    from edla_jax.optimise.solvers import interior_point_qp, qp_residual, relaxed_qp
+
+    B = np.array([[2.0, 0.5, 0.0], [0.5, 1.0, 0.2], [0.0, 0.2, 3.0]])
+    q = np.array([1.0, -1.0, 0.5])
+    E, e = np.zeros((0, 3)), np.zeros(0)
+    G, h = np.array([[1.0, 1.0, 0.0], [0.0, 1.0, 1.0]]), np.array([-1.0, -0.05])
+    lo, hi = np.full(3, -0.1), np.full(3, 0.1)
+    w = 1e3
+    args = tuple(jnp.asarray(a) for a in (B, q, E, e, G, h, lo, hi))
+    plain, _, _ = jax.jit(interior_point_qp)(*args)
+    assert float(qp_residual(plain, *args[2:])) > 1e-3
+    relaxed = jax.jit(lambda *a: relaxed_qp(*a, weight=w))
+    d, _, y = relaxed(*args)
+    d, y = np.asarray(d), np.asarray(y)
+
+    def cost(x):
+        return 0.5 * x[:3] @ B @ x[:3] + q @ x[:3] + 0.5 * w * x[3:] @ x[3:]
+
+    ref = minimize(cost, np.concatenate([np.zeros(3), np.maximum(-h, 0.0)]), method="SLSQP", tol=1e-15,
+                   bounds=[*zip(lo, hi), (0.0, None), (0.0, None)],
+                   constraints=[{"type": "ineq", "fun": lambda x: h - G @ x[:3] + x[3:]}])
+    # SLSQP to 1e-15 in the cost of an O(1) problem: its point is good to ~1e-8.
+    np.testing.assert_allclose(d, ref.x[:3], atol=1e-8)
+    assert np.all(d >= lo - 1e-12) and np.all(d <= hi + 1e-12)
+    slack = np.maximum(G @ d - h, 0.0)
+    np.testing.assert_allclose(y[:2], w * slack, rtol=1e-6, atol=1e-6)
+    # Stationarity in d with the multipliers of the rows and the bounds.
+    A = np.concatenate([G, np.eye(3), -np.eye(3)])
+    np.testing.assert_allclose(B @ d + q + A.T @ y, 0.0, atol=1e-7)
+    moved = tuple(jnp.asarray(a * (1.0 + 1e-12)) for a in (B, q, E, e, G, h, lo, hi))
+    d2, _, _ = relaxed(*moved)
+    np.testing.assert_allclose(np.asarray(d2), d, rtol=0, atol=1e-10)

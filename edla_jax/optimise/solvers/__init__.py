@@ -32,6 +32,8 @@ from .driver import scan_steps as scan_steps
 from .driver import solve_optimisation as solve_optimisation
 from .driver import with_status as with_status
 from .qp import interior_point_qp as interior_point_qp
+from .qp import qp_residual as qp_residual
+from .qp import relaxed_qp as relaxed_qp
 from .sqp import SQP as SQP
 from .sqp import SQPState as SQPState
 from .options import METHODS as METHODS

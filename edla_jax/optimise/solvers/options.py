@@ -30,6 +30,9 @@ class SolverOptions(eqx.Module):
         memory_size: L-BFGS's memory.
         trust_radius: SQP: the step box ``|d_i| <= trust_radius`` in the decision vector's
             units (rad for control nodes).
+        qp_relaxation_weight: SQP: the weight of the relaxed QP's slacks where the
+            linearised constraints cannot be met inside the box (0: none; see
+            :class:`SQP`).
     """
 
     method: str = eqx.field(static=True, default="lbfgs")
@@ -43,6 +46,7 @@ class SolverOptions(eqx.Module):
     learning_rate: float = eqx.field(static=True, default=1e-2)
     memory_size: int = eqx.field(static=True, default=10)
     trust_radius: float = eqx.field(static=True, default=1.0)
+    qp_relaxation_weight: float = eqx.field(static=True, default=0.0)
 
     def __check_init__(self):
         if self.method not in METHODS:
@@ -52,6 +56,9 @@ class SolverOptions(eqx.Module):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"SolverOptions: {name} must be a finite number > 0, got {value!r}")
+        if not (math.isfinite(self.qp_relaxation_weight) and self.qp_relaxation_weight >= 0):
+            raise ValueError(f"SolverOptions: qp_relaxation_weight must be a finite number >= 0, got "
+                             f"{self.qp_relaxation_weight!r}")
         if not self.penalty_growth >= 1.0:
             raise ValueError(f"SolverOptions: penalty_growth must be >= 1, got {self.penalty_growth!r}")
 
@@ -59,7 +66,8 @@ class SolverOptions(eqx.Module):
         """The solver these options describe, keeping its best iterate."""
         if self.method == "sqp":
             return BestSoFar(SQP(constraint_tol=self.constraint_tolerance, gradient_tolerance=self.gradient_tolerance,
-                                 objective_tolerance=self.objective_tolerance, trust_radius=self.trust_radius))
+                                 objective_tolerance=self.objective_tolerance, trust_radius=self.trust_radius,
+                                 relaxation_weight=self.qp_relaxation_weight))
         return BestSoFar(AugmentedLagrangian(
             method=self.method, inner_iterations=self.inner_iterations, constraint_tol=self.constraint_tolerance,
             gradient_tolerance=self.gradient_tolerance, objective_tolerance=self.objective_tolerance,

@@ -26,7 +26,7 @@ from .base import (
     strongly_typed,
     worst_violation,
 )
-from .qp import interior_point_qp
+from .qp import interior_point_qp, qp_residual, relaxed_qp
 
 __all__ = ["SQP", "SQPState"]
 
@@ -59,6 +59,10 @@ class SQP(AbstractSolver):
             units (rad for control nodes).
         qp_iterations: interior-point iterations per QP.
         line_search_halvings: most step halvings of the line search.
+        relaxation_weight: where the QP's linearised constraints cannot be met inside the
+            step box (its answer violates its own rows), solve the relaxed QP with
+            elastic rows at this weight instead (:func:`relaxed_qp`); 0 keeps the plain
+            QP's answer.
     """
 
     constraint_tol: float = eqx.field(static=True, default=1e-4)
@@ -67,6 +71,7 @@ class SQP(AbstractSolver):
     trust_radius: float = eqx.field(static=True, default=1.0)
     qp_iterations: int = eqx.field(static=True, default=40)
     line_search_halvings: int = eqx.field(static=True, default=20)
+    relaxation_weight: float = eqx.field(static=True, default=0.0)
 
     @property
     def constraint_tolerance(self) -> float:
@@ -131,6 +136,15 @@ class SQP(AbstractSolver):
         box_lo = jnp.minimum(jnp.maximum(-trust, z_lo - st.z), 0.0)
         box_hi = jnp.maximum(jnp.minimum(trust, z_hi - st.z), 0.0)
         d, lam_qp, y_qp = interior_point_qp(B, gf, J, -c, G, -g, box_lo, box_hi, self.qp_iterations)
+        if self.relaxation_weight > 0:
+            # The plain QP's answer where the box cannot meet the linearised rows lies
+            # outside them, with multipliers that grow without bound; the SQP's path
+            # would then follow the last digits of that answer.
+            inconsistent = jnp.logical_not(qp_residual(d, J, -c, G, -g, box_lo, box_hi) <= 1e-8)
+            d, lam_qp, y_qp = jax.lax.cond(
+                inconsistent,
+                lambda: relaxed_qp(B, gf, J, -c, G, -g, box_lo, box_hi, self.relaxation_weight, self.qp_iterations),
+                lambda: (d, lam_qp, y_qp))
         nu_qp = y_qp[:g.shape[0]]
         # Augmented-Lagrangian merit (Schittkowski's NLPQL; Nocedal & Wright eq. 18.51) with
         # the QP's multipliers: smooth, so the curvature of the terminal constraints does not
