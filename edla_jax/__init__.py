@@ -123,6 +123,7 @@ if TYPE_CHECKING:
     from .optimise import RobustOptimisation as RobustOptimisation
     from .optimise import run_optimisation as run_optimisation
     from .optimise import sample_outcomes as sample_outcomes
+    from .optimise import SampleOutcomes as SampleOutcomes
     from .optimise import solve_optimisation as solve_optimisation
     from .optimise import SolverOptions as SolverOptions
     from .optimise import TrajectoryOptimisation as TrajectoryOptimisation
@@ -261,6 +262,7 @@ _SUBPACKAGE_OF = {
     "RobustOptimisation": "optimise",
     "run_optimisation": "optimise",
     "sample_outcomes": "optimise",
+    "SampleOutcomes": "optimise",
     "solve_optimisation": "optimise",
     "SolverOptions": "optimise",
     "TrajectoryOptimisation": "optimise",

@@ -46,7 +46,7 @@ from ..config import (
     target_deg,
 )
 from ..config.robust import RobustSpec
-from ..optimise import optimise_robust, validation_outcomes
+from ..optimise import OUTCOMES, optimise_robust, validation_outcomes
 from ..optimise.robust_stats import statistic
 from .optimise import CHECKPOINT, config_fingerprint, run_optimise, solver_run_hooks
 
@@ -156,7 +156,7 @@ def run_robust(config: Config, iterations: int | None = None, out_dir: str | Pat
     in_sample = {}
     for name, p in (("nominal", prob.base), ("robust", robust_problem)):
         out, st = outcomes_jit(p)
-        o = {k: np.asarray(v) for k, v in out.items()}
+        o = {k: np.asarray(getattr(out, k)) for k in OUTCOMES}
         in_sample[name] = _statistics_report(prob, spec, o)
         in_sample[name]["failed_fraction"] = float(np.mean(~np.isin(np.asarray(st), prob.success_codes)))
 

@@ -47,11 +47,12 @@ from .robust import OUTCOMES as OUTCOMES
 from .robust import QP_RELAXATION_WEIGHT as QP_RELAXATION_WEIGHT
 from .robust import build_robust as build_robust
 from .robust import optimise_robust as optimise_robust
-from .robust import outcome_arrays as outcome_arrays
+from .robust import outcomes_of as outcomes_of
 from .robust import RobustConstraint as RobustConstraint
 from .robust import RobustInfo as RobustInfo
 from .robust import RobustObjective as RobustObjective
 from .robust import RobustOptimisation as RobustOptimisation
+from .robust import SampleOutcomes as SampleOutcomes
 from .robust import sample_outcomes as sample_outcomes
 from .robust import validation_outcomes as validation_outcomes
 from .solvers import INNER_METHODS as INNER_METHODS

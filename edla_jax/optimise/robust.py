@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+import dataclasses
 from dataclasses import dataclass
 
 import equinox as eqx
@@ -40,7 +41,7 @@ import numpy as np
 from jax import Array
 
 from ..dispersion import DispersionInputs, DispersionModel, make_batch_function, nominal_problem
-from ..dynamics import LAT, LON, STATE_SIZE, V
+from ..dynamics import LAT, LON, V
 from ..models import great_circle_angle_rad
 from ..simulation import ControlSchedules, EntryProblem, simulate_fixed_step
 from .nominal import FreeNodes, OptimisationResult, run_optimisation
@@ -55,9 +56,10 @@ __all__ = [
     "RobustInfo",
     "RobustObjective",
     "RobustOptimisation",
+    "SampleOutcomes",
     "build_robust",
     "optimise_robust",
-    "outcome_arrays",
+    "outcomes_of",
     "sample_outcomes",
     "validation_outcomes",
 ]
@@ -74,17 +76,37 @@ QP_RELAXATION_WEIGHT = 1e3
 #: Jacobian dominates an iteration.
 DEFAULT_STATE_FORM = "spherical"
 
-#: Per-sample outcomes a robust statistic can read (SI, the suffix the unit).
-OUTCOMES = (
-    "miss_distance_m",
-    "peak_heat_rate_W_m2",
-    "heat_load_J_m2",
-    "peak_load_factor_g",
-    "peak_dynamic_pressure_Pa",
-    "t_final_s",
-    "final_speed_mps",
-    "downrange_m",
-)
+class SampleOutcomes(eqx.Module):
+    """The outcomes of dispersed flights that a robust statistic can read (SI, the suffix
+    the unit): each field one value per sample (a leading axis of N, or a scalar for one
+    flight).
+
+    Attributes:
+        miss_distance_m: great-circle distance from the landing point to the target.
+        downrange_m: great-circle distance from the sample's own entry point.
+    """
+
+    miss_distance_m: Array
+    peak_heat_rate_W_m2: Array
+    heat_load_J_m2: Array
+    peak_load_factor_g: Array
+    peak_dynamic_pressure_Pa: Array
+    t_final_s: Array
+    final_speed_mps: Array
+    downrange_m: Array
+
+    def stacked(self) -> Array:
+        """The outcomes side by side, ``(..., len(OUTCOMES))`` in :data:`OUTCOMES` order."""
+        return jnp.stack([getattr(self, name) for name in OUTCOMES], axis=-1)
+
+    @classmethod
+    def from_stacked(cls, values: Array) -> SampleOutcomes:
+        """The inverse of :meth:`stacked`."""
+        return cls(*[values[..., j] for j in range(len(OUTCOMES))])
+
+
+#: The names of :class:`SampleOutcomes`' fields: what a robust statistic can read.
+OUTCOMES = tuple(f.name for f in dataclasses.fields(SampleOutcomes))
 
 
 @dataclass(frozen=True)
@@ -164,38 +186,38 @@ class RobustInfo(eqx.Module):
     failed_fraction: Array
 
 
-def outcome_arrays(final_state, t_final_s, peaks: dict, heat_load, problem_radius_m, initial_lat_lon, target_rad) -> dict:
-    """The :data:`OUTCOMES` of one or many trajectories from their end states (SI)."""
+def outcomes_of(flight, radius_m, initial_lat_lon, target_rad) -> SampleOutcomes:
+    """The :class:`SampleOutcomes` of one or many flights (an
+    :class:`~edla_jax.simulation.AbstractOutcome`: final state, peaks, heat load) on a
+    planet of radius ``radius_m``, from entry points ``initial_lat_lon`` (rad) to the
+    target ``target_rad`` (latitude, longitude, rad)."""
+    final_state = flight.final_state
     lat, lon = final_state[..., LAT], final_state[..., LON]
-    return {
-        "miss_distance_m": problem_radius_m * great_circle_angle_rad(target_rad[0], target_rad[1], lat, lon),
-        "peak_heat_rate_W_m2": peaks["peak_heat_rate_W_m2"],
-        "heat_load_J_m2": heat_load,
-        "peak_load_factor_g": peaks["peak_load_factor_g"],
-        "peak_dynamic_pressure_Pa": peaks["peak_dynamic_pressure_Pa"],
-        "t_final_s": t_final_s,
-        "final_speed_mps": final_state[..., V],
-        "downrange_m": problem_radius_m * great_circle_angle_rad(initial_lat_lon[0], initial_lat_lon[1], lat, lon),
-    }
+    return SampleOutcomes(
+        miss_distance_m=radius_m * great_circle_angle_rad(target_rad[0], target_rad[1], lat, lon),
+        peak_heat_rate_W_m2=flight.peak_heat_rate_W_m2,
+        heat_load_J_m2=flight.heat_load_J_m2,
+        peak_load_factor_g=flight.peak_load_factor_g,
+        peak_dynamic_pressure_Pa=flight.peak_dynamic_pressure_Pa,
+        t_final_s=flight.t_final_s,
+        final_speed_mps=final_state[..., V],
+        downrange_m=radius_m * great_circle_angle_rad(initial_lat_lon[0], initial_lat_lon[1], lat, lon),
+    )
 
 
 def _one_sample(problem: EntryProblem, model: DispersionModel, x: DispersionInputs, dt_s: float, target_rad: Array,
-                state_form: str = DEFAULT_STATE_FORM):
+                state_form: str = DEFAULT_STATE_FORM) -> tuple[SampleOutcomes, Array]:
     p = model.apply(problem, x)
     r = simulate_fixed_step(p, dt_s, state_form=state_form)
-    peaks = {"peak_heat_rate_W_m2": r.peak_heat_rate_W_m2, "peak_load_factor_g": r.peak_load_factor_g,
-             "peak_dynamic_pressure_Pa": r.peak_dynamic_pressure_Pa}
     x0 = p.initial_state
-    out = outcome_arrays(r.final_state, r.t_final_s, peaks, r.final_state[STATE_SIZE], p.planet.radius_m,
-                         (x0[LAT], x0[LON]), target_rad)
-    return out, r.status
+    return outcomes_of(r, p.planet.radius_m, (x0[LAT], x0[LON]), target_rad), r.status
 
 
 def sample_outcomes(problem: EntryProblem, model: DispersionModel, inputs: DispersionInputs, dt_s: float,
-                    target_rad: Array, state_form: str = DEFAULT_STATE_FORM) -> tuple[dict, Array]:
+                    target_rad: Array, state_form: str = DEFAULT_STATE_FORM) -> tuple[SampleOutcomes, Array]:
     """Fly every sample of ``inputs`` (a leading axis of N) from ``problem`` with the
     dispersion's fixed-step RK4 (step ``dt_s``, static) and return the per-sample
-    :data:`OUTCOMES` (each (N,)) and the statuses (N,). Pure and differentiable in
+    :class:`SampleOutcomes` (each (N,)) and the statuses (N,). Pure and differentiable in
     forward mode with respect to every leaf of ``problem`` (the control nodes, the
     vehicle): this is the function the robust statistics compose with. ``state_form``:
     the integrated state (:func:`edla_jax.simulation.simulate_fixed_step`; see
@@ -269,19 +291,19 @@ class RobustOptimisation(FreeNodes):
             bank = eqx.tree_at(lambda s: s.values_rad, bank, z[i:i + self.n_bank])
         return eqx.tree_at(lambda p: p.controls, self.base, ControlSchedules(alpha=alpha, bank=bank))
 
-    def outcomes(self, problem: EntryProblem) -> tuple[dict, Array]:
+    def outcomes(self, problem: EntryProblem) -> tuple[SampleOutcomes, Array]:
         """Per-sample outcomes and statuses of ``problem`` on the fixed samples."""
         return sample_outcomes(problem, self.model, self.inputs, self.dt_s, self.target_rad, self.state_form)
 
-    def statistics(self, outcomes: dict) -> Array:
+    def statistics(self, outcomes: SampleOutcomes) -> Array:
         """The objective's statistic and each constraint's, in the outcomes' units."""
         vals = []
         for k, (outcome, kind, percentile) in enumerate(self.specs):
-            vals.append(statistic(kind, outcomes[outcome], percentile=percentile, threshold=self.thresholds[k],
+            vals.append(statistic(kind, getattr(outcomes, outcome), percentile=percentile, threshold=self.thresholds[k],
                                   tau=self.taus[k]))
         return jnp.stack(vals)
 
-    def rows(self, outcomes: dict) -> tuple[Array, Array]:
+    def rows(self, outcomes: SampleOutcomes) -> tuple[Array, Array]:
         """The SQP rows ``[f, g_1 .. g_m]`` and the reported statistics.
 
         An exceedance constraint ``P(x > T) <= p`` enters in its equivalent quantile form
@@ -297,7 +319,7 @@ class RobustOptimisation(FreeNodes):
         for k, (outcome, kind, _) in enumerate(self.specs[1:], start=1):
             limit = self.limits[k - 1]
             if kind == "exceedance":
-                q = smooth_quantile(outcomes[outcome], 1.0 - limit, self.taus[k])
+                q = smooth_quantile(getattr(outcomes, outcome), 1.0 - limit, self.taus[k])
                 g.append(q / self.thresholds[k] - 1.0)
             else:
                 g.append(stats[k] / limit - 1.0)
@@ -308,7 +330,7 @@ class RobustOptimisation(FreeNodes):
         """The objective statistic (scaled) and the constraints' rows (<= 0) at ``z``."""
         out, status = self.outcomes(self.unpack(z))
         F, stats = self.rows(out)
-        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in out.values()]))
+        finite = jnp.all(jnp.isfinite(out.stacked()))
         return self._evaluation(F, stats, status, finite)
 
     def _evaluation(self, F: Array, stats: Array, status: Array, finite: Array) -> Evaluation:
@@ -319,15 +341,13 @@ class RobustOptimisation(FreeNodes):
     def rows_and_jacobian(self, z: Array):
         """Rows ``[f, g]`` and their exact Jacobian. Forward mode per sample (one tangent
         per node through the sample's flight and its terminal event: the outcomes'
-        Jacobian (N, K, n) for the K outcomes the statistics read), then the chain rule
+        Jacobian (N, K, n) for the K :data:`OUTCOMES`), then the chain rule
         through the statistics by reverse mode (cheap: they are explicit functions of
         the N x K outcomes): cheaper than ``jacfwd`` of the whole rows, which would carry
         every tangent through the statistics too."""
-        used = tuple(sorted({s[0] for s in self.specs}))
-
         def vector(zz, x):
             out, status = _one_sample(self.unpack(zz), self.model, x, self.dt_s, self.target_rad, self.state_form)
-            return jnp.stack([out[k] for k in used]), status
+            return out.stacked(), status
 
         def per_sample(x):
             def with_aux(zz):
@@ -340,7 +360,7 @@ class RobustOptimisation(FreeNodes):
         o, do_dz, status = jax.vmap(per_sample)(self.inputs)  # (N, K), (N, K, n), (N,)
 
         def rows_of(o_):
-            F_, stats = self.rows({k: o_[:, j] for j, k in enumerate(used)})
+            F_, stats = self.rows(SampleOutcomes.from_stacked(o_))
             return F_, (F_, stats)
 
         dF_do, (F, stats) = jax.jacrev(rows_of, has_aux=True)(o)  # (R, N, K)
@@ -410,21 +430,21 @@ def build_robust(
         dt_s=float(rk4_dt_s), state_form=state_form, free_alpha=free_alpha, free_bank=free_bank,
     )
     out, _ = eqx.filter_jit(prob.outcomes)(prob.base)
-    out = {k: np.asarray(v) for k, v in out.items()}
-    taus = [s.bandwidth if s.bandwidth is not None else default_bandwidth(out[s.outcome], bandwidth_factor)
-            for s in stats]
+    taus = [s.bandwidth if s.bandwidth is not None
+            else default_bandwidth(np.asarray(getattr(out, s.outcome)), bandwidth_factor) for s in stats]
     prob = eqx.tree_at(lambda p: p.taus, prob, jnp.asarray(taus, dtype=float))
     if objective.scale is not None:
         scale = objective.scale
     else:
-        start = float(eqx.filter_jit(prob.statistics)({k: jnp.asarray(v) for k, v in out.items()})[0])
+        start = float(eqx.filter_jit(prob.statistics)(out)[0])
         scale = abs(start) if math.isfinite(start) and start != 0.0 else 1.0
     return eqx.tree_at(lambda p: p.objective_scale, prob, jnp.asarray(scale, dtype=float))
 
 
 def optimise_robust(
     robust: RobustOptimisation,
-    options: SolverOptions = SolverOptions(method="sqp", trust_radius=math.radians(5.0), objective_tolerance=1e-4),
+    options: SolverOptions = SolverOptions(method="sqp", trust_radius=math.radians(5.0), objective_tolerance=1e-4,
+                                           qp_relaxation_weight=QP_RELAXATION_WEIGHT),
     iterations: int = 100,
     state=None,
     history: History | None = None,
@@ -458,12 +478,11 @@ def validation_outcomes(problem: EntryProblem, model: DispersionModel, controls:
     inputs = jax.tree.map(lambda *a: np.concatenate(a), *[p[0] for p in parts])
     out = jax.tree.map(lambda *a: np.concatenate(a), *[p[1] for p in parts])
     radius = float(flown.planet.radius_m)
-    peaks = {k: np.asarray(getattr(out, k)) for k in ("peak_heat_rate_W_m2", "peak_load_factor_g", "peak_dynamic_pressure_Pa")}
     # The entry point of each sample (for the downrange): its dispersed initial state.
     x0 = np.asarray(jax.jit(jax.vmap(lambda x: model.apply(flown, x).initial_state))(jax.tree.map(jnp.asarray, inputs)))
-    res = outcome_arrays(jnp.asarray(out.final_state), jnp.asarray(out.t_final_s), peaks, jnp.asarray(out.heat_load_J_m2),
-                         radius, (x0[:, LAT], x0[:, LON]), jnp.asarray(target_rad, dtype=float))
-    res = {k: np.asarray(v) for k, v in res.items()}
+    flights = jax.tree.map(jnp.asarray, out)
+    outcomes = outcomes_of(flights, radius, (x0[:, LAT], x0[:, LON]), jnp.asarray(target_rad, dtype=float))
+    res = {name: np.asarray(getattr(outcomes, name)) for name in OUTCOMES}
     res["status"] = np.asarray(out.status)
     res["final_latitude_deg"] = np.degrees(np.asarray(out.final_state[:, LAT]))
     res["final_longitude_deg"] = np.degrees(np.asarray(out.final_state[:, LON]))

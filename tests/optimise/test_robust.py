@@ -148,7 +148,7 @@ def test_validation_path_equals_the_optimisation_path():
     # The two paths run the same step function; vectorised code of another batch shape
     # may round differently in the last bits, hence 1e-12.
     for key in ("miss_distance_m", "downrange_m", "peak_load_factor_g", "peak_heat_rate_W_m2", "heat_load_J_m2", "t_final_s"):
-        np.testing.assert_allclose(val[key], np.asarray(out[key]), rtol=1e-12, err_msg=key)
+        np.testing.assert_allclose(val[key], np.asarray(getattr(out, key)), rtol=1e-12, err_msg=key)
 
     lat, lon = np.radians(val["final_latitude_deg"]), np.radians(val["final_longitude_deg"])
     lat_t, lon_t = np.radians(spec.target_latitude_deg or -15.4121), np.radians(spec.target_longitude_deg or 194.8501)

@@ -86,8 +86,8 @@ def test_statistic_gradients_through_dispersed_flights(small_problem):
     nodes0 = prob.base.controls.bank.values_rad
     outcomes = ("miss_distance_m", "peak_load_factor_g", "peak_heat_rate_W_m2")
     out0, _ = eqx.filter_jit(prob.outcomes)(prob.base)
-    taus = {k: rs.default_bandwidth(np.asarray(out0[k])) for k in outcomes}
-    thresholds = {k: float(np.median(np.asarray(out0[k]))) for k in outcomes}
+    taus = {k: rs.default_bandwidth(np.asarray(getattr(out0, k))) for k in outcomes}
+    thresholds = {k: float(np.median(np.asarray(getattr(out0, k)))) for k in outcomes}
 
     def stats(theta):
         p = eqx.tree_at(lambda q: (q.controls.bank.values_rad, q.vehicle.reference_area_m2), prob.base,
@@ -95,7 +95,7 @@ def test_statistic_gradients_through_dispersed_flights(small_problem):
         out, _ = sample_outcomes(p, prob.model, prob.inputs, prob.dt_s, prob.target_rad, prob.state_form)
         rows = []
         for k in outcomes:
-            x = out[k]
+            x = getattr(out, k)
             rows += [rs.mean(x), rs.std(x), rs.smooth_quantile(x, 0.95, taus[k]), rs.cvar(x, 0.9),
                      rs.smooth_exceedance(x, thresholds[k], taus[k])]
         return jnp.stack(rows)
