@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..models import check_number
+
 __all__ = [
     "DISTRIBUTIONS",
     "DensityPerturbation",
@@ -45,21 +47,6 @@ class DistributionKind:
     multivariate = -1  # drawn by its group
 
 
-def _number(name: str, value, *, positive: bool = False, non_negative: bool = False, optional: bool = True):
-    if value is None:
-        if optional:
-            return
-        raise ValueError(f"{name}: expected a number")
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TypeError(f"{name}: expected a number, got {type(value).__name__}")
-    if not math.isfinite(value):
-        raise ValueError(f"{name}: expected a finite number, got {value}")
-    if positive and not value > 0:
-        raise ValueError(f"{name}: expected a number > 0, got {value}")
-    if non_negative and value < 0:
-        raise ValueError(f"{name}: expected a number >= 0, got {value}")
-
-
 def _one_of(names: str, *values) -> None:
     if sum(v is not None for v in values) != 1:
         raise ValueError(f"{names}: give exactly one")
@@ -76,9 +63,9 @@ class Normal:
 
     def __post_init__(self):
         _one_of("std, relative_std", self.std, self.relative_std)
-        _number("std", self.std, non_negative=True)
-        _number("relative_std", self.relative_std, non_negative=True)
-        _number("mean", self.mean)
+        check_number("std", self.std, non_negative=True)
+        check_number("relative_std", self.relative_std, non_negative=True)
+        check_number("mean", self.mean)
 
     def parameters(self, nominal: float) -> tuple[int, float, float, float, float]:
         """(kind, loc, scale, lo, hi) of the draw, for a nominal value."""
@@ -98,14 +85,14 @@ class TruncatedNormal:
     mean: float | None = None
 
     def __post_init__(self):
-        _number("low", self.low, optional=False)
-        _number("high", self.high, optional=False)
+        check_number("low", self.low, optional=False)
+        check_number("high", self.high, optional=False)
         if not self.low < self.high:
             raise ValueError(f"low, high: expected low < high (got low {self.low}, high {self.high})")
         _one_of("std, relative_std", self.std, self.relative_std)
-        _number("std", self.std, non_negative=True)
-        _number("relative_std", self.relative_std, non_negative=True)
-        _number("mean", self.mean)
+        check_number("std", self.std, non_negative=True)
+        check_number("relative_std", self.relative_std, non_negative=True)
+        check_number("mean", self.mean)
 
     def parameters(self, nominal: float) -> tuple[int, float, float, float, float]:
         mean = nominal if self.mean is None else self.mean
@@ -129,9 +116,9 @@ class Uniform:
 
     def __post_init__(self):
         for name in ("low", "high"):
-            _number(name, getattr(self, name))
-        _number("half_width", self.half_width, non_negative=True)
-        _number("relative_half_width", self.relative_half_width, non_negative=True)
+            check_number(name, getattr(self, name))
+        check_number("half_width", self.half_width, non_negative=True)
+        check_number("relative_half_width", self.relative_half_width, non_negative=True)
         bounds = self.low is not None or self.high is not None
         widths = (self.half_width is not None) + (self.relative_half_width is not None)
         if bounds and (self.low is None or self.high is None or widths):
@@ -159,8 +146,8 @@ class LogNormal:
     median: float | None = None
 
     def __post_init__(self):
-        _number("sigma", self.sigma, non_negative=True, optional=False)
-        _number("median", self.median, positive=True)
+        check_number("sigma", self.sigma, non_negative=True, optional=False)
+        check_number("median", self.median, positive=True)
 
     def parameters(self, nominal: float) -> tuple[int, float, float, float, float]:
         median = nominal if self.median is None else self.median
@@ -229,12 +216,12 @@ class DensityPerturbation:
     top_m: float | None = None
 
     def __post_init__(self):
-        _number("sigma", self.sigma, positive=True, optional=False)
+        check_number("sigma", self.sigma, positive=True, optional=False)
         if self.sigma > 2.0:
             raise ValueError(f"sigma: expected at most 2 (a log-density standard deviation), got {self.sigma}")
-        _number("correlation_length_m", self.correlation_length_m, positive=True, optional=False)
-        _number("bottom_m", self.bottom_m, optional=False)
-        _number("top_m", self.top_m, positive=True)
+        check_number("correlation_length_m", self.correlation_length_m, positive=True, optional=False)
+        check_number("bottom_m", self.bottom_m, optional=False)
+        check_number("top_m", self.top_m, positive=True)
         if self.top_m is not None and self.top_m <= self.bottom_m:
             raise ValueError(f"top_m: expected a value above bottom_m = {self.bottom_m}")
 

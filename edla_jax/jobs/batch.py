@@ -28,12 +28,12 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from ..config import BatchSpec, Config, ConfigError, batch_problem_of, build_problem, optimisation_spec, parse_batch
+from ..config import BatchSpec, Config, ConfigError, batch_problem_of, parse_batch
 from ..config import read_optimise_tables, resolved
 from ..dynamics import LAT, LON
-from ..optimise import HISTORY_COLUMNS, OptimiserStatus, build_optimisation, optimise_batch
+from ..optimise import HISTORY_COLUMNS, OptimiserStatus, optimise_batch
 from .common import load_solver_checkpoint, progress_bar, save_solver_checkpoint
-from .optimise import config_fingerprint
+from .optimise import config_fingerprint, planned_optimisation
 
 __all__ = ["MEMBER_COLUMNS", "BatchResult", "run_optimise_batch"]
 
@@ -78,17 +78,12 @@ def run_optimise_batch(
     """
     spec = parse_batch(config)
     setup = read_optimise_tables(config)
-    if iterations is not None and iterations <= 0:
-        raise ConfigError(config.source, "optimiser.iterations", "an integer > 0 (from --iterations)")
     driver = spec.driver if driver is None else driver
     if driver not in ("steps", "one_call"):
         raise ConfigError(config.source, "batch.driver", "\"steps\" or \"one_call\"")
-    spec_opt = optimisation_spec(config, setup)
-    max_iterations = iterations if iterations is not None else spec_opt.iterations
-    run_fingerprint = config_fingerprint(config)
     start = time.perf_counter()
-    optimisation = build_optimisation(build_problem(config), spec_opt.objective, spec_opt.constraints, spec_opt.free,
-                                      spec_opt.transcription)
+    spec_opt, optimisation, max_iterations = planned_optimisation(config, setup, iterations)
+    run_fingerprint = config_fingerprint(config)
     batch = batch_problem_of(config, spec, optimisation)
     solver = spec_opt.options.solver()
     values = jnp.asarray(spec.values, dtype=float)

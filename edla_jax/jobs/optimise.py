@@ -32,7 +32,7 @@ from ..optimise import PATH_LIMITS, History, build_optimisation, run_optimisatio
 from ..simulation import STATUS_NAMES, Trajectory, simulate
 from .common import fingerprint, load_solver_checkpoint, progress_bar, save_solver_checkpoint
 
-__all__ = ["CHECKPOINT", "OptimiseResult", "config_fingerprint", "run_optimise", "solver_run_hooks"]
+__all__ = ["CHECKPOINT", "OptimiseResult", "config_fingerprint", "planned_optimisation", "run_optimise", "solver_run_hooks"]
 
 _simulate_jit = eqx.filter_jit(simulate)
 #: The optimiser's checkpoint file in an output folder.
@@ -110,6 +110,18 @@ def _node_positions(schedule) -> np.ndarray:
     return np.asarray(schedule.start + (schedule.end - schedule.start) * jnp.linspace(0.0, 1.0, n))
 
 
+def planned_optimisation(config: Config, setup: OptimiseSetup, iterations: int | None = None):
+    """The config's :class:`~edla_jax.config.OptimisationSpec`, the problem it describes
+    and the iteration limit (``iterations``, from the command line, overrides
+    ``optimiser.iterations``)."""
+    if iterations is not None and iterations <= 0:
+        raise ConfigError(config.source, "optimiser.iterations", "an integer > 0 (from --iterations)")
+    spec = optimisation_spec(config, setup)
+    optimisation = build_optimisation(build_problem(config), spec.objective, spec.constraints, spec.free,
+                                      spec.transcription)
+    return spec, optimisation, iterations if iterations is not None else spec.iterations
+
+
 def run_optimise(
     config: Config,
     iterations: int | None = None,
@@ -129,14 +141,9 @@ def run_optimise(
         progress: show a tqdm progress bar on stderr.
     """
     setup = read_optimise_tables(config) if setup is None else setup
-    if iterations is not None and iterations <= 0:
-        raise ConfigError(config.source, "optimiser.iterations", "an integer > 0 (from --iterations)")
-    spec = optimisation_spec(config, setup)
-    max_iterations = iterations if iterations is not None else spec.iterations
-    run_fingerprint = config_fingerprint(config)
     start = time.perf_counter()
-    optimisation = build_optimisation(build_problem(config), spec.objective, spec.constraints, spec.free,
-                                      spec.transcription)
+    spec, optimisation, max_iterations = planned_optimisation(config, setup, iterations)
+    run_fingerprint = config_fingerprint(config)
     solver = spec.options.solver()
     setup_s = time.perf_counter() - start
     ckpt = Path(checkpoint) if checkpoint is not None else None

@@ -8,6 +8,7 @@ bottom layer: it imports nothing of the project (only JAX, equinox, NumPy).
 """
 
 from . import constants as constants
+from ._fields import check_number as check_number
 from ._fields import real_field as real_field
 from .aero import AbstractAero as AbstractAero
 from .aero import ConstantAero as ConstantAero

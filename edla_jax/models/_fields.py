@@ -1,4 +1,5 @@
-"""Field helpers for equinox Modules: array leaves converted to float arrays at init.
+"""Field helpers for equinox Modules: array leaves converted to float arrays at init, and
+the one check of a number given as a Python argument.
 
 ``real_field()`` declares a float array leaf (scalar or array) whose constructor argument
 may be any array-like (a Python float, a list, a JAX array or a tracer); it is converted
@@ -9,6 +10,7 @@ declared by its fields alone, as a dataclass, without a hand-written ``__init__`
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -30,3 +32,22 @@ def real_field(default=dataclasses.MISSING, *, vector: bool = False):
     if default is dataclasses.MISSING:
         return eqx.field(converter=converter)
     return eqx.field(converter=converter, default=default)
+
+
+def check_number(name: str, value, *, positive: bool = False, non_negative: bool = False,
+                 optional: bool = True) -> None:
+    """Raise a ``ValueError`` (``TypeError`` for a non-number) naming ``name`` unless
+    ``value`` is a finite real number (``None`` allowed when ``optional``), ``> 0`` when
+    ``positive``, ``>= 0`` when ``non_negative``. For specs built from Python values."""
+    if value is None:
+        if optional:
+            return
+        raise ValueError(f"{name}: expected a number, got None")
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TypeError(f"{name}: expected a number, got {type(value).__name__}")
+    if not math.isfinite(value):
+        raise ValueError(f"{name}: expected a finite number, got {value}")
+    if positive and not value > 0:
+        raise ValueError(f"{name}: expected a number > 0, got {value}")
+    if non_negative and value < 0:
+        raise ValueError(f"{name}: expected a number >= 0, got {value}")

@@ -42,7 +42,7 @@ from jax import Array
 
 from ..dispersion import DispersionInputs, DispersionModel, make_batch_function, nominal_problem
 from ..dynamics import LAT, LON, V
-from ..models import great_circle_angle_rad
+from ..models import check_number, great_circle_angle_rad
 from ..simulation import ControlSchedules, EntryProblem, simulate_fixed_step
 from .nominal import FreeNodes, OptimisationResult, run_optimisation
 from .robust_stats import STATISTICS, default_bandwidth, smooth_quantile, statistic
@@ -123,9 +123,7 @@ class _Statistic:
         if self.statistic not in STATISTICS:
             raise ValueError(f"statistic: expected one of {STATISTICS}, got {self.statistic!r}")
         for name in ("percentile", "threshold", "bandwidth"):
-            value = getattr(self, name)
-            if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value)):
-                raise ValueError(f"{name}: expected a finite number, got {value!r}")
+            check_number(name, getattr(self, name))
         if self.statistic in ("quantile", "cvar") and (self.percentile is None or not 0 < self.percentile < 100):
             raise ValueError(f"percentile: a number in (0, 100): statistic {self.statistic!r} needs it")
         if self.statistic not in ("quantile", "cvar") and self.percentile is not None:
@@ -134,8 +132,7 @@ class _Statistic:
             raise ValueError("threshold: statistic 'exceedance' is P(outcome > threshold) and needs it")
         if self.statistic != "exceedance" and self.threshold is not None:
             raise ValueError(f"threshold: no threshold for statistic {self.statistic!r} (only 'exceedance')")
-        if self.bandwidth is not None and not self.bandwidth > 0:
-            raise ValueError(f"bandwidth: expected a number > 0, got {self.bandwidth}")
+        check_number("bandwidth", self.bandwidth, positive=True)
 
     @property
     def name(self) -> str:
@@ -156,8 +153,7 @@ class RobustObjective(_Statistic):
 
     def __post_init__(self):
         super().__post_init__()
-        if self.scale is not None and not (math.isfinite(self.scale) and self.scale > 0):
-            raise ValueError(f"scale: expected a finite number > 0, got {self.scale}")
+        check_number("scale", self.scale, positive=True)
 
 
 @dataclass(frozen=True)
@@ -169,8 +165,7 @@ class RobustConstraint(_Statistic):
 
     def __post_init__(self):
         super().__post_init__()
-        if not (math.isfinite(self.limit) and self.limit > 0):
-            raise ValueError(f"limit: expected a finite number > 0, got {self.limit}")
+        check_number("limit", self.limit, positive=True, optional=False)
         if self.statistic == "exceedance" and not self.limit < 1.0:
             raise ValueError("limit: a probability in (0, 1) for statistic 'exceedance'")
         if self.statistic == "exceedance" and not self.threshold > 0.0:

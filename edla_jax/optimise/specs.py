@@ -19,6 +19,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from ..models import check_number
+
 __all__ = [
     "FINAL_CONDITIONS",
     "OBJECTIVE_KINDS",
@@ -60,19 +62,6 @@ FINAL_CONDITIONS = ("altitude_m", "speed_mps", "flight_path_rad", "heading_rad",
 DEFAULT_TARGET_SCALE_M = 10_000.0
 
 
-def _finite(name: str, value, positive: bool = False, allow_none: bool = True) -> None:
-    if value is None:
-        if allow_none:
-            return
-        raise ValueError(f"{name}: expected a number, got None")
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TypeError(f"{name}: expected a number, got {type(value).__name__}")
-    if not math.isfinite(value):
-        raise ValueError(f"{name}: expected a finite number, got {value}")
-    if positive and not value > 0:
-        raise ValueError(f"{name}: expected a number > 0, got {value}")
-
-
 @dataclass(frozen=True)
 class ObjectiveTerm:
     """One term of the objective (minimised; the ``max_`` kinds enter with a minus sign).
@@ -101,11 +90,11 @@ class ObjectiveTerm:
     def __post_init__(self):
         if self.kind not in OBJECTIVE_KINDS:
             raise ValueError(f"kind: expected one of {OBJECTIVE_KINDS}, got {self.kind!r}")
-        _finite("weight", self.weight, positive=True, allow_none=False)
-        _finite("latitude_rad", self.latitude_rad)
-        _finite("longitude_rad", self.longitude_rad)
-        _finite("downrange_m", self.downrange_m, positive=True)
-        _finite("scale", self.scale, positive=True)
+        check_number("weight", self.weight, positive=True, optional=False)
+        check_number("latitude_rad", self.latitude_rad)
+        check_number("longitude_rad", self.longitude_rad)
+        check_number("downrange_m", self.downrange_m, positive=True)
+        check_number("scale", self.scale, positive=True)
         if self.latitude_rad is not None and abs(self.latitude_rad) > math.pi / 2:
             raise ValueError(f"latitude_rad: expected a latitude in [-pi/2, pi/2], got {self.latitude_rad}")
         if self.kind == "target" and (self.latitude_rad is None or self.longitude_rad is None):
@@ -127,7 +116,7 @@ class FinalConditions:
 
     def __post_init__(self):
         for name in FINAL_CONDITIONS:
-            _finite(name, getattr(self, name))
+            check_number(name, getattr(self, name))
         if self.speed_mps is not None and self.speed_mps < 0:
             raise ValueError(f"speed_mps: expected a speed >= 0, got {self.speed_mps}")
         for name in ("flight_path_rad", "latitude_rad"):
@@ -164,7 +153,7 @@ class Constraints:
     def __post_init__(self):
         for name in ("max_heat_rate_W_m2", "max_heat_load_J_m2", "max_load_factor_g", "max_dynamic_pressure_Pa",
                      "max_alpha_rate_rad_s", "max_bank_rate_rad_s"):
-            _finite(name, getattr(self, name), positive=True)
+            check_number(name, getattr(self, name), positive=True)
         if not isinstance(self.final, FinalConditions):
             raise TypeError(f"final: expected FinalConditions, got {type(self.final).__name__}")
 
@@ -220,4 +209,4 @@ class Transcription:
             raise ValueError(f"kind: expected 'fixed_step' or 'adaptive', got {self.kind!r}")
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or not 10 <= self.steps <= 100_000:
             raise ValueError(f"steps: expected an integer in [10, 100000], got {self.steps!r}")
-        _finite("final_time_guess_s", self.final_time_guess_s, positive=True)
+        check_number("final_time_guess_s", self.final_time_guess_s, positive=True)
