@@ -106,6 +106,9 @@ def test_lbfgs_augmented_lagrangian_reaches_the_same_answer(glide_config, zero_b
     result = run_optimise(cfg)
     expected_m, _ = zero_bank_range
     o = result.summary["optimisation"]
+    # Converged, not stopped at the limit: 86-130 of the 400 iterations under a 1e-12
+    # change of the guess or the entry state, so the answer below is the converged one.
+    assert o["status"] == "converged", o
     assert o["worst_violation"] <= 1e-6, o
     # Penalty/multiplier convergence is slower than SQP's: 1e-5 of the range here.
     assert abs(result.summary["downrange_m"] - expected_m) / expected_m < 1e-5
