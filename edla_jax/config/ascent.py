@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import jax.numpy as jnp
-from pydantic import Field, PrivateAttr, model_validator
+from pydantic import Field, model_validator
 
 from ..optimise import AscentTarget
 from ..simulation import AscentProblem, AscentSettings, Guidance, Schedule, Stage
@@ -27,7 +27,7 @@ from ..theory import PROPELLANTS
 from .entry import AeroConfig, AtmosphereConfig, DynamicsConfig, PlanetConfig, aero_of, build_atmosphere, build_planet
 from .errors import ConfigError
 from .files import read_toml
-from .schema import BadValue, MissingFor, Table, validate_model
+from .schema import BadValue, FileConfig, MissingFor, Table, validate_file
 
 __all__ = [
     "AscentFileConfig",
@@ -156,7 +156,7 @@ class AscentConstraintsTable(Table):
     max_acceleration_g: float | None = Field(None, gt=0)
 
 
-class AscentFileConfig(Table):
+class AscentFileConfig(FileConfig):
     """A chapter-3 config (``staging`` and ``ascent``)."""
 
     planet: PlanetConfig = PlanetConfig()
@@ -172,18 +172,11 @@ class AscentFileConfig(Table):
     staging: StagingTable | None = None
     stages: list[StageConfig] = Field(min_length=1)
     notes: Any | None = None  # free text: data sources, uncertainty
-    _source: str = PrivateAttr("<memory>")
-
-    @property
-    def source(self) -> str:
-        return self._source
 
 
 def parse_ascent_config(data: dict, source: str = "<memory>") -> AscentFileConfig:
     """Validate a chapter-3 config dict; raises :class:`ConfigError`."""
-    cfg = validate_model(AscentFileConfig, data, source)
-    cfg._source = source
-    return cfg
+    return validate_file(AscentFileConfig, data, source)
 
 
 def load_ascent_config(path: str | Path) -> AscentFileConfig:

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, Literal, Optional
 
 import jax.numpy as jnp
-from pydantic import Field, PrivateAttr, model_validator
+from pydantic import Field, model_validator
 
 from ..dynamics import inertial_to_relative
 from ..models import (
@@ -43,7 +43,7 @@ from ..models import (
 from ..simulation import ControlSchedules, EntryProblem, Schedule, SolverSettings, Termination
 from .errors import ConfigError
 from .files import read_toml
-from .schema import BadValue, MissingFor, Table, validate_model
+from .schema import BadValue, FileConfig, MissingFor, Table, validate_file
 
 __all__ = [
     "MAX_SAVED_POINTS",
@@ -249,7 +249,7 @@ class TerminationConfig(Table):
     skip_altitude_m: Optional[float] = None
 
 
-class Config(Table):
+class Config(FileConfig):
     """A validated config. Tables of the later commands (objective, constraints,
     optimiser, dispersion, robust, batch, staging, stages) are carried through unread by ``simulate``."""
 
@@ -269,19 +269,11 @@ class Config(Table):
     batch: Optional[dict[str, Any]] = None
     staging: Optional[dict[str, Any]] = None
     stages: Optional[list[dict[str, Any]]] = None
-    # Where the config came from: a private attribute, so it is not a TOML key.
-    _source: str = PrivateAttr("<memory>")
-
-    @property
-    def source(self) -> str:
-        """The file the config was read from (``<memory>`` for a dict)."""
-        return self._source
 
 
 def parse_config(data: dict, source: str = "<memory>") -> Config:
     """Validate a config already parsed into a dict; raises :class:`ConfigError`."""
-    cfg = validate_model(Config, data, source)
-    cfg._source = source
+    cfg = validate_file(Config, data, source)
     # Cross-table checks.
     t = cfg.termination
     h0 = initial_altitude_m(cfg)

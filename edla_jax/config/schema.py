@@ -12,17 +12,29 @@ import difflib
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, PrivateAttr, ValidationError
 
 from .errors import ConfigError
 
-__all__ = ["BadValue", "MissingFor", "Table", "validate_model"]
+__all__ = ["BadValue", "FileConfig", "MissingFor", "Table", "validate_file", "validate_model"]
 
 
 class Table(BaseModel):
     # strict: a string is not a number and "yes" is not a boolean (TOML has types; a
     # wrong one is an error, not something to coerce). Integers are accepted as floats.
     model_config = ConfigDict(extra="forbid", strict=True, validate_default=True)
+
+
+class FileConfig(Table):
+    """The top table of a config file, knowing the file it was read from."""
+
+    # A private attribute, so it is not a TOML key.
+    _source: str = PrivateAttr("<memory>")
+
+    @property
+    def source(self) -> str:
+        """The file the config was read from (``<memory>`` for a dict)."""
+        return self._source
 
 
 class MissingFor(ValueError):
@@ -113,3 +125,10 @@ def validate_model(model: type[BaseModel], data: Any, source: str | Path = "<mem
             key = f"{prefix}.{key}" if key else prefix
         more = f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})" if len(errors) > 1 else ""
         raise ConfigError(source, key or None, expected + more) from None
+
+
+def validate_file(model: type[FileConfig], data: Any, source: str | Path = "<memory>") -> FileConfig:
+    """:func:`validate_model` for the top table of a file, remembering ``source``."""
+    cfg = validate_model(model, data, source)
+    cfg._source = str(source)
+    return cfg

@@ -52,6 +52,20 @@ def _one_of(names: str, *values) -> None:
         raise ValueError(f"{names}: give exactly one")
 
 
+def _check_normal_spread(spec) -> None:
+    """The ``std`` / ``relative_std`` / ``mean`` fields of a normal or truncated normal."""
+    _one_of("std, relative_std", spec.std, spec.relative_std)
+    check_number("std", spec.std, non_negative=True)
+    check_number("relative_std", spec.relative_std, non_negative=True)
+    check_number("mean", spec.mean)
+
+
+def _normal_mean_std(spec, nominal: float) -> tuple[float, float]:
+    """The mean (default: the nominal value) and standard deviation of a normal spec."""
+    mean = nominal if spec.mean is None else spec.mean
+    return mean, spec.std if spec.std is not None else spec.relative_std * abs(mean)
+
+
 @dataclass(frozen=True)
 class Normal:
     """Normal about ``mean`` (default: the nominal value) with ``std`` or ``relative_std``
@@ -62,15 +76,11 @@ class Normal:
     mean: float | None = None
 
     def __post_init__(self):
-        _one_of("std, relative_std", self.std, self.relative_std)
-        check_number("std", self.std, non_negative=True)
-        check_number("relative_std", self.relative_std, non_negative=True)
-        check_number("mean", self.mean)
+        _check_normal_spread(self)
 
     def parameters(self, nominal: float) -> tuple[int, float, float, float, float]:
         """(kind, loc, scale, lo, hi) of the draw, for a nominal value."""
-        mean = nominal if self.mean is None else self.mean
-        std = self.std if self.std is not None else self.relative_std * abs(mean)
+        mean, std = _normal_mean_std(self, nominal)
         return DistributionKind.normal, mean, std, -math.inf, math.inf
 
 
@@ -89,14 +99,10 @@ class TruncatedNormal:
         check_number("high", self.high, optional=False)
         if not self.low < self.high:
             raise ValueError(f"low, high: expected low < high (got low {self.low}, high {self.high})")
-        _one_of("std, relative_std", self.std, self.relative_std)
-        check_number("std", self.std, non_negative=True)
-        check_number("relative_std", self.relative_std, non_negative=True)
-        check_number("mean", self.mean)
+        _check_normal_spread(self)
 
     def parameters(self, nominal: float) -> tuple[int, float, float, float, float]:
-        mean = nominal if self.mean is None else self.mean
-        std = self.std if self.std is not None else self.relative_std * abs(mean)
+        mean, std = _normal_mean_std(self, nominal)
         if std == 0.0:
             raise ValueError("std: a truncated normal needs std > 0")
         if not self.low < mean + 8 * std or not self.high > mean - 8 * std:

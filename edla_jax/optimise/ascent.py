@@ -233,7 +233,7 @@ def optimise_ascent(
     solver = AugmentedLagrangian(
         method=method, inner_iterations=1 if lm else inner_iterations, least_squares_steps=inner_iterations,
         outer_iterations=outer_iterations, penalty_initial=penalty_weight, penalty_growth=1.0, monotone=True,
-        learning_rate=learning_rate, max_linesearch_steps=20, constraint_tol=1e-12,
+        learning_rate=learning_rate, max_linesearch_steps=20, constraint_tolerance=1e-12,
     )
     steps = outer_iterations * (solver.inner_iterations + 1)
     state, records = _run(target_problem, solver, steps)

@@ -92,7 +92,7 @@ def gradient_staging(
     solver = AugmentedLagrangian(
         method=method, inner_iterations=inner_iterations, outer_iterations=outer_iterations,
         penalty_initial=penalty_weight, penalty_growth=1.0, monotone=True, learning_rate=learning_rate,
-        max_linesearch_steps=20, constraint_tol=1e-12,
+        max_linesearch_steps=20, constraint_tolerance=1e-12,
     )
     state = _solve(problem, solver, outer_iterations * (inner_iterations + 1))
     return staging_solution(problem.mass_ratios(state.z), beta, isp, state.lam[0] / dv, g0_mps2)

@@ -25,6 +25,8 @@ from ..simulation import (
     EntryProblem,
     TrajectoryStatus,
     flight_condition,
+    outcome_fields,
+    peak_fields,
     rk4_step,
     simulate,
     stage_coefficients,
@@ -90,9 +92,7 @@ class TranscribedFlight(AbstractOutcome):
         return cls(
             t_final_s=t_final_s, final_state=final_state, status=status, num_steps=jnp.asarray(num_steps),
             heat_load_J_m2=final_state[STATE_SIZE],
-            peak_heat_rate_W_m2=peaks[0], peak_heat_rate_time_s=times[0],
-            peak_load_factor_g=peaks[1], peak_load_factor_time_s=times[1],
-            peak_dynamic_pressure_Pa=peaks[2], peak_dynamic_pressure_time_s=times[2],
+            **peak_fields(peaks, times),
             t_s=t_s, heat_rate_W_m2=heat_rate, load_factor_g=load_factor, dynamic_pressure_Pa=dynamic_pressure,
             valid=valid, ok=ok,
         )
@@ -350,11 +350,7 @@ def adaptive_outcome(problem: EntryProblem) -> TranscribedFlight:
     bad = jnp.isin(tr.status, jnp.asarray([int(s) for s in TrajectoryStatus.failures()], dtype=tr.status.dtype))
     c = tr.condition
     return TranscribedFlight(
-        t_final_s=tr.t_final_s, final_state=tr.final_state, status=tr.status, num_steps=tr.num_steps,
-        heat_load_J_m2=tr.heat_load_J_m2,
-        peak_heat_rate_W_m2=tr.peak_heat_rate_W_m2, peak_heat_rate_time_s=tr.peak_heat_rate_time_s,
-        peak_load_factor_g=tr.peak_load_factor_g, peak_load_factor_time_s=tr.peak_load_factor_time_s,
-        peak_dynamic_pressure_Pa=tr.peak_dynamic_pressure_Pa, peak_dynamic_pressure_time_s=tr.peak_dynamic_pressure_time_s,
+        **outcome_fields(tr),
         t_s=tr.t_s, heat_rate_W_m2=c.heat_rate_W_m2, load_factor_g=c.load_factor_g,
         dynamic_pressure_Pa=c.dynamic_pressure_Pa, valid=tr.valid,
         ok=jnp.logical_not(bad) & jnp.all(jnp.isfinite(tr.final_state)),

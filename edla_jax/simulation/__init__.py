@@ -38,6 +38,8 @@ from .forces import flight_condition as flight_condition
 from .outcome import PEAK_QUANTITIES as PEAK_QUANTITIES
 from .outcome import AbstractOutcome as AbstractOutcome
 from .outcome import FlightOutcome as FlightOutcome
+from .outcome import outcome_fields as outcome_fields
+from .outcome import peak_fields as peak_fields
 from .problem import HEAT_LOAD as HEAT_LOAD
 from .problem import EntryProblem as EntryProblem
 from .problem import SolverSettings as SolverSettings

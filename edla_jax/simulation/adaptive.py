@@ -33,7 +33,7 @@ from jax import Array
 from ..dynamics import STATE_SIZE, H, V
 from .controls import ControlSchedules
 from .forces import FlightCondition, flight_condition
-from .outcome import AbstractOutcome
+from .outcome import AbstractOutcome, peak_fields
 from .problem import HEAT_LOAD, EntryProblem, vector_field
 from .rk4 import rk4_step
 from .status import TrajectoryStatus
@@ -248,10 +248,7 @@ def simulate(problem: EntryProblem, throw: bool = False) -> Trajectory:
         problem, ts, ys, peak_quantities(conditions), valid, peak_quantities(final_condition), t_end, settings.save_dt_s,
     )
     status = _status(sol, y_end)
-    if throw:
-        status = TrajectoryStatus.error_if(status, status)
-
-    return Trajectory(
+    trajectory = Trajectory(
         t_s=grid,
         state=ys,
         valid=valid,
@@ -262,10 +259,8 @@ def simulate(problem: EntryProblem, throw: bool = False) -> Trajectory:
         status=status,
         num_steps=sol.stats["num_steps"],
         heat_load_J_m2=y_end[HEAT_LOAD],
-        peak_heat_rate_W_m2=peaks[0],
-        peak_heat_rate_time_s=times[0],
-        peak_load_factor_g=peaks[1],
-        peak_load_factor_time_s=times[1],
-        peak_dynamic_pressure_Pa=peaks[2],
-        peak_dynamic_pressure_time_s=times[2],
+        **peak_fields(peaks, times),
     )
+    # The check guards every field, so it survives jit's dead-code elimination whichever
+    # field the caller reads.
+    return TrajectoryStatus.error_if(trajectory, status) if throw else trajectory

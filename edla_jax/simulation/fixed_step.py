@@ -61,7 +61,7 @@ from ..dynamics import (
     to_spherical,
 )
 from .forces import flight_condition
-from .outcome import FlightOutcome
+from .outcome import FlightOutcome, peak_fields
 from .problem import EntryProblem
 from .rk4 import rk4_step
 from .status import TrajectoryStatus
@@ -273,13 +273,8 @@ def _finish(problem: EntryProblem, dt: float, form: str, k, y, f, y_next, f_next
         status=status,
         num_steps=k,
         heat_load_J_m2=final_state[STATE_SIZE],
-        peak_heat_rate_W_m2=peaks[0],
-        peak_heat_rate_time_s=times[0],
-        peak_load_factor_g=peaks[1],
-        peak_load_factor_time_s=times[1],
-        peak_dynamic_pressure_Pa=peaks[2],
-        peak_dynamic_pressure_time_s=times[2],
         envelope_altitude_m=env,
+        **peak_fields(peaks, times),
     )
 
 

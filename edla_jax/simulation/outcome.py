@@ -11,14 +11,22 @@ under the same names and units.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import equinox as eqx
 from jax import Array
 
-__all__ = ["PEAK_QUANTITIES", "AbstractOutcome", "FlightOutcome"]
+__all__ = ["PEAK_QUANTITIES", "AbstractOutcome", "FlightOutcome", "outcome_fields", "peak_fields"]
 
 #: The path quantities whose peaks every outcome reports (``peak_<name>`` and
 #: ``peak_<name minus unit>_time_s``), in this order.
 PEAK_QUANTITIES = ("heat_rate_W_m2", "load_factor_g", "dynamic_pressure_Pa")
+
+_PEAK_FIELD_NAMES = (
+    ("peak_heat_rate_W_m2", "peak_heat_rate_time_s"),
+    ("peak_load_factor_g", "peak_load_factor_time_s"),
+    ("peak_dynamic_pressure_Pa", "peak_dynamic_pressure_time_s"),
+)
 
 
 class AbstractOutcome(eqx.Module):
@@ -72,3 +80,16 @@ class FlightOutcome(AbstractOutcome):
     peak_dynamic_pressure_Pa: Array
     peak_dynamic_pressure_time_s: Array
     envelope_altitude_m: Array
+
+
+def peak_fields(peaks: Sequence[Array], times_s: Sequence[Array]) -> dict[str, Array]:
+    """The peak fields of an outcome as keyword arguments, from the peaks and their times
+    (s) in the order of :data:`PEAK_QUANTITIES`."""
+    return {name: value for names, peak, time in zip(_PEAK_FIELD_NAMES, peaks, times_s, strict=True)
+            for name, value in zip(names, (peak, time))}
+
+
+def outcome_fields(outcome: AbstractOutcome) -> dict[str, Array]:
+    """The fields every outcome shares (those of :class:`AbstractOutcome`) as keyword
+    arguments: to build one outcome type from another."""
+    return {name: getattr(outcome, name) for name in AbstractOutcome.__annotations__}

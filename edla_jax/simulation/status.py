@@ -62,8 +62,10 @@ class StatusEnumeration(enum.IntEnum):
         failures = cls.failures()
         if not failures:
             return x
-        failed = jnp.isin(code, jnp.asarray([int(f) for f in failures], dtype=jnp.asarray(code).dtype))
-        which = jnp.argmax(jnp.asarray(code)[..., None] == jnp.asarray([int(f) for f in failures]), axis=-1)
+        code = jnp.asarray(code)
+        failure_codes = jnp.asarray([int(f) for f in failures], dtype=code.dtype)
+        failed = jnp.isin(code, failure_codes)
+        which = jnp.argmax(code[..., None] == failure_codes, axis=-1)
         messages = tuple(f"{cls.__name__}.{f.name}: {f.message}" for f in failures)
         return eqx.branched_error_if(x, failed, which, messages)
 

@@ -53,8 +53,8 @@ def reference():
 
 
 SOLVERS = {
-    "sqp": SQP(constraint_tol=1e-10, gradient_tolerance=1e-10, objective_tolerance=0.0),
-    "lbfgs": AugmentedLagrangian(method="lbfgs", inner_iterations=60, constraint_tol=1e-9, gradient_tolerance=1e-10,
+    "sqp": SQP(constraint_tolerance=1e-10, gradient_tolerance=1e-10, objective_tolerance=0.0),
+    "lbfgs": AugmentedLagrangian(method="lbfgs", inner_iterations=60, constraint_tolerance=1e-9, gradient_tolerance=1e-10,
                                  objective_tolerance=1e-15, penalty_initial=10.0),
     "levenberg_marquardt": AugmentedLagrangian(method="levenberg_marquardt", inner_iterations=1, outer_iterations=25,
                                                penalty_initial=100.0, penalty_growth=1.0),

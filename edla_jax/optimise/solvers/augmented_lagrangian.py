@@ -81,7 +81,7 @@ class AugmentedLagrangian(AbstractSolver):
         inner_iterations: inner steps between multiplier updates.
         outer_iterations: ``None`` (stop on the tolerance tests) or the fixed number of
             multiplier updates after which the run is done.
-        constraint_tol, gradient_tolerance, objective_tolerance: the tolerance tests
+        constraint_tolerance, gradient_tolerance, objective_tolerance: the tolerance tests
             (largest scaled violation; gradient max norm of L; relative change of L).
         penalty_initial, penalty_growth, penalty_max: mu at the start, its growth factor
             (1: fixed) and its cap.
@@ -95,7 +95,7 @@ class AugmentedLagrangian(AbstractSolver):
     method: str = eqx.field(static=True, default="lbfgs")
     inner_iterations: int = eqx.field(static=True, default=60)
     outer_iterations: int | None = eqx.field(static=True, default=None)
-    constraint_tol: float = eqx.field(static=True, default=1e-4)
+    constraint_tolerance: float = eqx.field(static=True, default=1e-4)
     gradient_tolerance: float = eqx.field(static=True, default=1e-7)
     objective_tolerance: float = eqx.field(static=True, default=1e-12)
     penalty_initial: float = eqx.field(static=True, default=10.0)
@@ -113,10 +113,6 @@ class AugmentedLagrangian(AbstractSolver):
             raise ValueError(f"AugmentedLagrangian: method must be one of {INNER_METHODS}, got {self.method!r}")
         if self.inner_iterations < 1:
             raise ValueError(f"AugmentedLagrangian: inner_iterations must be >= 1, got {self.inner_iterations}")
-
-    @property
-    def constraint_tolerance(self) -> float:
-        return self.constraint_tol
 
     def optimiser(self) -> optax.GradientTransformationExtraArgs:
         """The inner optax transformation (``"adam"`` or ``"lbfgs"``)."""
@@ -173,7 +169,7 @@ class AugmentedLagrangian(AbstractSolver):
         ])
 
     def step(self, problem: AbstractConstrainedProblem, state: ALState) -> tuple[ALState, StepReport]:
-        tol = self.constraint_tol
+        tol = self.constraint_tolerance
         lm = self.method == "levenberg_marquardt"
 
         def merit(z):

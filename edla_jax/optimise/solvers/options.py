@@ -65,11 +65,11 @@ class SolverOptions(eqx.Module):
     def solver(self) -> BestSoFar:
         """The solver these options describe, keeping its best iterate."""
         if self.method == "sqp":
-            return BestSoFar(SQP(constraint_tol=self.constraint_tolerance, gradient_tolerance=self.gradient_tolerance,
+            return BestSoFar(SQP(constraint_tolerance=self.constraint_tolerance, gradient_tolerance=self.gradient_tolerance,
                                  objective_tolerance=self.objective_tolerance, trust_radius=self.trust_radius,
                                  relaxation_weight=self.qp_relaxation_weight))
         return BestSoFar(AugmentedLagrangian(
-            method=self.method, inner_iterations=self.inner_iterations, constraint_tol=self.constraint_tolerance,
+            method=self.method, inner_iterations=self.inner_iterations, constraint_tolerance=self.constraint_tolerance,
             gradient_tolerance=self.gradient_tolerance, objective_tolerance=self.objective_tolerance,
             penalty_initial=self.penalty_initial, penalty_growth=self.penalty_growth, penalty_max=self.penalty_max,
             learning_rate=self.learning_rate, memory_size=self.memory_size,

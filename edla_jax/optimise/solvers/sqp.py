@@ -65,17 +65,13 @@ class SQP(AbstractSolver):
             QP's answer.
     """
 
-    constraint_tol: float = eqx.field(static=True, default=1e-4)
+    constraint_tolerance: float = eqx.field(static=True, default=1e-4)
     gradient_tolerance: float = eqx.field(static=True, default=1e-7)
     objective_tolerance: float = eqx.field(static=True, default=1e-12)
     trust_radius: float = eqx.field(static=True, default=1.0)
     qp_iterations: int = eqx.field(static=True, default=40)
     line_search_halvings: int = eqx.field(static=True, default=20)
     relaxation_weight: float = eqx.field(static=True, default=0.0)
-
-    @property
-    def constraint_tolerance(self) -> float:
-        return self.constraint_tol
 
     def history_columns(self, problem: AbstractConstrainedProblem) -> list[str]:
         head = ["iteration", "line_search_halvings", "objective", "merit", "merit_weight", "worst_violation", "grad_norm"]
@@ -94,7 +90,7 @@ class SQP(AbstractSolver):
         return strongly_typed(state)
 
     def step(self, problem: AbstractConstrainedProblem, st: SQPState) -> tuple[SQPState, StepReport]:
-        tol = self.constraint_tol
+        tol = self.constraint_tolerance
         me = problem.num_equalities()
 
         def split(F):
