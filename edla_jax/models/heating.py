@@ -158,8 +158,8 @@ class PolynomialAlpha(AbstractHeating):
 
     In English units (q in BTU/ft^2/s, rho in slug/ft^3, v in ft/s, alpha_hat in deg):
     ``q = (c0 + c1 a + c2 a^2 + c3 a^3) * coefficient * rho^density_exponent
-    * (speed_scale_fps * v)^speed_exponent``, with the default constants of the
-    benchmark (``shared/problems/shuttle_reentry.md``). The SI inputs are converted to
+    * (speed_scale_fps * v)^speed_exponent``, with the default constants of that
+    example. The SI inputs are converted to
     English units inside and the result is returned in W/m^2
     (1 BTU/ft^2/s = ``BTU_FT2_S_TO_W_M2`` = 11356.53 W/m^2).
 
