@@ -31,8 +31,11 @@ def test_convergence_order_is_four():
     e = 0.5
     y0 = jnp.asarray([1.0 - e, 0.0, 0.0, np.sqrt((1.0 + e) / (1.0 - e))])
     period = 2.0 * np.pi  # semi-major axis 1
-    steps = np.asarray([200, 400, 800, 1600])
-    errors = [float(jnp.max(jnp.abs(jax.jit(_integrate, static_argnums=(3,))(kepler, y0, period, int(n)) - y0)))
+    # From 800 steps per orbit the error is in its asymptotic range (the step-halving
+    # ratios are within 5% of 2^4; at 200 steps the h^5 term still lifts the slope to
+    # 4.14) and stays far above rounding (~1e-12 at 6400 steps).
+    steps = np.asarray([800, 1600, 3200, 6400])
+    errors = [float(jnp.max(jnp.abs(jax.jit(_integrate, static_argnums=(0, 3))(kepler, y0, period, int(n)) - y0)))
               for n in steps]
     slope = np.polyfit(np.log(period / steps), np.log(errors), 1)[0]
     # The asymptotic slope is the order: 4 for RK4 (2nd or 3rd order would be off by 1+).
@@ -41,7 +44,10 @@ def test_convergence_order_is_four():
 
 def test_tuple_state_takes_the_same_steps_as_the_array_state():
     # The batch integrator carries its state as a tuple of scalars (one array per
-    # component when vmapped): the same arithmetic, so the same bits.
+    # component when vmapped): the same step on a different pytree. XLA may fuse and
+    # contract the array and the scalar forms differently (an ulp or so per operation),
+    # so over 50 steps they agree to rounding, 1e-13 relative, not to the bit; a wrong
+    # stage or weight would be off by far more than rounding.
     y0 = jnp.asarray([0.5, 0.0, 0.0, np.sqrt(3.0)])
 
     def tuple_field(t, y):
@@ -49,7 +55,7 @@ def test_tuple_state_takes_the_same_steps_as_the_array_state():
 
     a = _integrate(kepler, y0, 3.0, 50)
     b = _integrate(tuple_field, y0, 3.0, 50, state=lambda y: tuple(y))
-    np.testing.assert_array_equal(np.asarray(a), np.asarray(jnp.stack(b)))
+    np.testing.assert_allclose(np.asarray(jnp.stack(b)), np.asarray(a), rtol=1e-13, atol=1e-15)
 
 
 def test_stage_form_is_the_same_step():
