@@ -12,5 +12,11 @@ class ConfigError(Exception):
 
     def __init__(self, path: str | Path, key: str | None, expected: str):
         self.path, self.key, self.expected = str(path), key, expected
-        where = f"{self.path}: key '{key}'" if key else self.path
-        super().__init__(f"{where}: {expected}")
+        where = f"{_printable(self.path)}: key '{_printable(key)}'" if key else _printable(self.path)
+        super().__init__(f"{where}: {_printable(expected)}")
+
+
+def _printable(text: str) -> str:
+    """``text`` with its control characters (a newline in a key, say) escaped, so the
+    message stays one line."""
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in str(text))

@@ -22,7 +22,9 @@ __all__ = ["BadValue", "FileConfig", "MissingFor", "Table", "validate_file", "va
 class Table(BaseModel):
     # strict: a string is not a number and "yes" is not a boolean (TOML has types; a
     # wrong one is an error, not something to coerce). Integers are accepted as floats.
-    model_config = ConfigDict(extra="forbid", strict=True, validate_default=True)
+    # TOML can spell nan and inf; no key of a config means either (an absent limit is an
+    # absent key), so they are refused in every float, list element included.
+    model_config = ConfigDict(extra="forbid", strict=True, validate_default=True, allow_inf_nan=False)
 
 
 class FileConfig(Table):
@@ -92,6 +94,8 @@ def _describe(error: dict, root: type[BaseModel]) -> tuple[str, str]:
             key = ".".join([*(str(p) for p in loc), exc.key]) if loc else exc.key
             return key, str(exc)
         return key, str(exc)
+    if kind == "finite_number":
+        return key, f"expected a finite number, got {got!r}"
     if kind in ("float_type", "float_parsing", "int_type", "int_parsing", "int_from_float"):
         return key, f"expected a number, got {got!r}"
     if kind in ("list_type",):

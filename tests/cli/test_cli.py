@@ -99,6 +99,13 @@ BAD_CONFIGS = {
         (ROOT / "configs" / "stardust.toml").read_text().replace("1.4959, 1.464]]", "1.4959]]"),
         "vehicle.aero.drag", "columns",
     ),
+    # TOML spells nan and inf; no config key means either.
+    "nan scalar": (_apollo_with("mass_kg = 5498.22", "mass_kg = nan"), "vehicle.mass_kg", "finite"),
+    "inf scalar with only a lower bound": (
+        _apollo_with("mass_kg = 5498.22", "mass_kg = inf"), "vehicle.mass_kg", "finite",
+    ),
+    "nan in a list": (_apollo_with("values = [55.0, 65.0", "values = [nan, 65.0"), "controls.bank_deg.values.0", "finite"),
+    "newline in a key": (_apollo_with("[vehicle]", '[vehicle]\n"mass\\nkg" = 1.0'), "vehicle.mass\\nkg", "unknown"),
 }
 
 
@@ -121,6 +128,29 @@ def test_not_toml_exits_2(tmp_path, capsys):
     err = capsys.readouterr().err
     assert str(path) in err and "not valid TOML" in err
     assert not (tmp_path / "out").exists()
+
+
+MALFORMED_FILES = {
+    # name: (file bytes, a word of the expectation)
+    "empty": (b"", "empty"),
+    "blank": (b"  \n\n", "empty"),
+    "not UTF-8": (b"\xff\xfe[vehicle]\n", "UTF-8"),
+    "duplicate table": (APOLLO.read_bytes() + b"\n[vehicle]\nmass_kg = 1.0\n", "not valid TOML"),
+    "deep array": (APOLLO.read_bytes() + b"\nx = " + b"[" * 500 + b"1" + b"]" * 500 + b"\n", "nested"),
+    "deep inline table": (b"a = " + b"{b = " * 300 + b"1" + b"}" * 300 + b"\n", "nested"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(MALFORMED_FILES))
+def test_malformed_file_exits_2_in_one_line(case, tmp_path, capsys):
+    data, expected = MALFORMED_FILES[case]
+    path = tmp_path / "bad.toml"
+    path.write_bytes(data)
+    out = tmp_path / "out"
+    assert main(["simulate", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(path) in err and expected in err, err
+    assert not out.exists()
 
 
 def test_missing_file_exits_2(tmp_path, capsys):
