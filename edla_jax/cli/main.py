@@ -111,11 +111,16 @@ def main(argv: list[str] | None = None) -> int:
         _one_cpu_device_per_core()
     _enable_compilation_cache()
     from ..config import ConfigError
+    from ..io import OutputFolderError, check_output_folder
 
     try:
+        check_output_folder(args.out)  # before any work: a run must not fail at its last step
         return args.func(args)
     except ConfigError as err:
         print(f"edla-jax: error: {err}", file=sys.stderr)
+        return 2
+    except OutputFolderError as err:
+        print(f"edla-jax: error: --out {args.out!r}: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("edla-jax: interrupted; no partial results were kept", file=sys.stderr)

@@ -16,4 +16,6 @@ from .results import TRAJECTORY_ARRAY_NAMES as TRAJECTORY_ARRAY_NAMES
 from .results import to_jsonable as to_jsonable
 from .results import trajectory_arrays as trajectory_arrays
 from .results import trajectory_summary as trajectory_summary
+from .writer import OutputFolderError as OutputFolderError
 from .writer import ResultWriter as ResultWriter
+from .writer import check_output_folder as check_output_folder

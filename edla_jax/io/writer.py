@@ -22,7 +22,33 @@ import numpy as np
 
 from .results import to_jsonable
 
-__all__ = ["ResultWriter"]
+__all__ = ["OutputFolderError", "ResultWriter", "check_output_folder"]
+
+
+class OutputFolderError(ValueError):
+    """An output folder that cannot take a run's results; ``str(err)`` is one line."""
+
+
+def check_output_folder(out_dir: str | os.PathLike[str]) -> Path:
+    """``out_dir`` resolved, or :class:`OutputFolderError` when no results could be written
+    there: an empty name, an existing file, a file on the way to it, or a folder that
+    cannot be written in. Checked before a run starts, so a long run does not end in an
+    error at its last step."""
+    if str(out_dir).strip() == "":
+        raise OutputFolderError("expected the name of an output folder, got an empty string")
+    out = Path(out_dir).resolve()
+    if out.exists() and not out.is_dir():
+        raise OutputFolderError(f"{out} exists and is not a folder")
+    # The results are written next to the folder (a hidden temporary sibling), so its
+    # nearest existing ancestor must be a folder this process can write in.
+    ancestor = out.parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise OutputFolderError(f"{ancestor} is a file, so {out} cannot be made")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise OutputFolderError(f"cannot write in {ancestor} (permission denied)")
+    return out
 
 
 class _DeferInterrupt:
@@ -85,8 +111,7 @@ class ResultWriter:
     def __enter__(self) -> ResultWriter:
         if self._tmp is not None:
             raise RuntimeError("ResultWriter is already open")
-        if self.out_dir.exists() and not self.out_dir.is_dir():
-            raise NotADirectoryError(f"{self.out_dir} exists and is not a folder")
+        check_output_folder(self.out_dir)
         parent = self.out_dir.parent
         # Remember the folders made here, to take them away again if the run fails.
         self._made_parents = [p for p in (parent, *parent.parents) if not p.exists()]

@@ -1,6 +1,7 @@
 """The command line: every shipped config runs; bad configs exit 2 naming the key."""
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -151,6 +152,50 @@ def test_malformed_file_exits_2_in_one_line(case, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and str(path) in err and expected in err, err
     assert not out.exists()
+
+
+def _out_is_a_file(tmp_path):
+    (tmp_path / "taken").write_text("a file of the user's")
+    return tmp_path / "taken"
+
+
+def _out_inside_a_file(tmp_path):
+    (tmp_path / "taken").write_text("a file of the user's")
+    return tmp_path / "taken" / "out"
+
+
+BAD_OUTS = {
+    # name: (the --out argument made in tmp_path, a word of the message)
+    "an existing file": (_out_is_a_file, "is not a folder"),
+    "a folder inside a file": (_out_inside_a_file, "is a file"),
+    "an empty string": (lambda tmp_path: "", "empty string"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_OUTS))
+def test_unusable_out_exits_2_before_any_work(case, tmp_path, capsys, monkeypatch):
+    make, expected = BAD_OUTS[case]
+    out = make(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    # A config that would fail late: the folder must be refused before it is read.
+    assert main(["simulate", str(tmp_path / "not-read.toml"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--out" in err and expected in err, err
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before  # nothing touched
+
+
+def test_out_in_a_folder_without_write_permission_is_refused(tmp_path, monkeypatch):
+    # Root may write anywhere, so the permission is the answer of os.access, as the check asks it.
+    from edla_jax.io import OutputFolderError, check_output_folder
+
+    locked = (tmp_path / "locked").resolve()
+    locked.mkdir()
+    real_access = os.access
+    monkeypatch.setattr(os, "access", lambda p, mode: False if Path(p) == locked else real_access(p, mode))
+    with pytest.raises(OutputFolderError, match="cannot write in"):
+        check_output_folder(locked / "a" / "b")
+    assert check_output_folder(tmp_path / "free") == (tmp_path / "free").resolve()
 
 
 def test_missing_file_exits_2(tmp_path, capsys):
