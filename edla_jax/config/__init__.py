@@ -62,4 +62,10 @@ from .robust import robust_dt_s as robust_dt_s
 from .robust import robust_options as robust_options
 from .robust import robust_statistics as robust_statistics
 from .robust import target_deg as target_deg
+from .schema import MAX_BATCH_SIZE as MAX_BATCH_SIZE
+from .schema import MAX_ITERATIONS as MAX_ITERATIONS
+from .schema import MAX_RK4_STEPS as MAX_RK4_STEPS
+from .schema import MAX_SAMPLES as MAX_SAMPLES
+from .schema import MAX_SEED as MAX_SEED
+from .schema import MAX_STEP_BUDGET as MAX_STEP_BUDGET
 from .schema import validate_model as validate_model

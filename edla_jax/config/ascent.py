@@ -27,7 +27,7 @@ from ..theory import PROPELLANTS
 from .entry import AeroConfig, AtmosphereConfig, DynamicsConfig, PlanetConfig, aero_of, build_atmosphere, build_planet
 from .errors import ConfigError
 from .files import read_toml
-from .schema import BadValue, FileConfig, MissingFor, Table, validate_file
+from .schema import MAX_ITERATIONS, MAX_STEP_BUDGET, BadValue, FileConfig, MissingFor, Table, validate_file
 
 __all__ = [
     "AscentFileConfig",
@@ -90,8 +90,8 @@ class StagingTable(Table):
     )
     optimiser: Literal["lbfgs", "adam"] = "lbfgs"
     penalty_weight: float = Field(100.0, gt=0)
-    outer_iterations: int = Field(12, gt=0)
-    inner_iterations: int = Field(200, gt=0)
+    outer_iterations: int = Field(12, gt=0, le=MAX_ITERATIONS)
+    inner_iterations: int = Field(200, gt=0, le=MAX_ITERATIONS)
     learning_rate: float = Field(0.05, gt=0)
 
 
@@ -136,8 +136,8 @@ class TargetTable(Table):
     optimise: bool = False
     free: list[Literal["kick", "pitch", "coast"]] = Field(default=["kick", "pitch"], min_length=1)
     method: Literal["levenberg_marquardt", "lbfgs", "adam"] = "levenberg_marquardt"
-    outer_iterations: int = Field(8, gt=0)
-    inner_iterations: int = Field(40, gt=0)
+    outer_iterations: int = Field(8, gt=0, le=MAX_ITERATIONS)
+    inner_iterations: int = Field(40, gt=0, le=MAX_ITERATIONS)
     penalty_weight: float = Field(10.0, gt=0)
     learning_rate: float = Field(0.02, gt=0)
     dynamic_pressure_weight: float = Field(1.0, ge=0)
@@ -147,7 +147,7 @@ class TargetTable(Table):
 class AscentSimulationTable(Table):
     rtol: float = Field(1e-9, gt=0, lt=1)
     atol: float = Field(1e-9, gt=0)
-    max_steps: int = Field(20_000, gt=0)
+    max_steps: int = Field(20_000, gt=0, le=MAX_STEP_BUDGET)
     points_per_segment: int = Field(100, ge=2, le=100_000)
 
 

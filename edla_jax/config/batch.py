@@ -58,7 +58,7 @@ class BatchTable(Table):
     # Steps driver, compact: the most members one compiled step runs at once. Beyond a few
     # dozen members the batch's working set outgrows the CPU caches and each member's
     # step gets slower again (docs/batch_optimisation.md gives the measurements).
-    chunk: int = Field(32, ge=1)
+    chunk: int = Field(32, ge=1, le=100_000)
 
 
 class _Linspace(Table):

@@ -34,7 +34,7 @@ from ..dispersion import (
 from ..simulation import STATUS_NAMES, EntryProblem
 from .entry import Config, build_problem, build_termination
 from .errors import ConfigError
-from .schema import Table, validate_model
+from .schema import MAX_BATCH_SIZE, MAX_RK4_STEPS, MAX_SAMPLES, MAX_SEED, Table, validate_model
 
 __all__ = [
     "DensityConfig",
@@ -136,7 +136,7 @@ class StopConfig(Table):
     tolerance: float | None = Field(None, gt=0)
     relative_tolerance: float | None = Field(None, gt=0)
     confidence: float = Field(0.95, gt=0, lt=1)
-    min_samples: int = Field(1000, gt=0)
+    min_samples: int = Field(1000, gt=0, le=MAX_SAMPLES)
 
     @model_validator(mode="after")
     def _tol(self):
@@ -146,9 +146,9 @@ class StopConfig(Table):
 
 
 class DispersionSpec(Table):
-    samples: int = Field(gt=0)
-    batch_size: int = Field(10_000, gt=0)
-    seed: int = Field(0, ge=0)
+    samples: int = Field(gt=0, le=MAX_SAMPLES)
+    batch_size: int = Field(10_000, gt=0, le=MAX_BATCH_SIZE)
+    seed: int = Field(0, ge=0, le=MAX_SEED)
     integrator: Literal["diffrax", "rk4"] = "diffrax"
     rk4_dt_s: float = Field(1.0, gt=0)
     envelope_levels: int = Field(40, ge=2, le=400)
@@ -242,6 +242,12 @@ def parse_dispersion(cfg: Config) -> tuple[DispersionSpec, DispersionModel]:
     if cfg.dispersion is None:
         raise ConfigError(source, "dispersion", "a [dispersion] table (samples, [dispersion.vary], ...)")
     spec = validate_model(DispersionSpec, cfg.dispersion, source, prefix="dispersion")
+    rk4_steps = cfg.termination.max_time_s / spec.rk4_dt_s
+    if rk4_steps > MAX_RK4_STEPS:
+        raise ConfigError(source, "dispersion.rk4_dt_s",
+                          f"expected at most {MAX_RK4_STEPS} RK4 steps over termination.max_time_s = "
+                          f"{cfg.termination.max_time_s:g} s (rk4_dt_s >= {cfg.termination.max_time_s / MAX_RK4_STEPS:g}), "
+                          f"got {rk4_steps:.0f}")
     grouped = [k for g in spec.multivariate for k in g.keys]
     if len(set(grouped)) != len(grouped):
         raise ConfigError(source, "dispersion.multivariate", "each key in at most one multivariate group")

@@ -43,7 +43,7 @@ from ..models import (
 from ..simulation import ControlSchedules, EntryProblem, Schedule, SolverSettings, Termination
 from .errors import ConfigError
 from .files import read_toml
-from .schema import BadValue, FileConfig, MissingFor, Table, validate_file
+from .schema import MAX_STEP_BUDGET, BadValue, FileConfig, MissingFor, Table, validate_file
 
 __all__ = [
     "MAX_SAVED_POINTS",
@@ -239,7 +239,7 @@ class SimulationConfig(Table):
     rtol: float = Field(1e-8, gt=0, lt=1)
     atol: float = Field(1e-8, gt=0)
     save_dt_s: float = Field(1.0, gt=0)
-    max_steps: int = Field(100_000, gt=0)
+    max_steps: int = Field(100_000, gt=0, le=MAX_STEP_BUDGET)
 
 
 class TerminationConfig(Table):

@@ -28,7 +28,7 @@ from ..optimise import (
 )
 from .entry import Config
 from .errors import ConfigError
-from .schema import BadValue, Table, validate_model
+from .schema import MAX_ITERATIONS, BadValue, Table, validate_model
 
 __all__ = [
     "FINAL_KEYS",
@@ -108,11 +108,11 @@ class ConstraintsConfig(Table):
 
 class OptimiserConfig(Table):
     method: Literal["sqp", "lbfgs", "adam"] = "lbfgs"
-    iterations: int = Field(500, gt=0)
+    iterations: int = Field(500, gt=0, le=MAX_ITERATIONS)
     transcription: Literal["fixed_step", "adaptive"] = "fixed_step"
     steps: int = Field(400, ge=10, le=100_000)
     final_time_guess_s: float | None = Field(None, gt=0)
-    inner_iterations: int = Field(60, gt=0)
+    inner_iterations: int = Field(60, gt=0, le=MAX_ITERATIONS)
     constraint_tolerance: float = Field(1e-4, gt=0)
     gradient_tolerance: float = Field(1e-7, gt=0)
     objective_tolerance: float = Field(1e-12, ge=0)
@@ -120,8 +120,8 @@ class OptimiserConfig(Table):
     penalty_growth: float = Field(10.0, gt=1)
     penalty_max: float = Field(1e8, gt=0)
     learning_rate: float = Field(1e-2, gt=0)
-    memory_size: int = Field(10, gt=0)
-    checkpoint_every: int = Field(25, gt=0)
+    memory_size: int = Field(10, gt=0, le=1000)
+    checkpoint_every: int = Field(25, gt=0, le=MAX_ITERATIONS)
     bounds: Literal["squash", "clip"] = "squash"
 
 

@@ -30,8 +30,8 @@ from ..simulation import ControlSchedules
 from .dispersion import parse_dispersion, success_codes_of
 from .entry import Config, build_problem
 from .errors import ConfigError
-from .optimise import OptimiserConfig
-from .schema import BadValue, Table, validate_model
+from .optimise import ObjectiveConfig, OptimiserConfig
+from .schema import MAX_ITERATIONS, MAX_RK4_STEPS, MAX_SAMPLES, MAX_SEED, BadValue, Table, validate_model
 
 __all__ = [
     "RobustConstraintConfig",
@@ -86,9 +86,9 @@ class RobustConstraintConfig(StatisticConfig):
 
 class RobustSpec(Table):
     samples: int = Field(gt=1, le=1_000_000)
-    seed: int = Field(1, ge=0)
-    validation_samples: int = Field(10_000, gt=1)
-    validation_seed: int = Field(2, ge=0)
+    seed: int = Field(1, ge=0, le=MAX_SEED)
+    validation_samples: int = Field(10_000, gt=1, le=MAX_SAMPLES)
+    validation_seed: int = Field(2, ge=0, le=MAX_SEED)
     rk4_dt_s: float | None = Field(None, gt=0)
     state_form: Literal["spherical", "cartesian", "auto"] = DEFAULT_STATE_FORM
     bandwidth_factor: float = Field(1.0, gt=0)
@@ -98,7 +98,7 @@ class RobustSpec(Table):
     # digit (optimiser.objective_tolerance suits a deterministic nominal problem).
     objective_tolerance: float = Field(1e-4, gt=0)
     nominal_first: bool = True
-    iterations: int | None = Field(None, gt=0)
+    iterations: int | None = Field(None, gt=0, le=MAX_ITERATIONS)
     target_latitude_deg: float | None = Field(None, ge=-90, le=90)
     target_longitude_deg: float | None = None
     objective: RobustObjectiveConfig
@@ -118,6 +118,15 @@ def read_robust_spec(cfg: Config) -> RobustSpec:
     spec = validate_model(RobustSpec, cfg.robust, cfg.source, prefix="robust")
     if cfg.dispersion is None:
         raise ConfigError(cfg.source, "dispersion", "a [dispersion] table: the distributions a robust optimisation samples")
+    # Every table the run will read is checked now, not when its stage starts.
+    parse_dispersion(cfg)
+    rk4_steps = cfg.termination.max_time_s / robust_dt_s(cfg, spec)
+    if spec.rk4_dt_s is not None and rk4_steps > MAX_RK4_STEPS:
+        raise ConfigError(cfg.source, "robust.rk4_dt_s",
+                          f"expected at most {MAX_RK4_STEPS} RK4 steps over termination.max_time_s = "
+                          f"{cfg.termination.max_time_s:g} s, got {rk4_steps:.0f}")
+    if cfg.objective is not None:
+        validate_model(ObjectiveConfig, cfg.objective, cfg.source, prefix="objective")
     c = cfg.controls
     if not (c.alpha_deg.optimise or c.bank_deg.optimise):
         raise ConfigError(cfg.source, "controls.bank_deg.optimise", "true for at least one schedule (bank_deg or alpha_deg)")
@@ -135,11 +144,12 @@ def target_deg(cfg: Config, spec: RobustSpec) -> tuple[float, float] | None:
     else the ``[objective]``'s target (None without one)."""
     if spec.target_latitude_deg is not None and spec.target_longitude_deg is not None:
         return spec.target_latitude_deg, spec.target_longitude_deg
-    obj = cfg.objective or {}
-    terms = obj.get("terms") or [obj]
-    for t in terms:
-        if isinstance(t, dict) and t.get("kind") == "target":
-            return float(t["latitude_deg"]), float(t["longitude_deg"])
+    if cfg.objective is None:
+        return None
+    objective = validate_model(ObjectiveConfig, cfg.objective, cfg.source, prefix="objective")
+    for term in objective.term_list():
+        if term.kind == "target":
+            return term.latitude_deg, term.longitude_deg
     return None
 
 

@@ -16,7 +16,36 @@ from pydantic import BaseModel, ConfigDict, PrivateAttr, ValidationError
 
 from .errors import ConfigError
 
-__all__ = ["BadValue", "FileConfig", "MissingFor", "Table", "validate_file", "validate_model"]
+__all__ = [
+    "MAX_BATCH_SIZE",
+    "MAX_ITERATIONS",
+    "MAX_RK4_STEPS",
+    "MAX_SAMPLES",
+    "MAX_SEED",
+    "MAX_STEP_BUDGET",
+    "BadValue",
+    "FileConfig",
+    "MissingFor",
+    "Table",
+    "validate_file",
+    "validate_model",
+]
+
+# Resource bounds of the integer counts (docs/config.md, "Bounds"): far above any real
+# use, low enough that a typo is refused up front instead of running out of time or
+# memory (or past the int64 of the compiled programs).
+#: Integration steps a flight may take (diffrax's step budget).
+MAX_STEP_BUDGET = 10_000_000
+#: Iterations of an optimiser (outer or inner).
+MAX_ITERATIONS = 1_000_000
+#: Samples of a dispersion or a robust validation.
+MAX_SAMPLES = 1_000_000_000
+#: Samples in one compiled batch (memory: each carries its state and outcomes).
+MAX_BATCH_SIZE = 10_000_000
+#: Fixed RK4 steps a sample may take over termination.max_time_s.
+MAX_RK4_STEPS = 1_000_000
+#: Random seeds: the 32-bit integers (jax.random.key).
+MAX_SEED = 2**32 - 1
 
 
 class Table(BaseModel):

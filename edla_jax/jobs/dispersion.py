@@ -15,7 +15,17 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from ..config import Config, ConfigError, build_problem, limits_of, parse_dispersion, resolved, stop_rule_of
+from ..config import (
+    MAX_BATCH_SIZE,
+    MAX_SAMPLES,
+    Config,
+    ConfigError,
+    build_problem,
+    limits_of,
+    parse_dispersion,
+    resolved,
+    stop_rule_of,
+)
 from ..config.dispersion import DispersionSpec
 from ..dispersion import OUTCOME_NAMES, Batch, MonteCarloResult, RunRecord, monte_carlo
 from ..simulation import STATUS_NAMES, TrajectoryStatus
@@ -130,12 +140,14 @@ def run_dispersion(
     spec, model = parse_dispersion(config) if parsed is None else parsed
     source = config.source
     if samples is not None:
-        if samples <= 0:
-            raise ConfigError(source, "dispersion.samples", f"a positive sample count (--samples), got {samples}")
+        if not 0 < samples <= MAX_SAMPLES:
+            raise ConfigError(source, "dispersion.samples",
+                              f"a sample count in 1 ... {MAX_SAMPLES} (--samples), got {samples}")
         spec = spec.model_copy(update={"samples": samples})
     if batch_size is not None:
-        if batch_size <= 0:
-            raise ConfigError(source, "dispersion.batch_size", f"a positive batch size (--batch-size), got {batch_size}")
+        if not 0 < batch_size <= MAX_BATCH_SIZE:
+            raise ConfigError(source, "dispersion.batch_size",
+                              f"a batch size in 1 ... {MAX_BATCH_SIZE} (--batch-size), got {batch_size}")
         spec = spec.model_copy(update={"batch_size": batch_size})
     stop = stop_rule_of(config, spec)
     problem = build_problem(config)

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..config import Config, ConfigError, build_problem, optimisation_spec, read_optimise_tables, resolved
-from ..config import FINAL_KEYS, OptimiseSetup
+from ..config import FINAL_KEYS, MAX_ITERATIONS, OptimiseSetup
 from ..dynamics import GAMMA, LAT, LON, PSI, H, V
 from ..io import trajectory_arrays, trajectory_summary
 from ..models import great_circle_angle_rad
@@ -114,8 +114,9 @@ def planned_optimisation(config: Config, setup: OptimiseSetup, iterations: int |
     """The config's :class:`~edla_jax.config.OptimisationSpec`, the problem it describes
     and the iteration limit (``iterations``, from the command line, overrides
     ``optimiser.iterations``)."""
-    if iterations is not None and iterations <= 0:
-        raise ConfigError(config.source, "optimiser.iterations", "an integer > 0 (from --iterations)")
+    if iterations is not None and not 0 < iterations <= MAX_ITERATIONS:
+        raise ConfigError(config.source, "optimiser.iterations",
+                          f"an integer in 1 ... {MAX_ITERATIONS} (from --iterations), got {iterations}")
     spec = optimisation_spec(config, setup)
     optimisation = build_optimisation(build_problem(config), spec.objective, spec.constraints, spec.free,
                                       spec.transcription)

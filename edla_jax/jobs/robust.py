@@ -33,6 +33,7 @@ import numpy as np
 
 from .. import dispersion as ds
 from ..config import (
+    MAX_ITERATIONS,
     Config,
     ConfigError,
     build_problem,
@@ -119,8 +120,9 @@ def run_robust(config: Config, iterations: int | None = None, out_dir: str | Pat
     options, opt_cfg = robust_options(config, spec)
     if spec.nominal_first:
         read_optimise_tables(config)
-    if iterations is not None and iterations <= 0:
-        raise ConfigError(config.source, "optimiser.iterations", "an integer > 0 (from --iterations)")
+    if iterations is not None and not 0 < iterations <= MAX_ITERATIONS:
+        raise ConfigError(config.source, "optimiser.iterations",
+                          f"an integer in 1 ... {MAX_ITERATIONS} (from --iterations), got {iterations}")
     max_iterations = iterations or spec.iterations or opt_cfg.iterations
     start = time.perf_counter()
     out_dir = Path(out_dir) if out_dir is not None else None

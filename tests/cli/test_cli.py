@@ -106,6 +106,11 @@ BAD_CONFIGS = {
         _apollo_with("mass_kg = 5498.22", "mass_kg = inf"), "vehicle.mass_kg", "finite",
     ),
     "nan in a list": (_apollo_with("values = [55.0, 65.0", "values = [nan, 65.0"), "controls.bank_deg.values.0", "finite"),
+    # Resource bounds (docs/config.md): refused up front, not run out of time or int64.
+    "step budget beyond its bound": (
+        _apollo_with("save_dt_s = 1.0", "save_dt_s = 1.0\nmax_steps = 100000000000000000000"),
+        "simulation.max_steps", "<= 10000000",
+    ),
     "newline in a key": (_apollo_with("[vehicle]", '[vehicle]\n"mass\\nkg" = 1.0'), "vehicle.mass\\nkg", "unknown"),
 }
 
@@ -121,6 +126,34 @@ def test_bad_config_exits_2_naming_the_key(case, tmp_path, capsys):
     assert str(path) in err and key in err and expected in err, err
     assert not out.exists()  # no partial results
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+SMALL_DISPERSION = ROOT / "tests" / "data" / "dispersion_small.toml"
+BAD_DISPERSIONS = {
+    # name: (edit of the small dispersion config, extra arguments, the key, a word of the message)
+    "samples beyond int64": (("samples = 64", "samples = 100000000000000000000"), [], "dispersion.samples", "<="),
+    "samples override beyond its bound": ((None, None), ["--samples", str(10**20)], "dispersion.samples", "1 ..."),
+    "batch beyond its bound": (("batch_size = 32", "batch_size = 100000000000"), [], "dispersion.batch_size", "<="),
+    "seed beyond 32 bits": (("seed = 7", "seed = 99999999999"), [], "dispersion.seed", "<="),
+    "RK4 step too fine for the flight": (
+        ('integrator = "diffrax"', 'integrator = "rk4"\nrk4_dt_s = 1e-6'), [], "dispersion.rk4_dt_s", "RK4 steps",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_DISPERSIONS))
+def test_dispersion_resource_bounds_exit_2_before_any_work(case, tmp_path, capsys):
+    (old, new), extra, key, expected = BAD_DISPERSIONS[case]
+    text = SMALL_DISPERSION.read_text()
+    if old is not None:
+        assert old in text
+        text = text.replace(old, new, 1)
+    path = _write(tmp_path, text)
+    out = tmp_path / "out"
+    assert main(["dispersion", str(path), "--out", str(out), "--no-plots", *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and key in err and expected in err, err
+    assert not out.exists()
 
 
 def test_not_toml_exits_2(tmp_path, capsys):

@@ -100,6 +100,10 @@ def test_resume_continues_from_the_checkpoint(robust_run, tmp_path):
         ("threshold = 8.0\n", "\n", "robust.constraints.0.threshold"),
         ('method = "sqp"', 'method = "lbfgs"', "optimiser.method"),
         ("samples = 24\n", "samples = 1\n", "robust.samples"),
+        # Every table is checked before the nominal stage starts, not when it is read.
+        ("latitude_deg = -15.4121", "latitud_deg = -15.4121", "objective.latitud_deg"),
+        ("batch_size = 20000", "batch_sise = 20000", "dispersion.batch_sise"),
+        ("rk4_dt_s = 4.0                   #", "rk4_dt_s = 1e-6                  #", "robust.rk4_dt_s"),
     ],
 )
 def test_bad_robust_input_exits_2_naming_the_key(old, new, key, tmp_path, capsys):
