@@ -126,7 +126,7 @@ def altitude_speed(y: Array, planet: Planet) -> tuple[Array, Array]:
 
 def pseudo_spherical(h: Array, v: Array, m: Array) -> Array:
     """A 7-element spherical state carrying only what the vehicle, atmosphere and control
-    models read (altitude, speed, mass): angles zero. What :func:`edla_jax.vehicle.flight_condition`
+    models read (altitude, speed, mass): angles zero. What :func:`edla_jax.simulation.flight_condition`
     is given by the Cartesian integrator."""
     zero = jnp.zeros_like(h)
     return jnp.stack([h, zero, zero, v, zero, zero, m])

@@ -82,7 +82,7 @@ class AbstractAtmosphere(eqx.Module):
 
     def log_density_kg_m3(self, altitude_m: ArrayLike) -> Array:
         """ln(density / (kg/m^3)) at ``altitude_m`` (m): what a density perturbation adds
-        to (:class:`edla_jax.atmosphere_perturbation.PerturbedAtmosphere`). Models with a
+        to (:class:`edla_jax.models.PerturbedAtmosphere`). Models with a
         closed form override this to skip the ``exp``/``log`` round trip; the default takes
         the log of :meth:`__call__`'s density (``-inf`` where it is zero)."""
         return jnp.log(self(altitude_m).density_kg_m3)

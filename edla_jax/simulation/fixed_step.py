@@ -143,7 +143,7 @@ def _start(problem: EntryProblem, levels: Array, form: str):
     f0, loads0 = _rhs(0.0, y0, problem, form)
     peak0 = (loads0, jnp.full((3,), jnp.nan), jnp.full((3,), jnp.nan), loads0, jnp.zeros((3,), dtype=int))
     # "env": the envelope altitudes and the heading of the last step point (the branch
-    # of the Cartesian state's heading, see edla_jax.cartesian.heading_rad).
+    # of the Cartesian state's heading, see edla_jax.dynamics.cartesian.heading_rad).
     return y0, f0, peak0, (jnp.full(levels.shape, jnp.nan), problem.initial_state[PSI])
 
 

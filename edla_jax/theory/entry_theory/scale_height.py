@@ -11,7 +11,7 @@ d rho / rho = -dr / H with::
   dTheta/dr = L (r0/(r0+h))^2 with L the layer's lapse rate (Table 2.1), and
   g = g0 (r0/(r0+h))^2 on the standard's own r0 = 6356.766 km.
 
-These are written from the temperature alone; :func:`edla_jax.atmosphere.scale_height_m`
+These are written from the temperature alone; :func:`edla_jax.models.scale_height_m`
 differentiates a model's *density* instead, which is the independent check the tests use.
 """
 
