@@ -223,7 +223,7 @@ def command_staging(args) -> int:
     result = run_staging(config)
     with ResultWriter(args.out) as out:
         out.write_json("summary.json", result.summary)
-        if not getattr(args, "no_plots", False):
+        if not args.no_plots:
             plot_staging(result.summary, out.path)
     s = result.summary
     line = ", ".join(f"{m:.4f}" for m in s["mass_ratios"])
@@ -244,7 +244,7 @@ def command_ascent(args) -> int:
     with ResultWriter(args.out) as out:
         out.write_npz("trajectory.npz", result.arrays)
         out.write_json("summary.json", result.summary)
-        if not getattr(args, "no_plots", False):
+        if not args.no_plots:
             plot_ascent(result.arrays, result.summary, out.path)
     s, b = result.summary, result.summary["delta_v_budget"]
     print(
@@ -262,9 +262,8 @@ def command_figures(args) -> int:
     not at all)."""
     from ..plots import lecture_figures
 
-    numeric = not getattr(args, "no_numeric", False)
     # Simulate before opening the writer: nothing is created if the simulations fail.
-    overlays = lecture_figures.compute_overlays(getattr(args, "quick", False)) if numeric else None
+    overlays = lecture_figures.compute_overlays()
     with ResultWriter(args.out) as writer:
         paths = lecture_figures.write_figures(writer.path, overlays)
     print(f"wrote {len(paths)} files to {Path(args.out).resolve()}: " + ", ".join(p.name for p in paths))

@@ -15,12 +15,13 @@ from typing import Any
 import jax
 import numpy as np
 
-from ..config import ConfigError
+from ..config import MAX_ITERATIONS, Config, ConfigError
 from ..dispersion import Batch
 from ..io import CheckpointError, read_checkpoint, read_checkpoint_header, to_jsonable, write_checkpoint
 from ..optimise import History
 
 __all__ = [
+    "check_iterations_override",
     "fingerprint",
     "load_dispersion_batches",
     "load_solver_checkpoint",
@@ -120,3 +121,11 @@ def progress_bar(total: int, desc: str, unit: str = "it", initial: int = 0):
     from tqdm import tqdm
 
     return tqdm(total=total, initial=initial, desc=desc, unit=unit, file=sys.stderr, leave=False, dynamic_ncols=True)
+
+
+def check_iterations_override(config: Config, iterations: int | None) -> None:
+    """``--iterations`` within the bound of ``optimiser.iterations``; raises
+    :class:`ConfigError` naming that key."""
+    if iterations is not None and not 0 < iterations <= MAX_ITERATIONS:
+        raise ConfigError(config.source, "optimiser.iterations",
+                          f"an integer in 1 ... {MAX_ITERATIONS} (from --iterations), got {iterations}")

@@ -23,14 +23,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..config import Config, ConfigError, build_problem, optimisation_spec, read_optimise_tables, resolved
-from ..config import FINAL_KEYS, MAX_ITERATIONS, OptimiseSetup
+from ..config import Config, build_problem, optimisation_spec, read_optimise_tables, resolved
+from ..config import FINAL_KEYS, OptimiseSetup
 from ..dynamics import GAMMA, LAT, LON, PSI, H, V
 from ..io import trajectory_arrays, trajectory_summary
 from ..models import great_circle_angle_rad
 from ..optimise import PATH_LIMITS, History, build_optimisation, run_optimisation
 from ..simulation import STATUS_NAMES, Trajectory, simulate
-from .common import fingerprint, load_solver_checkpoint, progress_bar, save_solver_checkpoint
+from .common import check_iterations_override, fingerprint, load_solver_checkpoint, progress_bar, save_solver_checkpoint
 
 __all__ = ["CHECKPOINT", "OptimiseResult", "config_fingerprint", "planned_optimisation", "run_optimise", "solver_run_hooks"]
 
@@ -114,9 +114,7 @@ def planned_optimisation(config: Config, setup: OptimiseSetup, iterations: int |
     """The config's :class:`~edla_jax.config.OptimisationSpec`, the problem it describes
     and the iteration limit (``iterations``, from the command line, overrides
     ``optimiser.iterations``)."""
-    if iterations is not None and not 0 < iterations <= MAX_ITERATIONS:
-        raise ConfigError(config.source, "optimiser.iterations",
-                          f"an integer in 1 ... {MAX_ITERATIONS} (from --iterations), got {iterations}")
+    check_iterations_override(config, iterations)
     spec = optimisation_spec(config, setup)
     optimisation = build_optimisation(build_problem(config), spec.objective, spec.constraints, spec.free,
                                       spec.transcription)

@@ -33,9 +33,7 @@ import numpy as np
 
 from .. import dispersion as ds
 from ..config import (
-    MAX_ITERATIONS,
     Config,
-    ConfigError,
     build_problem,
     build_robust_problem,
     model_with_seed,
@@ -49,6 +47,7 @@ from ..config import (
 from ..config.robust import RobustSpec
 from ..optimise import OUTCOMES, optimise_robust, validation_outcomes
 from ..optimise.robust_stats import statistic
+from .common import check_iterations_override
 from .optimise import CHECKPOINT, config_fingerprint, run_optimise, solver_run_hooks
 
 __all__ = ["ROBUST_CHECKPOINT", "RobustResult", "run_robust"]
@@ -120,9 +119,7 @@ def run_robust(config: Config, iterations: int | None = None, out_dir: str | Pat
     options, opt_cfg = robust_options(config, spec)
     if spec.nominal_first:
         read_optimise_tables(config)
-    if iterations is not None and not 0 < iterations <= MAX_ITERATIONS:
-        raise ConfigError(config.source, "optimiser.iterations",
-                          f"an integer in 1 ... {MAX_ITERATIONS} (from --iterations), got {iterations}")
+    check_iterations_override(config, iterations)
     max_iterations = iterations or spec.iterations or opt_cfg.iterations
     start = time.perf_counter()
     out_dir = Path(out_dir) if out_dir is not None else None
