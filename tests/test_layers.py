@@ -17,7 +17,7 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "edla_jax"
 TESTS = Path(__file__).resolve().parent
-LAYERS = ("models", "dynamics", "simulation", "theory", "optimise", "dispersion", "config", "io", "plots", "jobs", "cli")
+LAYERS = ("models", "dynamics", "simulation", "theory", "guidance", "optimise", "dispersion", "config", "io", "plots", "jobs", "cli")
 THIRD_PARTY_UI = ("pydantic", "tqdm", "matplotlib")
 
 
@@ -97,19 +97,21 @@ def _dependencies(module: str) -> set[str]:
 
 
 FORBIDDEN = {
-    "models": {"dynamics", "simulation", "theory", "optimise", "dispersion", "config", "io", "plots", "jobs", "cli"},
-    "dynamics": {"simulation", "theory", "optimise", "dispersion", "config", "io", "plots", "jobs", "cli"},
-    "simulation": {"theory", "optimise", "dispersion", "config", "io", "plots", "jobs", "cli"},
-    "theory": {"optimise", "dispersion", "config", "io", "plots", "jobs", "cli"},
+    "models": {"dynamics", "simulation", "theory", "guidance", "optimise", "dispersion", "config", "io", "plots", "jobs",
+               "cli"},
+    "dynamics": {"simulation", "theory", "guidance", "optimise", "dispersion", "config", "io", "plots", "jobs", "cli"},
+    "simulation": {"theory", "guidance", "optimise", "dispersion", "config", "io", "plots", "jobs", "cli"},
+    "theory": {"guidance", "optimise", "dispersion", "config", "io", "plots", "jobs", "cli"},
+    "guidance": {"theory", "optimise", "dispersion", "config", "io", "plots", "jobs", "cli"},
     "optimise": {"config", "io", "plots", "jobs", "cli"},
     "dispersion": {"optimise", "config", "io", "plots", "jobs", "cli"},
     "config": {"io", "plots", "jobs", "cli"},
-    "io": {"optimise", "dispersion", "config", "plots", "jobs", "cli"},
-    "plots": {"optimise", "dispersion", "config", "io", "jobs", "cli"},
+    "io": {"guidance", "optimise", "dispersion", "config", "plots", "jobs", "cli"},
+    "plots": {"guidance", "optimise", "dispersion", "config", "io", "jobs", "cli"},
     "jobs": {"plots", "cli"},
     "cli": set(),
 }
-NO_UI = {"models", "dynamics", "simulation", "theory", "optimise", "dispersion"}
+NO_UI = {"models", "dynamics", "simulation", "theory", "guidance", "optimise", "dispersion"}
 
 
 @pytest.mark.parametrize("module", sorted(m for m in IMPORTS if _layer(m)))

@@ -4,7 +4,8 @@ altitude-correlated density perturbation), its application to an entry problem
 batch runner, and the statistics of the outcomes.
 
 This layer may import :mod:`edla_jax.models`, :mod:`edla_jax.dynamics`,
-:mod:`edla_jax.simulation` and :mod:`edla_jax.theory`; never :mod:`edla_jax.optimise`.
+:mod:`edla_jax.simulation`, :mod:`edla_jax.theory` and :mod:`edla_jax.guidance` (a guided
+dispersion flies its law per sample); never :mod:`edla_jax.optimise`.
 """
 
 from . import statistics as statistics
@@ -33,6 +34,7 @@ from .model import success_statuses as success_statuses
 from .monte_carlo import FAILURE_KINDS as FAILURE_KINDS
 from .monte_carlo import FINAL_NAMES as FINAL_NAMES
 from .monte_carlo import OUTCOME_LIMITS as OUTCOME_LIMITS
+from .monte_carlo import GUIDED_OUTCOMES as GUIDED_OUTCOMES
 from .monte_carlo import OUTCOME_NAMES as OUTCOME_NAMES
 from .monte_carlo import SCALAR_OUTCOMES as SCALAR_OUTCOMES
 from .monte_carlo import MonteCarloResult as MonteCarloResult
@@ -52,6 +54,7 @@ from .runner import make_batch_function as make_batch_function
 from .runner import outcome_of_trajectory as outcome_of_trajectory
 from .runner import outcomes_for_inputs as outcomes_for_inputs
 from .runner import run_samples as run_samples
+from .runner import guided_outcome as guided_outcome
 from .runner import sample_outcome as sample_outcome
 from .statistics import PERCENTILES as PERCENTILES
 from .statistics import describe as describe

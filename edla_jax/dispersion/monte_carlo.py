@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..dynamics import LAT, LON, PSI, V
+from ..guidance import GuidedSimulation
 from ..simulation import EntryProblem, TrajectoryStatus
 from . import statistics as ds
 from .distributions import Dispersion
@@ -25,6 +26,7 @@ from .runner import Batch, RunRecord, run_samples
 __all__ = [
     "FAILURE_KINDS",
     "FINAL_NAMES",
+    "GUIDED_OUTCOMES",
     "OUTCOME_LIMITS",
     "OUTCOME_NAMES",
     "SCALAR_OUTCOMES",
@@ -41,6 +43,9 @@ FINAL_NAMES = ("final_h_m", "final_lon_rad", "final_lat_rad", "final_v_mps", "fi
 SCALAR_OUTCOMES = ("peak_heat_rate_W_m2", "heat_load_J_m2", "peak_load_factor_g", "peak_dynamic_pressure_Pa", "t_final_s")
 #: The per-sample outcome columns of a Monte Carlo.
 OUTCOME_NAMES = (*FINAL_NAMES, *SCALAR_OUTCOMES, "downrange_m", "crossrange_m")
+#: The further columns of a guided Monte Carlo (:class:`edla_jax.guidance.GuidedFlight`).
+GUIDED_OUTCOMES = ("miss_m", "miss_downrange_m", "miss_crossrange_m", "reversals", "mean_abs_bank_rad",
+                   "max_abs_bank_rad", "final_command_rad", "density_ratio", "lift_drag_ratio")
 #: Limit names and the outcome each bounds.
 OUTCOME_LIMITS = {
     "max_heat_rate_W_m2": "peak_heat_rate_W_m2",
@@ -66,8 +71,11 @@ def outcome_columns(outcomes: Mapping[str, np.ndarray], entry_state: np.ndarray,
         cols["final_lon_rad"], cols["final_lat_rad"], radius_m,
     )
     cols["downrange_m"], cols["crossrange_m"] = down, cross
+    for name in GUIDED_OUTCOMES:
+        if name in outcomes:
+            cols[name] = np.asarray(outcomes[name], dtype=float)
     status = np.asarray(outcomes["status"])
-    finite = np.all(np.stack([np.isfinite(cols[n]) for n in OUTCOME_NAMES]), axis=0)
+    finite = np.all(np.stack([np.isfinite(cols[n]) for n in cols]), axis=0)
     ok = np.isin(status, success_codes) & finite
     return cols, ok
 
@@ -125,7 +133,7 @@ class MonteCarloResult:
         model: the dispersion model.
         record: the raw run (inputs, outcomes, timings).
         inputs: each dispersed input's values, under its name and in its unit.
-        columns: the outcome columns (:data:`OUTCOME_NAMES`).
+        columns: the outcome columns (:data:`OUTCOME_NAMES`, and :data:`GUIDED_OUTCOMES` when guided).
         status: the :class:`~edla_jax.simulation.TrajectoryStatus` codes.
         ok: success (a success status and finite outcomes).
         kinds: ``success`` or the failure class (:func:`failure_kind`).
@@ -176,9 +184,9 @@ def summarise(problem: EntryProblem, model: DispersionModel, record: RunRecord, 
     kinds = failure_kind(status, ok, success_codes)
     values = record.inputs["values"]
     inputs = {key: values[:, j] for j, key in enumerate(model.keys)}
-    good = {name: cols[name][ok] for name in OUTCOME_NAMES}
+    good = {name: cols[name][ok] for name in cols}
     statistics = {}
-    for name in OUTCOME_NAMES:
+    for name in cols:
         entry = ds.describe(good[name])
         intervals = {}
         for p in ds.PERCENTILES:
@@ -221,6 +229,7 @@ def monte_carlo(
     done: Sequence[Batch] = (),
     on_batch: Callable[[Batch, int], None] | None = None,
     lanes: int | None = None,
+    guidance: GuidedSimulation | None = None,
 ) -> MonteCarloResult:
     """Fly ``samples`` dispersed copies of ``problem`` and summarise them.
 
@@ -243,6 +252,9 @@ def monte_carlo(
         done, on_batch: continue after an earlier run's batches; a callback after each
             batch (see :func:`~edla_jax.dispersion.run_samples`).
         lanes: rk4: trajectories in flight per device.
+        guidance: fly every sample with this guidance in the loop (the true state is the
+            dispersed problem, the law keeps its own nominal onboard model; ``integrator``
+            is then not used); the columns gain :data:`GUIDED_OUTCOMES`.
     """
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
         raise ValueError(f"samples: expected an integer >= 1, got {samples!r}")
@@ -263,5 +275,5 @@ def monte_carlo(
             lambda outs: outcome_columns(outs, entry, radius, success_codes),
         )
     record = run_samples(model, wrapped, samples, batch_size, integrator=integrator, rk4_dt_s=rk4_dt_s, levels_m=levels,
-                         devices=devices, done=done, on_batch=on_batch, stop_rule=rule, lanes=lanes)
+                         devices=devices, done=done, on_batch=on_batch, stop_rule=rule, lanes=lanes, guidance=guidance)
     return summarise(wrapped, model, record, success_codes, levels, limits, confidence)

@@ -32,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from ..guidance import GuidedSimulation
 from ..simulation import EntryProblem, FlightOutcome, Trajectory, simulate, simulate_fixed_step, simulate_fixed_step_lanes
 from .executable_cache import compile_cached
 from .model import DispersionInputs, DispersionModel
@@ -43,6 +44,7 @@ __all__ = [
     "RunRecord",
     "default_lanes",
     "first_crossing",
+    "guided_outcome",
     "make_batch_function",
     "outcome_of_trajectory",
     "outcomes_for_inputs",
@@ -82,6 +84,25 @@ def sample_outcome(problem: EntryProblem, integrator: str, rk4_dt_s: float, leve
     if integrator == "diffrax":
         return outcome_of_trajectory(simulate(problem), levels_m)
     return simulate_fixed_step(problem, rk4_dt_s, levels_m)
+
+
+#: The stream of ``fold_in(key(seed), sample)`` a guided sample's navigation error is
+#: drawn from (apart from the dispersion's inputs, which use streams below 30 000).
+NAVIGATION_STREAM = 30_000
+
+
+def guided_outcome(model: DispersionModel, problem: EntryProblem, guidance: GuidedSimulation, levels_m, index):
+    """One guided sample: its inputs, and the flight of the dispersed problem with the
+    guidance in the loop (the navigation error drawn from the sample's own stream)."""
+    inputs = model.sample(index)
+    key = jax.random.fold_in(jax.random.fold_in(jax.random.key(model.seed), index), NAVIGATION_STREAM)
+    error = guidance.navigation_sigma * jax.random.normal(key, guidance.navigation_sigma.shape, dtype=float)
+    return inputs, guidance(model.apply(problem, inputs), navigation_error=error, envelope_speeds_mps=levels_m)
+
+
+@jax.jit
+def _guided_batch(model: DispersionModel, problem: EntryProblem, guidance: GuidedSimulation, levels_m, indices):
+    return jax.vmap(lambda i: guided_outcome(model, problem, guidance, levels_m, i))(indices)
 
 
 def _mesh(devices=None) -> Mesh:
@@ -168,6 +189,7 @@ def make_batch_function(
     devices=None,
     lanes: int | None = None,
     state_form: str = "auto",
+    guidance: GuidedSimulation | None = None,
 ) -> tuple[Callable[[np.ndarray], tuple[DispersionInputs, FlightOutcome]], int]:
     """A compiled ``indices (B,) -> (inputs, outcomes)`` sharded over ``devices`` (default:
     every device), and the device count (B must be a multiple of it).
@@ -178,13 +200,19 @@ def make_batch_function(
     ``diffrax`` path is one vmap partitioned by XLA; the ``rk4`` path runs
     :func:`edla_jax.simulation.simulate_fixed_step_lanes` on each device's share
     (``shard_map``) with ``lanes`` trajectories in flight (default :func:`default_lanes`),
-    integrating ``state_form`` (:func:`edla_jax.simulation.simulate_fixed_step`).
+    integrating ``state_form`` (:func:`edla_jax.simulation.simulate_fixed_step`). With
+    ``guidance``, every sample is flown in closed loop instead
+    (:func:`guided_outcome`; ``integrator`` is not used).
     """
     mesh = _mesh(devices)
     sharded = NamedSharding(mesh, PartitionSpec("samples"))
     replicated = NamedSharding(mesh, PartitionSpec())
     model_r, problem_r, levels_r = jax.device_put((model, problem, jnp.asarray(levels_m, dtype=float)), replicated)
-    if integrator == "rk4":
+    if guidance is not None:
+        guidance_r = jax.device_put(guidance, replicated)
+        program = functools.partial(_guided_batch, model_r, problem_r, guidance_r)
+        integrator = "guided"
+    elif integrator == "rk4":
         lanes = default_lanes(mesh.devices.flat) if lanes is None else int(lanes)
         program = _sharded_lanes_batch(mesh, float(rk4_dt_s), lanes, state_form)
     else:
@@ -195,6 +223,8 @@ def make_batch_function(
         """Dispatch the batch (JAX runs it asynchronously); :func:`fetch` waits for it."""
         indices = np.asarray(indices, dtype=np.int64)
         global_indices = jax.make_array_from_callback(indices.shape, sharded, lambda idx: indices[idx])
+        if integrator == "guided":
+            return program(levels_r, global_indices)
         args = (model_r, problem_r, levels_r, global_indices)
         if integrator == "rk4" and indices.shape not in compiled:
             # Kept on disk when the persistent cache is on (the CLI): a repeated run
@@ -249,7 +279,8 @@ class RunRecord:
 
 
 def _leaves(tree) -> dict[str, np.ndarray]:
-    return {name: np.asarray(getattr(tree, name)) for name in tree.__dataclass_fields__}
+    return {name: np.asarray(getattr(tree, name)) for name in tree.__dataclass_fields__
+            if getattr(tree, name) is not None}
 
 
 def _concat(parts: list[dict]) -> dict:
@@ -273,6 +304,7 @@ def run_samples(
     stop_rule: Callable[[dict[str, np.ndarray], dict[str, np.ndarray]], tuple[bool, dict]] | None = None,
     lanes: int | None = None,
     state_form: str = "auto",
+    guidance: GuidedSimulation | None = None,
 ) -> RunRecord:
     """Run samples ``0 .. num_samples-1`` in batches; see the module docstring.
 
@@ -285,9 +317,11 @@ def run_samples(
             (stop now?, a record for the convergence history) — adaptive stopping.
         lanes: rk4 only: trajectories in flight per device (default :func:`default_lanes`);
             it changes the speed, not the results.
+        guidance: fly every sample with this guidance in the loop (see
+            :func:`make_batch_function`).
     """
     levels = np.zeros(2) if levels_m is None else np.asarray(levels_m, dtype=float)
-    run, n_dev = make_batch_function(model, problem, integrator, rk4_dt_s, levels, devices, lanes, state_form)
+    run, n_dev = make_batch_function(model, problem, integrator, rk4_dt_s, levels, devices, lanes, state_form, guidance)
     batch = max(n_dev, -(-batch_size // n_dev) * n_dev)
     done_inputs: list[dict] = []
     done_outcomes: list[dict] = []

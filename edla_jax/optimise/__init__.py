@@ -6,8 +6,9 @@ problem, the ascent to a target orbit and gradient-based staging.
 
 Every problem is a pytree built from objects a user makes in code; every job returns a
 result object. This layer may import :mod:`edla_jax.models`, :mod:`edla_jax.dynamics`,
-:mod:`edla_jax.simulation`, :mod:`edla_jax.theory` and :mod:`edla_jax.dispersion` (whose
-models the robust and batched problems sample and write); never the config, files, plots
+:mod:`edla_jax.simulation`, :mod:`edla_jax.theory`, :mod:`edla_jax.guidance` (whose laws
+a robust tuning flies) and :mod:`edla_jax.dispersion` (whose models the robust and
+batched problems sample and write); never the config, files, plots
 or the command line.
 """
 

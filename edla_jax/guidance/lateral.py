@@ -1,0 +1,113 @@
+"""Lateral guidance: the sign of the bank, from a corridor of the lateral error (bank reversals).
+
+A lifting entry steers its range with the bank *magnitude*; the bank *sign* turns the
+heading, so the lateral error is kept small by reversing the sign whenever the error
+leaves a corridor (the Apollo entry program's lateral logic; Lu, "Entry Guidance: A
+Unified Method", JGCD 37(3), 2014, §IV; the NPCG toolbox). Two measures of the error:
+
+* :class:`CrossrangeCorridor`: the target's cross-track distance from the great circle
+  the vehicle is heading along, ``R asin(sin d sin(beta - psi))`` (``d`` the angle to the
+  target, ``beta`` its bearing), m — Apollo's lateral range;
+* :class:`HeadingCorridor`: the bearing of the target relative to the heading,
+  ``beta - psi`` wrapped to [-pi, pi), rad — FNPEG's heading error.
+
+Both are positive with the target to the right of the track. With this project's sign
+convention (DESIGN.md: sigma > 0 turns the heading towards smaller psi, to the left) an
+error beyond ``+width`` calls for sigma < 0 and one beyond ``-width`` for sigma > 0.
+The corridor narrows as the vehicle slows, ``width(v) = width_at_zero + width_per_mps v``
+(clipped to ``[min_width, max_width]``), so the error is nulled by the end while few
+reversals are flown at high speed, where each costs range.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+
+import equinox as eqx
+import jax.numpy as jnp
+from jax import Array
+from jax.typing import ArrayLike
+
+from ..dynamics import LAT, LON, PSI
+from ..models import Planet, great_circle_angle_rad, real_field
+
+__all__ = ["AbstractCorridor", "CrossrangeCorridor", "HeadingCorridor", "bearing_rad", "crossrange_m",
+           "heading_error_rad", "wrap_angle_rad"]
+
+
+def wrap_angle_rad(angle_rad: ArrayLike) -> Array:
+    """An angle wrapped to [-pi, pi), rad."""
+    return jnp.mod(jnp.asarray(angle_rad, dtype=float) + jnp.pi, 2.0 * jnp.pi) - jnp.pi
+
+
+def bearing_rad(lat_rad: ArrayLike, lon_rad: ArrayLike, target_lat_rad: ArrayLike, target_lon_rad: ArrayLike) -> Array:
+    """Initial great-circle bearing from a point to the target, rad (0 = North, East positive)."""
+    dlon = target_lon_rad - lon_rad
+    y = jnp.sin(dlon) * jnp.cos(target_lat_rad)
+    x = jnp.cos(lat_rad) * jnp.sin(target_lat_rad) - jnp.sin(lat_rad) * jnp.cos(target_lat_rad) * jnp.cos(dlon)
+    return jnp.arctan2(y, x)
+
+
+def heading_error_rad(lat_rad: ArrayLike, lon_rad: ArrayLike, psi_rad: ArrayLike,
+                      target_lat_rad: ArrayLike, target_lon_rad: ArrayLike) -> Array:
+    """Bearing of the target relative to the heading, ``beta - psi`` wrapped to [-pi, pi),
+    rad (positive: the target is to the right)."""
+    return wrap_angle_rad(bearing_rad(lat_rad, lon_rad, target_lat_rad, target_lon_rad) - psi_rad)
+
+
+def crossrange_m(lat_rad: ArrayLike, lon_rad: ArrayLike, psi_rad: ArrayLike, target_lat_rad: ArrayLike,
+                 target_lon_rad: ArrayLike, radius_m: ArrayLike) -> Array:
+    """Cross-track distance of the target from the great circle along the heading, m
+    (positive: the target is to the right)."""
+    d = great_circle_angle_rad(lat_rad, lon_rad, target_lat_rad, target_lon_rad)
+    relative = bearing_rad(lat_rad, lon_rad, target_lat_rad, target_lon_rad) - psi_rad
+    return radius_m * jnp.arcsin(jnp.clip(jnp.sin(d) * jnp.sin(relative), -1.0, 1.0))
+
+
+class AbstractCorridor(eqx.Module):
+    """A lateral-error corridor linear in the relative speed (see the module docstring)."""
+
+    width_at_zero: eqx.AbstractVar[Array]
+    width_per_mps: eqx.AbstractVar[Array]
+    min_width: eqx.AbstractVar[Array]
+    max_width: eqx.AbstractVar[Array]
+
+    @abc.abstractmethod
+    def lateral_error(self, state: Array, target_lat_rad: Array, target_lon_rad: Array, planet: Planet) -> Array:
+        """The lateral error of the 7-state ``state`` (positive: target to the right)."""
+        raise NotImplementedError
+
+    def width(self, speed_mps: ArrayLike) -> Array:
+        """The corridor half-width at ``speed_mps`` (the error's unit)."""
+        return jnp.clip(self.width_at_zero + self.width_per_mps * speed_mps, self.min_width, self.max_width)
+
+    def bank_sign(self, error: ArrayLike, speed_mps: ArrayLike, sign: ArrayLike) -> Array:
+        """The bank sign after the check: the sign that turns towards the target once the
+        error has left the corridor, else ``sign``."""
+        width = self.width(speed_mps)
+        return jnp.where(error > width, -1.0, jnp.where(error < -width, 1.0, sign))
+
+
+class CrossrangeCorridor(AbstractCorridor):
+    """Reversals on the target's cross-track distance (m; widths in m, m per m/s)."""
+
+    width_at_zero: Array = real_field(500.0)
+    width_per_mps: Array = real_field(4.0)
+    min_width: Array = real_field(500.0)
+    max_width: Array = real_field(60000.0)
+
+    def lateral_error(self, state, target_lat_rad, target_lon_rad, planet):
+        return crossrange_m(state[LAT], state[LON], state[PSI], target_lat_rad, target_lon_rad, planet.radius_m)
+
+
+class HeadingCorridor(AbstractCorridor):
+    """Reversals on the heading error (rad; widths in rad, rad per m/s)."""
+
+    width_at_zero: Array = real_field(math.radians(1.0))
+    width_per_mps: Array = real_field(math.radians(9.0) / 11000.0)
+    min_width: Array = real_field(math.radians(1.0))
+    max_width: Array = real_field(math.radians(20.0))
+
+    def lateral_error(self, state, target_lat_rad, target_lon_rad, planet):
+        return heading_error_rad(state[LAT], state[LON], state[PSI], target_lat_rad, target_lon_rad)

@@ -1,0 +1,205 @@
+"""Numerical predictor-corrector entry guidance in the manner of FNPEG.
+
+Lu, "Entry Guidance: A Unified Method", JGCD 37(3), 2014 (FNPEG), and the NPCG toolbox
+(Iowa State): the bank magnitude is a profile linear in the specific energy
+``e = v^2/2 - mu/r`` from its value ``sigma_0`` now (energy ``e_0``) to ``sigma_f`` at the
+terminal energy ``e_f`` of the target (altitude and speed)::
+
+    |sigma|(e) = sigma_0 + (sigma_f - sigma_0) (e_0 - e) / (e_0 - e_f)
+
+Every guidance cycle the *predictor* (:func:`edla_jax.guidance.predict_final_state`)
+flies that profile from the navigated state to the terminal altitude, and the
+*corrector* drives the range error ``z(sigma_0)`` (predicted distance flown minus the
+distance to the target, :func:`edla_jax.guidance.range_error_m`) to zero by Newton's
+method. The derivative ``dz/dsigma_0`` is exact (a forward-mode JVP through the
+predictor) or, as an option, a secant over a second prediction; every Newton step is
+bounded and the iteration count fixed, so the program has static shape; the iteration
+is warm-started from the previous cycle's ``sigma_0``.
+
+The solve is wrapped in :func:`jax.lax.custom_root`, so derivatives of anything
+downstream with respect to the guidance parameters, the target or the vehicle are those
+of the *solution* by the implicit function theorem,
+``d sigma_0*/d theta = -(dz/d theta) / (dz/d sigma_0)``, not of the unrolled iteration.
+
+The bank sign comes from the lateral corridor (:class:`edla_jax.guidance.CrossrangeCorridor`
+by default, or :class:`edla_jax.guidance.HeadingCorridor`). Path constraints (load factor, heat rate) are
+enforced as FNPEG does by limiting the bank magnitude: once a load nears its limit, the
+magnitude is kept below the one that holds the altitude rate at the rate for which the
+load stops growing, ``dh/dt = c H (dv/dt) / v`` (``c = 2`` for the drag, i.e. the load
+factor, ``c = 6`` for the heat rate ``~ sqrt(rho) v^3``; ``H`` the density scale height).
+Below ``hold_speed_mps`` the magnitude is held (the prediction loses its authority over
+the last kilometres and Newton's derivative vanishes).
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from ..dynamics import GAMMA, H, V
+from ..models import load_factor_g, real_field, scale_height_m
+from ..simulation import Schedule, specific_energy_J_kg
+from .lateral import AbstractCorridor, CrossrangeCorridor
+from .law import AbstractGuidanceLaw, GuidanceState, SensedAcceleration, estimate_ratios
+from .predictor import OnboardModel, Target, predict_final_state, range_error_m
+
+__all__ = ["CORRECTOR_DERIVATIVES", "EnergyBankProfile", "PredictorCorrector"]
+
+CORRECTOR_DERIVATIVES = ("exact", "secant")
+
+
+class EnergyBankProfile(eqx.Module):
+    """The predictor's controls: the angle-of-attack schedule and a bank magnitude linear
+    in energy from ``sigma_0`` at ``energy_0`` to ``sigma_f`` at ``energy_f`` (held
+    beyond), with the sign ``sign``."""
+
+    alpha: Schedule
+    sigma_0_rad: Array
+    sigma_f_rad: Array
+    energy_0_J_kg: Array
+    energy_f_J_kg: Array
+    sign: Array
+
+    def __call__(self, t_s, state, planet):
+        alpha = self.alpha(self.alpha.independent_value(t_s, state, planet))
+        span = self.energy_0_J_kg - self.energy_f_J_kg
+        fraction = jnp.clip((self.energy_0_J_kg - specific_energy_J_kg(state, planet)) / jnp.where(span > 0, span, 1.0), 0.0, 1.0)
+        magnitude = jnp.clip(self.sigma_0_rad + (self.sigma_f_rad - self.sigma_0_rad) * fraction, 0.0, jnp.pi)
+        return alpha, self.sign * magnitude
+
+
+class PredictorCorrector(AbstractGuidanceLaw):
+    """FNPEG-style numerical predictor-corrector bank guidance (see the module docstring).
+
+    Attributes:
+        model: the onboard model (:func:`edla_jax.guidance.onboard_model` of the nominal).
+        target: the target point and terminal condition.
+        corridor: the lateral corridor of the bank reversals.
+        final_bank_rad: ``sigma_f``, the bank magnitude at the terminal energy, rad.
+        initial_guess_rad: ``sigma_0`` of the first cycle's iteration, rad.
+        min_bank_rad, max_bank_rad: bounds of the commanded magnitude, rad.
+        max_newton_step_rad: bound of one Newton step, rad.
+        filter_gain: fading-memory gain of the density and L/D estimates per cycle, in
+            [0, 1] (0: no estimation).
+        sensing_threshold_mps2: sensed drag above which the estimates update, m/s^2.
+        hold_speed_mps: below this speed the magnitude is held, m/s.
+        max_load_factor_g, max_heat_rate_W_m2: path limits (``inf``: not enforced).
+        constraint_margin: the limiter acts above this fraction of a limit.
+        constraint_time_constant_s: time constant of the limiter's flight-path correction, s.
+        predictor_dt_s: predictor step, s (static).
+        max_predictor_steps: predictor step budget (static).
+        newton_iterations: corrector iterations per cycle (static).
+        derivative: ``"exact"`` (JVP) or ``"secant"`` (static).
+        secant_step_rad: the secant's increment of ``sigma_0``, rad.
+    """
+
+    model: OnboardModel
+    target: Target
+    corridor: AbstractCorridor = CrossrangeCorridor()
+    final_bank_rad: Array = real_field(math.radians(50.0))
+    initial_guess_rad: Array = real_field(math.radians(50.0))
+    min_bank_rad: Array = real_field(0.0)
+    max_bank_rad: Array = real_field(math.pi)
+    max_newton_step_rad: Array = real_field(math.radians(30.0))
+    filter_gain: Array = real_field(0.1)
+    sensing_threshold_mps2: Array = real_field(0.05 * 9.80665)
+    hold_speed_mps: Array = real_field(300.0)
+    max_load_factor_g: Array = real_field(math.inf)
+    max_heat_rate_W_m2: Array = real_field(math.inf)
+    constraint_margin: Array = real_field(0.9)
+    constraint_time_constant_s: Array = real_field(10.0)
+    predictor_dt_s: float = eqx.field(static=True, default=4.0)
+    max_predictor_steps: int = eqx.field(static=True, default=1000)
+    newton_iterations: int = eqx.field(static=True, default=1)
+    derivative: str = eqx.field(static=True, default="exact")
+    secant_step_rad: Array = real_field(math.radians(1.0))
+
+    def __check_init__(self):
+        if self.derivative not in CORRECTOR_DERIVATIVES:
+            raise ValueError(f"derivative: expected one of {CORRECTOR_DERIVATIVES}, got {self.derivative!r}")
+        if not (self.predictor_dt_s > 0 and self.max_predictor_steps >= 1 and self.newton_iterations >= 1):
+            raise ValueError("predictor_dt_s must be > 0, max_predictor_steps and newton_iterations >= 1")
+
+    def initial_state(self, t_s, state, bank_rad) -> GuidanceState:
+        sign = jnp.where(jnp.asarray(bank_rad) < 0, -1.0, 1.0)
+        return GuidanceState(parameter=self.initial_guess_rad, sign=sign, command_rad=bank_rad)
+
+    def range_error(self, sigma_0_rad: Array, t_s: Array, state: Array, carry: GuidanceState) -> Array:
+        """The predicted range error (m) of the profile starting at ``sigma_0_rad``."""
+        model = self.model.rescaled(carry.density_ratio, carry.lift_drag_ratio)
+        profile = EnergyBankProfile(model.alpha, sigma_0_rad, self.final_bank_rad,
+                                    specific_energy_J_kg(state, model.planet), self.target.energy_J_kg(model.planet),
+                                    carry.sign)
+        final, _ = predict_final_state(model, t_s, state, profile, self.target, self.predictor_dt_s,
+                                       self.max_predictor_steps)
+        return range_error_m(state, final, self.target, model.planet)
+
+    def solve(self, t_s: Array, state: Array, carry: GuidanceState) -> Array:
+        """``sigma_0`` with zero predicted range error (bounded Newton, warm-started),
+        differentiable by the implicit function theorem."""
+        lo, hi, max_step = self.min_bank_rad, self.max_bank_rad, self.max_newton_step_rad
+
+        def z(s):
+            return self.range_error(s, t_s, state, carry)
+
+        def newton(f, s0):
+            def step(_, s):
+                if self.derivative == "exact":
+                    value, slope = jax.jvp(f, (s,), (jnp.ones_like(s),))
+                else:
+                    value = f(s)
+                    slope = (f(s + self.secant_step_rad) - value) / self.secant_step_rad
+                # More bank, less range: the slope is negative. Where it is not (a flat
+                # or folded prediction), step by the bound towards a smaller error.
+                usable = slope < -1e-9
+                delta = jnp.where(usable, -value / jnp.where(usable, slope, -1.0), jnp.sign(value) * max_step)
+                return jnp.clip(s + jnp.clip(delta, -max_step, max_step), lo, hi)
+
+            return jax.lax.fori_loop(0, self.newton_iterations, step, jnp.clip(s0, lo, hi))
+
+        def tangent_solve(g, y):
+            slope = g(jnp.ones_like(y))
+            return y / jnp.where(slope != 0.0, slope, 1.0)
+
+        return jax.lax.custom_root(z, jax.lax.stop_gradient(carry.parameter), newton, tangent_solve)
+
+    def magnitude_limit_rad(self, state: Array, sensed: SensedAcceleration, carry: GuidanceState) -> Array:
+        """The largest bank magnitude the path limits allow now, rad (pi: no limit active)."""
+        model = self.model
+        h, v, gamma = state[H], state[V], state[GAMMA]
+        r = model.planet.radius_m + h
+        g = model.planet.gravity_mps2(r)
+        drag, lift = sensed.drag_mps2, sensed.lift_mps2
+        load = load_factor_g(lift, drag, 1.0)
+        air = model.atmosphere(h)
+        alpha = model.alpha(model.alpha.independent_value(0.0, state, model.planet))
+        heat = model.vehicle.heating(air.density_kg_m3 * carry.density_ratio, v, alpha, model.planet.circular_speed_mps(r))
+        scale_h = scale_height_m(model.atmosphere, h)
+        v_dot = -drag - g * jnp.sin(gamma)
+        cos_limit = jnp.asarray(-1.0)
+        for value, limit, c in ((load, self.max_load_factor_g, 2.0), (heat, self.max_heat_rate_W_m2, 6.0)):
+            h_dot_wanted = c * scale_h * v_dot / v
+            gamma_wanted = jnp.arcsin(jnp.clip(h_dot_wanted / v, -1.0, 1.0))
+            needed = (v * (gamma_wanted - gamma) / self.constraint_time_constant_s + (g - v**2 / r) * jnp.cos(gamma))
+            cos_needed = needed / jnp.where(lift > 0, lift, 1.0)
+            active = jnp.isfinite(limit) & (value > self.constraint_margin * limit) & (lift > 0)
+            cos_limit = jnp.where(active, jnp.maximum(cos_limit, cos_needed), cos_limit)
+        return jnp.arccos(jnp.clip(cos_limit, -1.0, 1.0))
+
+    def __call__(self, t_s, state, sensed, carry):
+        density, ld = estimate_ratios(self.model, state, sensed, carry, self.filter_gain, self.sensing_threshold_mps2)
+        carry = eqx.tree_at(lambda c: (c.density_ratio, c.lift_drag_ratio), carry, (density, ld))
+        hold = state[V] < self.hold_speed_mps
+        solved = self.solve(t_s, state, carry)
+        sigma_0 = jnp.where(hold, carry.parameter, solved)
+        magnitude = jnp.minimum(sigma_0, self.magnitude_limit_rad(state, sensed, carry))
+        error = self.corridor.lateral_error(state, self.target.latitude_rad, self.target.longitude_rad, self.model.planet)
+        sign = jnp.where(hold, carry.sign, self.corridor.bank_sign(error, state[V], carry.sign))
+        command = sign * magnitude
+        carry = GuidanceState(parameter=sigma_0, sign=sign, reversals=carry.reversals + (sign != carry.sign),
+                              density_ratio=density, lift_drag_ratio=ld, command_rad=command)
+        return command, carry
