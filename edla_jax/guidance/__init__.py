@@ -40,3 +40,6 @@ from .predictor import range_error_m as range_error_m
 from .predictor_corrector import CORRECTOR_DERIVATIVES as CORRECTOR_DERIVATIVES
 from .predictor_corrector import EnergyBankProfile as EnergyBankProfile
 from .predictor_corrector import PredictorCorrector as PredictorCorrector
+from .reference_tracking import ReferenceTracking as ReferenceTracking
+from .reference_tracking import VerticalLiftProfile as VerticalLiftProfile
+from .reference_tracking import reference_tracking as reference_tracking

@@ -50,7 +50,11 @@ def roll_acceleration_rad_s2(sigma_rad: ArrayLike, rate_rad_s: ArrayLike, comman
     a_max, w_max = limits.max_acceleration_rad_s2, limits.max_rate_rad_s
     error = command_rad - (sigma_rad + 0.5 * rate_rad_s * dt_s)
     magnitude = jnp.abs(error)
-    wanted = jnp.sign(error) * jnp.minimum(jnp.minimum(w_max, jnp.sqrt(2.0 * a_max * magnitude)), magnitude / dt_s)
+    # sqrt has an infinite slope at zero: the braking rate is taken where the error is not
+    # zero only, so that derivatives of the flight stay finite when the bank is on command.
+    moving = magnitude > 0.0
+    braking = jnp.where(moving, jnp.sqrt(2.0 * a_max * jnp.where(moving, magnitude, 1.0)), 0.0)
+    wanted = jnp.sign(error) * jnp.minimum(jnp.minimum(w_max, braking), magnitude / dt_s)
     return jnp.clip((wanted - rate_rad_s) / dt_s, -a_max, a_max)
 
 

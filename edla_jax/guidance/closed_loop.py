@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from ..dynamics import DYNAMICS_MODELS, LAT, LON, PSI, STATE_SIZE, H, V
+from ..dynamics import DYNAMICS_MODELS, GAMMA, LAT, LON, PSI, STATE_SIZE, H, V
 from ..models import great_circle_angle_rad
 from ..simulation import AbstractOutcome, EntryProblem, Schedule, TrajectoryStatus, flight_condition, peak_fields, rk4_step
 from .attitude import BankLimits, bank_after_rad, roll_acceleration_rad_s2
@@ -64,7 +64,8 @@ class GuidanceHistory(eqx.Module):
     Attributes:
         t_s: time of the cycle, s. command_rad: the bank command, rad. bank_rad: the
         flown bank at the cycle, rad. altitude_m, speed_mps: the true altitude and speed.
-        latitude_rad, longitude_rad, heading_rad: the true position and heading.
+        latitude_rad, longitude_rad, heading_rad, flight_path_rad: the true position,
+        heading and flight-path angle.
         density_ratio, lift_drag_ratio: the law's estimates.
     """
 
@@ -76,6 +77,7 @@ class GuidanceHistory(eqx.Module):
     latitude_rad: Array
     longitude_rad: Array
     heading_rad: Array
+    flight_path_rad: Array
     density_ratio: Array
     lift_drag_ratio: Array
 
@@ -240,7 +242,7 @@ def simulate_guided(
         sensed = SensedAcceleration(lift_mps2=sensed_c.lift_N / m, drag_mps2=sensed_c.drag_N / m)
         cmd, guidance = law(t, y[:STATE_SIZE] + nav_error, sensed, guidance)
         if history:
-            row = (t, cmd, sigma, y[H], y[V], y[LAT], y[LON], y[PSI], guidance.density_ratio, guidance.lift_drag_ratio)
+            row = (t, cmd, sigma, y[H], y[V], y[LAT], y[LON], y[PSI], y[GAMMA], guidance.density_ratio, guidance.lift_drag_ratio)
             hist = GuidanceHistory(*(getattr(hist, name).at[c].set(value)
                                      for name, value in zip(GuidanceHistory.__dataclass_fields__, row)))
         s = jax.lax.fori_loop(0, steps_per_cycle, step,

@@ -14,9 +14,10 @@ Unified Method", JGCD 37(3), 2014, §IV; the NPCG toolbox). Two measures of the 
 Both are positive with the target to the right of the track. With this project's sign
 convention (DESIGN.md: sigma > 0 turns the heading towards smaller psi, to the left) an
 error beyond ``+width`` calls for sigma < 0 and one beyond ``-width`` for sigma > 0.
-The corridor narrows as the vehicle slows, ``width(v) = width_at_zero + width_per_mps v``
-(clipped to ``[min_width, max_width]``), so the error is nulled by the end while few
-reversals are flown at high speed, where each costs range.
+The corridor narrows as the vehicle slows, ``width(v) = width_at_zero + width_per_mps v
++ width_per_mps2 v^2`` (clipped to ``[min_width, max_width]``; Apollo's was quadratic in
+the velocity, FNPEG's linear), so the error is nulled by the end while few reversals are
+flown at high speed, where each costs range.
 """
 
 from __future__ import annotations
@@ -70,6 +71,7 @@ class AbstractCorridor(eqx.Module):
 
     width_at_zero: eqx.AbstractVar[Array]
     width_per_mps: eqx.AbstractVar[Array]
+    width_per_mps2: eqx.AbstractVar[Array]
     min_width: eqx.AbstractVar[Array]
     max_width: eqx.AbstractVar[Array]
 
@@ -80,7 +82,9 @@ class AbstractCorridor(eqx.Module):
 
     def width(self, speed_mps: ArrayLike) -> Array:
         """The corridor half-width at ``speed_mps`` (the error's unit)."""
-        return jnp.clip(self.width_at_zero + self.width_per_mps * speed_mps, self.min_width, self.max_width)
+        v = jnp.asarray(speed_mps, dtype=float)
+        return jnp.clip(self.width_at_zero + (self.width_per_mps + self.width_per_mps2 * v) * v, self.min_width,
+                        self.max_width)
 
     def bank_sign(self, error: ArrayLike, speed_mps: ArrayLike, sign: ArrayLike) -> Array:
         """The bank sign after the check: the sign that turns towards the target once the
@@ -90,10 +94,11 @@ class AbstractCorridor(eqx.Module):
 
 
 class CrossrangeCorridor(AbstractCorridor):
-    """Reversals on the target's cross-track distance (m; widths in m, m per m/s)."""
+    """Reversals on the target's cross-track distance (m; widths in m, m/(m/s), m/(m/s)^2)."""
 
     width_at_zero: Array = real_field(500.0)
     width_per_mps: Array = real_field(4.0)
+    width_per_mps2: Array = real_field(0.0)
     min_width: Array = real_field(500.0)
     max_width: Array = real_field(60000.0)
 
@@ -102,10 +107,11 @@ class CrossrangeCorridor(AbstractCorridor):
 
 
 class HeadingCorridor(AbstractCorridor):
-    """Reversals on the heading error (rad; widths in rad, rad per m/s)."""
+    """Reversals on the heading error (rad; widths in rad, rad/(m/s), rad/(m/s)^2)."""
 
     width_at_zero: Array = real_field(math.radians(1.0))
     width_per_mps: Array = real_field(math.radians(9.0) / 11000.0)
+    width_per_mps2: Array = real_field(0.0)
     min_width: Array = real_field(math.radians(1.0))
     max_width: Array = real_field(math.radians(20.0))
 

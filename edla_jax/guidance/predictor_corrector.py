@@ -51,6 +51,9 @@ __all__ = ["CORRECTOR_DERIVATIVES", "EnergyBankProfile", "PredictorCorrector"]
 
 CORRECTOR_DERIVATIVES = ("exact", "secant")
 
+# Arguments of arccos are kept this far inside [-1, 1] (its slope is infinite at the ends).
+_COS_EDGE = 1.0 - 1e-12
+
 
 class EnergyBankProfile(eqx.Module):
     """The predictor's controls: the angle-of-attack schedule and a bank magnitude linear
@@ -181,6 +184,7 @@ class PredictorCorrector(AbstractGuidanceLaw):
         scale_h = scale_height_m(model.atmosphere, h)
         v_dot = -drag - g * jnp.sin(gamma)
         cos_limit = jnp.asarray(-1.0)
+        any_active = jnp.asarray(False)
         for value, limit, c in ((load, self.max_load_factor_g, 2.0), (heat, self.max_heat_rate_W_m2, 6.0)):
             h_dot_wanted = c * scale_h * v_dot / v
             gamma_wanted = jnp.arcsin(jnp.clip(h_dot_wanted / v, -1.0, 1.0))
@@ -188,7 +192,11 @@ class PredictorCorrector(AbstractGuidanceLaw):
             cos_needed = needed / jnp.where(lift > 0, lift, 1.0)
             active = jnp.isfinite(limit) & (value > self.constraint_margin * limit) & (lift > 0)
             cos_limit = jnp.where(active, jnp.maximum(cos_limit, cos_needed), cos_limit)
-        return jnp.arccos(jnp.clip(cos_limit, -1.0, 1.0))
+            any_active = any_active | active
+        # arccos has an infinite slope at +-1: keep its argument inside, and take it only
+        # where a limit acts, so that derivatives stay finite.
+        return jnp.where(any_active, jnp.arccos(jnp.clip(jnp.where(any_active, cos_limit, 0.0), -_COS_EDGE, _COS_EDGE)),
+                         jnp.pi)
 
     def __call__(self, t_s, state, sensed, carry):
         density, ld = estimate_ratios(self.model, state, sensed, carry, self.filter_gain, self.sensing_threshold_mps2)
