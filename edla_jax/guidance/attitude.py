@@ -5,9 +5,10 @@ it at a bounded rate (Apollo: 20 deg/s) with a bounded angular acceleration (5 d
 Between two integration steps the roll acceleration is held constant, so within a step
 the bank angle is the exact quadratic ``sigma + omega tau + a tau^2 / 2`` and the
 translational equations see a smooth control. The acceleration of each step is the
-time-optimal (bang-bang) braking law of a double integrator: roll towards the command
-no faster than the rate that can still be braked to rest at the command,
-``sqrt(2 a_max |e|)``, nor than ``max_rate``, nor than covers the error in one step.
+time-optimal (bang-bang) braking law of a double integrator, in discrete time: roll
+towards the command no faster than the rate from which the roll can still be braked to
+rest on the command (about ``sqrt(2 a_max |e|)``), nor than ``max_rate``, nor than passes
+the command within the step.
 
 The bank is a signed angle in (-180, 180] deg: a reversal from +sigma to -sigma rolls
 through wings level (lift up), as the Apollo and Shuttle entry programs do.
@@ -43,18 +44,22 @@ def roll_acceleration_rad_s2(sigma_rad: ArrayLike, rate_rad_s: ArrayLike, comman
                              limits: BankLimits, dt_s: float) -> Array:
     """The roll acceleration held over the next step of ``dt_s`` seconds, rad/s^2.
 
-    The wanted rate at the end of the step is ``sign(e) min(max_rate, sqrt(2 a_max |e|),
-    |e| / dt)`` with ``e`` the error left after coasting half the step; the acceleration
-    reaches it as far as ``max_acceleration`` allows.
+    The rate wanted at the end of the step, towards the command, is the largest from
+    which the roll can still be braked to rest on the command at ``max_acceleration``:
+    with ``e`` the error now and ``w`` the rate towards the command, the end rate ``w'``
+    solves ``w'^2 = 2 a (e - (w + w') dt / 2)`` (the braking distance equals the error
+    left after the step), capped by ``max_rate`` and by not passing the command within the
+    step; the acceleration reaches it as far as ``max_acceleration`` allows.
     """
     a_max, w_max = limits.max_acceleration_rad_s2, limits.max_rate_rad_s
-    error = command_rad - (sigma_rad + 0.5 * rate_rad_s * dt_s)
+    error = command_rad - sigma_rad
+    direction = jnp.sign(error)
     magnitude = jnp.abs(error)
-    # sqrt has an infinite slope at zero: the braking rate is taken where the error is not
-    # zero only, so that derivatives of the flight stay finite when the bank is on command.
-    moving = magnitude > 0.0
-    braking = jnp.where(moving, jnp.sqrt(2.0 * a_max * jnp.where(moving, magnitude, 1.0)), 0.0)
-    wanted = jnp.sign(error) * jnp.minimum(jnp.minimum(w_max, braking), magnitude / dt_s)
+    towards = direction * rate_rad_s
+    left = jnp.maximum(magnitude - 0.5 * towards * dt_s, 0.0)
+    # The discriminant is positive (a, dt > 0): the square root is smooth.
+    braking = 0.5 * (-a_max * dt_s + jnp.sqrt((a_max * dt_s) ** 2 + 8.0 * a_max * left))
+    wanted = direction * jnp.maximum(jnp.minimum(jnp.minimum(w_max, braking), 2.0 * magnitude / dt_s - towards), 0.0)
     return jnp.clip((wanted - rate_rad_s) / dt_s, -a_max, a_max)
 
 

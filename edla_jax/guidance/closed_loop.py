@@ -230,7 +230,7 @@ def simulate_guided(
             jnp.where(better, t_end, t_peak),
             bank_int + jnp.where(flying, 0.5 * (jnp.abs(sigma) + jnp.abs(sigma_end)) * (t_end - t), 0.0),
             jnp.where(flying, jnp.maximum(bank_max, jnp.abs(sigma_end)), bank_max),
-            k + flying,
+            k + flying.astype(k.dtype),
             env,
         )
         return out

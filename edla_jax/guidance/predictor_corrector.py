@@ -208,6 +208,6 @@ class PredictorCorrector(AbstractGuidanceLaw):
         error = self.corridor.lateral_error(state, self.target.latitude_rad, self.target.longitude_rad, self.model.planet)
         sign = jnp.where(hold, carry.sign, self.corridor.bank_sign(error, state[V], carry.sign))
         command = sign * magnitude
-        carry = GuidanceState(parameter=sigma_0, sign=sign, reversals=carry.reversals + (sign != carry.sign),
+        carry = GuidanceState(parameter=sigma_0, sign=sign, reversals=carry.reversals + (sign != carry.sign).astype(float),
                               density_ratio=density, lift_drag_ratio=ld, command_rad=command)
         return command, carry

@@ -99,6 +99,8 @@ class ReferenceTracking(AbstractGuidanceLaw):
         gain: the overcontrol gain K.
         hold_speed_mps: below this speed the bank magnitude is held, m/s (and above the
             first node's energy).
+        lateral_hold_speed_mps: below this speed the bank sign is held (reversals go on
+            below ``hold_speed_mps``, where the lateral error still grows), m/s.
         min_bank_rad, max_bank_rad: bounds of the bank magnitude, rad.
         filter_gain, sensing_threshold_mps2: the L/D estimate's fading memory (as
             :class:`edla_jax.guidance.PredictorCorrector`'s).
@@ -115,8 +117,9 @@ class ReferenceTracking(AbstractGuidanceLaw):
     range_per_drag_s2: Array
     range_per_altitude_rate_s: Array
     range_per_vertical_lift_drag_m: Array
-    gain: Array = real_field(4.0)
+    gain: Array = real_field(2.0)
     hold_speed_mps: Array = real_field(300.0)
+    lateral_hold_speed_mps: Array = real_field(300.0)
     min_bank_rad: Array = real_field(0.0)
     max_bank_rad: Array = real_field(math.pi)
     filter_gain: Array = real_field(0.1)
@@ -148,9 +151,10 @@ class ReferenceTracking(AbstractGuidanceLaw):
         hold = (state[V] < self.hold_speed_mps) | (e > self.energy_J_kg[0])
         magnitude = jnp.where(hold, carry.parameter, jnp.arccos(cos_bank))
         error = self.corridor.lateral_error(state, self.target.latitude_rad, self.target.longitude_rad, model.planet)
-        sign = jnp.where(hold, carry.sign, self.corridor.bank_sign(error, state[V], carry.sign))
+        lateral_hold = (state[V] < self.lateral_hold_speed_mps) | (e > self.energy_J_kg[0])
+        sign = jnp.where(lateral_hold, carry.sign, self.corridor.bank_sign(error, state[V], carry.sign))
         command = sign * magnitude
-        carry = GuidanceState(parameter=magnitude, sign=sign, reversals=carry.reversals + (sign != carry.sign),
+        carry = GuidanceState(parameter=magnitude, sign=sign, reversals=carry.reversals + (sign != carry.sign).astype(float),
                               density_ratio=density, lift_drag_ratio=ld_ratio, command_rad=command)
         return command, carry
 
@@ -188,7 +192,7 @@ def reference_tracking(
     target: Target,
     *,
     nodes: int = 60,
-    gain: float = 4.0,
+    gain: float = 2.0,
     corridor: AbstractCorridor | None = None,
     hold_speed_mps: float = 300.0,
     limits: BankLimits | None = None,

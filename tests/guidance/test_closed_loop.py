@@ -1,0 +1,80 @@
+"""The predictor and the closed-loop integrator against the adaptive diffrax solution of
+the same equations (an independent integration: Tsit5 with error control and exact
+events, against fixed-step RK4 with interpolated ends)."""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from edla_jax import guidance as G
+from edla_jax.dynamics import LAT, LON
+from edla_jax.models import great_circle_angle_rad
+from edla_jax.simulation import ControlSchedules, Schedule, SolverSettings, Termination, simulate, specific_energy_J_kg
+
+
+class ConstantLaw(G.AbstractGuidanceLaw):
+    """Commands one bank angle: the closed loop must then fly the open-loop flight."""
+
+    target: G.Target
+    bank_rad: jax.Array
+
+    def initial_state(self, t_s, state, bank_rad):
+        return G.GuidanceState(parameter=jnp.abs(bank_rad), sign=jnp.sign(bank_rad), command_rad=bank_rad)
+
+    def __call__(self, t_s, state, sensed, carry):
+        return self.bank_rad, carry
+
+
+def _distance_m(a, b, radius_m):
+    return float(radius_m * great_circle_angle_rad(a[LAT], a[LON], b[LAT], b[LON]))
+
+
+def test_the_predictor_lands_where_the_adaptive_solver_does(apollo, apollo_target):
+    """The energy-linear bank profile flown by the predictor (RK4, 2 s and 8 s) and by
+    :func:`simulate` (the same profile as an energy schedule, rtol 1e-10)."""
+    model = G.onboard_model(apollo)
+    state = apollo.initial_state
+    e0, ef = specific_energy_J_kg(state, apollo.planet), apollo_target.energy_J_kg(apollo.planet)
+    s0, sf = math.radians(60.0), math.radians(40.0)
+    bank = Schedule([s0, sf], start=e0, end=ef, lower_rad=-math.pi, upper_rad=math.pi, independent="energy")
+    reference = eqx.tree_at(lambda p: (p.controls, p.termination, p.settings), apollo,
+                            (ControlSchedules(apollo.controls.alpha, bank),
+                             Termination(apollo_target.altitude_m, apollo_target.speed_mps, max_time_s=2000.0),
+                             SolverSettings(rtol=1e-10, atol=1e-10)))
+    exact = jax.jit(simulate)(reference).final_state
+    profile = G.EnergyBankProfile(model.alpha, s0, sf, e0, ef, jnp.asarray(1.0))
+    errors = []
+    for dt in (8.0, 2.0):
+        final, reached = G.predict_final_state(model, 0.0, state, profile, apollo_target, dt, 2000)
+        assert bool(reached)
+        errors.append(_distance_m(final, exact, apollo.planet.radius_m))
+    # RK4's O(dt^4) error is far below the end interpolation's, O(dt^2) (linear in the
+    # last step); at 2 s the landing point is within 100 m, at least 4x closer than at 8 s.
+    assert errors[1] < 100.0, errors
+    assert errors[1] < errors[0] / 4.0, errors
+
+
+def test_a_constant_command_flies_the_open_loop_flight(apollo, apollo_target):
+    bank = math.radians(60.0)
+    limits = G.BankLimits(max_rate_rad_s=1e3, max_acceleration_rad_s2=1e6)
+    open_loop = eqx.tree_at(lambda p: (p.controls, p.settings), apollo,
+                            (ControlSchedules(apollo.controls.alpha, Schedule(bank)), SolverSettings(rtol=1e-10, atol=1e-10)))
+    exact = jax.jit(simulate)(open_loop)
+    law = ConstantLaw(apollo_target, jnp.asarray(bank))
+    flight = jax.jit(lambda p, l: G.simulate_guided(p, l, limits=limits, history=True))(open_loop, law)
+    assert int(flight.status) == int(exact.status)
+    # 1 s RK4 steps: metres of global error; the end is the linear interpolant of its step.
+    assert _distance_m(flight.final_state, exact.final_state, apollo.planet.radius_m) < 50.0
+    assert abs(float(flight.t_final_s - exact.t_final_s)) < 0.05
+    # Peaks over 1 s step points: within (0.5 s / 30 s)^2 ~ 3e-4 of a peak ~30 s wide.
+    np.testing.assert_allclose(flight.peak_load_factor_g, exact.peak_load_factor_g, rtol=1e-3)
+    np.testing.assert_allclose(flight.heat_load_J_m2, exact.heat_load_J_m2, rtol=1e-3)
+    assert float(flight.reversals) == 0.0
+    np.testing.assert_allclose(flight.mean_abs_bank_rad, bank, rtol=1e-12)
+    cycles = np.isfinite(np.asarray(flight.history.t_s))
+    assert cycles.sum() == math.ceil(float(flight.t_final_s) / 2.0)

@@ -1,0 +1,62 @@
+"""Each law lands a perturbed Apollo 10 entry (flight-path angle +-0.3 deg, density
++-20 %, L/D -10 %, one at a time) near the published target, where the open-loop schedule
+of the config misses by far more."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+from edla_jax import guidance as G
+from edla_jax.simulation import simulate_fixed_step
+
+from guidance_cases import NAVIGATION_ALTITUDE_ERROR_M, PERTURBATIONS
+
+
+@pytest.fixture(scope="module")
+def predictor_corrector_flights(apollo, apollo_target, perturbed_batch, fly_batch):
+    problems, errors = perturbed_batch
+    law = G.PredictorCorrector(model=G.onboard_model(apollo), target=apollo_target)
+    return jax.device_get(fly_batch(problems, law, errors))
+
+
+def test_the_open_loop_schedule_misses_every_perturbed_start_by_more_than_50_km(apollo_target, perturbed_batch):
+    problems, _ = perturbed_batch
+    flights = jax.jit(jax.vmap(lambda q: simulate_fixed_step(q, 1.0)))(problems)
+    miss = jax.vmap(lambda s: G.miss_components_m(s, apollo_target.latitude_rad, apollo_target.longitude_rad,
+                                                  6371000.0)[0])(flights.final_state)
+    assert np.all(np.asarray(miss)[1:len(PERTURBATIONS)] > 50_000.0), miss
+
+
+def test_the_predictor_corrector_lands_every_perturbed_start_within_2_km(predictor_corrector_flights):
+    flights = predictor_corrector_flights
+    n = len(PERTURBATIONS)
+    assert np.all(flights.status[:n] == 1)  # the drogue's speed, as the config's flight ends
+    assert np.all(flights.miss_m[:n] < 2000.0), flights.miss_m
+    assert np.all(flights.reversals[:n] >= 1)
+    # The estimates see the perturbations: density +20 % / -20 % (cases 3, 4), L/D -10 % (5).
+    assert flights.density_ratio[3] > 1.1 and flights.density_ratio[4] < 0.9
+    assert 0.85 < flights.lift_drag_ratio[5] < 0.95
+
+
+def test_a_navigation_error_moves_the_landing_point_by_what_the_guidance_cannot_see(predictor_corrector_flights):
+    flights = predictor_corrector_flights
+    # The last member is the nominal flown on a navigated altitude 2 km too high: a
+    # success, but it no longer lands where the nominal does.
+    assert flights.status[-1] == 1
+    moved = abs(flights.miss_m[-1] - flights.miss_m[0]) + abs(flights.miss_crossrange_m[-1] - flights.miss_crossrange_m[0])
+    assert moved > 100.0, (NAVIGATION_ALTITUDE_ERROR_M, flights.miss_m)
+
+
+def test_reference_tracking_lands_every_perturbed_start_within_2_5_km(apollo, apollo_target, perturbed_batch, fly_batch):
+    """The cheap law tracks a predictor-corrector nominal with linear sensitivities, and
+    its accuracy is the linearisation's: it misses the nominal itself by 1.7 km and the
+    perturbed starts by up to 2.2 km (Apollo's own final phase: 1-2 nmi). The bound is
+    2.5 km, not the predictor-corrector's 2 km (docs/guidance.md)."""
+    problems, errors = perturbed_batch
+    law = G.reference_tracking(apollo, apollo_target)
+    flights = jax.device_get(fly_batch(problems, law, errors))
+    n = len(PERTURBATIONS)
+    assert np.all(flights.status[:n] == 1)
+    assert np.all(flights.miss_m[:n] < 2500.0), flights.miss_m
