@@ -1,0 +1,77 @@
+"""Exact derivatives through the closed loop, against central differences in float64.
+
+The predictor-corrector's solve is differentiated by the implicit function theorem
+(:func:`jax.lax.custom_root`), the flight by forward mode through its loops; the result
+must be the derivative of the flown miss. The corrector is run to convergence here (six
+Newton iterations per cycle): the implicit derivative is that of the converged solve (with
+three, one derivative of the eight is 2e-4 off: the iterate's residual).
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import CONFIGS, central_difference_jacobian
+
+from edla_jax import guidance as G
+from edla_jax.config import load_config, parse_dispersion
+from edla_jax.dispersion import nominal_problem
+from edla_jax.optimise.robust_stats import smooth_quantile
+
+SAMPLES = 4
+#: The miss's smoothing scale in the smoothed 99th percentile, m.
+TAU_M = 200.0
+
+
+@pytest.fixture(scope="module")
+def dispersed(apollo):
+    """Four samples of the shipped Apollo 10 dispersion (inertial entry, aero, density)."""
+    _, model = parse_dispersion(load_config(CONFIGS / "apollo10_dispersion.toml"))
+    wrapped = nominal_problem(apollo, model)
+    inputs = model.sample_batch(jnp.arange(SAMPLES))
+    return jax.vmap(lambda x: model.apply(wrapped, x))(inputs)
+
+
+@pytest.fixture(scope="module")
+def misses_of(apollo, apollo_target, dispersed):
+    """theta = (final bank rad, filter gain) -> (4,) misses of the four samples, m."""
+    base = G.PredictorCorrector(model=G.onboard_model(apollo), target=apollo_target, newton_iterations=6)
+
+    def misses(theta):
+        law = eqx.tree_at(lambda l: (l.final_bank_rad, l.filter_gain), base, (theta[0], theta[1]))
+        return jax.vmap(lambda q: G.simulate_guided(q, law).miss_m)(dispersed)
+
+    return misses
+
+
+@pytest.fixture(scope="module")
+def derivatives(misses_of):
+    theta = np.asarray([math.radians(50.0), 0.1])
+    exact = np.asarray(jax.jit(jax.jacfwd(misses_of))(jnp.asarray(theta)))
+    flown = jax.jit(misses_of)
+    # Steps: 1e-5 rad and 1e-5 of gain. The misses are ~1e3 m with derivatives ~1e4 m/rad:
+    # the truncation error O(h^2 f''') is ~1e-6 relative, the rounding O(eps f / h) ~1e-8 m/rad.
+    fd = central_difference_jacobian(lambda t: flown(jnp.asarray(t)), theta, 1e-5)
+    return theta, exact, fd, flown
+
+
+def test_the_miss_derivatives_with_respect_to_two_guidance_parameters_match_central_differences(derivatives):
+    _, exact, fd, _ = derivatives
+    assert np.all(np.isfinite(exact))
+    assert np.all(np.abs(exact) > 1.0)  # both parameters move every landing point
+    # 1e-4: well above the differences' own error (above), well below a missed term.
+    np.testing.assert_allclose(exact, fd, rtol=1e-4, atol=1e-2)
+
+
+def test_a_smoothed_99th_percentile_of_the_dispersed_miss_has_the_chain_rule_derivative(derivatives):
+    theta, exact, fd, flown = derivatives
+    stat = lambda m: smooth_quantile(m, 0.99, TAU_M)  # noqa: E731
+    misses = flown(jnp.asarray(theta))
+    d_stat = np.asarray(jax.grad(stat)(misses)) @ exact
+    fd_stat = central_difference_jacobian(lambda t: np.atleast_1d(stat(flown(jnp.asarray(t)))), theta, 1e-5)[0]
+    np.testing.assert_allclose(d_stat, fd_stat, rtol=1e-4)
