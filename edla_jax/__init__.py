@@ -4,7 +4,8 @@ descent, landing and ascent, in JAX.
 The package is layered (each subpackage's docstring says what it may import): physical
 :mod:`~edla_jax.models`; the equations of motion (:mod:`~edla_jax.dynamics`); the
 integrators and the problem pytrees (:mod:`~edla_jax.simulation`); the lecture notes'
-closed forms (:mod:`~edla_jax.theory`); optimisation (:mod:`~edla_jax.optimise`) and Monte
+closed forms (:mod:`~edla_jax.theory`); closed-loop entry guidance
+(:mod:`~edla_jax.guidance`); optimisation (:mod:`~edla_jax.optimise`) and Monte
 Carlo dispersions (:mod:`~edla_jax.dispersion`); configs (:mod:`~edla_jax.config`), result
 files (:mod:`~edla_jax.io`) and figures (:mod:`~edla_jax.plots`); one function per command
 on a loaded config (:mod:`~edla_jax.jobs`); the command line (:mod:`~edla_jax.cli`). The
@@ -94,6 +95,18 @@ if TYPE_CHECKING:
     from .theory import StagingSolution as StagingSolution
     from .theory import tsiolkovsky_delta_v_mps as tsiolkovsky_delta_v_mps
     from .theory import two_stage_staging as two_stage_staging
+    from .guidance import AbstractGuidanceLaw as AbstractGuidanceLaw
+    from .guidance import BankLimits as BankLimits
+    from .guidance import CrossrangeCorridor as CrossrangeCorridor
+    from .guidance import GuidedFlight as GuidedFlight
+    from .guidance import GuidedSimulation as GuidedSimulation
+    from .guidance import HeadingCorridor as HeadingCorridor
+    from .guidance import onboard_model as onboard_model
+    from .guidance import PredictorCorrector as PredictorCorrector
+    from .guidance import reference_tracking as reference_tracking
+    from .guidance import ReferenceTracking as ReferenceTracking
+    from .guidance import simulate_guided as simulate_guided
+    from .guidance import Target as Target
     from .optimise import SQP as SQP
     from .optimise import AbstractConstrainedProblem as AbstractConstrainedProblem
     from .optimise import AscentTarget as AscentTarget
@@ -233,6 +246,18 @@ _SUBPACKAGE_OF = {
     "StagingSolution": "theory",
     "tsiolkovsky_delta_v_mps": "theory",
     "two_stage_staging": "theory",
+    "AbstractGuidanceLaw": "guidance",
+    "BankLimits": "guidance",
+    "CrossrangeCorridor": "guidance",
+    "GuidedFlight": "guidance",
+    "GuidedSimulation": "guidance",
+    "HeadingCorridor": "guidance",
+    "onboard_model": "guidance",
+    "PredictorCorrector": "guidance",
+    "reference_tracking": "guidance",
+    "ReferenceTracking": "guidance",
+    "simulate_guided": "guidance",
+    "Target": "guidance",
     "SQP": "optimise",
     "AbstractConstrainedProblem": "optimise",
     "AscentTarget": "optimise",

@@ -194,7 +194,7 @@ def _control_kinks_s(controls: ControlSchedules, max_time_s: float) -> Array | N
     return jax.lax.stop_gradient(jnp.clip(jnp.concatenate(times), 0.0, max_time_s))
 
 
-def simulate(problem: EntryProblem, throw: bool = False) -> Trajectory:
+def simulate(problem: EntryProblem, throw: bool = False, guidance=None):
     """Integrate one trajectory until its first terminating event.
 
     Pure and jit/vmap/grad compatible; wrap it in ``jax.jit`` (or ``eqx.filter_jit``)
@@ -205,7 +205,18 @@ def simulate(problem: EntryProblem, throw: bool = False) -> Trajectory:
         throw: raise (a runtime error, under ``jit`` too) when the flight fails
             (:meth:`TrajectoryStatus.failures`: a non-finite state, the step budget) instead
             of returning the status.
+        guidance: a guidance law's loop (:class:`edla_jax.guidance.GuidedSimulation`) to
+            fly instead of the bank schedule: the flight is then the closed loop's
+            fixed-step integration, returned as its
+            :class:`edla_jax.guidance.GuidedFlight` with the per-cycle history (this layer
+            does not import the guidance layer; it calls the object it is given).
+
+    Returns:
+        The :class:`Trajectory` (a :class:`edla_jax.guidance.GuidedFlight` with ``guidance``).
     """
+    if guidance is not None:
+        flight = guidance(problem, history=True)
+        return TrajectoryStatus.error_if(flight, flight.status) if throw else flight
     settings = problem.settings
     max_time = problem.termination.max_time_s
     n_saved = settings.num_saved(max_time)

@@ -78,3 +78,15 @@ def test_a_constant_command_flies_the_open_loop_flight(apollo, apollo_target):
     np.testing.assert_allclose(flight.mean_abs_bank_rad, bank, rtol=1e-12)
     cycles = np.isfinite(np.asarray(flight.history.t_s))
     assert cycles.sum() == math.ceil(float(flight.t_final_s) / 2.0)
+
+
+def test_simulate_flies_a_guidance_loop_instead_of_the_schedule(apollo, apollo_target):
+    bank = math.radians(60.0)
+    loop = G.GuidedSimulation(ConstantLaw(apollo_target, jnp.asarray(bank)),
+                              limits=G.BankLimits(max_rate_rad_s=1e3, max_acceleration_rad_s2=1e6))
+    flight = simulate(apollo, guidance=loop)
+    assert isinstance(flight, G.GuidedFlight)
+    assert flight.history is not None
+    # The schedule's 55 deg at t = 0 rolls to the command within the first step.
+    np.testing.assert_allclose(flight.max_abs_bank_rad, bank, rtol=1e-12)
+    np.testing.assert_allclose(flight.mean_abs_bank_rad, bank, rtol=1e-4)
