@@ -53,13 +53,16 @@ def roll_acceleration_rad_s2(sigma_rad: ArrayLike, rate_rad_s: ArrayLike, comman
     """
     a_max, w_max = limits.max_acceleration_rad_s2, limits.max_rate_rad_s
     error = command_rad - sigma_rad
-    direction = jnp.sign(error)
+    # On the command, the direction is back against the rate (braking onto it).
+    direction = jnp.where(error != 0.0, jnp.sign(error), -jnp.sign(rate_rad_s))
     magnitude = jnp.abs(error)
     towards = direction * rate_rad_s
     left = jnp.maximum(magnitude - 0.5 * towards * dt_s, 0.0)
     # The discriminant is positive (a, dt > 0): the square root is smooth.
     braking = 0.5 * (-a_max * dt_s + jnp.sqrt((a_max * dt_s) ** 2 + 8.0 * a_max * left))
-    wanted = direction * jnp.maximum(jnp.minimum(jnp.minimum(w_max, braking), 2.0 * magnitude / dt_s - towards), 0.0)
+    # The last cap may be negative: a roll too fast to stop on the command within the step
+    # is braked harder (as far as the acceleration allows), not left to pass it.
+    wanted = direction * jnp.minimum(jnp.minimum(w_max, braking), 2.0 * magnitude / dt_s - towards)
     return jnp.clip((wanted - rate_rad_s) / dt_s, -a_max, a_max)
 
 
