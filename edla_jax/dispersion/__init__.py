@@ -55,6 +55,7 @@ from .runner import outcome_of_trajectory as outcome_of_trajectory
 from .runner import outcomes_for_inputs as outcomes_for_inputs
 from .runner import run_samples as run_samples
 from .runner import guided_outcome as guided_outcome
+from .runner import navigation_error as navigation_error
 from .runner import sample_outcome as sample_outcome
 from .statistics import PERCENTILES as PERCENTILES
 from .statistics import describe as describe

@@ -45,6 +45,7 @@ __all__ = [
     "default_lanes",
     "first_crossing",
     "guided_outcome",
+    "navigation_error",
     "make_batch_function",
     "outcome_of_trajectory",
     "outcomes_for_inputs",
@@ -91,12 +92,17 @@ def sample_outcome(problem: EntryProblem, integrator: str, rk4_dt_s: float, leve
 NAVIGATION_STREAM = 30_000
 
 
+def navigation_error(model: DispersionModel, guidance: GuidedSimulation, index) -> jax.Array:
+    """Sample ``index``'s constant navigation error, (7,) in the state's units."""
+    key = jax.random.fold_in(jax.random.fold_in(jax.random.key(model.seed), index), NAVIGATION_STREAM)
+    return guidance.navigation_sigma * jax.random.normal(key, guidance.navigation_sigma.shape, dtype=float)
+
+
 def guided_outcome(model: DispersionModel, problem: EntryProblem, guidance: GuidedSimulation, levels_m, index):
     """One guided sample: its inputs, and the flight of the dispersed problem with the
     guidance in the loop (the navigation error drawn from the sample's own stream)."""
     inputs = model.sample(index)
-    key = jax.random.fold_in(jax.random.fold_in(jax.random.key(model.seed), index), NAVIGATION_STREAM)
-    error = guidance.navigation_sigma * jax.random.normal(key, guidance.navigation_sigma.shape, dtype=float)
+    error = navigation_error(model, guidance, index)
     return inputs, guidance(model.apply(problem, inputs), navigation_error=error, envelope_speeds_mps=levels_m)
 
 

@@ -35,6 +35,10 @@ from .batch import solve_member as solve_member
 from .batch import solve_members as solve_members
 from .batch import step_members as step_members
 from .batch import step_subset as step_subset
+from .guidance_tuning import TUNABLE_PARAMETERS as TUNABLE_PARAMETERS
+from .guidance_tuning import GuidanceTuning as GuidanceTuning
+from .guidance_tuning import build_guidance_tuning as build_guidance_tuning
+from .guidance_tuning import tune_guidance as tune_guidance
 from .nominal import FINAL_CONDITION_NAMES as FINAL_CONDITION_NAMES
 from .nominal import build_optimisation as build_optimisation
 from .nominal import FreeNodes as FreeNodes
