@@ -13,6 +13,7 @@ from .checkpoint import read_checkpoint_header as read_checkpoint_header
 from .checkpoint import write_checkpoint as write_checkpoint
 from .results import STATE_COLUMNS as STATE_COLUMNS
 from .results import TRAJECTORY_ARRAY_NAMES as TRAJECTORY_ARRAY_NAMES
+from .results import outcome_summary as outcome_summary
 from .results import to_jsonable as to_jsonable
 from .results import trajectory_arrays as trajectory_arrays
 from .results import trajectory_summary as trajectory_summary

@@ -26,6 +26,7 @@ if TYPE_CHECKING:  # the simulation layer pulls in diffrax; io only needs its fi
 __all__ = [
     "STATE_COLUMNS",
     "TRAJECTORY_ARRAY_NAMES",
+    "outcome_summary",
     "to_jsonable",
     "trajectory_arrays",
     "trajectory_summary",
@@ -136,13 +137,24 @@ def trajectory_summary(
             (:data:`edla_jax.simulation.STATUS_NAMES`).
         radius_m: planet radius for ``downrange_m``, m.
     """
+    return outcome_summary(trajectory_arrays(traj), traj, status_names, radius_m)
+
+
+def outcome_summary(
+    arrays: Mapping[str, np.ndarray],
+    outcome: Any,
+    status_names: Sequence[str] | None = None,
+    radius_m: float | None = None,
+) -> dict[str, Any]:
+    """:func:`trajectory_summary` of any flight: its ``trajectory.npz`` ``arrays`` (the
+    last entry the end of the flight) and its outcome (an
+    :class:`~edla_jax.simulation.AbstractOutcome`: status, peaks, heat load, steps)."""
     if status_names is None:
         from ..simulation import STATUS_NAMES
 
         status_names = STATUS_NAMES
-    arrays = trajectory_arrays(traj)
-    final = {name: float(values[-1]) for name, values in arrays.items()}
-    code = int(np.asarray(traj.status))
+    final = {name: float(np.asarray(values)[-1]) for name, values in arrays.items()}
+    code = int(np.asarray(outcome.status))
     status = status_names[code] if 0 <= code < len(status_names) else f"unknown_{code}"
     from ..models import great_circle_angle_rad
 
@@ -154,11 +166,11 @@ def trajectory_summary(
         "status_code": code,
         "t_final_s": final["t_s"],
         "final": final,
-        "peak_heat_rate_W_m2": float(np.asarray(traj.peak_heat_rate_W_m2)),
-        "heat_load_J_m2": float(np.asarray(traj.heat_load_J_m2)),
-        "peak_load_factor_g": float(np.asarray(traj.peak_load_factor_g)),
-        "peak_dynamic_pressure_Pa": float(np.asarray(traj.peak_dynamic_pressure_Pa)),
-        "num_steps": int(np.asarray(traj.num_steps)),
+        "peak_heat_rate_W_m2": float(np.asarray(outcome.peak_heat_rate_W_m2)),
+        "heat_load_J_m2": float(np.asarray(outcome.heat_load_J_m2)),
+        "peak_load_factor_g": float(np.asarray(outcome.peak_load_factor_g)),
+        "peak_dynamic_pressure_Pa": float(np.asarray(outcome.peak_dynamic_pressure_Pa)),
+        "num_steps": int(np.asarray(outcome.num_steps)),
         "num_points": int(arrays["t_s"].shape[0]),
         "final_altitude_km": final["h_m"] / 1000.0,
         "final_speed_mps": final["v_mps"],
