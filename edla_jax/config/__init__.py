@@ -1,7 +1,7 @@
 """Configs: TOML files parsed once into validated tables (pydantic, one-line errors
 naming the file and the key), and the library objects those tables describe: the entry
-problem, the optimisation specs, the dispersion, the robust and batched problems, the
-ascent and staging inputs.
+problem, the optimisation specs, the dispersion, the closed-loop guidance, the robust and
+batched problems, the ascent and staging inputs.
 
 This is the one place that knows TOML and pydantic. It may import every numeric layer
 (:mod:`edla_jax.models` ... :mod:`edla_jax.dispersion`); never the files, plots or command
@@ -47,6 +47,12 @@ from .entry import parse_config as parse_config
 from .entry import resolved as resolved
 from .errors import ConfigError as ConfigError
 from .files import read_toml as read_toml
+from .guidance import GUIDANCE_LAWS as GUIDANCE_LAWS
+from .guidance import GuidanceConfig as GuidanceConfig
+from .guidance import guidance_of as guidance_of
+from .guidance import guidance_target as guidance_target
+from .guidance import parse_guidance as parse_guidance
+from .guidance import resolved_guidance as resolved_guidance
 from .optimise import FINAL_KEYS as FINAL_KEYS
 from .optimise import OptimisationSpec as OptimisationSpec
 from .optimise import OptimiseSetup as OptimiseSetup

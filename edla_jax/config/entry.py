@@ -251,7 +251,9 @@ class TerminationConfig(Table):
 
 class Config(FileConfig):
     """A validated config. Tables of the later commands (objective, constraints,
-    optimiser, dispersion, robust, batch, staging, stages) are carried through unread by ``simulate``."""
+    optimiser, dispersion, robust, batch, staging, stages) are carried through unread by
+    ``simulate``; ``guidance`` is read by ``simulate`` and ``dispersion``
+    (:mod:`edla_jax.config.guidance`)."""
 
     planet: PlanetConfig = PlanetConfig()
     atmosphere: AtmosphereConfig = AtmosphereConfig()
@@ -265,6 +267,7 @@ class Config(FileConfig):
     constraints: Optional[dict[str, Any]] = None
     optimiser: Optional[dict[str, Any]] = None
     dispersion: Optional[dict[str, Any]] = None
+    guidance: Optional[dict[str, Any]] = None
     robust: Optional[dict[str, Any]] = None
     batch: Optional[dict[str, Any]] = None
     staging: Optional[dict[str, Any]] = None
