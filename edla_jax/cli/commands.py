@@ -21,6 +21,7 @@ from ..config import (
     load_config,
     parse_batch,
     parse_dispersion,
+    parse_guidance,
     read_optimise_tables,
     read_robust_spec,
     require_staging,
@@ -39,10 +40,17 @@ __all__ = [
 ]
 
 
-def _limits(config) -> dict:
+def _limits(config, guidance=None) -> dict:
+    """The limits drawn on the figures: ``[constraints]``'s, and the guidance's path
+    limits where those give none."""
     table = config.constraints or {}
     keys = ("max_heat_rate_W_m2", "max_load_factor_g", "max_dynamic_pressure_Pa")
-    return {k: float(table[k]) for k in keys if isinstance(table.get(k), (int, float))}
+    out = {k: float(table[k]) for k in keys if isinstance(table.get(k), (int, float))}
+    for key in ("max_heat_rate_W_m2", "max_load_factor_g"):
+        value = getattr(guidance, key, None)
+        if value is not None:
+            out.setdefault(key, float(value))
+    return out
 
 
 def _status_text(name: str) -> str:
@@ -53,23 +61,38 @@ def _status_text(name: str) -> str:
 
 
 def command_simulate(args) -> int:
-    """``edla-jax simulate CONFIG``: ``trajectory.npz``, ``summary.json`` and the figures."""
+    """``edla-jax simulate CONFIG``: ``trajectory.npz``, ``summary.json`` and the figures;
+    with ``[guidance]``, the closed-loop flight and ``guidance_history.csv`` too."""
     config = load_config(args.config)
+    guidance = parse_guidance(config) if config.guidance is not None else None  # bad input ends here
     from ..jobs import run_simulate
-    from ..plots import plot_trajectory
+    from ..plots import plot_bank_command, plot_trajectory
 
     result = run_simulate(config)
+    s = result.summary
+    target = None
+    if guidance is not None:
+        target = (s["guidance"]["target"]["latitude_deg"], s["guidance"]["target"]["longitude_deg"])
     with ResultWriter(args.out) as out:
         out.write_npz("trajectory.npz", result.arrays)
         out.write_json("summary.json", result.summary)
+        if result.history is not None:
+            names = list(result.history)
+            out.write_csv("guidance_history.csv", names, zip(*(result.history[n] for n in names)))
         if not args.no_plots:
-            plot_trajectory(result.arrays, out.path, limits=_limits(config))
-    s = result.summary
+            plot_trajectory(result.arrays, out.path, limits=_limits(config, guidance), target=target)
+            if result.history is not None:
+                plot_bank_command(result.history, out.path("bank_command.png"), summary=s)
     print(
         f"{args.config}: {_status_text(s['status'])} at t = {s['t_final_s']:.2f} s; "
         f"peak load {s['peak_load_factor_g']:.3f} g, peak heat rate {s['peak_heat_rate_W_m2'] / 1e3:.1f} kW/m^2, "
         f"heat load {s['heat_load_J_m2'] / 1e6:.2f} MJ/m^2, peak dynamic pressure {s['peak_dynamic_pressure_Pa'] / 1e3:.2f} kPa"
     )
+    if guidance is not None:
+        g = s["guidance"]
+        print(f"{args.config}: guided ({g['law']}): miss {g['miss_m'] / 1e3:.3f} km (downrange "
+              f"{g['miss_downrange_m'] / 1e3:+.3f}, crossrange {g['miss_crossrange_m'] / 1e3:+.3f} km), "
+              f"{g['reversals']} reversals, mean |bank| {g['mean_abs_bank_deg']:.1f} deg")
     print(f"results in {Path(args.out).resolve()}")
     return 0
 
@@ -178,8 +201,10 @@ def command_dispersion(args) -> int:
     [--no-plots]``: ``samples.npz``, ``summary.json`` and the figures."""
     config = load_config(args.config)
     parsed = parse_dispersion(config)  # bad input ends here, before anything is written
+    if config.guidance is not None:
+        parse_guidance(config)
     from ..jobs import run_dispersion
-    from ..plots import plot_dispersion
+    from ..plots import plot_dispersion, plot_guided_dispersion
 
     out = Path(args.out)
     checkpoints = out / "checkpoints"
@@ -188,8 +213,12 @@ def command_dispersion(args) -> int:
     with ResultWriter(out) as w:
         w.write_npz("samples.npz", result.samples)
         w.write_json("summary.json", result.summary)
+        if result.histories:
+            w.write_npz("guidance_histories.npz", result.histories)
         if not args.no_plots:
             plot_dispersion(result.samples, result.summary, w.path)
+            if "guidance" in result.summary:
+                plot_guided_dispersion(result.samples, result.summary, result.histories, w.path)
     shutil.rmtree(checkpoints, ignore_errors=True)
     s = result.summary
     stats = s["statistics"]
@@ -209,6 +238,19 @@ def command_dispersion(args) -> int:
         f"{p('peak_heat_rate_W_m2') / 1e3:.1f} kW/m^2, peak load {p('peak_load_factor_g'):.2f} g, heat load "
         f"{p('heat_load_J_m2') / 1e6:.2f} MJ/m^2; 3-sigma footprint {axes}"
     )
+    g = s.get("guidance")
+    if g is not None:
+        m = g["miss_m"]
+        if m["count"]:
+            q = m["percentiles"]
+            line = (f"miss median {q['50'] / 1e3:.3f} km, 95 % {q['95'] / 1e3:.3f} km, 99 % {q['99'] / 1e3:.3f} km, "
+                    f"max {m['max'] / 1e3:.3f} km; reversals {g['reversals']['mean']:.1f} mean, {g['reversals']['max']:.0f} max")
+        else:
+            line = "no successful sample"
+        ex = g.get("load_factor_exceedance")
+        if ex is not None:
+            line += f"; P(peak load > {ex['limit']:g} g) = {ex['probability']:.3g}"
+        print(f"{args.config}: guided ({g['law']}): {line}")
     print(f"results in {out.resolve()}")
     return 0
 

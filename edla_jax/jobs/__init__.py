@@ -1,7 +1,8 @@
 """One function per command: a loaded config in, what the command writes out.
 
 ``run_simulate``, ``run_optimise`` (and ``run_robust``, ``run_optimise_batch`` for configs
-with ``[robust]`` or ``[batch]``), ``run_dispersion``, ``run_ascent``, ``run_staging`` read
+with ``[robust]`` or ``[batch]``), ``run_dispersion``, ``run_ascent``, ``run_staging`` (and
+``run_guided_flight``, what ``run_simulate`` runs for a config with ``[guidance]``) read
 a config's tables into the library's objects (:mod:`edla_jax.config`), call the library,
 and return the arrays and summary dicts of the command's files, writing nothing but the
 checkpoints they are asked for. The command line (:mod:`edla_jax.cli`) writes the files
@@ -20,6 +21,8 @@ from .batch import run_optimise_batch as run_optimise_batch
 from .common import fingerprint as fingerprint
 from .dispersion import DispersionResult as DispersionResult
 from .dispersion import run_dispersion as run_dispersion
+from .guided import GuidedRun as GuidedRun
+from .guided import run_guided_flight as run_guided_flight
 from .optimise import CHECKPOINT as CHECKPOINT
 from .optimise import OptimiseResult as OptimiseResult
 from .optimise import run_optimise as run_optimise

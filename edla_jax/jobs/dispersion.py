@@ -3,7 +3,11 @@
 :func:`run_dispersion` reads the table into the library's objects
 (:func:`~edla_jax.config.parse_dispersion`), runs :func:`~edla_jax.dispersion.monte_carlo`
 (with a checkpoint per batch where asked for, and a resume from them) and returns the
-``samples.npz`` arrays and the ``summary.json`` dict.
+``samples.npz`` arrays and the ``summary.json`` dict. With a ``[guidance]`` table every
+sample is flown in closed loop (:func:`edla_jax.config.guidance_of`): the samples gain the
+guided columns (``miss_m``, ``reversals``, ...), the summary a ``guidance`` block
+(:func:`edla_jax.jobs.guided.guided_dispersion_summary`), and a few samples are flown
+again with their per-cycle bank histories.
 """
 
 from __future__ import annotations
@@ -21,8 +25,11 @@ from ..config import (
     Config,
     ConfigError,
     build_problem,
+    guidance_of,
     limits_of,
     parse_dispersion,
+    parse_guidance,
+    resolved_guidance,
     resolved,
     stop_rule_of,
 )
@@ -31,6 +38,7 @@ from ..dispersion import OUTCOME_NAMES, Batch, MonteCarloResult, RunRecord, mont
 from ..simulation import STATUS_NAMES, TrajectoryStatus
 from ..dispersion import describe
 from .common import fingerprint, load_dispersion_batches, progress_bar, save_dispersion_batch
+from .guided import HISTORY_SAMPLES, guided_dispersion_summary, guided_limits, history_sample_indices, sample_histories
 
 __all__ = ["OUTCOME_NAMES", "DispersionResult", "run_dispersion", "run_fingerprint", "samples_and_summary"]
 
@@ -38,22 +46,28 @@ __all__ = ["OUTCOME_NAMES", "DispersionResult", "run_dispersion", "run_fingerpri
 @dataclass(frozen=True)
 class DispersionResult:
     """What ``edla-jax dispersion`` writes: the ``samples.npz`` arrays, ``summary.json``,
-    and the raw run record and the Monte Carlo result (for plots and tests)."""
+    and the raw run record and the Monte Carlo result (for plots and tests); for a guided
+    dispersion, the per-cycle histories of a few samples (``guidance_histories.npz``:
+    :func:`edla_jax.jobs.guided.sample_histories`)."""
 
     samples: dict[str, np.ndarray]
     summary: dict
     record: RunRecord
     result: MonteCarloResult | None = None
+    histories: dict[str, np.ndarray] | None = None
 
 
 def run_fingerprint(cfg: Config, spec: DispersionSpec) -> str:
     """What determines sample i's outcome: everything but the sample count, the batch
-    size and the stopping rule."""
+    size and the stopping rule (the guidance table, where there is one, with its
+    defaults filled in)."""
     out = resolved(cfg)
     disp = dict(out.get("dispersion") or {})
     for key in ("samples", "batch_size", "stop"):
         disp.pop(key, None)
     out["dispersion"] = disp
+    if cfg.guidance is not None:
+        out["guidance"] = resolved_guidance(cfg)
     return fingerprint(out)
 
 
@@ -111,6 +125,8 @@ def samples_and_summary(cfg: Config, spec: DispersionSpec, mc: MonteCarloResult,
         "adaptive_stop": record.history,
         "config": resolved(cfg),
     }
+    if cfg.guidance is not None:
+        summary["config"]["guidance"] = resolved_guidance(cfg)
     return samples, summary
 
 
@@ -125,6 +141,7 @@ def run_dispersion(
     devices=None,
     on_batch=None,
     parsed: tuple | None = None,
+    history_samples: int = HISTORY_SAMPLES,
 ) -> DispersionResult:
     """Run the config's dispersion (``edla-jax dispersion``) and return what it writes.
 
@@ -136,6 +153,8 @@ def run_dispersion(
         on_batch: ``f(done, total)`` after each batch (after its checkpoint is written).
         parsed: ``parse_dispersion(config)`` if the caller has it already (building the
             model runs its conversions eagerly: not worth doing twice).
+        history_samples: guided: samples flown again with their bank histories
+            (:func:`edla_jax.jobs.guided.history_sample_indices`; 0: none).
     """
     spec, model = parse_dispersion(config) if parsed is None else parsed
     source = config.source
@@ -151,6 +170,11 @@ def run_dispersion(
         spec = spec.model_copy(update={"batch_size": batch_size})
     stop = stop_rule_of(config, spec)
     problem = build_problem(config)
+    guided_spec = parse_guidance(config) if config.guidance is not None else None
+    guided = guidance_of(config, problem, guided_spec) if guided_spec is not None else None
+    limits = limits_of(config, spec)
+    if guided_spec is not None:
+        limits = guided_limits(guided_spec, limits)
     run_fp = run_fingerprint(config, spec)
     folder = Path(checkpoint_dir) if checkpoint_dir is not None else None
     done: list[Batch] = []
@@ -177,12 +201,18 @@ def run_dispersion(
         mc = monte_carlo(
             problem, model, spec.samples, batch_size=spec.batch_size, integrator=spec.integrator, rk4_dt_s=spec.rk4_dt_s,
             envelope_levels=spec.envelope_levels, success=None if spec.success is None else tuple(spec.success),
-            limits=limits_of(config, spec), confidence=spec.confidence, stop=stop, devices=devices, done=done,
-            on_batch=after_batch,
+            limits=limits, confidence=spec.confidence, stop=stop, devices=devices, done=done,
+            on_batch=after_batch, guidance=guided,
         )
     finally:
         if bar is not None:
             bar.close()
     arrays, summary = samples_and_summary(config, spec, mc, spec.samples)
+    histories = None
+    if guided is not None:
+        summary["integrator"], summary["rk4_dt_s"] = "guided", None
+        summary["guidance"] = guided_dispersion_summary(config, guided_spec, mc)
+        histories = sample_histories(mc, guided, history_sample_indices(mc, history_samples))
+        summary["guidance"]["history_samples"] = [int(i) for i in histories.get("sample_index", [])]
     summary["total_wall_time_s"] = time.perf_counter() - start
-    return DispersionResult(samples=arrays, summary=summary, record=mc.record, result=mc)
+    return DispersionResult(samples=arrays, summary=summary, record=mc.record, result=mc, histories=histories)

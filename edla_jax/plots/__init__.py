@@ -1,5 +1,6 @@
 """Figures (PNG, matplotlib's Agg canvas, never pyplot) of every command: trajectories,
-optimisations (nominal, robust, batched), dispersions, ascents and staging, and the
+optimisations (nominal, robust, batched), dispersions, guided flights and dispersions,
+ascents and staging, and the
 lecture notes' figures regenerated from the theory. One style module sets the canvas, the
 DPI and the shared line styles.
 
@@ -12,6 +13,11 @@ from .ascent import plot_ascent as plot_ascent
 from .ascent import plot_staging as plot_staging
 from .batch import plot_batch as plot_batch
 from .dispersion import plot_dispersion as plot_dispersion
+from .guidance import plot_bank_command as plot_bank_command
+from .guidance import plot_bank_histories as plot_bank_histories
+from .guidance import plot_guided_dispersion as plot_guided_dispersion
+from .guidance import plot_guided_footprint as plot_guided_footprint
+from .guidance import plot_miss_histogram as plot_miss_histogram
 from .lecture_figures import FIGURE_NAMES as FIGURE_NAMES
 from .lecture_figures import compute_overlays as compute_overlays
 from .lecture_figures import run_figures as run_figures

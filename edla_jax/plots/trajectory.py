@@ -108,9 +108,11 @@ def plot_time_histories(
     save_figure(fig, path)
 
 
-def plot_ground_track(arrays: Mapping[str, Any], path: str | os.PathLike[str]) -> None:
-    """Latitude against longitude (degrees), start and end marked. Longitude is
-    unwrapped so a track crossing the antimeridian stays one line."""
+def plot_ground_track(arrays: Mapping[str, Any], path: str | os.PathLike[str],
+                      target: tuple[float, float] | None = None) -> None:
+    """Latitude against longitude (degrees), start and end marked, and the
+    ``target = (latitude_deg, longitude_deg)`` where one is given. Longitude is unwrapped
+    so a track crossing the antimeridian stays one line."""
     lon = np.degrees(np.unwrap(_get(arrays, "lon_rad")))
     lat = np.degrees(_get(arrays, "lat_rad"))
     fig = new_figure(8.0, 6.0)
@@ -120,6 +122,11 @@ def plot_ground_track(arrays: Mapping[str, Any], path: str | os.PathLike[str]) -
         lon_label = (lon[k] + 180.0) % 360.0 - 180.0  # the label in [-180, 180)
         label = f"{what} (lon {lon_label:.2f}°, lat {lat[k]:.2f}°)"
         ax.plot(lon[k], lat[k], marker, color=colour, markersize=8, label=label)
+    if target is not None and lon.size:
+        t_lat, t_lon = (float(x) for x in target)
+        t_lon = lon[-1] + (t_lon - lon[-1] + 180.0) % 360.0 - 180.0  # on the track's unwrapped branch
+        label = f"target (lon {(t_lon + 180.0) % 360.0 - 180.0:.2f}°, lat {t_lat:.2f}°)"
+        ax.plot(t_lon, t_lat, "*", color="k", markersize=14, markerfacecolor="gold", label=label)
     ax.set_xlabel("longitude (deg)")
     ax.set_ylabel("latitude (deg)")
     ax.set_title("Ground track")
@@ -144,7 +151,8 @@ def plot_controls(arrays: Mapping[str, Any], path: str | os.PathLike[str]) -> No
 
 
 def plot_trajectory(
-    arrays: Mapping[str, Any], out_path_fn: PathFn, limits: Mapping[str, float] | None = None
+    arrays: Mapping[str, Any], out_path_fn: PathFn, limits: Mapping[str, float] | None = None,
+    target: tuple[float, float] | None = None,
 ) -> list[str]:
     """Write the trajectory figures and return their file names.
 
@@ -157,11 +165,12 @@ def plot_trajectory(
             :meth:`edla_jax.io.ResultWriter.path`, or ``lambda n: out_dir / n``).
         limits: optional ``max_heat_rate_W_m2``, ``max_load_factor_g``,
             ``max_dynamic_pressure_Pa`` (SI), drawn as dashed lines on the time histories.
+        target: optional ``(latitude_deg, longitude_deg)`` marked on the ground track.
     """
     figures = (
         ("altitude_speed.png", plot_altitude_speed, {}),
         ("time_histories.png", plot_time_histories, {"limits": limits}),
-        ("ground_track.png", plot_ground_track, {}),
+        ("ground_track.png", plot_ground_track, {"target": target}),
         ("controls.png", plot_controls, {}),
     )
     written = []

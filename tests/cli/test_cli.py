@@ -61,6 +61,30 @@ def test_every_shipped_config_runs(config, tmp_path):
         assert (out / png).stat().st_size > 1000
     # The resolved config has the defaults filled in.
     assert summary["config"]["simulation"]["rtol"] > 0
+    if "guidance" in summary["config"] and summary["config"]["guidance"] is not None:
+        _check_guided_simulation(out, summary, arrays)
+
+
+def _check_guided_simulation(out, summary, arrays):
+    """A guided simulate: the closed loop lands near its target and writes its history."""
+    import csv
+
+    g = summary["guidance"]
+    for key in ("miss_m", "miss_downrange_m", "miss_crossrange_m", "reversals", "mean_abs_bank_deg", "cycles"):
+        assert key in g, key
+    assert g["miss_m"] < 3000.0, g  # the shipped targets are reached within a few km
+    assert np.hypot(g["miss_downrange_m"], g["miss_crossrange_m"]) == pytest.approx(g["miss_m"], rel=1e-9)
+    assert summary["config"]["guidance"]["target"]["speed_mps"] is not None  # resolved
+    with open(out / "guidance_history.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == g["cycles"] == len(arrays["t_s"]) - 1
+    assert {"t_s", "command_rad", "bank_rad", "altitude_m", "speed_mps"} <= set(rows[0])
+    np.testing.assert_allclose([float(r["t_s"]) for r in rows], arrays["t_s"][:-1])
+    np.testing.assert_allclose([float(r["bank_rad"]) for r in rows], arrays["sigma_rad"][:-1])
+    # The last entry of trajectory.npz is the end of the flight, where the miss is measured.
+    assert arrays["heat_load_J_m2"][-1] == pytest.approx(summary["heat_load_J_m2"])
+    assert np.max(arrays["load_factor_g"]) <= summary["peak_load_factor_g"] * (1 + 1e-9)
+    assert (out / "bank_command.png").stat().st_size > 1000
 
 
 def _write(tmp_path, text, name="bad.toml"):
