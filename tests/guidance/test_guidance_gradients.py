@@ -4,7 +4,14 @@ The predictor-corrector's solve is differentiated by the implicit function theor
 (:func:`jax.lax.custom_root`), the flight by forward mode through its loops; the result
 must be the derivative of the flown miss. The corrector is run to convergence here (six
 Newton iterations per cycle): the implicit derivative is that of the converged solve (with
-three, one derivative of the eight is 2e-4 off: the iterate's residual).
+three, one derivative of eight is 2e-4 off: the iterate's residual).
+
+A sampled-data loop is piecewise smooth: a parameter change moves a reversal, or the last
+cycle before the final-phase hold, from one guidance cycle to the next, and the miss jumps
+(by centimetres to metres). The derivative is the derivative between the jumps; a central
+difference that straddles a jump is off by jump / 2h. Each derivative is therefore
+compared with the central differences of two steps, 1e-6 and 2e-6, and must match one of
+them (a jump spoils both only if it lies within 1e-6 of the point).
 """
 
 from __future__ import annotations
@@ -24,6 +31,8 @@ from edla_jax.dispersion import nominal_problem
 from edla_jax.optimise.robust_stats import smooth_quantile
 
 SAMPLES = 4
+#: The central differences' steps (rad of final bank, and of filter gain).
+STEPS = (1e-6, 2e-6)
 #: The miss's smoothing scale in the smoothed 99th percentile, m.
 TAU_M = 200.0
 
@@ -54,24 +63,34 @@ def derivatives(misses_of):
     theta = np.asarray([math.radians(50.0), 0.1])
     exact = np.asarray(jax.jit(jax.jacfwd(misses_of))(jnp.asarray(theta)))
     flown = jax.jit(misses_of)
-    # Steps: 1e-5 rad and 1e-5 of gain. The misses are ~1e3 m with derivatives ~1e4 m/rad:
-    # the truncation error O(h^2 f''') is ~1e-6 relative, the rounding O(eps f / h) ~1e-8 m/rad.
-    fd = central_difference_jacobian(lambda t: flown(jnp.asarray(t)), theta, 1e-5)
-    return theta, exact, fd, flown
+    # The misses are ~1e3 m with derivatives ~1e4 m/rad: at h = 1e-6 the truncation error
+    # O(h^2 f''') is ~1e-8 relative, the rounding O(eps f / h) ~1e-7 m/rad.
+    fds = [central_difference_jacobian(lambda t: flown(jnp.asarray(t)), theta, h) for h in STEPS]
+    return theta, exact, fds, flown
+
+
+def _matches(exact, fds, rtol, atol=0.0):
+    """Per element: the exact derivative matches the central difference of one step."""
+    return np.any([np.abs(exact - fd) <= atol + rtol * np.abs(fd) for fd in fds], axis=0)
 
 
 def test_the_miss_derivatives_with_respect_to_two_guidance_parameters_match_central_differences(derivatives):
-    _, exact, fd, _ = derivatives
+    _, exact, fds, _ = derivatives
     assert np.all(np.isfinite(exact))
     assert np.all(np.abs(exact) > 1.0)  # both parameters move every landing point
     # 1e-4: well above the differences' own error (above), well below a missed term.
-    np.testing.assert_allclose(exact, fd, rtol=1e-4, atol=1e-2)
+    assert np.all(_matches(exact, fds, rtol=1e-4, atol=1e-2)), (exact, fds)
 
 
-def test_a_smoothed_99th_percentile_of_the_dispersed_miss_has_the_chain_rule_derivative(derivatives):
-    theta, exact, fd, flown = derivatives
+def test_a_smoothed_99th_percentile_of_the_dispersed_miss_has_the_chain_rule_derivative(misses_of, derivatives):
+    theta, exact, fds, flown = derivatives
     stat = lambda m: smooth_quantile(m, 0.99, TAU_M)  # noqa: E731
-    misses = flown(jnp.asarray(theta))
-    d_stat = np.asarray(jax.grad(stat)(misses)) @ exact
-    fd_stat = central_difference_jacobian(lambda t: np.atleast_1d(stat(flown(jnp.asarray(t)))), theta, 1e-5)[0]
-    np.testing.assert_allclose(d_stat, fd_stat, rtol=1e-4)
+    weights = np.asarray(jax.grad(stat)(flown(jnp.asarray(theta))))
+    # End to end: forward mode through the four flights and the statistic's implicit root.
+    d_stat = np.asarray(jax.jit(jax.jacfwd(lambda t: stat(misses_of(t))))(jnp.asarray(theta)))
+    np.testing.assert_allclose(d_stat, weights @ exact, rtol=1e-8)
+    # Against differences of the flights: per element the step that straddles no jump
+    # (the one that matches), through the statistic's own derivative (tested against
+    # differences in tests/optimise/test_robust_stats.py).
+    clean = np.where(np.abs(exact - fds[0]) <= 1e-2 + 1e-4 * np.abs(fds[0]), fds[0], fds[1])
+    np.testing.assert_allclose(d_stat, weights @ clean, rtol=1e-4)
