@@ -98,12 +98,15 @@ def navigation_error(model: DispersionModel, guidance: GuidedSimulation, index) 
     return guidance.navigation_sigma * jax.random.normal(key, guidance.navigation_sigma.shape, dtype=float)
 
 
-def guided_outcome(model: DispersionModel, problem: EntryProblem, guidance: GuidedSimulation, levels_m, index):
+def guided_outcome(model: DispersionModel, problem: EntryProblem, guidance: GuidedSimulation, levels_m, index,
+                   history: bool = False):
     """One guided sample: its inputs, and the flight of the dispersed problem with the
-    guidance in the loop (the navigation error drawn from the sample's own stream)."""
+    guidance in the loop (the navigation error drawn from the sample's own stream), with
+    its per-cycle history when ``history`` (static)."""
     inputs = model.sample(index)
     error = navigation_error(model, guidance, index)
-    return inputs, guidance(model.apply(problem, inputs), navigation_error=error, envelope_speeds_mps=levels_m)
+    return inputs, guidance(model.apply(problem, inputs), navigation_error=error, envelope_speeds_mps=levels_m,
+                            history=history)
 
 
 @jax.jit

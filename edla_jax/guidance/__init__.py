@@ -31,6 +31,7 @@ from .law import AbstractGuidanceLaw as AbstractGuidanceLaw
 from .law import GuidanceState as GuidanceState
 from .law import SensedAcceleration as SensedAcceleration
 from .law import estimate_ratios as estimate_ratios
+from .predictor import AbstractBankControls as AbstractBankControls
 from .predictor import OnboardModel as OnboardModel
 from .predictor import ScaledDensity as ScaledDensity
 from .predictor import Target as Target

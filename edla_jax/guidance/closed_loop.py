@@ -13,8 +13,8 @@ step, and every guidance period (a whole number of steps):
 The flight ends at the problem's events (altitude, speed, skip-out, non-finite state,
 max time: the codes of :class:`edla_jax.simulation.TrajectoryStatus`), each located
 inside its step by linear interpolation of the event function. The result,
-:class:`GuidedFlight`, is an :class:`edla_jax.simulation.AbstractOutcome` (the same
-peaks, heat load and final state as every integrator's) with the miss distance from the
+:class:`GuidedFlight`, is a :class:`edla_jax.simulation.FlightOutcome` (the same
+peaks, heat load, final state and envelope as the fixed-step integrator's) with the miss distance from the
 law's target, the reversal count and a summary of the bank history; with
 ``history=True`` it also holds the per-cycle history (NaN after the end).
 
@@ -32,17 +32,18 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from ..dynamics import DYNAMICS_MODELS, GAMMA, LAT, LON, PSI, STATE_SIZE, H, V
+from ..dynamics import DYNAMICS_MODELS, GAMMA, LAT, LON, MASS, PSI, STATE_SIZE, H, V
 from ..models import great_circle_angle_rad
-from ..simulation import AbstractOutcome, EntryProblem, Schedule, TrajectoryStatus, flight_condition, peak_fields, rk4_step
+from ..simulation import EntryProblem, FlightOutcome, Schedule, TrajectoryStatus, flight_condition, peak_fields, rk4_step
 from .attitude import BankLimits, bank_after_rad, roll_acceleration_rad_s2
 from .lateral import bearing_rad
 from .law import AbstractGuidanceLaw, GuidanceState, SensedAcceleration
+from .predictor import AbstractBankControls
 
 __all__ = ["GuidanceHistory", "GuidedFlight", "GuidedSimulation", "miss_components_m", "simulate_guided"]
 
 
-class _RollingBank(eqx.Module):
+class _RollingBank(AbstractBankControls):
     """Controls within one step: the schedule's angle of attack and the bank of a
     constant roll acceleration from ``(sigma, rate)`` at ``t0``."""
 
@@ -52,10 +53,8 @@ class _RollingBank(eqx.Module):
     acceleration_rad_s2: Array
     t0_s: Array
 
-    def __call__(self, t_s, state, planet):
-        alpha = self.alpha(self.alpha.independent_value(t_s, state, planet))
-        sigma, _ = bank_after_rad(self.sigma_rad, self.rate_rad_s, self.acceleration_rad_s2, t_s - self.t0_s)
-        return alpha, sigma
+    def bank_rad(self, t_s, state, planet):
+        return bank_after_rad(self.sigma_rad, self.rate_rad_s, self.acceleration_rad_s2, t_s - self.t0_s)[0]
 
 
 class GuidanceHistory(eqx.Module):
@@ -65,7 +64,7 @@ class GuidanceHistory(eqx.Module):
         t_s: time of the cycle, s. command_rad: the bank command, rad. bank_rad: the
         flown bank at the cycle, rad. altitude_m, speed_mps: the true altitude and speed.
         latitude_rad, longitude_rad, heading_rad, flight_path_rad: the true position,
-        heading and flight-path angle.
+        heading and flight-path angle. mass_kg, heat_load_J_m2: the true mass and heat load.
         density_ratio, lift_drag_ratio: the law's estimates.
     """
 
@@ -78,12 +77,15 @@ class GuidanceHistory(eqx.Module):
     longitude_rad: Array
     heading_rad: Array
     flight_path_rad: Array
+    mass_kg: Array
+    heat_load_J_m2: Array
     density_ratio: Array
     lift_drag_ratio: Array
 
 
-class GuidedFlight(AbstractOutcome):
-    """The end of a guided flight (the fields of :class:`AbstractOutcome`) and
+class GuidedFlight(FlightOutcome):
+    """The end of a guided flight: the fields of :class:`edla_jax.simulation.FlightOutcome`
+    (final state, peaks, heat load, status, steps, envelope altitudes) and
 
     Attributes:
         miss_m: great-circle distance from the end point to the law's target, m.
@@ -94,23 +96,9 @@ class GuidedFlight(AbstractOutcome):
         mean_abs_bank_rad, max_abs_bank_rad: time mean and maximum of |bank|, rad.
         final_command_rad: the last bank command, rad.
         density_ratio, lift_drag_ratio: the law's final estimates.
-        envelope_altitude_m: (L,) the altitude at the first downward crossing of each
-            given speed level, m (NaN where never crossed), as
-            :class:`edla_jax.simulation.FlightOutcome`'s.
         history: the per-cycle :class:`GuidanceHistory`, or None.
     """
 
-    t_final_s: Array
-    final_state: Array
-    status: Array
-    num_steps: Array
-    heat_load_J_m2: Array
-    peak_heat_rate_W_m2: Array
-    peak_heat_rate_time_s: Array
-    peak_load_factor_g: Array
-    peak_load_factor_time_s: Array
-    peak_dynamic_pressure_Pa: Array
-    peak_dynamic_pressure_time_s: Array
     miss_m: Array
     miss_downrange_m: Array
     miss_crossrange_m: Array
@@ -120,7 +108,6 @@ class GuidedFlight(AbstractOutcome):
     final_command_rad: Array
     density_ratio: Array
     lift_drag_ratio: Array
-    envelope_altitude_m: Array
     history: GuidanceHistory | None = None
 
 
@@ -242,7 +229,7 @@ def simulate_guided(
         sensed = SensedAcceleration(lift_mps2=sensed_c.lift_N / m, drag_mps2=sensed_c.drag_N / m)
         cmd, guidance = law(t, y[:STATE_SIZE] + nav_error, sensed, guidance)
         if history:
-            row = (t, cmd, sigma, y[H], y[V], y[LAT], y[LON], y[PSI], y[GAMMA], guidance.density_ratio, guidance.lift_drag_ratio)
+            row = (t, cmd, sigma, y[H], y[V], y[LAT], y[LON], y[PSI], y[GAMMA], y[MASS], y[STATE_SIZE], guidance.density_ratio, guidance.lift_drag_ratio)
             hist = GuidanceHistory(*(getattr(hist, name).at[c].set(value)
                                      for name, value in zip(GuidanceHistory.__dataclass_fields__, row)))
         s = jax.lax.fori_loop(0, steps_per_cycle, step,
@@ -256,8 +243,7 @@ def simulate_guided(
     init = (jnp.asarray(0), t0, y0, sigma0, jnp.asarray(0.0), jnp.asarray(-1, dtype=jnp.int32), g0, loads0,
             jnp.zeros(3), jnp.asarray(0.0), jnp.abs(sigma0), jnp.asarray(0), jnp.full(levels.shape, jnp.nan), hist0)
     _, t, y, _, _, code, guidance, peak, t_peak, bank_int, bank_max, k, env, hist = jax.lax.while_loop(flying, cycle, init)
-    status = jnp.where(code < 0, TrajectoryStatus.max_time, code).astype(jnp.int32)
-    status = jnp.where(jnp.all(jnp.isfinite(y)), status, TrajectoryStatus.non_finite).astype(jnp.int32)
+    status = TrajectoryStatus.at_end(code, y)
     target = law.target
     miss, down, cross = miss_components_m(y, target.latitude_rad, target.longitude_rad, problem.planet.radius_m)
     return GuidedFlight(

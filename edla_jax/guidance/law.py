@@ -24,7 +24,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jax import Array
 
-from ..models import dynamic_pressure_Pa, mach_number, real_field
+from ..models import real_field
 from .predictor import OnboardModel, Target
 
 __all__ = ["AbstractGuidanceLaw", "GuidanceState", "SensedAcceleration", "estimate_ratios"]
@@ -60,12 +60,7 @@ class GuidanceState(eqx.Module):
 def estimate_ratios(model: OnboardModel, state: Array, sensed: SensedAcceleration, carry: GuidanceState,
                     gain: Array, threshold_mps2: Array) -> tuple[Array, Array]:
     """The density and L/D ratio estimates after one measurement (fading memory)."""
-    h, v, m = state[0], state[3], state[6]
-    air = model.atmosphere(h)
-    alpha = model.alpha(model.alpha.independent_value(0.0, state, model.planet))
-    cl, cd = model.vehicle.aero(alpha, mach_number(v, air.speed_of_sound_mps))
-    q_area = dynamic_pressure_Pa(air.density_kg_m3, v) * model.vehicle.reference_area_m2 / m
-    drag_model, lift_model = q_area * cd, q_area * cl
+    lift_model, drag_model = model.lift_drag_mps2(state)
     sensing = sensed.drag_mps2 > threshold_mps2
     measured_density = sensed.drag_mps2 / jnp.where(sensing, drag_model, 1.0)
     measured_ld = (sensed.lift_mps2 / jnp.where(sensing, sensed.drag_mps2, 1.0)) / jnp.where(

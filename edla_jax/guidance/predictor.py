@@ -18,17 +18,30 @@ step takes, go through it).
 
 from __future__ import annotations
 
+import abc
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jax import Array
 from jax.typing import ArrayLike
 
-from ..dynamics import DYNAMICS_MODELS, LAT, LON, H, V
-from ..models import AbstractAtmosphere, AtmosphereState, Planet, ScaledAero, Vehicle, great_circle_angle_rad, real_field
+from ..dynamics import DYNAMICS_MODELS, LAT, LON, MASS, H, V
+from ..models import (
+    AbstractAtmosphere,
+    AtmosphereState,
+    Planet,
+    ScaledAero,
+    Vehicle,
+    dynamic_pressure_Pa,
+    great_circle_angle_rad,
+    mach_number,
+    real_field,
+)
 from ..simulation import EntryProblem, Schedule, flight_condition, rk4_step
 
-__all__ = ["OnboardModel", "ScaledDensity", "Target", "onboard_model", "predict_final_state", "range_error_m"]
+__all__ = ["AbstractBankControls", "OnboardModel", "ScaledDensity", "Target", "onboard_model", "predict_final_state",
+           "range_error_m"]
 
 
 class ScaledDensity(AbstractAtmosphere):
@@ -78,10 +91,37 @@ class OnboardModel(eqx.Module):
     alpha: Schedule
     dynamics: str = eqx.field(static=True, default="rotating")
 
+    def alpha_rad(self, t_s: ArrayLike, state: Array) -> Array:
+        """The scheduled angle of attack at ``t_s`` and ``state``, rad."""
+        return self.alpha(self.alpha.independent_value(t_s, state, self.planet))
+
+    def lift_drag_mps2(self, state: Array, t_s: ArrayLike = 0.0) -> tuple[Array, Array]:
+        """(lift, drag) per unit mass the model predicts at ``state``, m/s^2."""
+        air = self.atmosphere(state[H])
+        cl, cd = self.vehicle.aero(self.alpha_rad(t_s, state), mach_number(state[V], air.speed_of_sound_mps))
+        q_area = dynamic_pressure_Pa(air.density_kg_m3, state[V]) * self.vehicle.reference_area_m2 / state[MASS]
+        return q_area * cl, q_area * cd
+
     def rescaled(self, density_ratio: ArrayLike, lift_drag_ratio: ArrayLike) -> OnboardModel:
         """The model with the density and the lift coefficient rescaled by the estimated ratios."""
         vehicle = eqx.tree_at(lambda v: v.aero, self.vehicle, ScaledAero(self.vehicle.aero, lift_drag_ratio, 1.0))
         return OnboardModel(self.planet, ScaledDensity(self.atmosphere, density_ratio), vehicle, self.alpha, self.dynamics)
+
+
+class AbstractBankControls(eqx.Module):
+    """Controls of a guided or predicted flight: the angle-of-attack schedule and a bank
+    angle given by the subclass's :meth:`bank_rad` (the ``(t, state, planet) -> (alpha,
+    sigma)`` interface of :func:`edla_jax.simulation.flight_condition`)."""
+
+    alpha: eqx.AbstractVar[Schedule]
+
+    @abc.abstractmethod
+    def bank_rad(self, t_s, state: Array, planet: Planet) -> Array:
+        """The bank angle at ``t_s`` and ``state``, rad."""
+        raise NotImplementedError
+
+    def __call__(self, t_s, state, planet):
+        return self.alpha(self.alpha.independent_value(t_s, state, planet)), self.bank_rad(t_s, state, planet)
 
 
 def onboard_model(problem: EntryProblem) -> OnboardModel:

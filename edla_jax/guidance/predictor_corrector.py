@@ -45,7 +45,7 @@ from ..models import load_factor_g, real_field, scale_height_m
 from ..simulation import Schedule, specific_energy_J_kg
 from .lateral import AbstractCorridor, CrossrangeCorridor
 from .law import AbstractGuidanceLaw, GuidanceState, SensedAcceleration, estimate_ratios
-from .predictor import OnboardModel, Target, predict_final_state, range_error_m
+from .predictor import AbstractBankControls, OnboardModel, Target, predict_final_state, range_error_m
 
 __all__ = ["CORRECTOR_DERIVATIVES", "EnergyBankProfile", "PredictorCorrector"]
 
@@ -55,7 +55,7 @@ CORRECTOR_DERIVATIVES = ("exact", "secant")
 _COS_EDGE = 1.0 - 1e-12
 
 
-class EnergyBankProfile(eqx.Module):
+class EnergyBankProfile(AbstractBankControls):
     """The predictor's controls: the angle-of-attack schedule and a bank magnitude linear
     in energy from ``sigma_0`` at ``energy_0`` to ``sigma_f`` at ``energy_f`` (held
     beyond), with the sign ``sign``."""
@@ -67,12 +67,10 @@ class EnergyBankProfile(eqx.Module):
     energy_f_J_kg: Array
     sign: Array
 
-    def __call__(self, t_s, state, planet):
-        alpha = self.alpha(self.alpha.independent_value(t_s, state, planet))
+    def bank_rad(self, t_s, state, planet):
         span = self.energy_0_J_kg - self.energy_f_J_kg
         fraction = jnp.clip((self.energy_0_J_kg - specific_energy_J_kg(state, planet)) / jnp.where(span > 0, span, 1.0), 0.0, 1.0)
-        magnitude = jnp.clip(self.sigma_0_rad + (self.sigma_f_rad - self.sigma_0_rad) * fraction, 0.0, jnp.pi)
-        return alpha, self.sign * magnitude
+        return self.sign * jnp.clip(self.sigma_0_rad + (self.sigma_f_rad - self.sigma_0_rad) * fraction, 0.0, jnp.pi)
 
 
 class PredictorCorrector(AbstractGuidanceLaw):
@@ -178,9 +176,8 @@ class PredictorCorrector(AbstractGuidanceLaw):
         g = model.planet.gravity_mps2(r)
         drag, lift = sensed.drag_mps2, sensed.lift_mps2
         load = load_factor_g(lift, drag, 1.0)
-        air = model.atmosphere(h)
-        alpha = model.alpha(model.alpha.independent_value(0.0, state, model.planet))
-        heat = model.vehicle.heating(air.density_kg_m3 * carry.density_ratio, v, alpha, model.planet.circular_speed_mps(r))
+        heat = model.vehicle.heating(model.atmosphere(h).density_kg_m3 * carry.density_ratio, v, model.alpha_rad(0.0, state),
+                                     model.planet.circular_speed_mps(r))
         scale_h = scale_height_m(model.atmosphere, h)
         v_dot = -drag - g * jnp.sin(gamma)
         cos_limit = jnp.asarray(-1.0)

@@ -34,13 +34,13 @@ import numpy as np
 from jax import Array
 
 from ..dynamics import GAMMA, LAT, LON, STATE_SIZE, H, V
-from ..models import dynamic_pressure_Pa, great_circle_angle_rad, mach_number, real_field
+from ..models import great_circle_angle_rad, real_field
 from ..simulation import EntryProblem, Schedule, specific_energy_J_kg
 from .attitude import BankLimits
 from .closed_loop import simulate_guided
 from .lateral import AbstractCorridor, CrossrangeCorridor
 from .law import AbstractGuidanceLaw, GuidanceState, estimate_ratios
-from .predictor import OnboardModel, Target, onboard_model, predict_final_state
+from .predictor import AbstractBankControls, OnboardModel, Target, onboard_model, predict_final_state
 from .predictor_corrector import PredictorCorrector
 
 __all__ = ["ReferenceTracking", "VerticalLiftProfile", "reference_tracking"]
@@ -55,16 +55,7 @@ def _interp(energy: Array, nodes: Array, values: Array) -> Array:
     return jnp.interp(energy, nodes[::-1], values[::-1])
 
 
-def _lift_drag(model: OnboardModel, state: Array) -> tuple[Array, Array]:
-    """(lift, drag) specific forces of the onboard model at ``state``, m/s^2."""
-    air = model.atmosphere(state[H])
-    alpha = model.alpha(model.alpha.independent_value(0.0, state, model.planet))
-    cl, cd = model.vehicle.aero(alpha, mach_number(state[V], air.speed_of_sound_mps))
-    q_area = dynamic_pressure_Pa(air.density_kg_m3, state[V]) * model.vehicle.reference_area_m2 / state[6]
-    return q_area * cl, q_area * cd
-
-
-class VerticalLiftProfile(eqx.Module):
+class VerticalLiftProfile(AbstractBankControls):
     """Predictor controls flying a vertical L/D ratio tabulated in energy, plus an offset:
     ``|sigma| = arccos(((L/D)_v(e) + offset) / (L/D))``, with the sign ``sign``."""
 
@@ -75,11 +66,10 @@ class VerticalLiftProfile(eqx.Module):
     lift_drag: Array
     sign: Array
 
-    def __call__(self, t_s, state, planet):
-        alpha = self.alpha(self.alpha.independent_value(t_s, state, planet))
+    def bank_rad(self, t_s, state, planet):
         e = specific_energy_J_kg(state, planet)
         ratio = (_interp(e, self.energy_J_kg, self.vertical_lift_drag) + self.offset) / self.lift_drag
-        return alpha, self.sign * jnp.arccos(jnp.clip(ratio, -1.0 + _COS_MARGIN, 1.0 - _COS_MARGIN))
+        return self.sign * jnp.arccos(jnp.clip(ratio, -1.0 + _COS_MARGIN, 1.0 - _COS_MARGIN))
 
 
 class ReferenceTracking(AbstractGuidanceLaw):
@@ -141,7 +131,7 @@ class ReferenceTracking(AbstractGuidanceLaw):
                      + table(self.range_per_altitude_rate_s) * (h_dot - table(self.altitude_rate_mps)))
         f1 = table(self.range_per_vertical_lift_drag_m)
         vertical = table(self.vertical_lift_drag) + self.gain * (to_go - predicted) / jnp.where(f1 > 0, f1, 1.0)
-        lift, drag = _lift_drag(model, state)
+        lift, drag = model.lift_drag_mps2(state)
         lift_drag = ld_ratio * lift / jnp.where(drag > 0, drag, 1.0)
         cos_bank = jnp.clip(vertical / jnp.where(lift_drag > 0, lift_drag, 1.0),
                             jnp.maximum(jnp.cos(self.max_bank_rad), -1.0 + _COS_MARGIN),
@@ -160,7 +150,7 @@ class ReferenceTracking(AbstractGuidanceLaw):
 
 
 def _node_sensitivities(model: OnboardModel, target: Target, energies, vertical, lift_drag, state, dt_s, max_steps):
-    """(range flown, F2, F3, F1, drag, altitude rate) of one reference node's state."""
+    """(F2, F3, F1, drag, altitude rate) of one reference node's state."""
     planet = model.planet
     e = specific_energy_J_kg(state, planet)
 
@@ -176,15 +166,14 @@ def _node_sensitivities(model: OnboardModel, target: Target, energies, vertical,
 
     def observed(h, gamma):
         x = at(h, gamma)
-        return jnp.stack([_lift_drag(model, x)[1], x[V] * jnp.sin(x[GAMMA])])
+        return jnp.stack([model.lift_drag_mps2(x)[1], x[V] * jnp.sin(x[GAMMA])])
 
     h0, g0 = state[H], state[GAMMA]
-    r0 = flown(h0, g0, 0.0)
     dr = jax.jacfwd(flown, argnums=(0, 1, 2))(h0, g0, 0.0)
     jac = jnp.stack(jax.jacfwd(observed, argnums=(0, 1))(h0, g0), axis=1)  # d(D, hdot)/d(h, gamma)
     f2, f3 = jnp.linalg.solve(jac.T, jnp.stack([dr[0], dr[1]]))
     d, h_dot = observed(h0, g0)
-    return r0, f2, f3, dr[2], d, h_dot
+    return f2, f3, dr[2], d, h_dot
 
 
 def reference_tracking(
@@ -230,8 +219,8 @@ def reference_tracking(
                        ("altitude_m", "longitude_rad", "latitude_rad", "speed_mps", "flight_path_rad", "heading_rad")]
                       + [np.full(int(flown.sum()), mass)], axis=1)
     energy = np.asarray(jax.vmap(lambda x: specific_energy_J_kg(x, model.planet))(jnp.asarray(states)))
-    drag = np.asarray(jax.vmap(lambda x: _lift_drag(model, x)[1])(jnp.asarray(states)))
-    lift_drag_nominal = np.asarray(jax.vmap(lambda x: jnp.divide(*_lift_drag(model, x)))(jnp.asarray(states)))
+    drag = np.asarray(jax.vmap(lambda x: model.lift_drag_mps2(x)[1])(jnp.asarray(states)))
+    lift_drag_nominal = np.asarray(jax.vmap(lambda x: jnp.divide(*model.lift_drag_mps2(x)))(jnp.asarray(states)))
     sensing = np.nonzero(drag > 0.05 * 9.80665)[0]
     if sensing.size == 0:
         raise ValueError("the reference flight never senses 0.05 g of drag")
@@ -249,7 +238,7 @@ def reference_tracking(
     vertical = ld * np.cos(np.interp(node_e, e_sorted, np.abs(bank)))
     sens = jax.jit(jax.vmap(lambda x: _node_sensitivities(model, target, jnp.asarray(node_e), jnp.asarray(vertical), ld, x,
                                                           predictor_dt_s, max_predictor_steps)))(jnp.asarray(node_states))
-    _, f2, f3, f1, d, h_dot = (np.asarray(a) for a in sens)
+    f2, f3, f1, d, h_dot = (np.asarray(a) for a in sens)
     # The reference range is the reference flight's own distance to the target (not the
     # prediction's), so that the nominal flight is tracked with zero correction.
     to_go = np.asarray(model.planet.radius_m * great_circle_angle_rad(node_states[:, LAT], node_states[:, LON],

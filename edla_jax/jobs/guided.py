@@ -28,7 +28,7 @@ from ..config import Config, GuidanceConfig, build_problem, guidance_of, parse_g
 from ..dispersion import MonteCarloResult, describe, exceedance, guided_outcome
 from ..guidance import GuidedFlight, GuidedSimulation
 from ..io import TRAJECTORY_ARRAY_NAMES, outcome_summary
-from ..simulation import STATUS_NAMES, EntryProblem, Schedule, flight_condition
+from ..simulation import STATUS_NAMES, ControlSchedules, EntryProblem, Schedule, flight_condition
 
 __all__ = [
     "HISTORY_SAMPLES",
@@ -51,21 +51,11 @@ HISTORY_SAMPLES = 5
 _SAME_TIME_S = 1e-9
 
 
-class _HeldBank(eqx.Module):
-    """The schedule's angle of attack and a given bank: the controls at one saved point."""
-
-    alpha: Schedule
-    sigma_rad: Array
-
-    def __call__(self, t_s, state, planet):
-        return self.alpha(self.alpha.independent_value(t_s, state, planet)), self.sigma_rad
-
-
 @eqx.filter_jit
 def _conditions(problem: EntryProblem, t_s: Array, states: Array, sigma_rad: Array):
     def one(t, y, sigma):
-        _, c = flight_condition(t, y, problem.vehicle, _HeldBank(problem.controls.alpha, sigma), problem.atmosphere,
-                                problem.planet)
+        controls = ControlSchedules(problem.controls.alpha, Schedule(sigma))
+        _, c = flight_condition(t, y, problem.vehicle, controls, problem.atmosphere, problem.planet)
         return c
 
     return jax.vmap(one)(t_s, states, sigma_rad)
@@ -89,28 +79,21 @@ def guided_arrays(flight: GuidedFlight, problem: EntryProblem, history: Mapping[
 
     The loads, Mach number and angle of attack are those of :func:`~edla_jax.simulation.flight_condition`
     at each point; ``sigma_rad`` is the bank flown at the cycle (at the end: the last
-    cycle's, held). The heat load at the cycles is the trapezoidal integral of their heat
-    rates; the last entry is the one integrated with the flight.
+    cycle's, held); the mass and the heat load are the flight's own.
     """
     t = np.asarray(history["t_s"], dtype=float)
     t_final = float(np.asarray(flight.t_final_s))
     final = np.asarray(flight.final_state, dtype=float)
-    m0 = float(np.asarray(problem.initial_state)[6])
-    mass_rate = float(np.asarray(problem.vehicle.propulsion.mass_rate_kg_s()))
-    mass = history["mass_kg"] if "mass_kg" in history else m0 + mass_rate * t
     states = np.column_stack([history["altitude_m"], history["longitude_rad"], history["latitude_rad"],
-                              history["speed_mps"], history["flight_path_rad"], history["heading_rad"], mass])
+                              history["speed_mps"], history["flight_path_rad"], history["heading_rad"],
+                              history["mass_kg"]])
     states = np.vstack([states, final[None, :7]])
     times = np.append(t, t_final)
     bank = np.asarray(history["bank_rad"], dtype=float)
     sigma = np.append(bank, bank[-1])  # the first cycle starts at t = 0: never empty
     c = _conditions(problem, jnp.asarray(times), jnp.asarray(states), jnp.asarray(sigma))
     heat_rate = np.asarray(c.heat_rate_W_m2, dtype=float)
-    if "heat_load_J_m2" in history:
-        heat_load = np.append(history["heat_load_J_m2"], final[7])
-    else:
-        steps = 0.5 * (heat_rate[1:-1] + heat_rate[:-2]) * np.diff(times[:-1])
-        heat_load = np.append(np.concatenate([[0.0], np.cumsum(steps)]), final[7])
+    heat_load = np.append(history["heat_load_J_m2"], final[7])
     arrays = {
         "t_s": times, "h_m": states[:, 0], "lon_rad": states[:, 1], "lat_rad": states[:, 2], "v_mps": states[:, 3],
         "gamma_rad": states[:, 4], "psi_rad": states[:, 5], "m_kg": states[:, 6],
@@ -235,27 +218,11 @@ def history_sample_indices(mc: MonteCarloResult, count: int = HISTORY_SAMPLES) -
     return chosen[:count]
 
 
-class _WithHistory(eqx.Module):
-    """A guided simulation that keeps its history: what :func:`sample_histories` passes to
-    :func:`~edla_jax.dispersion.guided_outcome`, so the re-flown sample is the
-    dispersion's own (its inputs and navigation error drawn the same way)."""
-
-    guided: GuidedSimulation
-
-    @property
-    def navigation_sigma(self):
-        return self.guided.navigation_sigma
-
-    def __call__(self, problem, navigation_error=None, envelope_speeds_mps=None):
-        return self.guided(problem, navigation_error=navigation_error, envelope_speeds_mps=envelope_speeds_mps,
-                           history=True)
-
-
 @eqx.filter_jit
 def _history_of(model, problem, gs: GuidedSimulation, levels, index):
     # One sample at a time: one small program, compiled once for every index (a vmap of
     # the closed loop compiles several times slower than it flies a handful of samples).
-    return guided_outcome(model, problem, _WithHistory(gs), levels, index)[1]
+    return guided_outcome(model, problem, gs, levels, index, history=True)[1]
 
 
 def sample_histories(mc: MonteCarloResult, gs: GuidedSimulation, indices: Sequence[int]) -> dict[str, np.ndarray]:

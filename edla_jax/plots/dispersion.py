@@ -20,6 +20,7 @@ __all__ = [
     "plot_convergence",
     "plot_dispersion",
     "plot_envelope",
+    "scatter_landing_points",
     "plot_footprint",
     "plot_inputs",
     "plot_load_histograms",
@@ -62,6 +63,15 @@ def running_statistics(x: np.ndarray, percentiles=(1.0, 50.0, 99.0), points: int
     return out
 
 
+def scatter_landing_points(ax, x, y, ok, size: float = 3.0) -> None:
+    """The landing points on ``ax``: the successes as dots, the failures (where finite) as
+    red crosses, each labelled with its count."""
+    ax.scatter(x[ok], y[ok], s=size, alpha=0.4, color="tab:blue", label=f"successful ({int(ok.sum())})", rasterized=True)
+    bad = ~ok & np.isfinite(x) & np.isfinite(y)
+    if bad.any():
+        ax.scatter(x[bad], y[bad], s=4 * size, marker="x", color="tab:red", label=f"failed ({int(bad.sum())})")
+
+
 def plot_footprint(samples: Mapping[str, Any], summary: Mapping[str, Any], path) -> None:
     """Landing points in (downrange, crossrange) km with the 3-sigma ellipse."""
     ok = np.asarray(samples["success"], dtype=bool)
@@ -69,10 +79,7 @@ def plot_footprint(samples: Mapping[str, Any], summary: Mapping[str, Any], path)
     c = np.asarray(samples["crossrange_m"]) / 1e3
     fig = new_figure(8.0, 6.5)
     ax = fig.subplots()
-    ax.scatter(d[ok], c[ok], s=3, alpha=0.4, color="tab:blue", label=f"successful ({int(ok.sum())})", rasterized=True)
-    bad = ~ok & np.isfinite(d) & np.isfinite(c)
-    if bad.any():
-        ax.scatter(d[bad], c[bad], s=12, marker="x", color="tab:red", label=f"failed ({int(bad.sum())})")
+    scatter_landing_points(ax, d, c, ok)
     ell = summary.get("footprint", {})
     if ell.get("semi_major_m") is not None:
         pts = ellipse_points(ell) / 1e3

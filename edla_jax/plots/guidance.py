@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from .dispersion import scatter_landing_points
 from .style import PathFn, new_figure, save_figure
 
 __all__ = [
@@ -76,10 +77,7 @@ def plot_guided_footprint(samples: Mapping[str, Any], summary: Mapping[str, Any]
     miss = np.asarray(samples["miss_m"], dtype=float)[ok] / 1e3
     fig = new_figure(8.0, 7.0)
     ax = fig.subplots()
-    ax.scatter(c[ok], d[ok], s=4, alpha=0.5, color="tab:blue", label=f"successful ({int(ok.sum())})", rasterized=True)
-    bad = ~ok & np.isfinite(d) & np.isfinite(c)
-    if bad.any():
-        ax.scatter(c[bad], d[bad], s=14, marker="x", color="tab:red", label=f"failed ({int(bad.sum())})")
+    scatter_landing_points(ax, c, d, ok, size=4.0)
     angle = np.linspace(0.0, 2.0 * np.pi, 256)
     if miss.size:
         for p, style in zip(MISS_CIRCLES, _CIRCLE_STYLES):

@@ -242,8 +242,6 @@ def _finish(problem: EntryProblem, dt: float, form: str, k, y, f, y_next, f_next
 
     s_event = jax.lax.fori_loop(0, 4, newton, s0)
     y_event = hermite(s_event)
-    max_time_code = jnp.asarray(TrajectoryStatus.max_time, dtype=jnp.int32)
-    status = jnp.where(code < 0, max_time_code, code)
     non_finite = code == TrajectoryStatus.non_finite
     y_final = _select(is_event, y_event, _select(non_finite, y_next, y))
     t_final = jnp.where(is_event, t + s_event * dt, jnp.where(non_finite, t + dt, t))
@@ -266,7 +264,7 @@ def _finish(problem: EntryProblem, dt: float, form: str, k, y, f, y_next, f_next
     at_end = loads_final > refined
     peaks = jnp.where(at_end, loads_final, refined)
     times = jax.lax.stop_gradient(jnp.where(at_end, t_final, (k_best.astype(float) + offset) * dt))
-    status = jnp.where(jnp.all(jnp.isfinite(final_state)), status, TrajectoryStatus.non_finite).astype(jnp.int32)
+    status = TrajectoryStatus.at_end(code, final_state)
     return FlightOutcome(
         t_final_s=t_final,
         final_state=final_state,

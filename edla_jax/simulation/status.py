@@ -84,6 +84,13 @@ class TrajectoryStatus(StatusEnumeration):
     def failures(cls):
         return (cls.non_finite, cls.solver_failure)
 
+    @classmethod
+    def at_end(cls, event_code, final_state):
+        """The status of a fixed-step flight from the code of the event that ended its
+        loop (-1: none, so the time ran out) and its final state (non-finite: non_finite)."""
+        code = jnp.where(event_code < 0, jnp.asarray(cls.max_time, dtype=jnp.int32), event_code)
+        return jnp.where(jnp.all(jnp.isfinite(final_state)), code, cls.non_finite).astype(jnp.int32)
+
 
 class AscentStatus(StatusEnumeration):
     """How a staged ascent ended."""
