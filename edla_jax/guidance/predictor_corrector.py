@@ -22,13 +22,21 @@ of the *solution* by the implicit function theorem,
 ``d sigma_0*/d theta = -(dz/d theta) / (dz/d sigma_0)``, not of the unrolled iteration.
 
 The bank sign comes from the lateral corridor (:class:`edla_jax.guidance.CrossrangeCorridor`
-by default, or :class:`edla_jax.guidance.HeadingCorridor`). Path constraints (load factor, heat rate) are
-enforced as FNPEG does by limiting the bank magnitude: once a load nears its limit, the
-magnitude is kept below the one that holds the altitude rate at the rate for which the
-load stops growing, ``dh/dt = c H (dv/dt) / v`` (``c = 2`` for the drag, i.e. the load
-factor, ``c = 6`` for the heat rate ``~ sqrt(rho) v^3``; ``H`` the density scale height).
-Below ``hold_speed_mps`` the magnitude is held (the prediction loses its authority over
-the last kilometres and Newton's derivative vanishes).
+by default, or :class:`edla_jax.guidance.HeadingCorridor`). Path constraints (load factor,
+heat rate) are enforced as FNPEG does, by limiting the bank magnitude so that the flight
+stays above the constraint boundary ``h_b(v)`` of the h-v plane. At fixed speed a load
+``n ~ rho`` and a heat rate ``q ~ sqrt(rho)`` fall exponentially with altitude, so the
+altitude above the boundary where the load reaches ``margin * limit`` is read from the
+sensed value itself, ``dh = k H ln(margin * limit / value)`` (``k = 1`` for the load
+factor, 2 for the heat rate; ``H`` the density scale height), and the boundary descends
+at ``dh_b/dt = c H (dv/dt) / v`` (``c = 2``: ``rho v^2`` constant, ``c = 6``:
+``sqrt(rho) v^3`` constant). The magnitude is kept below the one whose vertical lift
+gives the altitude gap the critically damped approach
+``ddh'' + 2 w ddh' + w^2 ddh >= 0`` (``w = 1 / constraint_time_constant_s``): it anticipates
+a fast dive towards the boundary from its rate, not only from the load reached, which is
+what a capsule's first pull-out needs. Below ``hold_speed_mps`` the magnitude is held
+(the prediction loses its authority over the last kilometres and Newton's derivative
+vanishes).
 """
 
 from __future__ import annotations
@@ -89,8 +97,10 @@ class PredictorCorrector(AbstractGuidanceLaw):
         sensing_threshold_mps2: sensed drag above which the estimates update, m/s^2.
         hold_speed_mps: below this speed the magnitude is held, m/s.
         max_load_factor_g, max_heat_rate_W_m2: path limits (``inf``: not enforced).
-        constraint_margin: the limiter acts above this fraction of a limit.
-        constraint_time_constant_s: time constant of the limiter's flight-path correction, s.
+        constraint_margin: the limiter's boundary is at this fraction of a limit (room for
+            the roll's lag and the sampled commands).
+        constraint_time_constant_s: time constant ``1 / w`` of the limiter's critically
+            damped approach to the boundary, s.
         predictor_dt_s: predictor step, s (static).
         max_predictor_steps: predictor step budget (static).
         newton_iterations: corrector iterations per cycle (static).
@@ -111,8 +121,8 @@ class PredictorCorrector(AbstractGuidanceLaw):
     hold_speed_mps: Array = real_field(300.0)
     max_load_factor_g: Array = real_field(math.inf)
     max_heat_rate_W_m2: Array = real_field(math.inf)
-    constraint_margin: Array = real_field(0.9)
-    constraint_time_constant_s: Array = real_field(10.0)
+    constraint_margin: Array = real_field(0.95)
+    constraint_time_constant_s: Array = real_field(7.0)
     predictor_dt_s: float = eqx.field(static=True, default=4.0)
     max_predictor_steps: int = eqx.field(static=True, default=1000)
     newton_iterations: int = eqx.field(static=True, default=1)
@@ -169,7 +179,14 @@ class PredictorCorrector(AbstractGuidanceLaw):
         return jax.lax.custom_root(z, jax.lax.stop_gradient(carry.parameter), newton, tangent_solve)
 
     def magnitude_limit_rad(self, state: Array, sensed: SensedAcceleration, carry: GuidanceState) -> Array:
-        """The largest bank magnitude the path limits allow now, rad (pi: no limit active)."""
+        """The largest bank magnitude the path limits allow now, rad (pi: no limit active).
+
+        See the module docstring: the vertical lift ``L cos(sigma)`` must give the altitude
+        acceleration ``h'' = v' sin(gamma) + cos(gamma) (L cos(sigma) - (g - v^2/r) cos(gamma))``
+        with which the gap to the boundary approaches zero no faster than critically
+        damped; the boundary's own curvature (the rate of change of ``dh_b/dt``) is
+        neglected beside the gap's.
+        """
         model = self.model
         h, v, gamma = state[H], state[V], state[GAMMA]
         r = model.planet.radius_m + h
@@ -180,20 +197,22 @@ class PredictorCorrector(AbstractGuidanceLaw):
                                      model.planet.circular_speed_mps(r))
         scale_h = scale_height_m(model.atmosphere, h)
         v_dot = -drag - g * jnp.sin(gamma)
+        omega = 1.0 / self.constraint_time_constant_s
         cos_limit = jnp.asarray(-1.0)
-        any_active = jnp.asarray(False)
-        for value, limit, c in ((load, self.max_load_factor_g, 2.0), (heat, self.max_heat_rate_W_m2, 6.0)):
-            h_dot_wanted = c * scale_h * v_dot / v
-            gamma_wanted = jnp.arcsin(jnp.clip(h_dot_wanted / v, -1.0, 1.0))
-            needed = (v * (gamma_wanted - gamma) / self.constraint_time_constant_s + (g - v**2 / r) * jnp.cos(gamma))
-            cos_needed = needed / jnp.where(lift > 0, lift, 1.0)
-            active = jnp.isfinite(limit) & (value > self.constraint_margin * limit) & (lift > 0)
-            cos_limit = jnp.where(active, jnp.maximum(cos_limit, cos_needed), cos_limit)
-            any_active = any_active | active
+        for value, limit, c, k in ((load, self.max_load_factor_g, 2.0, 1.0), (heat, self.max_heat_rate_W_m2, 6.0, 2.0)):
+            usable = jnp.isfinite(limit) & (value > 0) & (lift > 0)
+            safe_value = jnp.where(usable, value, 1.0)
+            safe_limit = jnp.where(usable, limit, 1.0)
+            gap = k * scale_h * jnp.log(self.constraint_margin * safe_limit / safe_value)
+            gap_rate = v * jnp.sin(gamma) - c * scale_h * v_dot / v
+            h_ddot = -2.0 * omega * gap_rate - omega**2 * gap
+            needed = (h_ddot - v_dot * jnp.sin(gamma)) / jnp.cos(gamma) + (g - v**2 / r) * jnp.cos(gamma)
+            cos_needed = needed / jnp.where(usable, lift, 1.0)
+            cos_limit = jnp.where(usable, jnp.maximum(cos_limit, cos_needed), cos_limit)
         # arccos has an infinite slope at +-1: keep its argument inside, and take it only
-        # where a limit acts, so that derivatives stay finite.
-        return jnp.where(any_active, jnp.arccos(jnp.clip(jnp.where(any_active, cos_limit, 0.0), -_COS_EDGE, _COS_EDGE)),
-                         jnp.pi)
+        # where a limit binds, so that derivatives stay finite.
+        binding = cos_limit > -_COS_EDGE
+        return jnp.where(binding, jnp.arccos(jnp.clip(jnp.where(binding, cos_limit, 0.0), -_COS_EDGE, _COS_EDGE)), jnp.pi)
 
     def __call__(self, t_s, state, sensed, carry):
         density, ld = estimate_ratios(self.model, state, sensed, carry, self.filter_gain, self.sensing_threshold_mps2)

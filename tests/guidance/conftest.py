@@ -14,6 +14,7 @@ from helpers import CONFIGS
 
 from edla_jax import guidance as G
 from edla_jax.config import build_problem, load_config
+from edla_jax.simulation import simulate_fixed_step
 
 
 @pytest.fixture(scope="session")
@@ -41,3 +42,25 @@ def fly_batch():
     """``(problems, law, navigation errors) -> GuidedFlight`` vmapped over the problems and
     errors, compiled once per law type."""
     return jax.jit(jax.vmap(lambda q, law, e: G.simulate_guided(q, law, navigation_error=e), in_axes=(0, None, 0)))
+
+
+@pytest.fixture(scope="session")
+def tracking_law(apollo, apollo_target):
+    """The reference-tracking law of the nominal Apollo 10 entry (built once: a guided
+    reference flight and the sensitivities at its 60 nodes)."""
+    return G.reference_tracking(apollo, apollo_target)
+
+
+@pytest.fixture(scope="session")
+def predictor_corrector_flights(apollo, apollo_target, perturbed_batch, fly_batch):
+    """The perturbed batch flown by the predictor-corrector with its defaults (no path limits)."""
+    problems, errors = perturbed_batch
+    law = G.PredictorCorrector(model=G.onboard_model(apollo), target=apollo_target)
+    return jax.device_get(fly_batch(problems, law, errors))
+
+
+@pytest.fixture(scope="session")
+def fly_open_loop():
+    """``problems -> Trajectory``: the problems' own bank schedules flown open loop (RK4,
+    1 s), vmapped and compiled once."""
+    return jax.jit(jax.vmap(lambda q: simulate_fixed_step(q, 1.0)))

@@ -9,21 +9,14 @@ import numpy as np
 import pytest
 
 from edla_jax import guidance as G
-from edla_jax.simulation import simulate_fixed_step
 
 from guidance_cases import NAVIGATION_ALTITUDE_ERROR_M, PERTURBATIONS
 
 
-@pytest.fixture(scope="module")
-def predictor_corrector_flights(apollo, apollo_target, perturbed_batch, fly_batch):
-    problems, errors = perturbed_batch
-    law = G.PredictorCorrector(model=G.onboard_model(apollo), target=apollo_target)
-    return jax.device_get(fly_batch(problems, law, errors))
-
-
-def test_the_open_loop_schedule_misses_every_perturbed_start_by_more_than_50_km(apollo_target, perturbed_batch):
+def test_the_open_loop_schedule_misses_every_perturbed_start_by_more_than_50_km(apollo_target, perturbed_batch,
+                                                                                fly_open_loop):
     problems, _ = perturbed_batch
-    flights = jax.jit(jax.vmap(lambda q: simulate_fixed_step(q, 1.0)))(problems)
+    flights = fly_open_loop(problems)
     miss = jax.vmap(lambda s: G.miss_components_m(s, apollo_target.latitude_rad, apollo_target.longitude_rad,
                                                   6371000.0)[0])(flights.final_state)
     assert np.all(np.asarray(miss)[1:len(PERTURBATIONS)] > 50_000.0), miss
@@ -52,14 +45,13 @@ def test_a_navigation_error_is_what_the_guidance_sees(predictor_corrector_flight
     assert flights.miss_m[-1] != flights.miss_m[0]
 
 
-def test_reference_tracking_lands_every_perturbed_start_within_2_5_km(apollo, apollo_target, perturbed_batch, fly_batch):
+def test_reference_tracking_lands_every_perturbed_start_within_2_5_km(tracking_law, perturbed_batch, fly_batch):
     """The cheap law tracks a predictor-corrector nominal with linear sensitivities, and
     its accuracy is the linearisation's: it misses the nominal itself by 1.7 km and the
     perturbed starts by up to 2.2 km (Apollo's own final phase: 1-2 nmi). The bound is
     2.5 km, not the predictor-corrector's 2 km (docs/guidance.md)."""
     problems, errors = perturbed_batch
-    law = G.reference_tracking(apollo, apollo_target)
-    flights = jax.device_get(fly_batch(problems, law, errors))
+    flights = jax.device_get(fly_batch(problems, tracking_law, errors))
     n = len(PERTURBATIONS)
     assert np.all(flights.status[:n] == 1)
     assert np.all(flights.miss_m[:n] < 2500.0), flights.miss_m
