@@ -10,14 +10,15 @@ limits, the landing footprint). Failures are counted, never averaged in.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..dynamics import LAT, LON, PSI, V
-from ..guidance import GuidedSimulation
-from ..simulation import EntryProblem, TrajectoryStatus
+from ..guidance import GuidedFlight, GuidedSimulation
+from ..simulation import EntryProblem, FlightOutcome, TrajectoryStatus
 from . import statistics as ds
 from .distributions import Dispersion
 from .model import DispersionModel, build_dispersion_model, nominal_problem, success_statuses
@@ -43,9 +44,10 @@ FINAL_NAMES = ("final_h_m", "final_lon_rad", "final_lat_rad", "final_v_mps", "fi
 SCALAR_OUTCOMES = ("peak_heat_rate_W_m2", "heat_load_J_m2", "peak_load_factor_g", "peak_dynamic_pressure_Pa", "t_final_s")
 #: The per-sample outcome columns of a Monte Carlo.
 OUTCOME_NAMES = (*FINAL_NAMES, *SCALAR_OUTCOMES, "downrange_m", "crossrange_m")
-#: The further columns of a guided Monte Carlo (:class:`edla_jax.guidance.GuidedFlight`).
-GUIDED_OUTCOMES = ("miss_m", "miss_downrange_m", "miss_crossrange_m", "reversals", "mean_abs_bank_rad",
-                   "max_abs_bank_rad", "final_command_rad", "density_ratio", "lift_drag_ratio")
+#: The further columns of a guided Monte Carlo: the fields :class:`edla_jax.guidance.GuidedFlight` adds
+#: to a flight outcome (its per-cycle history is not a column).
+GUIDED_OUTCOMES = tuple(f.name for f in dataclasses.fields(GuidedFlight)
+                        if f.name not in {g.name for g in dataclasses.fields(FlightOutcome)} | {"history"})
 #: Limit names and the outcome each bounds.
 OUTCOME_LIMITS = {
     "max_heat_rate_W_m2": "peak_heat_rate_W_m2",
