@@ -34,15 +34,15 @@ DT_S, MAX_STEPS = 2.0, 2000
 #: lifting Apollo entry, inside the energies the reference tabulates.
 NODES = ((62_000.0, 9_500.0, -1.0), (55_000.0, 6_500.0, -0.5), (40_000.0, 3_000.0, -1.5))
 
-# The prediction ends by a linear interpolation of the terminal crossing within its last
-# step, so the predicted range is continuous but its slope jumps wherever a change of the
-# input moves the crossing to another step: at these nodes the range moves by kilometres
-# per 1e-5 of vertical L/D, across many such kinks. Central differences at steps that
-# span many kinks give the slope of the trend; forward mode gives the slope within one
-# step, which differs from it by the chord's error, of order dt: measured 0.65 % at
-# node 0 with the law's 2 s step (F1 and F2/F3 alike) and 0.15 % at 0.5 s. The bound is
-# 1 %: a wrong map from (h, gamma) to (D, dh/dt), a missing term or a sign error is an
-# error of order one.
+# The discrete prediction is piecewise smooth: the vertical-L/D table is linear between
+# its energy nodes, the terminal crossing is interpolated within the last step, and the
+# RK4 steps pass over these kinks at points that move with the input. At these nodes the
+# range moves by kilometres per 1e-5 of vertical L/D, across many kinks. Central
+# differences at steps that span many kinks give the slope of the trend; forward mode
+# gives the slope between kinks, which differs from it by an amount of order the step:
+# measured 0.65 % at node 0 with the law's 2 s step (F1 and F2/F3 alike) and 0.15 % at
+# 0.5 s. The bound is 1 %: a wrong map from (h, gamma) to (D, dh/dt), a missing term or a
+# sign error is an error of order one.
 STEP_H_M, STEP_GAMMA_RAD, STEP_OFFSET = 10.0, 1e-4, 1e-4
 RELATIVE = 1e-2
 
