@@ -149,6 +149,8 @@ class GuidanceConfig(Table):
     filter_gain: float = Field(0.1, ge=0.0, le=1.0)
     max_load_factor_g: float | None = Field(None, gt=0.0)
     max_heat_rate_W_m2: float | None = Field(None, gt=0.0)
+    constraint_margin: float = Field(0.95, gt=0.0, le=1.0)
+    constraint_time_constant_s: float = Field(7.0, gt=0.0, le=1000.0)
     corridor: CorridorConfig = CorridorConfig()
     limits: LimitsConfig = LimitsConfig()
     navigation: NavigationConfig = NavigationConfig()
@@ -238,6 +240,7 @@ def _predictor_corrector(spec: GuidanceConfig, problem: EntryProblem, target: Ta
         hold_speed_mps=spec.hold_speed_mps,
         max_load_factor_g=inf if spec.max_load_factor_g is None else spec.max_load_factor_g,
         max_heat_rate_W_m2=inf if spec.max_heat_rate_W_m2 is None else spec.max_heat_rate_W_m2,
+        constraint_margin=spec.constraint_margin, constraint_time_constant_s=spec.constraint_time_constant_s,
         predictor_dt_s=spec.predictor_dt_s, max_predictor_steps=spec.max_predictor_steps,
         newton_iterations=spec.newton_iterations, derivative=spec.derivative,
     )

@@ -56,6 +56,7 @@ def test_guidance_of_builds_the_law_in_radians_and_si():
     assert float(law.target.altitude_m) == 5683.0 and float(law.target.speed_mps) == 119.67
     assert law.predictor_dt_s == 8.0 and float(law.max_load_factor_g) == 10.0
     assert math.isinf(float(law.max_heat_rate_W_m2))
+    assert float(law.constraint_margin) == 0.95 and float(law.constraint_time_constant_s) == 7.0  # the law's defaults
     assert float(law.final_bank_rad) == pytest.approx(math.radians(50.0))
     assert float(gs.limits.max_rate_rad_s) == pytest.approx(math.radians(20.0))
     assert isinstance(law.corridor, CrossrangeCorridor) and float(law.corridor.width_per_mps) == 4.0
@@ -137,6 +138,8 @@ BAD_TABLES = {
     "fractional iterations": (_set("newton_iterations", 1.5), "guidance.newton_iterations", "number"),
     "load limit as a string": (_set("max_load_factor_g", "ten"), "guidance.max_load_factor_g", "number"),
     "nan heat limit": (_set("max_heat_rate_W_m2", math.nan), "guidance.max_heat_rate_W_m2", "finite"),
+    "limiter margin above 1": (_set("constraint_margin", 1.2), "guidance.constraint_margin", "<= 1"),
+    "zero limiter time constant": (_set("constraint_time_constant_s", 0.0), "guidance.constraint_time_constant_s", "> 0"),
     "unknown corridor": (_set("corridor.kind", "lateral"), "guidance.corridor.kind", "crossrange"),
     "heading width in metres": (
         lambda t: t["corridor"].update(kind="heading"), "guidance.corridor.width_at_zero_m", "heading"),
