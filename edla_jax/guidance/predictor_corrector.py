@@ -30,11 +30,11 @@ altitude above the boundary where the load reaches ``margin * limit`` is read fr
 sensed value itself, ``dh = k H ln(margin * limit / value)`` (``k = 1`` for the load
 factor, 2 for the heat rate; ``H`` the density scale height), and the boundary descends
 at ``dh_b/dt = c H (dv/dt) / v`` (``c = 2``: ``rho v^2`` constant, ``c = 6``:
-``sqrt(rho) v^3`` constant). The magnitude is kept below the one whose vertical lift
-gives the altitude gap the critically damped approach
-``ddh'' + 2 w ddh' + w^2 ddh >= 0`` (``w = 1 / constraint_time_constant_s``): it anticipates
-a fast dive towards the boundary from its rate, not only from the load reached, which is
-what a capsule's first pull-out needs. Below ``hold_speed_mps`` the magnitude is held
+``sqrt(rho) v^3`` constant, the exponents of a Sutton-Graves heat rate). The magnitude is
+kept below the one whose vertical lift gives the gap at least the critically damped
+approach ``dh'' + 2 w dh' + w^2 dh >= 0`` (``w = 1 / constraint_time_constant_s``): it
+anticipates a fast dive towards the boundary from its rate, not only from the load
+reached, which is what a capsule's first pull-out needs. Below ``hold_speed_mps`` the magnitude is held
 (the prediction loses its authority over the last kilometres and Newton's derivative
 vanishes).
 """
