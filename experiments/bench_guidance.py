@@ -7,8 +7,9 @@ aerodynamic dispersions) flown three ways, all samples the same (common random n
 1. the open-loop bank schedule of the config (fixed-step RK4, 4 s: the dispersion's own
    fast path) — the baseline of the throughput ratios;
 2. the FNPEG-style predictor-corrector in the loop (``--samples``, default 10^4; guidance
-   period 2 s (``--period``), predictor step 8 s (``--predictor-dt``), one Newton step per
-   cycle warm-started);
+   period 2 s (``--period``), predictor step 16 s (``--predictor-dt``) within a budget of
+   50 steps (``--predictor-steps``: an 800 s horizon, 1.6 times the flight), one Newton
+   step per cycle warm-started);
 3. Apollo-style reference tracking in the loop (``--tracking-samples``, default 10^5).
 
 Each guided law flies to the published target (15.4121 S, 194.8501 E) and ends at the
@@ -18,7 +19,7 @@ the same samples the median, 99th percentile and worst miss, the 99.87th percent
 the peak load factor against the 10 g limit, P(peak g > 10 g), and the reversals.
 
     python experiments/bench_guidance.py [--samples 10000] [--tracking-samples 100000] [--period 2]
-        [--predictor-dt 8] [--batch-size 2000] [--quick]
+        [--predictor-dt 16] [--predictor-steps 50] [--batch-size 2000] [--quick]
 
 Runs on every CPU core (one forced host device per core) or on whatever accelerator JAX sees.
 """
@@ -46,7 +47,9 @@ def main(argv=None) -> int:
     parser.add_argument("--tracking-samples", type=int, default=100_000, help="reference-tracking samples")
     parser.add_argument("--batch-size", type=int, default=2_000)
     parser.add_argument("--period", type=float, default=2.0, help="guidance period of both laws, s")
-    parser.add_argument("--predictor-dt", type=float, default=8.0, help="predictor-corrector's predictor step, s")
+    parser.add_argument("--predictor-dt", type=float, default=16.0, help="predictor-corrector's predictor step, s")
+    parser.add_argument("--predictor-steps", type=int, default=50,
+                        help="predictor-corrector's step budget (a vmapped batch runs as long as its longest prediction)")
     parser.add_argument("--quick", action="store_true", help="256 and 1024 samples: a smoke run")
     args = parser.parse_args(argv)
     if args.quick:
@@ -100,7 +103,8 @@ def main(argv=None) -> int:
     open_mc, open_wall, open_rate = run(n_open, integrator="rk4", rk4_dt_s=4.0)
     row("open loop (rk4 4 s)", open_mc, open_wall, open_rate, open_rate)
 
-    pc = G.PredictorCorrector(model=G.onboard_model(problem), target=target, predictor_dt_s=args.predictor_dt)
+    pc = G.PredictorCorrector(model=G.onboard_model(problem), target=target, predictor_dt_s=args.predictor_dt,
+                            max_predictor_steps=args.predictor_steps)
     pc_mc, pc_wall, pc_rate = run(args.samples, guidance=G.GuidedSimulation(pc, period_s=args.period, dt_s=1.0))
     row("predictor-corrector", pc_mc, pc_wall, pc_rate, open_rate)
 

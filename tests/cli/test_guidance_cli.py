@@ -29,7 +29,7 @@ def _text(old: str | None = None, new: str | None = None) -> str:
 
 BAD = {
     # name: (edit of the shipped guided config, the key the message names, a word of the expectation)
-    "misspelt key": (("predictor_dt_s = 8.0", "predictor_step_s = 8.0"), "guidance.predictor_step_s", "predictor_dt_s"),
+    "misspelt key": (("predictor_dt_s = 16.0", "predictor_step_s = 16.0"), "guidance.predictor_step_s", "predictor_dt_s"),
     "period not a multiple of the step": (("period_s = 2.0 ", "period_s = 1.5 "), "guidance.period_s", "multiple"),
     "no target longitude": (("longitude_deg = 194.8501", ""), "guidance.target.longitude_deg", "missing"),
     "filter gain above one": (("hold_speed_mps = 300.0", "filter_gain = 3.0\nhold_speed_mps = 300.0"),

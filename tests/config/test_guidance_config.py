@@ -54,7 +54,7 @@ def test_guidance_of_builds_the_law_in_radians_and_si():
     assert float(law.target.latitude_rad) == pytest.approx(math.radians(-15.4121))
     assert float(law.target.longitude_rad) == pytest.approx(math.radians(194.8501))
     assert float(law.target.altitude_m) == 5683.0 and float(law.target.speed_mps) == 119.67
-    assert law.predictor_dt_s == 8.0 and float(law.max_load_factor_g) == 10.0
+    assert law.predictor_dt_s == 16.0 and law.max_predictor_steps == 50 and float(law.max_load_factor_g) == 10.0
     assert math.isinf(float(law.max_heat_rate_W_m2))
     assert float(law.constraint_margin) == 0.95 and float(law.constraint_time_constant_s) == 7.0  # the law's defaults
     assert float(law.final_bank_rad) == pytest.approx(math.radians(50.0))
