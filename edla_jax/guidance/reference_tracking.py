@@ -180,7 +180,7 @@ def reference_tracking(
     problem: EntryProblem,
     target: Target,
     *,
-    nodes: int = 60,
+    nodes: int = 200,
     gain: float = 2.0,
     corridor: AbstractCorridor | None = None,
     hold_speed_mps: float = 300.0,
@@ -199,7 +199,10 @@ def reference_tracking(
     Args:
         problem: the nominal problem (its models become the onboard model).
         target: the target point and terminal condition.
-        nodes: reference nodes (static). gain: the overcontrol gain K.
+        nodes: reference nodes (static). The table is linear between them, and its
+            interpolation error is a bias of the landing: on Apollo 10 the nominal
+            lands 10 km off the target with 30 nodes, 1.7 km with 60 and 0.5 km with 200.
+        gain: the overcontrol gain K.
         corridor: the lateral corridor (default :class:`CrossrangeCorridor`).
         hold_speed_mps: below this speed the bank is held, m/s.
         limits, period_s, dt_s: the closed loop of the reference flight.

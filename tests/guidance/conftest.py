@@ -47,7 +47,7 @@ def fly_batch():
 @pytest.fixture(scope="session")
 def tracking_law(apollo, apollo_target):
     """The reference-tracking law of the nominal Apollo 10 entry (built once: a guided
-    reference flight and the sensitivities at its 60 nodes)."""
+    reference flight and the sensitivities at its 200 nodes)."""
     return G.reference_tracking(apollo, apollo_target)
 
 

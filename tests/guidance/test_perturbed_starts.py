@@ -45,13 +45,13 @@ def test_a_navigation_error_is_what_the_guidance_sees(predictor_corrector_flight
     assert flights.miss_m[-1] != flights.miss_m[0]
 
 
-def test_reference_tracking_lands_every_perturbed_start_within_2_5_km(tracking_law, perturbed_batch, fly_batch):
-    """The cheap law tracks a predictor-corrector nominal with linear sensitivities, and
-    its accuracy is the linearisation's: it misses the nominal itself by 1.7 km and the
-    perturbed starts by up to 2.2 km (Apollo's own final phase: 1-2 nmi). The bound is
-    2.5 km, not the predictor-corrector's 2 km (docs/guidance.md)."""
+def test_reference_tracking_lands_every_perturbed_start_within_2_km(tracking_law, perturbed_batch, fly_batch):
+    """The cheap law tracks a predictor-corrector nominal with linear sensitivities on a
+    200-node reference table; the table's interpolation is a bias of the landing (60
+    nodes: the nominal 1.7 km off, the perturbed starts up to 2.2 km), 200 nodes land
+    them within 1.2 km."""
     problems, errors = perturbed_batch
     flights = jax.device_get(fly_batch(problems, tracking_law, errors))
     n = len(PERTURBATIONS)
     assert np.all(flights.status[:n] == 1)
-    assert np.all(flights.miss_m[:n] < 2500.0), flights.miss_m
+    assert np.all(flights.miss_m[:n] < 2000.0), flights.miss_m
