@@ -94,3 +94,40 @@ def test_a_smoothed_99th_percentile_of_the_dispersed_miss_has_the_chain_rule_der
     # differences in tests/optimise/test_robust_stats.py).
     clean = np.where(np.abs(exact - fds[0]) <= 1e-2 + 1e-4 * np.abs(fds[0]), fds[0], fds[1])
     np.testing.assert_allclose(d_stat, weights @ clean, rtol=1e-4)
+
+
+
+#: The load limit of the limiter's derivative test, g.
+LIMIT_G = 7.5
+
+
+@pytest.fixture(scope="module")
+def limiter_derivatives(apollo, apollo_target, dispersed):
+    """theta = (constraint margin, time constant s) -> the four samples' peak loads (g)
+    with the load limiter on; the exact Jacobian, two central differences and the peaks."""
+    base = G.PredictorCorrector(model=G.onboard_model(apollo), target=apollo_target, newton_iterations=6,
+                                max_load_factor_g=LIMIT_G)
+
+    def peaks(theta):
+        law = eqx.tree_at(lambda l: (l.constraint_margin, l.constraint_time_constant_s), base, (theta[0], theta[1]))
+        return jax.vmap(lambda q: G.simulate_guided(q, law).peak_load_factor_g)(dispersed)
+
+    theta = np.asarray([0.95, 7.0])
+    exact = np.asarray(jax.jit(jax.jacfwd(peaks))(jnp.asarray(theta)))
+    flown = jax.jit(peaks)
+    fds = [central_difference_jacobian(lambda t: flown(jnp.asarray(t)), theta, h) for h in STEPS]
+    return exact, fds, np.asarray(flown(jnp.asarray(theta)))
+
+
+def test_the_limiter_parameters_have_the_derivatives_of_the_limited_peak_load(limiter_derivatives):
+    """The peak load is what the limiter shapes. Where the bank is already lift-up at the
+    peak (the limiter saturated) the derivative is zero; where the limiter holds the flight
+    at its boundary, a larger margin raises the peak. The miss is not compared here: with
+    the limiter on, a 1e-6 change of either parameter moves a reversal from one cycle to
+    the next on some samples (jumps of tens of metres), which spoils both differences."""
+    exact, fds, peaks = limiter_derivatives
+    assert np.all(np.isfinite(exact))
+    assert np.all(peaks < LIMIT_G), peaks
+    binding = exact[:, 0] > 1.0  # g per unit margin: the boundary moves with the margin
+    assert binding.any(), exact
+    assert np.all(_matches(exact, fds, rtol=1e-4, atol=1e-9)), (exact, fds)
