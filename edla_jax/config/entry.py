@@ -24,6 +24,7 @@ from ..dynamics import inertial_to_relative
 from ..models import (
     SUTTON_GRAVES_K_EARTH,
     SUTTON_GRAVES_K_MARS,
+    TABLE_INTERPOLATIONS,
     USSA1976,
     Chapman,
     ConstantAero,
@@ -119,6 +120,7 @@ class AeroConfig(Table):
     mach: Optional[list[float]] = Field(None, min_length=1)
     lift: Optional[list[list[float]]] = None
     drag: Optional[list[list[float]]] = None
+    interpolation: Literal[TABLE_INTERPOLATIONS] = "pchip"  # type: ignore[valid-type]
 
     @model_validator(mode="after")
     def _required(self):
@@ -351,7 +353,7 @@ def aero_of(a: AeroConfig):
     if a.model == "polynomial":
         return PolynomialAero(lift_coefficients=a.lift_coefficients, drag_coefficients=a.drag_coefficients)
     lift = a.lift if a.lift is not None else [[0.0] * len(a.mach) for _ in a.alpha_deg]
-    return TableAero(alpha_deg=a.alpha_deg, mach=a.mach, lift=lift, drag=a.drag)
+    return TableAero(alpha_deg=a.alpha_deg, mach=a.mach, lift=lift, drag=a.drag, interpolation=a.interpolation)
 
 
 def build_heating(cfg: Config):

@@ -15,6 +15,8 @@ from .aero import ConstantAero as ConstantAero
 from .aero import PolynomialAero as PolynomialAero
 from .aero import ScaledAero as ScaledAero
 from .aero import TableAero as TableAero
+from .aero import TABLE_INTERPOLATIONS as TABLE_INTERPOLATIONS
+from .aero import pchip as pchip
 from .aero import hermite_weights as hermite_weights
 from .atmosphere import USSA1976 as USSA1976
 from .atmosphere import AbstractAtmosphere as AbstractAtmosphere

@@ -11,9 +11,12 @@ Models:
 - :class:`PolynomialAero` — polynomials in the angle of attack in *degrees*, e.g. the
   Space Shuttle of Betts, *Practical Methods for Optimal Control*, Example 6.1:
   CL = a0 + a1 alpha_hat, CD = b0 + b1 alpha_hat + b2 alpha_hat^2.
-- :class:`TableAero` — a table over (alpha in degrees, Mach), interpolated by a
-  separable C1 cubic Hermite interpolant; a table with a single alpha (or a single
-  Mach) is a 1-D interpolation in the other variable (Stardust: CD vs Mach).
+- :class:`TableAero` — a table over (alpha in degrees, Mach), interpolated separably
+  by a shape-preserving C1 cubic (PCHIP, Fritsch & Carlson, SIAM J. Numer. Anal. 17(2),
+  1980: it never leaves the range of the two data points around it), or by name by the
+  finite-difference C1 cubic Hermite interpolant (exact for quadratics, but it
+  overshoots next to a steep change: a drag rise); a table with a single alpha (or a
+  single Mach) is a 1-D interpolation in the other variable (Stardust: CD vs Mach).
 - :class:`ScaledAero` — any model with its coefficients multiplied by constant factors
   (aerodynamic uncertainty, the dispersible factors of a Monte Carlo).
 """
@@ -23,6 +26,7 @@ from __future__ import annotations
 import abc
 
 import equinox as eqx
+import interpax
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -31,7 +35,12 @@ from jaxtyping import Array, ArrayLike, Float
 from ._fields import real_field
 from .constants import RAD_DEG
 
-__all__ = ["AbstractAero", "ConstantAero", "PolynomialAero", "ScaledAero", "TableAero", "hermite_weights"]
+__all__ = ["TABLE_INTERPOLATIONS", "AbstractAero", "ConstantAero", "PolynomialAero", "ScaledAero", "TableAero",
+           "hermite_weights", "pchip"]
+
+#: Interpolations of :class:`TableAero`: the shape-preserving cubic (default) and the
+#: finite-difference cubic Hermite.
+TABLE_INTERPOLATIONS = ("pchip", "hermite")
 
 
 class AbstractAero(eqx.Module):
@@ -154,9 +163,7 @@ def hermite_weights(x_nodes: ArrayLike, x: ArrayLike) -> Array:
     n = x_nodes.shape[0]
     if n == 1:
         return jnp.ones(x.shape + (1,), dtype=x_nodes.dtype)
-    # Clamp with where (not clip) so that exactly at an end node the slope is the
-    # interpolant's own rather than halved by the tie rule of min/max.
-    xc = jnp.where(x < x_nodes[0], x_nodes[0], jnp.where(x > x_nodes[-1], x_nodes[-1], x))
+    xc = _held(x_nodes, x)
     i = jnp.clip(jnp.searchsorted(x_nodes, xc, side="right") - 1, 0, n - 2)
     x0, x1 = x_nodes[i], x_nodes[i + 1]
     h = x1 - x0
@@ -176,6 +183,41 @@ def hermite_weights(x_nodes: ArrayLike, x: ArrayLike) -> Array:
     )
 
 
+def _held(x_nodes: Array, x: Array) -> Array:
+    """``x`` clamped to the nodes' range with ``where`` (not clip), so that exactly at an
+    end node the slope is the interpolant's own rather than halved by the tie rule of
+    min/max."""
+    return jnp.where(x < x_nodes[0], x_nodes[0], jnp.where(x > x_nodes[-1], x_nodes[-1], x))
+
+
+def pchip(x_nodes: ArrayLike, values: ArrayLike, x: ArrayLike) -> Array:
+    """The shape-preserving piecewise-cubic Hermite interpolant (PCHIP) at ``x``.
+
+    Fritsch & Carlson (1980) tangents as in Fritsch & Butland (1984) and SciPy's
+    ``PchipInterpolator`` (here by :func:`interpax.interp1d`, ``method="monotonic"``):
+    zero at a local extremum of the data, else a weighted harmonic mean of the two
+    secants, so that on every interval the interpolant stays within the two data values
+    and is monotone where they are; C1. Outside the nodes the edge value is held.
+
+    Args:
+        x_nodes: (n,) strictly increasing nodes.
+        values: (n,) data.
+        x: (q,) query points.
+
+    Returns:
+        (q,) interpolated values. ``n = 1`` gives the one value everywhere.
+    """
+    x_nodes = jnp.asarray(x_nodes, dtype=float)
+    values = jnp.asarray(values, dtype=float)
+    x = jnp.asarray(x, dtype=float)
+    if x_nodes.shape[0] == 1:
+        return jnp.broadcast_to(values[0], x.shape)
+    # interpax broadcasts arrays of unequal rank and mixes integer and float arrays
+    # inside; allow both there whatever the caller's promotion settings.
+    with jax.numpy_rank_promotion("allow"), jax.numpy_dtype_promotion("standard"):
+        return interpax.interp1d(_held(x_nodes, x), x_nodes, values, method="monotonic", extrap=True)
+
+
 def _concrete(a: Array) -> np.ndarray | None:
     """The value of ``a`` if it is concrete (not traced), else None."""
     try:
@@ -187,13 +229,22 @@ def _concrete(a: Array) -> np.ndarray | None:
 class TableAero(AbstractAero):
     """Lift and drag coefficients tabulated over (alpha in degrees, Mach).
 
-    Interpolation is separable: ``C(alpha, M) = w_alpha(alpha_deg) @ table @ w_mach(M)``
-    with the C1 cubic Hermite weights of :func:`hermite_weights` (finite-difference
-    tangents on a non-uniform grid: exact for quadratics, O(h^3) for smooth data), so
-    CL and CD are continuously differentiable in alpha and Mach, and linear — hence
-    trivially differentiable — in the table data. A table with one alpha row
-    (``n_alpha = 1``) is independent of alpha (1-D interpolation in Mach, e.g. the
-    Stardust capsule's CD vs Mach); likewise ``n_mach = 1``.
+    Interpolation is separable, first along Mach in every alpha row, then along alpha:
+
+    * ``"pchip"`` (default): the shape-preserving cubic of :func:`pchip` in each
+      direction. Within a cell of the table a coefficient stays within the range of the
+      cell's four corners (each 1-D pass stays within its two data values), and is
+      monotone along a row or column where the data are; it is C1 in alpha and Mach
+      and piecewise smooth in the table data.
+    * ``"hermite"``: ``C(alpha, M) = w_alpha(alpha_deg) @ table @ w_mach(M)`` with the
+      weights of :func:`hermite_weights` (finite-difference tangents on a non-uniform
+      grid: exact for quadratics, O(h^3) for smooth data), C1 and linear in the table
+      data; next to a steep change it overshoots (the Saturn V drag table, 0.30 at
+      Mach 0 and 0.35 at Mach 0.8 before the transonic rise, gives 0.175 at Mach 0.4).
+
+    A table with one alpha row (``n_alpha = 1``) is independent of alpha (1-D
+    interpolation in Mach, e.g. the Stardust capsule's CD vs Mach); likewise
+    ``n_mach = 1``.
 
     Outside the table the value at the nearest edge is held (constant extrapolation,
     zero slope), separately in each variable: extrapolating a cubic would be
@@ -204,14 +255,18 @@ class TableAero(AbstractAero):
         mach: (n_mach,) strictly increasing Mach numbers.
         lift: (n_alpha, n_mach) lift coefficients, dimensionless.
         drag: (n_alpha, n_mach) drag coefficients, dimensionless.
+        interpolation: one of :data:`TABLE_INTERPOLATIONS` (static).
     """
 
     alpha_deg: Float[Array, " n_alpha"] = real_field(vector=True)
     mach: Float[Array, " n_mach"] = real_field(vector=True)
     lift: Float[Array, "n_alpha n_mach"] = real_field()
     drag: Float[Array, "n_alpha n_mach"] = real_field()
+    interpolation: str = eqx.field(static=True, default="pchip")
 
     def __check_init__(self):
+        if self.interpolation not in TABLE_INTERPOLATIONS:
+            raise ValueError(f"TableAero: interpolation must be one of {TABLE_INTERPOLATIONS}, got {self.interpolation!r}")
         for name in ("alpha_deg", "mach"):
             grid = getattr(self, name)
             if grid.ndim != 1 or grid.shape[0] == 0:
@@ -231,6 +286,14 @@ class TableAero(AbstractAero):
         shape = _broadcast_shape(alpha_rad, mach)
         alpha_deg = jnp.broadcast_to(jnp.asarray(alpha_rad, dtype=float) * RAD_DEG, shape)
         mach = jnp.broadcast_to(jnp.asarray(mach, dtype=float), shape)
+        if self.interpolation == "pchip":
+            rows = jnp.concatenate([self.lift, self.drag])  # (2 n_alpha, n_mach): CL rows, then CD rows
+            along_mach = jax.vmap(lambda row: pchip(self.mach, row, mach.reshape(-1)))(rows)  # (2 n_alpha, q)
+            n = self.alpha_deg.shape[0]
+            along_alpha = jax.vmap(lambda column, a: pchip(self.alpha_deg, column, a[None])[0])
+            cl = along_alpha(along_mach[:n].T, alpha_deg.reshape(-1))
+            cd = along_alpha(along_mach[n:].T, alpha_deg.reshape(-1))
+            return cl.reshape(shape), cd.reshape(shape)
         wa = hermite_weights(self.alpha_deg, alpha_deg)  # shape + (n_alpha,)
         wm = hermite_weights(self.mach, mach)  # shape + (n_mach,)
         cl = jnp.einsum("...a,am,...m->...", wa, self.lift, wm)

@@ -1,4 +1,5 @@
-"""Aerodynamic coefficient models: Shuttle polynomial, Hermite table interpolation."""
+"""Aerodynamic coefficient models: Shuttle polynomial, table interpolation (the default
+shape-preserving PCHIP and the finite-difference Hermite cubic)."""
 
 import jax
 
@@ -31,10 +32,11 @@ def stardust():
     )
 
 
-def random_table(seed=0):
+def random_table(seed=0, interpolation="pchip"):
     rng = np.random.default_rng(seed)
     shape = (ALPHA_NODES.size, MACH_NODES.size)
-    return TableAero(ALPHA_NODES, MACH_NODES, rng.uniform(-1, 1, shape), rng.uniform(0.1, 2, shape))
+    return TableAero(ALPHA_NODES, MACH_NODES, rng.uniform(-1, 1, shape), rng.uniform(0.1, 2, shape),
+                     interpolation=interpolation)
 
 
 def central_difference(f, x, step):
@@ -98,7 +100,7 @@ def test_table_exact_for_biquadratic():
         return 1 + 0.1 * a - 0.002 * a**2 + 0.05 * m - 0.003 * m**2 + 0.001 * a * m - 1e-5 * a**2 * m**2
 
     a, m = np.meshgrid(ALPHA_NODES, MACH_NODES, indexing="ij")
-    aero = TableAero(ALPHA_NODES, MACH_NODES, f(a, m), 2 * f(a, m))
+    aero = TableAero(ALPHA_NODES, MACH_NODES, f(a, m), 2 * f(a, m), interpolation="hermite")
     rng = np.random.default_rng(1)
     aq = rng.uniform(ALPHA_NODES[0], ALPHA_NODES[-1], 200)
     mq = rng.uniform(MACH_NODES[0], MACH_NODES[-1], 200)
@@ -119,7 +121,7 @@ def test_table_cubic_in_mach_within_bound():
     e[1:-1] = h[:-1] * h[1:]
     e[0] = h[0] * (h[0] + h[1])
     e[-1] = h[-1] * (h[-1] + h[-2])
-    aero = TableAero([0.0], x, x[None, :] ** 3, x[None, :] ** 3)
+    aero = TableAero([0.0], x, x[None, :] ** 3, x[None, :] ** 3, interpolation="hermite")
     for i in range(x.size - 1):
         mq = np.linspace(x[i], x[i + 1], 41)
         bound = 4.0 / 27.0 * h[i] * (e[i] + e[i + 1])
@@ -183,16 +185,19 @@ def test_table_is_c1_across_breakpoints():
 
 
 # Off the nodes the interpolant is a smooth cubic and a central difference with step
-# 1e-7 rad / 1e-6 has truncation error ~1e-12. The last case sits ON an alpha node
+# 1e-7 rad / 1e-6 has truncation error ~1e-12. The Hermite case sits ON an alpha node
 # (12 deg) and a Mach node (2.0): there f'' jumps, so the central difference picks up
 # an O(step * jump) error (~3e-6 relative at step 1e-7): use step 1e-9 there
-# (round-off 1e-16/1e-9 ~ 1e-7, still within rtol 1e-6).
+# (round-off 1e-16/1e-9 ~ 1e-7, still within rtol 1e-6). PCHIP's f'' jumps by far more
+# at a node of random data (its tangents are not those of a smooth curve): its slope
+# across the nodes is checked by test_table_is_c1_across_breakpoints instead.
 @pytest.mark.parametrize(
-    "alpha_deg,mach,step",
-    [(7.3, 2.7, 1e-7), (22.0, 11.0, 1e-7), (44.0, 0.8, 1e-7), (12.0, 2.0, 1e-9)],
+    "alpha_deg,mach,step,interpolation",
+    [(7.3, 2.7, 1e-7, "pchip"), (22.0, 11.0, 1e-7, "pchip"), (44.0, 0.8, 1e-7, "pchip"),
+     (7.3, 2.7, 1e-7, "hermite"), (22.0, 11.0, 1e-7, "hermite"), (12.0, 2.0, 1e-9, "hermite")],
 )
-def test_table_grad_inputs_match_finite_differences(alpha_deg, mach, step):
-    aero = random_table()
+def test_table_grad_inputs_match_finite_differences(alpha_deg, mach, step, interpolation):
+    aero = random_table(interpolation=interpolation)
     for k in (0, 1):
         f_a = lambda a: aero(a, mach)[k]  # noqa: E731
         f_m = lambda m: aero(alpha_deg * DEG, m)[k]  # noqa: E731
@@ -224,7 +229,7 @@ def test_table_grad_data_matches_finite_differences():
 
             fd[idx] = (shifted(step) - shifted(-step)) / (2 * step)
         np.testing.assert_allclose(getattr(grads, name), fd, rtol=1e-6, atol=1e-9, err_msg=name)
-    # The value is linear in the table: only the 4x4 neighbourhood of nodes matters.
+    # The value is local in the table: only the 4x4 neighbourhood of nodes matters.
     assert np.count_nonzero(np.asarray(grads.lift)) <= 16
 
 
@@ -232,7 +237,8 @@ def test_stardust_grad_data_and_mach():
     aero = stardust()
     mach = 20.0
     grads = eqx.filter_grad(lambda model: model(0.0, mach)[1])(aero)
-    # Weights of a partition of unity: the interpolant of a constant table is that constant.
+    # A constant added to the table is added to the value (both interpolants reproduce
+    # constants, PCHIP's tangents depend on differences only): the weights sum to one.
     np.testing.assert_allclose(np.sum(grads.drag), 1.0, rtol=1e-12)
     f = lambda m: aero(0.0, m)[1]  # noqa: E731
     np.testing.assert_allclose(jax.grad(f)(mach), central_difference(f, mach, 1e-6), rtol=1e-6)
@@ -268,3 +274,5 @@ def test_table_validation():
         TableAero([0.0, 0.0], [1.0], np.zeros((2, 1)), np.zeros((2, 1)))
     with pytest.raises(ValueError):
         PolynomialAero([], [1.0])
+    with pytest.raises(ValueError, match="interpolation"):
+        TableAero([0.0], [1.0, 2.0], np.zeros((1, 2)), np.zeros((1, 2)), interpolation="akima")

@@ -216,15 +216,18 @@ def test_two_stage_reaches_its_orbit_within_its_limits():
     assert s["orbit"]["inertial_speed_mps"] == pytest.approx(s["orbit"]["circular_speed_mps"], rel=1e-9)
     assert s["orbit"]["eccentricity"] < 1e-5
     assert s["propellant_remaining_kg"] > 0.0
-    # ... and respect the config's own limits: max q <= 35 kPa (34.2 kPa: the penalty is
-    # not binding), T/m <= 4 g by the throttle (the saved points resolve it to rounding)
-    # and so under the 4.5 g of [constraints].
+    # ... and respect the config's own limits: max q <= 35 kPa (34.95 kPa at the saved
+    # points: the optimum touches the limit), T/m <= 4 g by the throttle (the saved points
+    # resolve it to rounding) and so under the 4.5 g of [constraints].
     limits = cfg.constraints
     assert limits.max_dynamic_pressure_Pa == 35_000.0 and limits.max_acceleration_g == 4.5
     assert s["peak_dynamic_pressure_Pa"] <= limits.max_dynamic_pressure_Pa
-    # Between the saved points too: the integrated excess over the limit is zero.
+    # Between the saved points too: the integral of the squared relative excess over the
+    # limit is what the optimiser's penalty weighs, so at an optimum that touches the
+    # limit it is small, not zero: below 1e-6 s bounds the excess to 0.1 % of 35 kPa
+    # held for a second (measured 5.9e-7 s).
     assert result.problem.settings.max_dynamic_pressure_Pa == 35_000.0
-    assert float(result.trajectory.final_state[A.Q_EXCESS]) == 0.0
+    assert float(result.trajectory.final_state[A.Q_EXCESS]) < 1e-6
     assert float(result.trajectory.final_state[A.ACC_EXCESS]) == 0.0
     assert s["peak_acceleration_g"] <= 4.0 * (1 + 1e-9)
     assert s["peak_sensed_acceleration_g"] <= limits.max_acceleration_g

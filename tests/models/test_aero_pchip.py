@@ -1,0 +1,114 @@
+"""The aero tables' default, shape-preserving interpolation (PCHIP), against SciPy's
+independent ``PchipInterpolator``, with the property that makes it the default: between
+breakpoints a coefficient never leaves the range of the data around it."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import CONFIGS
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.interpolate import PchipInterpolator
+
+from edla_jax.config import ConfigError, read_toml
+from edla_jax.config.ascent import parse_ascent_config
+from edla_jax.models.aero import TableAero, pchip
+
+DEG = math.pi / 180.0
+
+#: configs/saturn_v.toml's drag table: flat subsonic, then the transonic rise.
+SATURN_MACH = np.array([0.0, 0.8, 1.0, 1.2, 1.5, 2.0, 3.0, 5.0, 10.0])
+SATURN_CD = np.array([0.30, 0.35, 0.55, 0.60, 0.50, 0.40, 0.30, 0.25, 0.22])
+
+
+def drag_table(mach, cd, interpolation="pchip"):
+    return TableAero([0.0], mach, np.zeros((1, len(mach))), np.asarray(cd)[None, :], interpolation=interpolation)
+
+
+def test_a_one_dimensional_table_is_scipys_pchip():
+    # Two implementations of the same interpolant (Fritsch-Butland tangents, SciPy's end
+    # slopes): they agree to round-off.
+    q = np.linspace(SATURN_MACH[0], SATURN_MACH[-1], 501)
+    _, cd = drag_table(SATURN_MACH, SATURN_CD)(0.0, q)
+    np.testing.assert_allclose(cd, PchipInterpolator(SATURN_MACH, SATURN_CD)(q), rtol=0, atol=1e-13)
+
+
+def test_a_two_dimensional_table_is_pchip_along_mach_then_alpha():
+    rng = np.random.default_rng(3)
+    alpha = np.array([0.0, 4.0, 10.0, 18.0, 30.0])
+    mach = np.array([0.3, 0.9, 1.1, 2.0, 4.5, 9.0])
+    lift, drag = rng.uniform(-1, 1, (5, 6)), rng.uniform(0.1, 2, (5, 6))
+    aero = TableAero(alpha, mach, lift, drag)
+    aq, mq = rng.uniform(0.0, 30.0, 50), rng.uniform(0.3, 9.0, 50)
+    cl, cd = aero(aq * DEG, mq)
+    for values, got in ((lift, cl), (drag, cd)):
+        rows = PchipInterpolator(mach, values, axis=1)(mq)  # (n_alpha, q)
+        expected = [PchipInterpolator(alpha, rows[:, k])(aq[k]) for k in range(aq.size)]
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+
+
+def test_the_saturn_v_drag_no_longer_dips_below_its_subsonic_values():
+    # The finite-difference Hermite tangent at Mach 0.8 sees the transonic rise and the
+    # cubic dips to 0.175 at Mach 0.4, below both neighbours (0.30, 0.35); PCHIP stays
+    # between them and rises monotonically.
+    _, hermite = drag_table(SATURN_MACH, SATURN_CD, "hermite")(0.0, 0.4)
+    _, shape_preserving = drag_table(SATURN_MACH, SATURN_CD)(0.0, 0.4)
+    assert float(hermite) == pytest.approx(0.175, abs=1e-9)
+    assert 0.30 < float(shape_preserving) < 0.35
+    _, subsonic = drag_table(SATURN_MACH, SATURN_CD)(0.0, np.linspace(0.0, 0.8, 81))
+    assert np.all(np.diff(np.asarray(subsonic)) >= 0.0)
+
+
+_grid = st.lists(st.floats(0.05, 5.0), min_size=1, max_size=7).map(lambda h: np.cumsum([0.0] + h))
+
+
+@settings(max_examples=25, deadline=None)
+@given(alpha=_grid, mach=_grid, seed=st.integers(0, 2**32 - 1), data=st.data())
+def test_a_coefficient_never_leaves_the_range_of_its_cell(alpha, mach, seed, data):
+    """Any table (not only monotone ones), any point: within the four corners of its
+    cell, and monotone along a row whose data are."""
+    rng = np.random.default_rng(seed)
+    drag = rng.uniform(-3.0, 3.0, (alpha.size, mach.size))
+    drag[0] = np.sort(drag[0])  # one monotone row
+    aero = TableAero(alpha, mach, np.zeros_like(drag), drag)
+    a = data.draw(st.floats(float(alpha[0]), float(alpha[-1])))
+    m = data.draw(st.floats(float(mach[0]), float(mach[-1])))
+    _, cd = aero(a * DEG, m)
+    i = min(np.searchsorted(alpha, a, side="right") - 1, max(alpha.size - 2, 0))
+    j = min(np.searchsorted(mach, m, side="right") - 1, max(mach.size - 2, 0))
+    corners = drag[i:i + 2, j:j + 2]
+    slack = 1e-12 * (1.0 + np.abs(corners).max())
+    assert corners.min() - slack <= float(cd) <= corners.max() + slack, (float(cd), corners)
+    q = np.linspace(mach[0], mach[-1], 64)
+    _, row = aero(jnp.full(q.shape, alpha[0] * DEG), q)
+    assert np.all(np.diff(np.asarray(row)) >= -slack)
+
+
+def test_pchip_is_c1_and_its_table_derivatives_are_finite_on_flat_data():
+    # Flat stretches make PCHIP's harmonic-mean tangents 0/0-prone: values, slopes and
+    # derivatives with respect to the data stay finite, and the slope is continuous
+    # across every node.
+    x = jnp.asarray([0.0, 1.0, 2.0, 3.0, 4.0])
+    y = jnp.asarray([1.0, 1.0, 1.0, 2.0, 2.0])
+    slope = jax.grad(lambda q: pchip(x, y, q[None])[0])
+    for node in (1.0, 2.0, 3.0):
+        left, right = float(slope(node - 1e-9)), float(slope(node + 1e-9))
+        assert abs(left - right) < 1e-6
+    for q in (0.5, 1.0, 2.5, 3.0, 3.5):
+        grads = jax.grad(lambda v, q=q: pchip(x, v, jnp.asarray([q]))[0])(y)
+        assert np.all(np.isfinite(np.asarray(grads))), (q, grads)
+        np.testing.assert_allclose(float(jnp.sum(grads)), 1.0, rtol=1e-12)
+
+
+def test_the_config_names_the_interpolation_and_refuses_an_unknown_one():
+    raw = read_toml(CONFIGS / "saturn_v.toml")
+    assert parse_ascent_config(raw, source="saturn_v.toml").aero.interpolation == "pchip"
+    raw["aero"]["interpolation"] = "hermite"
+    assert parse_ascent_config(raw, source="saturn_v.toml").aero.interpolation == "hermite"
+    raw["aero"]["interpolation"] = "akima"
+    with pytest.raises(ConfigError, match=r"aero\.interpolation") as err:
+        parse_ascent_config(raw, source="saturn_v.toml")
+    assert "\n" not in str(err.value)
