@@ -44,6 +44,7 @@ from ..models import (
 from ..simulation import ControlSchedules, EntryProblem, Schedule, SolverSettings, Termination
 from .errors import ConfigError
 from .files import read_toml
+from .table_files import expand_table_files
 from .schema import MAX_STEP_BUDGET, BadValue, FileConfig, MissingFor, Table, validate_file
 
 __all__ = [
@@ -121,6 +122,8 @@ class AeroConfig(Table):
     lift: Optional[list[list[float]]] = None
     drag: Optional[list[list[float]]] = None
     interpolation: Literal[TABLE_INTERPOLATIONS] = "pchip"  # type: ignore[valid-type]
+    # A CSV file (relative to the config) the table was read from (edla_jax.config.table_files).
+    file: Optional[str] = None
 
     @model_validator(mode="after")
     def _required(self):
@@ -278,7 +281,7 @@ class Config(FileConfig):
 
 def parse_config(data: dict, source: str = "<memory>") -> Config:
     """Validate a config already parsed into a dict; raises :class:`ConfigError`."""
-    cfg = validate_file(Config, data, source)
+    cfg = validate_file(Config, expand_table_files(data, source, (("vehicle", "aero"),)), source)
     # Cross-table checks.
     t = cfg.termination
     h0 = initial_altitude_m(cfg)
