@@ -27,7 +27,7 @@ from ..theory import PROPELLANTS
 from .entry import AeroConfig, AtmosphereConfig, DynamicsConfig, PlanetConfig, aero_of, build_atmosphere, build_planet
 from .errors import ConfigError
 from .files import read_toml
-from .table_files import expand_table_files
+from .table_files import expand_atmosphere_file, expand_table_files
 from .schema import MAX_ITERATIONS, MAX_STEP_BUDGET, BadValue, FileConfig, MissingFor, Table, validate_file
 
 __all__ = [
@@ -177,7 +177,8 @@ class AscentFileConfig(FileConfig):
 
 def parse_ascent_config(data: dict, source: str = "<memory>") -> AscentFileConfig:
     """Validate a chapter-3 config dict; raises :class:`ConfigError`."""
-    return validate_file(AscentFileConfig, expand_table_files(data, source, (("aero",),)), source)
+    data = expand_atmosphere_file(expand_table_files(data, source, (("aero",),)), source)
+    return validate_file(AscentFileConfig, data, source)
 
 
 def load_ascent_config(path: str | Path) -> AscentFileConfig:

@@ -36,6 +36,7 @@ from ..models import (
     Propulsion,
     SuttonGraves,
     TableAero,
+    TabulatedAtmosphere,
     Vacuum,
     Vehicle,
     mars_exponential,
@@ -44,7 +45,7 @@ from ..models import (
 from ..simulation import ControlSchedules, EntryProblem, Schedule, SolverSettings, Termination
 from .errors import ConfigError
 from .files import read_toml
-from .table_files import expand_table_files
+from .table_files import MAX_TABLE_FILE_ROWS, expand_atmosphere_file, expand_table_files
 from .schema import MAX_STEP_BUDGET, BadValue, FileConfig, MissingFor, Table, validate_file
 
 __all__ = [
@@ -73,6 +74,9 @@ __all__ = [
 # The saved grid is allocated for the whole of max_time_s: bound it so that a typo in
 # save_dt_s cannot ask for gigabytes (10^6 points x 8 states x 8 bytes = 64 MB).
 MAX_SAVED_POINTS = 1_000_000
+# An atmosphere table's rows: the interpolation costs a search per evaluation and the
+# table sits in every compiled program; 10^5 rows is far finer than any profile.
+MAX_ATMOSPHERE_TABLE_ROWS = MAX_TABLE_FILE_ROWS
 
 
 class PlanetConfig(Table):
@@ -89,18 +93,40 @@ class PlanetConfig(Table):
         return self
 
 
+class AtmosphereTableConfig(Table):
+    altitude_m: list[float] = Field(min_length=2, max_length=MAX_ATMOSPHERE_TABLE_ROWS)
+    density_kg_m3: list[float] = Field(min_length=2, max_length=MAX_ATMOSPHERE_TABLE_ROWS)
+    temperature_K: list[float] = Field(min_length=2, max_length=MAX_ATMOSPHERE_TABLE_ROWS)
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        n = len(self.altitude_m)
+        for key in ("density_kg_m3", "temperature_K"):
+            if len(getattr(self, key)) != n:
+                raise BadValue(key, f"{n} values, one per altitude_m (got {len(getattr(self, key))})")
+            if any(not v > 0 for v in getattr(self, key)):
+                raise BadValue(key, "values > 0")
+        if any(b <= a for a, b in zip(self.altitude_m, self.altitude_m[1:])):
+            raise BadValue("altitude_m", "strictly increasing altitudes")
+        return self
+
+
 class AtmosphereConfig(Table):
-    model: Literal["ussa1976", "exponential", "isothermal", "mars_exponential", "none"] = "ussa1976"
+    model: Literal["ussa1976", "exponential", "isothermal", "mars_exponential", "table", "none"] = "ussa1976"
     rho0_kg_m3: Optional[float] = Field(None, gt=0)
     scale_height_m: Optional[float] = Field(None, gt=0)
     temperature_K: Optional[float] = Field(None, gt=0)
     gas_constant_J_kgK: Optional[float] = Field(None, gt=0)
     heat_capacity_ratio: Optional[float] = Field(None, gt=1)
     density_scale: float = Field(1.0, gt=0)
+    table: Optional[AtmosphereTableConfig] = None
+    # A CSV file (relative to the config) the table was read from (edla_jax.config.table_files).
+    file: Optional[str] = None
 
     @model_validator(mode="after")
     def _required(self):
-        needs = {"exponential": ("rho0_kg_m3", "scale_height_m"), "isothermal": ("rho0_kg_m3", "temperature_K")}
+        needs = {"exponential": ("rho0_kg_m3", "scale_height_m"), "isothermal": ("rho0_kg_m3", "temperature_K"),
+                 "table": ("table", "gas_constant_J_kgK", "heat_capacity_ratio")}
         for key in needs.get(self.model, ()):
             if getattr(self, key) is None:
                 raise MissingFor(key, f"model '{self.model}'")
@@ -281,7 +307,8 @@ class Config(FileConfig):
 
 def parse_config(data: dict, source: str = "<memory>") -> Config:
     """Validate a config already parsed into a dict; raises :class:`ConfigError`."""
-    cfg = validate_file(Config, expand_table_files(data, source, (("vehicle", "aero"),)), source)
+    data = expand_atmosphere_file(expand_table_files(data, source, (("vehicle", "aero"),)), source)
+    cfg = validate_file(Config, data, source)
     # Cross-table checks.
     t = cfg.termination
     h0 = initial_altitude_m(cfg)
@@ -332,6 +359,12 @@ def build_atmosphere(cfg: Config, planet=None):
     if a.model == "isothermal":
         return Isothermal(
             rho0_kg_m3=a.rho0_kg_m3 * a.density_scale, radius_m=planet.radius_m, g0_mps2=planet.g0_mps2, **optional
+        )
+    if a.model == "table":
+        return TabulatedAtmosphere(
+            altitude_m=a.table.altitude_m, density_kg_m3=[rho * a.density_scale for rho in a.table.density_kg_m3],
+            temperature_K=a.table.temperature_K, gas_constant_J_kgK=a.gas_constant_J_kgK,
+            heat_capacity_ratio=a.heat_capacity_ratio,
         )
     if a.model == "mars_exponential":
         base = mars_exponential()

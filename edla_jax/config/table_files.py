@@ -1,4 +1,4 @@
-"""Aerodynamic tables read from CSV files named in a config.
+"""Aerodynamic and atmosphere tables read from CSV files named in a config.
 
 An ``aero`` table (``[vehicle.aero]`` of an entry config, ``[aero]`` of an ascent config)
 with ``model = "table"`` may give ``file = "drag.csv"`` instead of the inline
@@ -10,7 +10,11 @@ file. The CSV is tidy, one row per breakpoint, with a header naming its columns:
 * the rows form the full (alpha_deg, mach) grid, each pair once, in any order;
 * every value is a finite number; ``#`` starts a comment line.
 
-The file is read before the config is validated, so its table goes through the same
+``[atmosphere]`` with ``model = "table"`` may give ``file = "mars.csv"`` instead of an
+inline ``[atmosphere.table]``: columns ``altitude_m``, ``density_kg_m3`` and
+``temperature_K`` (all required), rows in any order.
+
+A file is read before the config is validated, so its table goes through the same
 checks as an inline one; every problem is one :class:`ConfigError` naming ``<table>.file``.
 """
 
@@ -23,7 +27,8 @@ from typing import Any
 
 from .errors import ConfigError
 
-__all__ = ["MAX_TABLE_FILE_BYTES", "MAX_TABLE_FILE_ROWS", "expand_table_files", "read_aero_csv"]
+__all__ = ["MAX_TABLE_FILE_BYTES", "MAX_TABLE_FILE_ROWS", "expand_atmosphere_file", "expand_table_files", "read_aero_csv",
+           "read_atmosphere_csv", "read_csv_columns"]
 
 #: The largest aero CSV read, bytes, and its most rows: tables are small, a larger
 #: file is a mistake (a trajectory named in its place).
@@ -31,12 +36,14 @@ MAX_TABLE_FILE_BYTES = 10_000_000
 MAX_TABLE_FILE_ROWS = 100_000
 
 _INLINE_KEYS = ("alpha_deg", "mach", "lift", "drag")
-_COLUMNS = ("alpha_deg", "mach", "lift", "drag")
+_AERO_COLUMNS = ("alpha_deg", "mach", "lift", "drag")
+_ATMOSPHERE_COLUMNS = ("altitude_m", "density_kg_m3", "temperature_K")
 
 
-def read_aero_csv(path: Path, source: str, key: str) -> dict[str, list]:
-    """The inline table keys (``alpha_deg``, ``mach``, ``drag`` and ``lift`` when the file
-    has it) of the aero CSV at ``path``; raises :class:`ConfigError` naming ``key``."""
+def read_csv_columns(path: Path, source: str, key: str, allowed: tuple[str, ...],
+                     required: tuple[str, ...]) -> dict[str, list[float]]:
+    """The numeric columns of a tidy CSV file with a header (``allowed`` names, the
+    ``required`` ones present); raises :class:`ConfigError` naming ``key``."""
 
     def fail(expected: str):
         raise ConfigError(source, key, expected)
@@ -58,12 +65,12 @@ def read_aero_csv(path: Path, source: str, key: str) -> dict[str, list]:
         fail(f"at most {MAX_TABLE_FILE_ROWS} rows, got {len(lines) - 1} in {str(path)!r}")
     rows = list(csv.reader(line for _, line in lines))
     header = [h.strip() for h in rows[0]]
-    unknown = [h for h in header if h not in _COLUMNS]
+    unknown = [h for h in header if h not in allowed]
     if unknown or len(set(header)) != len(header):
-        fail(f"a header of distinct columns among {list(_COLUMNS)}, got {header} in {str(path)!r}")
-    for required in ("mach", "drag"):
-        if required not in header:
-            fail(f"a '{required}' column, got columns {header} in {str(path)!r}")
+        fail(f"a header of distinct columns among {list(allowed)}, got {header} in {str(path)!r}")
+    for name in required:
+        if name not in header:
+            fail(f"a '{name}' column, got columns {header} in {str(path)!r}")
     columns: dict[str, list[float]] = {h: [] for h in header}
     for (line_no, _), row in zip(lines[1:], rows[1:]):
         if len(row) != len(header):
@@ -76,8 +83,19 @@ def read_aero_csv(path: Path, source: str, key: str) -> dict[str, list]:
             if not math.isfinite(value):
                 fail(f"a finite number for '{name}' on line {line_no} of {str(path)!r}, got {cell.strip()!r}")
             columns[name].append(value)
-    if not columns["mach"]:
+    if not columns[required[0]]:
         fail(f"at least one row of data, got none in {str(path)!r}")
+    return columns
+
+
+def read_aero_csv(path: Path, source: str, key: str) -> dict[str, list]:
+    """The inline table keys (``alpha_deg``, ``mach``, ``drag`` and ``lift`` when the file
+    has it) of the aero CSV at ``path``; raises :class:`ConfigError` naming ``key``."""
+    columns = read_csv_columns(path, source, key, _AERO_COLUMNS, ("mach", "drag"))
+
+    def fail(expected: str):
+        raise ConfigError(source, key, expected)
+
     alphas = columns.get("alpha_deg", [0.0] * len(columns["mach"]))
     alpha_grid, mach_grid = sorted(set(alphas)), sorted(set(columns["mach"]))
     cells: dict[tuple[float, float], int] = {}
@@ -96,10 +114,19 @@ def read_aero_csv(path: Path, source: str, key: str) -> dict[str, list]:
     return table
 
 
+def read_atmosphere_csv(path: Path, source: str, key: str) -> dict[str, list]:
+    """The ``[atmosphere.table]`` keys (``altitude_m``, ``density_kg_m3``,
+    ``temperature_K``) of the atmosphere CSV at ``path``, sorted by altitude; raises
+    :class:`ConfigError` naming ``key``."""
+    columns = read_csv_columns(path, source, key, _ATMOSPHERE_COLUMNS, _ATMOSPHERE_COLUMNS)
+    order = sorted(range(len(columns["altitude_m"])), key=lambda i: columns["altitude_m"][i])
+    return {name: [columns[name][i] for i in order] for name in _ATMOSPHERE_COLUMNS}
+
+
 def expand_table_files(data: dict, source: str, tables: tuple[tuple[str, ...], ...]) -> dict:
     """``data`` with every aero table at the key paths ``tables`` that names a ``file``
     filled in from it (a copy where anything changes; ``data`` itself is not modified)."""
-    base = Path(source).parent if source and not source.startswith("<") else Path.cwd()
+    base = _base(source)
     for path in tables:
         table: Any = data
         for part in path:
@@ -129,3 +156,26 @@ def _replaced(data: dict, path: tuple[str, ...], value: dict) -> dict:
     else:
         out[path[0]] = _replaced(data[path[0]], path[1:], value)
     return out
+
+
+def expand_atmosphere_file(data: dict, source: str) -> dict:
+    """``data`` with ``[atmosphere] file`` read into ``[atmosphere.table]`` (a copy where
+    anything changes)."""
+    table = data.get("atmosphere")
+    if not isinstance(table, dict) or "file" not in table:
+        return data
+    name = table["file"]
+    if not isinstance(name, str) or not name.strip():
+        raise ConfigError(source, "atmosphere.file", f"a CSV file name (a string), got {name!r}")
+    if table.get("model", "ussa1976") != "table":
+        raise ConfigError(source, "atmosphere.file", f"model = \"table\" with a file, got model = {table.get('model', 'ussa1976')!r}")
+    if "table" in table:
+        raise ConfigError(source, "atmosphere.table", "either file or an inline [atmosphere.table], not both")
+    filled = dict(table)
+    filled["table"] = read_atmosphere_csv(_base(source) / name, source, "atmosphere.file")
+    return _replaced(data, ("atmosphere",), filled)
+
+
+def _base(source: str) -> Path:
+    """The folder file names in the config ``source`` are relative to."""
+    return Path(source).parent if source and not source.startswith("<") else Path.cwd()

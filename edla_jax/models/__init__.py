@@ -44,6 +44,7 @@ from .loads import dynamic_pressure_Pa as dynamic_pressure_Pa
 from .loads import load_factor_g as load_factor_g
 from .loads import mach_number as mach_number
 from .perturbed_atmosphere import PerturbedAtmosphere as PerturbedAtmosphere
+from .tabulated_atmosphere import TabulatedAtmosphere as TabulatedAtmosphere
 from .perturbed_atmosphere import catmull_rom as catmull_rom
 from .planet import EARTH as EARTH
 from .planet import MARS as MARS

@@ -94,3 +94,58 @@ def test_a_file_beside_inline_breakpoints_or_on_another_model_is_refused(tmp_pat
     data["vehicle"]["aero"] = {"model": "constant", "drag_coefficient": 1.0, "file": "aero.csv"}
     with pytest.raises(ConfigError, match=r"vehicle\.aero\.file.*model = \"table\""):
         parse_config(data, source=str(tmp_path / "entry.toml"))
+
+
+MSL = read_toml(CONFIGS / "msl.toml")
+
+
+def _atmosphere(tmp_path, **atmosphere):
+    data = copy.deepcopy(MSL)
+    data["atmosphere"] = {"model": "table", "gas_constant_J_kgK": 190.8, "heat_capacity_ratio": 1.29, **atmosphere}
+    return parse_config(data, source=str(tmp_path / "mars.toml"))
+
+
+def test_an_atmosphere_csv_in_any_row_order_is_the_inline_table(tmp_path):
+    rows = [(2172.0, 0.01187, 209.39), (9921.0, 0.006113, 192.08), (4825.0, 0.009509, 203.59)]
+    (tmp_path / "mars.csv").write_text("# a profile\ntemperature_K,altitude_m,density_kg_m3\n"
+                                       + "".join(f"{t},{h},{d}\n" for h, d, t in rows))
+    from_file = _atmosphere(tmp_path, file="mars.csv")
+    ordered = sorted(rows)
+    inline = _atmosphere(tmp_path, table={"altitude_m": [r[0] for r in ordered], "density_kg_m3": [r[1] for r in ordered],
+                                          "temperature_K": [r[2] for r in ordered]})
+    assert from_file.atmosphere.table == inline.atmosphere.table
+    from edla_jax.config import build_atmosphere
+    air = build_atmosphere(from_file)(5000.0)
+    assert 0.006113 < float(air.density_kg_m3) < 0.01187
+
+
+def test_the_shipped_mars_profile_is_read_and_falls_with_altitude():
+    cfg = parse_config(read_toml(CONFIGS / "msl_tes_atmosphere.toml"), source=str(CONFIGS / "msl_tes_atmosphere.toml"))
+    table = cfg.atmosphere.table
+    assert len(table.altitude_m) == 27 and table.altitude_m[0] == 2172.0 and table.altitude_m[-1] == 57546.0
+    assert all(b < a for a, b in zip(table.density_kg_m3, table.density_kg_m3[1:]))
+
+
+@pytest.mark.parametrize("atmosphere,key,expected", [
+    (dict(file="missing.csv"), "atmosphere.file", "readable CSV"),
+    (dict(file="mars.csv", table={"altitude_m": [0.0, 1.0], "density_kg_m3": [1.0, 0.5], "temperature_K": [200.0, 200.0]}),
+     "atmosphere.table", "not both"),
+    (dict(table={"altitude_m": [0.0, 1.0, 2.0], "density_kg_m3": [1.0, 0.5], "temperature_K": [200.0, 200.0, 200.0]}),
+     "atmosphere.table.density_kg_m3", "one per altitude_m"),
+    (dict(table={"altitude_m": [1.0, 0.0], "density_kg_m3": [1.0, 0.5], "temperature_K": [200.0, 200.0]}),
+     "atmosphere.table.altitude_m", "increasing"),
+    (dict(), "atmosphere.table", ""),
+])
+def test_a_bad_atmosphere_table_is_one_line_naming_the_key(tmp_path, atmosphere, key, expected):
+    (tmp_path / "mars.csv").write_text("altitude_m,density_kg_m3,temperature_K\n0,1,200\n1000,0.9,199\n")
+    with pytest.raises(ConfigError) as err:
+        _atmosphere(tmp_path, **atmosphere)
+    assert err.value.key == key and expected in str(err.value) and "\n" not in str(err.value), str(err.value)
+
+
+def test_an_atmosphere_table_needs_its_gas_constant(tmp_path):
+    data = copy.deepcopy(MSL)
+    data["atmosphere"] = {"model": "table", "heat_capacity_ratio": 1.29,
+                          "table": {"altitude_m": [0.0, 1.0], "density_kg_m3": [1.0, 0.5], "temperature_K": [200.0, 200.0]}}
+    with pytest.raises(ConfigError, match="gas_constant_J_kgK"):
+        parse_config(data, source=str(tmp_path / "mars.toml"))
