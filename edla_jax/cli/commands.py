@@ -32,6 +32,7 @@ from ..simulation import TrajectoryStatus
 
 __all__ = [
     "command_ascent",
+    "command_check",
     "command_dispersion",
     "command_figures",
     "command_optimise",
@@ -58,6 +59,57 @@ def _status_text(name: str) -> str:
         return TrajectoryStatus[name].message
     except KeyError:
         return name
+
+
+def _entry_checks(config) -> list[str]:
+    """Validate every table of an entry config for the commands that read it (nothing
+    runs); the commands it is valid for."""
+    from ..config import build_problem
+
+    build_problem(config)  # the models' own checks (table shapes, finite values)
+    commands = ["simulate"]
+    if config.guidance is not None:
+        parse_guidance(config)
+    if config.batch is not None and config.robust is not None:
+        raise ConfigError(config.source, "batch", "either a [batch] or a [robust] table, not both")
+    if config.batch is not None:
+        parse_batch(config)
+        commands.append("optimise (batch)")
+    elif config.robust is not None:
+        spec = read_robust_spec(config)
+        robust_options(config, spec)
+        if spec.nominal_first:
+            read_optimise_tables(config)
+        commands.append("optimise (robust)")
+    elif config.objective is not None:
+        read_optimise_tables(config)
+        commands.append("optimise")
+    if config.dispersion is not None:
+        parse_dispersion(config)
+        commands.append("dispersion")
+    return commands
+
+
+def command_check(args) -> int:
+    """``edla-jax check CONFIG``: validate the config for every command that reads it,
+    running and writing nothing; exit 0 and one line naming those commands, or exit 2
+    and the one-line error."""
+    from ..config import read_toml
+
+    data = read_toml(args.config)
+    if "stages" in data or "launch" in data or "staging" in data:
+        config = load_ascent_config(args.config)
+        commands = []
+        if config.ascent is not None:
+            build_ascent_problem(config)
+            commands.append("ascent")
+        if config.staging is not None:
+            require_staging(config)
+            commands.append("staging")
+    else:
+        commands = _entry_checks(load_config(args.config))
+    print(f"{args.config}: valid for {', '.join(commands) if commands else 'no command'}")
+    return 0
 
 
 def command_simulate(args) -> int:

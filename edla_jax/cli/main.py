@@ -63,6 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="edla-jax", description="Entry, descent, landing and ascent trajectories in JAX."
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def command(name: str, help: str, handler, default_out: str, config: bool = True):
@@ -100,7 +101,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     command("figures", "regenerate the lecture notes' figures from the theory and the full equations of motion",
             _handler("command_figures"), "out/figures", config=False)
+
+    chk = sub.add_parser("check", help="validate a config for the commands that read it, running nothing",
+                         description="validate a config for the commands that read it, running nothing")
+    chk.add_argument("config", help="TOML config file")
+    chk.set_defaults(func=_handler("command_check"), out=None)
     return parser
+
+
+def _version() -> str:
+    """The installed package's version (without importing the package, so that
+    ``--version`` answers without starting JAX)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("edla_jax")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -114,7 +131,8 @@ def main(argv: list[str] | None = None) -> int:
     from ..io import OutputFolderError, check_output_folder
 
     try:
-        check_output_folder(args.out)  # before any work: a run must not fail at its last step
+        if args.out is not None:
+            check_output_folder(args.out)  # before any work: a run must not fail at its last step
         return args.func(args)
     except ConfigError as err:
         print(f"edla-jax: error: {err}", file=sys.stderr)
