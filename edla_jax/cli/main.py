@@ -135,7 +135,8 @@ def main(argv: list[str] | None = None) -> int:
             check_output_folder(args.out)  # before any work: a run must not fail at its last step
         return args.func(args)
     except ConfigError as err:
-        print(f"edla-jax: error: {err}", file=sys.stderr)
+        for line in err.lines():  # every problem the validation found, one line each
+            print(f"edla-jax: error: {line}", file=sys.stderr)
         return 2
     except OutputFolderError as err:
         print(f"edla-jax: error: --out {args.out!r}: {err}", file=sys.stderr)

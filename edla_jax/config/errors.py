@@ -8,12 +8,19 @@ __all__ = ["ConfigError"]
 
 
 class ConfigError(Exception):
-    """A config that cannot be used; ``str(err)`` is the one-line message."""
+    """A config that cannot be used; ``str(err)`` is the one-line message of its first
+    problem, :attr:`others` the further problems found in the same pass (each a
+    :class:`ConfigError` of its own), :meth:`lines` all of them, one line each."""
 
-    def __init__(self, path: str | Path, key: str | None, expected: str):
+    def __init__(self, path: str | Path, key: str | None, expected: str, others: tuple[ConfigError, ...] = ()):
         self.path, self.key, self.expected = str(path), key, expected
+        self.others = tuple(others)
         where = f"{_printable(self.path)}: key '{_printable(key)}'" if key else _printable(self.path)
         super().__init__(f"{where}: {_printable(expected)}")
+
+    def lines(self) -> list[str]:
+        """Every problem's one-line message, the first first."""
+        return [str(self), *(str(other) for other in self.others)]
 
 
 def _printable(text: str) -> str:

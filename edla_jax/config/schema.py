@@ -152,12 +152,24 @@ def validate_model(model: type[BaseModel], data: Any, source: str | Path = "<mem
         # A misspelt key is reported twice by pydantic: as unknown, and its intended
         # name as missing. The unknown one (with its "did you mean") says more.
         errors = sorted(err.errors(), key=lambda e: e["type"] != "extra_forbidden")
-        first = errors[0]
-        key, expected = _describe(first, model)
-        if prefix:
-            key = f"{prefix}.{key}" if key else prefix
-        more = f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})" if len(errors) > 1 else ""
-        raise ConfigError(source, key or None, expected + more) from None
+        # ... so a missing key that an unknown sibling's "did you mean" names is not a
+        # problem of its own.
+        suggested = set()
+        for e in errors:
+            if e["type"] == "extra_forbidden":
+                near = difflib.get_close_matches(str(e["loc"][-1]), _fields_of(model, tuple(e["loc"])[:-1]), n=1)
+                if near:
+                    suggested.add((*tuple(e["loc"])[:-1], near[0]))
+        problems = []
+        for e in errors:
+            if e["type"] == "missing" and tuple(e["loc"]) in suggested:
+                continue
+            key, expected = _describe(e, model)
+            if prefix:
+                key = f"{prefix}.{key}" if key else prefix
+            problems.append(ConfigError(source, key or None, expected))
+        first, *others = problems
+        raise ConfigError(first.path, first.key, first.expected, others=tuple(others)) from None
 
 
 def validate_file(model: type[FileConfig], data: Any, source: str | Path = "<memory>") -> FileConfig:

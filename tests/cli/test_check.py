@@ -44,3 +44,19 @@ def test_version_answers_with_the_installed_version(capsys):
         main(["--version"])
     assert exit_.value.code == 0
     assert capsys.readouterr().out.strip() == f"edla-jax {version('edla_jax')}"
+
+
+def test_three_independent_mistakes_give_three_lines(tmp_path, capsys):
+    text = (ROOT / "configs" / "apollo10.toml").read_text()
+    bad = tmp_path / "bad.toml"
+    # A misspelt key (reported once: not also as its intended name missing), a negative
+    # mass and a word for a number.
+    text = text.replace("reference_area_m2", "refrence_area_m2", 1).replace("mass_kg = ", "mass_kg = -", 1)
+    text = text.replace("speed_mps = 11067.15", 'speed_mps = "fast"', 1)
+    bad.write_text(text)
+    assert main(["check", str(bad)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 3, lines
+    assert "vehicle.refrence_area_m2" in lines[0] and "did you mean 'reference_area_m2'" in lines[0]
+    assert any("vehicle.mass_kg" in line and "> 0" in line for line in lines)
+    assert any("initial.speed_mps" in line and "number" in line for line in lines)
