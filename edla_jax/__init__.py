@@ -12,9 +12,8 @@ on a loaded config (:mod:`~edla_jax.jobs`); the command line (:mod:`~edla_jax.cl
 names below are the public surface, imported on first use so that a command pays only for
 what it runs.
 
-Importing the package turns on float64 (``jax_enable_x64``; through ``JAX_ENABLE_X64`` when
-JAX is not imported yet, so that importing the package does not import JAX), the one
-global setting it changes: entry trajectories span speeds of 10 km/s down to metres per second and
+Importing the package turns on float64 (``jax_enable_x64``), the one global setting it
+changes: entry trajectories span speeds of 10 km/s down to metres per second and
 densities over eight decades, and the gradient checks need double precision. Set
 ``EDLA_JAX_FLOAT32=1`` before importing to keep JAX's float32 default (for large batches on
 accelerators).
@@ -22,18 +21,14 @@ accelerators).
 
 import importlib as _importlib
 import os as _os
-import sys as _sys
 from importlib.metadata import PackageNotFoundError as _NotFound
 from importlib.metadata import version as _version
 from typing import TYPE_CHECKING
 
+import jax as _jax
+
 if _os.environ.get("EDLA_JAX_FLOAT32", "") not in ("1", "true", "yes"):
-    if "jax" in _sys.modules:
-        _sys.modules["jax"].config.update("jax_enable_x64", True)
-    else:
-        # JAX reads this when it is first imported: the package itself need not import
-        # JAX, so that the command line's --help and --version answer without it.
-        _os.environ["JAX_ENABLE_X64"] = "1"
+    _jax.config.update("jax_enable_x64", True)
 
 if TYPE_CHECKING:
     from .models import EARTH as EARTH

@@ -60,15 +60,3 @@ def test_three_independent_mistakes_give_three_lines(tmp_path, capsys):
     assert "vehicle.refrence_area_m2" in lines[0] and "did you mean 'reference_area_m2'" in lines[0]
     assert any("vehicle.mass_kg" in line and "> 0" in line for line in lines)
     assert any("initial.speed_mps" in line and "number" in line for line in lines)
-
-
-def test_the_package_and_the_parser_import_without_jax_and_float64_still_holds():
-    import subprocess
-    import sys
-
-    code = ("import sys, edla_jax, edla_jax.cli.main\n"
-            "print('jax' in sys.modules)\n"
-            "import jax.numpy as jnp\n"
-            "print(jnp.zeros(1).dtype)\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert out == ["False", "float64"], out
