@@ -61,6 +61,21 @@ def _status_text(name: str) -> str:
         return name
 
 
+def _one_optimisation_kind(config) -> None:
+    if config.batch is not None and config.robust is not None:
+        raise ConfigError(config.source, "batch", "either a [batch] or a [robust] table, not both")
+
+
+def _check_robust(config):
+    """The ``[robust]`` spec of ``config``, its options and (when it starts from the
+    nominal optimum) the nominal tables validated; raises :class:`ConfigError`."""
+    spec = read_robust_spec(config)
+    robust_options(config, spec)
+    if spec.nominal_first:
+        read_optimise_tables(config)
+    return spec
+
+
 def _entry_checks(config) -> list[str]:
     """Validate every table of an entry config for the commands that read it (nothing
     runs); the commands it is valid for."""
@@ -70,16 +85,12 @@ def _entry_checks(config) -> list[str]:
     commands = ["simulate"]
     if config.guidance is not None:
         parse_guidance(config)
-    if config.batch is not None and config.robust is not None:
-        raise ConfigError(config.source, "batch", "either a [batch] or a [robust] table, not both")
+    _one_optimisation_kind(config)
     if config.batch is not None:
         parse_batch(config)
         commands.append("optimise (batch)")
     elif config.robust is not None:
-        spec = read_robust_spec(config)
-        robust_options(config, spec)
-        if spec.nominal_first:
-            read_optimise_tables(config)
+        _check_robust(config)
         commands.append("optimise (robust)")
     elif config.objective is not None:
         read_optimise_tables(config)
@@ -94,11 +105,11 @@ def command_check(args) -> int:
     """``edla-jax check CONFIG``: validate the config for every command that reads it,
     running and writing nothing; exit 0 and one line naming those commands, or exit 2
     and the one-line error."""
-    from ..config import read_toml
+    from ..config import parse_ascent_config, parse_config, read_toml
 
-    data = read_toml(args.config)
+    data = read_toml(args.config)  # read once: its tables say which schema it is written to
     if "stages" in data or "launch" in data or "staging" in data:
-        config = load_ascent_config(args.config)
+        config = parse_ascent_config(data, source=str(args.config))
         commands = []
         if config.ascent is not None:
             build_ascent_problem(config)
@@ -107,7 +118,7 @@ def command_check(args) -> int:
             require_staging(config)
             commands.append("staging")
     else:
-        commands = _entry_checks(load_config(args.config))
+        commands = _entry_checks(parse_config(data, source=str(args.config)))
     print(f"{args.config}: valid for {', '.join(commands) if commands else 'no command'}")
     return 0
 
@@ -153,8 +164,7 @@ def command_optimise(args) -> int:
     """``edla-jax optimise CONFIG``: the nominal optimisation, or the batched one (a
     ``[batch]`` table) or the robust one (a ``[robust]`` table)."""
     config = load_config(args.config)
-    if config.batch is not None and config.robust is not None:
-        raise ConfigError(config.source, "batch", "either a [batch] or a [robust] table, not both")
+    _one_optimisation_kind(config)
     if config.batch is not None:
         return _optimise_batch(args, config)
     if config.robust is not None:
@@ -221,10 +231,7 @@ def _optimise_robust(args, config) -> int:
     """``edla-jax optimise`` for a config with ``[robust]``: ``summary.json``,
     ``controls.npz`` (both schedules), ``history.csv`` (the robust SQP),
     ``validation_samples.npz`` and the figures."""
-    spec = read_robust_spec(config)  # bad input: ConfigError (exit 2) before anything runs
-    robust_options(config, spec)
-    if spec.nominal_first:
-        read_optimise_tables(config)
+    _check_robust(config)  # bad input: ConfigError (exit 2) before anything runs
     from ..jobs import run_robust
     from ..plots import plot_robust
 

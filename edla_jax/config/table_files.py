@@ -35,7 +35,7 @@ __all__ = ["MAX_TABLE_FILE_BYTES", "MAX_TABLE_FILE_ROWS", "expand_atmosphere_fil
 MAX_TABLE_FILE_BYTES = 10_000_000
 MAX_TABLE_FILE_ROWS = 100_000
 
-_INLINE_KEYS = ("alpha_deg", "mach", "lift", "drag")
+# The inline keys of an aero table, which are also its CSV columns.
 _AERO_COLUMNS = ("alpha_deg", "mach", "lift", "drag")
 _ATMOSPHERE_COLUMNS = ("altitude_m", "density_kg_m3", "temperature_K")
 
@@ -139,9 +139,9 @@ def expand_table_files(data: dict, source: str, tables: tuple[tuple[str, ...], .
             raise ConfigError(source, f"{key}.file", f"a CSV file name (a string), got {name!r}")
         if table.get("model", "constant") != "table":
             raise ConfigError(source, f"{key}.file", f"model = \"table\" with a file, got model = {table.get('model', 'constant')!r}")
-        inline = [k for k in _INLINE_KEYS if k in table]
+        inline = [k for k in _AERO_COLUMNS if k in table]
         if inline:
-            raise ConfigError(source, f"{key}.{inline[0]}", f"either file or the inline {list(_INLINE_KEYS)}, not both")
+            raise ConfigError(source, f"{key}.{inline[0]}", f"either file or the inline {list(_AERO_COLUMNS)}, not both")
         filled = dict(table)
         filled.update(read_aero_csv(base / name, source, f"{key}.file"))
         data = _replaced(data, path, filled)
