@@ -1,6 +1,6 @@
 """Simulation: control schedules, the forces at a state, the entry problem pytree, the
 adaptive diffrax integrator with exact terminating events, the fixed-step RK4 batch
-integrator, the staged ascent, the outcome type family and the status enumerations.
+integrator, the multi-phase flight to the ground (parachutes, jettisons), the staged ascent, the outcome type family and the status enumerations.
 
 Functions are written for one trajectory (batch them with ``jax.vmap``), pure, and
 differentiable through their events. This layer may import :mod:`edla_jax.models` and
@@ -40,6 +40,14 @@ from .outcome import AbstractOutcome as AbstractOutcome
 from .outcome import FlightOutcome as FlightOutcome
 from .outcome import outcome_fields as outcome_fields
 from .outcome import peak_fields as peak_fields
+from .phases import TRIGGER_QUANTITIES as TRIGGER_QUANTITIES
+from .phases import DeployWindow as DeployWindow
+from .phases import Parachute as Parachute
+from .phases import Phase as Phase
+from .phases import PhasedProblem as PhasedProblem
+from .phases import PhasedTrajectory as PhasedTrajectory
+from .phases import Trigger as Trigger
+from .phases import simulate_phases as simulate_phases
 from .problem import HEAT_LOAD as HEAT_LOAD
 from .problem import EntryProblem as EntryProblem
 from .problem import SolverSettings as SolverSettings

@@ -85,20 +85,23 @@ def _events() -> diffrax.Event:
     )
 
 
-def _rk4_propagate(problem: EntryProblem, t0: Array, y0: Array, tau: Array, substeps: int = 8) -> Array:
-    """State at ``t0 + tau`` by ``substeps`` classical RK4 steps from ``(t0, y0)``;
-    ``tau`` may be negative. Used over at most one save interval, where its error
-    (~(tau/substeps)^4 of the dynamics' time scale) is far below the solver tolerance."""
+def _rk4_propagate(field, args, t0: Array, y0: Array, tau: Array, substeps: int = 8) -> Array:
+    """State at ``t0 + tau`` by ``substeps`` classical RK4 steps of ``field(t, y, args)``
+    from ``(t0, y0)``; ``tau`` may be negative. Used over at most one save interval, where
+    its error (~(tau/substeps)^4 of the dynamics' time scale) is far below the solver
+    tolerance."""
     h = tau / substeps
 
     def step(i, y):
-        return rk4_step(lambda t, y: vector_field(t, y, problem), t0 + i * h, y, h)
+        return rk4_step(lambda t, y: field(t, y, args), t0 + i * h, y, h)
 
     return jax.lax.fori_loop(0, substeps, step, y0)
 
 
-def _refined_peaks(quantities, problem: EntryProblem, ts, ys, values, valid, final_values, t_end, dt) -> tuple[Array, Array]:
-    """Peaks of the quantities ``quantities(t, y, problem) -> (Q,)`` along the trajectory,
+def _refined_peaks(quantities, problem, ts, ys, values, valid, final_values, t_end, dt,
+                   field=vector_field) -> tuple[Array, Array]:
+    """Peaks of the quantities ``quantities(t, y, problem) -> (Q,)`` along the trajectory
+    of ``field(t, y, problem)`` (the entry problem's :func:`vector_field` by default),
     located between the save points.
 
     Each quantity's largest grid value is refined by Newton's method on ``phi(tau)``, the
@@ -140,19 +143,19 @@ def _refined_peaks(quantities, problem: EntryProblem, ts, ys, values, valid, fin
         state_c, problem_c = jax.lax.stop_gradient((state_k, problem))
 
         def rate(t, y):
-            f = vector_field(t, y, problem_c)
+            f = field(t, y, problem_c)
             return jax.jvp(lambda t, y: quantity(t, y, problem_c), (t, y), (jnp.ones_like(t), f))[1]
 
         def newton_step(_, tau):
             t = t_k + tau
-            y = _rk4_propagate(problem_c, t_k, state_c, tau)
-            slope, bend = jax.jvp(rate, (t, y), (jnp.ones_like(t), vector_field(t, y, problem_c)))
+            y = _rk4_propagate(field, problem_c, t_k, state_c, tau)
+            slope, bend = jax.jvp(rate, (t, y), (jnp.ones_like(t), field(t, y, problem_c)))
             concave = bend < 0.0
             return jnp.where(concave, jnp.clip(tau - slope / jnp.where(concave, bend, -1.0), -dt, dt), tau)
 
         tau = jax.lax.fori_loop(0, 3, newton_step, jnp.clip(-0.5 * dt * (y2 - y0) / safe_curvature, -dt, dt))
         tau = jax.lax.stop_gradient(jnp.where(interior, tau, 0.0))
-        refined = quantity(t_k + tau, _rk4_propagate(problem, t_k, state_k, tau), problem)
+        refined = quantity(t_k + tau, _rk4_propagate(field, problem, t_k, state_k, tau), problem)
         moved = interior & (refined > y1)
         peak = jnp.where(moved, refined, y1)
         time = jnp.where(moved, t_k + tau, t_k)
