@@ -21,6 +21,7 @@ from ..config import (
     load_config,
     parse_batch,
     parse_dispersion,
+    build_phased_problem,
     parse_guidance,
     read_optimise_tables,
     read_robust_spec,
@@ -83,6 +84,9 @@ def _entry_checks(config) -> list[str]:
 
     build_problem(config)  # the models' own checks (table shapes, finite values)
     commands = ["simulate"]
+    if config.phases or config.parachutes:
+        build_phased_problem(config)
+        commands[0] = "simulate (to the ground)"
     if config.guidance is not None:
         parse_guidance(config)
     _one_optimisation_kind(config)
@@ -128,8 +132,10 @@ def command_simulate(args) -> int:
     with ``[guidance]``, the closed-loop flight and ``guidance_history.csv`` too."""
     config = load_config(args.config)
     guidance = parse_guidance(config) if config.guidance is not None else None  # bad input ends here
+    if config.phases or config.parachutes:
+        build_phased_problem(config)
     from ..jobs import run_simulate
-    from ..plots import plot_bank_command, plot_trajectory
+    from ..plots import plot_bank_command, plot_descent, plot_trajectory
 
     result = run_simulate(config)
     s = result.summary
@@ -146,11 +152,22 @@ def command_simulate(args) -> int:
             plot_trajectory(result.arrays, out.path, limits=_limits(config, guidance), target=target)
             if result.history is not None:
                 plot_bank_command(result.history, out.path("bank_command.png"), summary=s)
+            if "landing" in s:
+                plot_descent(result.arrays, s, out.path("descent.png"))
     print(
         f"{args.config}: {_status_text(s['status'])} at t = {s['t_final_s']:.2f} s; "
         f"peak load {s['peak_load_factor_g']:.3f} g, peak heat rate {s['peak_heat_rate_W_m2'] / 1e3:.1f} kW/m^2, "
         f"heat load {s['heat_load_J_m2'] / 1e6:.2f} MJ/m^2, peak dynamic pressure {s['peak_dynamic_pressure_Pa'] / 1e3:.2f} kPa"
     )
+    if "landing" in s:
+        land = s["landing"]
+        opened = ", ".join(f"{c['name']} at Mach {c['open_mach']:.2f} / {c['open_dynamic_pressure_Pa']:.0f} Pa"
+                           + (" OUTSIDE ITS WINDOW" if c["window_violated"] else "")
+                           for c in s["parachutes"] if c["open_s"] is not None)
+        print(f"{args.config}: landed in phase '{land['phase']}' at lat {land['latitude_deg']:.4f} deg, "
+              f"lon {land['longitude_deg']:.4f} deg, {land['speed_mps']:.2f} m/s "
+              f"(sink {-land['vertical_speed_mps']:.2f} m/s), {land['downrange_m'] / 1e3:.1f} km downrange"
+              + (f"; parachutes: {opened}" if opened else ""))
     if guidance is not None:
         g = s["guidance"]
         print(f"{args.config}: guided ({g['law']}): miss {g['miss_m'] / 1e3:.3f} km (downrange "

@@ -60,6 +60,10 @@ from .optimise import optimisation_of as optimisation_of
 from .optimise import optimisation_spec as optimisation_spec
 from .optimise import read_optimise_tables as read_optimise_tables
 from .optimise import solver_options as solver_options
+from .phases import ENTRY_PHASE as ENTRY_PHASE
+from .phases import MAX_PHASES as MAX_PHASES
+from .phases import build_phased_problem as build_phased_problem
+from .phases import parse_phases as parse_phases
 from .robust import RobustSpec as RobustSpec
 from .robust import build_robust_problem as build_robust_problem
 from .robust import model_with_seed as model_with_seed

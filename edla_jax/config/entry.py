@@ -284,7 +284,8 @@ class Config(FileConfig):
     """A validated config. Tables of the later commands (objective, constraints,
     optimiser, dispersion, robust, batch, staging, stages) are carried through unread by
     ``simulate``; ``guidance`` is read by ``simulate`` and ``dispersion``
-    (:mod:`edla_jax.config.guidance`)."""
+    (:mod:`edla_jax.config.guidance`), ``phases`` and ``parachutes`` by ``simulate``
+    (:mod:`edla_jax.config.phases`)."""
 
     planet: PlanetConfig = PlanetConfig()
     atmosphere: AtmosphereConfig = AtmosphereConfig()
@@ -303,6 +304,8 @@ class Config(FileConfig):
     batch: Optional[dict[str, Any]] = None
     staging: Optional[dict[str, Any]] = None
     stages: Optional[list[dict[str, Any]]] = None
+    phases: Optional[list[dict[str, Any]]] = None
+    parachutes: Optional[list[dict[str, Any]]] = None
 
 
 def parse_config(data: dict, source: str = "<memory>") -> Config:

@@ -3,11 +3,14 @@
 :func:`run_simulate` takes a loaded config and returns what the command writes (the
 arrays of ``trajectory.npz`` and the dict of ``summary.json``) without touching the disk.
 A config with a ``[guidance]`` table is flown in closed loop instead
-(:func:`edla_jax.jobs.guided.run_guided_flight`).
+(:func:`edla_jax.jobs.guided.run_guided_flight`); one with ``[[phases]]`` is flown to the
+ground through its phases (:func:`edla_jax.simulation.simulate_phases`), its arrays gaining
+the ``phase`` flown at each point and its summary the phases, parachutes and landing.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -15,15 +18,17 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from ..config import Config, build_problem, resolved
+from ..config import Config, ConfigError, build_phased_problem, build_problem, resolved
 from ..guidance import GuidedFlight
 from ..io import trajectory_arrays, trajectory_summary
-from ..simulation import STATUS_NAMES, Trajectory, simulate
+from ..models import great_circle_angle_rad
+from ..simulation import STATUS_NAMES, PhasedTrajectory, Trajectory, simulate, simulate_phases
 from .guided import run_guided_flight
 
 __all__ = ["SimulationResult", "run_simulate"]
 
 _simulate_jit = eqx.filter_jit(simulate)
+_simulate_phases_jit = eqx.filter_jit(simulate_phases)
 
 
 @dataclass(frozen=True)
@@ -42,6 +47,11 @@ class SimulationResult:
 def run_simulate(config: Config) -> SimulationResult:
     """Simulate the config's trajectory with its controls (``edla-jax simulate``), or
     with its ``[guidance]`` in the loop."""
+    if config.phases:
+        if config.guidance is not None:
+            raise ConfigError(config.source, "guidance", "no [guidance] table with [[phases]]: a guided entry "
+                              "is flown to parachute deploy (its termination), not through the descent phases")
+        return _run_phased(config)
     if config.guidance is not None:
         run = run_guided_flight(config)
         return SimulationResult(arrays=run.arrays, summary=run.summary, trajectory=None, flight=run.flight,
@@ -54,3 +64,67 @@ def run_simulate(config: Config) -> SimulationResult:
     summary["wall_time_s"] = wall
     summary["config"] = resolved(config)
     return SimulationResult(arrays=trajectory_arrays(traj), summary=summary, trajectory=traj)
+
+
+def phase_column(traj: PhasedTrajectory, arrays: dict[str, np.ndarray]) -> np.ndarray:
+    """The phase flown at each entry of ``trajectory.npz`` (the grid points kept by
+    :func:`~edla_jax.io.trajectory_arrays`, then the end)."""
+    t = np.asarray(traj.t_s)
+    phase = np.asarray(traj.phase)[np.asarray(traj.valid) & (t < float(traj.t_final_s) - 1e-9)]
+    column = np.concatenate([phase, [int(traj.final_phase)]]).astype(float)
+    if column.shape != arrays["t_s"].shape:  # the two selections are the same by construction
+        raise AssertionError("phase column and trajectory arrays differ in length")
+    return column
+
+
+def _finite(x) -> float | None:
+    value = float(np.asarray(x))
+    return value if np.isfinite(value) else None
+
+
+def phased_summary(traj: PhasedTrajectory, radius_m: float) -> dict:
+    """The ``phases``, ``parachutes`` and ``landing`` entries of ``summary.json`` (SI and
+    degrees; ``None`` for a phase or parachute never reached)."""
+    phases = []
+    for i, name in enumerate(traj.phase_names):
+        start = np.asarray(traj.phase_start_state[i])
+        reached = np.isfinite(float(traj.phase_start_s[i]))
+        phases.append({
+            "name": name, "reached": bool(reached), "start_s": _finite(traj.phase_start_s[i]),
+            "start_altitude_m": float(start[0]) if reached else None,
+            "start_speed_mps": float(start[3]) if reached else None,
+            "start_mach": _finite(traj.phase_start_mach[i]),
+            "start_dynamic_pressure_Pa": _finite(traj.phase_start_dynamic_pressure_Pa[i]),
+            "start_mass_kg": float(start[6]) if reached else None,
+        })
+    chutes = [{
+        "name": name, "open_s": _finite(traj.parachute_open_s[k]), "open_mach": _finite(traj.parachute_open_mach[k]),
+        "open_dynamic_pressure_Pa": _finite(traj.parachute_open_dynamic_pressure_Pa[k]),
+        "window_violated": bool(traj.parachute_window_violated[k]),
+    } for k, name in enumerate(traj.parachute_names)]
+    final, first = np.asarray(traj.final_state), np.asarray(traj.state[0])
+    v, gamma = float(final[3]), float(final[4])
+    landing = {
+        "phase": traj.phase_names[int(traj.final_phase)], "time_s": float(traj.t_final_s),
+        "altitude_m": float(final[0]), "latitude_deg": math.degrees(final[2]),
+        "longitude_deg": (math.degrees(final[1]) + 180.0) % 360.0 - 180.0, "speed_mps": v,
+        "vertical_speed_mps": v * math.sin(gamma), "horizontal_speed_mps": v * math.cos(gamma),
+        "mass_kg": float(final[6]),
+        "downrange_m": float(great_circle_angle_rad(first[2], first[1], final[2], final[1])) * radius_m,
+    }
+    return {"phases": phases, "parachutes": chutes, "landing": landing}
+
+
+def _run_phased(config: Config) -> SimulationResult:
+    problem = build_phased_problem(config)
+    start = time.perf_counter()
+    traj = jax.block_until_ready(_simulate_phases_jit(problem))
+    wall = time.perf_counter() - start
+    radius = float(problem.entry.planet.radius_m)
+    arrays = trajectory_arrays(traj)
+    arrays["phase"] = phase_column(traj, arrays)
+    summary = trajectory_summary(traj, STATUS_NAMES, radius_m=radius)
+    summary.update(phased_summary(traj, radius))
+    summary["wall_time_s"] = wall
+    summary["config"] = resolved(config)
+    return SimulationResult(arrays=arrays, summary=summary, trajectory=traj)

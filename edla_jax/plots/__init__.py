@@ -23,6 +23,7 @@ from .lecture_figures import compute_overlays as compute_overlays
 from .lecture_figures import run_figures as run_figures
 from .lecture_figures import write_figures as write_figures
 from .optimise import plot_optimisation as plot_optimisation
+from .phases import plot_descent as plot_descent
 from .robust import plot_robust as plot_robust
 from .style import DPI as DPI
 from .style import LIMIT_STYLE as LIMIT_STYLE
