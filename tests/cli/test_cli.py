@@ -63,6 +63,13 @@ def test_every_shipped_config_runs(config, tmp_path):
     assert summary["config"]["simulation"]["rtol"] > 0
     if "guidance" in summary["config"] and summary["config"]["guidance"] is not None:
         _check_guided_simulation(out, summary, arrays)
+    if summary["config"].get("phases"):
+        # A flight to the ground lands on the terrain in its last phase, every phase flown.
+        assert summary["landing"]["altitude_m"] == pytest.approx(summary["config"]["termination"]["altitude_m"], abs=1e-6)
+        assert all(p["reached"] for p in summary["phases"])
+        assert not any(c["window_violated"] for c in summary["parachutes"])
+        assert arrays["phase"][-1] == len(summary["phases"]) - 1
+        assert (out / "descent.png").stat().st_size > 1000
 
 
 def _check_guided_simulation(out, summary, arrays):
