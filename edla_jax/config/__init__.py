@@ -41,6 +41,7 @@ from .entry import build_planet as build_planet
 from .entry import build_problem as build_problem
 from .entry import build_termination as build_termination
 from .entry import build_vehicle as build_vehicle
+from .entry import build_wind as build_wind
 from .entry import initial_altitude_m as initial_altitude_m
 from .entry import load_config as load_config
 from .entry import parse_config as parse_config

@@ -29,6 +29,7 @@ from ..models import (
     Chapman,
     ConstantAero,
     Exponential,
+    WindProfile,
     Isothermal,
     NoHeating,
     PolynomialAero,
@@ -45,7 +46,7 @@ from ..models import (
 from ..simulation import ControlSchedules, EntryProblem, Schedule, SolverSettings, Termination
 from .errors import ConfigError
 from .files import read_toml
-from .table_files import MAX_TABLE_FILE_ROWS, expand_atmosphere_file, expand_table_files
+from .table_files import MAX_TABLE_FILE_ROWS, expand_atmosphere_file, expand_table_files, expand_wind_file
 from .schema import MAX_STEP_BUDGET, BadValue, FileConfig, MissingFor, Table, validate_file
 
 __all__ = [
@@ -65,6 +66,8 @@ __all__ = [
     "build_problem",
     "build_termination",
     "build_vehicle",
+    "build_wind",
+    "require_still_air",
     "initial_altitude_m",
     "load_config",
     "parse_config",
@@ -273,6 +276,28 @@ class SimulationConfig(Table):
     max_steps: int = Field(100_000, gt=0, le=MAX_STEP_BUDGET)
 
 
+class WindConfig(Table):
+    altitude_m: list[float] = Field(min_length=1, max_length=MAX_TABLE_FILE_ROWS)
+    east_mps: list[float] = Field(min_length=1, max_length=MAX_TABLE_FILE_ROWS)
+    north_mps: list[float] = Field(min_length=1, max_length=MAX_TABLE_FILE_ROWS)
+    # A CSV file (relative to the config) the table was read from (edla_jax.config.table_files).
+    file: Optional[str] = None
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        n = len(self.altitude_m)
+        for key in ("east_mps", "north_mps"):
+            if len(getattr(self, key)) != n:
+                raise BadValue(key, f"a list as long as altitude_m ({n} values), got {len(getattr(self, key))}")
+        if any(b <= a for a, b in zip(self.altitude_m, self.altitude_m[1:])):
+            raise BadValue("altitude_m", "strictly increasing altitudes")
+        values = self.altitude_m + self.east_mps + self.north_mps
+        if not all(math.isfinite(x) for x in values):
+            raise BadValue("altitude_m" if not all(math.isfinite(x) for x in self.altitude_m) else "east_mps",
+                           "finite numbers")
+        return self
+
+
 class TerminationConfig(Table):
     altitude_m: float = 0.0
     speed_mps: float = Field(0.0, ge=0)
@@ -306,11 +331,12 @@ class Config(FileConfig):
     stages: Optional[list[dict[str, Any]]] = None
     phases: Optional[list[dict[str, Any]]] = None
     parachutes: Optional[list[dict[str, Any]]] = None
+    wind: Optional[WindConfig] = None
 
 
 def parse_config(data: dict, source: str = "<memory>") -> Config:
     """Validate a config already parsed into a dict; raises :class:`ConfigError`."""
-    data = expand_atmosphere_file(expand_table_files(data, source, (("vehicle", "aero"),)), source)
+    data = expand_wind_file(expand_atmosphere_file(expand_table_files(data, source, (("vehicle", "aero"),)), source), source)
     cfg = validate_file(Config, data, source)
     # Cross-table checks.
     t = cfg.termination
@@ -457,6 +483,19 @@ def build_initial_state(cfg: Config, planet=None):
     return jnp.array([h, math.radians(i.longitude_deg), lat, v, gamma, psi, mass])
 
 
+def build_wind(cfg: Config) -> WindProfile | None:
+    """The ``[wind]`` profile (None without one)."""
+    w = cfg.wind
+    return None if w is None else WindProfile(altitude_m=w.altitude_m, east_mps=w.east_mps, north_mps=w.north_mps)
+
+
+def require_still_air(cfg: Config, command: str) -> None:
+    """Raise :class:`ConfigError` if the config has a ``[wind]`` that ``command`` cannot fly."""
+    if cfg.wind is not None:
+        raise ConfigError(cfg.source, "wind", f"no [wind] table for {command}: winds are flown by simulate "
+                          "(with or without [[phases]]) only")
+
+
 def build_termination(cfg: Config) -> Termination:
     t = cfg.termination
     skip = t.skip_altitude_m
@@ -482,6 +521,7 @@ def build_problem(cfg: Config) -> EntryProblem:
         initial_state=build_initial_state(cfg, planet),
         termination=build_termination(cfg),
         settings=settings,
+        wind=build_wind(cfg),
     )
 
 

@@ -27,8 +27,8 @@ from typing import Any
 
 from .errors import ConfigError
 
-__all__ = ["MAX_TABLE_FILE_BYTES", "MAX_TABLE_FILE_ROWS", "expand_atmosphere_file", "expand_table_files", "read_aero_csv",
-           "read_atmosphere_csv", "read_csv_columns"]
+__all__ = ["MAX_TABLE_FILE_BYTES", "MAX_TABLE_FILE_ROWS", "expand_atmosphere_file", "expand_table_files",
+           "expand_wind_file", "read_aero_csv", "read_atmosphere_csv", "read_csv_columns", "read_wind_csv"]
 
 #: The largest aero CSV read, bytes, and its most rows: tables are small, a larger
 #: file is a mistake (a trajectory named in its place).
@@ -112,6 +112,34 @@ def read_aero_csv(path: Path, source: str, key: str) -> dict[str, list]:
         if name in columns:
             table[name] = [[columns[name][cells[(a, m)]] for m in mach_grid] for a in alpha_grid]
     return table
+
+
+_WIND_COLUMNS = ("altitude_m", "east_mps", "north_mps")
+
+
+def read_wind_csv(path: Path, source: str, key: str) -> dict[str, list]:
+    """The ``[wind]`` keys (``altitude_m``, ``east_mps``, ``north_mps``) of the wind CSV at
+    ``path``, sorted by altitude; raises :class:`ConfigError` naming ``key``."""
+    columns = read_csv_columns(path, source, key, _WIND_COLUMNS, _WIND_COLUMNS)
+    order = sorted(range(len(columns["altitude_m"])), key=lambda i: columns["altitude_m"][i])
+    return {name: [columns[name][i] for i in order] for name in _WIND_COLUMNS}
+
+
+def expand_wind_file(data: dict, source: str) -> dict:
+    """``data`` with ``[wind] file`` read into the ``[wind]`` columns (a copy where
+    anything changes)."""
+    table = data.get("wind")
+    if not isinstance(table, dict) or "file" not in table:
+        return data
+    name = table["file"]
+    if not isinstance(name, str) or not name.strip():
+        raise ConfigError(source, "wind.file", f"a CSV file name (a string), got {name!r}")
+    inline = [k for k in _WIND_COLUMNS if k in table]
+    if inline:
+        raise ConfigError(source, f"wind.{inline[0]}", f"either file or the inline {list(_WIND_COLUMNS)}, not both")
+    filled = dict(table)
+    filled.update(read_wind_csv(_base(source) / name, source, "wind.file"))
+    return _replaced(data, ("wind",), filled)
 
 
 def read_atmosphere_csv(path: Path, source: str, key: str) -> dict[str, list]:

@@ -149,7 +149,8 @@ def cartesian_vector_field(y: Array, h: Array, v: Array, force: SpecificForce, p
     sin_gamma = (x * wx + yy * wy + z * wz) * inv_rv
     cos_gamma = jnp.sqrt(cx * cx + cy * cy + cz * cz)
     fn = force.normal_mps2 / jnp.where(cos_gamma > 0.0, cos_gamma, 1.0)
-    f_vertical, f_side = fn * jnp.cos(force.bank_rad), fn * jnp.sin(force.bank_rad)
+    f_vertical = fn * jnp.cos(force.bank_rad)
+    f_side = fn * jnp.sin(force.bank_rad) + force.lateral_mps2 / jnp.where(cos_gamma > 0.0, cos_gamma, 1.0)
     # a = k_r r + k_w w + f_side c + apparent forces:
     # f_n cos(sigma) n = f_vertical (r/|r| - sin(gamma) w/|w|).
     k_r = f_vertical / rn - planet.mu_m3_s2 / (rn * rn * rn)

@@ -71,7 +71,7 @@ def rotating(state: Array, force: SpecificForce, planet: Planet) -> Array:
         + w**2 * r * cl * (cg * cl + cp * sg * sl)
     ) / v
     psi_dot = (
-        -fn * jnp.sin(sigma) / cg
+        -(fn * jnp.sin(sigma) + force.lateral_mps2) / cg
         + v**2 / r * cg * sp * sl / cl
         + w**2 * r * cl * sl * sp / cg
         + 2.0 * w * v * (sl - cl * cp * sg / cg)
@@ -97,7 +97,8 @@ def free_flight(state: Array, force: SpecificForce, planet: Planet) -> Array:
     ``T = 0`` it is identical to :func:`rotating`.
     """
     unpowered = SpecificForce(
-        force.tangential_mps2, force.normal_mps2, force.bank_rad, jnp.zeros_like(force.mass_rate_kg_s)
+        force.tangential_mps2, force.normal_mps2, force.bank_rad, jnp.zeros_like(force.mass_rate_kg_s),
+        force.lateral_mps2,
     )
     return rotating(state, unpowered, planet)
 
@@ -122,7 +123,7 @@ def nonrotating(state: Array, force: SpecificForce, planet: Planet) -> Array:
             v * cg * cp / r,
             force.tangential_mps2 - g * sg,
             (fn * jnp.cos(sigma) - (g - v**2 / r) * cg) / v,
-            (-fn * jnp.sin(sigma) / cg + v**2 / r * cg * sp * jnp.tan(lat)) / v,
+            (-(fn * jnp.sin(sigma) + force.lateral_mps2) / cg + v**2 / r * cg * sp * jnp.tan(lat)) / v,
             force.mass_rate_kg_s,
         ]
     )
@@ -183,7 +184,7 @@ def flat(state: Array, force: SpecificForce, planet: Planet) -> Array:
             v * cg * jnp.cos(psi) / r0,
             force.tangential_mps2 - g * sg,
             (fn * jnp.cos(sigma) - g * cg) / v,
-            -fn * jnp.sin(sigma) / (cg * v),
+            -(fn * jnp.sin(sigma) + force.lateral_mps2) / (cg * v),
             force.mass_rate_kg_s,
         ]
     )

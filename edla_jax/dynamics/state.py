@@ -33,12 +33,18 @@ class SpecificForce(eqx.Module):
         bank_rad: bank (velocity roll) angle sigma of the normal force about the
             velocity, rad.
         mass_rate_kg_s: dm/dt, kg/s (``-T / (g0 Isp)``; zero without thrust).
+        lateral_mps2: a horizontal force normal to the velocity, positive where
+            ``normal_mps2 sin(bank_rad)`` is (it adds to it), m/s^2: the part of the
+            aerodynamic force that a wind turns out of the (normal, bank) form, since in a
+            wind the air-relative velocity, along which drag acts, differs from the
+            planet-relative one the state carries. Zero without wind.
     """
 
     tangential_mps2: Float[Array, ""]
     normal_mps2: Float[Array, ""]
     bank_rad: Float[Array, ""]
     mass_rate_kg_s: Float[Array, ""]
+    lateral_mps2: Float[Array, ""] | float = 0.0
 
 
 EquationsOfMotion = Callable[[Array, SpecificForce, Planet], Array]

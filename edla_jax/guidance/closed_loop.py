@@ -34,7 +34,16 @@ from jax import Array
 
 from ..dynamics import DYNAMICS_MODELS, GAMMA, LAT, LON, MASS, PSI, STATE_SIZE, H, V
 from ..models import great_circle_angle_rad
-from ..simulation import EntryProblem, FlightOutcome, Schedule, TrajectoryStatus, flight_condition, peak_fields, rk4_step
+from ..simulation import (
+    EntryProblem,
+    FlightOutcome,
+    Schedule,
+    TrajectoryStatus,
+    flight_condition,
+    peak_fields,
+    require_still_air,
+    rk4_step,
+)
 from .attitude import BankLimits, bank_after_rad, roll_acceleration_rad_s2
 from .lateral import bearing_rad
 from .law import AbstractGuidanceLaw, GuidanceState, SensedAcceleration
@@ -152,6 +161,7 @@ def simulate_guided(
         envelope_speeds_mps: (L,) speed levels for ``envelope_altitude_m``, m/s.
         history: keep the per-cycle history (static).
     """
+    require_still_air(problem, "simulate_guided")
     steps_per_cycle = max(1, round(period_s / dt_s))
     dt = period_s / steps_per_cycle
     max_time = problem.termination.max_time_s

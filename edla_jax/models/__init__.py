@@ -1,5 +1,5 @@
 """Physical models: the planet, atmospheres (USSA 1976, exponential, isothermal, vacuum,
-perturbed), aerodynamics, heating, loads, the vehicle, distances on the sphere, and the
+perturbed), aerodynamics, heating, loads, winds, the vehicle, distances on the sphere, and the
 constants and unit conversions they share.
 
 Each model is a small final ``equinox.Module`` whose arrays are pytree leaves (so every
@@ -52,4 +52,6 @@ from .planet import MOON as MOON
 from .planet import Planet as Planet
 from .planet import planet_preset as planet_preset
 from .vehicle import Propulsion as Propulsion
+from .wind import AbstractWind as AbstractWind
+from .wind import WindProfile as WindProfile
 from .vehicle import Vehicle as Vehicle

@@ -249,7 +249,8 @@ def simulate(problem: EntryProblem, throw: bool = False, guidance=None):
     ts = jnp.where(valid, ts, grid)
 
     def condition_at(t, y, prob=problem):
-        return flight_condition(t, y[:STATE_SIZE], prob.vehicle, prob.controls, prob.atmosphere, prob.planet)[1]
+        return flight_condition(t, y[:STATE_SIZE], prob.vehicle, prob.controls, prob.atmosphere, prob.planet,
+                                prob.wind)[1]
 
     conditions = jax.vmap(condition_at)(ts, ys)
     final_condition = condition_at(t_end, y_end)

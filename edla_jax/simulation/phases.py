@@ -37,7 +37,7 @@ from jax import Array
 from jax.typing import ArrayLike
 
 from ..dynamics import DYNAMICS_MODELS, MASS, STATE_SIZE, H, V
-from ..models import Vehicle, dynamic_pressure_Pa, load_factor_g, mach_number
+from ..models import Vehicle, dynamic_pressure_Pa, mach_number
 from .adaptive import Trajectory, _control_kinks_s, _refined_peaks
 from .controls import ControlSchedules, constant_controls
 from .forces import FlightCondition, flight_condition
@@ -270,20 +270,14 @@ def _segment(problem: PhasedProblem, index: int, starts: Array) -> _Segment:
 
 
 def _segment_condition(t_s: Array, state: Array, segment: _Segment) -> tuple:
-    """Specific force and loads of a segment: :func:`flight_condition` with the drag of
-    the open parachutes added along the relative velocity."""
+    """Specific force and loads of a segment: :func:`flight_condition` with the drag area
+    of the open parachutes added to the vehicle's (their drag acts along the air-relative
+    velocity with the vehicle's, and counts in the load factor)."""
     p = segment.problem
-    force, condition = flight_condition(t_s, state, p.vehicle, p.controls, p.atmosphere, p.planet)
-    if not segment.parachutes:
-        return force, condition
-    drag_area = sum(c.drag_area_at(t_s - t0) for c, t0 in zip(segment.parachutes, segment.opened_s, strict=True))
-    chute_drag = condition.dynamic_pressure_Pa * drag_area
-    mass = state[MASS]
-    force = eqx.tree_at(lambda f: f.tangential_mps2, force, force.tangential_mps2 - chute_drag / mass)
-    drag = condition.drag_N + chute_drag
-    condition = eqx.tree_at(lambda c: (c.drag_N, c.load_factor_g), condition,
-                            (drag, load_factor_g(condition.lift_N, drag, mass)))
-    return force, condition
+    drag_area = None
+    if segment.parachutes:
+        drag_area = sum(c.drag_area_at(t_s - t0) for c, t0 in zip(segment.parachutes, segment.opened_s, strict=True))
+    return flight_condition(t_s, state, p.vehicle, p.controls, p.atmosphere, p.planet, p.wind, drag_area)
 
 
 class _LegArgs(eqx.Module):

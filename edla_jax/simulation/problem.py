@@ -17,11 +17,11 @@ from jax import Array
 from jax.typing import ArrayLike
 
 from ..dynamics import DYNAMICS_MODELS, STATE_SIZE
-from ..models import AbstractAtmosphere, Planet, Vehicle, real_field
+from ..models import AbstractAtmosphere, AbstractWind, Planet, Vehicle, real_field
 from .controls import ControlSchedules
 from .forces import flight_condition
 
-__all__ = ["HEAT_LOAD", "EntryProblem", "SolverSettings", "Termination", "vector_field"]
+__all__ = ["HEAT_LOAD", "EntryProblem", "SolverSettings", "Termination", "require_still_air", "vector_field"]
 
 HEAT_LOAD = STATE_SIZE  # index of the heat load in the integrated state
 
@@ -86,6 +86,9 @@ class EntryProblem(eqx.Module):
     differentiated or vmapped over.
 
     ``initial_state`` is ``[h_m, lon_rad, lat_rad, v_mps, gamma_rad, psi_rad, m_kg]``.
+    ``wind`` (None: still air) is flown by :func:`~edla_jax.simulation.simulate` and
+    :func:`~edla_jax.simulation.simulate_phases`; the fixed-step, guided and transcribed
+    flights refuse a problem with one (:func:`require_still_air`).
     """
 
     planet: Planet
@@ -95,6 +98,14 @@ class EntryProblem(eqx.Module):
     initial_state: Array = real_field()
     termination: Termination
     settings: SolverSettings = SolverSettings()
+    wind: AbstractWind | None = None
+
+
+def require_still_air(problem: EntryProblem, flown_by: str) -> None:
+    """Raise ``ValueError`` if ``problem`` has a wind that ``flown_by`` does not model."""
+    if problem.wind is not None:
+        raise ValueError(f"{flown_by} flies still air: the problem's wind is flown by simulate and "
+                         "simulate_phases (set wind=None)")
 
 
 def vector_field(t: ArrayLike, y: Array, problem: EntryProblem) -> Array:
@@ -103,7 +114,7 @@ def vector_field(t: ArrayLike, y: Array, problem: EntryProblem) -> Array:
     the heat rate (W/m^2) as the rate of the heat load ``Q``."""
     state = y[:STATE_SIZE]
     force, condition = flight_condition(
-        t, state, problem.vehicle, problem.controls, problem.atmosphere, problem.planet
+        t, state, problem.vehicle, problem.controls, problem.atmosphere, problem.planet, problem.wind
     )
     d_state = DYNAMICS_MODELS[problem.settings.dynamics](state, force, problem.planet)
     return jnp.concatenate([d_state, condition.heat_rate_W_m2[None]])
