@@ -32,7 +32,7 @@ from ..dispersion import (
     success_statuses,
 )
 from ..simulation import STATUS_NAMES, EntryProblem
-from .entry import Config, build_problem, build_termination, require_still_air
+from .entry import Config, build_problem, build_termination, require_simple_environment
 from .errors import ConfigError
 from .schema import MAX_BATCH_SIZE, MAX_RK4_STEPS, MAX_SAMPLES, MAX_SEED, Table, validate_model
 
@@ -241,7 +241,7 @@ def parse_dispersion(cfg: Config) -> tuple[DispersionSpec, DispersionModel]:
     source = cfg.source
     if cfg.dispersion is None:
         raise ConfigError(source, "dispersion", "a [dispersion] table (samples, [dispersion.vary], ...)")
-    require_still_air(cfg, "dispersion")
+    require_simple_environment(cfg, "dispersion")
     spec = validate_model(DispersionSpec, cfg.dispersion, source, prefix="dispersion")
     rk4_steps = cfg.termination.max_time_s / spec.rk4_dt_s
     if rk4_steps > MAX_RK4_STEPS:

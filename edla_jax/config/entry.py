@@ -21,6 +21,7 @@ import jax.numpy as jnp
 from pydantic import Field, model_validator
 
 from ..dynamics import inertial_to_relative
+from ..models.ellipsoid import geocentric_from_geodetic
 from ..models import (
     SUTTON_GRAVES_K_EARTH,
     SUTTON_GRAVES_K_MARS,
@@ -67,7 +68,7 @@ __all__ = [
     "build_termination",
     "build_vehicle",
     "build_wind",
-    "require_still_air",
+    "require_simple_environment",
     "initial_altitude_m",
     "load_config",
     "parse_config",
@@ -83,11 +84,15 @@ MAX_ATMOSPHERE_TABLE_ROWS = MAX_TABLE_FILE_ROWS
 
 
 class PlanetConfig(Table):
-    preset: Literal["earth", "mars", "moon"] = "earth"
+    preset: Literal["earth", "mars", "moon", "earth_wgs84", "mars_iau"] = "earth"
     radius_m: Optional[float] = Field(None, gt=0)
     mu_m3_s2: Optional[float] = Field(None, gt=0)
     g0_mps2: Optional[float] = Field(None, gt=0)
     omega_rad_s: Optional[float] = None
+    # Bounds far outside any planet's (Earth 1.08e-3, Mars 1.96e-3, Jupiter 1.5e-2; the
+    # flattening of Saturn 0.098): a larger value is a typo.
+    j2: Optional[float] = Field(None, ge=0, le=0.1)
+    flattening: Optional[float] = Field(None, ge=0, le=0.2)
 
     @model_validator(mode="after")
     def _one_gravity(self):
@@ -352,6 +357,9 @@ def parse_config(data: dict, source: str = "<memory>") -> Config:
             f"expected at most {MAX_SAVED_POINTS} saved points over termination.max_time_s = {t.max_time_s} s "
             f"(save_dt_s >= {t.max_time_s / MAX_SAVED_POINTS:g}), got {n_saved:.0f}",
         )
+    if cfg.initial.radius_m is not None and build_planet(cfg).oblate:
+        raise ConfigError(source, "initial.radius_m", "initial.altitude_m (geodetic, above the ellipsoid) with a "
+                          "planet that has a flattening")
     if cfg.dynamics.model == "free_flight" and cfg.vehicle.propulsion.thrust_N > 0.0:
         raise ConfigError(source, "dynamics.model", "'free_flight' (section 1.4.1) has no thrust: use 'rotating' with vehicle.propulsion.thrust_N > 0")
     # Terminal conditions fire on a downward crossing: one already met at the start
@@ -372,7 +380,8 @@ def load_config(path: str | Path) -> Config:
 
 def build_planet(cfg: Config):
     p = cfg.planet
-    return planet_preset(p.preset, radius_m=p.radius_m, mu_m3_s2=p.mu_m3_s2, g0_mps2=p.g0_mps2, omega_rad_s=p.omega_rad_s)
+    return planet_preset(p.preset, radius_m=p.radius_m, mu_m3_s2=p.mu_m3_s2, g0_mps2=p.g0_mps2, omega_rad_s=p.omega_rad_s,
+                         j2=p.j2, flattening=p.flattening)
 
 
 def build_atmosphere(cfg: Config, planet=None):
@@ -477,6 +486,8 @@ def build_initial_state(cfg: Config, planet=None):
     h = initial_altitude_m(cfg)
     lat = math.radians(i.latitude_deg)
     v, gamma, psi = i.speed_mps, math.radians(i.flight_path_deg), math.radians(i.heading_deg)
+    if planet.oblate:
+        h, lat, gamma, psi = _geocentric_start(planet, h, lat, gamma, psi)
     if i.frame == "inertial":
         v, gamma, psi = (float(x) for x in inertial_to_relative(v, gamma, psi, planet.radius_m + h, lat, planet.omega_rad_s))
     mass = i.mass_kg if i.mass_kg is not None else cfg.vehicle.mass_kg
@@ -489,11 +500,27 @@ def build_wind(cfg: Config) -> WindProfile | None:
     return None if w is None else WindProfile(altitude_m=w.altitude_m, east_mps=w.east_mps, north_mps=w.north_mps)
 
 
-def require_still_air(cfg: Config, command: str) -> None:
-    """Raise :class:`ConfigError` if the config has a ``[wind]`` that ``command`` cannot fly."""
+def require_simple_environment(cfg: Config, command: str) -> None:
+    """Raise :class:`ConfigError` if the config has a ``[wind]`` or an oblate planet's
+    ellipsoid that ``command`` cannot fly."""
     if cfg.wind is not None:
         raise ConfigError(cfg.source, "wind", f"no [wind] table for {command}: winds are flown by simulate "
                           "(with or without [[phases]]) only")
+    if build_planet(cfg).oblate:
+        raise ConfigError(cfg.source, "planet.flattening", f"a spherical planet (flattening 0) for {command}: "
+                          "geodetic altitudes are flown by simulate (with or without [[phases]]) only")
+
+
+def _geocentric_start(planet, h_geodetic, lat_geodetic, gamma, psi):
+    """The state's altitude and geocentric latitude of a geodetic position, and the
+    flight-path angle and heading of a velocity given in the geodetic local frame (the
+    ellipsoid's normal for up) on the geocentric one."""
+    r, lat_c = (float(x) for x in geocentric_from_geodetic(lat_geodetic, h_geodetic, planet.radius_m, planet.flattening))
+    tilt = lat_geodetic - lat_c  # the geodetic up leans this far north of the geocentric up
+    east, north, up = math.cos(gamma) * math.sin(psi), math.cos(gamma) * math.cos(psi), math.sin(gamma)
+    north_c = north * math.cos(tilt) + up * math.sin(tilt)
+    up_c = -north * math.sin(tilt) + up * math.cos(tilt)
+    return r - float(planet.radius_m), lat_c, math.asin(max(-1.0, min(1.0, up_c))), math.atan2(east, north_c)
 
 
 def build_termination(cfg: Config) -> Termination:
@@ -534,7 +561,8 @@ def resolved(cfg: Config) -> dict:
     planet = build_planet(cfg)
     out["planet"].update(
         radius_m=float(planet.radius_m), mu_m3_s2=float(planet.mu_m3_s2),
-        omega_rad_s=float(planet.omega_rad_s), g0_mps2=float(planet.g0_mps2),
+        omega_rad_s=float(planet.omega_rad_s), g0_mps2=float(planet.g0_mps2), j2=float(planet.j2),
+        flattening=planet.flattening,
     )
     heat = build_heating(cfg)
     if cfg.vehicle.heating.model == "sutton_graves":

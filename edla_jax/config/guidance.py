@@ -31,7 +31,7 @@ from ..guidance import (
     reference_tracking,
 )
 from ..simulation import EntryProblem
-from .entry import Config, build_planet, build_problem, initial_altitude_m, require_still_air
+from .entry import Config, build_planet, build_problem, initial_altitude_m, require_simple_environment
 from .errors import ConfigError
 from .schema import MAX_RK4_STEPS, BadValue, Table, validate_model
 
@@ -174,7 +174,7 @@ def parse_guidance(cfg: Config) -> GuidanceConfig:
     source = cfg.source
     if cfg.guidance is None:
         raise ConfigError(source, "guidance", "a [guidance] table (law, [guidance.target], ...)")
-    require_still_air(cfg, "a guided flight ([guidance])")
+    require_simple_environment(cfg, "a guided flight ([guidance])")
     spec = validate_model(GuidanceConfig, cfg.guidance, source, prefix="guidance")
     max_time = cfg.termination.max_time_s
     for key, step, bound in (("period_s", spec.period_s, MAX_GUIDANCE_CYCLES), ("dt_s", spec.dt_s, MAX_RK4_STEPS)):

@@ -26,7 +26,7 @@ from ..optimise import (
     SolverOptions,
     Transcription,
 )
-from .entry import Config, require_still_air
+from .entry import Config, require_simple_environment
 from .errors import ConfigError
 from .schema import MAX_ITERATIONS, BadValue, Table, validate_model
 
@@ -135,7 +135,7 @@ def read_optimise_tables(cfg: Config) -> OptimiseSetup:
     """Validate ``[objective]``, ``[constraints]`` and ``[optimiser]``; raises ConfigError."""
     if cfg.objective is None:
         raise ConfigError(cfg.source, "objective", "an [objective] table (kind = ...) for optimise")
-    require_still_air(cfg, "optimise")
+    require_simple_environment(cfg, "optimise")
     objective = validate_model(ObjectiveConfig, cfg.objective, cfg.source, prefix="objective")
     constraints = validate_model(ConstraintsConfig, cfg.constraints or {}, cfg.source, prefix="constraints")
     optimiser = validate_model(OptimiserConfig, cfg.optimiser or {}, cfg.source, prefix="optimiser")

@@ -155,9 +155,12 @@ def cartesian_vector_field(y: Array, h: Array, v: Array, force: SpecificForce, p
     # f_n cos(sigma) n = f_vertical (r/|r| - sin(gamma) w/|w|).
     k_r = f_vertical / rn - planet.mu_m3_s2 / (rn * rn * rn)
     k_w = (force.tangential_mps2 - f_vertical * sin_gamma) / v
-    ax = k_r * x + k_w * wx + f_side * cx
-    ay = k_r * yy + k_w * wy + f_side * cy
-    az = k_r * z + k_w * wz + f_side * cz
+    # J2: -(3/2) J2 mu a^2 / r^5 (x (1 - 5 z^2/r^2), y (1 - 5 z^2/r^2), z (3 - 5 z^2/r^2)).
+    j2_k = -1.5 * planet.j2 * planet.mu_m3_s2 * planet.radius_m**2 / rn**5
+    z2 = 5.0 * z * z / (rn * rn)
+    ax = k_r * x + k_w * wx + f_side * cx + j2_k * x * (1.0 - z2)
+    ay = k_r * yy + k_w * wy + f_side * cy + j2_k * yy * (1.0 - z2)
+    az = k_r * z + k_w * wz + f_side * cz + j2_k * z * (3.0 - z2)
     if model != "nonrotating":
         # -2 Omega x w - Omega x (Omega x r), Omega = (0, 0, omega).
         om = planet.omega_rad_s

@@ -43,6 +43,11 @@ def rotating(state: Array, force: SpecificForce, planet: Planet) -> Array:
         dr/dt = v sin(gamma);  dlambda/dt = v cos(gamma) sin(psi)/(r cos(phi));
         dphi/dt = v cos(gamma) cos(psi)/r
 
+    With J2 (:meth:`Planet.gravity_components_mps2`), ``g`` is the inward radial gravity
+    and its northward part ``g_N`` adds ``g_N cos(gamma) cos(psi)`` to dv/dt,
+    ``-g_N sin(gamma) cos(psi)`` to v dgamma/dt and ``-g_N sin(psi)/cos(gamma)`` to
+    v dpsi/dt (its components on the velocity axes); J2 = 0 leaves the equations exact.
+
     Args:
         state: ``[h_m, lon_rad, lat_rad, v_mps, gamma_rad, psi_rad, m_kg]``.
         force: specific aerodynamic + thrust force, wind axes.
@@ -57,21 +62,22 @@ def rotating(state: Array, force: SpecificForce, planet: Planet) -> Array:
     h, _, lat, v, gamma, psi, _ = (state[i] for i in range(STATE_SIZE))
     w = planet.omega_rad_s
     r = planet.radius_m + h
-    g = planet.gravity_mps2(r)
+    g, g_north = planet.gravity_components_mps2(r, lat)
     sg, cg = jnp.sin(gamma), jnp.cos(gamma)
     sp, cp = jnp.sin(psi), jnp.cos(psi)
     sl, cl = jnp.sin(lat), jnp.cos(lat)
     fn, sigma = force.normal_mps2, force.bank_rad
 
-    v_dot = force.tangential_mps2 - g * sg + w**2 * r * cl * (cl * sg - cg * cp * sl)
+    v_dot = force.tangential_mps2 - g * sg + g_north * cg * cp + w**2 * r * cl * (cl * sg - cg * cp * sl)
     gamma_dot = (
         fn * jnp.cos(sigma)
         - (g - v**2 / r) * cg
+        - g_north * sg * cp
         + 2.0 * w * v * cl * sp
         + w**2 * r * cl * (cg * cl + cp * sg * sl)
     ) / v
     psi_dot = (
-        -(fn * jnp.sin(sigma) + force.lateral_mps2) / cg
+        -(fn * jnp.sin(sigma) + force.lateral_mps2 + g_north * sp) / cg
         + v**2 / r * cg * sp * sl / cl
         + w**2 * r * cl * sl * sp / cg
         + 2.0 * w * v * (sl - cl * cp * sg / cg)
@@ -112,7 +118,7 @@ def nonrotating(state: Array, force: SpecificForce, planet: Planet) -> Array:
     """
     h, _, lat, v, gamma, psi, _ = (state[i] for i in range(STATE_SIZE))
     r = planet.radius_m + h
-    g = planet.gravity_mps2(r)
+    g, g_north = planet.gravity_components_mps2(r, lat)
     sg, cg = jnp.sin(gamma), jnp.cos(gamma)
     sp, cp = jnp.sin(psi), jnp.cos(psi)
     fn, sigma = force.normal_mps2, force.bank_rad
@@ -121,9 +127,9 @@ def nonrotating(state: Array, force: SpecificForce, planet: Planet) -> Array:
             v * sg,
             v * cg * sp / (r * jnp.cos(lat)),
             v * cg * cp / r,
-            force.tangential_mps2 - g * sg,
-            (fn * jnp.cos(sigma) - (g - v**2 / r) * cg) / v,
-            (-(fn * jnp.sin(sigma) + force.lateral_mps2) / cg + v**2 / r * cg * sp * jnp.tan(lat)) / v,
+            force.tangential_mps2 - g * sg + g_north * cg * cp,
+            (fn * jnp.cos(sigma) - (g - v**2 / r) * cg - g_north * sg * cp) / v,
+            (-(fn * jnp.sin(sigma) + force.lateral_mps2 + g_north * sp) / cg + v**2 / r * cg * sp * jnp.tan(lat)) / v,
             force.mass_rate_kg_s,
         ]
     )
@@ -143,7 +149,7 @@ def equatorial(state: Array, force: SpecificForce, planet: Planet) -> Array:
     h, _, _, v, gamma, _, _ = (state[i] for i in range(STATE_SIZE))
     w = planet.omega_rad_s
     r = planet.radius_m + h
-    g = planet.gravity_mps2(r)
+    g = planet.gravity_components_mps2(r, 0.0)[0]
     sg, cg = jnp.sin(gamma), jnp.cos(gamma)
     zero = jnp.zeros_like(h)
     return jnp.stack(

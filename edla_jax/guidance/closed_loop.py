@@ -41,7 +41,7 @@ from ..simulation import (
     TrajectoryStatus,
     flight_condition,
     peak_fields,
-    require_still_air,
+    require_simple_environment,
     rk4_step,
 )
 from .attitude import BankLimits, bank_after_rad, roll_acceleration_rad_s2
@@ -161,7 +161,7 @@ def simulate_guided(
         envelope_speeds_mps: (L,) speed levels for ``envelope_altitude_m``, m/s.
         history: keep the per-cycle history (static).
     """
-    require_still_air(problem, "simulate_guided")
+    require_simple_environment(problem, "simulate_guided")
     steps_per_cycle = max(1, round(period_s / dt_s))
     dt = period_s / steps_per_cycle
     max_time = problem.termination.max_time_s

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import equinox as eqx
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from ..config import Config, ConfigError, build_phased_problem, build_problem, resolved
@@ -61,9 +62,22 @@ def run_simulate(config: Config) -> SimulationResult:
     traj = jax.block_until_ready(_simulate_jit(problem))
     wall = time.perf_counter() - start
     summary = trajectory_summary(traj, STATUS_NAMES, radius_m=float(problem.planet.radius_m))
+    arrays = trajectory_arrays(traj)
+    _add_geodetic(problem.planet, arrays, summary)
     summary["wall_time_s"] = wall
     summary["config"] = resolved(config)
-    return SimulationResult(arrays=trajectory_arrays(traj), summary=summary, trajectory=traj)
+    return SimulationResult(arrays=arrays, summary=summary, trajectory=traj)
+
+
+def _add_geodetic(planet, arrays: dict[str, np.ndarray], summary: dict) -> None:
+    """Over an oblate planet: the geodetic altitude and latitude of every point
+    (``geodetic_h_m``, ``geodetic_lat_rad``) and of the end (``final_geodetic_*``)."""
+    if not planet.oblate:
+        return
+    h, lat = planet.geodetic(jnp.asarray(arrays["h_m"]), jnp.asarray(arrays["lat_rad"]))
+    arrays["geodetic_h_m"], arrays["geodetic_lat_rad"] = np.asarray(h), np.asarray(lat)
+    summary["final_geodetic_altitude_m"] = float(h[-1])
+    summary["final_geodetic_lat_deg"] = math.degrees(float(lat[-1]))
 
 
 def phase_column(traj: PhasedTrajectory, arrays: dict[str, np.ndarray]) -> np.ndarray:
@@ -125,6 +139,12 @@ def _run_phased(config: Config) -> SimulationResult:
     arrays["phase"] = phase_column(traj, arrays)
     summary = trajectory_summary(traj, STATUS_NAMES, radius_m=radius)
     summary.update(phased_summary(traj, radius))
+    _add_geodetic(problem.entry.planet, arrays, summary)
+    if problem.entry.planet.oblate:
+        landing = summary["landing"]
+        landing["geocentric_latitude_deg"] = landing["latitude_deg"]
+        landing["latitude_deg"] = summary["final_geodetic_lat_deg"]
+        landing["altitude_m"] = summary["final_geodetic_altitude_m"]
     summary["wall_time_s"] = wall
     summary["config"] = resolved(config)
     return SimulationResult(arrays=arrays, summary=summary, trajectory=traj)

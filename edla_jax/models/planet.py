@@ -1,8 +1,14 @@
-"""Planets: radius, gravitational parameter, rotation rate (lecture notes §1.2, §1.3.3).
+"""Planets: radius, gravitational parameter, rotation rate (lecture notes §1.2, §1.3.3),
+and for an oblate planet its J2 and reference ellipsoid.
 
 Gravity is the inverse-square field of a spherically symmetric planet,
 ``g = g0 (r0/r)^2 = mu / r^2`` (§1.3.3, "Gravity force"), so the surface gravity
-``g0`` is derived from ``mu`` and the radius rather than stored separately.
+``g0`` is derived from ``mu`` and the radius rather than stored separately. An oblate
+planet adds the zonal J2 term of its potential,
+``U = -(mu/r) [1 - J2 (a/r)^2 P2(sin phi_c)]`` with ``P2(x) = (3x^2 - 1)/2``, whose
+gradient has a radial and a northward part (:meth:`Planet.gravity_components_mps2`); with
+a flattening, altitudes and latitudes for the atmosphere, the events and the reports are
+geodetic, above the ellipsoid (:mod:`edla_jax.models.ellipsoid`).
 """
 
 from __future__ import annotations
@@ -12,20 +18,62 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from ._fields import real_field
+from .ellipsoid import geodetic_from_geocentric
 
 
 class Planet(eqx.Module):
-    """A spherical, uniformly rotating planet.
+    """A uniformly rotating planet: a sphere, or with ``j2`` and ``flattening`` an oblate
+    one.
+
+    The state's altitude is ``h = r - radius_m`` (r the distance from the centre) and its
+    latitude the geocentric one; :meth:`geodetic` converts them to the ellipsoid's.
 
     Attributes:
-        radius_m: reference (surface) radius r0, m.
+        radius_m: reference radius r0, m: the surface of a sphere; for an oblate planet the
+            ellipsoid's equatorial radius a (and the reference radius of J2).
         mu_m3_s2: gravitational parameter mu = G M, m^3/s^2.
         omega_rad_s: rotation rate about the polar axis, rad/s (positive eastward).
+        j2: the second zonal harmonic of the gravity field (0: a central field).
+        flattening: the reference ellipsoid's flattening f = (a - b)/a (static; 0: a
+            sphere, and altitudes and latitudes are the state's own).
     """
 
     radius_m: Float[Array, ""] = real_field()
     mu_m3_s2: Float[Array, ""] = real_field()
     omega_rad_s: Float[Array, ""] = real_field(0.0)
+    j2: Float[Array, ""] = real_field(0.0)
+    flattening: float = eqx.field(static=True, default=0.0, converter=float)
+
+    def __check_init__(self):
+        if not 0.0 <= self.flattening < 1.0:
+            raise ValueError(f"Planet: flattening must be in [0, 1), got {self.flattening}")
+
+    @property
+    def oblate(self) -> bool:
+        """Whether altitudes and latitudes are geodetic (a nonzero flattening)."""
+        return self.flattening != 0.0
+
+    def gravity_components_mps2(self, radius_m: ArrayLike, lat_rad: ArrayLike) -> tuple[Array, Array]:
+        """(inward radial, northward) gravity at distance ``radius_m`` and geocentric
+        latitude ``lat_rad``, m/s^2: the gradient of the J2 potential::
+
+            g_r = (mu/r^2) [1 - (3/2) J2 (a/r)^2 (3 sin^2 phi - 1)]
+            g_N = -3 (mu/r^2) J2 (a/r)^2 sin phi cos phi
+
+        (with J2 = 0: ``mu/r^2`` and 0 exactly)."""
+        r = jnp.asarray(radius_m)
+        s, c = jnp.sin(lat_rad), jnp.cos(lat_rad)
+        central = self.mu_m3_s2 / r**2
+        k = self.j2 * (self.radius_m / r) ** 2
+        return central * (1.0 - 1.5 * k * (3.0 * s * s - 1.0)), -3.0 * central * k * s * c
+
+    def geodetic(self, altitude_m: ArrayLike, lat_rad: ArrayLike) -> tuple[Array, Array]:
+        """(geodetic altitude (m), geodetic latitude (rad)) of the state's altitude
+        ``h = r - radius_m`` and geocentric latitude; the same values on a sphere."""
+        if not self.oblate:
+            return jnp.asarray(altitude_m), jnp.asarray(lat_rad)
+        lat, height = geodetic_from_geocentric(self.radius_m + altitude_m, lat_rad, self.radius_m, self.flattening)
+        return height, lat
 
     @property
     def g0_mps2(self) -> Float[Array, ""]:
@@ -44,14 +92,25 @@ class Planet(eqx.Module):
 # Presets. Earth: mean radius (the value of DESIGN.md), WGS-84 mu and sidereal rate.
 # Mars: the Mars Science Laboratory data set (Dutta & Braun 2014). Moon: IAU mean
 # radius, GM of the DE430 ephemeris, sidereal rotation (27.32 d).
+# Oblate presets. WGS 84 (NIMA TR8350.2, 3rd ed., 2000): a, 1/f, GM, omega, and J2 from
+# EGM96's normalised C20 = -0.484165371736e-3 (J2 = -sqrt(5) C20). Mars: the IAU/IAG 2015
+# ellipsoid (Archinal et al. 2018: a = 3396.19 km, b = 3376.20 km), J2 = 1.9556e-3 (the
+# rounded value of the MRO gravity fields, Konopliv et al. 2016, at their 3396 km
+# reference radius, here taken at a) and the Mars Science Laboratory data set's mu and
+# rate.
 _PRESETS = {
     "earth": dict(radius_m=6371000.0, mu_m3_s2=3.986004418e14, omega_rad_s=7.2921159e-5),
     "mars": dict(radius_m=3397000.0, mu_m3_s2=4.2828e13, omega_rad_s=7.0882e-5),
     "moon": dict(radius_m=1737400.0, mu_m3_s2=4.9028e12, omega_rad_s=2.6617e-6),
+    "earth_wgs84": dict(radius_m=6378137.0, mu_m3_s2=3.986004418e14, omega_rad_s=7.292115e-5,
+                        j2=1.082626683553e-3, flattening=1.0 / 298.257223563),
+    "mars_iau": dict(radius_m=3396190.0, mu_m3_s2=4.2828e13, omega_rad_s=7.0882e-5,
+                     j2=1.9556e-3, flattening=(3396.19 - 3376.20) / 3396.19),
 }
 
 def planet_preset(name: str, **overrides: float) -> Planet:
-    """A preset planet (``earth``, ``mars``, ``moon``) with any field overridden.
+    """A preset planet (``earth``, ``mars``, ``moon``: spheres; ``earth_wgs84``,
+    ``mars_iau``: oblate, with J2 and their ellipsoids) with any field overridden.
 
     ``g0_mps2`` may be given instead of ``mu_m3_s2``: then mu = g0 r0^2.
     """

@@ -27,7 +27,7 @@ from ..simulation import (
     flight_condition,
     outcome_fields,
     peak_fields,
-    require_still_air,
+    require_simple_environment,
     rk4_step,
     simulate,
     stage_coefficients,
@@ -191,7 +191,7 @@ def fixed_step_outcome(problem: EntryProblem, t_final_s: Array, steps: int) -> T
     Time schedules are evaluated once at the 2 steps + 1 stage times, outside the loop
     (the loop body is then the equations of motion only: smaller to compile, cheaper to
     differentiate); energy or speed schedules are evaluated at each stage's state."""
-    require_still_air(problem, "the optimiser's transcription")
+    require_simple_environment(problem, "the optimiser's transcription")
     ts = jnp.arange(steps + 1, dtype=float) * (t_final_s / steps)
     if time_schedules(problem):
         alpha, bank = _stage_controls(problem, t_final_s, steps)

@@ -52,7 +52,7 @@ from .problem import HEAT_LOAD as HEAT_LOAD
 from .problem import EntryProblem as EntryProblem
 from .problem import SolverSettings as SolverSettings
 from .problem import Termination as Termination
-from .problem import require_still_air as require_still_air
+from .problem import require_simple_environment as require_simple_environment
 from .problem import vector_field as vector_field
 from .rk4 import RK4 as RK4
 from .rk4 import ButcherTableau as ButcherTableau

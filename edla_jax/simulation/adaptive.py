@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import optimistix as optx
 from jax import Array
 
-from ..dynamics import STATE_SIZE, H, V
+from ..dynamics import LAT, STATE_SIZE, H, V
 from .controls import ControlSchedules
 from .forces import FlightCondition, flight_condition
 from .outcome import AbstractOutcome, peak_fields
@@ -71,12 +71,18 @@ class Trajectory(AbstractOutcome):
     peak_dynamic_pressure_time_s: Array
 
 
+def event_altitude_m(y: Array, planet) -> Array:
+    """The altitude the events watch: the state's, or the geodetic one over an oblate
+    planet (the ground and the skip-out are heights above its ellipsoid)."""
+    return planet.geodetic(y[H], y[LAT])[0] if planet.oblate else y[H]
+
+
 def _events() -> diffrax.Event:
     # The thresholds are read from `args` (the problem), so they stay differentiable.
     cond_fns = {
-        "altitude": lambda t, y, args, **kw: y[H] - args.termination.altitude_m,
+        "altitude": lambda t, y, args, **kw: event_altitude_m(y, args.planet) - args.termination.altitude_m,
         "speed": lambda t, y, args, **kw: y[V] - args.termination.speed_mps,
-        "skip": lambda t, y, args, **kw: y[H] - args.termination.skip_altitude_m,
+        "skip": lambda t, y, args, **kw: event_altitude_m(y, args.planet) - args.termination.skip_altitude_m,
         "non_finite": lambda t, y, args, **kw: jnp.logical_not(jnp.all(jnp.isfinite(y))),
     }
     directions = {"altitude": False, "speed": False, "skip": True, "non_finite": None}

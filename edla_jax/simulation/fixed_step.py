@@ -62,7 +62,7 @@ from ..dynamics import (
 )
 from .forces import flight_condition
 from .outcome import FlightOutcome, peak_fields
-from .problem import EntryProblem, require_still_air
+from .problem import EntryProblem, require_simple_environment
 from .rk4 import rk4_step
 from .status import TrajectoryStatus
 
@@ -292,7 +292,7 @@ def simulate_fixed_step(
             ``"spherical"`` or ``"cartesian"``. The two forms are the same equations; they
             differ by the RK4 truncation error only.
     """
-    require_still_air(problem, "simulate_fixed_step")
+    require_simple_environment(problem, "simulate_fixed_step")
     form = _form(problem, state_form)
     n_steps, dt, levels = _setup(problem, dt_s, envelope_speeds_mps)
     y0, f0, peak0, env0 = _start(problem, levels, form)
@@ -348,7 +348,7 @@ def simulate_fixed_step_lanes(
     batch = jax.tree_util.tree_leaves(inputs)[0].shape[0]
     lanes = max(1, min(int(lanes), batch))
     template = jax.eval_shape(problem_of, jax.tree_util.tree_map(lambda a: a[0], inputs))
-    require_still_air(template, "simulate_fixed_step_lanes")
+    require_simple_environment(template, "simulate_fixed_step_lanes")
     form = _form(template, state_form)
     # max_time_s is static, so the step count and step are the same for every problem.
     n_steps, dt, levels = _setup(template, dt_s, envelope_speeds_mps)

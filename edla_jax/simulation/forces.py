@@ -14,7 +14,7 @@ import jax.numpy as jnp
 from jax import Array
 from jax.typing import ArrayLike
 
-from ..dynamics import GAMMA, MASS, PSI, H, SpecificForce, V
+from ..dynamics import GAMMA, LAT, MASS, PSI, H, SpecificForce, V
 from ..models import AbstractAtmosphere, AbstractWind, Planet, Vehicle, dynamic_pressure_Pa, load_factor_g, mach_number
 from ..models.heating import safe_sqrt
 from .controls import ControlSchedules
@@ -71,7 +71,8 @@ def flight_condition(
     """
     alpha, sigma = controls(t_s, state, planet)
     h, v, m = state[H], state[V], state[MASS]
-    air = atmosphere(h)
+    # Over an oblate planet the atmosphere is layered above the ellipsoid.
+    air = atmosphere(planet.geodetic(h, state[LAT])[0] if planet.oblate else h)
     airspeed = v if wind is None else _air_velocity(state, wind)[0]
     q_dyn = dynamic_pressure_Pa(air.density_kg_m3, airspeed)
     mach = mach_number(airspeed, air.speed_of_sound_mps)

@@ -36,9 +36,9 @@ import optimistix as optx
 from jax import Array
 from jax.typing import ArrayLike
 
-from ..dynamics import DYNAMICS_MODELS, MASS, STATE_SIZE, H, V
+from ..dynamics import DYNAMICS_MODELS, LAT, MASS, STATE_SIZE, H, V
 from ..models import Vehicle, dynamic_pressure_Pa, mach_number
-from .adaptive import Trajectory, _control_kinks_s, _refined_peaks
+from .adaptive import Trajectory, _control_kinks_s, _refined_peaks, event_altitude_m
 from .controls import ControlSchedules, constant_controls
 from .forces import FlightCondition, flight_condition
 from .outcome import peak_fields
@@ -98,11 +98,12 @@ class Trigger(eqx.Module):
         the phase in which it is watched."""
         if self.quantity == "time":
             return t_s - phase_start_s
+        altitude = problem.planet.geodetic(state[H], state[LAT])[0] if problem.planet.oblate else state[H]
         if self.quantity == "altitude":
-            return state[H]
+            return altitude
         if self.quantity == "speed":
             return state[V]
-        air = problem.atmosphere(state[H])
+        air = problem.atmosphere(altitude)
         if self.quantity == "mach":
             return mach_number(state[V], air.speed_of_sound_mps)
         return dynamic_pressure_Pa(air.density_kg_m3, state[V])
@@ -432,9 +433,11 @@ def simulate_phases(problem: PhasedProblem, throw: bool = False) -> PhasedTrajec
     watches = ~is_delay & (leg_phase < count - 1)
 
     cond_fns = {
-        "altitude": lambda t, y, args, **kw: y[H] - args.problem.entry.termination.altitude_m,
+        "altitude": lambda t, y, args, **kw: (event_altitude_m(y, args.problem.entry.planet)
+                                               - args.problem.entry.termination.altitude_m),
         "speed": lambda t, y, args, **kw: y[V] - args.problem.entry.termination.speed_mps,
-        "skip": lambda t, y, args, **kw: y[H] - args.problem.entry.termination.skip_altitude_m,
+        "skip": lambda t, y, args, **kw: (event_altitude_m(y, args.problem.entry.planet)
+                                           - args.problem.entry.termination.skip_altitude_m),
         "non_finite": lambda t, y, args, **kw: jnp.logical_not(jnp.all(jnp.isfinite(y))),
         "trigger": lambda t, y, args, **kw: margin(t, y, args),
     }
@@ -526,7 +529,7 @@ def simulate_phases(problem: PhasedProblem, throw: bool = False) -> PhasedTrajec
     reached = jnp.isfinite(starts)
     nan = jnp.asarray(jnp.nan)
     start_states = out["start_states"]
-    air = jax.vmap(entry.atmosphere)(start_states[:, H])
+    air = jax.vmap(lambda y: entry.atmosphere(event_altitude_m(y, entry.planet)))(start_states)
     start_mach = jnp.where(reached, mach_number(start_states[:, V], air.speed_of_sound_mps), nan)
     start_q = jnp.where(reached, dynamic_pressure_Pa(air.density_kg_m3, start_states[:, V]), nan)
     if problem.parachutes:

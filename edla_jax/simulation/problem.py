@@ -21,7 +21,7 @@ from ..models import AbstractAtmosphere, AbstractWind, Planet, Vehicle, real_fie
 from .controls import ControlSchedules
 from .forces import flight_condition
 
-__all__ = ["HEAT_LOAD", "EntryProblem", "SolverSettings", "Termination", "require_still_air", "vector_field"]
+__all__ = ["HEAT_LOAD", "EntryProblem", "SolverSettings", "Termination", "require_simple_environment", "vector_field"]
 
 HEAT_LOAD = STATE_SIZE  # index of the heat load in the integrated state
 
@@ -88,7 +88,8 @@ class EntryProblem(eqx.Module):
     ``initial_state`` is ``[h_m, lon_rad, lat_rad, v_mps, gamma_rad, psi_rad, m_kg]``.
     ``wind`` (None: still air) is flown by :func:`~edla_jax.simulation.simulate` and
     :func:`~edla_jax.simulation.simulate_phases`; the fixed-step, guided and transcribed
-    flights refuse a problem with one (:func:`require_still_air`).
+    flights refuse a problem with one, or with an oblate planet
+    (:func:`require_simple_environment`).
     """
 
     planet: Planet
@@ -101,11 +102,16 @@ class EntryProblem(eqx.Module):
     wind: AbstractWind | None = None
 
 
-def require_still_air(problem: EntryProblem, flown_by: str) -> None:
-    """Raise ``ValueError`` if ``problem`` has a wind that ``flown_by`` does not model."""
+def require_simple_environment(problem: EntryProblem, flown_by: str) -> None:
+    """Raise ``ValueError`` if ``problem`` has a wind or an ellipsoid (geodetic altitudes)
+    that ``flown_by`` does not model (J2 gravity is in the equations of motion, flown by
+    every integrator)."""
     if problem.wind is not None:
         raise ValueError(f"{flown_by} flies still air: the problem's wind is flown by simulate and "
                          "simulate_phases (set wind=None)")
+    if problem.planet.oblate:
+        raise ValueError(f"{flown_by} measures altitude above a sphere: a planet with a flattening is flown by "
+                         "simulate and simulate_phases (set flattening=0)")
 
 
 def vector_field(t: ArrayLike, y: Array, problem: EntryProblem) -> Array:
