@@ -55,6 +55,23 @@ def _limits(config, guidance=None) -> dict:
     return out
 
 
+def _write_trajectory(out: ResultWriter, arrays, summary, config_path, target=None) -> None:
+    """``trajectory.npz`` and the same flight as a tidy ``trajectory.csv`` and as
+    ``ground_track.geojson`` / ``ground_track.kml`` for map tools."""
+    import json
+
+    from ..io import to_jsonable, track_geojson, track_kml, trajectory_table
+
+    out.write_npz("trajectory.npz", arrays)
+    header, rows = trajectory_table(arrays)
+    out.write_csv("trajectory.csv", header, rows.tolist())
+    planet = summary.get("config", {}).get("planet", {}).get("preset")
+    properties = {"config": str(config_path), "planet": planet, "status": summary.get("status"),
+                  "t_final_s": summary.get("t_final_s")}
+    out.write_text("ground_track.geojson", json.dumps(to_jsonable(track_geojson(arrays, properties, target))))
+    out.write_text("ground_track.kml", track_kml(arrays, name=str(config_path), target=target))
+
+
 def _status_text(name: str) -> str:
     try:
         return TrajectoryStatus[name].message
@@ -143,7 +160,7 @@ def command_simulate(args) -> int:
     if guidance is not None:
         target = (s["guidance"]["target"]["latitude_deg"], s["guidance"]["target"]["longitude_deg"])
     with ResultWriter(args.out) as out:
-        out.write_npz("trajectory.npz", result.arrays)
+        _write_trajectory(out, result.arrays, result.summary, args.config, target)
         out.write_json("summary.json", result.summary)
         if result.history is not None:
             names = list(result.history)
@@ -194,7 +211,7 @@ def command_optimise(args) -> int:
     result = run_optimise(config, iterations=args.iterations, checkpoint=out / CHECKPOINT, resume=args.resume,
                           progress=True)
     with ResultWriter(out) as w:
-        w.write_npz("trajectory.npz", result.arrays)
+        _write_trajectory(w, result.arrays, result.summary, args.config)
         w.write_json("summary.json", result.summary)
         w.write_npz("controls.npz", result.controls)
         w.write_csv("history.csv", result.history_header, result.history)

@@ -11,6 +11,9 @@ from .checkpoint import CheckpointError as CheckpointError
 from .checkpoint import read_checkpoint as read_checkpoint
 from .checkpoint import read_checkpoint_header as read_checkpoint_header
 from .checkpoint import write_checkpoint as write_checkpoint
+from .geo import track_geojson as track_geojson
+from .geo import track_kml as track_kml
+from .geo import trajectory_table as trajectory_table
 from .results import STATE_COLUMNS as STATE_COLUMNS
 from .results import TRAJECTORY_ARRAY_NAMES as TRAJECTORY_ARRAY_NAMES
 from .results import outcome_summary as outcome_summary

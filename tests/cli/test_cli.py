@@ -1,5 +1,6 @@
 """The command line: every shipped config runs; bad configs exit 2 naming the key."""
 
+import csv
 import json
 import os
 import shutil
@@ -59,6 +60,13 @@ def test_every_shipped_config_runs(config, tmp_path):
         assert np.all(np.isfinite(arrays[name])), name
     for png in ("altitude_speed.png", "time_histories.png", "ground_track.png", "controls.png"):
         assert (out / png).stat().st_size > 1000
+    # The same flight for other tools: a tidy table row per point, and the track for maps.
+    with open(out / "trajectory.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(t) and float(rows[-1]["t_s"]) == pytest.approx(t[-1])
+    track = json.loads((out / "ground_track.geojson").read_text())
+    assert track["type"] == "FeatureCollection" and track["features"][0]["properties"]["status"] == summary["status"]
+    assert (out / "ground_track.kml").read_text().startswith("<?xml")
     # The resolved config has the defaults filled in.
     assert summary["config"]["simulation"]["rtol"] > 0
     if "guidance" in summary["config"] and summary["config"]["guidance"] is not None:

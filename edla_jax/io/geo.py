@@ -1,0 +1,161 @@
+"""Ground tracks in the formats map tools open: a tidy CSV table, GeoJSON and KML.
+
+From the ``trajectory.npz`` arrays (SI, radians) of one flight:
+
+* :func:`trajectory_table` — the columns of a tidy CSV (one row per point, the unit in
+  every column name, angles in degrees: longitude wrapped to [-180, 180), heading to
+  [0, 360));
+* :func:`track_geojson` — an RFC 7946 FeatureCollection: the track as a ``LineString``
+  (a ``MultiLineString`` where it crosses the antimeridian, split there as RFC 7946
+  section 3.1.9 asks) with ``[longitude, latitude, altitude_m]`` positions, and ``Point``
+  features for the start, the end and a target;
+* :func:`track_kml` — the same as a KML 2.2 document (``LineString`` with absolute
+  altitudes, a ``Placemark`` per point).
+
+RFC 7946 positions are WGS 84 longitude and latitude: over an oblate Earth the geodetic
+latitude and altitude are written (``geodetic_lat_rad`` and ``geodetic_h_m`` of the
+arrays); over a spherical model the latitude is the sphere's, and on another planet the
+coordinates are that planet's (the ``planet`` property says which).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+from xml.sax.saxutils import escape
+
+import numpy as np
+
+__all__ = ["TABLE_COLUMNS", "track_geojson", "track_kml", "trajectory_table"]
+
+#: The CSV columns: (name in the table, array name, conversion).
+TABLE_COLUMNS = (
+    ("t_s", "t_s", 1.0),
+    ("altitude_m", "h_m", 1.0),
+    ("longitude_deg", "lon_rad", "lon"),
+    ("latitude_deg", "lat_rad", "deg"),
+    ("speed_mps", "v_mps", 1.0),
+    ("flight_path_deg", "gamma_rad", "deg"),
+    ("heading_deg", "psi_rad", "heading"),
+    ("mass_kg", "m_kg", 1.0),
+    ("alpha_deg", "alpha_rad", "deg"),
+    ("bank_deg", "sigma_rad", "deg"),
+    ("heat_rate_W_m2", "heat_rate_W_m2", 1.0),
+    ("heat_load_J_m2", "heat_load_J_m2", 1.0),
+    ("dynamic_pressure_Pa", "dynamic_pressure_Pa", 1.0),
+    ("load_factor_g", "load_factor_g", 1.0),
+    ("mach", "mach", 1.0),
+)
+# Optional arrays, written when the flight has them.
+_OPTIONAL_COLUMNS = (
+    ("geodetic_altitude_m", "geodetic_h_m", 1.0),
+    ("geodetic_latitude_deg", "geodetic_lat_rad", "deg"),
+    ("phase", "phase", 1.0),
+)
+
+
+def _wrap(values_deg: np.ndarray, low: float) -> np.ndarray:
+    return (values_deg - low) % 360.0 + low
+
+
+def _convert(values: np.ndarray, how) -> np.ndarray:
+    if how == "deg":
+        return np.degrees(values)
+    if how == "lon":
+        return _wrap(np.degrees(values), -180.0)
+    if how == "heading":
+        return _wrap(np.degrees(values), 0.0)
+    return values * how
+
+
+def trajectory_table(arrays: Mapping[str, Any]) -> tuple[list[str], np.ndarray]:
+    """(header, rows (n, k)) of the tidy trajectory table."""
+    columns = [c for c in TABLE_COLUMNS] + [c for c in _OPTIONAL_COLUMNS if c[1] in arrays]
+    header = [name for name, _, _ in columns]
+    data = np.column_stack([_convert(np.asarray(arrays[key], dtype=float), how) for _, key, how in columns])
+    return header, data
+
+
+def _positions(arrays: Mapping[str, Any]) -> np.ndarray:
+    """(n, 3) [longitude (deg, wrapped), latitude (deg), altitude (m)]: geodetic where given."""
+    lat = arrays["geodetic_lat_rad"] if "geodetic_lat_rad" in arrays else arrays["lat_rad"]
+    alt = arrays["geodetic_h_m"] if "geodetic_h_m" in arrays else arrays["h_m"]
+    lon = _wrap(np.degrees(np.asarray(arrays["lon_rad"], dtype=float)), -180.0)
+    return np.column_stack([lon, np.degrees(np.asarray(lat, dtype=float)), np.asarray(alt, dtype=float)])
+
+
+def _split_at_antimeridian(points: np.ndarray) -> list[np.ndarray]:
+    """The track cut where consecutive longitudes jump by more than 180 deg, with a point
+    interpolated on the antimeridian at each side of the cut (so neither piece has a gap)."""
+    pieces, current = [], [points[0]]
+    for a, b in zip(points[:-1], points[1:]):
+        jump = b[0] - a[0]
+        if abs(jump) > 180.0:
+            edge = 180.0 if jump < 0 else -180.0  # eastward across +180 deg wraps to -180
+            b_lon = b[0] + (360.0 if jump < 0 else -360.0)
+            f = (edge - a[0]) / (b_lon - a[0])
+            lat, alt = a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2])
+            current.append(np.array([edge, lat, alt]))
+            pieces.append(np.array(current))
+            current = [np.array([-edge, lat, alt])]
+        current.append(b)
+    pieces.append(np.array(current))
+    return [p for p in pieces if len(p) >= 2]
+
+
+def _point(name: str, position: Sequence[float], **properties) -> dict:
+    return {"type": "Feature", "geometry": {"type": "Point", "coordinates": [float(x) for x in position]},
+            "properties": {"name": name, **properties}}
+
+
+def track_geojson(arrays: Mapping[str, Any], properties: Mapping[str, Any] | None = None,
+                  target: tuple[float, float] | None = None) -> dict:
+    """The RFC 7946 FeatureCollection of a flight's track (see the module docstring).
+
+    Args:
+        arrays: the ``trajectory.npz`` arrays (SI).
+        properties: JSON-ready properties of the track feature (e.g. the config, the
+            planet, the status).
+        target: ``(latitude_deg, longitude_deg)`` marked as a Point.
+    """
+    points = _positions(arrays)
+    pieces = _split_at_antimeridian(points)
+    rounded = [[[round(float(x), 9) for x in p[:2]] + [round(float(p[2]), 3)] for p in piece] for piece in pieces]
+    geometry = ({"type": "LineString", "coordinates": rounded[0]} if len(rounded) == 1
+                else {"type": "MultiLineString", "coordinates": rounded})
+    features = [
+        {"type": "Feature", "geometry": geometry, "properties": {"name": "track", **dict(properties or {})}},
+        _point("start", points[0], time_s=float(np.asarray(arrays["t_s"])[0])),
+        _point("end", points[-1], time_s=float(np.asarray(arrays["t_s"])[-1])),
+    ]
+    if target is not None:
+        lat, lon = target
+        features.append(_point("target", [_wrap(np.asarray(lon, dtype=float), -180.0), lat]))
+    return {"type": "FeatureCollection", "features": features}
+
+
+def track_kml(arrays: Mapping[str, Any], name: str = "edla_jax flight",
+              target: tuple[float, float] | None = None) -> str:
+    """The KML 2.2 document of a flight's track: a LineString at absolute altitudes and
+    Placemarks for the start, the end and a target."""
+    points = _positions(arrays)
+
+    def coordinates(rows: np.ndarray) -> str:
+        return " ".join(f"{p[0]:.9f},{p[1]:.9f},{p[2]:.3f}" for p in rows)
+
+    lines = "".join(
+        f"<LineString><altitudeMode>absolute</altitudeMode><coordinates>{coordinates(piece)}</coordinates></LineString>"
+        for piece in _split_at_antimeridian(points)
+    )
+    marks = [("start", points[0]), ("end", points[-1])]
+    if target is not None:
+        marks.append(("target", np.array([_wrap(np.asarray(target[1], dtype=float), -180.0), target[0], 0.0])))
+    placemarks = "".join(
+        f"<Placemark><name>{label}</name><Point><coordinates>{p[0]:.9f},{p[1]:.9f},{p[2]:.3f}</coordinates>"
+        f"</Point></Placemark>" for label, p in marks
+    )
+    return ('<?xml version="1.0" encoding="UTF-8"?>\n'
+            '<kml xmlns="http://www.opengis.net/kml/2.2"><Document>'
+            f"<name>{escape(name)}</name>"
+            f"<Placemark><name>track</name><MultiGeometry>{lines}</MultiGeometry></Placemark>"
+            f"{placemarks}</Document></kml>\n")
