@@ -28,6 +28,7 @@ from ..dispersion import (
     PercentileStop,
     TruncatedNormal,
     Uniform,
+    WindPerturbation,
     build_dispersion_model,
     success_statuses,
 )
@@ -130,6 +131,13 @@ class DensityConfig(Table):
     top_m: float | None = Field(None, gt=0)
 
 
+class WindPerturbationConfig(Table):
+    sigma_mps: float = Field(gt=0, le=200.0)
+    correlation_length_m: float = Field(gt=0)
+    bottom_m: float = 0.0
+    top_m: float | None = Field(None, gt=0)
+
+
 class StopConfig(Table):
     outcome: str = "peak_heat_rate_W_m2"
     percentile: float = Field(99.87, gt=0, lt=100)
@@ -157,13 +165,15 @@ class DispersionSpec(Table):
     vary: dict[str, VaryConfig] = Field(default_factory=dict)
     multivariate: list[MultivariateConfig] = Field(default_factory=list)
     density: DensityConfig | None = None
+    wind: WindPerturbationConfig | None = None
     stop: StopConfig | None = None
     limits: dict[str, float] = Field(default_factory=dict)
 
     @model_validator(mode="after")
     def _anything(self):
-        if not self.vary and not self.multivariate and self.density is None:
-            raise ValueError("nothing is dispersed: give [dispersion.vary], [[dispersion.multivariate]] or [dispersion.density]")
+        if not self.vary and not self.multivariate and self.density is None and self.wind is None:
+            raise ValueError("nothing is dispersed: give [dispersion.vary], [[dispersion.multivariate]], "
+                             "[dispersion.density] or [dispersion.wind]")
         for key in self.limits:
             if key not in OUTCOME_LIMITS:
                 raise ValueError(f"unknown limit '{key}' (expected one of {sorted(OUTCOME_LIMITS)})")
@@ -197,8 +207,13 @@ def dispersion_of(spec: DispersionSpec) -> Dispersion:
             std=None if g.std is None else tuple(g.std),
             correlation=None if g.correlation is None else tuple(map(tuple, g.correlation)),
         ))
+    wind = None
+    if spec.wind is not None:
+        w = spec.wind
+        wind = WindPerturbation(sigma_mps=w.sigma_mps, correlation_length_m=w.correlation_length_m,
+                                bottom_m=w.bottom_m, top_m=w.top_m)
     return Dispersion(vary={k: _distribution(v) for k, v in spec.vary.items()}, multivariate=tuple(groups),
-                      density=density, seed=spec.seed)
+                      density=density, seed=spec.seed, wind=wind)
 
 
 def config_nominal_inputs(cfg: Config) -> dict[str, float]:
@@ -231,7 +246,8 @@ def model_of(cfg: Config, dispersion: Dispersion, problem: EntryProblem | None =
             initial_mass_follows_vehicle=cfg.initial.mass_kg is None,
         )
     except DispersionKeyError as err:
-        where = f"dispersion.{err.key}" if err.key.startswith("density.") else f"dispersion.vary.{err.key}"
+        where = (f"dispersion.{err.key}" if err.key.startswith(("density.", "wind."))
+                 else f"dispersion.vary.{err.key}")
         raise ConfigError(cfg.source, where, err.expected) from None
 
 
@@ -241,8 +257,13 @@ def parse_dispersion(cfg: Config) -> tuple[DispersionSpec, DispersionModel]:
     source = cfg.source
     if cfg.dispersion is None:
         raise ConfigError(source, "dispersion", "a [dispersion] table (samples, [dispersion.vary], ...)")
-    require_simple_environment(cfg, "dispersion")
+    # A guided dispersion flies its own fixed-step loop, in still air.
+    require_simple_environment(cfg, "dispersion" if cfg.guidance is None else "a guided dispersion",
+                               winds=cfg.guidance is None)
     spec = validate_model(DispersionSpec, cfg.dispersion, source, prefix="dispersion")
+    if spec.wind is not None and cfg.guidance is not None:
+        raise ConfigError(source, "dispersion.wind", "no wind perturbation with [guidance]: a guided dispersion "
+                          "flies still air")
     rk4_steps = cfg.termination.max_time_s / spec.rk4_dt_s
     if rk4_steps > MAX_RK4_STEPS:
         raise ConfigError(source, "dispersion.rk4_dt_s",

@@ -500,12 +500,12 @@ def build_wind(cfg: Config) -> WindProfile | None:
     return None if w is None else WindProfile(altitude_m=w.altitude_m, east_mps=w.east_mps, north_mps=w.north_mps)
 
 
-def require_simple_environment(cfg: Config, command: str) -> None:
-    """Raise :class:`ConfigError` if the config has a ``[wind]`` or an oblate planet's
-    ellipsoid that ``command`` cannot fly."""
-    if cfg.wind is not None:
+def require_simple_environment(cfg: Config, command: str, winds: bool = False) -> None:
+    """Raise :class:`ConfigError` if the config has a ``[wind]`` (unless ``winds``:
+    ``command`` flies them) or an oblate planet's ellipsoid that ``command`` cannot fly."""
+    if cfg.wind is not None and not winds:
         raise ConfigError(cfg.source, "wind", f"no [wind] table for {command}: winds are flown by simulate "
-                          "(with or without [[phases]]) only")
+                          "(with or without [[phases]]) and an unguided dispersion only")
     if build_planet(cfg).oblate:
         raise ConfigError(cfg.source, "planet.flattening", f"a spherical planet (flattening 0) for {command}: "
                           "geodetic altitudes are flown by simulate (with or without [[phases]]) only")

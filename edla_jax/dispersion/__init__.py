@@ -12,6 +12,7 @@ from . import statistics as statistics
 from .density_profile import DensityProfileModel as DensityProfileModel
 from .distributions import DISTRIBUTIONS as DISTRIBUTIONS
 from .distributions import DensityPerturbation as DensityPerturbation
+from .distributions import WindPerturbation as WindPerturbation
 from .distributions import Dispersion as Dispersion
 from .distributions import DistributionKind as DistributionKind
 from .distributions import LogNormal as LogNormal

@@ -1,4 +1,6 @@
-"""The statistics of an altitude-correlated density perturbation (a Monte Carlo input).
+"""The statistics of an altitude-correlated profile perturbation (a Monte Carlo input):
+the log-density of :class:`edla_jax.models.PerturbedAtmosphere`, and each wind component
+of :class:`edla_jax.models.PerturbedWind`.
 
 :class:`edla_jax.models.PerturbedAtmosphere` multiplies a model's density by
 ``exp(delta(h))``, ``delta`` interpolated between node values on an altitude grid. Here
@@ -48,13 +50,19 @@ class DensityProfileModel(eqx.Module):
         correlation length (3 resolves the kernel: the spline's error at mid-node is well
         below the variance it carries), and the covariance's square root."""
         spacing = correlation_length_m / nodes_per_length
-        n = max(int(np.ceil((top_m - bottom_m) / spacing)) + 1, 2)
+        n = cls.node_count(correlation_length_m, top_m, bottom_m, nodes_per_length)
         h = bottom_m + spacing * np.arange(n)
         d = h[:, None] - h[None, :]
         cov = sigma**2 * np.exp(-0.5 * (d / correlation_length_m) ** 2)
         w, v = np.linalg.eigh(cov)
         root = v * np.sqrt(np.clip(w, 0.0, None))[None, :]
         return cls(sqrt_covariance=root, start_m=bottom_m, spacing_m=spacing)
+
+    @staticmethod
+    def node_count(correlation_length_m: float, top_m: float, bottom_m: float = 0.0, nodes_per_length: int = 3) -> int:
+        """The nodes of the grid :meth:`build` makes (before building it)."""
+        spacing = correlation_length_m / nodes_per_length
+        return max(int(np.ceil((top_m - bottom_m) / spacing)) + 1, 2)
 
     @property
     def num_nodes(self) -> int:

@@ -233,6 +233,30 @@ class DensityPerturbation:
 
 
 @dataclass(frozen=True)
+class WindPerturbation:
+    """An altitude-correlated wind perturbation (:class:`~edla_jax.models.PerturbedWind`):
+    East and North components, independent, each of standard deviation ``sigma_mps`` at
+    every altitude with the squared-exponential correlation of length
+    ``correlation_length_m``, on a grid from ``bottom_m`` to ``top_m`` (default: 10 km
+    above the entry altitude), added to the nominal wind (or to still air)."""
+
+    sigma_mps: float
+    correlation_length_m: float
+    bottom_m: float = 0.0
+    top_m: float | None = None
+
+    def __post_init__(self):
+        check_number("sigma_mps", self.sigma_mps, positive=True, optional=False)
+        if self.sigma_mps > 200.0:
+            raise ValueError(f"sigma_mps: expected at most 200 m/s (a wind's standard deviation), got {self.sigma_mps}")
+        check_number("correlation_length_m", self.correlation_length_m, positive=True, optional=False)
+        check_number("bottom_m", self.bottom_m, optional=False)
+        check_number("top_m", self.top_m, positive=True)
+        if self.top_m is not None and self.top_m <= self.bottom_m:
+            raise ValueError(f"top_m: expected a value above bottom_m = {self.bottom_m}")
+
+
+@dataclass(frozen=True)
 class Dispersion:
     """What a Monte Carlo disperses.
 
@@ -241,6 +265,7 @@ class Dispersion:
             :class:`Uniform`, :class:`LogNormal`).
         multivariate: correlated groups (each key in at most one group, and not in ``vary``).
         density: the altitude-correlated density perturbation, or None.
+        wind: the altitude-correlated wind perturbation, or None.
         seed: sample ``i``'s random numbers are ``fold_in(key(seed), i)``.
     """
 
@@ -248,6 +273,7 @@ class Dispersion:
     multivariate: Sequence[MultivariateNormal] = ()
     density: DensityPerturbation | None = None
     seed: int = 0
+    wind: WindPerturbation | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "vary", dict(self.vary))
@@ -255,8 +281,8 @@ class Dispersion:
         for key, dist in self.vary.items():
             if not isinstance(dist, tuple(DISTRIBUTIONS.values())):
                 raise TypeError(f"vary[{key!r}]: expected one of {[c.__name__ for c in DISTRIBUTIONS.values()]}")
-        if not self.vary and not self.multivariate and self.density is None:
-            raise ValueError("vary, multivariate, density: nothing is dispersed")
+        if not self.vary and not self.multivariate and self.density is None and self.wind is None:
+            raise ValueError("vary, multivariate, density, wind: nothing is dispersed")
         grouped = [k for g in self.multivariate for k in g.keys]
         if len(set(grouped)) != len(grouped):
             raise ValueError("multivariate: each key in at most one multivariate group")

@@ -39,9 +39,11 @@ from ..models import (
     USSA1976,
     ConstantAero,
     PerturbedAtmosphere,
+    PerturbedWind,
     ScaledAero,
     ScaledHeating,
     SuttonGraves,
+    WindProfile,
 )
 from ..simulation import EntryProblem, Termination, TrajectoryStatus
 from .density_profile import DensityProfileModel
@@ -99,10 +101,13 @@ class DispersionInputs(eqx.Module):
             ``DispersionModel.keys`` order.
         log_density_nodes: (n_nodes,) the density perturbation's node values
             (natural log of the density ratio); empty without ``[dispersion.density]``.
+        wind_nodes_mps: (2, n_wind_nodes) the wind perturbation's East and North node
+            values, m/s; (2, 0) without ``[dispersion.wind]``.
     """
 
     values: Array
     log_density_nodes: Array
+    wind_nodes_mps: Array
 
 
 class DispersionModel(eqx.Module):
@@ -130,6 +135,7 @@ class DispersionModel(eqx.Module):
     mvn_means: tuple[Array, ...]
     mvn_roots: tuple[Array, ...]
     density: DensityProfileModel | None
+    wind: DensityProfileModel | None
     seed: int = eqx.field(static=True)
     # Nominal initial conditions (config units) for rebuilding the initial state.
     initial_nominal: tuple[float, ...] = eqx.field(static=True)
@@ -168,7 +174,12 @@ class DispersionModel(eqx.Module):
         else:
             z = jax.random.normal(jax.random.fold_in(key, 20_000), (self.density.num_nodes,), dtype=float)
             nodes = self.density.nodes(z)
-        return DispersionInputs(values=values, log_density_nodes=nodes)
+        if self.wind is None:
+            wind = jnp.zeros((2, 0), dtype=float)
+        else:
+            z = jax.random.normal(jax.random.fold_in(key, 30_000), (2, self.wind.num_nodes), dtype=float)
+            wind = jnp.stack([self.wind.nodes(z[0]), self.wind.nodes(z[1])])
+        return DispersionInputs(values=values, log_density_nodes=nodes, wind_nodes_mps=wind)
 
     def sample_batch(self, indices: Array) -> DispersionInputs:
         """:meth:`sample` vmapped over an integer array of indices."""
@@ -181,6 +192,9 @@ class DispersionModel(eqx.Module):
         p = problem
         if self.density is not None:
             p = eqx.tree_at(lambda q: q.atmosphere.log_density_nodes, p, inputs.log_density_nodes)
+        if self.wind is not None:
+            p = eqx.tree_at(lambda q: (q.wind.east_nodes_mps, q.wind.north_nodes_mps), p,
+                            (inputs.wind_nodes_mps[0], inputs.wind_nodes_mps[1]))
         if "atmosphere.density_scale" in value:
             # The base model already carries the nominal scale.
             p = eqx.tree_at(lambda q: q.atmosphere.scale, p, value["atmosphere.density_scale"] / self.nominal_density_scale)
@@ -369,7 +383,16 @@ def build_dispersion_model(
         top = d.top_m if d.top_m is not None else float(problem.initial_state[H]) + 10_000.0
         if top <= d.bottom_m:
             raise DispersionKeyError("density.top_m", f"a value above bottom_m = {d.bottom_m}")
+        _check_profile_nodes("density", d.correlation_length_m, top, d.bottom_m)
         density = DensityProfileModel.build(d.sigma, d.correlation_length_m, top, d.bottom_m)
+    wind = None
+    if dispersion.wind is not None:
+        w = dispersion.wind
+        top = w.top_m if w.top_m is not None else float(problem.initial_state[H]) + 10_000.0
+        if top <= w.bottom_m:
+            raise DispersionKeyError("wind.top_m", f"a value above bottom_m = {w.bottom_m}")
+        _check_profile_nodes("wind", w.correlation_length_m, top, w.bottom_m)
+        wind = DensityProfileModel.build(w.sigma_mps, w.correlation_length_m, top, w.bottom_m)
     if initial_mass_follows_vehicle is None:
         initial_mass_follows_vehicle = bool(float(problem.initial_state[MASS]) == float(problem.vehicle.mass_kg))
     return DispersionModel(
@@ -383,6 +406,7 @@ def build_dispersion_model(
         mvn_means=tuple(means),
         mvn_roots=tuple(roots),
         density=density,
+        wind=wind,
         seed=dispersion.seed,
         initial_nominal=tuple(float(values[k]) for k in initial_keys),
         initial_uses_radius=entry_position == "radius",
@@ -392,16 +416,40 @@ def build_dispersion_model(
     )
 
 
+#: The most nodes of a perturbation profile: its covariance is (n, n) and every sample
+#: draws n normals (2,000 nodes: a 32 MB covariance, a 0.3 km correlation length over
+#: 200 km of altitude).
+MAX_PROFILE_NODES = 2000
+
+
+def _check_profile_nodes(table: str, correlation_length_m: float, top_m: float, bottom_m: float) -> None:
+    nodes = DensityProfileModel.node_count(correlation_length_m, top_m, bottom_m)
+    if nodes > MAX_PROFILE_NODES:
+        shortest = 3.0 * (top_m - bottom_m) / (MAX_PROFILE_NODES - 1)
+        raise DispersionKeyError(f"{table}.correlation_length_m",
+                                 f"a correlation length of at least {shortest:.4g} m over the grid {bottom_m:g}-{top_m:g} m "
+                                 f"(at most {MAX_PROFILE_NODES} nodes, 3 per correlation length), got "
+                                 f"{correlation_length_m:g} m ({nodes} nodes)")
+
+
 def nominal_problem(problem: EntryProblem, model: DispersionModel | None = None) -> EntryProblem:
     """``problem`` with its models wrapped so that every dispersible parameter has a leaf
-    (factors 1 and a zero density perturbation: the physics is exactly the nominal's)."""
+    (factors 1, a zero density perturbation and, with a wind perturbation, a zero one
+    added to the nominal wind or to still air: the physics is exactly the nominal's)."""
     n_nodes = 2 if model is None or model.density is None else model.num_density_nodes
     start, spacing = (0.0, 1.0e5) if model is None or model.density is None else (model.density.start_m, model.density.spacing_m)
     atmosphere = PerturbedAtmosphere(base=problem.atmosphere, scale=1.0, log_density_nodes=np.zeros(n_nodes),
                                      start_m=start, spacing_m=spacing)
     vehicle = eqx.tree_at(lambda v: (v.aero, v.heating), problem.vehicle,
                           (ScaledAero(problem.vehicle.aero), ScaledHeating(problem.vehicle.heating)))
-    return eqx.tree_at(lambda q: (q.atmosphere, q.vehicle), problem, (atmosphere, vehicle))
+    problem = eqx.tree_at(lambda q: (q.atmosphere, q.vehicle), problem, (atmosphere, vehicle))
+    if model is None or model.wind is None:
+        return problem
+    base = problem.wind if problem.wind is not None else WindProfile([0.0], [0.0], [0.0])
+    n = model.wind.num_nodes
+    wind = PerturbedWind(base=base, east_nodes_mps=np.zeros(n), north_nodes_mps=np.zeros(n),
+                         start_m=model.wind.start_m, spacing_m=model.wind.spacing_m)
+    return eqx.tree_at(lambda q: q.wind, problem, wind, is_leaf=lambda x: x is None)
 
 
 def success_statuses(termination: Termination, success: tuple[str, ...] | None = None) -> tuple[int, ...]:

@@ -170,7 +170,7 @@ def _sharded_lanes_batch(mesh: Mesh, rk4_dt_s: float, lanes: int, state_form: st
 
 # What a batch returns, as a tree definition built without tracing the program.
 _OUTPUT_STRUCTURE = jax.tree_util.tree_structure(
-    (DispersionInputs(0.0, 0.0), FlightOutcome(*([0.0] * len(FlightOutcome.__dataclass_fields__))))
+    (DispersionInputs(0.0, 0.0, 0.0), FlightOutcome(*([0.0] * len(FlightOutcome.__dataclass_fields__))))
 )
 
 

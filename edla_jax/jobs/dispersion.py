@@ -81,6 +81,11 @@ def samples_and_summary(cfg: Config, spec: DispersionSpec, mc: MonteCarloResult,
     if model.density is not None:
         samples["atmosphere.log_density_nodes"] = record.inputs["log_density_nodes"]
         samples["atmosphere.log_density_altitudes_m"] = np.asarray(model.density.start_m) + np.asarray(model.density.spacing_m) * np.arange(model.num_density_nodes)
+    if model.wind is not None:
+        nodes = np.asarray(record.inputs["wind_nodes_mps"])
+        samples["wind.east_nodes_mps"], samples["wind.north_nodes_mps"] = nodes[:, 0, :], nodes[:, 1, :]
+        samples["wind.node_altitudes_m"] = (np.asarray(model.wind.start_m)
+                                            + np.asarray(model.wind.spacing_m) * np.arange(model.wind.num_nodes))
     samples.update(cols)
     samples["status"] = status
     samples["success"] = ok

@@ -53,5 +53,6 @@ from .planet import Planet as Planet
 from .planet import planet_preset as planet_preset
 from .vehicle import Propulsion as Propulsion
 from .wind import AbstractWind as AbstractWind
+from .wind import PerturbedWind as PerturbedWind
 from .wind import WindProfile as WindProfile
 from .vehicle import Vehicle as Vehicle

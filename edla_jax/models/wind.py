@@ -21,8 +21,9 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ._fields import real_field
 from .aero import _concrete, pchip
+from .perturbed_atmosphere import catmull_rom
 
-__all__ = ["AbstractWind", "WindProfile"]
+__all__ = ["AbstractWind", "PerturbedWind", "WindProfile"]
 
 
 class AbstractWind(eqx.Module):
@@ -64,3 +65,29 @@ class WindProfile(AbstractWind):
         east = pchip(self.altitude_m, self.east_mps, flat)
         north = pchip(self.altitude_m, self.north_mps, flat)
         return jnp.reshape(east, h.shape), jnp.reshape(north, h.shape)
+
+
+class PerturbedWind(AbstractWind):
+    """``base`` plus an altitude-correlated random profile (for Monte Carlo dispersions):
+    East and North perturbations given at nodes ``start_m + k spacing_m`` and interpolated
+    between them by the C1 Catmull-Rom spline of
+    :class:`~edla_jax.models.PerturbedAtmosphere` (end values held outside). The nodes'
+    statistics belong to the dispersion layer.
+
+    Attributes:
+        base: the nominal wind.
+        east_nodes_mps, north_nodes_mps: (n,) the perturbation at the nodes, m/s.
+        start_m, spacing_m: the first node's altitude and the node spacing, m.
+    """
+
+    base: AbstractWind
+    east_nodes_mps: Float[Array, " n"] = real_field((0.0, 0.0), vector=True)
+    north_nodes_mps: Float[Array, " n"] = real_field((0.0, 0.0), vector=True)
+    start_m: Float[Array, ""] = real_field(0.0)
+    spacing_m: Float[Array, ""] = real_field(1.0e5)
+
+    def __call__(self, altitude_m: ArrayLike) -> tuple[Array, Array]:
+        h = jnp.asarray(altitude_m, dtype=float)
+        east, north = self.base(h)
+        return (east + catmull_rom(self.east_nodes_mps, self.start_m, self.spacing_m, h),
+                north + catmull_rom(self.north_nodes_mps, self.start_m, self.spacing_m, h))

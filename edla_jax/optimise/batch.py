@@ -94,7 +94,8 @@ class BatchProblem(eqx.Module):
 
     def member(self, values: jax.Array) -> TrajectoryOptimisation:
         """The problem of one member (``values``: (keys,), the batch's key order)."""
-        inputs = DispersionInputs(values=values[jnp.asarray(self.order)], log_density_nodes=jnp.zeros((0,)))
+        inputs = DispersionInputs(values=values[jnp.asarray(self.order)], log_density_nodes=jnp.zeros((0,)),
+                                  wind_nodes_mps=jnp.zeros((2, 0)))
         base = self.model.apply(self.prob.base, inputs)
         return eqx.tree_at(lambda p: p.base, self.prob, base)
 

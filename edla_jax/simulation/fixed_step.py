@@ -78,8 +78,12 @@ def _form(problem: EntryProblem, state_form: str) -> str:
     allowed = problem.settings.dynamics in CARTESIAN_MODELS
     if state_form == "cartesian" and not allowed:
         raise ValueError(f"state_form 'cartesian' covers the models {CARTESIAN_MODELS}, not {problem.settings.dynamics!r}")
+    # The air-relative velocity needs the flight-path angle and heading, which the
+    # Cartesian form does not carry: a wind is flown in the spherical form.
+    if state_form == "cartesian" and problem.wind is not None:
+        raise ValueError("state_form 'cartesian' flies still air: a wind is flown with state_form 'spherical' (or 'auto')")
     if state_form == "auto":
-        return "cartesian" if allowed else "spherical"
+        return "cartesian" if allowed and problem.wind is None else "spherical"
     return state_form
 
 
@@ -98,7 +102,7 @@ def _rhs(t, y, p: EntryProblem, form: str):
         d = (*(d[i] for i in range(Q_INDEX)), c.heat_rate_W_m2, *(d[i] for i in range(Q_INDEX, d.shape[0])))
     else:
         state = jnp.stack(y[:STATE_SIZE])
-        force, c = flight_condition(t, state, p.vehicle, p.controls, p.atmosphere, p.planet)
+        force, c = flight_condition(t, state, p.vehicle, p.controls, p.atmosphere, p.planet, p.wind)
         d = DYNAMICS_MODELS[p.settings.dynamics](state, force, p.planet)
         d = (*(d[i] for i in range(STATE_SIZE)), c.heat_rate_W_m2)
     loads = jnp.stack([c.heat_rate_W_m2, c.load_factor_g, c.dynamic_pressure_Pa])
@@ -292,7 +296,7 @@ def simulate_fixed_step(
             ``"spherical"`` or ``"cartesian"``. The two forms are the same equations; they
             differ by the RK4 truncation error only.
     """
-    require_simple_environment(problem, "simulate_fixed_step")
+    require_simple_environment(problem, "simulate_fixed_step", winds=True)
     form = _form(problem, state_form)
     n_steps, dt, levels = _setup(problem, dt_s, envelope_speeds_mps)
     y0, f0, peak0, env0 = _start(problem, levels, form)
@@ -348,7 +352,7 @@ def simulate_fixed_step_lanes(
     batch = jax.tree_util.tree_leaves(inputs)[0].shape[0]
     lanes = max(1, min(int(lanes), batch))
     template = jax.eval_shape(problem_of, jax.tree_util.tree_map(lambda a: a[0], inputs))
-    require_simple_environment(template, "simulate_fixed_step_lanes")
+    require_simple_environment(template, "simulate_fixed_step_lanes", winds=True)
     form = _form(template, state_form)
     # max_time_s is static, so the step count and step are the same for every problem.
     n_steps, dt, levels = _setup(template, dt_s, envelope_speeds_mps)

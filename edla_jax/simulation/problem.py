@@ -102,11 +102,11 @@ class EntryProblem(eqx.Module):
     wind: AbstractWind | None = None
 
 
-def require_simple_environment(problem: EntryProblem, flown_by: str) -> None:
-    """Raise ``ValueError`` if ``problem`` has a wind or an ellipsoid (geodetic altitudes)
-    that ``flown_by`` does not model (J2 gravity is in the equations of motion, flown by
-    every integrator)."""
-    if problem.wind is not None:
+def require_simple_environment(problem: EntryProblem, flown_by: str, winds: bool = False) -> None:
+    """Raise ``ValueError`` if ``problem`` has a wind (unless ``winds``: ``flown_by`` flies
+    them) or an ellipsoid (geodetic altitudes) that ``flown_by`` does not model (J2
+    gravity is in the equations of motion, flown by every integrator)."""
+    if problem.wind is not None and not winds:
         raise ValueError(f"{flown_by} flies still air: the problem's wind is flown by simulate and "
                          "simulate_phases (set wind=None)")
     if problem.planet.oblate:

@@ -49,13 +49,28 @@ def test_bad_wind_tables_name_the_key(wind, key, tmp_path):
     assert err.value.key == key and "\n" not in str(err.value)
 
 
+def test_an_unguided_dispersion_flies_a_wind_and_disperses_it():
+    data = read_toml(ROOT / "configs" / "msl_dispersion.toml")
+    data["wind"] = {"altitude_m": [0.0, 20_000.0], "east_mps": [5.0, 30.0], "north_mps": [0.0, 0.0]}
+    data["dispersion"] = dict(data["dispersion"], wind={"sigma_mps": 5.0, "correlation_length_m": 4000.0})
+    spec, model = parse_dispersion(parse_config(data, source="msl.toml"))
+    assert spec.wind.sigma_mps == 5.0 and model.wind is not None and model.wind.num_nodes > 10
+    # A correlation length that would make a huge covariance is refused up front.
+    data["dispersion"]["wind"] = {"sigma_mps": 5.0, "correlation_length_m": 0.001}
+    with pytest.raises(ConfigError) as err:
+        parse_dispersion(parse_config(data, source="msl.toml"))
+    assert err.value.key == "dispersion.wind.correlation_length_m" and "at least" in str(err.value)
+
+
 def test_commands_that_fly_still_air_refuse_a_wind(tmp_path, capsys):
-    data = read_toml(ROOT / "configs" / "apollo10_dispersion.toml")
+    data = read_toml(ROOT / "configs" / "apollo10_guided.toml")
     data["wind"] = {"altitude_m": [0.0], "east_mps": [10.0], "north_mps": [0.0]}
+    from edla_jax.config import parse_guidance
+
     with pytest.raises(ConfigError, match="wind") as err:
-        parse_dispersion(parse_config(data, source="apollo.toml"))
+        parse_guidance(parse_config(data, source="apollo.toml"))
     assert err.value.key == "wind"
-    text = (ROOT / "configs" / "apollo10_dispersion.toml").read_text()
+    text = (ROOT / "configs" / "shuttle_crossrange.toml").read_text()
     path = tmp_path / "windy.toml"
     path.write_text(text + "\n[wind]\naltitude_m = [0.0]\neast_mps = [10.0]\nnorth_mps = [0.0]\n")
     assert main(["check", str(path)]) == 2
