@@ -231,6 +231,7 @@ class InitialConfig(Table):
     heading_deg: float = 90.0
     mass_kg: Optional[float] = Field(None, gt=0)
     frame: Literal["relative", "inertial"] = "relative"
+    coordinates: Literal["geodetic", "geocentric"] = "geodetic"
 
     @model_validator(mode="after")
     def _position(self):
@@ -357,9 +358,9 @@ def parse_config(data: dict, source: str = "<memory>") -> Config:
             f"expected at most {MAX_SAVED_POINTS} saved points over termination.max_time_s = {t.max_time_s} s "
             f"(save_dt_s >= {t.max_time_s / MAX_SAVED_POINTS:g}), got {n_saved:.0f}",
         )
-    if cfg.initial.radius_m is not None and build_planet(cfg).oblate:
+    if cfg.initial.radius_m is not None and cfg.initial.coordinates == "geodetic" and build_planet(cfg).oblate:
         raise ConfigError(source, "initial.radius_m", "initial.altitude_m (geodetic, above the ellipsoid) with a "
-                          "planet that has a flattening")
+                          "planet that has a flattening, or initial.coordinates = \"geocentric\"")
     if cfg.dynamics.model == "free_flight" and cfg.vehicle.propulsion.thrust_N > 0.0:
         raise ConfigError(source, "dynamics.model", "'free_flight' (section 1.4.1) has no thrust: use 'rotating' with vehicle.propulsion.thrust_N > 0")
     # Terminal conditions fire on a downward crossing: one already met at the start
@@ -486,7 +487,7 @@ def build_initial_state(cfg: Config, planet=None):
     h = initial_altitude_m(cfg)
     lat = math.radians(i.latitude_deg)
     v, gamma, psi = i.speed_mps, math.radians(i.flight_path_deg), math.radians(i.heading_deg)
-    if planet.oblate:
+    if planet.oblate and i.coordinates == "geodetic":
         h, lat, gamma, psi = _geocentric_start(planet, h, lat, gamma, psi)
     if i.frame == "inertial":
         v, gamma, psi = (float(x) for x in inertial_to_relative(v, gamma, psi, planet.radius_m + h, lat, planet.omega_rad_s))

@@ -49,6 +49,14 @@ def test_the_start_is_geodetic():
     assert up_d == pytest.approx(math.sin(math.radians(cfg.initial.flight_path_deg)), abs=1e-12)
 
 
+def test_a_geocentric_start_is_the_state_itself():
+    data = _stardust(preset="earth_wgs84")
+    data["initial"] = dict(data["initial"], frame="relative", latitude_deg=40.0, coordinates="geocentric")
+    state = np.asarray(build_initial_state(parse_config(data)))
+    assert state[0] == data["initial"]["altitude_m"] and state[2] == pytest.approx(math.radians(40.0), abs=1e-15)
+    assert state[4] == pytest.approx(math.radians(data["initial"]["flight_path_deg"]), abs=1e-15)
+
+
 @pytest.mark.parametrize("planet, key", [
     (dict(preset="earth", j2=0.5), "planet.j2"),
     (dict(preset="earth", flattening=-0.1), "planet.flattening"),
