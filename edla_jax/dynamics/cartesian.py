@@ -149,18 +149,21 @@ def cartesian_vector_field(y: Array, h: Array, v: Array, force: SpecificForce, p
     sin_gamma = (x * wx + yy * wy + z * wz) * inv_rv
     cos_gamma = jnp.sqrt(cx * cx + cy * cy + cz * cz)
     fn = force.normal_mps2 / jnp.where(cos_gamma > 0.0, cos_gamma, 1.0)
-    f_vertical = fn * jnp.cos(force.bank_rad)
-    f_side = fn * jnp.sin(force.bank_rad) + force.lateral_mps2 / jnp.where(cos_gamma > 0.0, cos_gamma, 1.0)
+    f_vertical, f_side = fn * jnp.cos(force.bank_rad), fn * jnp.sin(force.bank_rad)
+    if force.lateral_mps2 is not None:
+        f_side = f_side + force.lateral_mps2 / jnp.where(cos_gamma > 0.0, cos_gamma, 1.0)
     # a = k_r r + k_w w + f_side c + apparent forces:
     # f_n cos(sigma) n = f_vertical (r/|r| - sin(gamma) w/|w|).
     k_r = f_vertical / rn - planet.mu_m3_s2 / (rn * rn * rn)
     k_w = (force.tangential_mps2 - f_vertical * sin_gamma) / v
-    # J2: -(3/2) J2 mu a^2 / r^5 (x (1 - 5 z^2/r^2), y (1 - 5 z^2/r^2), z (3 - 5 z^2/r^2)).
-    j2_k = -1.5 * planet.j2 * planet.mu_m3_s2 * planet.radius_m**2 / rn**5
-    z2 = 5.0 * z * z / (rn * rn)
-    ax = k_r * x + k_w * wx + f_side * cx + j2_k * x * (1.0 - z2)
-    ay = k_r * yy + k_w * wy + f_side * cy + j2_k * yy * (1.0 - z2)
-    az = k_r * z + k_w * wz + f_side * cz + j2_k * z * (3.0 - z2)
+    ax = k_r * x + k_w * wx + f_side * cx
+    ay = k_r * yy + k_w * wy + f_side * cy
+    az = k_r * z + k_w * wz + f_side * cz
+    if planet.j2 != 0.0:
+        # -(3/2) J2 mu a^2 / r^5 (x (1 - 5 z^2/r^2), y (1 - 5 z^2/r^2), z (3 - 5 z^2/r^2)).
+        j2_k = -1.5 * planet.j2 * planet.mu_m3_s2 * planet.radius_m**2 / rn**5
+        z2 = 5.0 * z * z / (rn * rn)
+        ax, ay, az = ax + j2_k * x * (1.0 - z2), ay + j2_k * yy * (1.0 - z2), az + j2_k * z * (3.0 - z2)
     if model != "nonrotating":
         # -2 Omega x w - Omega x (Omega x r), Omega = (0, 0, omega).
         om = planet.omega_rad_s

@@ -67,17 +67,20 @@ def rotating(state: Array, force: SpecificForce, planet: Planet) -> Array:
     sp, cp = jnp.sin(psi), jnp.cos(psi)
     sl, cl = jnp.sin(lat), jnp.cos(lat)
     fn, sigma = force.normal_mps2, force.bank_rad
+    side = force.side_mps2 if planet.j2 == 0.0 else force.side_mps2 + g_north * sp
 
-    v_dot = force.tangential_mps2 - g * sg + g_north * cg * cp + w**2 * r * cl * (cl * sg - cg * cp * sl)
+    v_dot = force.tangential_mps2 - g * sg + w**2 * r * cl * (cl * sg - cg * cp * sl)
     gamma_dot = (
         fn * jnp.cos(sigma)
         - (g - v**2 / r) * cg
-        - g_north * sg * cp
         + 2.0 * w * v * cl * sp
         + w**2 * r * cl * (cg * cl + cp * sg * sl)
     ) / v
+    if planet.j2 != 0.0:
+        v_dot = v_dot + g_north * cg * cp
+        gamma_dot = gamma_dot - g_north * sg * cp / v
     psi_dot = (
-        -(fn * jnp.sin(sigma) + force.lateral_mps2 + g_north * sp) / cg
+        -side / cg
         + v**2 / r * cg * sp * sl / cl
         + w**2 * r * cl * sl * sp / cg
         + 2.0 * w * v * (sl - cl * cp * sg / cg)
@@ -122,14 +125,19 @@ def nonrotating(state: Array, force: SpecificForce, planet: Planet) -> Array:
     sg, cg = jnp.sin(gamma), jnp.cos(gamma)
     sp, cp = jnp.sin(psi), jnp.cos(psi)
     fn, sigma = force.normal_mps2, force.bank_rad
+    v_dot = force.tangential_mps2 - g * sg
+    v_gamma_dot = fn * jnp.cos(sigma) - (g - v**2 / r) * cg
+    side = force.side_mps2
+    if planet.j2 != 0.0:
+        v_dot, v_gamma_dot, side = v_dot + g_north * cg * cp, v_gamma_dot - g_north * sg * cp, side + g_north * sp
     return jnp.stack(
         [
             v * sg,
             v * cg * sp / (r * jnp.cos(lat)),
             v * cg * cp / r,
-            force.tangential_mps2 - g * sg + g_north * cg * cp,
-            (fn * jnp.cos(sigma) - (g - v**2 / r) * cg - g_north * sg * cp) / v,
-            (-(fn * jnp.sin(sigma) + force.lateral_mps2 + g_north * sp) / cg + v**2 / r * cg * sp * jnp.tan(lat)) / v,
+            v_dot,
+            v_gamma_dot / v,
+            (-side / cg + v**2 / r * cg * sp * jnp.tan(lat)) / v,
             force.mass_rate_kg_s,
         ]
     )
@@ -149,7 +157,7 @@ def equatorial(state: Array, force: SpecificForce, planet: Planet) -> Array:
     h, _, _, v, gamma, _, _ = (state[i] for i in range(STATE_SIZE))
     w = planet.omega_rad_s
     r = planet.radius_m + h
-    g = planet.gravity_components_mps2(r, 0.0)[0]
+    g = planet.gravity_components_mps2(r, jnp.zeros_like(r))[0]
     sg, cg = jnp.sin(gamma), jnp.cos(gamma)
     zero = jnp.zeros_like(h)
     return jnp.stack(
@@ -190,7 +198,7 @@ def flat(state: Array, force: SpecificForce, planet: Planet) -> Array:
             v * cg * jnp.cos(psi) / r0,
             force.tangential_mps2 - g * sg,
             (fn * jnp.cos(sigma) - g * cg) / v,
-            -(fn * jnp.sin(sigma) + force.lateral_mps2) / (cg * v),
+            -force.side_mps2 / (cg * v),
             force.mass_rate_kg_s,
         ]
     )

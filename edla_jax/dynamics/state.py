@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Callable
 
 import equinox as eqx
+import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ..models import Planet
@@ -37,14 +38,21 @@ class SpecificForce(eqx.Module):
             ``normal_mps2 sin(bank_rad)`` is (it adds to it), m/s^2: the part of the
             aerodynamic force that a wind turns out of the (normal, bank) form, since in a
             wind the air-relative velocity, along which drag acts, differs from the
-            planet-relative one the state carries. Zero without wind.
+            planet-relative one the state carries. None (no term) without wind.
     """
 
     tangential_mps2: Float[Array, ""]
     normal_mps2: Float[Array, ""]
     bank_rad: Float[Array, ""]
     mass_rate_kg_s: Float[Array, ""]
-    lateral_mps2: Float[Array, ""] | float = 0.0
+    lateral_mps2: Float[Array, ""] | None = None
+
+    @property
+    def side_mps2(self) -> Array:
+        """The horizontal part of the force normal to the velocity, ``f_n sin(sigma)``
+        plus ``lateral_mps2`` where there is one, m/s^2."""
+        side = self.normal_mps2 * jnp.sin(self.bank_rad)
+        return side if self.lateral_mps2 is None else side + self.lateral_mps2
 
 
 EquationsOfMotion = Callable[[Array, SpecificForce, Planet], Array]

@@ -33,7 +33,8 @@ class Planet(eqx.Module):
             ellipsoid's equatorial radius a (and the reference radius of J2).
         mu_m3_s2: gravitational parameter mu = G M, m^3/s^2.
         omega_rad_s: rotation rate about the polar axis, rad/s (positive eastward).
-        j2: the second zonal harmonic of the gravity field (0: a central field).
+        j2: the second zonal harmonic of the gravity field (static: a planet's constant;
+            0: a central field, and the programs carry no J2 term at all).
         flattening: the reference ellipsoid's flattening f = (a - b)/a (static; 0: a
             sphere, and altitudes and latitudes are the state's own).
     """
@@ -41,10 +42,12 @@ class Planet(eqx.Module):
     radius_m: Float[Array, ""] = real_field()
     mu_m3_s2: Float[Array, ""] = real_field()
     omega_rad_s: Float[Array, ""] = real_field(0.0)
-    j2: Float[Array, ""] = real_field(0.0)
+    j2: float = eqx.field(static=True, default=0.0, converter=float)
     flattening: float = eqx.field(static=True, default=0.0, converter=float)
 
     def __check_init__(self):
+        if not 0.0 <= self.j2 < 1.0:
+            raise ValueError(f"Planet: j2 must be in [0, 1), got {self.j2}")
         if not 0.0 <= self.flattening < 1.0:
             raise ValueError(f"Planet: flattening must be in [0, 1), got {self.flattening}")
 
@@ -60,10 +63,12 @@ class Planet(eqx.Module):
             g_r = (mu/r^2) [1 - (3/2) J2 (a/r)^2 (3 sin^2 phi - 1)]
             g_N = -3 (mu/r^2) J2 (a/r)^2 sin phi cos phi
 
-        (with J2 = 0: ``mu/r^2`` and 0 exactly)."""
+        (with J2 = 0: ``mu/r^2`` and 0, and no J2 operation in the program)."""
         r = jnp.asarray(radius_m)
-        s, c = jnp.sin(lat_rad), jnp.cos(lat_rad)
         central = self.mu_m3_s2 / r**2
+        if self.j2 == 0.0:
+            return central, jnp.zeros_like(central)
+        s, c = jnp.sin(lat_rad), jnp.cos(lat_rad)
         k = self.j2 * (self.radius_m / r) ** 2
         return central * (1.0 - 1.5 * k * (3.0 * s * s - 1.0)), -3.0 * central * k * s * c
 

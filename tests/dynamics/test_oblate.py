@@ -115,7 +115,8 @@ def test_j2_flight_matches_an_independent_cartesian_integration():
                     r * np.sin(states[:, 2])], axis=1)
     assert np.max(np.linalg.norm(lib - ref, axis=1)) < 1.0
     # The same flight without J2 ends kilometres away: the comparison sees J2.
-    spherical = _reference(eqx.tree_at(lambda p: p.j2, planet, 0.0), state0, t)
+    spherical = _reference(Planet(radius_m=planet.radius_m, mu_m3_s2=planet.mu_m3_s2, omega_rad_s=planet.omega_rad_s),
+                           state0, t)
     assert np.linalg.norm(spherical[-1] - ref[-1]) > 1e3
 
 

@@ -65,6 +65,7 @@ def make_trajectory(t_final=T_FINAL, n_valid=N_VALID, status=0):
 
     def condition(v):
         return FlightCondition(
+            airspeed_mps=jnp.asarray(v["v_mps"]),
             alpha_rad=jnp.asarray(v["alpha_rad"]),
             sigma_rad=jnp.asarray(v["sigma_rad"]),
             density_kg_m3=jnp.asarray(1e-3 * np.ones_like(v["t_s"])),

@@ -177,6 +177,9 @@ def test_landing_gradient_with_respect_to_the_wind(flat_sim):
     assert grad == pytest.approx(fd, rel=1e-5)
 
 
-def test_fixed_step_flights_refuse_a_wind():
+def test_the_cartesian_fixed_step_form_refuses_a_wind():
+    # The air-relative velocity needs the flight-path angle and heading the Cartesian
+    # state does not carry ("auto" picks the spherical form for a wind).
+    problem = eqx.tree_at(lambda p: p.settings, _flat_problem(WIND_E, WIND_N), SolverSettings(dynamics="rotating"))
     with pytest.raises(ValueError, match="still air"):
-        simulate_fixed_step(_flat_problem(WIND_E, WIND_N), 1.0)
+        simulate_fixed_step(problem, 1.0, state_form="cartesian")
