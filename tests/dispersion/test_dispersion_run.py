@@ -62,7 +62,7 @@ def _planted_inputs(model, n_regular=4):
             v[model.keys.index(key)] = x
         values.append(v)
     nodes = np.concatenate([np.asarray(drawn.log_density_nodes), np.repeat(np.asarray(drawn.log_density_nodes[:1]), len(PLANTS), 0)])
-    return DispersionInputs(jnp.asarray(np.stack(values)), jnp.asarray(nodes))
+    return DispersionInputs(jnp.asarray(np.stack(values)), jnp.asarray(nodes), jnp.zeros((len(values), 2, 0)))
 
 
 def _batched(cfg, inputs):

@@ -222,7 +222,7 @@ def test_apply_matches_the_config_builder(frame):
         values[j] = value[1] if isinstance(value, list) else value
         from edla_jax.dispersion import DispersionInputs
 
-        got = model.apply(base, DispersionInputs(jnp.asarray(values), jnp.zeros((0,))))
+        got = model.apply(base, DispersionInputs(jnp.asarray(values), jnp.zeros((0,)), jnp.zeros((2, 0))))
         want = build_problem(parse_config(_with(data, table, name, value), "test.toml"))
         np.testing.assert_allclose(got.initial_state, want.initial_state, rtol=1e-13, atol=1e-12, err_msg=key)
         np.testing.assert_allclose(got.vehicle.mass_kg, want.vehicle.mass_kg, rtol=1e-15, err_msg=key)
