@@ -17,11 +17,11 @@ from pathlib import Path
 from ..config import (
     ConfigError,
     build_ascent_problem,
+    build_phased_problem,
     load_ascent_config,
     load_config,
     parse_batch,
     parse_dispersion,
-    build_phased_problem,
     parse_guidance,
     read_optimise_tables,
     read_robust_spec,
@@ -58,9 +58,7 @@ def _limits(config, guidance=None) -> dict:
 def _write_trajectory(out: ResultWriter, arrays, summary, config_path, target=None) -> None:
     """``trajectory.npz`` and the same flight as a tidy ``trajectory.csv`` and as
     ``ground_track.geojson`` / ``ground_track.kml`` for map tools."""
-    import json
-
-    from ..io import to_jsonable, track_geojson, track_kml, trajectory_table
+    from ..io import track_geojson, track_kml, trajectory_table
 
     out.write_npz("trajectory.npz", arrays)
     header, rows = trajectory_table(arrays)
@@ -68,7 +66,7 @@ def _write_trajectory(out: ResultWriter, arrays, summary, config_path, target=No
     planet = summary.get("config", {}).get("planet", {}).get("preset")
     properties = {"config": str(config_path), "planet": planet, "status": summary.get("status"),
                   "t_final_s": summary.get("t_final_s")}
-    out.write_text("ground_track.geojson", json.dumps(to_jsonable(track_geojson(arrays, properties, target))))
+    out.write_json("ground_track.geojson", track_geojson(arrays, properties, target))
     out.write_text("ground_track.kml", track_kml(arrays, name=str(config_path), target=target))
 
 

@@ -20,7 +20,7 @@ from pydantic import Field, model_validator
 
 from ..models import Vehicle
 from ..simulation import DeployWindow, Parachute, Phase, PhasedProblem, Trigger, constant_controls
-from .entry import AeroConfig, Config, aero_of, build_heating, build_problem, build_vehicle
+from .entry import AeroConfig, Config, aero_of, build_problem
 from .errors import ConfigError
 from .schema import BadValue, Table, validate_model
 from .table_files import expand_table_files
@@ -83,6 +83,9 @@ def parse_phases(config: Config) -> tuple[list[PhaseConfig], list[ParachuteConfi
     raw_chutes = config.parachutes or []
     if raw_chutes and not raw_phases:
         raise ConfigError(source, "parachutes", "[[phases]] for the parachutes to open in")
+    if raw_phases and config.guidance is not None:
+        raise ConfigError(source, "guidance", "no [guidance] table with [[phases]]: a guided entry is flown to "
+                          "parachute deploy (its termination), not through the descent phases")
     if len(raw_phases) > MAX_PHASES:
         raise ConfigError(source, "phases", f"at most {MAX_PHASES} phases after the entry, got {len(raw_phases)}")
     phases = []
@@ -124,13 +127,13 @@ def build_phased_problem(config: Config) -> PhasedProblem:
     if not phases_cfg:
         raise ConfigError(config.source, "phases", "at least one [[phases]] entry for a flight to the ground")
     entry = build_problem(config)
-    vehicle: Vehicle = build_vehicle(config)
-    heating = build_heating(config)
+    vehicle: Vehicle = entry.vehicle
     phases = []
     for p in phases_cfg:
+        # Unpowered under the parachutes; the heating model is the entry vehicle's.
         aero = aero_of(p.aero) if p.aero is not None else vehicle.aero
         area = p.reference_area_m2 if p.reference_area_m2 is not None else vehicle.reference_area_m2
-        vehicle = Vehicle(vehicle.mass_kg, area, aero, heating)
+        vehicle = Vehicle(vehicle.mass_kg, area, aero, entry.vehicle.heating)
         rising = None if p.direction is None else p.direction == "rising"
         trigger = Trigger(p.trigger, p.value, delay_s=p.delay_s, rising=rising)
         controls = constant_controls(math.radians(p.alpha_deg), math.radians(p.bank_deg))

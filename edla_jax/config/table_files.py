@@ -117,23 +117,36 @@ def read_aero_csv(path: Path, source: str, key: str) -> dict[str, list]:
 _WIND_COLUMNS = ("altitude_m", "east_mps", "north_mps")
 
 
+def _by_altitude(columns: dict[str, list]) -> dict[str, list]:
+    """Every column reordered by increasing ``altitude_m`` (a file's rows in any order)."""
+    order = sorted(range(len(columns["altitude_m"])), key=lambda i: columns["altitude_m"][i])
+    return {name: [values[i] for i in order] for name, values in columns.items()}
+
+
+def _file_name(table: Any, source: str, key: str) -> str | None:
+    """The ``file`` a table names (None where it names none); raises
+    :class:`ConfigError` naming ``<key>.file`` for one that is not a name."""
+    if not isinstance(table, dict) or "file" not in table:
+        return None
+    name = table["file"]
+    if not isinstance(name, str) or not name.strip():
+        raise ConfigError(source, f"{key}.file", f"a CSV file name (a string), got {name!r}")
+    return name
+
+
 def read_wind_csv(path: Path, source: str, key: str) -> dict[str, list]:
     """The ``[wind]`` keys (``altitude_m``, ``east_mps``, ``north_mps``) of the wind CSV at
     ``path``, sorted by altitude; raises :class:`ConfigError` naming ``key``."""
-    columns = read_csv_columns(path, source, key, _WIND_COLUMNS, _WIND_COLUMNS)
-    order = sorted(range(len(columns["altitude_m"])), key=lambda i: columns["altitude_m"][i])
-    return {name: [columns[name][i] for i in order] for name in _WIND_COLUMNS}
+    return _by_altitude(read_csv_columns(path, source, key, _WIND_COLUMNS, _WIND_COLUMNS))
 
 
 def expand_wind_file(data: dict, source: str) -> dict:
     """``data`` with ``[wind] file`` read into the ``[wind]`` columns (a copy where
     anything changes)."""
     table = data.get("wind")
-    if not isinstance(table, dict) or "file" not in table:
+    name = _file_name(table, source, "wind")
+    if name is None:
         return data
-    name = table["file"]
-    if not isinstance(name, str) or not name.strip():
-        raise ConfigError(source, "wind.file", f"a CSV file name (a string), got {name!r}")
     inline = [k for k in _WIND_COLUMNS if k in table]
     if inline:
         raise ConfigError(source, f"wind.{inline[0]}", f"either file or the inline {list(_WIND_COLUMNS)}, not both")
@@ -146,9 +159,7 @@ def read_atmosphere_csv(path: Path, source: str, key: str) -> dict[str, list]:
     """The ``[atmosphere.table]`` keys (``altitude_m``, ``density_kg_m3``,
     ``temperature_K``) of the atmosphere CSV at ``path``, sorted by altitude; raises
     :class:`ConfigError` naming ``key``."""
-    columns = read_csv_columns(path, source, key, _ATMOSPHERE_COLUMNS, _ATMOSPHERE_COLUMNS)
-    order = sorted(range(len(columns["altitude_m"])), key=lambda i: columns["altitude_m"][i])
-    return {name: [columns[name][i] for i in order] for name in _ATMOSPHERE_COLUMNS}
+    return _by_altitude(read_csv_columns(path, source, key, _ATMOSPHERE_COLUMNS, _ATMOSPHERE_COLUMNS))
 
 
 def expand_table_files(data: dict, source: str, tables: tuple[tuple[str, ...], ...]) -> dict:
@@ -159,12 +170,10 @@ def expand_table_files(data: dict, source: str, tables: tuple[tuple[str, ...], .
         table: Any = data
         for part in path:
             table = table.get(part) if isinstance(table, dict) else None
-        if not isinstance(table, dict) or "file" not in table:
-            continue
         key = ".".join(path)
-        name = table["file"]
-        if not isinstance(name, str) or not name.strip():
-            raise ConfigError(source, f"{key}.file", f"a CSV file name (a string), got {name!r}")
+        name = _file_name(table, source, key)
+        if name is None:
+            continue
         if table.get("model", "constant") != "table":
             raise ConfigError(source, f"{key}.file", f"model = \"table\" with a file, got model = {table.get('model', 'constant')!r}")
         inline = [k for k in _AERO_COLUMNS if k in table]
@@ -190,11 +199,9 @@ def expand_atmosphere_file(data: dict, source: str) -> dict:
     """``data`` with ``[atmosphere] file`` read into ``[atmosphere.table]`` (a copy where
     anything changes)."""
     table = data.get("atmosphere")
-    if not isinstance(table, dict) or "file" not in table:
+    name = _file_name(table, source, "atmosphere")
+    if name is None:
         return data
-    name = table["file"]
-    if not isinstance(name, str) or not name.strip():
-        raise ConfigError(source, "atmosphere.file", f"a CSV file name (a string), got {name!r}")
     if table.get("model", "ussa1976") != "table":
         raise ConfigError(source, "atmosphere.file", f"model = \"table\" with a file, got model = {table.get('model', 'ussa1976')!r}")
     if "table" in table:

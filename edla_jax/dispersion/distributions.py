@@ -209,6 +209,15 @@ class MultivariateNormal:
         return np.asarray(self.correlation, dtype=float) * np.outer(s, s)
 
 
+def _check_profile_grid(spec) -> None:
+    """The correlation length and node grid of a profile perturbation."""
+    check_number("correlation_length_m", spec.correlation_length_m, positive=True, optional=False)
+    check_number("bottom_m", spec.bottom_m, optional=False)
+    check_number("top_m", spec.top_m, positive=True)
+    if spec.top_m is not None and spec.top_m <= spec.bottom_m:
+        raise ValueError(f"top_m: expected a value above bottom_m = {spec.bottom_m}")
+
+
 @dataclass(frozen=True)
 class DensityPerturbation:
     """An altitude-correlated log-density perturbation (:class:`~edla_jax.models.PerturbedAtmosphere`):
@@ -225,11 +234,7 @@ class DensityPerturbation:
         check_number("sigma", self.sigma, positive=True, optional=False)
         if self.sigma > 2.0:
             raise ValueError(f"sigma: expected at most 2 (a log-density standard deviation), got {self.sigma}")
-        check_number("correlation_length_m", self.correlation_length_m, positive=True, optional=False)
-        check_number("bottom_m", self.bottom_m, optional=False)
-        check_number("top_m", self.top_m, positive=True)
-        if self.top_m is not None and self.top_m <= self.bottom_m:
-            raise ValueError(f"top_m: expected a value above bottom_m = {self.bottom_m}")
+        _check_profile_grid(self)
 
 
 @dataclass(frozen=True)
@@ -249,11 +254,7 @@ class WindPerturbation:
         check_number("sigma_mps", self.sigma_mps, positive=True, optional=False)
         if self.sigma_mps > 200.0:
             raise ValueError(f"sigma_mps: expected at most 200 m/s (a wind's standard deviation), got {self.sigma_mps}")
-        check_number("correlation_length_m", self.correlation_length_m, positive=True, optional=False)
-        check_number("bottom_m", self.bottom_m, optional=False)
-        check_number("top_m", self.top_m, positive=True)
-        if self.top_m is not None and self.top_m <= self.bottom_m:
-            raise ValueError(f"top_m: expected a value above bottom_m = {self.bottom_m}")
+        _check_profile_grid(self)
 
 
 @dataclass(frozen=True)

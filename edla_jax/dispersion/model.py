@@ -377,22 +377,11 @@ def build_dispersion_model(
         groups.append(tuple(keys.index(k) for k in group.keys))
         means.append(jnp.asarray([values[k] for k in group.keys], dtype=float))
         roots.append(jnp.asarray(vecs * np.sqrt(np.clip(w, 0.0, None))[None, :], dtype=float))
-    density = None
-    if dispersion.density is not None:
-        d = dispersion.density
-        top = d.top_m if d.top_m is not None else float(problem.initial_state[H]) + 10_000.0
-        if top <= d.bottom_m:
-            raise DispersionKeyError("density.top_m", f"a value above bottom_m = {d.bottom_m}")
-        _check_profile_nodes("density", d.correlation_length_m, top, d.bottom_m)
-        density = DensityProfileModel.build(d.sigma, d.correlation_length_m, top, d.bottom_m)
-    wind = None
-    if dispersion.wind is not None:
-        w = dispersion.wind
-        top = w.top_m if w.top_m is not None else float(problem.initial_state[H]) + 10_000.0
-        if top <= w.bottom_m:
-            raise DispersionKeyError("wind.top_m", f"a value above bottom_m = {w.bottom_m}")
-        _check_profile_nodes("wind", w.correlation_length_m, top, w.bottom_m)
-        wind = DensityProfileModel.build(w.sigma_mps, w.correlation_length_m, top, w.bottom_m)
+    entry_altitude_m = float(problem.initial_state[H])
+    density = None if dispersion.density is None else _profile_model(
+        "density", dispersion.density, dispersion.density.sigma, entry_altitude_m)
+    wind = None if dispersion.wind is None else _profile_model(
+        "wind", dispersion.wind, dispersion.wind.sigma_mps, entry_altitude_m)
     if initial_mass_follows_vehicle is None:
         initial_mass_follows_vehicle = bool(float(problem.initial_state[MASS]) == float(problem.vehicle.mass_kg))
     return DispersionModel(
@@ -422,14 +411,22 @@ def build_dispersion_model(
 MAX_PROFILE_NODES = 2000
 
 
-def _check_profile_nodes(table: str, correlation_length_m: float, top_m: float, bottom_m: float) -> None:
-    nodes = DensityProfileModel.node_count(correlation_length_m, top_m, bottom_m)
+def _profile_model(table: str, spec, sigma: float, entry_altitude_m: float) -> DensityProfileModel:
+    """The node statistics of a profile perturbation (``spec``: a density or wind
+    perturbation, with ``correlation_length_m``, ``bottom_m``, ``top_m``; the grid's top
+    defaults to 10 km above the entry), its grid bounded by :data:`MAX_PROFILE_NODES`."""
+    top = spec.top_m if spec.top_m is not None else entry_altitude_m + 10_000.0
+    if top <= spec.bottom_m:
+        raise DispersionKeyError(f"{table}.top_m", f"a value above bottom_m = {spec.bottom_m}")
+    length = spec.correlation_length_m
+    nodes = DensityProfileModel.node_count(length, top, spec.bottom_m)
     if nodes > MAX_PROFILE_NODES:
-        shortest = 3.0 * (top_m - bottom_m) / (MAX_PROFILE_NODES - 1)
+        shortest = 3.0 * (top - spec.bottom_m) / (MAX_PROFILE_NODES - 1)
         raise DispersionKeyError(f"{table}.correlation_length_m",
-                                 f"a correlation length of at least {shortest:.4g} m over the grid {bottom_m:g}-{top_m:g} m "
+                                 f"a correlation length of at least {shortest:.4g} m over the grid {spec.bottom_m:g}-{top:g} m "
                                  f"(at most {MAX_PROFILE_NODES} nodes, 3 per correlation length), got "
-                                 f"{correlation_length_m:g} m ({nodes} nodes)")
+                                 f"{length:g} m ({nodes} nodes)")
+    return DensityProfileModel.build(sigma, length, top, spec.bottom_m)
 
 
 def nominal_problem(problem: EntryProblem, model: DispersionModel | None = None) -> EntryProblem:

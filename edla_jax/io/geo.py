@@ -26,6 +26,8 @@ from xml.sax.saxutils import escape
 
 import numpy as np
 
+from .results import _wrap_deg
+
 __all__ = ["TABLE_COLUMNS", "track_geojson", "track_kml", "trajectory_table"]
 
 #: The CSV columns: (name in the table, array name, conversion).
@@ -54,17 +56,13 @@ _OPTIONAL_COLUMNS = (
 )
 
 
-def _wrap(values_deg: np.ndarray, low: float) -> np.ndarray:
-    return (values_deg - low) % 360.0 + low
-
-
 def _convert(values: np.ndarray, how) -> np.ndarray:
     if how == "deg":
         return np.degrees(values)
     if how == "lon":
-        return _wrap(np.degrees(values), -180.0)
+        return _wrap_deg(np.degrees(values), -180.0)
     if how == "heading":
-        return _wrap(np.degrees(values), 0.0)
+        return _wrap_deg(np.degrees(values), 0.0)
     return values * how
 
 
@@ -80,7 +78,7 @@ def _positions(arrays: Mapping[str, Any]) -> np.ndarray:
     """(n, 3) [longitude (deg, wrapped), latitude (deg), altitude (m)]: geodetic where given."""
     lat = arrays["geodetic_lat_rad"] if "geodetic_lat_rad" in arrays else arrays["lat_rad"]
     alt = arrays["geodetic_h_m"] if "geodetic_h_m" in arrays else arrays["h_m"]
-    lon = _wrap(np.degrees(np.asarray(arrays["lon_rad"], dtype=float)), -180.0)
+    lon = _wrap_deg(np.degrees(np.asarray(arrays["lon_rad"], dtype=float)), -180.0)
     return np.column_stack([lon, np.degrees(np.asarray(lat, dtype=float)), np.asarray(alt, dtype=float)])
 
 
@@ -130,7 +128,7 @@ def track_geojson(arrays: Mapping[str, Any], properties: Mapping[str, Any] | Non
     ]
     if target is not None:
         lat, lon = target
-        features.append(_point("target", [_wrap(np.asarray(lon, dtype=float), -180.0), lat]))
+        features.append(_point("target", [_wrap_deg(np.asarray(lon, dtype=float), -180.0), lat]))
     return {"type": "FeatureCollection", "features": features}
 
 
@@ -149,7 +147,7 @@ def track_kml(arrays: Mapping[str, Any], name: str = "edla_jax flight",
     )
     marks = [("start", points[0]), ("end", points[-1])]
     if target is not None:
-        marks.append(("target", np.array([_wrap(np.asarray(target[1], dtype=float), -180.0), target[0], 0.0])))
+        marks.append(("target", np.array([_wrap_deg(np.asarray(target[1], dtype=float), -180.0), target[0], 0.0])))
     placemarks = "".join(
         f"<Placemark><name>{label}</name><Point><coordinates>{p[0]:.9f},{p[1]:.9f},{p[2]:.3f}</coordinates>"
         f"</Point></Placemark>" for label, p in marks

@@ -19,10 +19,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..config import Config, ConfigError, build_phased_problem, build_problem, resolved
+from ..config import Config, build_phased_problem, build_problem, resolved
 from ..guidance import GuidedFlight
 from ..io import trajectory_arrays, trajectory_summary
-from ..models import great_circle_angle_rad
 from ..simulation import STATUS_NAMES, PhasedTrajectory, Trajectory, simulate, simulate_phases
 from .guided import run_guided_flight
 
@@ -49,9 +48,6 @@ def run_simulate(config: Config) -> SimulationResult:
     """Simulate the config's trajectory with its controls (``edla-jax simulate``), or
     with its ``[guidance]`` in the loop."""
     if config.phases:
-        if config.guidance is not None:
-            raise ConfigError(config.source, "guidance", "no [guidance] table with [[phases]]: a guided entry "
-                              "is flown to parachute deploy (its termination), not through the descent phases")
         return _run_phased(config)
     if config.guidance is not None:
         run = run_guided_flight(config)
@@ -96,9 +92,10 @@ def _finite(x) -> float | None:
     return value if np.isfinite(value) else None
 
 
-def phased_summary(traj: PhasedTrajectory, radius_m: float) -> dict:
+def phased_summary(traj: PhasedTrajectory, summary: dict) -> dict:
     """The ``phases``, ``parachutes`` and ``landing`` entries of ``summary.json`` (SI and
-    degrees; ``None`` for a phase or parachute never reached)."""
+    degrees; ``None`` for a phase or parachute never reached), the landing taken from the
+    flight's ``summary`` (its end, geodetic where the summary has geodetic values)."""
     phases = []
     for i, name in enumerate(traj.phase_names):
         start = np.asarray(traj.phase_start_state[i])
@@ -116,16 +113,18 @@ def phased_summary(traj: PhasedTrajectory, radius_m: float) -> dict:
         "open_dynamic_pressure_Pa": _finite(traj.parachute_open_dynamic_pressure_Pa[k]),
         "window_violated": bool(traj.parachute_window_violated[k]),
     } for k, name in enumerate(traj.parachute_names)]
-    final, first = np.asarray(traj.final_state), np.asarray(traj.state[0])
-    v, gamma = float(final[3]), float(final[4])
+    final = summary["final"]
+    v, gamma = final["v_mps"], final["gamma_rad"]
     landing = {
-        "phase": traj.phase_names[int(traj.final_phase)], "time_s": float(traj.t_final_s),
-        "altitude_m": float(final[0]), "latitude_deg": math.degrees(final[2]),
-        "longitude_deg": (math.degrees(final[1]) + 180.0) % 360.0 - 180.0, "speed_mps": v,
+        "phase": traj.phase_names[int(traj.final_phase)], "time_s": summary["t_final_s"],
+        "altitude_m": summary.get("final_geodetic_altitude_m", final["h_m"]),
+        "latitude_deg": summary.get("final_geodetic_lat_deg", summary["final_lat_deg"]),
+        "longitude_deg": summary["final_lon_deg"], "speed_mps": v,
         "vertical_speed_mps": v * math.sin(gamma), "horizontal_speed_mps": v * math.cos(gamma),
-        "mass_kg": float(final[6]),
-        "downrange_m": float(great_circle_angle_rad(first[2], first[1], final[2], final[1])) * radius_m,
+        "mass_kg": final["m_kg"], "downrange_m": summary["downrange_m"],
     }
+    if "final_geodetic_lat_deg" in summary:
+        landing["geocentric_latitude_deg"] = summary["final_lat_deg"]
     return {"phases": phases, "parachutes": chutes, "landing": landing}
 
 
@@ -138,13 +137,8 @@ def _run_phased(config: Config) -> SimulationResult:
     arrays = trajectory_arrays(traj)
     arrays["phase"] = phase_column(traj, arrays)
     summary = trajectory_summary(traj, STATUS_NAMES, radius_m=radius)
-    summary.update(phased_summary(traj, radius))
     _add_geodetic(problem.entry.planet, arrays, summary)
-    if problem.entry.planet.oblate:
-        landing = summary["landing"]
-        landing["geocentric_latitude_deg"] = landing["latitude_deg"]
-        landing["latitude_deg"] = summary["final_geodetic_lat_deg"]
-        landing["altitude_m"] = summary["final_geodetic_altitude_m"]
+    summary.update(phased_summary(traj, summary))
     summary["wall_time_s"] = wall
     summary["config"] = resolved(config)
     return SimulationResult(arrays=arrays, summary=summary, trajectory=traj)

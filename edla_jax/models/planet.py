@@ -72,6 +72,11 @@ class Planet(eqx.Module):
         k = self.j2 * (self.radius_m / r) ** 2
         return central * (1.0 - 1.5 * k * (3.0 * s * s - 1.0)), -3.0 * central * k * s * c
 
+    def surface_altitude_m(self, altitude_m: ArrayLike, lat_rad: ArrayLike) -> Array:
+        """The height above the planet's surface that the atmosphere and the events use:
+        the state's altitude on a sphere, the geodetic one over an ellipsoid, m."""
+        return self.geodetic(altitude_m, lat_rad)[0] if self.oblate else jnp.asarray(altitude_m)
+
     def geodetic(self, altitude_m: ArrayLike, lat_rad: ArrayLike) -> tuple[Array, Array]:
         """(geodetic altitude (m), geodetic latitude (rad)) of the state's altitude
         ``h = r - radius_m`` and geocentric latitude; the same values on a sphere."""

@@ -71,21 +71,27 @@ class Trajectory(AbstractOutcome):
     peak_dynamic_pressure_time_s: Array
 
 
-def event_altitude_m(y: Array, planet) -> Array:
-    """The altitude the events watch: the state's, or the geodetic one over an oblate
-    planet (the ground and the skip-out are heights above its ellipsoid)."""
-    return planet.geodetic(y[H], y[LAT])[0] if planet.oblate else y[H]
+def terminal_event_functions(problem_of) -> tuple[dict, dict]:
+    """The event functions that end a flight, and their crossing directions, for
+    :class:`diffrax.Event`: the ground and the skip-out (heights above the planet's
+    surface), the final speed and a non-finite state. ``problem_of(args)`` is the
+    :class:`EntryProblem` whose termination and planet they read from the solve's
+    ``args``, so the thresholds stay differentiable."""
+    def altitude(y, args):
+        return problem_of(args).planet.surface_altitude_m(y[H], y[LAT])
 
-
-def _events() -> diffrax.Event:
-    # The thresholds are read from `args` (the problem), so they stay differentiable.
     cond_fns = {
-        "altitude": lambda t, y, args, **kw: event_altitude_m(y, args.planet) - args.termination.altitude_m,
-        "speed": lambda t, y, args, **kw: y[V] - args.termination.speed_mps,
-        "skip": lambda t, y, args, **kw: event_altitude_m(y, args.planet) - args.termination.skip_altitude_m,
+        "altitude": lambda t, y, args, **kw: altitude(y, args) - problem_of(args).termination.altitude_m,
+        "speed": lambda t, y, args, **kw: y[V] - problem_of(args).termination.speed_mps,
+        "skip": lambda t, y, args, **kw: altitude(y, args) - problem_of(args).termination.skip_altitude_m,
         "non_finite": lambda t, y, args, **kw: jnp.logical_not(jnp.all(jnp.isfinite(y))),
     }
     directions = {"altitude": False, "speed": False, "skip": True, "non_finite": None}
+    return cond_fns, directions
+
+
+def _events() -> diffrax.Event:
+    cond_fns, directions = terminal_event_functions(lambda args: args)
     return diffrax.Event(
         cond_fns, root_finder=optx.Newton(rtol=1e-12, atol=1e-12), direction=directions
     )

@@ -71,9 +71,16 @@ def flight_condition(
     """
     alpha, sigma = controls(t_s, state, planet)
     h, v, m = state[H], state[V], state[MASS]
-    # Over an oblate planet the atmosphere is layered above the ellipsoid.
-    air = atmosphere(planet.geodetic(h, state[LAT])[0] if planet.oblate else h)
-    airspeed = v if wind is None else _air_velocity(state, wind)[0]
+    # Over an oblate planet the atmosphere and the winds are layered above the ellipsoid.
+    air_altitude = planet.surface_altitude_m(h, state[LAT])
+    air = atmosphere(air_altitude)
+    if wind is None:
+        airspeed = v
+    else:
+        axes = _velocity_axes(state[GAMMA], state[PSI])
+        east, north = wind(air_altitude)
+        v_air = v * axes[0] - jnp.stack([east, north, jnp.zeros_like(east)])
+        airspeed = safe_sqrt(jnp.sum(v_air * v_air))
     q_dyn = dynamic_pressure_Pa(air.density_kg_m3, airspeed)
     mach = mach_number(airspeed, air.speed_of_sound_mps)
     cl, cd = vehicle.aero(alpha, mach)
@@ -89,7 +96,8 @@ def flight_condition(
             tangential_mps2=axial / m, normal_mps2=normal / m, bank_rad=sigma, mass_rate_kg_s=engine.mass_rate_kg_s(),
         )
     else:
-        force = _force_in_wind(state, wind, axial / m, normal / m, sigma, engine.mass_rate_kg_s())
+        force = _force_in_wind(axes, v_air, airspeed, state[PSI], axial / m, normal / m, sigma,
+                               engine.mass_rate_kg_s())
     radius = planet.radius_m + h
     heat_rate = vehicle.heating(air.density_kg_m3, airspeed, alpha, planet.circular_speed_mps(radius))
     condition = FlightCondition(
@@ -107,7 +115,6 @@ def flight_condition(
     return force, condition
 
 
-
 def _velocity_axes(gamma: Array, psi: Array) -> tuple[Array, Array, Array]:
     """The unit vectors (East, North, Up) along a velocity of flight-path angle ``gamma``
     and heading ``psi``, normal to it in its vertical plane (up), and horizontal normal to
@@ -119,33 +126,24 @@ def _velocity_axes(gamma: Array, psi: Array) -> tuple[Array, Array, Array]:
     return along, up, side
 
 
-def _air_velocity(state: Array, wind: AbstractWind) -> tuple[Array, Array]:
-    """(airspeed, air-relative velocity (East, North, Up)) at a state, m/s."""
-    east, north = wind(state[H])
-    along, _, _ = _velocity_axes(state[GAMMA], state[PSI])
-    v_air = state[V] * along - jnp.stack([east, north, jnp.zeros_like(east)])
-    return safe_sqrt(jnp.sum(v_air * v_air)), v_air
-
-
-def _force_in_wind(state, wind, axial_mps2, normal_mps2, sigma, mass_rate_kg_s) -> SpecificForce:
+def _force_in_wind(axes, v_air, airspeed, psi, axial_mps2, normal_mps2, sigma, mass_rate_kg_s) -> SpecificForce:
     """The specific force of an axial part (along ``v_air``) and a normal part (rotated by
     ``sigma`` about ``v_air`` from its vertical plane), resolved on the state's velocity
-    axes."""
-    airspeed, v_air = _air_velocity(state, wind)
+    ``axes`` (:func:`_velocity_axes` of the state, heading ``psi``)."""
+    along, up, side = axes
     horizontal = safe_sqrt(v_air[0] ** 2 + v_air[1] ** 2)
     # The air-relative heading; undefined for a vertical v_air, where the state's own
     # heading stands in (the lift's direction is then a convention, as the bank's is).
     has_heading = horizontal > 1e-9 * jnp.maximum(airspeed, 1.0)
     safe_h = jnp.where(has_heading, horizontal, 1.0)
-    sin_psi = jnp.where(has_heading, v_air[0] / safe_h, jnp.sin(state[PSI]))
-    cos_psi = jnp.where(has_heading, v_air[1] / safe_h, jnp.cos(state[PSI]))
+    sin_psi = jnp.where(has_heading, v_air[0] / safe_h, jnp.sin(psi))
+    cos_psi = jnp.where(has_heading, v_air[1] / safe_h, jnp.cos(psi))
     safe_v = jnp.where(airspeed > 0.0, airspeed, 1.0)
     sin_gamma, cos_gamma = v_air[2] / safe_v, horizontal / safe_v
-    unit = jnp.where(airspeed > 0.0, v_air / safe_v, _velocity_axes(state[GAMMA], state[PSI])[0])
+    unit = jnp.where(airspeed > 0.0, v_air / safe_v, along)
     up_air = jnp.stack([-sin_gamma * sin_psi, -sin_gamma * cos_psi, cos_gamma])
     side_air = jnp.stack([-cos_psi, sin_psi, jnp.zeros_like(sin_psi)])
     f = axial_mps2 * unit + normal_mps2 * (jnp.cos(sigma) * up_air + jnp.sin(sigma) * side_air)
-    along, up, side = _velocity_axes(state[GAMMA], state[PSI])
     return SpecificForce(
         tangential_mps2=jnp.dot(f, along), normal_mps2=jnp.dot(f, up), bank_rad=jnp.zeros_like(sigma),
         mass_rate_kg_s=mass_rate_kg_s, lateral_mps2=jnp.dot(f, side),

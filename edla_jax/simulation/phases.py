@@ -38,7 +38,7 @@ from jax.typing import ArrayLike
 
 from ..dynamics import DYNAMICS_MODELS, LAT, MASS, STATE_SIZE, H, V
 from ..models import Vehicle, dynamic_pressure_Pa, mach_number
-from .adaptive import Trajectory, _control_kinks_s, _refined_peaks, event_altitude_m
+from .adaptive import Trajectory, _control_kinks_s, _refined_peaks, _status, terminal_event_functions
 from .controls import ControlSchedules, constant_controls
 from .forces import FlightCondition, flight_condition
 from .outcome import peak_fields
@@ -98,7 +98,7 @@ class Trigger(eqx.Module):
         the phase in which it is watched."""
         if self.quantity == "time":
             return t_s - phase_start_s
-        altitude = problem.planet.geodetic(state[H], state[LAT])[0] if problem.planet.oblate else state[H]
+        altitude = problem.planet.surface_altitude_m(state[H], state[LAT])
         if self.quantity == "altitude":
             return altitude
         if self.quantity == "speed":
@@ -432,16 +432,9 @@ def simulate_phases(problem: PhasedProblem, throw: bool = False) -> PhasedTrajec
     leg_jettison = jnp.where(is_delay, jnp.concatenate([jettisons, jnp.zeros(1)])[leg_phase], 0.0)
     watches = ~is_delay & (leg_phase < count - 1)
 
-    cond_fns = {
-        "altitude": lambda t, y, args, **kw: (event_altitude_m(y, args.problem.entry.planet)
-                                               - args.problem.entry.termination.altitude_m),
-        "speed": lambda t, y, args, **kw: y[V] - args.problem.entry.termination.speed_mps,
-        "skip": lambda t, y, args, **kw: (event_altitude_m(y, args.problem.entry.planet)
-                                           - args.problem.entry.termination.skip_altitude_m),
-        "non_finite": lambda t, y, args, **kw: jnp.logical_not(jnp.all(jnp.isfinite(y))),
-        "trigger": lambda t, y, args, **kw: margin(t, y, args),
-    }
-    directions = {"altitude": False, "speed": False, "skip": True, "non_finite": None, "trigger": False}
+    cond_fns, directions = terminal_event_functions(lambda args: args.problem.entry)
+    cond_fns["trigger"] = lambda t, y, args, **kw: margin(t, y, args)
+    directions["trigger"] = False
     event = diffrax.Event(cond_fns, root_finder=optx.Newton(rtol=1e-12, atol=1e-12), direction=directions)
 
     y0 = jnp.concatenate([entry.initial_state, jnp.zeros(1)])
@@ -474,13 +467,10 @@ def simulate_phases(problem: PhasedProblem, throw: bool = False) -> PhasedTrajec
         )
         mask = sol.event_mask
         t_end, y_end = sol.ts[1][0], sol.ys[1][0]
-        code = jnp.asarray(-1, dtype=jnp.int32)
-        for name, status in (("skip", TrajectoryStatus.skip_out), ("speed", TrajectoryStatus.speed_reached),
-                             ("altitude", TrajectoryStatus.altitude_reached)):
-            code = jnp.where(mask[name], status, code)
-        code = jnp.where(sol.result == diffrax.RESULTS.max_steps_reached, TrajectoryStatus.solver_failure, code)
-        code = jnp.where(mask["non_finite"] | ~jnp.all(jnp.isfinite(y_end)), TrajectoryStatus.non_finite, code)
-        stopped = ~ended & (code >= 0)
+        # A leg that runs out of time, or ends on its trigger, reads as max_time: only a
+        # terminating event (or a failure) stops the flight here.
+        code = _status(sol, y_end)
+        stopped = ~ended & (code != TrajectoryStatus.max_time)
         handed_over = jnp.where(delay_leg, t_end < max_time, watch & (mask["trigger"] | past))
         goes_on = ~ended & ~stopped & handed_over
 
@@ -529,7 +519,7 @@ def simulate_phases(problem: PhasedProblem, throw: bool = False) -> PhasedTrajec
     reached = jnp.isfinite(starts)
     nan = jnp.asarray(jnp.nan)
     start_states = out["start_states"]
-    air = jax.vmap(lambda y: entry.atmosphere(event_altitude_m(y, entry.planet)))(start_states)
+    air = jax.vmap(lambda y: entry.atmosphere(entry.planet.surface_altitude_m(y[H], y[LAT])))(start_states)
     start_mach = jnp.where(reached, mach_number(start_states[:, V], air.speed_of_sound_mps), nan)
     start_q = jnp.where(reached, dynamic_pressure_Pa(air.density_kg_m3, start_states[:, V]), nan)
     if problem.parachutes:
