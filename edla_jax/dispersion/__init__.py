@@ -25,6 +25,7 @@ from .executable_cache import compile_cached as compile_cached
 from .model import DISPERSIBLE_KEYS as DISPERSIBLE_KEYS
 from .model import INITIAL_KEYS as INITIAL_KEYS
 from .model import NODE_KEY as NODE_KEY
+from .model import POSITIVE_KEYS as POSITIVE_KEYS
 from .model import DispersionInputs as DispersionInputs
 from .model import DispersionKeyError as DispersionKeyError
 from .model import DispersionModel as DispersionModel

@@ -56,6 +56,7 @@ __all__ = [
     "DispersionInputs",
     "DispersionKeyError",
     "DispersionModel",
+    "POSITIVE_KEYS",
     "build_dispersion_model",
     "nominal_inputs",
     "nominal_problem",
@@ -80,6 +81,22 @@ DISPERSIBLE_KEYS = (
     "atmosphere.density_scale",
     "controls.bank_deg.offset",
     "controls.alpha_deg.offset",
+)
+#: The inputs that must stay above zero for a flight to mean anything: a sample drawn
+#: with one at or below zero (a wide normal on a mass, say) is flown but classed
+#: ``TrajectoryStatus.invalid_input``, never a success.
+POSITIVE_KEYS = (
+    "initial.radius_m",
+    "initial.speed_mps",
+    "initial.mass_kg",
+    "vehicle.mass_kg",
+    "vehicle.reference_area_m2",
+    "vehicle.nose_radius_m",
+    "vehicle.aero.drag_coefficient",
+    "vehicle.aero.drag_scale",
+    "vehicle.heating.k",
+    "vehicle.heating.scale",
+    "atmosphere.density_scale",
 )
 #: A control node input: ``controls.bank_deg.values[3]``.
 NODE_KEY = re.compile(r"^controls\.(bank_deg|alpha_deg)\.values\[(\d+)\]$")
@@ -180,6 +197,15 @@ class DispersionModel(eqx.Module):
             z = jax.random.normal(jax.random.fold_in(key, 30_000), (2, self.wind.num_nodes), dtype=float)
             wind = jnp.stack([self.wind.nodes(z[0]), self.wind.nodes(z[1])])
         return DispersionInputs(values=values, log_density_nodes=nodes, wind_nodes_mps=wind)
+
+    def out_of_range(self, values: np.ndarray) -> np.ndarray:
+        """Which samples of ``values`` ((n, n_inputs), ``keys`` order, NumPy) have an input
+        of :data:`POSITIVE_KEYS` at or below zero: (n,) booleans."""
+        values = np.asarray(values, dtype=float)
+        columns = [j for j, key in enumerate(self.keys) if key in POSITIVE_KEYS]
+        if not columns or values.size == 0:
+            return np.zeros(values.shape[:1], dtype=bool)
+        return np.any(values[:, columns] <= 0.0, axis=1)
 
     def sample_batch(self, indices: Array) -> DispersionInputs:
         """:meth:`sample` vmapped over an integer array of indices."""

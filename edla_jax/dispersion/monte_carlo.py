@@ -56,7 +56,7 @@ OUTCOME_LIMITS = {
     "max_dynamic_pressure_Pa": "peak_dynamic_pressure_Pa",
 }
 #: The outcome classes of a failed sample (``speed_reached`` only where it is not a success).
-FAILURE_KINDS = ("crash", "skip_out", "max_time", "non_finite", "solver_failure")
+FAILURE_KINDS = ("crash", "skip_out", "max_time", "non_finite", "solver_failure", "invalid_input")
 
 
 def outcome_columns(outcomes: Mapping[str, np.ndarray], entry_state: np.ndarray, radius_m: float,

@@ -33,7 +33,15 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ..guidance import GuidedSimulation
-from ..simulation import EntryProblem, FlightOutcome, Trajectory, simulate, simulate_fixed_step, simulate_fixed_step_lanes
+from ..simulation import (
+    EntryProblem,
+    FlightOutcome,
+    Trajectory,
+    TrajectoryStatus,
+    simulate,
+    simulate_fixed_step,
+    simulate_fixed_step_lanes,
+)
 from .executable_cache import compile_cached
 from .model import DispersionInputs, DispersionModel
 
@@ -366,6 +374,9 @@ def run_samples(
         n = stop - next_start
         finished = Batch(next_start, stop, {k: v[:n] for k, v in _leaves(inputs).items()},
                          {k: v[:n] for k, v in _leaves(outcome).items()})
+        finished.outcomes["status"] = np.where(model.out_of_range(finished.inputs["values"]),
+                                               np.int32(TrajectoryStatus.invalid_input),
+                                               finished.outcomes["status"]).astype(np.int32)
         if batches == 0:
             first_batch_s = time.perf_counter() - t0
         batches += 1

@@ -79,10 +79,12 @@ class TrajectoryStatus(StatusEnumeration):
     skip_out = (3, "skipped out of the atmosphere")
     non_finite = (4, "stopped on a non-finite state")
     solver_failure = (5, "stopped: the integrator's step budget (max_steps) ran out")
+    invalid_input = (6, "a dispersed input fell outside its physical range (a mass, area, radius, speed or "
+                        "coefficient that must be positive)")
 
     @classmethod
     def failures(cls):
-        return (cls.non_finite, cls.solver_failure)
+        return (cls.non_finite, cls.solver_failure, cls.invalid_input)
 
     @classmethod
     def at_end(cls, event_code, final_state):

@@ -150,7 +150,8 @@ def test_planted_failures_are_classified_and_excluded(diffrax_case):
                    limits_of(cfg, spec), spec.confidence)
     samples, summary = samples_and_summary(cfg, spec, mc, len(kinds))
     assert summary["successful"] == n_regular and summary["failed"] == len(PLANTS)
-    assert summary["failures"] == {"crash": 1, "skip_out": 1, "max_time": 0, "non_finite": 1, "solver_failure": 0}
+    assert summary["failures"] == {"crash": 1, "skip_out": 1, "max_time": 0, "non_finite": 1, "solver_failure": 0,
+                                   "invalid_input": 0}
     assert list(samples["success"]) == [True] * n_regular + [False] * len(PLANTS)
     # The statistics are those of the successful samples alone.
     for name in OUTCOME_NAMES:
@@ -196,6 +197,26 @@ def _same(a: dict, b: dict, n: int | None = None):
         if x.ndim and n is not None and x.shape[0] >= n and key not in ("envelope_speed_mps", "atmosphere.log_density_altitudes_m"):
             x, y = x[:n], y[:n]
         np.testing.assert_array_equal(x, y, err_msg=key)
+
+
+def test_samples_drawn_outside_the_physical_range_are_failures_of_their_own():
+    """A normal mass with a 40 % standard deviation draws a mass at or below zero in
+    about 0.6 % of the samples (z < -2.5), and a normal drag coefficient with 45 % one in
+    about 1.3 %: such samples are flown but classed invalid_input, never successes, so
+    no statistic sees a negative load or a non-positive mass."""
+    vary = {**read_toml(SMALL)["dispersion"]["vary"],
+            "vehicle.mass_kg": {"distribution": "normal", "relative_std": 0.4},
+            "vehicle.aero.drag_coefficient": {"distribution": "normal", "relative_std": 0.45}}
+    result = run_dispersion(_config(vary=vary, **RK4), samples=2048, batch_size=1024)
+    mass, cd = result.samples["vehicle.mass_kg"], result.samples["vehicle.aero.drag_coefficient"]
+    invalid = (mass <= 0.0) | (cd <= 0.0)
+    assert 10 <= int(invalid.sum()) <= 80  # ~1.9 % of 2,048 expected: 39
+    status = result.samples["status"]
+    assert np.array_equal(status == TrajectoryStatus.invalid_input, invalid)
+    assert not np.any(result.samples["success"][invalid])
+    assert result.summary["failures"]["invalid_input"] == int(invalid.sum())
+    assert result.summary["status_counts"]["invalid_input"] == int(invalid.sum())
+    assert result.summary["statistics"]["peak_load_factor_g"]["min"] > 0.0
 
 
 def test_batch_size_does_not_change_any_outcome(rk4_runs):
@@ -295,7 +316,8 @@ def test_statistics_reproduce_the_results_before_the_library_redesign(rk4_runs):
     want = json.loads((ROOT / "tests" / "data" / "baseline_results.json").read_text())["dispersion_small_rk4"]
     _, small, _ = rk4_runs
     stats = small.summary["statistics"]
-    assert small.summary["status_counts"] == want.pop("status_counts")
+    # (The baseline predates the invalid_input class, which none of these samples is.)
+    assert small.summary["status_counts"] == {**want.pop("status_counts"), "invalid_input": 0}
     for name, expected in want.items():
         for key in ("mean", "std", "min", "max"):
             assert stats[name][key] == pytest.approx(expected[key], rel=1e-9, abs=1e-9), (name, key)

@@ -81,7 +81,8 @@ def test_status_names_messages_and_codes():
     assert all(s.message for s in TrajectoryStatus)
     assert TrajectoryStatus.name_of(np.int32(3)) == "skip_out"
     assert TrajectoryStatus.name_of(17) == "unknown_17"
-    assert set(TrajectoryStatus.failures()) == {TrajectoryStatus.non_finite, TrajectoryStatus.solver_failure}
+    assert set(TrajectoryStatus.failures()) == {TrajectoryStatus.non_finite, TrajectoryStatus.solver_failure,
+                                               TrajectoryStatus.invalid_input}
 
 
 def test_throw_raises_on_a_failed_flight_and_only_then(ballistic):
