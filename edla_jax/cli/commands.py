@@ -289,11 +289,17 @@ def _optimise_robust(args, config) -> int:
 
 def command_dispersion(args) -> int:
     """``edla-jax dispersion CONFIG [--out DIR] [--samples N] [--batch-size B] [--resume]
-    [--no-plots]``: ``samples.npz``, ``summary.json`` and the figures."""
+    [--no-plots]``: ``samples.npz``, ``summary.json``, ``footprint.geojson`` and
+    ``footprint.kml`` (the landings and the footprint ellipse, for map tools) and the figures."""
     config = load_config(args.config)
     parsed = parse_dispersion(config)  # bad input ends here, before anything is written
+    target = None
     if config.guidance is not None:
-        parse_guidance(config)
+        t = parse_guidance(config).target
+        target = (t.latitude_deg, t.longitude_deg)
+    import numpy as np
+
+    from ..io import footprint_geojson, footprint_kml
     from ..jobs import run_dispersion
     from ..plots import plot_dispersion, plot_guided_dispersion
 
@@ -301,9 +307,16 @@ def command_dispersion(args) -> int:
     checkpoints = out / "checkpoints"
     result = run_dispersion(config, samples=args.samples, batch_size=args.batch_size, checkpoint_dir=checkpoints,
                             resume=args.resume, progress=True, parsed=parsed)
+    outline, centre = result.footprint_outline_deg()
+    ok = np.asarray(result.samples["success"], dtype=bool)
+    landings = (result.samples["landing_lon_deg"][ok], result.samples["landing_lat_deg"][ok])
+    ellipse = {k: result.summary["footprint"].get(k) for k in ("n_sigma", "semi_major_m", "semi_minor_m",
+                                                                "orientation_deg", "inside_fraction")}
     with ResultWriter(out) as w:
         w.write_npz("samples.npz", result.samples)
         w.write_json("summary.json", result.summary)
+        w.write_json("footprint.geojson", footprint_geojson(*landings, outline, centre, ellipse, target))
+        w.write_text("footprint.kml", footprint_kml(*landings, outline, centre, name=str(args.config), target=target))
         if result.histories:
             w.write_npz("guidance_histories.npz", result.histories)
         if not args.no_plots:

@@ -62,7 +62,9 @@ from .runner import sample_outcome as sample_outcome
 from .statistics import PERCENTILES as PERCENTILES
 from .statistics import describe as describe
 from .statistics import downrange_crossrange_m as downrange_crossrange_m
+from .statistics import ellipse_outline_m as ellipse_outline_m
 from .statistics import exceedance as exceedance
 from .statistics import footprint_ellipse as footprint_ellipse
+from .statistics import lonlat_of_downrange_crossrange as lonlat_of_downrange_crossrange
 from .statistics import percentile_interval as percentile_interval
 from .statistics import percentile_stop_rule as percentile_stop_rule

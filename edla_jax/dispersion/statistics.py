@@ -27,8 +27,10 @@ __all__ = [
     "PERCENTILES",
     "describe",
     "downrange_crossrange_m",
+    "ellipse_outline_m",
     "exceedance",
     "footprint_ellipse",
+    "lonlat_of_downrange_crossrange",
     "percentile_interval",
     "percentile_stop_rule",
 ]
@@ -147,22 +149,54 @@ def footprint_ellipse(downrange_m: np.ndarray, crossrange_m: np.ndarray, n_sigma
     }
 
 
+def _entry_axes(lon0_rad, lat0_rad, heading0_rad) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit vectors of the entry point ``r0``, of the entry heading there ``t0`` and of its
+    right ``right`` (heading North: right = East), planet-fixed."""
+    r0 = np.array([math.cos(lat0_rad) * math.cos(lon0_rad), math.cos(lat0_rad) * math.sin(lon0_rad), math.sin(lat0_rad)])
+    east = np.array([-math.sin(lon0_rad), math.cos(lon0_rad), 0.0])
+    north = np.cross(r0, east)
+    t0 = math.cos(heading0_rad) * north + math.sin(heading0_rad) * east
+    return r0, t0, np.cross(t0, r0)
+
+
 def downrange_crossrange_m(lon0_rad, lat0_rad, heading0_rad, lon_rad, lat_rad, radius_m) -> tuple[np.ndarray, np.ndarray]:
     """Downrange (along the great circle through the entry point with the entry heading,
     measured from the entry point) and crossrange (positive to the right of that heading)
     of landing points, m on a sphere of ``radius_m``."""
-    def unit(lon, lat):
-        return np.stack([np.cos(lat) * np.cos(lon), np.cos(lat) * np.sin(lon), np.sin(lat)], axis=-1)
-
-    r0 = unit(lon0_rad, lat0_rad)
-    east = np.array([-math.sin(lon0_rad), math.cos(lon0_rad), 0.0])
-    north = np.cross(r0, east)
-    t0 = math.cos(heading0_rad) * north + math.sin(heading0_rad) * east
-    right = np.cross(t0, r0)  # heading North: right = East
-    p = unit(np.asarray(lon_rad, dtype=float), np.asarray(lat_rad, dtype=float))
+    r0, t0, right = _entry_axes(float(lon0_rad), float(lat0_rad), float(heading0_rad))
+    lon, lat = np.asarray(lon_rad, dtype=float), np.asarray(lat_rad, dtype=float)
+    p = np.stack([np.cos(lat) * np.cos(lon), np.cos(lat) * np.sin(lon), np.sin(lat)], axis=-1)
     down = np.arctan2(p @ t0, p @ r0)
     cross = np.arcsin(np.clip(p @ right, -1.0, 1.0))
     return radius_m * down, radius_m * cross
+
+
+def lonlat_of_downrange_crossrange(lon0_rad, lat0_rad, heading0_rad, downrange_m, crossrange_m,
+                                   radius_m) -> tuple[np.ndarray, np.ndarray]:
+    """The inverse of :func:`downrange_crossrange_m`: the longitude and latitude (rad) of
+    the point ``downrange_m`` along the entry great circle and ``crossrange_m`` to its
+    right, ``p = cos(c) (cos(d) r0 + sin(d) t0) + sin(c) right`` with ``d, c`` the two
+    distances over ``radius_m``."""
+    r0, t0, right = _entry_axes(float(lon0_rad), float(lat0_rad), float(heading0_rad))
+    d = np.asarray(downrange_m, dtype=float)[..., None] / radius_m
+    c = np.asarray(crossrange_m, dtype=float)[..., None] / radius_m
+    p = np.cos(c) * (np.cos(d) * r0 + np.sin(d) * t0) + np.sin(c) * right
+    return np.arctan2(p[..., 1], p[..., 0]), np.arcsin(np.clip(p[..., 2], -1.0, 1.0))
+
+
+def ellipse_outline_m(footprint: dict, points: int = 73) -> tuple[np.ndarray, np.ndarray] | None:
+    """``points`` (downrange, crossrange) points, m, around the ellipse of a
+    :func:`footprint_ellipse` result, the last equal to the first; None for a footprint
+    of too few samples."""
+    if footprint.get("semi_major_m") is None:
+        return None
+    a, b = footprint["semi_major_m"], footprint["semi_minor_m"]
+    theta = math.radians(footprint["orientation_deg"])  # the major axis, from downrange towards crossrange
+    t = np.linspace(0.0, 2.0 * math.pi, points)
+    t[-1] = 0.0
+    d = footprint["centre_downrange_m"] + a * np.cos(t) * math.cos(theta) - b * np.sin(t) * math.sin(theta)
+    c = footprint["centre_crossrange_m"] + a * np.cos(t) * math.sin(theta) + b * np.sin(t) * math.cos(theta)
+    return d, c
 
 
 def percentile_stop_rule(outcome: str, percentile: float, confidence: float, tolerance: float | None,

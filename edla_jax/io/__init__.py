@@ -11,6 +11,8 @@ from .checkpoint import CheckpointError as CheckpointError
 from .checkpoint import read_checkpoint as read_checkpoint
 from .checkpoint import read_checkpoint_header as read_checkpoint_header
 from .checkpoint import write_checkpoint as write_checkpoint
+from .geo import footprint_geojson as footprint_geojson
+from .geo import footprint_kml as footprint_kml
 from .geo import track_geojson as track_geojson
 from .geo import track_kml as track_kml
 from .geo import trajectory_table as trajectory_table

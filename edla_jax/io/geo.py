@@ -12,6 +12,10 @@ From the ``trajectory.npz`` arrays (SI, radians) of one flight:
 * :func:`track_kml` — the same as a KML 2.2 document (``LineString`` with absolute
   altitudes, a ``Placemark`` per point).
 
+And from a dispersion's landing points: :func:`footprint_geojson` and
+:func:`footprint_kml` — the successful landings (a ``MultiPoint``), the footprint ellipse
+(a ``Polygon``, its ring counter-clockwise as RFC 7946 section 3.1.6 asks) and its centre.
+
 RFC 7946 positions are WGS 84 longitude and latitude: over an oblate Earth the geodetic
 latitude and altitude are written (``geodetic_lat_rad`` and ``geodetic_h_m`` of the
 arrays); over a spherical model the latitude is the sphere's, and on another planet the
@@ -28,7 +32,7 @@ import numpy as np
 
 from .results import _wrap_deg
 
-__all__ = ["TABLE_COLUMNS", "track_geojson", "track_kml", "trajectory_table"]
+__all__ = ["TABLE_COLUMNS", "footprint_geojson", "footprint_kml", "track_geojson", "track_kml", "trajectory_table"]
 
 #: The CSV columns: (name in the table, array name, conversion).
 TABLE_COLUMNS = (
@@ -157,3 +161,73 @@ def track_kml(arrays: Mapping[str, Any], name: str = "edla_jax flight",
             f"<name>{escape(name)}</name>"
             f"<Placemark><name>track</name><MultiGeometry>{lines}</MultiGeometry></Placemark>"
             f"{placemarks}</Document></kml>\n")
+
+
+def _ring_deg(outline_lonlat_deg: np.ndarray, centre_lon_deg: float) -> np.ndarray:
+    """A closed ring of (longitude, latitude) degrees, longitudes continuous about the
+    centre's (so a ring across the antimeridian keeps its shape, with longitudes beyond
+    +-180 on one side), counter-clockwise."""
+    ring = np.array(outline_lonlat_deg, dtype=float)
+    ring[:, 0] = centre_lon_deg + _wrap_deg(ring[:, 0] - centre_lon_deg, -180.0)
+    x, y = ring[:, 0], ring[:, 1]
+    if np.sum(x[:-1] * y[1:] - x[1:] * y[:-1]) < 0.0:  # twice the signed area: clockwise
+        ring = ring[::-1]
+    ring[-1] = ring[0]
+    return ring
+
+
+def footprint_geojson(landing_lon_deg: np.ndarray, landing_lat_deg: np.ndarray,
+                      outline_lonlat_deg: np.ndarray | None = None, centre_lonlat_deg: Sequence[float] | None = None,
+                      properties: Mapping[str, Any] | None = None, target: tuple[float, float] | None = None) -> dict:
+    """The RFC 7946 FeatureCollection of a dispersion's footprint.
+
+    Args:
+        landing_lon_deg, landing_lat_deg: (n,) the successful samples' landing points, deg.
+        outline_lonlat_deg: (m, 2) the footprint ellipse's outline (longitude, latitude),
+            deg, closed; None to leave it out.
+        centre_lonlat_deg: the ellipse's centre (longitude, latitude), deg.
+        properties: JSON-ready properties of the ellipse (its semi-axes, sigma count,
+            the fraction of samples inside).
+        target: ``(latitude_deg, longitude_deg)`` marked as a Point.
+    """
+    lon = _wrap_deg(np.asarray(landing_lon_deg, dtype=float), -180.0)
+    lat = np.asarray(landing_lat_deg, dtype=float)
+    points = [[round(float(x), 7), round(float(y), 7)] for x, y in zip(lon, lat)]
+    features = [{"type": "Feature", "geometry": {"type": "MultiPoint", "coordinates": points},
+                 "properties": {"name": "landings", "count": len(points)}}]
+    if outline_lonlat_deg is not None and centre_lonlat_deg is not None:
+        ring = _ring_deg(outline_lonlat_deg, float(centre_lonlat_deg[0]))
+        features.append({"type": "Feature",
+                         "geometry": {"type": "Polygon", "coordinates": [[[round(float(x), 7), round(float(y), 7)]
+                                                                         for x, y in ring]]},
+                         "properties": {"name": "footprint ellipse", **dict(properties or {})}})
+        features.append(_point("footprint centre", [_wrap_deg(float(centre_lonlat_deg[0]), -180.0),
+                                                    float(centre_lonlat_deg[1])]))
+    if target is not None:
+        features.append(_point("target", [_wrap_deg(np.asarray(target[1], dtype=float), -180.0), target[0]]))
+    return {"type": "FeatureCollection", "features": features}
+
+
+def footprint_kml(landing_lon_deg: np.ndarray, landing_lat_deg: np.ndarray,
+                  outline_lonlat_deg: np.ndarray | None = None, centre_lonlat_deg: Sequence[float] | None = None,
+                  name: str = "edla_jax footprint", target: tuple[float, float] | None = None) -> str:
+    """The KML 2.2 document of a dispersion's footprint: the landings as one Placemark of
+    Points, the ellipse as a Polygon, its centre and a target as Placemarks."""
+    lon = _wrap_deg(np.asarray(landing_lon_deg, dtype=float), -180.0)
+    lat = np.asarray(landing_lat_deg, dtype=float)
+    landings = "".join(f"<Point><coordinates>{x:.7f},{y:.7f}</coordinates></Point>" for x, y in zip(lon, lat))
+    parts = [f"<Placemark><name>landings</name><MultiGeometry>{landings}</MultiGeometry></Placemark>"]
+    marks = []
+    if outline_lonlat_deg is not None and centre_lonlat_deg is not None:
+        ring = _ring_deg(outline_lonlat_deg, float(centre_lonlat_deg[0]))
+        coords = " ".join(f"{x:.7f},{y:.7f}" for x, y in ring)
+        parts.append("<Placemark><name>footprint ellipse</name><Polygon><outerBoundaryIs><LinearRing>"
+                     f"<coordinates>{coords}</coordinates></LinearRing></outerBoundaryIs></Polygon></Placemark>")
+        marks.append(("footprint centre", _wrap_deg(float(centre_lonlat_deg[0]), -180.0), float(centre_lonlat_deg[1])))
+    if target is not None:
+        marks.append(("target", _wrap_deg(float(target[1]), -180.0), float(target[0])))
+    parts += [f"<Placemark><name>{label}</name><Point><coordinates>{x:.7f},{y:.7f}</coordinates></Point></Placemark>"
+              for label, x, y in marks]
+    return ('<?xml version="1.0" encoding="UTF-8"?>\n'
+            '<kml xmlns="http://www.opengis.net/kml/2.2"><Document>'
+            f"<name>{escape(name)}</name>{''.join(parts)}</Document></kml>\n")

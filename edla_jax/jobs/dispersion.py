@@ -34,13 +34,23 @@ from ..config import (
     stop_rule_of,
 )
 from ..config.dispersion import DispersionSpec
-from ..dispersion import OUTCOME_NAMES, Batch, MonteCarloResult, RunRecord, monte_carlo
+from ..dispersion import (
+    OUTCOME_NAMES,
+    Batch,
+    MonteCarloResult,
+    RunRecord,
+    describe,
+    ellipse_outline_m,
+    lonlat_of_downrange_crossrange,
+    monte_carlo,
+)
+from ..dynamics import LAT, LON, PSI
 from ..simulation import STATUS_NAMES, TrajectoryStatus
-from ..dispersion import describe
 from .common import fingerprint, load_dispersion_batches, progress_bar, save_dispersion_batch
 from .guided import HISTORY_SAMPLES, guided_dispersion_summary, guided_limits, history_sample_indices, sample_histories
 
-__all__ = ["OUTCOME_NAMES", "DispersionResult", "run_dispersion", "run_fingerprint", "samples_and_summary"]
+__all__ = ["OUTCOME_NAMES", "DispersionResult", "footprint_outline_deg", "run_dispersion", "run_fingerprint",
+           "samples_and_summary"]
 
 
 @dataclass(frozen=True)
@@ -55,6 +65,27 @@ class DispersionResult:
     record: RunRecord
     result: MonteCarloResult | None = None
     histories: dict[str, np.ndarray] | None = None
+
+    def footprint_outline_deg(self, points: int = 73) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+        """The footprint ellipse of ``summary["footprint"]`` on the ground: its outline,
+        (points, 2) (longitude, latitude) deg, closed, and its centre (2,), or
+        ``(None, None)`` for a run of too few successful samples."""
+        return footprint_outline_deg(self.result, points)
+
+
+def footprint_outline_deg(mc: MonteCarloResult | None, points: int = 73) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+    """:meth:`DispersionResult.footprint_outline_deg` of a Monte Carlo result: the ellipse's
+    (downrange, crossrange) outline mapped back to the ground from the nominal entry point
+    and heading (the frame :func:`~edla_jax.dispersion.downrange_crossrange_m` measures in)."""
+    outline = None if mc is None else ellipse_outline_m(mc.footprint, points)
+    if outline is None:
+        return None, None
+    entry, radius = np.asarray(mc.problem.initial_state), float(mc.problem.planet.radius_m)
+    down = np.append(outline[0], mc.footprint["centre_downrange_m"])
+    cross = np.append(outline[1], mc.footprint["centre_crossrange_m"])
+    lon, lat = lonlat_of_downrange_crossrange(entry[LON], entry[LAT], entry[PSI], down, cross, radius)
+    lonlat = np.degrees(np.column_stack([lon, lat]))
+    return lonlat[:-1], lonlat[-1]
 
 
 def run_fingerprint(cfg: Config, spec: DispersionSpec) -> str:

@@ -293,9 +293,18 @@ def test_cli_writes_samples_summary_and_plots(tmp_path, capsys):
     assert cli.main(["dispersion", str(config), "--samples", "300", "--batch-size", "1000", "--out", str(out)]) == 0
     assert "300 samples" in capsys.readouterr().out
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["convergence.png", "envelope.png", "footprint.png", "inputs.png", "load_histograms.png",
-                     "samples.npz", "summary.json"]
+    assert names == ["convergence.png", "envelope.png", "footprint.geojson", "footprint.kml", "footprint.png", "inputs.png",
+                     "load_histograms.png", "samples.npz", "summary.json"]
     summary = json.loads((out / "summary.json").read_text())
+    # The footprint for map tools: every successful landing, the ellipse and its centre.
+    landings, ellipse, centre = json.loads((out / "footprint.geojson").read_text())["features"]
+    assert landings["geometry"]["type"] == "MultiPoint" and landings["properties"]["count"] == summary["successful"]
+    ring = np.asarray(ellipse["geometry"]["coordinates"][0])
+    assert ellipse["geometry"]["type"] == "Polygon" and np.array_equal(ring[0], ring[-1])
+    assert ellipse["properties"]["semi_major_m"] == pytest.approx(summary["footprint"]["semi_major_m"])
+    assert centre["geometry"]["coordinates"] == pytest.approx(
+        [summary["footprint"]["centre_lon_deg"], summary["footprint"]["centre_lat_deg"]], abs=0.05)
+    assert (out / "footprint.kml").read_text().startswith("<?xml")
     for key in ("statistics", "exceedance", "footprint", "failures", "status_codes", "samples_per_second", "config"):
         assert key in summary
     for name in OUTCOME_NAMES:

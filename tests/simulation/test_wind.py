@@ -73,9 +73,6 @@ def flat_sim():
     return eqx.filter_jit(simulate)
 
 
-# XLA's CPU compiler can crash (segfault, abort) compiling this flat-planet flight
-# late in a full-suite process, never alone: run with -m slow.
-@pytest.mark.slow
 def test_uniform_wind_is_a_galilean_shift_on_the_flat_planet(flat_sim):
     still = flat_sim(_flat_problem(wind=False))
     windy = flat_sim(_flat_problem(WIND_E, WIND_N))
@@ -96,9 +93,6 @@ def test_uniform_wind_is_a_galilean_shift_on_the_flat_planet(flat_sim):
                                np.asarray(still.condition.airspeed_mps)[valid], rtol=1e-7)
 
 
-# XLA's CPU compiler can crash (segfault, abort) compiling this flat-planet flight
-# late in a full-suite process, never alone: run with -m slow.
-@pytest.mark.slow
 def test_a_zero_wind_changes_nothing(flat_sim):
     still, zero = flat_sim(_flat_problem(wind=False)), flat_sim(_flat_problem(0.0, 0.0))
     np.testing.assert_allclose(np.asarray(zero.final_state), np.asarray(still.final_state), rtol=1e-12, atol=1e-9)
@@ -165,9 +159,6 @@ def test_parachute_drifts_by_wind_times_duration_on_the_rotating_earth():
     assert drift == pytest.approx(math.hypot(WIND_E, WIND_N) * t, rel=1e-2)
 
 
-# XLA's CPU compiler can crash (segfault, abort) compiling this flat-planet flight
-# late in a full-suite process, never alone: run with -m slow.
-@pytest.mark.slow
 def test_landing_gradient_with_respect_to_the_wind(flat_sim):
     """d(landing east)/d(east wind) by reverse mode through the events against central
     differences (1 m/s steps; the flight is exactly linear in a uniform wind on the flat
