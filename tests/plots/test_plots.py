@@ -2,8 +2,6 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-import time
-
 import numpy as np
 import pytest
 
@@ -105,11 +103,9 @@ def test_limit_lines_change_the_figure(tmp_path):
     assert (tmp_path / "plain.png").read_bytes() != (tmp_path / "limits.png").read_bytes()
 
 
-def test_plots_are_fast_for_long_trajectories(tmp_path):
-    arrays = synthetic_arrays(n=5000)
-    plot_trajectory(arrays, lambda name: tmp_path / "warm.png")  # font cache, imports
-    start = time.perf_counter()
-    plot_trajectory(arrays, lambda name: tmp_path / name, limits=LIMITS)
-    elapsed = time.perf_counter() - start
-    # The target is < 2 s; the bound leaves room for a loaded CI machine.
-    assert elapsed < 6.0, f"plotting 5000 points took {elapsed:.2f} s"
+def test_long_trajectories_give_every_figure(tmp_path):
+    """5,000 points (a fine save grid) draw every figure; how long that takes is
+    measured by experiments/bench_plots.py against bare matplotlib, not here."""
+    plot_trajectory(synthetic_arrays(n=5000), lambda name: tmp_path / name, limits=LIMITS)
+    for name in FIGURES:
+        assert (tmp_path / name).read_bytes().startswith(PNG_SIGNATURE), name
