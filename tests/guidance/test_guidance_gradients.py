@@ -9,9 +9,14 @@ three, one derivative of eight is 2e-4 off: the iterate's residual).
 A sampled-data loop is piecewise smooth: a parameter change moves a reversal, or the last
 cycle before the final-phase hold, from one guidance cycle to the next, and the miss jumps
 (by centimetres to metres). The derivative is the derivative between the jumps; a central
-difference that straddles a jump is off by jump / 2h. Each derivative is therefore
-compared with the central differences of two steps, 1e-6 and 2e-6, and must match one of
-them (a jump spoils both only if it lies within 1e-6 of the point).
+difference that straddles a jump is off by jump / 2h. The rounding of the flight makes
+such jumps too: a last-bit change (another CPU, another XLA fusion) moves isolated
+points of the flown miss by 0.01-0.3 m, about one point in nine on a 5e-7 grid. Each
+derivative is therefore compared with the central differences of five steps, from 1e-6
+to 1e-4, and must match one of them: a difference is spoiled when one of its two points
+is, about 2 times in 9, so all five are spoiled about once in 2,000 (if independent),
+while a wrong derivative would have to agree with one of five differences to 1e-4. (Two
+steps, as this test had, failed once when the rounding changed.)
 """
 
 from __future__ import annotations
@@ -31,8 +36,9 @@ from edla_jax.dispersion import nominal_problem
 from edla_jax.optimise.robust_stats import smooth_quantile
 
 SAMPLES = 4
-#: The central differences' steps (rad of final bank, and of filter gain).
-STEPS = (1e-6, 2e-6)
+#: The central differences' steps (rad of final bank, and of filter gain): at 1e-4 the
+#: truncation error (h^2 / 6 times the third derivative) is still ~1e-6 relative.
+STEPS = (1e-6, 2e-6, 5e-6, 2e-5, 1e-4)
 #: The miss's smoothing scale in the smoothed 99th percentile, m.
 TAU_M = 200.0
 
@@ -92,7 +98,8 @@ def test_a_smoothed_99th_percentile_of_the_dispersed_miss_has_the_chain_rule_der
     # Against differences of the flights: per element the step that straddles no jump
     # (the one that matches), through the statistic's own derivative (tested against
     # differences in tests/optimise/test_robust_stats.py).
-    clean = np.where(np.abs(exact - fds[0]) <= 1e-2 + 1e-4 * np.abs(fds[0]), fds[0], fds[1])
+    matching = np.stack([np.abs(exact - fd) <= 1e-2 + 1e-4 * np.abs(fd) for fd in fds])
+    clean = np.choose(np.argmax(matching, axis=0), fds)
     np.testing.assert_allclose(d_stat, weights @ clean, rtol=1e-4)
 
 
@@ -124,7 +131,7 @@ def test_the_limiter_parameters_have_the_derivatives_of_the_limited_peak_load(li
     peak (the limiter saturated) the derivative is zero; where the limiter holds the flight
     at its boundary, a larger margin raises the peak. The miss is not compared here: with
     the limiter on, a 1e-6 change of either parameter moves a reversal from one cycle to
-    the next on some samples (jumps of tens of metres), which spoils both differences."""
+    the next on some samples (jumps of tens of metres), which spoils every difference."""
     exact, fds, peaks = limiter_derivatives
     assert np.all(np.isfinite(exact))
     assert np.all(peaks < LIMIT_G), peaks
