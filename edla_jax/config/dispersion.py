@@ -9,6 +9,8 @@ file gives them (in the config's ``initial.frame``, at its altitude or radius).
 
 from __future__ import annotations
 
+import os
+
 from typing import Literal
 
 import numpy as np
@@ -38,12 +40,16 @@ from .errors import ConfigError
 from .schema import MAX_BATCH_SIZE, MAX_RK4_STEPS, MAX_SAMPLES, MAX_SEED, Table, validate_model
 
 __all__ = [
+    "DIFFRAX_BYTES_PER_SAVED_POINT",
+    "SAMPLE_ROW_BASE_BYTES",
     "DensityConfig",
     "DispersionSpec",
     "MultivariateConfig",
     "StopConfig",
     "VaryConfig",
+    "check_dispersion_memory",
     "config_nominal_inputs",
+    "dispersion_memory_bytes",
     "dispersion_of",
     "limits_of",
     "model_of",
@@ -280,7 +286,68 @@ def parse_dispersion(cfg: Config) -> tuple[DispersionSpec, DispersionModel]:
         dispersion = dispersion_of(spec)
     except ValueError as err:
         raise ConfigError(source, "dispersion", str(err)) from None
-    return spec, model_of(cfg, dispersion)
+    model = model_of(cfg, dispersion)
+    check_dispersion_memory(cfg, spec, model)
+    return spec, model
+
+
+#: Bytes per saved grid point of one adaptive (``integrator = "diffrax"``) flight in a
+#: batch: the time, the 8 states and the flight-condition fields, 24 float64 values
+#: (an upper estimate; XLA's temporaries of the solve come on top).
+DIFFRAX_BYTES_PER_SAVED_POINT = 24 * 8
+#: Bytes per sample row kept on the host for the whole run, beyond its inputs, density
+#: nodes, wind nodes and envelope levels: the outcomes and bookkeeping, 32 float64 values.
+SAMPLE_ROW_BASE_BYTES = 32 * 8
+
+
+def _machine_memory_bytes() -> int | None:
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, OSError, ValueError):
+        return None
+
+
+def dispersion_memory_bytes(cfg: Config, spec: DispersionSpec, model: DispersionModel) -> tuple[int, int]:
+    """The memory a dispersion needs, bytes: ``(one batch of flights, the run's sample
+    rows on the host)``. A batch of the adaptive integrator carries every sample's saved
+    grid (``termination.max_time_s / simulation.save_dt_s`` points,
+    :data:`DIFFRAX_BYTES_PER_SAVED_POINT` each); the fixed-step and guided batches keep
+    only their states (counted as one row each). Every sample's row (inputs, perturbation
+    nodes, envelope levels, outcomes) stays on the host until the summary is written."""
+    wind_nodes = 0 if model.wind is None else 2 * model.wind.num_nodes
+    row = 8 * (len(model.keys) + model.num_density_nodes + wind_nodes + spec.envelope_levels) + SAMPLE_ROW_BASE_BYTES
+    if spec.integrator == "diffrax" and cfg.guidance is None:
+        points = int(cfg.termination.max_time_s / cfg.simulation.save_dt_s) + 1
+        batch = spec.batch_size * points * DIFFRAX_BYTES_PER_SAVED_POINT
+    else:
+        batch = spec.batch_size * row
+    return batch, spec.samples * row
+
+
+def check_dispersion_memory(cfg: Config, spec: DispersionSpec, model: DispersionModel,
+                            limit_bytes: int | None = None) -> None:
+    """Refuse a dispersion whose batch, or whose sample rows, would need more than
+    ``limit_bytes`` (default: half this machine's memory, room for XLA's temporaries and
+    the rest), with the estimate in the message (:class:`ConfigError` naming
+    ``dispersion.batch_size`` or ``dispersion.samples``)."""
+    machine = _machine_memory_bytes()
+    limit = limit_bytes if limit_bytes is not None else (None if machine is None else machine // 2)
+    if limit is None:
+        return
+    batch, rows = dispersion_memory_bytes(cfg, spec, model)
+    where = (f"half this machine's {machine / 2**30:.1f} GiB" if limit_bytes is None
+             else f"the limit of {limit / 2**30:.3g} GiB")
+    if batch > limit:
+        how = (f"{spec.batch_size} flights x {int(cfg.termination.max_time_s / cfg.simulation.save_dt_s) + 1} saved "
+               f"points (termination.max_time_s / simulation.save_dt_s)"
+               if spec.integrator == "diffrax" and cfg.guidance is None else f"{spec.batch_size} flights")
+        raise ConfigError(cfg.source, "dispersion.batch_size",
+                          f"a batch whose flights fit in memory: {how} need about {batch / 2**30:.3g} GiB, above {where} "
+                          f"(use a smaller batch_size, a coarser simulation.save_dt_s or integrator = \"rk4\")")
+    if rows > limit:
+        raise ConfigError(cfg.source, "dispersion.samples",
+                          f"a sample count whose rows fit in memory: {spec.samples} samples need about "
+                          f"{rows / 2**30:.3g} GiB, above {where} (run fewer samples, or several runs with other seeds)")
 
 
 def success_codes_of(cfg: Config, spec: DispersionSpec) -> tuple[int, ...]:

@@ -33,7 +33,7 @@ from ..config import (
     resolved,
     stop_rule_of,
 )
-from ..config.dispersion import DispersionSpec
+from ..config.dispersion import DispersionSpec, check_dispersion_memory
 from ..dispersion import (
     OUTCOME_NAMES,
     Batch,
@@ -204,6 +204,8 @@ def run_dispersion(
             raise ConfigError(source, "dispersion.batch_size",
                               f"a batch size in 1 ... {MAX_BATCH_SIZE} (--batch-size), got {batch_size}")
         spec = spec.model_copy(update={"batch_size": batch_size})
+    if samples is not None or batch_size is not None:
+        check_dispersion_memory(config, spec, model)
     stop = stop_rule_of(config, spec)
     problem = build_problem(config)
     guided_spec = parse_guidance(config) if config.guidance is not None else None

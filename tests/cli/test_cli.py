@@ -177,6 +177,11 @@ BAD_DISPERSIONS = {
     "RK4 step too fine for the flight": (
         ('integrator = "diffrax"', 'integrator = "rk4"\nrk4_dt_s = 1e-6'), [], "dispersion.rk4_dt_s", "RK4 steps",
     ),
+    # Memory estimates (half the machine's memory): 10^9 sample rows of ~800 B need
+    # ~800 GB; 10^7 adaptive flights of 151 saved points (192 B each) ~290 GB.
+    "sample rows beyond memory": (("samples = 64", "samples = 1000000000"), [], "dispersion.samples", "fit in memory"),
+    "adaptive batch override beyond memory": ((None, None), ["--batch-size", "10000000"], "dispersion.batch_size",
+                                              "fit in memory"),
 }
 
 

@@ -17,7 +17,21 @@ import numpy as np
 import pytest
 
 from edla_jax import cli
-from edla_jax.config import build_problem, limits_of, parse_config, parse_dispersion, read_toml, success_codes_of
+from edla_jax.config import (
+    ConfigError,
+    build_problem,
+    limits_of,
+    parse_config,
+    parse_dispersion,
+    read_toml,
+    success_codes_of,
+)
+from edla_jax.config.dispersion import (
+    DIFFRAX_BYTES_PER_SAVED_POINT,
+    SAMPLE_ROW_BASE_BYTES,
+    check_dispersion_memory,
+    dispersion_memory_bytes,
+)
 from edla_jax.dispersion import (
     OUTCOME_NAMES,
     DispersionInputs,
@@ -197,6 +211,25 @@ def _same(a: dict, b: dict, n: int | None = None):
         if x.ndim and n is not None and x.shape[0] >= n and key not in ("envelope_speed_mps", "atmosphere.log_density_altitudes_m"):
             x, y = x[:n], y[:n]
         np.testing.assert_array_equal(x, y, err_msg=key)
+
+
+def test_memory_estimate_counts_the_saved_grid_of_adaptive_batches_and_refuses_past_the_limit():
+    cfg = _config()
+    spec, model = parse_dispersion(cfg)
+    batch, rows = dispersion_memory_bytes(cfg, spec, model)
+    points = int(1500.0 / 10.0) + 1  # termination.max_time_s / simulation.save_dt_s, and the start
+    assert batch == 32 * points * DIFFRAX_BYTES_PER_SAVED_POINT
+    row = 8 * (len(model.keys) + model.num_density_nodes + 10) + SAMPLE_ROW_BASE_BYTES  # 10 envelope levels
+    assert rows == 64 * row
+    check_dispersion_memory(cfg, spec, model, limit_bytes=batch)  # at the limit: accepted
+    with pytest.raises(ConfigError) as err:
+        check_dispersion_memory(cfg, spec, model, limit_bytes=batch - 1)
+    assert err.value.key == "dispersion.batch_size" and "151 saved points" in str(err.value)
+    # The fixed-step batch keeps states only: the rows decide.
+    rk4 = spec.model_copy(update={"integrator": "rk4"})
+    with pytest.raises(ConfigError) as err:
+        check_dispersion_memory(cfg, rk4, model, limit_bytes=rows - 1)
+    assert err.value.key == "dispersion.samples"
 
 
 def test_samples_drawn_outside_the_physical_range_are_failures_of_their_own():
