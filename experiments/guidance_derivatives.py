@@ -5,11 +5,12 @@ Flies perturbed Apollo 10 entries (configs/apollo10_dispersion.toml; flight-path
 predictor-corrector to the published target, and prints ``jax.jacfwd`` of each flight's
 miss with respect to the law's continuous parameters: the final bank, the estimates'
 filter gain, the crossrange corridor's width at zero speed and its slope, and the hold
-speed. Parameters that act continuously on the flight have derivatives; the corridor
-widths and the hold speed act through decisions taken at cycle boundaries (a reversal
-starts at the first cycle where the lateral error leaves the corridor, the hold at the
-first cycle below the hold speed), so the miss is piecewise constant in them and their
-derivatives are zero almost everywhere (docs/guidance.md, "Robust tuning").
+speed, and beside it the central differences of the same misses. The corridor widths
+and the hold speed act through decisions taken once per guidance cycle; a reversal is
+flown from the interpolated moment the error left the corridor plus one period, the hold
+from the bank interpolated to the moment the speed crossed the hold speed, so the miss
+moves continuously with them and has their derivatives (docs/guidance.md, "Robust
+tuning"), except where a reversal appears or disappears.
 
     python experiments/guidance_derivatives.py [--predictor-dt 8]
 """
@@ -68,6 +69,14 @@ def main(argv=None) -> int:
     for start, m, row in zip(STARTS, np.asarray(miss), np.asarray(jac)):
         print(f"{str(start):<26} {m:>8.1f} " + " ".join(f"{x:>23.6g}" for x in row))
     print("units: m per unit of each parameter (rad, -, m, m/(m/s), m/s)")
+    # Central differences of the same misses, one parameter at a time.
+    steps = np.asarray([1e-5, 1e-4, 1.0, 1e-3, 0.1])
+    run = jax.jit(misses)
+    print("central differences (step: " + ", ".join(f"{n} {h:g}" for n, h in zip(PARAMETERS, steps)) + ")")
+    fd = np.stack([(np.asarray(run(theta.at[k].add(h))) - np.asarray(run(theta.at[k].add(-h)))) / (2 * h)
+                   for k, h in enumerate(steps)], axis=1)
+    for start, row in zip(STARTS, fd):
+        print(f"{str(start):<26} {'':>8} " + " ".join(f"{x:>23.6g}" for x in row))
     return 0
 
 

@@ -2,13 +2,18 @@
 
 Minimises the smoothed 99th percentile of the miss distance of ``--train`` fixed dispersed
 samples (common random numbers: samples 10^6 ... of the config's seed) over the final bank
-``sigma_f``, the crossrange corridor's slope and the hold speed, with the peak load factor's
+``sigma_f``, the crossrange corridor's width at zero speed and its slope, and the hold
+speed, with the peak load factor's
 99.9th percentile kept below 10 g (edla_jax.optimise.tune_guidance: SQP, exact forward-mode
 derivatives through the closed loop and the corrector's implicit solve); then flies the
 default and the tuned law on ``--validate`` *fresh* samples (0 ... of the same seed, disjoint
 from the training samples) and prints both 99th percentiles, median and worst misses.
 
     python experiments/tune_guidance.py [--train 48] [--validate 2000] [--iterations 8]
+
+The corridor and the hold speed have derivatives because a reversal is flown a fixed delay
+after the estimated moment the error left the corridor, and the hold holds the bank
+interpolated to the moment the hold speed was crossed (docs/guidance.md).
 """
 
 from __future__ import annotations
@@ -47,9 +52,10 @@ def main(argv=None) -> int:
     law = G.PredictorCorrector(model=G.onboard_model(problem), target=target, predictor_dt_s=8.0)
     loop = G.GuidedSimulation(law, period_s=2.0, dt_s=1.0)
     tuning = build_guidance_tuning(
-        problem, model, loop, ["final_bank_rad", "corridor.width_per_mps", "hold_speed_mps"], samples=args.train,
-        first_sample=1_000_000, bounds={"final_bank_rad": (0.0, math.radians(90.0)),
-                                        "corridor.width_per_mps": (0.5, 10.0), "hold_speed_mps": (150.0, 800.0)},
+        problem, model, loop, ["final_bank_rad", "corridor.width_at_zero", "corridor.width_per_mps", "hold_speed_mps"],
+        samples=args.train, first_sample=1_000_000,
+        bounds={"final_bank_rad": (0.0, math.radians(90.0)), "corridor.width_at_zero": (0.0, 5000.0),
+                "corridor.width_per_mps": (0.5, 10.0), "hold_speed_mps": (150.0, 800.0)},
         max_load_factor_g=10.0,
     )
     t0 = time.perf_counter()

@@ -31,6 +31,8 @@ from .law import AbstractGuidanceLaw as AbstractGuidanceLaw
 from .law import GuidanceState as GuidanceState
 from .law import SensedAcceleration as SensedAcceleration
 from .law import estimate_ratios as estimate_ratios
+from .law import held_on_entry as held_on_entry
+from .law import signed_command as signed_command
 from .predictor import AbstractBankControls as AbstractBankControls
 from .predictor import OnboardModel as OnboardModel
 from .predictor import ScaledDensity as ScaledDensity

@@ -7,8 +7,8 @@ the bank angle is the exact quadratic ``sigma + omega tau + a tau^2 / 2`` and th
 translational equations see a smooth control. The acceleration of each step is the
 time-optimal (bang-bang) braking law of a double integrator, in discrete time: roll
 towards the command no faster than the rate from which the roll can still be braked to
-rest on the command (about ``sqrt(2 a_max |e|)``), nor than ``max_rate``, nor than passes
-the command within the step.
+rest on the command (about ``sqrt(2 a_max |e|)``), nor than ``max_rate``; close to the
+command, the two-step deadbeat law of the sampled double integrator.
 
 The bank is a signed angle in (-180, 180] deg: a reversal from +sigma to -sigma rolls
 through wings level (lift up), as the Apollo and Shuttle entry programs do.
@@ -44,25 +44,30 @@ def roll_acceleration_rad_s2(sigma_rad: ArrayLike, rate_rad_s: ArrayLike, comman
                              limits: BankLimits, dt_s: float) -> Array:
     """The roll acceleration held over the next step of ``dt_s`` seconds, rad/s^2.
 
-    The rate wanted at the end of the step, towards the command, is the largest from
-    which the roll can still be braked to rest on the command at ``max_acceleration``:
-    with ``e`` the error now and ``w`` the rate towards the command, the end rate ``w'``
-    solves ``w'^2 = 2 a (e - (w + w') dt / 2)`` (the braking distance equals the error
-    left after the step), capped by ``max_rate`` and by not passing the command within the
-    step; the acceleration reaches it as far as ``max_acceleration`` allows.
+    With ``e`` the error now (command minus bank) and ``w`` the roll rate, ``x = e - w dt/2``
+    is the error left after the step at the mean rate. The rate wanted at the end of the
+    step is ``sign(x) min(|x| / dt, b(|x|), max_rate)``, and the acceleration reaches it as
+    far as ``max_acceleration`` allows:
+
+    * far from the command, ``b`` is the largest end rate from which the roll can still
+      be braked to rest on the command at ``a = max_acceleration``: ``w'`` solving
+      ``w'^2 = 2 a (x - w' dt / 2)`` (the braking distance equals the error left), the
+      time-optimal (bang-bang) roll in discrete time;
+    * within ``a dt^2`` of it, ``|x| / dt`` is the deadbeat law of the sampled double
+      integrator, ``a = e / dt^2 - 3 w / (2 dt)``, which lands on the command at rest in
+      two steps: no chattering about the command.
+
+    The wanted rate is a continuous (odd, piecewise smooth) function of ``(e, w)``, so the
+    flight moves continuously with the commands: a law that switched on the sign of the
+    error would make the settling of every roll, and so the landing, jump with the last
+    bit of the command.
     """
     a_max, w_max = limits.max_acceleration_rad_s2, limits.max_rate_rad_s
-    error = command_rad - sigma_rad
-    # On the command, the direction is back against the rate (braking onto it).
-    direction = jnp.where(error != 0.0, jnp.sign(error), -jnp.sign(rate_rad_s))
-    magnitude = jnp.abs(error)
-    towards = direction * rate_rad_s
-    left = jnp.maximum(magnitude - 0.5 * towards * dt_s, 0.0)
+    left = command_rad - sigma_rad - 0.5 * rate_rad_s * dt_s
+    magnitude = jnp.abs(left)
     # The discriminant is positive (a, dt > 0): the square root is smooth.
-    braking = 0.5 * (-a_max * dt_s + jnp.sqrt((a_max * dt_s) ** 2 + 8.0 * a_max * left))
-    # The last cap may be negative: a roll too fast to stop on the command within the step
-    # is braked harder (as far as the acceleration allows), not left to pass it.
-    wanted = direction * jnp.minimum(jnp.minimum(w_max, braking), 2.0 * magnitude / dt_s - towards)
+    braking = 0.5 * (-a_max * dt_s + jnp.sqrt((a_max * dt_s) ** 2 + 8.0 * a_max * magnitude))
+    wanted = jnp.sign(left) * jnp.minimum(jnp.minimum(magnitude / dt_s, braking), w_max)
     return jnp.clip((wanted - rate_rad_s) / dt_s, -a_max, a_max)
 
 

@@ -8,7 +8,11 @@ step, and every guidance period (a whole number of steps):
 2. the accelerometers give the sensed lift and drag (true, per unit mass);
 3. the law returns the bank command and its next carried state;
 4. over the period's steps the bank follows the command through the rate- and
-   acceleration-limited attitude response of :mod:`edla_jax.guidance.attitude`.
+   acceleration-limited attitude response of :mod:`edla_jax.guidance.attitude`; a law
+   may change its command within the period (a bank reversal flown from the fraction
+   ``switch_fraction`` of the period on, :class:`edla_jax.guidance.GuidanceState`): the
+   step containing the switch flies the two commands' roll accelerations weighted by
+   the time under each.
 
 The flight ends at the problem's events (altitude, speed, skip-out, non-finite state,
 max time: the codes of :class:`edla_jax.simulation.TrajectoryStatus`), each located
@@ -193,8 +197,13 @@ def simulate_guided(
     hist0 = GuidanceHistory(*([nan_c] * len(GuidanceHistory.__dataclass_fields__)))
 
     def step(_, s):
-        t, y, sigma, rate, code, cmd, peak, t_peak, bank_int, bank_max, k, env = s
-        a = roll_acceleration_rad_s2(sigma, rate, cmd, limits, dt)
+        t, y, sigma, rate, code, (cmd_before, cmd, t_switch), peak, t_peak, bank_int, bank_max, k, env = s
+        # A command that changes within the step (a reversal flown from its switch time)
+        # blends the two commands' roll accelerations by the time flown under each, so
+        # that the bank, and the flight, move continuously with the switch time.
+        after = jnp.clip((t + dt - t_switch) / dt, 0.0, 1.0)
+        a = ((1.0 - after) * roll_acceleration_rad_s2(sigma, rate, cmd_before, limits, dt)
+             + after * roll_acceleration_rad_s2(sigma, rate, cmd, limits, dt))
         y_new = rk4_step(rhs(_RollingBank(alpha, sigma, rate, a, t)), t, y, dt)
         sigma_new, rate_new = bank_after_rad(sigma, rate, a, dt)
         g_old, g_new = _events(y, problem), _events(y_new, problem)
@@ -222,7 +231,7 @@ def simulate_guided(
             jnp.where(flying, sigma_end, sigma),
             jnp.where(flying, rate_end, rate),
             jnp.where(flying, new_code, code).astype(jnp.int32),
-            cmd,
+            (cmd_before, cmd, t_switch),
             jnp.where(better, value, peak),
             jnp.where(better, t_end, t_peak),
             bank_int + jnp.where(flying, 0.5 * (jnp.abs(sigma) + jnp.abs(sigma_end)) * (t_end - t), 0.0),
@@ -242,8 +251,9 @@ def simulate_guided(
             row = (t, cmd, sigma, y[H], y[V], y[LAT], y[LON], y[PSI], y[GAMMA], y[MASS], y[STATE_SIZE], guidance.density_ratio, guidance.lift_drag_ratio)
             hist = GuidanceHistory(*(getattr(hist, name).at[c].set(value)
                                      for name, value in zip(GuidanceHistory.__dataclass_fields__, row)))
+        command = (guidance.command_before_rad, cmd, t + guidance.switch_fraction * period_s)
         s = jax.lax.fori_loop(0, steps_per_cycle, step,
-                              (t, y, sigma, rate, code, cmd, peak, t_peak, bank_int, bank_max, k, env))
+                              (t, y, sigma, rate, code, command, peak, t_peak, bank_int, bank_max, k, env))
         t, y, sigma, rate, code, _, peak, t_peak, bank_int, bank_max, k, env = s
         return c + 1, t, y, sigma, rate, code, guidance, peak, t_peak, bank_int, bank_max, k, env, hist
 

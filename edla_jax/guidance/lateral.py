@@ -74,6 +74,7 @@ class AbstractCorridor(eqx.Module):
     width_per_mps2: eqx.AbstractVar[Array]
     min_width: eqx.AbstractVar[Array]
     max_width: eqx.AbstractVar[Array]
+    delay_periods: eqx.AbstractVar[Array]
 
     @abc.abstractmethod
     def lateral_error(self, state: Array, target_lat_rad: Array, target_lon_rad: Array, planet: Planet) -> Array:
@@ -89,8 +90,39 @@ class AbstractCorridor(eqx.Module):
     def bank_sign(self, error: ArrayLike, speed_mps: ArrayLike, sign: ArrayLike) -> Array:
         """The bank sign after the check: the sign that turns towards the target once the
         error has left the corridor, else ``sign``."""
-        width = self.width(speed_mps)
-        return jnp.where(error > width, -1.0, jnp.where(error < -width, 1.0, sign))
+        return jnp.where(self.margin(error, speed_mps, sign) > 0.0, -jnp.asarray(sign, dtype=float), sign)
+
+    def margin(self, error: ArrayLike, speed_mps: ArrayLike, sign: ArrayLike) -> Array:
+        """``sign error - width``: positive once the error has left the corridor on the
+        side that the bank sign ``sign`` turns away from (a reversal is due)."""
+        return sign * jnp.asarray(error, dtype=float) - self.width(speed_mps)
+
+    def reversal(self, error: ArrayLike, speed_mps: ArrayLike, sign: ArrayLike,
+                 previous_margin: ArrayLike) -> tuple[Array, Array]:
+        """The check of one guidance cycle: (sign, switch fraction).
+
+        The moment ``s_c`` (in periods from now) at which the :meth:`margin` crosses zero
+        is estimated on the line through the last cycle's margin (``previous_margin``,
+        taken with the current sign) and this one's; the reversal is flown
+        ``delay_periods`` after it, at ``s = s_c + delay_periods``, if that falls within
+        the coming period (``0 <= s < 1``), or at once if the margin is positive already
+        and that moment has passed. The switch fraction is ``s`` (0 when no reversal).
+
+        A reversal taken at the cycle that first sees the error outside would move by
+        whole periods as a width or the flight changes, and the landing would be
+        piecewise constant in the corridor; flown at the estimated crossing plus a fixed
+        delay, it moves continuously, and the miss has derivatives with respect to the
+        widths. A delay of half a period flies reversals, on average, when the
+        first-outside rule does.
+        """
+        margin = self.margin(error, speed_mps, sign)
+        slope = margin - previous_margin  # per period
+        rising = slope > 0.0
+        crossing = jnp.where(rising, -margin / jnp.where(rising, slope, 1.0), -jnp.inf)
+        when = crossing + self.delay_periods
+        reverse = (margin > 0.0) | (rising & (when < 1.0))
+        fraction = jnp.where(reverse, jnp.clip(jnp.where(rising, when, 0.0), 0.0, 1.0), 0.0)
+        return jnp.where(reverse, -sign, sign), fraction
 
 
 class CrossrangeCorridor(AbstractCorridor):
@@ -101,6 +133,7 @@ class CrossrangeCorridor(AbstractCorridor):
     width_per_mps2: Array = real_field(0.0)
     min_width: Array = real_field(500.0)
     max_width: Array = real_field(60000.0)
+    delay_periods: Array = real_field(0.5)
 
     def lateral_error(self, state, target_lat_rad, target_lon_rad, planet):
         return crossrange_m(state[LAT], state[LON], state[PSI], target_lat_rad, target_lon_rad, planet.radius_m)
@@ -114,6 +147,7 @@ class HeadingCorridor(AbstractCorridor):
     width_per_mps2: Array = real_field(0.0)
     min_width: Array = real_field(math.radians(1.0))
     max_width: Array = real_field(math.radians(20.0))
+    delay_periods: Array = real_field(0.5)
 
     def lateral_error(self, state, target_lat_rad, target_lon_rad, planet):
         return heading_error_rad(state[LAT], state[LON], state[PSI], target_lat_rad, target_lon_rad)

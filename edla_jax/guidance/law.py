@@ -19,15 +19,18 @@ measurement is noise.
 from __future__ import annotations
 
 import abc
+import math
 
 import equinox as eqx
 import jax.numpy as jnp
 from jax import Array
 
 from ..models import real_field
+from .lateral import AbstractCorridor
 from .predictor import OnboardModel, Target
 
-__all__ = ["AbstractGuidanceLaw", "GuidanceState", "SensedAcceleration", "estimate_ratios"]
+__all__ = ["AbstractGuidanceLaw", "GuidanceState", "SensedAcceleration", "estimate_ratios", "held_on_entry",
+           "signed_command"]
 
 
 class SensedAcceleration(eqx.Module):
@@ -46,7 +49,16 @@ class GuidanceState(eqx.Module):
         sign: the bank sign, +1 or -1.
         reversals: bank reversals flown so far (a float count, so that the state is one dtype).
         density_ratio, lift_drag_ratio: the in-flight estimates (1: the onboard model).
-        command_rad: the last bank command, rad.
+        command_rad: the last bank command, rad (flown from ``switch_fraction`` of the
+            period on).
+        command_before_rad: the command flown from the cycle's start until
+            ``switch_fraction`` of the period has passed, rad (a bank reversal's old sign).
+        switch_fraction: where in the period the command changes from
+            ``command_before_rad`` to ``command_rad``, in [0, 1] (0: at the cycle).
+        lateral_margin: the last cycle's lateral error beyond the corridor, signed so that
+            a reversal is due when it is positive (see
+            :meth:`edla_jax.guidance.AbstractCorridor.reversal`).
+        previous_speed_mps: the last cycle's navigated speed, m/s (inf before the first).
     """
 
     parameter: Array = real_field()
@@ -55,6 +67,10 @@ class GuidanceState(eqx.Module):
     density_ratio: Array = real_field(1.0)
     lift_drag_ratio: Array = real_field(1.0)
     command_rad: Array = real_field(0.0)
+    command_before_rad: Array = real_field(0.0)
+    switch_fraction: Array = real_field(0.0)
+    lateral_margin: Array = real_field(0.0)
+    previous_speed_mps: Array = real_field(math.inf)
 
 
 def estimate_ratios(model: OnboardModel, state: Array, sensed: SensedAcceleration, carry: GuidanceState,
@@ -69,6 +85,42 @@ def estimate_ratios(model: OnboardModel, state: Array, sensed: SensedAcceleratio
     ld = jnp.where(sensing & (lift_model > 0), carry.lift_drag_ratio + gain * (measured_ld - carry.lift_drag_ratio),
                    carry.lift_drag_ratio)
     return density, ld
+
+
+def held_on_entry(held: Array, current: Array, previous_speed_mps: Array, speed_mps: Array,
+                  hold_speed_mps: Array) -> Array:
+    """The value a law holds below ``hold_speed_mps``: ``held`` (the value carried), except
+    at the first cycle below it, where it is the value interpolated to the moment the
+    speed crossed ``hold_speed_mps`` between the last cycle (``held``, at
+    ``previous_speed_mps``) and this one (``current``, at ``speed_mps``).
+
+    A hold that starts at the first cycle below a threshold makes the flight piecewise
+    constant in the threshold (its derivative zero almost everywhere); held at the
+    interpolated crossing, the value is continuous in ``hold_speed_mps`` and has its
+    derivative.
+    """
+    entering = jnp.isfinite(previous_speed_mps) & (previous_speed_mps >= hold_speed_mps) & (previous_speed_mps > speed_mps)
+    previous = jnp.where(entering, previous_speed_mps, 1.0)
+    span = jnp.where(entering, previous_speed_mps - speed_mps, 1.0)
+    fraction = jnp.clip((previous - hold_speed_mps) / span, 0.0, 1.0)
+    return jnp.where(entering, held + fraction * (current - held), held)
+
+
+def signed_command(corridor: AbstractCorridor, error: Array, speed_mps: Array, lateral_hold: Array, magnitude_rad: Array,
+                   parameter: Array, density_ratio: Array, lift_drag_ratio: Array,
+                   carry: GuidanceState) -> tuple[Array, GuidanceState]:
+    """(bank command, next carried state) of a law that has chosen the bank magnitude
+    ``magnitude_rad``: the sign from ``corridor``'s reversal check of the lateral error
+    ``error`` (the sign is kept while ``lateral_hold``), a reversal flown from its switch
+    fraction of the period on (:meth:`edla_jax.guidance.AbstractCorridor.reversal`)."""
+    sign, fraction = corridor.reversal(error, speed_mps, carry.sign, carry.lateral_margin)
+    sign = jnp.where(lateral_hold, carry.sign, sign)
+    command = sign * magnitude_rad
+    return command, GuidanceState(
+        parameter=parameter, sign=sign, reversals=carry.reversals + (sign != carry.sign).astype(float),
+        density_ratio=density_ratio, lift_drag_ratio=lift_drag_ratio, command_rad=command,
+        command_before_rad=carry.sign * magnitude_rad, switch_fraction=jnp.where(lateral_hold, 0.0, fraction),
+        lateral_margin=corridor.margin(error, speed_mps, sign), previous_speed_mps=speed_mps)
 
 
 class AbstractGuidanceLaw(eqx.Module):

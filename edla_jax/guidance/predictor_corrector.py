@@ -52,7 +52,8 @@ from ..dynamics import GAMMA, H, V
 from ..models import load_factor_g, real_field, scale_height_m
 from ..simulation import Schedule, specific_energy_J_kg
 from .lateral import AbstractCorridor, CrossrangeCorridor
-from .law import AbstractGuidanceLaw, GuidanceState, SensedAcceleration, estimate_ratios
+from .law import (AbstractGuidanceLaw, GuidanceState, SensedAcceleration, estimate_ratios, held_on_entry,
+                  signed_command)
 from .predictor import AbstractBankControls, OnboardModel, Target, predict_final_state, range_error_m
 
 __all__ = ["CORRECTOR_DERIVATIVES", "EnergyBankProfile", "PredictorCorrector"]
@@ -217,13 +218,11 @@ class PredictorCorrector(AbstractGuidanceLaw):
     def __call__(self, t_s, state, sensed, carry):
         density, ld = estimate_ratios(self.model, state, sensed, carry, self.filter_gain, self.sensing_threshold_mps2)
         carry = eqx.tree_at(lambda c: (c.density_ratio, c.lift_drag_ratio), carry, (density, ld))
-        hold = state[V] < self.hold_speed_mps
+        v = state[V]
+        hold = v < self.hold_speed_mps
         solved = self.solve(t_s, state, carry)
-        sigma_0 = jnp.where(hold, carry.parameter, solved)
+        sigma_0 = jnp.where(hold, held_on_entry(carry.parameter, solved, carry.previous_speed_mps, v, self.hold_speed_mps),
+                            solved)
         magnitude = jnp.minimum(sigma_0, self.magnitude_limit_rad(state, sensed, carry))
         error = self.corridor.lateral_error(state, self.target.latitude_rad, self.target.longitude_rad, self.model.planet)
-        sign = jnp.where(hold, carry.sign, self.corridor.bank_sign(error, state[V], carry.sign))
-        command = sign * magnitude
-        carry = GuidanceState(parameter=sigma_0, sign=sign, reversals=carry.reversals + (sign != carry.sign).astype(float),
-                              density_ratio=density, lift_drag_ratio=ld, command_rad=command)
-        return command, carry
+        return signed_command(self.corridor, error, v, hold, magnitude, sigma_0, density, ld, carry)

@@ -39,7 +39,7 @@ from ..simulation import EntryProblem, Schedule, specific_energy_J_kg
 from .attitude import BankLimits
 from .closed_loop import simulate_guided
 from .lateral import AbstractCorridor, CrossrangeCorridor
-from .law import AbstractGuidanceLaw, GuidanceState, estimate_ratios
+from .law import AbstractGuidanceLaw, GuidanceState, estimate_ratios, held_on_entry, signed_command
 from .predictor import AbstractBankControls, OnboardModel, Target, onboard_model, predict_final_state
 from .predictor_corrector import PredictorCorrector
 
@@ -138,15 +138,16 @@ class ReferenceTracking(AbstractGuidanceLaw):
                             jnp.minimum(jnp.cos(self.min_bank_rad), 1.0 - _COS_MARGIN))
         # Before the first node (the reference's 0.05 g) the attitude is held, as the
         # Apollo program held it until it sensed 0.05 g; below the hold speed, too.
-        hold = (state[V] < self.hold_speed_mps) | (e > self.energy_J_kg[0])
-        magnitude = jnp.where(hold, carry.parameter, jnp.arccos(cos_bank))
+        v = state[V]
+        before_first_node = e > self.energy_J_kg[0]
+        tracked = jnp.arccos(cos_bank)
+        magnitude = jnp.where(before_first_node, carry.parameter,
+                              jnp.where(v < self.hold_speed_mps,
+                                        held_on_entry(carry.parameter, tracked, carry.previous_speed_mps, v,
+                                                      self.hold_speed_mps), tracked))
         error = self.corridor.lateral_error(state, self.target.latitude_rad, self.target.longitude_rad, model.planet)
-        lateral_hold = (state[V] < self.lateral_hold_speed_mps) | (e > self.energy_J_kg[0])
-        sign = jnp.where(lateral_hold, carry.sign, self.corridor.bank_sign(error, state[V], carry.sign))
-        command = sign * magnitude
-        carry = GuidanceState(parameter=magnitude, sign=sign, reversals=carry.reversals + (sign != carry.sign).astype(float),
-                              density_ratio=density, lift_drag_ratio=ld_ratio, command_rad=command)
-        return command, carry
+        lateral_hold = (v < self.lateral_hold_speed_mps) | before_first_node
+        return signed_command(self.corridor, error, v, lateral_hold, magnitude, magnitude, density, ld_ratio, carry)
 
 
 def _node_sensitivities(model: OnboardModel, target: Target, energies, vertical, lift_drag, state, dt_s, max_steps):

@@ -50,6 +50,7 @@ TUNABLE_PARAMETERS = {
     "corridor.width_at_zero": (lambda g: g.law.corridor.width_at_zero, 500.0),
     "corridor.width_per_mps": (lambda g: g.law.corridor.width_per_mps, 1.0),
     "corridor.width_per_mps2": (lambda g: g.law.corridor.width_per_mps2, 1e-4),
+    "corridor.delay_periods": (lambda g: g.law.corridor.delay_periods, 0.5),
 }
 
 

@@ -81,3 +81,66 @@ def test_positive_bank_turns_the_heading_left_as_the_lateral_logic_assumes(apoll
                                     apollo.planet)
         rates.append(float(DYNAMICS_MODELS["nonrotating"](state, force, apollo.planet)[5]))
     assert rates[0] < 0.0 < rates[1]
+
+
+def _constant_corridor(width_m=1000.0, delay_periods=0.5):
+    return G.CrossrangeCorridor(width_at_zero=width_m, width_per_mps=0.0, width_per_mps2=0.0, min_width=width_m,
+                                max_width=width_m, delay_periods=delay_periods)
+
+
+def test_a_reversal_is_flown_the_delay_after_the_crossing_estimated_from_two_cycles():
+    corridor = _constant_corridor()
+    # Margins -200 m then -50 m (error 800 m then 950 m, sign +1): 150 m per period, zero
+    # a third of a period from now; flown half a period later, 5/6 into the coming period.
+    sign, fraction = corridor.reversal(950.0, 5000.0, 1.0, -200.0)
+    assert float(sign) == -1.0 and abs(float(fraction) - 5.0 / 6.0) < 1e-12
+    # Zero half a period from now: the reversal falls at the next cycle, not this one.
+    sign, fraction = corridor.reversal(900.0, 5000.0, 1.0, -300.0)
+    assert float(sign) == 1.0 and float(fraction) == 0.0
+    # Outside and no longer rising (the crossing was missed, or a hold has ended): at once.
+    sign, fraction = corridor.reversal(1500.0, 5000.0, 1.0, 600.0)
+    assert float(sign) == -1.0 and float(fraction) == 0.0
+    # Inside and falling: kept. The same on the other side with the other sign.
+    assert float(corridor.reversal(950.0, 5000.0, 1.0, -10.0)[0]) == 1.0
+    sign, fraction = corridor.reversal(-950.0, 5000.0, -1.0, -200.0)
+    assert float(sign) == 1.0 and abs(float(fraction) - 5.0 / 6.0) < 1e-12
+
+
+def test_the_switch_time_moves_continuously_with_the_crossing_across_cycle_boundaries():
+    """A lateral error rising linearly through the corridor's edge: for every crossing
+    time, the reversal is flown exactly the delay after it, whichever cycle takes it, so
+    the switch time is continuous (a first-outside rule would step by whole periods)."""
+    for delay in (0.0, 0.5, 0.9):
+        corridor = _constant_corridor(delay_periods=delay)
+        for crossing in np.linspace(2.0, 4.0, 37):  # in periods
+            error = lambda k: 1000.0 + 300.0 * (k - crossing)  # noqa: E731
+            previous = float(corridor.margin(error(0), 0.0, 1.0))
+            switch = None
+            for k in range(1, 8):
+                sign, fraction = corridor.reversal(error(k), 0.0, 1.0, previous)
+                if float(sign) < 0:
+                    switch = k + float(fraction)
+                    break
+                previous = float(corridor.margin(error(k), 0.0, 1.0))
+            assert switch is not None and abs(switch - (crossing + delay)) < 1e-9, (delay, crossing, switch)
+
+
+def test_the_held_bank_is_the_value_at_the_moment_the_hold_speed_is_crossed():
+    # Speeds 320 then 280 m/s about a 300 m/s hold: half-way between the two cycles' values.
+    assert abs(float(G.held_on_entry(40.0, 60.0, 320.0, 280.0, 300.0)) - 50.0) < 1e-12
+    # Not entering (held already, or the first cycle): the carried value.
+    assert float(G.held_on_entry(40.0, 60.0, 290.0, 280.0, 300.0)) == 40.0
+    assert float(G.held_on_entry(40.0, 60.0, math.inf, 280.0, 300.0)) == 40.0
+    # A value linear in speed, sampled every 20 m/s: whatever the hold speed, the held value
+    # is the value at the hold speed (continuous in it, not stepping with the cycles).
+    speeds = 400.0 - 20.0 * np.arange(12)
+    for hold in np.linspace(250.0, 350.0, 41):
+        held = None
+        for k in range(1, len(speeds)):
+            if speeds[k] < hold:
+                held = float(G.held_on_entry(speeds[k - 1], speeds[k], speeds[k - 1], speeds[k], hold))
+                break
+        assert held is not None and abs(held - hold) < 1e-9
+    # Its derivative with respect to the hold speed is the interpolation's.
+    d = jax.grad(lambda h: G.held_on_entry(40.0, 60.0, 320.0, 280.0, h))(300.0)
+    assert abs(float(d) - (-20.0 / 40.0)) < 1e-12

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from edla_jax import guidance as G
-from edla_jax.dynamics import LAT, LON
+from edla_jax.dynamics import LAT, LON, PSI
 from edla_jax.models import great_circle_angle_rad
 from edla_jax.simulation import ControlSchedules, Schedule, SolverSettings, Termination, simulate, specific_energy_J_kg
 
@@ -90,3 +90,59 @@ def test_simulate_flies_a_guidance_loop_instead_of_the_schedule(apollo, apollo_t
     # The schedule's 55 deg at t = 0 rolls to the command within the first step.
     np.testing.assert_allclose(flight.max_abs_bank_rad, bank, rtol=1e-12)
     np.testing.assert_allclose(flight.mean_abs_bank_rad, bank, rtol=1e-4)
+
+
+class ReversingLaw(G.AbstractGuidanceLaw):
+    """Commands +bank until ``reverse_at_s``, then -bank flown from ``switch_fraction`` of
+    the period on (the way a reversal's switch time reaches the loop)."""
+
+    target: G.Target
+    bank_rad: jax.Array
+    reverse_at_s: jax.Array
+    switch_fraction: jax.Array
+
+    def initial_state(self, t_s, state, bank_rad):
+        return G.GuidanceState(parameter=self.bank_rad, sign=jnp.asarray(1.0), command_rad=self.bank_rad)
+
+    def __call__(self, t_s, state, sensed, carry):
+        reversing = (t_s >= self.reverse_at_s) & (carry.sign > 0)
+        sign = jnp.where(t_s >= self.reverse_at_s, -1.0, 1.0)
+        carry = eqx.tree_at(lambda c: (c.sign, c.command_rad, c.command_before_rad, c.switch_fraction), carry,
+                            (sign, sign * self.bank_rad, carry.sign * self.bank_rad,
+                             jnp.where(reversing, self.switch_fraction, 0.0)))
+        return sign * self.bank_rad, carry
+
+
+def test_a_switch_within_the_period_flies_as_a_command_given_at_that_moment(apollo, apollo_target):
+    """Half-way through a 2 s period (on a step boundary) the switch is the command given
+    one 1 s step later by a 1 s loop; between step boundaries the flight is continuous in
+    the switch time and has its derivative (the step containing the switch blends the two
+    roll accelerations by the time flown under each)."""
+    bank, at = math.radians(60.0), 100.0
+    fly = jax.jit(lambda law, period: G.simulate_guided(apollo, law, period_s=period, dt_s=1.0).final_state,
+                  static_argnums=1)
+    halfway = fly(ReversingLaw(apollo_target, bank, at, 0.5), 2.0)
+    one_step_later = fly(ReversingLaw(apollo_target, bank, at + 1.0, 0.0), 1.0)
+    assert _distance_m(halfway, one_step_later, apollo.planet.radius_m) < 1e-6
+    # The landing point moves continuously through the step boundary at f = 0.5 ...
+    radius = apollo.planet.radius_m
+    lat = lambda f: fly(ReversingLaw(apollo_target, bank, at, f), 2.0)[LAT]  # noqa: E731
+    below, above = float(lat(0.5 - 1e-9)), float(lat(0.5 + 1e-9))
+    assert abs(above - below) * radius < 1e-3
+    # ... and its derivative inside a step is the central difference. Over the reversal's
+    # first two periods (the roll takes 11 s: no settling on the command, where the
+    # discrete braking law is not smooth), the mean |bank| (above the sensible atmosphere:
+    # the heading barely turns yet).
+    short = eqx.tree_at(lambda p: p.termination, apollo, Termination(apollo.termination.altitude_m,
+                                                                      apollo.termination.speed_mps, max_time_s=4.0))
+    end = jax.jit(lambda f: (lambda fl: jnp.stack([fl.mean_abs_bank_rad, fl.final_state[PSI]]))(
+        G.simulate_guided(short, ReversingLaw(apollo_target, bank, 2.0, f), period_s=2.0, dt_s=1.0)))
+    derivative = jax.jit(jax.jacfwd(end))  # forward mode: the loop is a while loop
+    for f in (0.25, 0.75):
+        exact = np.asarray(derivative(jnp.asarray(f)))
+        h = 1e-6
+        fd = (np.asarray(end(jnp.asarray(f + h))) - np.asarray(end(jnp.asarray(f - h)))) / (2 * h)
+        # A later switch keeps the old bank longer: mean |bank| up.
+        assert exact[0] > 1e-2, exact
+        # Central differences in float64 at h = 1e-6: truncation ~h^2, rounding ~1e-16 / h.
+        np.testing.assert_allclose(exact, fd, rtol=1e-6, atol=1e-9)

@@ -6,17 +6,22 @@ must be the derivative of the flown miss. The corrector is run to convergence he
 Newton iterations per cycle): the implicit derivative is that of the converged solve (with
 three, one derivative of eight is 2e-4 off: the iterate's residual).
 
-A sampled-data loop is piecewise smooth: a parameter change moves a reversal, or the last
-cycle before the final-phase hold, from one guidance cycle to the next, and the miss jumps
-(by centimetres to metres). The derivative is the derivative between the jumps; a central
-difference that straddles a jump is off by jump / 2h. The rounding of the flight makes
-such jumps too: a last-bit change (another CPU, another XLA fusion) moves isolated
-points of the flown miss by 0.01-0.3 m, about one point in nine on a 5e-7 grid. Each
-derivative is therefore compared with the central differences of five steps, from 1e-6
-to 1e-4, and must match one of them: a difference is spoiled when one of its two points
-is, about 2 times in 9, so all five are spoiled about once in 2,000 (if independent),
-while a wrong derivative would have to agree with one of five differences to 1e-4. (Two
-steps, as this test had, failed once when the rounding changed.)
+The discrete decisions of the loop move continuously with the parameters: a bank reversal
+is flown a fixed delay after the estimated moment the lateral error left the corridor,
+and the final-phase hold holds the bank interpolated to the moment the hold speed was
+crossed, so the corridor's width and the hold speed have derivatives like the final bank
+and the filter gain. The flown miss is still only piecewise smooth at the centimetre
+level: a last-bit change (another step, another CPU, another XLA fusion) moves isolated
+points of it by 0.01-0.3 m (measured on a 5e-6 rad grid of the final bank: about one
+point in five, each alone, its neighbours back on a line of slope within 1e-3 of the
+derivative), and a reversal whose switch moves from one cycle's estimate to the next
+cycle's makes a small step. A central difference that takes one such point is off by
+jump / 2h, which at small h is any number. Each derivative is therefore compared with the
+slope of a robust line through eleven flights at ``theta + k h`` (k = -5..5): the
+Theil-Sen slope, then a least-squares line through the points within 3 mm of it (the
+curvature moves them by < 0.1 mm over the span; an outlier by > 1 cm), with at least
+seven points kept. A wrong derivative cannot hide in that fit; a point that jumped cannot
+spoil it.
 """
 
 from __future__ import annotations
@@ -36,8 +41,16 @@ from edla_jax.dispersion import nominal_problem
 from edla_jax.optimise.robust_stats import smooth_quantile
 
 SAMPLES = 4
-#: The central differences' steps (rad of final bank, and of filter gain): at 1e-4 the
-#: truncation error (h^2 / 6 times the third derivative) is still ~1e-6 relative.
+#: The parameters differentiated, and the unit of each in which the steps are taken.
+PARAMETERS = ("final_bank_rad", "filter_gain", "corridor.width_at_zero", "hold_speed_mps")
+SCALES = np.asarray([1.0, 1.0, 1000.0, 1000.0])  # rad, -, m, m/s
+#: The line fit's spacing in those units, and its offsets.
+LINE_STEP = 5e-6
+OFFSETS = np.arange(-5, 6)
+#: A point farther than this from the robust line is an outlier (see the module docstring), m.
+OUTLIER_M = 3e-3
+#: The limiter test's central differences' steps: at 1e-4 the truncation error (h^2 / 6
+#: times the third derivative) is still ~1e-6 relative.
 STEPS = (1e-6, 2e-6, 5e-6, 2e-5, 1e-4)
 #: The miss's smoothing scale in the smoothed 99th percentile, m.
 TAU_M = 200.0
@@ -54,25 +67,41 @@ def dispersed(apollo):
 
 @pytest.fixture(scope="module")
 def misses_of(apollo, apollo_target, dispersed):
-    """theta = (final bank rad, filter gain) -> (4,) misses of the four samples, m."""
+    """u = PARAMETERS / SCALES -> (4,) misses of the four samples, m."""
     base = G.PredictorCorrector(model=G.onboard_model(apollo), target=apollo_target, newton_iterations=6)
 
-    def misses(theta):
-        law = eqx.tree_at(lambda l: (l.final_bank_rad, l.filter_gain), base, (theta[0], theta[1]))
+    def misses(u):
+        theta = u * SCALES
+        law = eqx.tree_at(lambda l: (l.final_bank_rad, l.filter_gain, l.corridor.width_at_zero, l.hold_speed_mps),
+                          base, tuple(theta[k] for k in range(len(PARAMETERS))))
         return jax.vmap(lambda q: G.simulate_guided(q, law).miss_m)(dispersed)
 
     return misses
 
 
+def robust_slope(x: np.ndarray, y: np.ndarray) -> tuple[float, int]:
+    """(slope, points kept): the least-squares line through the points within
+    ``OUTLIER_M`` of the Theil-Sen line of ``(x, y)``."""
+    i, j = np.triu_indices(len(x), k=1)
+    slope = np.median((y[j] - y[i]) / (x[j] - x[i]))
+    keep = np.abs(y - slope * x - np.median(y - slope * x)) < OUTLIER_M
+    return float(np.polyfit(x[keep], y[keep], 1)[0]), int(keep.sum())
+
+
 @pytest.fixture(scope="module")
 def derivatives(misses_of):
-    theta = np.asarray([math.radians(50.0), 0.1])
+    """theta (scaled), the exact Jacobian (samples x parameters), the robust line slopes and
+    the points each kept, and the compiled flight."""
+    theta = np.asarray([math.radians(50.0), 0.1, 500.0, 300.0]) / SCALES
     exact = np.asarray(jax.jit(jax.jacfwd(misses_of))(jnp.asarray(theta)))
     flown = jax.jit(misses_of)
-    # The misses are ~1e3 m with derivatives ~1e4 m/rad: at h = 1e-6 the truncation error
-    # O(h^2 f''') is ~1e-8 relative, the rounding O(eps f / h) ~1e-7 m/rad.
-    fds = [central_difference_jacobian(lambda t: flown(jnp.asarray(t)), theta, h) for h in STEPS]
-    return theta, exact, fds, flown
+    x = LINE_STEP * OFFSETS
+    slopes, kept = np.zeros_like(exact), np.zeros(exact.shape, dtype=int)
+    for k in range(theta.size):
+        ys = np.stack([np.asarray(flown(jnp.asarray(theta).at[k].add(dx))) for dx in x])  # (points, samples)
+        for n in range(ys.shape[1]):
+            slopes[n, k], kept[n, k] = robust_slope(x, ys[:, n])
+    return theta, exact, slopes, kept, flown
 
 
 def _matches(exact, fds, rtol, atol=0.0):
@@ -80,28 +109,28 @@ def _matches(exact, fds, rtol, atol=0.0):
     return np.any([np.abs(exact - fd) <= atol + rtol * np.abs(fd) for fd in fds], axis=0)
 
 
-def test_the_miss_derivatives_with_respect_to_two_guidance_parameters_match_central_differences(derivatives):
-    _, exact, fds, _ = derivatives
+def test_the_miss_derivatives_with_respect_to_four_guidance_parameters_match_central_differences(derivatives):
+    _, exact, slopes, kept, _ = derivatives
     assert np.all(np.isfinite(exact))
-    assert np.all(np.abs(exact) > 1.0)  # both parameters move every landing point
-    # 1e-4: well above the differences' own error (above), well below a missed term.
-    assert np.all(_matches(exact, fds, rtol=1e-4, atol=1e-2)), (exact, fds)
+    # Every parameter moves every landing point (more than a metre per unit of SCALES):
+    # the corridor and the hold speed too, whose decisions are continuous in them.
+    assert np.all(np.abs(exact) > 1.0), exact
+    assert np.all(kept >= 7), kept
+    # 1e-4: well above the line's own error (clean points are ~1e-6 m off a line of
+    # ~1e3 m per unit over a 5e-5 span: 1e-5 relative), well below a missed term.
+    np.testing.assert_allclose(exact, slopes, rtol=1e-4, atol=1e-2)
 
 
 def test_a_smoothed_99th_percentile_of_the_dispersed_miss_has_the_chain_rule_derivative(misses_of, derivatives):
-    theta, exact, fds, flown = derivatives
+    theta, exact, slopes, _, flown = derivatives
     stat = lambda m: smooth_quantile(m, 0.99, TAU_M)  # noqa: E731
     weights = np.asarray(jax.grad(stat)(flown(jnp.asarray(theta))))
     # End to end: forward mode through the four flights and the statistic's implicit root.
     d_stat = np.asarray(jax.jit(jax.jacfwd(lambda t: stat(misses_of(t))))(jnp.asarray(theta)))
     np.testing.assert_allclose(d_stat, weights @ exact, rtol=1e-8)
-    # Against differences of the flights: per element the step that straddles no jump
-    # (the one that matches), through the statistic's own derivative (tested against
-    # differences in tests/optimise/test_robust_stats.py).
-    matching = np.stack([np.abs(exact - fd) <= 1e-2 + 1e-4 * np.abs(fd) for fd in fds])
-    clean = np.choose(np.argmax(matching, axis=0), fds)
-    np.testing.assert_allclose(d_stat, weights @ clean, rtol=1e-4)
-
+    # Against the flights' robust slopes, through the statistic's own derivative (tested
+    # against differences in tests/optimise/test_robust_stats.py).
+    np.testing.assert_allclose(d_stat, weights @ slopes, rtol=1e-4)
 
 
 #: The load limit of the limiter's derivative test, g.
