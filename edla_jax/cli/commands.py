@@ -55,17 +55,25 @@ def _limits(config, guidance=None) -> dict:
     return out
 
 
-def _write_trajectory(out: ResultWriter, arrays, summary, config_path, target=None) -> None:
-    """``trajectory.npz`` and the same flight as a tidy ``trajectory.csv`` and as
+def _formats(args) -> tuple[str, ...]:
+    """The table formats asked for with ``--format`` (CSV is always written)."""
+    return tuple(getattr(args, "formats", None) or ())
+
+
+def _write_trajectory(out: ResultWriter, arrays, summary, config_path, target=None, formats=()) -> None:
+    """``trajectory.npz`` and the same flight as a tidy ``trajectory.csv`` (and
+    ``trajectory.parquet`` / ``trajectory.nc`` where ``formats`` asks) and as
     ``ground_track.geojson`` / ``ground_track.kml`` for map tools."""
     from ..io import track_geojson, track_kml, trajectory_table
 
     out.write_npz("trajectory.npz", arrays)
     header, rows = trajectory_table(arrays)
-    out.write_csv("trajectory.csv", header, rows.tolist())
     planet = summary.get("config", {}).get("planet", {}).get("preset")
     properties = {"config": str(config_path), "planet": planet, "status": summary.get("status"),
                   "t_final_s": summary.get("t_final_s")}
+    metadata = {"title": "edla-jax trajectory", "Conventions": "CF-1.8",
+                **{k: str(v) for k, v in properties.items() if v is not None}}
+    out.write_table("trajectory", dict(zip(header, rows.T)), formats, metadata, dim="point")
     out.write_json("ground_track.geojson", track_geojson(arrays, properties, target))
     out.write_text("ground_track.kml", track_kml(arrays, name=str(config_path), target=target))
 
@@ -158,7 +166,7 @@ def command_simulate(args) -> int:
     if guidance is not None:
         target = (s["guidance"]["target"]["latitude_deg"], s["guidance"]["target"]["longitude_deg"])
     with ResultWriter(args.out) as out:
-        _write_trajectory(out, result.arrays, result.summary, args.config, target)
+        _write_trajectory(out, result.arrays, result.summary, args.config, target, _formats(args))
         out.write_json("summary.json", result.summary)
         if result.history is not None:
             names = list(result.history)
@@ -209,7 +217,7 @@ def command_optimise(args) -> int:
     result = run_optimise(config, iterations=args.iterations, checkpoint=out / CHECKPOINT, resume=args.resume,
                           progress=True)
     with ResultWriter(out) as w:
-        _write_trajectory(w, result.arrays, result.summary, args.config)
+        _write_trajectory(w, result.arrays, result.summary, args.config, formats=_formats(args))
         w.write_json("summary.json", result.summary)
         w.write_npz("controls.npz", result.controls)
         w.write_csv("history.csv", result.history_header, result.history)
@@ -289,7 +297,8 @@ def _optimise_robust(args, config) -> int:
 
 def command_dispersion(args) -> int:
     """``edla-jax dispersion CONFIG [--out DIR] [--samples N] [--batch-size B] [--resume]
-    [--no-plots]``: ``samples.npz``, ``summary.json``, ``footprint.geojson`` and
+    [--no-plots] [--format F,...]``: ``samples.npz``, ``samples.csv`` (and ``samples.parquet``,
+    ``samples.nc`` where asked), ``summary.json``, ``footprint.geojson`` and
     ``footprint.kml`` (the landings and the footprint ellipse, for map tools) and the figures."""
     config = load_config(args.config)
     parsed = parse_dispersion(config)  # bad input ends here, before anything is written
@@ -300,7 +309,7 @@ def command_dispersion(args) -> int:
     import numpy as np
 
     from ..io import footprint_geojson, footprint_kml
-    from ..jobs import run_dispersion
+    from ..jobs import run_dispersion, sample_table
     from ..plots import plot_dispersion, plot_guided_dispersion
 
     out = Path(args.out)
@@ -312,8 +321,10 @@ def command_dispersion(args) -> int:
     landings = (result.samples["landing_lon_deg"][ok], result.samples["landing_lat_deg"][ok])
     ellipse = {k: result.summary["footprint"].get(k) for k in ("n_sigma", "semi_major_m", "semi_minor_m",
                                                                 "orientation_deg", "inside_fraction")}
+    table = sample_table(result.samples, result.summary)
     with ResultWriter(out) as w:
-        w.write_npz("samples.npz", result.samples)
+        w.write_npz("samples.npz", table.npz_arrays(), compressed=True)
+        w.write_table("samples", table.columns, _formats(args), table.attrs, dataset=table.dataset())
         w.write_json("summary.json", result.summary)
         w.write_json("footprint.geojson", footprint_geojson(*landings, outline, centre, ellipse, target))
         w.write_text("footprint.kml", footprint_kml(*landings, outline, centre, name=str(args.config), target=target))

@@ -59,6 +59,16 @@ def _handler(function: str):
     return handler
 
 
+def _format_list(text: str) -> tuple[str, ...]:
+    names = tuple(name.strip().lower() for name in text.split(",") if name.strip())
+    known = ("csv", "parquet", "netcdf")
+    bad = [name for name in names if name not in known]
+    if bad:
+        raise argparse.ArgumentTypeError(f"unknown format {bad[0]!r} (expected a comma-separated list of "
+                                         f"{', '.join(known)})")
+    return names
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="edla-jax", description="Entry, descent, landing and ascent trajectories in JAX."
@@ -74,15 +84,23 @@ def build_parser() -> argparse.ArgumentParser:
         p.set_defaults(func=handler)
         return p
 
+    def tables(p, stem: str):
+        p.add_argument("--format", dest="formats", type=_format_list, action="extend", default=None,
+                       metavar="FORMAT[,FORMAT]",
+                       help=f"also write {stem}.parquet (parquet: needs pyarrow) and/or {stem}.nc (netcdf: needs "
+                            f"h5netcdf); {stem}.csv is always written")
+
     sim = command("simulate", "simulate one trajectory with the config's controls", _handler("command_simulate"),
                   "out/simulate")
     sim.add_argument("--no-plots", action="store_true", help="write no PNG figures")
+    tables(sim, "trajectory")
 
     opt = command("optimise", "optimise the control schedules (and free parameters) of the config",
                   _handler("command_optimise"), "out/optimise")
     opt.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
     opt.add_argument("--iterations", type=int, default=None, help="override optimiser.iterations")
     opt.add_argument("--no-plots", action="store_true", help="write no PNG figures")
+    tables(opt, "trajectory")
 
     dis = command("dispersion", "Monte Carlo dispersion over the config's [dispersion] table",
                   _handler("command_dispersion"), "out/dispersion")
@@ -90,6 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     dis.add_argument("--samples", type=int, default=None, help="override dispersion.samples")
     dis.add_argument("--batch-size", type=int, default=None, help="override dispersion.batch_size")
     dis.add_argument("--no-plots", action="store_true", help="write no PNG figures")
+    tables(dis, "samples")
 
     stg = command("staging", "optimal stage mass ratios for a required delta-v (section 3.5)",
                   _handler("command_staging"), "out/staging")
@@ -128,11 +147,12 @@ def main(argv: list[str] | None = None) -> int:
         _one_cpu_device_per_core()
     _enable_compilation_cache()
     from ..config import ConfigError
-    from ..io import OutputFolderError, check_output_folder
+    from ..io import FormatError, OutputFolderError, check_output_folder, require_formats
 
     try:
         if args.out is not None:
             check_output_folder(args.out)  # before any work: a run must not fail at its last step
+        require_formats(getattr(args, "formats", None) or ())  # a missing extra, likewise
         return args.func(args)
     except ConfigError as err:
         for line in err.lines():  # every problem the validation found, one line each
@@ -140,6 +160,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except OutputFolderError as err:
         print(f"edla-jax: error: --out {args.out!r}: {err}", file=sys.stderr)
+        return 2
+    except FormatError as err:
+        print(f"edla-jax: error: --format: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("edla-jax: interrupted; no partial results were kept", file=sys.stderr)

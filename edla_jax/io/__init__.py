@@ -1,6 +1,6 @@
 """Result files: what they hold (trajectory arrays, summaries, JSON-ready values), how
-they are written (atomically: all of a run's files or none), and the one checkpoint
-format of long runs.
+they are written (atomically: all of a run's files or none; tidy tables as CSV, Parquet
+and netCDF), and the one checkpoint format of long runs.
 
 This layer may import the numeric layers (:mod:`edla_jax.models` ...
 :mod:`edla_jax.simulation`) only, and those only for type hints or small helpers; never
@@ -22,6 +22,18 @@ from .results import outcome_summary as outcome_summary
 from .results import to_jsonable as to_jsonable
 from .results import trajectory_arrays as trajectory_arrays
 from .results import trajectory_summary as trajectory_summary
+from .tables import FORMATS as FORMATS
+from .tables import Dataset as Dataset
+from .tables import FormatError as FormatError
+from .tables import SampleTable as SampleTable
+from .tables import long_name_of as long_name_of
+from .tables import read_netcdf as read_netcdf
+from .tables import read_parquet as read_parquet
+from .tables import require_formats as require_formats
+from .tables import table_csv as table_csv
+from .tables import unit_of as unit_of
+from .tables import write_netcdf as write_netcdf
+from .tables import write_parquet as write_parquet
 from .writer import OutputFolderError as OutputFolderError
 from .writer import ResultWriter as ResultWriter
 from .writer import check_output_folder as check_output_folder

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from .results import to_jsonable
+from .tables import Dataset, require_formats, table_csv, write_netcdf, write_parquet
 
 __all__ = ["OutputFolderError", "ResultWriter", "check_output_folder"]
 
@@ -222,6 +223,37 @@ class ResultWriter:
             for row in rows:
                 out.writerow([_csv_cell(v) for v in row])
         return self.final_path(name)
+
+    def write_table(
+        self,
+        stem: str,
+        columns: Mapping[str, Any],
+        formats: Sequence[str] = (),
+        metadata: Mapping[str, Any] | None = None,
+        dataset: Dataset | None = None,
+        dim: str = "point",
+    ) -> list[Path]:
+        """Write a tidy table (``{name: 1-D array}``, one row per entry) as ``stem.csv``
+        always, and as ``stem.parquet`` / ``stem.nc`` where ``formats`` asks for
+        ``"parquet"`` / ``"netcdf"`` (:mod:`edla_jax.io.tables`). The netCDF file is
+        ``dataset`` where given (a table with further, multi-dimensional variables),
+        else the table over the dimension ``dim``; ``metadata`` goes into both.
+
+        Raises:
+            FormatError: a format unknown, or its package not installed.
+        """
+        formats = require_formats(formats)
+        self.write_text(f"{stem}.csv", table_csv(columns))
+        paths = [self.final_path(f"{stem}.csv")]
+        if "parquet" in formats:
+            write_parquet(self.path(f"{stem}.parquet"), columns, {k: str(v) for k, v in (metadata or {}).items()})
+            paths.append(self.final_path(f"{stem}.parquet"))
+        if "netcdf" in formats:
+            if dataset is None:
+                dataset = Dataset.of_table(columns, dim, metadata)
+            write_netcdf(self.path(f"{stem}.nc"), dataset)
+            paths.append(self.final_path(f"{stem}.nc"))
+        return paths
 
     def write_text(self, name: str, text: str) -> Path:
         """Write a UTF-8 text file."""

@@ -29,5 +29,8 @@ from .optimise import run_optimise as run_optimise
 from .robust import ROBUST_CHECKPOINT as ROBUST_CHECKPOINT
 from .robust import RobustResult as RobustResult
 from .robust import run_robust as run_robust
+from .samples import refly_sample as refly_sample
+from .samples import sample_problem as sample_problem
+from .samples import sample_table as sample_table
 from .simulate import SimulationResult as SimulationResult
 from .simulate import run_simulate as run_simulate

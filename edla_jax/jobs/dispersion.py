@@ -48,6 +48,7 @@ from ..dynamics import LAT, LON, PSI
 from ..simulation import STATUS_NAMES, TrajectoryStatus
 from .common import fingerprint, load_dispersion_batches, progress_bar, save_dispersion_batch
 from .guided import HISTORY_SAMPLES, guided_dispersion_summary, guided_limits, history_sample_indices, sample_histories
+from .samples import sample_axes
 
 __all__ = ["OUTCOME_NAMES", "DispersionResult", "footprint_outline_deg", "run_dispersion", "run_fingerprint",
            "samples_and_summary"]
@@ -159,6 +160,7 @@ def samples_and_summary(cfg: Config, spec: DispersionSpec, mc: MonteCarloResult,
         "integrator": spec.integrator,
         "rk4_dt_s": spec.rk4_dt_s if spec.integrator == "rk4" else None,
         "adaptive_stop": record.history,
+        "sample_axes": sample_axes(samples),
         "config": resolved(cfg),
     }
     if cfg.guidance is not None:
