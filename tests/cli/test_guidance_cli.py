@@ -130,7 +130,8 @@ def test_guided_checkpoints_resume_only_for_the_same_guidance(guided_run, tmp_pa
     folder = tmp_path / "checkpoints"
     first = run_dispersion(_guided_config(), samples=SAMPLES, batch_size=BATCH, checkpoint_dir=folder, history_samples=0)
     assert len(list(folder.glob("samples_*.ckpt"))) == SAMPLES // BATCH
-    np.testing.assert_array_equal(first.samples["miss_m"], np.load(out / "samples.npz")["miss_m"])
+    # samples.npz keeps the outcomes in float32.
+    np.testing.assert_array_equal(first.samples["miss_m"].astype(np.float32), np.load(out / "samples.npz")["miss_m"])
     again = run_dispersion(_guided_config(), samples=SAMPLES, batch_size=BATCH, checkpoint_dir=folder, resume=True,
                            history_samples=0)
     assert again.summary["resumed_samples"] == SAMPLES

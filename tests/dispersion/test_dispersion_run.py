@@ -327,7 +327,7 @@ def test_cli_writes_samples_summary_and_plots(tmp_path, capsys):
     assert "300 samples" in capsys.readouterr().out
     names = sorted(p.name for p in out.iterdir())
     assert names == ["convergence.png", "envelope.png", "footprint.geojson", "footprint.kml", "footprint.png", "inputs.png",
-                     "load_histograms.png", "samples.npz", "summary.json"]
+                     "load_histograms.png", "samples.csv", "samples.npz", "summary.json"]
     summary = json.loads((out / "summary.json").read_text())
     # The footprint for map tools: every successful landing, the ellipse and its centre.
     landings, ellipse, centre = json.loads((out / "footprint.geojson").read_text())["features"]
