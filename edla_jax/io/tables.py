@@ -339,4 +339,9 @@ class SampleTable:
         variables = {name: ((dim,), values) for name, values in self.columns.items()}
         variables.update({name: ((dim, pdim), values) for name, (pdim, values) in self.profiles.items()})
         variables.update({name: ((pdim,), values) for pdim, (name, values) in self.axes.items()})
-        return Dataset(variables, dict(self.attrs), {k: dict(v) for k, v in self.variable_attrs.items()})
+        attrs = {k: dict(v) for k, v in self.variable_attrs.items()}
+        for name, (pdim, _) in self.profiles.items():
+            if pdim in self.axes:
+                # CF auxiliary coordinate: xarray then labels the profile with its axis.
+                attrs.setdefault(name, {})["coordinates"] = self.axes[pdim][0]
+        return Dataset(variables, dict(self.attrs), attrs)

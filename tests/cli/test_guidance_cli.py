@@ -140,3 +140,19 @@ def test_guided_checkpoints_resume_only_for_the_same_guidance(guided_run, tmp_pa
     with pytest.raises(ConfigError, match="different config"):
         run_dispersion(_guided_config(filter_gain=0.2), samples=SAMPLES, batch_size=BATCH, checkpoint_dir=folder,
                        resume=True, history_samples=0)
+
+
+def test_a_guided_sample_reflies_to_its_landing_point(guided_run):
+    from edla_jax.config import load_config
+    from edla_jax.jobs import refly_sample
+
+    _, out = guided_run
+    with np.load(out / "samples.npz") as s:
+        row = {k: s[k][3] for k in s.files}
+    again = refly_sample(load_config(APOLLO_GUIDED), int(row["sample_index"]))
+    assert again["status"][0] == row["status"]
+    # Flown alone rather than batched, with the same inputs and navigation error: the loop
+    # amplifies the two programs' rounding to centimetres (1e-8 rad is 6 cm).
+    for key in ("final_lon_rad", "final_lat_rad"):
+        assert abs(again[key][0] - row[key]) < 1e-8, key
+    assert abs(again["miss_m"][0] - row["miss_m"]) < 0.1
