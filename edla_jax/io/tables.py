@@ -184,27 +184,26 @@ def _check_table(columns: Mapping[str, Any]) -> dict[str, np.ndarray]:
     return data
 
 
-def _text_column(values: np.ndarray) -> list[str]:
+def _text_column(values: np.ndarray) -> Iterable[str]:
     if values.dtype == bool:
-        return ["1" if v else "0" for v in values.tolist()]
+        return map(str, values.astype(np.int8).tolist())
     if np.issubdtype(values.dtype, np.integer):
-        return [str(v) for v in values.tolist()]
+        return map(str, values.tolist())
     if values.dtype == np.float32:
         # Nine significant digits always read back as the same float32.
-        return [format(v, ".9g") for v in values.tolist()]
-    return [repr(v) for v in values.astype(float).tolist()]
+        return map("{:.9g}".format, values.tolist())
+    return map(repr, values.astype(float).tolist())
 
 
 def table_csv(columns: Mapping[str, Any]) -> str:
     """The CSV text of a table: a header row of the column names, then one row per entry
     (booleans as 0/1, NaN as ``nan``)."""
     data = _check_table(columns)
-    text = [_text_column(v) for v in data.values()]
     buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(list(data))
-    writer.writerows(zip(*text))
-    return buf.getvalue()
+    csv.writer(buf, lineterminator="\n").writerow(list(data))  # names quoted where they need it
+    # Numbers never need quoting: joined directly, several times faster than csv.writer.
+    rows = "\n".join(map(",".join, zip(*(_text_column(v) for v in data.values()))))
+    return buf.getvalue() + rows + ("\n" if rows else "")
 
 
 def write_parquet(path: str | Path, columns: Mapping[str, Any], metadata: Mapping[str, str] | None = None) -> None:
