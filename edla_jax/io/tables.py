@@ -201,7 +201,8 @@ def table_csv(columns: Mapping[str, Any]) -> str:
     data = _check_table(columns)
     buf = io.StringIO()
     csv.writer(buf, lineterminator="\n").writerow(list(data))  # names quoted where they need it
-    # Numbers never need quoting: joined directly, several times faster than csv.writer.
+    # Numbers never need quoting, so the rows are joined directly rather than through
+    # csv.writer's per-field checks (a dispersion writes millions of cells).
     rows = "\n".join(map(",".join, zip(*(_text_column(v) for v in data.values()))))
     return buf.getvalue() + rows + ("\n" if rows else "")
 

@@ -56,7 +56,9 @@ __all__ = ["OUTCOME_NAMES", "DispersionResult", "footprint_outline_deg", "run_di
 
 @dataclass(frozen=True)
 class DispersionResult:
-    """What ``edla-jax dispersion`` writes: the ``samples.npz`` arrays, ``summary.json``,
+    """What ``edla-jax dispersion`` writes: the samples (every input and outcome in
+    float64, with the profiles' axes; :func:`edla_jax.jobs.sample_table` lays them out for
+    ``samples.npz`` and the tables), ``summary.json``,
     and the raw run record and the Monte Carlo result (for plots and tests); for a guided
     dispersion, the per-cycle histories of a few samples (``guidance_histories.npz``:
     :func:`edla_jax.jobs.guided.sample_histories`)."""
@@ -105,7 +107,8 @@ def run_fingerprint(cfg: Config, spec: DispersionSpec) -> str:
 
 def samples_and_summary(cfg: Config, spec: DispersionSpec, mc: MonteCarloResult,
                         samples_requested: int) -> tuple[dict[str, np.ndarray], dict]:
-    """``samples.npz`` arrays and the ``summary.json`` dict of a finished Monte Carlo."""
+    """The samples (float64, see :class:`DispersionResult`) and the ``summary.json`` dict
+    of a finished Monte Carlo."""
     model, record, cols, ok, status = mc.model, mc.record, mc.columns, mc.ok, mc.status
     n = record.num_samples
     samples: dict[str, np.ndarray] = {"sample_index": np.arange(n, dtype=np.int64)}
