@@ -48,6 +48,7 @@ from ..dynamics import LAT, LON, PSI
 from ..simulation import STATUS_NAMES, TrajectoryStatus
 from .common import fingerprint, load_dispersion_batches, progress_bar, save_dispersion_batch
 from .guided import HISTORY_SAMPLES, guided_dispersion_summary, guided_limits, history_sample_indices, sample_histories
+from .samples import sample_axes
 
 __all__ = ["OUTCOME_NAMES", "DispersionResult", "footprint_outline_deg", "run_dispersion", "run_fingerprint",
            "samples_and_summary"]
@@ -55,7 +56,9 @@ __all__ = ["OUTCOME_NAMES", "DispersionResult", "footprint_outline_deg", "run_di
 
 @dataclass(frozen=True)
 class DispersionResult:
-    """What ``edla-jax dispersion`` writes: the ``samples.npz`` arrays, ``summary.json``,
+    """What ``edla-jax dispersion`` writes: the samples (every input and outcome in
+    float64, with the profiles' axes; :func:`edla_jax.jobs.sample_table` lays them out for
+    ``samples.npz`` and the tables), ``summary.json``,
     and the raw run record and the Monte Carlo result (for plots and tests); for a guided
     dispersion, the per-cycle histories of a few samples (``guidance_histories.npz``:
     :func:`edla_jax.jobs.guided.sample_histories`)."""
@@ -104,7 +107,8 @@ def run_fingerprint(cfg: Config, spec: DispersionSpec) -> str:
 
 def samples_and_summary(cfg: Config, spec: DispersionSpec, mc: MonteCarloResult,
                         samples_requested: int) -> tuple[dict[str, np.ndarray], dict]:
-    """``samples.npz`` arrays and the ``summary.json`` dict of a finished Monte Carlo."""
+    """The samples (float64, see :class:`DispersionResult`) and the ``summary.json`` dict
+    of a finished Monte Carlo."""
     model, record, cols, ok, status = mc.model, mc.record, mc.columns, mc.ok, mc.status
     n = record.num_samples
     samples: dict[str, np.ndarray] = {"sample_index": np.arange(n, dtype=np.int64)}
@@ -159,6 +163,7 @@ def samples_and_summary(cfg: Config, spec: DispersionSpec, mc: MonteCarloResult,
         "integrator": spec.integrator,
         "rk4_dt_s": spec.rk4_dt_s if spec.integrator == "rk4" else None,
         "adaptive_stop": record.history,
+        "sample_axes": sample_axes(samples),
         "config": resolved(cfg),
     }
     if cfg.guidance is not None:
