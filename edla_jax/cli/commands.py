@@ -372,9 +372,14 @@ def command_staging(args) -> int:
         if not args.no_plots:
             plot_staging(result.summary, out.path)
     s = result.summary
-    line = ", ".join(f"{m:.4f}" for m in s["mass_ratios"])
-    print(f"{args.config}: mass ratios [{line}], lift-off/payload {s['total_to_payload']:.3f}"
-          f"{'' if s['feasible'] else ' (NOT feasible: see summary note)'}")
+    d, ref = s["design"], s["lagrange"]
+    line = ", ".join(f"{m:.4f}" for m in d["mass_ratios"])
+    masses = f" ({d['liftoff_mass_kg'] / 1e3:,.1f} t at lift-off)" if "liftoff_mass_kg" in d else ""
+    print(f"{args.config}: design ({d['method']}): mass ratios [{line}], lift-off/payload {d['total_to_payload']:.3f}"
+          f"{masses}{'' if d['feasible'] else ' - ' + d['label']}")
+    if d["method"] != "lagrange":
+        state = "feasible" if ref["feasible"] else ref["label"]
+        print(f"  reference, the unconstrained Lagrange optimum: lift-off/payload {ref['total_to_payload']:.3f} ({state})")
     print(f"results in {Path(args.out).resolve()}")
     return 0
 

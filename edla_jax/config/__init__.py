@@ -13,6 +13,7 @@ from .ascent import build_ascent_problem as build_ascent_problem
 from .ascent import build_ascent_target as build_ascent_target
 from .ascent import load_ascent_config as load_ascent_config
 from .ascent import parse_ascent_config as parse_ascent_config
+from .ascent import build_staging_constraints as build_staging_constraints
 from .ascent import require_staging as require_staging
 from .ascent import stage_isp_s as stage_isp_s
 from .ascent import stage_structural_ratios as stage_structural_ratios

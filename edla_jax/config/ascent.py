@@ -23,7 +23,7 @@ from pydantic import Field, model_validator
 
 from ..optimise import AscentTarget
 from ..simulation import AscentProblem, AscentSettings, Guidance, Schedule, Stage
-from ..theory import PROPELLANTS
+from ..theory import PROPELLANTS, StagingConstraints
 from .entry import AeroConfig, AtmosphereConfig, DynamicsConfig, PlanetConfig, aero_of, build_atmosphere, build_planet
 from .errors import ConfigError
 from .files import read_toml
@@ -34,6 +34,7 @@ __all__ = [
     "AscentFileConfig",
     "build_ascent_problem",
     "build_ascent_target",
+    "build_staging_constraints",
     "load_ascent_config",
     "parse_ascent_config",
     "stage_isp_s",
@@ -56,6 +57,12 @@ class StageConfig(Table):
     limit: Literal["none", "throttle", "shutdown"] = "none"
     max_acceleration_g: float | None = Field(None, gt=0)
     shutdown_thrust_fraction: float = Field(0.8, gt=0, le=1)
+    # Design limits of the staging command (thrust-to-weight at this stage's ignition,
+    # this stage's gross mass); the ascent command does not read them.
+    min_thrust_to_weight: float | None = Field(None, gt=0)
+    max_thrust_to_weight: float | None = Field(None, gt=0)
+    min_gross_mass_kg: float | None = Field(None, gt=0)
+    max_gross_mass_kg: float | None = Field(None, gt=0)
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -67,6 +74,10 @@ class StageConfig(Table):
             raise MissingFor("max_acceleration_g", f"limit '{self.limit}'")
         if (self.propellant_kg is None) != (self.dry_mass_kg is None):
             raise BadValue("dry_mass_kg", "both propellant_kg and dry_mass_kg, or neither")
+        for low, high in (("min_thrust_to_weight", "max_thrust_to_weight"), ("min_gross_mass_kg", "max_gross_mass_kg")):
+            lo, hi = getattr(self, low), getattr(self, high)
+            if lo is not None and hi is not None and lo > hi:
+                raise BadValue(low, f"{low} <= {high}")
         return self
 
     @property
@@ -200,12 +211,39 @@ def stage_structural_ratios(cfg: AscentFileConfig) -> list[float]:
     return betas
 
 
+_STAGING_LIMITS = ("min_thrust_to_weight", "max_thrust_to_weight", "min_gross_mass_kg", "max_gross_mass_kg")
+
+
 def require_staging(cfg: AscentFileConfig):
     """The ``[staging]`` table, checked for the ``staging`` command."""
     if cfg.staging is None:
         raise ConfigError(cfg.source, "staging", "missing table [staging] with delta_v_mps (and payload_kg)")
     stage_structural_ratios(cfg)
+    for i, s in enumerate(cfg.stages):
+        given = [key for key in _STAGING_LIMITS if getattr(s, key) is not None]
+        if given and cfg.staging.payload_kg is None:
+            raise ConfigError(cfg.source, "staging.payload_kg",
+                              f"missing; required by stages[{i}].{given[0]} (limits are in kg and newtons)")
+        if (s.min_thrust_to_weight is not None or s.max_thrust_to_weight is not None) and s.thrust_N is None:
+            raise ConfigError(cfg.source, f"stages[{i}].thrust_N", "missing; required by a thrust-to-weight limit of the stage")
     return cfg.staging
+
+
+def build_staging_constraints(cfg: AscentFileConfig):
+    """The :class:`~edla_jax.theory.StagingConstraints` of the stages' limits (None without any)."""
+    table = require_staging(cfg)
+    stages = cfg.stages
+    if not any(getattr(s, key) is not None for s in stages for key in _STAGING_LIMITS):
+        return None
+
+    def column(key, absent):
+        return [getattr(s, key) if getattr(s, key) is not None else absent for s in stages]
+
+    return StagingConstraints(
+        table.payload_kg, n_stages=len(stages), thrust_N=column("thrust_N", 1.0),
+        min_thrust_to_weight=column("min_thrust_to_weight", 0.0), max_thrust_to_weight=column("max_thrust_to_weight", math.inf),
+        min_stage_mass_kg=column("min_gross_mass_kg", 0.0), max_stage_mass_kg=column("max_gross_mass_kg", math.inf),
+    )
 
 
 def _require_ascent(cfg: AscentFileConfig) -> None:

@@ -21,6 +21,7 @@ from ..config import (
     AscentFileConfig,
     build_ascent_problem,
     build_ascent_target,
+    build_staging_constraints,
     require_staging,
     stage_isp_s,
     stage_structural_ratios,
@@ -43,7 +44,14 @@ class StagingResult:
     summary: dict
 
 
-def _staging_entry(sol, payload_kg: float | None, betas: list[float]) -> dict[str, Any]:
+# A design meets the Δv and its limits when each scaled excess (relative to the Δv, to the
+# bound) is below this: far above the augmented Lagrangian's converged residuals (about
+# 1e-9) and far below any excess that matters to a design.
+FEASIBILITY_TOLERANCE = 1e-6
+_PREFERENCE = ("lagrange", "closed_form", "gradient")  # exact forms first among equals
+
+
+def _staging_entry(sol, payload_kg: float | None, betas: list[float], dv: float, constraints, names) -> dict[str, Any]:
     mu = np.asarray(sol.mass_ratios, float)
     w = np.asarray(sol.stage_to_payload, float)
     entry: dict[str, Any] = {
@@ -53,7 +61,6 @@ def _staging_entry(sol, payload_kg: float | None, betas: list[float]) -> dict[st
         "total_to_payload": float(sol.total_to_payload),
         "lagrange_multiplier": float(sol.lagrange_multiplier_s_m),
         "delta_v_mps": float(sol.delta_v_mps),
-        "feasible": bool(sol.feasible),
         "stage_ratios": (np.asarray(sol.stack_to_payload)[:-1] / np.asarray(sol.stack_to_payload)[1:]).tolist(),
     }
     if payload_kg is not None:
@@ -63,62 +70,130 @@ def _staging_entry(sol, payload_kg: float | None, betas: list[float]) -> dict[st
         entry["stage_propellant_kg"] = ((1.0 - beta) * gross).tolist()
         entry["stage_structure_kg"] = (beta * gross).tolist()
         entry["liftoff_mass_kg"] = float(sol.total_to_payload) * payload_kg
+    reasons = []
+    if not bool(sol.feasible):
+        bad = [i for i in range(mu.size) if not mu[i] >= 1.0]
+        if bad:
+            reasons += [f"{names[i]} has negative mass (mu = {mu[i]:.4g} < 1)" for i in bad]
+        else:
+            reasons.append("the delta-v is beyond these stages (max_delta_v_mps)")
+    if abs(float(sol.delta_v_mps) - dv) > FEASIBILITY_TOLERANCE * dv:
+        reasons.append(f"delta-v {float(sol.delta_v_mps):.1f} m/s instead of {dv:.1f}")
+    if constraints is not None:
+        report = _limits_report(sol, constraints, betas, names)
+        entry["limits"] = report
+        reasons += [f"{r['stage']} {r['limit']} {r['bound']:.4g} not met ({r['value']:.4g})" for r in report if not r["met"]]
+        tw = st.thrust_to_weight_at_ignition(sol.mass_ratios, betas, constraints.thrust_N, constraints.payload_kg)
+        entry["thrust_to_weight_at_ignition"] = np.asarray(tw, float).tolist()
+    entry["feasible"] = not reasons
+    if reasons:
+        entry["label"] = "infeasible: " + "; ".join(reasons)
     return entry
+
+
+def _limits_report(sol, constraints, betas, names) -> list[dict[str, Any]]:
+    """Each given limit: its bound, the design's value, whether it is met and binding."""
+    n = len(betas)
+    rows = np.asarray(constraints.rows(sol.mass_ratios, betas), float)
+    present = np.asarray(constraints.present())
+    tw = np.asarray(st.thrust_to_weight_at_ignition(sol.mass_ratios, betas, constraints.thrust_N, constraints.payload_kg))
+    mass = np.asarray(sol.stage_to_payload) * float(constraints.payload_kg)
+    kinds = [
+        ("min_thrust_to_weight", constraints.min_thrust_to_weight, tw),
+        ("max_thrust_to_weight", constraints.max_thrust_to_weight, tw),
+        ("min_gross_mass_kg", constraints.min_stage_mass_kg, mass),
+        ("max_gross_mass_kg", constraints.max_stage_mass_kg, mass),
+    ]
+    out = []
+    for k, (limit, bounds, values) in enumerate(kinds):
+        for i in range(n):
+            j = k * n + i
+            if present[j]:
+                out.append({"stage": names[i], "limit": limit, "bound": float(bounds[i]), "value": float(values[i]),
+                            "met": bool(rows[j] <= FEASIBILITY_TOLERANCE),
+                            "binding": bool(abs(rows[j]) <= FEASIBILITY_TOLERANCE)})
+    return out
 
 
 def run_staging(config: AscentFileConfig) -> StagingResult:
     """Optimal staging of the config's ``[[stages]]`` for ``[staging] delta_v_mps`` (§3.5).
 
-    Runs each method of ``staging.methods``: ``lagrange`` (exact, any stages),
+    Runs each method of ``staging.methods``: ``lagrange`` (exact, any stages, no bounds),
     ``closed_form`` (equal Isp and β: the geometric series; two stages: the linear
-    relation; else reported as not applicable) and ``gradient`` (optax, penalty). The
-    top-level keys are the Lagrange solution's (DESIGN.md), the same from every method
-    under ``methods``.
+    relation; else reported as not applicable) and ``gradient`` (augmented Lagrangian in
+    the box ``1 <= mu_i < 1/beta_i``, with the stages' design limits). The headline design
+    (the top-level keys and ``design``) is the lightest of them that is feasible — every
+    stage of non-negative mass, the Δv met, every limit met; the gradient method is run for
+    it when no listed method gives one. The unconstrained Lagrange optimum is reported under
+    ``lagrange`` as a reference, with ``feasible`` and, when infeasible, a ``label``.
     """
     table = require_staging(config)
+    constraints = build_staging_constraints(config)
     isp = stage_isp_s(config)
     beta = stage_structural_ratios(config)
+    names = [s.name or f"stage {i + 1}" for i, s in enumerate(config.stages)]
     n = len(isp)
     dv, payload = table.delta_v_mps, table.payload_kg
     start = time.perf_counter()
+
+    def entry_of(sol):
+        return _staging_entry(sol, payload, beta, dv, constraints, names)
+
+    def gradient():
+        sol = gradient_staging(
+            dv, isp, beta, method=table.optimiser, penalty_weight=table.penalty_weight,
+            outer_iterations=table.outer_iterations, inner_iterations=table.inner_iterations,
+            learning_rate=table.learning_rate, constraints=constraints,
+        )
+        e = entry_of(sol)
+        e["relative_difference_from_lagrange"] = float(sol.total_to_payload / exact.total_to_payload - 1.0)
+        return dict(e, optimiser=table.optimiser)
+
     methods: dict[str, Any] = {}
     exact = st.lagrange_staging(dv, isp, beta)
+    reference = entry_of(exact)
     if "lagrange" in table.methods:
-        methods["lagrange"] = _staging_entry(exact, payload, beta)
+        methods["lagrange"] = reference
     if "closed_form" in table.methods:
         if len(set(isp)) == 1 and len(set(beta)) == 1:
-            methods["closed_form"] = dict(_staging_entry(st.equal_stage_staging(dv, n, isp[0], beta[0]), payload, beta), form="equal_stages")
+            methods["closed_form"] = dict(entry_of(st.equal_stage_staging(dv, n, isp[0], beta[0])), form="equal_stages")
         elif n == 2:
-            methods["closed_form"] = dict(_staging_entry(st.two_stage_staging(dv, isp, beta), payload, beta), form="two_stages")
+            methods["closed_form"] = dict(entry_of(st.two_stage_staging(dv, isp, beta)), form="two_stages")
         else:
             methods["closed_form"] = {"form": "not_applicable", "reason": "needs equal Isp and structural ratio, or two stages"}
     if "gradient" in table.methods:
-        grad = gradient_staging(
-            dv, isp, beta, method=table.optimiser, penalty_weight=table.penalty_weight,
-            outer_iterations=table.outer_iterations, inner_iterations=table.inner_iterations,
-            learning_rate=table.learning_rate,
-        )
-        entry = _staging_entry(grad, payload, beta)
-        entry["relative_difference_from_lagrange"] = float(grad.total_to_payload / exact.total_to_payload - 1.0)
-        methods["gradient"] = dict(entry, optimiser=table.optimiser)
-    top = _staging_entry(exact, payload, beta)
+        methods["gradient"] = gradient()
+    candidates = {k: v for k, v in methods.items() if v.get("feasible")}
+    if not candidates and "gradient" not in methods:
+        methods["gradient"] = dict(gradient(), run_for="design: no listed method gave a feasible one")
+        candidates = {"gradient": methods["gradient"]} if methods["gradient"]["feasible"] else {}
+    if candidates:
+        best = min(v["total_to_payload"] for v in candidates.values())
+        chosen = next(k for k in _PREFERENCE if k in candidates and candidates[k]["total_to_payload"] <= best * (1 + 1e-9))
+    else:  # nothing feasible: the bounded optimum is the nearest to a design
+        chosen = "gradient"
+    design = dict(methods[chosen], method=chosen)
+    flat = {k: v for k, v in design.items() if k not in ("method", "label", "limits", "relative_difference_from_lagrange",
+                                                          "optimiser", "form", "run_for")}
     summary: dict[str, Any] = {
-        **top,
+        **flat,
+        "design": design,
+        "lagrange": dict(reference, role="reference: the unconstrained optimum of section 3.5 (no bounds, no limits)"),
         "max_delta_v_mps": float(st.max_delta_v_mps(isp, beta)),
         "isp_s": isp,
         "structural_ratio": beta,
+        "stage_names": names,
         "required_delta_v_mps": dv,
         "payload_kg": payload,
         "methods": methods,
         "wall_time_s": time.perf_counter() - start,
         "config": config.model_dump(),
     }
-    if not top["feasible"]:
-        summary["note"] = (
-            "the Lagrange optimum is not feasible: some mu_i <= 1 (a stage of non-positive mass) "
-            "or the delta-v exceeds max_delta_v_mps; the gradient method's bounded optimum "
-            "(mu_i >= 1) is the constrained answer"
-        )
+    if not design["feasible"]:
+        summary["note"] = f"no feasible design: the nearest (the {chosen} method's) is {design['label']}"
+    elif not reference["feasible"]:
+        summary["note"] = (f"the unconstrained Lagrange optimum is {reference['label']}; the design is the "
+                           f"{chosen} method's optimum within the bounds and limits")
     return StagingResult(summary=summary)
 
 

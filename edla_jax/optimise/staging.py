@@ -8,7 +8,9 @@ mass ratios are parametrised inside their feasible box ``1 < mu_i < 1/beta_i``
 ``c = phi/dv`` enters the :class:`~edla_jax.optimise.AugmentedLagrangian` with a fixed
 penalty weight: a pure quadratic penalty would stop short of the constraint by O(1/rho);
 the multiplier updates remove that bias, so the optimum is reached to the solver's
-precision, and the final multiplier estimates lambda.
+precision, and the final multiplier estimates lambda. Optional design limits
+(:class:`~edla_jax.theory.StagingConstraints`: thrust-to-weight at each ignition, stage
+masses) are the inequality rows of the same augmented Lagrangian.
 """
 
 from __future__ import annotations
@@ -20,22 +22,24 @@ from jax import Array
 from jax.typing import ArrayLike
 
 from ..models.constants import G0_STANDARD_MPS2
-from ..theory import StagingSolution, log_total_to_payload, staging_solution
+from ..theory import StagingConstraints, StagingSolution, log_total_to_payload, staging_solution
 from .solvers import AbstractConstrainedProblem, AugmentedLagrangian, Evaluation, scan_steps
 
 __all__ = ["StagingProblem", "gradient_staging"]
 
 
 class StagingProblem(AbstractConstrainedProblem):
-    """§3.5's staging problem in the unbounded coordinate ``z`` (one entry per stage)."""
+    """§3.5's staging problem in the unbounded coordinate ``z`` (one entry per stage), with
+    the optional design limits ``constraints`` as inequality rows."""
 
     delta_v_mps: Array
     exhaust_velocity_mps: Array
     structural_ratio: Array
+    constraints: StagingConstraints | None = None
 
     def mass_ratios(self, z: Array) -> Array:
-        """``mu(z)``: 1 < mu < 1/beta for every z, so the optimiser never leaves the box."""
-        return 1.0 + (1.0 / self.structural_ratio - 1.0) * jax.nn.sigmoid(z)
+        """``mu(z)``: 1 <= mu <= 1/beta for every z, so the optimiser never leaves the box."""
+        return 1.0 + (1.0 / self.structural_ratio - 1.0) * jnp.sin(z) ** 2
 
     def initial_z(self) -> Array:
         # Equal Delta-v per stage, mu_i = exp(Dv/(n c_i)), clipped into the box.
@@ -43,7 +47,7 @@ class StagingProblem(AbstractConstrainedProblem):
         n = c.shape[0]
         mu0 = jnp.clip(jnp.exp(self.delta_v_mps / (n * c)), 1.0 + 1e-6, (1.0 - 1e-6) / beta)
         frac = (mu0 - 1.0) / (1.0 / beta - 1.0)
-        return jnp.log(frac) - jnp.log1p(-frac)
+        return jnp.arcsin(jnp.sqrt(frac))
 
     def num_equalities(self) -> int:
         return 1
@@ -52,11 +56,12 @@ class StagingProblem(AbstractConstrainedProblem):
         mu = self.mass_ratios(z)
         constraint = (jnp.sum(self.exhaust_velocity_mps * jnp.log(mu)) - self.delta_v_mps) / self.delta_v_mps
         objective = log_total_to_payload(mu, self.structural_ratio)
-        return Evaluation(objective=objective, equalities=constraint[None], inequalities=jnp.zeros(0),
+        rows = jnp.zeros(0) if self.constraints is None else self.constraints.rows(mu, self.structural_ratio)
+        return Evaluation(objective=objective, equalities=constraint[None], inequalities=rows,
                           ok=jnp.isfinite(objective), info=None)
 
     def constraint_names(self) -> list[str]:
-        return ["delta_v"]
+        return ([] if self.constraints is None else self.constraints.row_names()) + ["delta_v"]
 
 
 def gradient_staging(
@@ -69,8 +74,10 @@ def gradient_staging(
     outer_iterations: int = 12,
     inner_iterations: int = 200,
     learning_rate: float = 0.05,
+    constraints: StagingConstraints | None = None,
 ) -> StagingSolution:
-    """Gradient-based staging: the augmented Lagrangian minimises J(mu) under the Δv constraint.
+    """Gradient-based staging: the augmented Lagrangian minimises J(mu) under the Δv constraint
+    (and the design limits ``constraints``, when given).
 
     Each outer iteration runs ``inner_iterations`` steps of the inner solver on
     ``J + nu c + (rho/2) c^2`` (``rho = penalty_weight``, ``c = phi/dv``), keeping a step
@@ -81,6 +88,9 @@ def gradient_staging(
         delta_v_mps: required Δv, m/s. isp_s, structural_ratio: (n,) per stage.
         method: ``"lbfgs"`` (optax L-BFGS with its zoom line search; converges to machine
             precision) or ``"adam"`` (``learning_rate``; slower, less precise).
+        constraints: bounds on thrust-to-weight at ignition and on stage masses
+            (:class:`~edla_jax.theory.StagingConstraints`); the result's ``feasible`` does
+            not check them (:func:`edla_jax.theory.StagingConstraints.rows` does).
     """
     if method not in ("lbfgs", "adam"):
         raise ValueError(f"method: expected 'lbfgs' or 'adam', got {method!r}")
@@ -88,7 +98,7 @@ def gradient_staging(
     beta = jnp.atleast_1d(jnp.asarray(structural_ratio, float))
     dv = jnp.asarray(delta_v_mps, float)
     problem = StagingProblem(delta_v_mps=dv, exhaust_velocity_mps=jnp.asarray(g0_mps2, float) * isp,
-                             structural_ratio=beta)
+                             structural_ratio=beta, constraints=constraints)
     solver = AugmentedLagrangian(
         method=method, inner_iterations=inner_iterations, outer_iterations=outer_iterations,
         penalty_initial=penalty_weight, penalty_growth=1.0, monotone=True, learning_rate=learning_rate,

@@ -11,6 +11,7 @@ are passed in; their types are named for type checkers only).
 
 from .ascent import plot_ascent as plot_ascent
 from .ascent import plot_staging as plot_staging
+from .ascent import staging_figures as staging_figures
 from .batch import plot_batch as plot_batch
 from .dispersion import plot_dispersion as plot_dispersion
 from .guidance import plot_bank_command as plot_bank_command

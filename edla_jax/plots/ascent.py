@@ -4,21 +4,23 @@
 ``edla-jax ascent``: altitude, speed, flight-path angle, acceleration in g and mass against
 time (staging events marked), altitude against downrange, dynamic pressure and Mach number,
 and the Δv budget as a bar chart. :func:`plot_staging` draws the stage masses (or w_i) of
-each staging method and the lift-off-to-payload ratio of the Lagrange optimum against Δv.
+the chosen staging design and of the other methods, and the lift-off-to-payload ratio of
+the Lagrange optimum against Δv with the chosen design marked.
 """
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from ..models import planet_preset
-from ..theory import lagrange_staging
+from ..theory import bounded_lagrange_staging, lagrange_staging
 from .style import PathFn, new_figure, save_figure
 
-__all__ = ["plot_ascent", "plot_staging"]
+__all__ = ["plot_ascent", "plot_staging", "staging_figures"]
 
 
 def _stage_changes(t: np.ndarray, stage: np.ndarray) -> list[float]:
@@ -111,28 +113,73 @@ def _radius_from(summary: Mapping[str, Any]) -> float:
     return float(planet_preset(summary["config"]["planet"]["preset"]).radius_m)
 
 
-def plot_staging(summary: Mapping[str, Any], path: PathFn) -> list[str]:
-    """Write the staging figures; returns their names."""
-    names = []
-    methods = {k: v for k, v in summary["methods"].items() if "mass_ratios" in v}
+def _drawable(entry: Mapping[str, Any], key: str) -> bool:
+    # A stage of negative mass cannot be drawn as a mass: such a solution is named in
+    # the figure's note instead of as a bar below zero.
+    return key in entry and bool(np.all(np.asarray(entry[key], float) >= 0.0))
+
+
+def staging_figures(summary: Mapping[str, Any]) -> dict[str, Any]:
+    """The staging figures as :class:`matplotlib.figure.Figure` objects, by file name.
+
+    ``staging_stage_masses.png``: the gross mass of each stage (t; w_i without a payload
+    mass) of the chosen design and of every other method whose stages all have
+    non-negative mass; the others are named in a note. ``staging_total_vs_delta_v.png``:
+    the Lagrange optimum's lift-off-to-payload ratio against Δv, with the chosen design
+    (and the unconstrained optimum, when infeasible) marked at the required Δv.
+    """
+    figures = {}
+    design = summary.get("design", summary)
+    chosen = design.get("method", "lagrange")
     n = len(summary["mass_ratios"])
-    with_mass = "stage_masses_kg" in summary
-    fig = new_figure(8.0, 4.5)
+    names = summary.get("stage_names") or [f"stage {i + 1}" for i in range(n)]
+    with_mass = "stage_masses_kg" in design
+    key = "stage_masses_kg" if with_mass else "stage_to_payload"
+    scale = 1e-3 if with_mass else 1.0
+
+    def total_label(entry):
+        if with_mass:
+            return f"lift-off {entry['liftoff_mass_kg'] / 1e3:,.0f} t"
+        return f"lift-off/payload {entry['total_to_payload']:.2f}"
+
+    bars = [(f"chosen design ({chosen}), {total_label(design)}", design, "tab:blue", None)]
+    left_out = []
+    for name, entry in summary["methods"].items():
+        if name == chosen or "mass_ratios" not in entry:
+            continue
+        if not _drawable(entry, key):
+            left_out.append(f"{name}: {entry.get('label', 'infeasible')}")
+            continue
+        tag = "" if entry["feasible"] else " (infeasible)"
+        bars.append((f"{name}{tag}, {total_label(entry)}", entry, None, None if entry["feasible"] else "//"))
+    fig = new_figure(8.0, 4.8)
     ax = fig.subplots()
-    width = 0.8 / max(1, len(methods))
-    for j, (name, entry) in enumerate(methods.items()):
-        values = np.asarray(entry["stage_masses_kg"]) / 1e3 if with_mass else np.asarray(entry["stage_to_payload"])
-        ax.bar(np.arange(n) + j * width, values, width, label=f"{name}{'' if entry['feasible'] else ' (infeasible)'}")
-    ax.set_xticks(np.arange(n) + 0.4 - width / 2, [f"stage {i + 1}" for i in range(n)])
+    width = 0.8 / len(bars)
+    for j, (label, entry, colour, hatch) in enumerate(bars):
+        values = np.asarray(entry[key], float) * scale
+        drawn = ax.bar(np.arange(n) + j * width, values, width, label=label, color=colour, hatch=hatch,
+                       edgecolor="black" if j == 0 else None, linewidth=1.2 if j == 0 else 0.0)
+        if j == 0 and "thrust_to_weight_at_ignition" in entry:
+            for bar, tw in zip(drawn, entry["thrust_to_weight_at_ignition"]):
+                ax.annotate(f"T/W {tw:.2f}", (bar.get_x() + bar.get_width() / 2, bar.get_height()),
+                            ha="center", va="bottom", fontsize=7)
+    ax.set_xticks(np.arange(n) + 0.4 - width / 2, names)
     ax.set_ylabel("stage gross mass, t" if with_mass else "stage weight / payload weight")
-    ax.set_title(f"optimal staging for {summary['required_delta_v_mps']:.0f} m/s")
-    ax.legend()
+    ax.set_title(f"staging for {summary['required_delta_v_mps']:,.0f} m/s"
+                 + (f", {summary['payload_kg'] / 1e3:g} t payload" if summary.get("payload_kg") else ""))
+    ax.legend(loc="upper right", fontsize=8, title="gross stage masses" + (", t" if with_mass else " / payload"),
+              title_fontsize=8)
+    top = max(float(np.max(np.asarray(e[key], float) * scale)) for _, e, _, _ in bars)
+    ax.set_ylim(0.0, 1.25 * top if top > 0 else 1.0)
+    if left_out:
+        lines = [textwrap.fill(x, 110) for x in left_out]
+        fig.supxlabel("not drawn (a stage of negative mass): " + "\n".join(lines), fontsize=7, ha="center")
     ax.grid(True, axis="y", alpha=0.3)
-    save_figure(fig, path("staging_stage_masses.png"))
-    names.append("staging_stage_masses.png")
+    figures["staging_stage_masses.png"] = fig
 
     isp, beta = summary["isp_s"], summary["structural_ratio"]
     dv_max = summary["max_delta_v_mps"]
+    dv_req = summary["required_delta_v_mps"]
     dvs = np.linspace(0.2, 0.97, 60) * dv_max
     totals, feasible = [], []
     for dv in dvs:
@@ -140,16 +187,37 @@ def plot_staging(summary: Mapping[str, Any], path: PathFn) -> list[str]:
         totals.append(float(sol.total_to_payload))
         feasible.append(bool(sol.feasible))
     totals, feasible = np.asarray(totals), np.asarray(feasible)
+    bounded = np.asarray([float(bounded_lagrange_staging(float(dv), isp, beta).total_to_payload) for dv in dvs])
     fig = new_figure(8.0, 4.5)
     ax = fig.subplots()
-    ax.semilogy(dvs / 1e3, np.where(feasible, totals, np.nan), label="Lagrange optimum (feasible)")
-    ax.semilogy(dvs / 1e3, np.where(~feasible, totals, np.nan), linestyle=":", color="0.5", label="unconstrained (some mu_i < 1)")
-    ax.axvline(summary["required_delta_v_mps"] / 1e3, color="tab:red", linestyle="--", label="required")
+    ax.semilogy(dvs / 1e3, bounded, color="tab:green", linewidth=3.0, alpha=0.5,
+                label="bounded optimum (mu_i >= 1: a stage may be dropped; no limits), w_tot,1")
+    ax.semilogy(dvs / 1e3, np.where(feasible, totals, np.nan), label="Lagrange optimum (feasible), w_tot,1")
+    ax.semilogy(dvs / 1e3, np.where(~feasible, totals, np.nan), linestyle=":", color="0.5",
+                label="unconstrained Lagrange (some mu_i < 1: infeasible), w_tot,1")
+    ax.axvline(dv_req / 1e3, color="tab:red", linestyle="--", label=f"required delta-v, {dv_req / 1e3:.2f} km/s")
+    ax.semilogy([dv_req / 1e3], [design["total_to_payload"]], marker="*", markersize=14, linestyle="none",
+                color="tab:blue", markeredgecolor="black",
+                label=f"chosen design ({chosen}): w_tot,1 = {design['total_to_payload']:.2f}"
+                      + (f" ({design['liftoff_mass_kg'] / 1e3:,.0f} t)" if with_mass else ""))
+    reference = summary.get("lagrange")
+    if reference is not None and not reference["feasible"] and chosen != "lagrange" and reference["total_to_payload"] > 0:
+        ax.semilogy([dv_req / 1e3], [reference["total_to_payload"]], marker="o", markersize=7, linestyle="none",
+                    markerfacecolor="none", color="0.4",
+                    label=f"unconstrained Lagrange at the required delta-v (infeasible): w_tot,1 = "
+                          f"{reference['total_to_payload']:.2f}")
     ax.set_xlabel("delta-v, km/s")
-    ax.set_ylabel("lift-off / payload weight")
+    ax.set_ylabel("lift-off / payload weight w_tot,1")
     ax.set_title(f"{n} stages, Isp {', '.join(f'{x:g}' for x in isp)} s")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    save_figure(fig, path("staging_total_vs_delta_v.png"))
-    names.append("staging_total_vs_delta_v.png")
-    return names
+    ax.legend(fontsize=8)
+    figures["staging_total_vs_delta_v.png"] = fig
+    return figures
+
+
+def plot_staging(summary: Mapping[str, Any], path: PathFn) -> list[str]:
+    """Write the staging figures (:func:`staging_figures`); returns their names."""
+    figures = staging_figures(summary)
+    for name, fig in figures.items():
+        save_figure(fig, path(name))
+    return list(figures)

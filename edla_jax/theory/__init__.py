@@ -26,8 +26,10 @@ from .rocket import specific_thrust as specific_thrust
 from .rocket import thrust_to_weight as thrust_to_weight
 from .rocket import tsiolkovsky_delta_v_mps as tsiolkovsky_delta_v_mps
 from .rocket import vacuum_speed_mps as vacuum_speed_mps
+from .staging import StagingConstraints as StagingConstraints
 from .staging import StagingSolution as StagingSolution
 from .staging import augmented_index as augmented_index
+from .staging import bounded_lagrange_staging as bounded_lagrange_staging
 from .staging import delta_v_of_mass_ratios_mps as delta_v_of_mass_ratios_mps
 from .staging import equal_stage_staging as equal_stage_staging
 from .staging import lagrange_staging as lagrange_staging
@@ -35,5 +37,6 @@ from .staging import log_total_to_payload as log_total_to_payload
 from .staging import max_delta_v_mps as max_delta_v_mps
 from .staging import stage_weights as stage_weights
 from .staging import staging_solution as staging_solution
+from .staging import thrust_to_weight_at_ignition as thrust_to_weight_at_ignition
 from .staging import total_to_payload as total_to_payload
 from .staging import two_stage_staging as two_stage_staging

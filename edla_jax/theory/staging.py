@@ -28,8 +28,18 @@ Closed forms: equal ``Isp`` and ``β`` give ``μ̄ = exp(Δv/(n g0 Isp))`` and t
 ``w_tot,i/w_tot,i+1 = μ̄(1 - β)/(1 - μ̄ β)`` (a geometric series); two stages solve the linear
 relation with the Δv constraint (one scalar root; explicit when the Isp are equal).
 
+Design limits (beyond §3.5, whose ideal-Δv model knows neither thrust nor gravity loss):
+:class:`StagingConstraints` bounds each stage's thrust-to-weight ratio at its ignition,
+``T_i/(g0 m_pl w_tot,i)`` (the stage's thrust over the weight of the stack it lifts: the
+stage, everything above it and the payload), and each stage's gross mass ``m_pl w_i``.
+They need the payload mass, since the non-dimensional problem knows only ratios. A stage of
+zero mass (``μ_i = 1``) keeps its thrust in these ratios: a lower bound on the first
+stage's ratio alone does not keep the first stage; a lower bound on the next stage's ratio
+(its engines cannot lift the whole vehicle) or on the first stage's mass does.
+
 The gradient-based optimiser of the same problem (``J`` minimised under the Δv constraint
-by the project's augmented Lagrangian) is :func:`edla_jax.optimise.gradient_staging`.
+and these limits by the project's augmented Lagrangian) is
+:func:`edla_jax.optimise.gradient_staging`.
 """
 
 from __future__ import annotations
@@ -37,6 +47,7 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax
+import numpy as np
 import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array, ArrayLike
@@ -44,8 +55,10 @@ from jaxtyping import Array, ArrayLike
 from ..models.constants import G0_STANDARD_MPS2
 
 __all__ = [
+    "StagingConstraints",
     "StagingSolution",
     "augmented_index",
+    "bounded_lagrange_staging",
     "delta_v_of_mass_ratios_mps",
     "equal_stage_staging",
     "lagrange_staging",
@@ -53,6 +66,7 @@ __all__ = [
     "max_delta_v_mps",
     "stage_weights",
     "staging_solution",
+    "thrust_to_weight_at_ignition",
     "total_to_payload",
     "two_stage_staging",
 ]
@@ -203,6 +217,46 @@ def lagrange_staging(
     return eqx.tree_at(lambda s: s.feasible, sol, sol.feasible & reachable)
 
 
+def bounded_lagrange_staging(
+    delta_v_mps: ArrayLike,
+    isp_s: ArrayLike,
+    structural_ratio: ArrayLike,
+    g0_mps2: float = G0_STANDARD_MPS2,
+) -> StagingSolution:
+    """The exact optimum of §3.5 in the box ``μ_i >= 1`` (a stage may be dropped), without limits.
+
+    At a bounded optimum each stage is either dropped (``μ_i = 1``: a factor 1 in w_tot,1 and
+    no Δv) or free, and the free stages satisfy the Lagrange conditions of the problem on
+    them alone; so the optimum is the lightest feasible :func:`lagrange_staging` over the
+    non-empty subsets of kept stages (2^n - 1 of them, n being a handful). Where no subset is
+    feasible (Δv beyond :func:`max_delta_v_mps`) it returns the unconstrained optimum,
+    flagged infeasible.
+    """
+    isp = np.atleast_1d(np.asarray(isp_s, float))
+    beta = np.atleast_1d(np.asarray(structural_ratio, float))
+    dv = float(delta_v_mps)
+    n = isp.shape[0]
+    best = None
+    for mask in range(1, 2 ** n):
+        kept = np.array([i for i in range(n) if mask >> i & 1])
+        b, c = beta[kept], g0_mps2 * isp[kept]
+        if dv >= -np.sum(c * np.log(b)):  # beyond these stages' max_delta_v_mps
+            continue
+        mu, lam = (np.asarray(x) for x in _lagrange(jnp.asarray(dv), jnp.asarray(isp[kept]), jnp.asarray(b),
+                                                     jnp.asarray(g0_mps2, float)))
+        if not (np.all(mu >= 1.0) and np.all(b * mu < 1.0)):
+            continue
+        total = float(np.prod(mu * (1.0 - b) / (1.0 - b * mu)))
+        if best is None or total < best[0]:
+            best = (total, kept, mu, lam)
+    if best is None:
+        return lagrange_staging(delta_v_mps, isp, beta, g0_mps2)
+    _, kept, mu_kept, lam = best
+    mu = np.ones(n)
+    mu[kept] = mu_kept
+    return staging_solution(jnp.asarray(mu), jnp.asarray(beta), jnp.asarray(isp), jnp.asarray(lam), g0_mps2)
+
+
 def equal_stage_staging(
     delta_v_mps: ArrayLike, n_stages: int, isp_s: ArrayLike, structural_ratio: ArrayLike,
     g0_mps2: float = G0_STANDARD_MPS2,
@@ -259,3 +313,103 @@ def two_stage_staging(
     lam = 1.0 / (c1 * (b1 * mu1 - 1.0))
     sol = staging_solution(mu, beta, isp, lam, g0_mps2)
     return eqx.tree_at(lambda s: s.feasible, sol, sol.feasible & (dv < max_delta_v_mps(isp, beta, g0_mps2)))
+
+
+def thrust_to_weight_at_ignition(
+    mass_ratios: ArrayLike, structural_ratio: ArrayLike, thrust_N: ArrayLike, payload_kg: ArrayLike,
+    g0_mps2: float = G0_STANDARD_MPS2,
+) -> Array:
+    """(T/W)_i = T_i/(g0 m_pl w_tot,i) at the ignition of each stage (§3.2's (T/W)_0 per stage).
+
+    Args:
+        mass_ratios, structural_ratio: (n,) μ_i and β_i, first stage first.
+        thrust_N: (n,) each stage's thrust, N.
+        payload_kg: payload mass m_pl, kg.
+        g0_mps2: standard gravity of the weight, m/s^2.
+    """
+    _, stack = stage_weights(mass_ratios, structural_ratio)
+    return jnp.asarray(thrust_N, float) / (g0_mps2 * jnp.asarray(payload_kg, float) * stack)
+
+
+class StagingConstraints(eqx.Module):
+    """Limits on a staging: thrust-to-weight at each stage's ignition and each stage's gross mass.
+
+    Each bound is an (n,) array, first stage first; an absent bound is 0 (lower) or +inf
+    (upper). The rows of :meth:`rows` are ``g <= 0`` where met, scaled so that a row is a
+    relative excess: ``log(n_min/(T/W))`` and ``log((T/W)/n_max)`` for the thrust-to-weight
+    bounds, ``(m_min - m)/m_min`` and ``(m - m_max)/m_max`` for the masses; an absent
+    bound's row is -1 (always met, so its multiplier stays zero).
+
+    Attributes:
+        payload_kg: payload mass m_pl, kg.
+        thrust_N: (n,) stage thrusts, N (any positive value where no thrust-to-weight bound).
+        min_thrust_to_weight, max_thrust_to_weight: (n,) bounds on T_i/(g0 m_pl w_tot,i).
+        min_stage_mass_kg, max_stage_mass_kg: (n,) bounds on the gross stage mass m_pl w_i, kg.
+        g0_mps2: standard gravity of the weight, m/s^2.
+    """
+
+    payload_kg: Array
+    thrust_N: Array
+    min_thrust_to_weight: Array
+    max_thrust_to_weight: Array
+    min_stage_mass_kg: Array
+    max_stage_mass_kg: Array
+    g0_mps2: float = eqx.field(static=True, default=G0_STANDARD_MPS2)
+
+    def __init__(self, payload_kg, n_stages: int | None = None, thrust_N=None, min_thrust_to_weight=None,
+                 max_thrust_to_weight=None, min_stage_mass_kg=None, max_stage_mass_kg=None,
+                 g0_mps2: float = G0_STANDARD_MPS2):
+        """Any bound may be None (absent for every stage) or an (n,) sequence; ``n_stages``
+        is needed only when every per-stage argument is None."""
+        given = [x for x in (thrust_N, min_thrust_to_weight, max_thrust_to_weight, min_stage_mass_kg,
+                             max_stage_mass_kg) if x is not None]
+        n = n_stages if n_stages is not None else (jnp.shape(given[0])[0] if given else None)
+        if n is None:
+            raise ValueError("StagingConstraints: give n_stages or one per-stage array")
+
+        def per_stage(x, absent):
+            return jnp.full((n,), absent, float) if x is None else jnp.broadcast_to(jnp.asarray(x, float), (n,))
+
+        self.payload_kg = jnp.asarray(payload_kg, float)
+        self.thrust_N = per_stage(thrust_N, 1.0)
+        self.min_thrust_to_weight = per_stage(min_thrust_to_weight, 0.0)
+        self.max_thrust_to_weight = per_stage(max_thrust_to_weight, jnp.inf)
+        self.min_stage_mass_kg = per_stage(min_stage_mass_kg, 0.0)
+        self.max_stage_mass_kg = per_stage(max_stage_mass_kg, jnp.inf)
+        self.g0_mps2 = g0_mps2
+
+    def row_names(self) -> list[str]:
+        """Names of the rows of :meth:`rows` (kind, then stage: ``stage_1``...)."""
+        n = self.thrust_N.shape[0]
+        kinds = ("min_thrust_to_weight", "max_thrust_to_weight", "min_stage_mass_kg", "max_stage_mass_kg")
+        return [f"{k}.stage_{i + 1}" for k in kinds for i in range(n)]
+
+    def rows(self, mass_ratios: ArrayLike, structural_ratio: ArrayLike) -> Array:
+        """(4n,) scaled rows ``g <= 0`` (the order of :meth:`row_names`)."""
+        w, _ = stage_weights(mass_ratios, structural_ratio)
+        tw = thrust_to_weight_at_ignition(mass_ratios, structural_ratio, self.thrust_N, self.payload_kg, self.g0_mps2)
+        mass = w * self.payload_kg
+
+        # Absent bounds get a harmless stand-in inside the formula and a row of -1 outside
+        # it, so neither the row nor its gradient meets an inf or a log of zero.
+        def lower(bound, value, log):
+            present = bound > 0.0
+            b = jnp.where(present, bound, 1.0)
+            row = jnp.log(b) - jnp.log(value) if log else (b - value) / b
+            return jnp.where(present, row, -1.0)
+
+        def upper(bound, value, log):
+            present = jnp.isfinite(bound)
+            b = jnp.where(present, bound, 1.0)
+            row = jnp.log(value) - jnp.log(b) if log else (value - b) / b
+            return jnp.where(present, row, -1.0)
+
+        return jnp.concatenate([
+            lower(self.min_thrust_to_weight, tw, True), upper(self.max_thrust_to_weight, tw, True),
+            lower(self.min_stage_mass_kg, mass, False), upper(self.max_stage_mass_kg, mass, False),
+        ])
+
+    def present(self) -> Array:
+        """(4n,) whether each row is a given bound."""
+        return jnp.concatenate([self.min_thrust_to_weight > 0.0, jnp.isfinite(self.max_thrust_to_weight),
+                                self.min_stage_mass_kg > 0.0, jnp.isfinite(self.max_stage_mass_kg)])
