@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from edla_jax.optimise import gradient_staging
-from edla_jax.theory import lagrange_staging
+from edla_jax.theory import StagingConstraints, bounded_lagrange_staging, lagrange_staging
 
 # A feasible three-stage case of mixed Isp and beta (all mu_i > 1 at the optimum).
 ISP = jnp.array([300.0, 350.0, 420.0])
@@ -43,3 +43,76 @@ def test_a_rounding_level_change_of_the_inputs_moves_the_answer_by_less_than_its
     moved = gradient_staging(DV * (1 + 1e-12), ISP * (1 + 1e-12), BETA)
     np.testing.assert_allclose(moved.mass_ratios, exact.mass_ratios, rtol=1e-6)
     assert abs(float(moved.total_to_payload) / float(exact.total_to_payload) - 1.0) < 1e-6
+
+
+# The Saturn V-like stages of configs/staging_saturn_v.toml: Isp, beta = dry/gross, thrusts.
+SAT_ISP = np.array([263.0, 421.0, 421.0])
+SAT_BETA = np.array([130.0 / 2290.0, 40.1 / 496.2, 13.5 / 123.0])
+SAT_THRUST_N = np.array([34.0e6, 5.1e6, 1.0e6])
+SAT_DV, SAT_PAYLOAD_KG, G0 = 9490.0, 47000.0, 9.80665
+
+
+def _scipy_staging(min_thrust_to_weight, min_stage_mass_kg):
+    """The same constrained problem solved by scipy's SLSQP in the mass ratios themselves,
+    with the stack masses and thrust-to-weight ratios written out here from §3.5's
+    definitions (not through StagingConstraints), from a few starts."""
+    from scipy.optimize import minimize
+
+    def stack(mu):
+        ratio = mu * (1 - SAT_BETA) / (1 - SAT_BETA * mu)
+        return np.cumprod(ratio[::-1])[::-1]
+
+    cons = [{"type": "eq", "fun": lambda mu: (np.sum(G0 * SAT_ISP * np.log(mu)) - SAT_DV) / SAT_DV}]
+    for i, n in enumerate(min_thrust_to_weight):
+        if n > 0:
+            cons.append({"type": "ineq", "fun": lambda mu, i=i, n=n: np.log(SAT_THRUST_N[i] / (G0 * SAT_PAYLOAD_KG * stack(mu)[i]) / n)})
+    for i, m in enumerate(min_stage_mass_kg):
+        if m > 0:
+            cons.append({"type": "ineq", "fun": lambda mu, i=i, m=m: (SAT_PAYLOAD_KG * (stack(mu)[i] - np.append(stack(mu)[1:], 1.0)[i]) - m) / m})
+    best = None
+    for x0 in (np.exp(SAT_DV / (3 * G0 * SAT_ISP)), np.array([1.5, 3.0, 2.5]), np.array([1.05, 3.5, 2.6])):
+        r = minimize(lambda mu: np.log(stack(mu)[0]), x0, method="SLSQP", constraints=cons,
+                     bounds=[(1.0, (1 - 1e-9) / b) for b in SAT_BETA], options={"ftol": 1e-15, "maxiter": 500})
+        if r.success and (best is None or r.fun < best.fun):
+            best = r
+    return best
+
+
+@pytest.mark.parametrize("min_thrust_to_weight, min_stage_mass_kg", [
+    ([1.15, 0.75, 0.5], [0.0, 0.0, 0.0]),   # the S-II's J-2s bound the stack it lifts: the S-IC is kept
+    ([0.0, 0.0, 0.0], [500e3, 0.0, 0.0]),   # a first stage of at least 500 t
+])
+def test_the_constrained_optimum_is_scipys(min_thrust_to_weight, min_stage_mass_kg):
+    limits = StagingConstraints(SAT_PAYLOAD_KG, thrust_N=SAT_THRUST_N, min_thrust_to_weight=min_thrust_to_weight,
+                                min_stage_mass_kg=min_stage_mass_kg)
+    opt = gradient_staging(SAT_DV, SAT_ISP, SAT_BETA, constraints=limits)
+    ref = _scipy_staging(min_thrust_to_weight, min_stage_mass_kg)
+    assert ref is not None
+    # Both solvers converge far below 1e-6 (they agree to about 1e-8 in mu, 1e-9 in
+    # w_tot,1): 1e-6 is the feasibility tolerance of the staging command, the scale at
+    # which a difference would matter.
+    np.testing.assert_allclose(opt.mass_ratios, ref.x, rtol=1e-6)
+    assert float(opt.total_to_payload) == pytest.approx(float(np.exp(ref.fun)), rel=1e-6)
+    assert float(opt.mass_ratios[0]) > 1.1  # the first stage is kept
+    assert float(jnp.max(limits.rows(opt.mass_ratios, SAT_BETA))) < 1e-6
+    assert abs(float(opt.delta_v_mps) - SAT_DV) < 1e-6 * SAT_DV
+
+
+def test_without_limits_the_bounded_optimum_is_the_enumeration_of_dropped_stages():
+    # Exact: each subset of kept stages solved by Lagrange, the lightest feasible kept.
+    exact = bounded_lagrange_staging(SAT_DV, SAT_ISP, SAT_BETA)
+    opt = gradient_staging(SAT_DV, SAT_ISP, SAT_BETA)
+    assert float(exact.mass_ratios[0]) == 1.0 and bool(exact.feasible)
+    np.testing.assert_allclose(opt.mass_ratios, exact.mass_ratios, rtol=1e-6)
+    assert float(opt.total_to_payload) == pytest.approx(float(exact.total_to_payload), rel=1e-6)
+    # Where the Lagrange optimum is feasible, it is the bounded optimum.
+    general = lagrange_staging(DV, ISP, BETA)
+    np.testing.assert_allclose(bounded_lagrange_staging(DV, ISP, BETA).mass_ratios, general.mass_ratios, rtol=1e-12)
+
+
+def test_a_lift_off_limit_alone_does_not_keep_a_dropped_first_stage():
+    # A stage of zero mass keeps its thrust in T_1/(g0 m_0): with the S-IC dropped the
+    # ratio is the S-IC's thrust over the upper stack, far above 1.15 (docs/ascent.md).
+    limits = StagingConstraints(SAT_PAYLOAD_KG, thrust_N=SAT_THRUST_N, min_thrust_to_weight=[1.15, 0.0, 0.0])
+    opt = gradient_staging(SAT_DV, SAT_ISP, SAT_BETA, constraints=limits)
+    assert float(opt.mass_ratios[0]) == pytest.approx(1.0, abs=1e-6)

@@ -13,7 +13,7 @@ import pytest
 
 from edla_jax.simulation import ascent as A
 from edla_jax.simulation import AscentStatus
-from edla_jax.theory import rocket
+from edla_jax.theory import bounded_lagrange_staging, rocket
 from edla_jax.models.aero import ConstantAero
 from edla_jax.jobs import run_ascent, run_staging
 from edla_jax.config import load_ascent_config, parse_ascent_config
@@ -233,14 +233,86 @@ def test_two_stage_reaches_its_orbit_within_its_limits():
     assert s["peak_sensed_acceleration_g"] <= limits.max_acceleration_g
 
 
-def test_staging_summary_keys_and_infeasible_flag():
-    cfg = load_ascent_config(CONFIGS / "staging_saturn_v.toml")
-    summary = run_staging(cfg).summary
+@pytest.fixture(scope="module")
+def saturn_staging():
+    return run_staging(load_ascent_config(CONFIGS / "staging_saturn_v.toml")).summary
+
+
+def _without_limits(path):
+    import tomllib
+
+    data = tomllib.loads(path.read_text())
+    for stage in data["stages"]:
+        stage.pop("min_thrust_to_weight", None)
+    return parse_ascent_config(data, str(path))
+
+
+def test_staging_headline_is_the_best_feasible_design(saturn_staging):
+    summary = saturn_staging
+    design = summary["design"]
     for key in ("mass_ratios", "stage_to_payload", "total_to_payload", "lagrange_multiplier", "stage_masses_kg"):
         assert key in summary and key in summary["methods"]["lagrange"]
+        assert summary[key] == design[key]  # the top-level keys are the design's
     assert summary["methods"]["closed_form"]["form"] == "not_applicable"
-    # The S-IC's low Isp makes the unconstrained optimum drop it (mu_1 < 1).
-    assert not summary["feasible"] and summary["methods"]["gradient"]["mass_ratios"][0] == pytest.approx(1.0, abs=1e-6)
+    # The shipped config's design is feasible and, with its thrust-to-weight limits, keeps
+    # the S-IC (a positive first stage) with every limit met and the S-II's binding.
+    assert summary["feasible"] and design["feasible"] and design["method"] == "gradient"
+    assert design["mass_ratios"][0] > 1.1 and min(design["stage_masses_kg"]) > 0
+    assert all(row["met"] for row in design["limits"])
+    assert [row["binding"] for row in design["limits"]] == [False, True, False]
+    assert design["thrust_to_weight_at_ignition"][1] == pytest.approx(0.75, rel=1e-6)
+    # The unconstrained Lagrange optimum is a reference, labelled infeasible (a negative S-IC).
+    ref = summary["lagrange"]
+    assert not ref["feasible"] and "S-IC has negative mass" in ref["label"] and ref["stage_masses_kg"][0] < 0
+    assert "unconstrained Lagrange optimum is infeasible" in summary["note"]
+
+
+def test_staging_without_thrust_limits_drops_the_first_stage():
+    # The ideal-delta-v model alone: the bounded optimum flies two hydrogen stages, the
+    # exact optimum of the box (every subset of kept stages solved by Lagrange).
+    summary = run_staging(_without_limits(CONFIGS / "staging_saturn_v.toml")).summary
+    exact = bounded_lagrange_staging(9490.0, summary["isp_s"], summary["structural_ratio"])
+    assert summary["feasible"] and summary["design"]["method"] == "gradient"
+    assert summary["mass_ratios"][0] == pytest.approx(1.0, abs=1e-6) and "limits" not in summary["design"]
+    assert summary["total_to_payload"] == pytest.approx(float(exact.total_to_payload), rel=1e-6)
+
+
+def test_staging_with_limits_no_design_meets_is_labelled_infeasible():
+    cfg = load_ascent_config(CONFIGS / "staging_saturn_v.toml")
+    data = cfg.model_dump(exclude_none=True)
+    for stage in data["stages"]:  # three 10 t stages cannot give a 47 t payload 9.49 km/s
+        stage["max_gross_mass_kg"] = 10e3
+    summary = run_staging(parse_ascent_config(data, "x.toml")).summary
+    assert not summary["feasible"] and summary["note"].startswith("no feasible design")
+    assert "delta-v" in summary["design"]["label"] and "S-II max_gross_mass_kg" in summary["design"]["label"]
+
+
+def test_staging_feasible_lagrange_optimum_is_the_design():
+    data = {"staging": {"delta_v_mps": 9300.0, "payload_kg": 1000.0},
+            "stages": [{"isp_s": x, "structural_ratio": b} for x, b in ((300.0, 0.08), (350.0, 0.10), (420.0, 0.12))]}
+    summary = run_staging(parse_ascent_config(data, "x.toml")).summary
+    assert summary["design"]["method"] == "lagrange" and summary["feasible"] and summary["lagrange"]["feasible"]
+    assert "note" not in summary and "label" not in summary["lagrange"]
+
+
+def test_staging_limit_config_errors_name_the_key(tmp_path):
+    from edla_jax.config import require_staging
+
+    stage = {"isp_s": 300.0, "structural_ratio": 0.1}
+    with pytest.raises(ConfigError, match=r"staging\.payload_kg"):
+        require_staging(parse_ascent_config({"staging": {"delta_v_mps": 5000.0}, "stages": [dict(stage, min_gross_mass_kg=1.0)]}, "x.toml"))
+    with pytest.raises(ConfigError, match=r"stages\[0\]\.thrust_N"):
+        require_staging(parse_ascent_config({"staging": {"delta_v_mps": 5000.0, "payload_kg": 10.0},
+                                             "stages": [dict(stage, min_thrust_to_weight=1.2)]}, "x.toml"))
+    with pytest.raises(ConfigError, match=r"stages\.0\.min_thrust_to_weight.*<= max_thrust_to_weight"):
+        parse_ascent_config({"stages": [dict(stage, min_thrust_to_weight=2.0, max_thrust_to_weight=1.0)]}, "x.toml")
+    with pytest.raises(ConfigError, match=r"stages\.0\.min_gross_mass_kg"):
+        parse_ascent_config({"stages": [dict(stage, min_gross_mass_kg=-1.0)]}, "x.toml")
+    path = tmp_path / "no_thrust.toml"
+    path.write_text((CONFIGS / "staging_saturn_v.toml").read_text().replace("thrust_N = 5.1e6", ""))
+    out = tmp_path / "out"
+    assert main(["staging", str(path), "--out", str(out)]) == 2
+    assert not out.exists()
 
 
 def test_config_errors_are_one_line_and_name_the_key(tmp_path):

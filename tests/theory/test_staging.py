@@ -90,3 +90,26 @@ def test_stage_weights_reproduce_the_mass_ratio_definition(general):
     # mu_i = (w_i + w_tot,i+1)/(beta_i w_i + w_tot,i+1), the definition of §3.5.
     np.testing.assert_allclose((w + above) / (BETA * w + above), general.mass_ratios, rtol=1e-12)
     assert float(stack[0]) == pytest.approx(1.0 + float(jnp.sum(w)), rel=1e-14)
+
+
+def test_thrust_to_weight_at_ignition_of_the_saturn_v_stack():
+    # The Saturn V's own staging (gross masses 2,290, 496.2, 123 t; dry 130, 40.1, 13.5 t;
+    # 47 t payload): mu_i from the masses, then T_i/(g0 m_stack,i) against the hand sums.
+    gross, dry, payload = np.array([2290e3, 496.2e3, 123e3]), np.array([130e3, 40.1e3, 13.5e3]), 47e3
+    beta = dry / gross
+    above = np.array([gross[1] + gross[2] + payload, gross[2] + payload, payload])
+    mu = (gross + above) / (dry + above)
+    thrust = np.array([34.0e6, 5.1e6, 1.0e6])
+    tw = st.thrust_to_weight_at_ignition(mu, beta, thrust, payload)
+    np.testing.assert_allclose(tw, thrust / (9.80665 * (gross + above)), rtol=1e-12)
+    assert float(tw[0]) == pytest.approx(1.1729, abs=1e-4)
+    # The rows are relative excesses: met (<= 0) for bounds under the values, positive over.
+    limits = st.StagingConstraints(payload, thrust_N=thrust, min_thrust_to_weight=[1.0, 0.8, 0.0],
+                                   max_stage_mass_kg=[3000e3, 400e3, np.inf])
+    rows = np.asarray(limits.rows(mu, beta))
+    names = limits.row_names()
+    assert rows[names.index("min_thrust_to_weight.stage_1")] == pytest.approx(np.log(1.0 / float(tw[0])))
+    assert rows[names.index("min_thrust_to_weight.stage_2")] > 0  # 0.78 < 0.8
+    assert rows[names.index("max_stage_mass_kg.stage_2")] == pytest.approx(496.2 / 400 - 1)
+    assert rows[names.index("max_stage_mass_kg.stage_3")] == -1.0  # absent
+    assert int(np.sum(np.asarray(limits.present()))) == 4
