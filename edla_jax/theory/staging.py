@@ -363,7 +363,7 @@ class StagingConstraints(eqx.Module):
         is needed only when every per-stage argument is None."""
         given = [x for x in (thrust_N, min_thrust_to_weight, max_thrust_to_weight, min_stage_mass_kg,
                              max_stage_mass_kg) if x is not None]
-        n = n_stages if n_stages is not None else (jnp.shape(given[0])[0] if given else None)
+        n = n_stages if n_stages is not None else (np.shape(given[0])[0] if given else None)
         if n is None:
             raise ValueError("StagingConstraints: give n_stages or one per-stage array")
 

@@ -277,6 +277,15 @@ def test_staging_without_thrust_limits_drops_the_first_stage():
     assert summary["total_to_payload"] == pytest.approx(float(exact.total_to_payload), rel=1e-6)
 
 
+def test_staging_runs_the_gradient_method_for_the_design_when_no_listed_method_is_feasible():
+    cfg = load_ascent_config(CONFIGS / "staging_saturn_v.toml")
+    data = cfg.model_dump(exclude_none=True)
+    data["staging"]["methods"] = ["lagrange"]
+    summary = run_staging(parse_ascent_config(data, "x.toml")).summary
+    assert summary["design"]["method"] == "gradient" and summary["feasible"]
+    assert "run_for" in summary["methods"]["gradient"] and not summary["methods"]["lagrange"]["feasible"]
+
+
 def test_staging_with_limits_no_design_meets_is_labelled_infeasible():
     cfg = load_ascent_config(CONFIGS / "staging_saturn_v.toml")
     data = cfg.model_dump(exclude_none=True)
@@ -334,12 +343,14 @@ def test_config_errors_are_one_line_and_name_the_key(tmp_path):
     assert not out.exists()
 
 
-def test_cli_staging_writes_summary_and_plots(tmp_path):
+def test_cli_staging_writes_summary_and_plots(tmp_path, capsys):
     out = tmp_path / "staging"
     assert main(["staging", str(CONFIGS / "staging_saturn_v.toml"), "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert len(summary["mass_ratios"]) == 3
+    assert len(summary["mass_ratios"]) == 3 and summary["feasible"]
     assert (out / "staging_stage_masses.png").stat().st_size > 0
+    printed = capsys.readouterr().out
+    assert "design (gradient)" in printed and "reference, the unconstrained Lagrange optimum" in printed
 
 
 def test_cli_ascent_writes_trajectory_summary_and_plots(tmp_path, lunar):

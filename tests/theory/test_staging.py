@@ -113,3 +113,15 @@ def test_thrust_to_weight_at_ignition_of_the_saturn_v_stack():
     assert rows[names.index("max_stage_mass_kg.stage_2")] == pytest.approx(496.2 / 400 - 1)
     assert rows[names.index("max_stage_mass_kg.stage_3")] == -1.0  # absent
     assert int(np.sum(np.asarray(limits.present()))) == 4
+
+
+def test_limit_rows_gradients_match_central_differences():
+    # The gradient method descends on these rows: their derivatives in mu, at a staging
+    # where every bound is present, against central differences (float64).
+    from jax.test_util import check_grads
+
+    beta = jnp.array([0.057, 0.081, 0.110])
+    limits = st.StagingConstraints(47e3, thrust_N=[34e6, 5.1e6, 1e6], min_thrust_to_weight=[1.1, 0.7, 0.5],
+                                   max_thrust_to_weight=[5.0, 2.0, 2.0], min_stage_mass_kg=[1e5, 1e5, 1e4],
+                                   max_stage_mass_kg=[3e6, 1e6, 2e5])
+    check_grads(lambda mu: limits.rows(mu, beta), (jnp.array([1.2, 3.5, 2.6]),), order=1, modes=["fwd", "rev"])
