@@ -159,10 +159,14 @@ def staging_figures(summary: Mapping[str, Any]) -> dict[str, Any]:
         values = np.asarray(entry[key], float) * scale
         drawn = ax.bar(np.arange(n) + j * width, values, width, label=label, color=colour, hatch=hatch,
                        edgecolor="black" if j == 0 else None, linewidth=1.2 if j == 0 else 0.0)
-        if j == 0 and "thrust_to_weight_at_ignition" in entry:
-            for bar, tw in zip(drawn, entry["thrust_to_weight_at_ignition"]):
-                ax.annotate(f"T/W {tw:.2f}", (bar.get_x() + bar.get_width() / 2, bar.get_height()),
-                            ha="center", va="bottom", fontsize=7)
+        if j == 0:
+            tws = entry.get("thrust_to_weight_at_ignition", [None] * n)
+            for bar, tw, mu in zip(drawn, tws, entry["mass_ratios"]):
+                # mu = 1 is a stage the optimum dropped: say so rather than leave an empty slot.
+                text = "dropped" if mu <= 1.0 + 1e-9 else (f"T/W {tw:.2f}" if tw is not None else None)
+                if text:
+                    ax.annotate(text, (bar.get_x() + bar.get_width() / 2, bar.get_height()),
+                                ha="center", va="bottom", fontsize=7)
     ax.set_xticks(np.arange(n) + 0.4 - width / 2, names)
     ax.set_ylabel("stage gross mass, t" if with_mass else "stage weight / payload weight")
     ax.set_title(f"staging for {summary['required_delta_v_mps']:,.0f} m/s"
@@ -180,7 +184,10 @@ def staging_figures(summary: Mapping[str, Any]) -> dict[str, Any]:
     isp, beta = summary["isp_s"], summary["structural_ratio"]
     dv_max = summary["max_delta_v_mps"]
     dv_req = summary["required_delta_v_mps"]
-    dvs = np.linspace(0.2, 0.97, 60) * dv_max
+    # Up to twice the required delta-v: beyond it w_tot,1 grows by orders of magnitude and
+    # would flatten the region of the design.
+    lo = min(0.2 * dv_max, 0.5 * dv_req)
+    dvs = np.linspace(lo, max(min(0.97 * dv_max, 2.0 * dv_req), 1.5 * lo), 60)
     totals, feasible = [], []
     for dv in dvs:
         sol = lagrange_staging(float(dv), isp, beta)
