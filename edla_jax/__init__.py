@@ -92,7 +92,10 @@ if TYPE_CHECKING:
     from .theory import equal_stage_staging as equal_stage_staging
     from .theory import ideal_velocity_increment_mps as ideal_velocity_increment_mps
     from .theory import lagrange_staging as lagrange_staging
+    from .theory import StagingConstraints as StagingConstraints
     from .theory import StagingSolution as StagingSolution
+    from .theory import bounded_lagrange_staging as bounded_lagrange_staging
+    from .theory import thrust_to_weight_at_ignition as thrust_to_weight_at_ignition
     from .theory import tsiolkovsky_delta_v_mps as tsiolkovsky_delta_v_mps
     from .theory import two_stage_staging as two_stage_staging
     from .guidance import AbstractGuidanceLaw as AbstractGuidanceLaw
@@ -243,7 +246,10 @@ _SUBPACKAGE_OF = {
     "equal_stage_staging": "theory",
     "ideal_velocity_increment_mps": "theory",
     "lagrange_staging": "theory",
+    "StagingConstraints": "theory",
     "StagingSolution": "theory",
+    "bounded_lagrange_staging": "theory",
+    "thrust_to_weight_at_ignition": "theory",
     "tsiolkovsky_delta_v_mps": "theory",
     "two_stage_staging": "theory",
     "AbstractGuidanceLaw": "guidance",

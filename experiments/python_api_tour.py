@@ -105,9 +105,15 @@ def saturn_v_staging() -> str:
     beta = [130000.0 / (130000.0 + 2160000.0), 40100.0 / (40100.0 + 456100.0), 13500.0 / (13500.0 + 109500.0)]
     exact = ej.lagrange_staging(9490.0, isp, beta)
     bounded = ej.gradient_staging(9490.0, isp, beta)
+    # Thrust-to-weight at each ignition (F-1s and J-2s, 47 t payload): the S-II's engines
+    # cannot lift the whole vehicle, so the S-IC comes back.
+    limits = ej.StagingConstraints(47000.0, thrust_N=[34.0e6, 5.1e6, 1.0e6], min_thrust_to_weight=[1.15, 0.75, 0.5])
+    limited = ej.gradient_staging(9490.0, isp, beta, constraints=limits)
     mu = ", ".join(f"{m:.4f}" for m in np.asarray(bounded.mass_ratios))
+    mu_limited = ", ".join(f"{m:.4f}" for m in np.asarray(limited.mass_ratios))
     return (f"Saturn V-like staging: total-to-payload {float(bounded.total_to_payload):.3f} at mass ratios [{mu}] "
-            f"(the Lagrange optimum is {'feasible' if bool(exact.feasible) else 'infeasible: a stage of negative mass'})")
+            f"(the Lagrange optimum is {'feasible' if bool(exact.feasible) else 'infeasible: a stage of negative mass'}); "
+            f"with thrust-to-weight limits {float(limited.total_to_payload):.3f} at [{mu_limited}]")
 
 
 def saturn_v_ascent() -> str:
