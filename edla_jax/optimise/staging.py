@@ -90,7 +90,7 @@ def gradient_staging(
             precision) or ``"adam"`` (``learning_rate``; slower, less precise).
         constraints: bounds on thrust-to-weight at ignition and on stage masses
             (:class:`~edla_jax.theory.StagingConstraints`); the result's ``feasible`` does
-            not check them (:func:`edla_jax.theory.StagingConstraints.rows` does).
+            not check them (:meth:`edla_jax.theory.StagingConstraints.rows` does).
     """
     if method not in ("lbfgs", "adam"):
         raise ValueError(f"method: expected 'lbfgs' or 'adam', got {method!r}")
