@@ -366,25 +366,25 @@ def schema_names() -> set[str]:
     return names
 
 
-def _resolves(tables, parts: list[str]) -> int:
-    """How many leading parts of a dotted key name a path in ``tables`` (a key of a
-    dict may itself contain dots, as ``dispersion.vary``'s do)."""
-    best, node, i = 0, tables, 0
-    while i < len(parts):
+def _unresolved(tables, key: str) -> str:
+    """The part of a dotted key that names no path in ``tables``: "" when all of it does.
+    A key of a table may itself hold dots and brackets (``dispersion.vary``'s keys are
+    config keys), and a list item is written ``stages.1`` or ``stages[1]``."""
+    node, rest = tables, key
+    while rest:
         if isinstance(node, dict):
-            for j in range(len(parts), i, -1):
-                name = ".".join(parts[i:j])
-                if name in node:
-                    node, i = node[name], j
-                    break
-            else:
-                return best
-        elif isinstance(node, list) and parts[i].isdigit() and int(parts[i]) < len(node):
-            node, i = node[int(parts[i])], i + 1
+            names = sorted((k for k in node if rest == k or rest.startswith((k + ".", k + "["))), key=len)
+            if not names:
+                return rest
+            node, rest = node[names[-1]], rest[len(names[-1]):].lstrip(".")
+        elif isinstance(node, list):
+            m = re.match(r"\[(\d+)\]|(\d+)(?=$|[.\[])", rest)
+            if m is None or int(m[1] or m[2]) >= len(node):
+                return rest
+            node, rest = node[int(m[1] or m[2])], rest[m.end():].lstrip(".")
         else:
-            return best
-        best = i
-    return best
+            return rest
+    return ""
 
 
 def _printable(text: str) -> str:
@@ -415,17 +415,17 @@ def judge(rc: int, out: str, err: str, path: Path, mutant: Mutant, names: set[st
         m = _LINE.match(line)
         assert m is not None, f"not a one-line error naming the file: {line!r}"
         assert m["file"] == str(path), line
+        assert not re.search(r"one of:?\s*(\)|$)", line), f"an empty list of what was expected: {line!r}"
         key = m["key"]
         if key is None:
             continue  # about the file itself (empty, not UTF-8, not TOML)
         assert key.strip(), line
         if mutant.tables is None:
             continue  # a key from the parser (the too-deep nesting of a valid-looking file)
-        parts = re.sub(r"\[(\d+)\]", r".\1", key).split(".")  # list items as stages.1 or stages[1]
-        known = _resolves(_printable_keys(mutant.tables), parts)
-        rest = parts[known:]
-        # The key is in the mutant, or the rest of it is a key of the schema (a required
+        rest = _unresolved(_printable_keys(mutant.tables), key)
+        # The key is in the mutant, or what is left of it is keys of the schema (a required
         # key that is missing, a key that another names) below a part that is.
-        assert not rest or all(p in names or p.isdigit() for p in rest), (
+        parts = [p for p in re.split(r"[.\[\]]", rest) if p]
+        assert all(p in names or p.isdigit() for p in parts), (
             f"the key {key!r} names nothing in the mutant or the schema: {line!r}")
     return "rejected"

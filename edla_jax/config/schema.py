@@ -9,6 +9,8 @@ boolean), and :func:`validate_model` turns pydantic's errors into a
 from __future__ import annotations
 
 import difflib
+import types
+import typing
 from pathlib import Path
 from typing import Any
 
@@ -81,21 +83,44 @@ class BadValue(ValueError):
 
 
 def _fields_of(model: type[BaseModel], loc: tuple) -> list[str]:
-    """Field names of the table at ``loc`` (for 'did you mean' suggestions)."""
+    """Field names of the table at ``loc`` (for 'did you mean' suggestions); ``loc``
+    walks through fields, list items and the keys of string-keyed tables (such as
+    ``dispersion.vary``'s entries)."""
+    annotations: list = [model]
     for part in loc:
-        if isinstance(part, int):
-            continue
-        field = model.model_fields.get(part)
-        if field is None:
+        annotations = [step for a in annotations for step in _step(a, part)]
+        if not annotations:
             return []
-        annotation = field.annotation
-        args = getattr(annotation, "__args__", ())
-        candidates = [annotation, *args]
-        nxt = next((c for c in candidates if isinstance(c, type) and issubclass(c, BaseModel)), None)
-        if nxt is None:
-            return []
-        model = nxt
-    return list(model.model_fields)
+    for annotation in annotations:
+        for candidate in _alternatives(annotation):
+            if isinstance(candidate, type) and issubclass(candidate, BaseModel):
+                return list(candidate.model_fields)
+    return []
+
+
+def _alternatives(annotation) -> list:
+    """The types an annotation may be: the members of a union (an optional table), or itself."""
+    if typing.get_origin(annotation) is typing.Annotated:
+        return _alternatives(typing.get_args(annotation)[0])
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        return [t for arg in typing.get_args(annotation) for t in _alternatives(arg)]
+    return [annotation]
+
+
+def _step(annotation, part) -> list:
+    """The annotations of the value at ``part`` inside a value of ``annotation``."""
+    out = []
+    for candidate in _alternatives(annotation):
+        origin, args = typing.get_origin(candidate), typing.get_args(candidate)
+        if isinstance(candidate, type) and issubclass(candidate, BaseModel) and isinstance(part, str):
+            field = candidate.model_fields.get(part)
+            if field is not None:
+                out.append(field.annotation)
+        elif origin in (list, tuple) and isinstance(part, int) and args:
+            out.append(args[0])
+        elif origin is dict and isinstance(part, str) and len(args) == 2:
+            out.append(args[1])
+    return out
 
 
 def _describe(error: dict, root: type[BaseModel]) -> tuple[str, str]:
@@ -109,7 +134,8 @@ def _describe(error: dict, root: type[BaseModel]) -> tuple[str, str]:
     if kind == "extra_forbidden":
         known = _fields_of(root, loc[:-1])
         near = difflib.get_close_matches(str(loc[-1]), known, n=1)
-        hint = f" (did you mean '{near[0]}'?)" if near else f" (expected one of: {', '.join(known)})"
+        hint = (f" (did you mean '{near[0]}'?)" if near else f" (expected one of: {', '.join(known)})" if known
+                else "")
         return key, f"unknown key{hint}"
     if kind == "literal_error":
         return key, f"expected one of {ctx.get('expected')}, got {got!r}"

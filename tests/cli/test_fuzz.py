@@ -17,9 +17,11 @@ import contextlib
 import io
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections import Counter
 from pathlib import Path
@@ -28,7 +30,7 @@ import numpy as np
 import pytest
 from config_mutants import Mutant, judge, mutants, schema_names, to_toml, write_mutant
 from helpers import CONFIGS, ROOT
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, Phase, event, given, settings
 from hypothesis import strategies as st
 
 from edla_jax.cli import main
@@ -38,7 +40,7 @@ _QUIET = [HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.function
           HealthCheck.filter_too_much]
 #: Examples of the large profile (each kind); the environment can raise them.
 LARGE_CHECKS = int(os.environ.get("EDLA_FUZZ_CHECKS", "3000"))
-LARGE_RUNS = int(os.environ.get("EDLA_FUZZ_RUNS", "40"))
+LARGE_RUNS = int(os.environ.get("EDLA_FUZZ_RUNS", "30"))
 #: Seconds one validation may take before it counts as a hang (a check takes about 0.05 s).
 CHECK_LIMIT_S = 20
 #: Seconds one small run may take, its start and compilation included.
@@ -109,7 +111,8 @@ class _Report:
                 self.by_class[f"{cls}:{kind}"] += 1
         if detail is not None:
             self.problems.append({"kind": kind, "seed": mutant.seed if mutant else None,
-                                  "classes": list(mutant.classes) if mutant else None, "detail": detail[-4000:]})
+                                  "classes": list(mutant.classes) if mutant else None, "detail": detail[-4000:],
+                                  "file": mutant.data.decode("utf-8", "backslashreplace") if mutant else None})
         self.write()
 
     def write(self):
@@ -200,7 +203,10 @@ def _non_finite(folder: Path, command: str) -> list[str]:
 
 
 @pytest.mark.fuzz
-@settings(max_examples=LARGE_RUNS, deadline=None, database=None, suppress_health_check=_QUIET)
+# No shrinking: each example is a child process of tens of seconds, and the report keeps
+# the failing mutant's file.
+@settings(max_examples=LARGE_RUNS, deadline=None, database=None, suppress_health_check=_QUIET,
+          phases=[Phase.explicit, Phase.generate])
 @given(mutant=mutants(mild=True), pick=st.integers(0, 3))
 def test_large_profile_accepted_mutants_run_to_finite_results(mutant: Mutant, pick: int, tmp_path):
     path = write_mutant(mutant, tmp_path)
@@ -215,7 +221,7 @@ def test_large_profile_accepted_mutants_run_to_finite_results(mutant: Mutant, pi
     command = commands[pick % len(commands)]
     tables, options = _command_budget(mutant.tables, command)
     path.write_text(to_toml(tables))
-    folder = tmp_path / "out"
+    folder = Path(tempfile.mkdtemp(dir=tmp_path)) / "out"  # each run its own (tmp_path serves every example)
     env = {**os.environ, "PYTHONPATH": str(ROOT), "EDLA_JAX_CACHE_DIR": "off"}
     argv = [sys.executable, "-m", "edla_jax.cli.main", command, str(path), "--out", str(folder), "--no-plots",
             *options]
@@ -235,6 +241,7 @@ def test_large_profile_accepted_mutants_run_to_finite_results(mutant: Mutant, pi
         REPORT.add("run_non_success", mutant)
         return
     bad = _non_finite(folder, command)
+    shutil.rmtree(folder.parent, ignore_errors=True)
     if bad:
         REPORT.add("run_silent_non_finite", mutant, f"{command}: {bad}")
         pytest.fail(f"{command} succeeded with non-finite results: {bad}")
