@@ -63,6 +63,25 @@ def test_the_writer_gives_back_every_shipped_config():
         assert tomllib.loads(to_toml(tables)) == tables, path.name
 
 
+def test_the_judge_refuses_what_is_not_a_clean_answer(tmp_path):
+    mutant = Mutant("apollo10.toml", b"", ("deleted_key",), {"vehicle": {"mass_kg": 1.0}, "dispersion": {
+        "vary": {"initial.flight_path_deg": {"std": 1.0}}}})
+    path = tmp_path / "c.toml"
+    good = f"edla-jax: error: {path}: key 'vehicle.mass_kg': expected a number > 0, got -1\n"
+    assert judge(2, "", good, path, mutant, NAMES) == "rejected"
+    assert judge(2, "", f"edla-jax: error: {path}: key 'initial': missing required key\n", path, mutant,
+                 NAMES) == "rejected"
+    assert judge(2, "", f"edla-jax: error: {path}: key 'dispersion.vary.initial.flight_path_deg.distribution': "
+                 "missing required key\n", path, mutant, NAMES) == "rejected"
+    for rc, err in ((1, "Traceback (most recent call last):\n  ...\nValueError: x\n"),
+                    (1, good), (2, "edla-jax: error: something\nwent wrong\n"),
+                    (2, f"edla-jax: error: {path}: key 'vehicle.mas_kgg': unknown key\n"),
+                    (2, f"edla-jax: error: {path}: key 'vehicle.x': unknown key (expected one of: )\n"),
+                    (2, f"edla-jax: error: other.toml: key 'vehicle.mass_kg': expected a number\n")):
+        with pytest.raises(AssertionError):
+            judge(rc, "", err, path, mutant, NAMES)
+
+
 @settings(max_examples=500, derandomize=True, deadline=None, database=None, suppress_health_check=_QUIET)
 @given(mutant=mutants())
 def test_every_mutant_is_refused_in_one_line_per_key_or_accepted(mutant: Mutant, tmp_path):
