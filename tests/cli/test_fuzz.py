@@ -18,6 +18,7 @@ import io
 import json
 import os
 import shutil
+import resource
 import signal
 import subprocess
 import sys
@@ -43,8 +44,11 @@ LARGE_CHECKS = int(os.environ.get("EDLA_FUZZ_CHECKS", "3000"))
 LARGE_RUNS = int(os.environ.get("EDLA_FUZZ_RUNS", "30"))
 #: Seconds one validation may take before it counts as a hang (a check takes about 0.05 s).
 CHECK_LIMIT_S = 20
-#: Seconds one small run may take, its start and compilation included.
-RUN_LIMIT_S = 300
+#: CPU seconds one small run may take, its start and compilation included: a loop that
+#: does not end spends CPU, and CPU time does not grow when the machine is shared.
+RUN_CPU_LIMIT_S = 300
+#: Wall-clock seconds, for a run that waits forever without spending CPU.
+RUN_WALL_LIMIT_S = 1200
 
 
 def check(path: Path) -> tuple[int, str, str]:
@@ -244,11 +248,18 @@ def test_large_profile_accepted_mutants_run_to_finite_results(mutant: Mutant, pi
     env = {**os.environ, "PYTHONPATH": str(ROOT), "EDLA_JAX_CACHE_DIR": "off"}
     argv = [sys.executable, "-m", "edla_jax.cli.main", command, str(path), "--out", str(folder), "--no-plots",
             *options]
+    def cpu_limit():
+        resource.setrlimit(resource.RLIMIT_CPU, (RUN_CPU_LIMIT_S, RUN_CPU_LIMIT_S + 10))
+
     try:
-        run = subprocess.run(argv, capture_output=True, text=True, timeout=RUN_LIMIT_S, env=env, cwd=tmp_path)
+        run = subprocess.run(argv, capture_output=True, text=True, timeout=RUN_WALL_LIMIT_S, env=env, cwd=tmp_path,
+                             preexec_fn=cpu_limit)
     except subprocess.TimeoutExpired:
-        REPORT.add("run_hang", mutant, f"{command}: no end in {RUN_LIMIT_S} s")
+        REPORT.add("run_hang", mutant, f"{command}: no end in {RUN_WALL_LIMIT_S} s")
         raise
+    if run.returncode in (-signal.SIGXCPU, -signal.SIGKILL):
+        REPORT.add("run_hang", mutant, f"{command}: more than {RUN_CPU_LIMIT_S} CPU seconds")
+        pytest.fail(f"{command} ran past {RUN_CPU_LIMIT_S} CPU seconds")
     if "Traceback" in run.stderr or run.returncode not in (0, 1, 2):
         REPORT.add("run_crash", mutant, f"{command} exit {run.returncode}: {run.stderr}")
         pytest.fail(f"{command} crashed: {run.stderr[-3000:]}")
