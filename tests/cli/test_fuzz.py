@@ -18,7 +18,6 @@ import io
 import json
 import os
 import shutil
-import resource
 import signal
 import subprocess
 import sys
@@ -246,14 +245,13 @@ def test_large_profile_accepted_mutants_run_to_finite_results(mutant: Mutant, pi
     path.write_text(to_toml(tables))
     folder = Path(tempfile.mkdtemp(dir=tmp_path)) / "out"  # each run its own (tmp_path serves every example)
     env = {**os.environ, "PYTHONPATH": str(ROOT), "EDLA_JAX_CACHE_DIR": "off"}
-    argv = [sys.executable, "-m", "edla_jax.cli.main", command, str(path), "--out", str(folder), "--no-plots",
-            *options]
-    def cpu_limit():
-        resource.setrlimit(resource.RLIMIT_CPU, (RUN_CPU_LIMIT_S, RUN_CPU_LIMIT_S + 10))
-
+    # The child limits its own CPU time before it starts the command (a preexec_fn would
+    # fork this process, whose JAX threads make a fork unsafe).
+    start = (f"import resource, sys; resource.setrlimit(resource.RLIMIT_CPU, ({RUN_CPU_LIMIT_S}, "
+             f"{RUN_CPU_LIMIT_S + 10})); from edla_jax.cli import main; sys.exit(main())")
+    argv = [sys.executable, "-c", start, command, str(path), "--out", str(folder), "--no-plots", *options]
     try:
-        run = subprocess.run(argv, capture_output=True, text=True, timeout=RUN_WALL_LIMIT_S, env=env, cwd=tmp_path,
-                             preexec_fn=cpu_limit)
+        run = subprocess.run(argv, capture_output=True, text=True, timeout=RUN_WALL_LIMIT_S, env=env, cwd=tmp_path)
     except subprocess.TimeoutExpired:
         REPORT.add("run_hang", mutant, f"{command}: no end in {RUN_WALL_LIMIT_S} s")
         raise
