@@ -41,6 +41,9 @@ _QUIET = [HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.function
 #: Examples of the large profile (each kind); the environment can raise them.
 LARGE_CHECKS = int(os.environ.get("EDLA_FUZZ_CHECKS", "3000"))
 LARGE_RUNS = int(os.environ.get("EDLA_FUZZ_RUNS", "30"))
+#: The shipped configs the large profile starts from (all by default), as a comma-separated
+#: list of file names: a nightly run can dwell on one command's configs.
+LARGE_SEEDS = [CONFIGS / n.strip() for n in os.environ.get("EDLA_FUZZ_SEEDS", "").split(",") if n.strip()] or None
 #: Seconds one validation may take before it counts as a hang (a check takes about 0.05 s).
 CHECK_LIMIT_S = 20
 #: CPU seconds one small run may take, its start and compilation included: a loop that
@@ -151,7 +154,7 @@ REPORT = _Report()
 
 @pytest.mark.fuzz
 @settings(max_examples=LARGE_CHECKS, deadline=None, database=None, suppress_health_check=_QUIET)
-@given(mutant=mutants())
+@given(mutant=mutants(LARGE_SEEDS))
 def test_large_profile_every_mutant_is_refused_or_accepted(mutant: Mutant, tmp_path):
     path = write_mutant(mutant, tmp_path)
     try:
@@ -229,7 +232,7 @@ def _non_finite(folder: Path, command: str) -> list[str]:
 # the failing mutant's file.
 @settings(max_examples=LARGE_RUNS, deadline=None, database=None, suppress_health_check=_QUIET,
           phases=[Phase.explicit, Phase.generate])
-@given(mutant=mutants(mild=True), pick=st.integers(0, 3))
+@given(mutant=mutants(LARGE_SEEDS, mild=True), pick=st.integers(0, 3))
 def test_large_profile_accepted_mutants_run_to_finite_results(mutant: Mutant, pick: int, tmp_path):
     path = write_mutant(mutant, tmp_path)
     rc, out, _ = check(path)
