@@ -7,8 +7,9 @@ process through ``edla-jax check``, the entry the commands' own validation share
 hypothesis derandomised so that CI is deterministic. The large profile (``pytest -m
 fuzz``) validates thousands of fresh mutants, each under a time limit, and flies accepted
 mutants through the real commands in a child process with small budgets and a time limit,
-checking their files for silent non-finite values. Its counts are written as JSON to
-``EDLA_FUZZ_REPORT`` (default: ``fuzz_report.json`` in pytest's base temporary folder).
+checking their files for silent non-finite values. Its counts (by outcome and by mutation
+class) and every problem's file are written as JSON to the file ``EDLA_FUZZ_REPORT``
+names, after every case, so that a stopped run keeps them.
 """
 
 from __future__ import annotations
