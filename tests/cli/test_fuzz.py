@@ -45,6 +45,9 @@ LARGE_RUNS = int(os.environ.get("EDLA_FUZZ_RUNS", "30"))
 #: The shipped configs the large profile starts from (all by default), as a comma-separated
 #: list of file names: a nightly run can dwell on one command's configs.
 LARGE_SEEDS = [CONFIGS / n.strip() for n in os.environ.get("EDLA_FUZZ_SEEDS", "").split(",") if n.strip()] or None
+#: Which mutants are flown: "mild" ones (a number rescaled, a key deleted: most are
+#: accepted) or "all" kinds (most are refused, in a twentieth of a second each).
+RUN_MILD = os.environ.get("EDLA_FUZZ_RUN_MUTANTS", "mild") == "mild"
 #: Seconds one validation may take before it counts as a hang (a check takes about 0.05 s).
 CHECK_LIMIT_S = 20
 #: CPU seconds one small run may take, its start and compilation included: a loop that
@@ -233,7 +236,7 @@ def _non_finite(folder: Path, command: str) -> list[str]:
 # the failing mutant's file.
 @settings(max_examples=LARGE_RUNS, deadline=None, database=None, suppress_health_check=_QUIET,
           phases=[Phase.explicit, Phase.generate])
-@given(mutant=mutants(LARGE_SEEDS, mild=True), pick=st.integers(0, 3))
+@given(mutant=mutants(LARGE_SEEDS, mild=RUN_MILD), pick=st.integers(0, 3))
 def test_large_profile_accepted_mutants_run_to_finite_results(mutant: Mutant, pick: int, tmp_path):
     path = write_mutant(mutant, tmp_path)
     rc, out, _ = check(path)
