@@ -10,7 +10,6 @@ file gives them (in the config's ``initial.frame``, at its altitude or radius).
 from __future__ import annotations
 
 import os
-
 from typing import Literal
 
 import numpy as np
@@ -307,6 +306,14 @@ def _machine_memory_bytes() -> int | None:
         return None
 
 
+def _saved_points(cfg: Config, spec: DispersionSpec) -> int | None:
+    """Saved points per flight of an adaptive (diffrax) batch, or None for a batch that
+    keeps only its states (fixed-step or guided)."""
+    if spec.integrator == "diffrax" and cfg.guidance is None:
+        return int(cfg.termination.max_time_s / cfg.simulation.save_dt_s) + 1
+    return None
+
+
 def dispersion_memory_bytes(cfg: Config, spec: DispersionSpec, model: DispersionModel) -> tuple[int, int]:
     """The memory a dispersion needs, bytes: ``(one batch of flights, the run's sample
     rows on the host)``. A batch of the adaptive integrator carries every sample's saved
@@ -316,11 +323,8 @@ def dispersion_memory_bytes(cfg: Config, spec: DispersionSpec, model: Dispersion
     nodes, envelope levels, outcomes) stays on the host until the summary is written."""
     wind_nodes = 0 if model.wind is None else 2 * model.wind.num_nodes
     row = 8 * (len(model.keys) + model.num_density_nodes + wind_nodes + spec.envelope_levels) + SAMPLE_ROW_BASE_BYTES
-    if spec.integrator == "diffrax" and cfg.guidance is None:
-        points = int(cfg.termination.max_time_s / cfg.simulation.save_dt_s) + 1
-        batch = spec.batch_size * points * DIFFRAX_BYTES_PER_SAVED_POINT
-    else:
-        batch = spec.batch_size * row
+    points = _saved_points(cfg, spec)
+    batch = spec.batch_size * (row if points is None else points * DIFFRAX_BYTES_PER_SAVED_POINT)
     return batch, spec.samples * row
 
 
@@ -338,9 +342,9 @@ def check_dispersion_memory(cfg: Config, spec: DispersionSpec, model: Dispersion
     where = (f"half this machine's {machine / 2**30:.1f} GiB" if limit_bytes is None
              else f"the limit of {limit / 2**30:.3g} GiB")
     if batch > limit:
-        how = (f"{spec.batch_size} flights x {int(cfg.termination.max_time_s / cfg.simulation.save_dt_s) + 1} saved "
-               f"points (termination.max_time_s / simulation.save_dt_s)"
-               if spec.integrator == "diffrax" and cfg.guidance is None else f"{spec.batch_size} flights")
+        points = _saved_points(cfg, spec)
+        how = (f"{spec.batch_size} flights" if points is None else
+               f"{spec.batch_size} flights x {points} saved points (termination.max_time_s / simulation.save_dt_s)")
         raise ConfigError(cfg.source, "dispersion.batch_size",
                           f"a batch whose flights fit in memory: {how} need about {batch / 2**30:.3g} GiB, above {where} "
                           f"(use a smaller batch_size, a coarser simulation.save_dt_s or integrator = \"rk4\")")

@@ -90,11 +90,17 @@ def terminal_event_functions(problem_of) -> tuple[dict, dict]:
     return cond_fns, directions
 
 
+def event_root_finder() -> optx.Newton:
+    """The root finder that locates a terminal event inside its step, for every adaptive
+    integration: Newton's method to 1e-12, so that the event time (and its derivative, by
+    the implicit function theorem) is that of the dense solution's crossing, not of a
+    loose iterate."""
+    return optx.Newton(rtol=1e-12, atol=1e-12)
+
+
 def _events() -> diffrax.Event:
     cond_fns, directions = terminal_event_functions(lambda args: args)
-    return diffrax.Event(
-        cond_fns, root_finder=optx.Newton(rtol=1e-12, atol=1e-12), direction=directions
-    )
+    return diffrax.Event(cond_fns, root_finder=event_root_finder(), direction=directions)
 
 
 def _rk4_propagate(field, args, t0: Array, y0: Array, tau: Array, substeps: int = 8) -> Array:

@@ -44,12 +44,12 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import optimistix as optx
 from jax import Array
 
 from ..dynamics import DYNAMICS_MODELS, GAMMA, LAT, MASS, PSI, STATE_SIZE, H, SpecificForce, V
 from ..models import AbstractAero, AbstractAtmosphere, Planet, dynamic_pressure_Pa, mach_number, real_field
 from ..models.constants import G0_STANDARD_MPS2
+from .adaptive import event_root_finder
 from .controls import Schedule
 from .status import AscentStatus
 
@@ -369,7 +369,7 @@ def _events() -> diffrax.Event:
 
     return diffrax.Event(
         {"burnout": burnout, "orbit": orbit, "crash": crash, "non_finite": non_finite},
-        root_finder=optx.Newton(rtol=1e-12, atol=1e-12),
+        root_finder=event_root_finder(),
         direction={"burnout": False, "orbit": False, "crash": False, "non_finite": None},
     )
 

@@ -32,13 +32,19 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import optimistix as optx
 from jax import Array
 from jax.typing import ArrayLike
 
 from ..dynamics import DYNAMICS_MODELS, LAT, MASS, STATE_SIZE, H, V
 from ..models import Vehicle, dynamic_pressure_Pa, mach_number
-from .adaptive import Trajectory, _control_kinks_s, _refined_peaks, _status, terminal_event_functions
+from .adaptive import (
+    Trajectory,
+    _control_kinks_s,
+    _refined_peaks,
+    _status,
+    event_root_finder,
+    terminal_event_functions,
+)
 from .controls import ControlSchedules, constant_controls
 from .forces import FlightCondition, flight_condition
 from .outcome import peak_fields
@@ -435,7 +441,7 @@ def simulate_phases(problem: PhasedProblem, throw: bool = False) -> PhasedTrajec
     cond_fns, directions = terminal_event_functions(lambda args: args.problem.entry)
     cond_fns["trigger"] = lambda t, y, args, **kw: margin(t, y, args)
     directions["trigger"] = False
-    event = diffrax.Event(cond_fns, root_finder=optx.Newton(rtol=1e-12, atol=1e-12), direction=directions)
+    event = diffrax.Event(cond_fns, root_finder=event_root_finder(), direction=directions)
 
     y0 = jnp.concatenate([entry.initial_state, jnp.zeros(1)])
     start_condition = condition_at(0.0, y0, _LegArgs(problem, jnp.zeros(count), jnp.asarray(0, dtype=jnp.int32),

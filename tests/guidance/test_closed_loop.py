@@ -87,9 +87,11 @@ def test_simulate_flies_a_guidance_loop_instead_of_the_schedule(apollo, apollo_t
     flight = simulate(apollo, guidance=loop)
     assert isinstance(flight, G.GuidedFlight)
     assert flight.history is not None
-    # The schedule's 55 deg at t = 0 rolls to the command within the first step.
+    # The schedule's 55 deg at t = 0 rolls to the command within two steps (the deadbeat
+    # settling of the sampled roll): the mean |bank| is short of it by at most 5 deg x 2 s
+    # over the flight.
     np.testing.assert_allclose(flight.max_abs_bank_rad, bank, rtol=1e-12)
-    np.testing.assert_allclose(flight.mean_abs_bank_rad, bank, rtol=1e-4)
+    assert 0.0 <= bank - float(flight.mean_abs_bank_rad) <= math.radians(5.0) * 2.0 / float(flight.t_final_s)
 
 
 class ReversingLaw(G.AbstractGuidanceLaw):

@@ -10,18 +10,18 @@ The discrete decisions of the loop move continuously with the parameters: a bank
 is flown a fixed delay after the estimated moment the lateral error left the corridor,
 and the final-phase hold holds the bank interpolated to the moment the hold speed was
 crossed, so the corridor's width and the hold speed have derivatives like the final bank
-and the filter gain. The flown miss is still only piecewise smooth at the centimetre
-level: a last-bit change (another step, another CPU, another XLA fusion) moves isolated
-points of it by 0.01-0.3 m (measured on a 5e-6 rad grid of the final bank: about one
-point in five, each alone, its neighbours back on a line of slope within 1e-3 of the
-derivative), and a reversal whose switch moves from one cycle's estimate to the next
-cycle's makes a small step. A central difference that takes one such point is off by
-jump / 2h, which at small h is any number. Each derivative is therefore compared with the
-slope of a robust line through eleven flights at ``theta + k h`` (k = -5..5): the
-Theil-Sen slope, then a least-squares line through the points within 3 mm of it (the
-curvature moves them by < 0.1 mm over the span; an outlier by > 1 cm), with at least
-seven points kept. A wrong derivative cannot hide in that fit; a point that jumped cannot
-spoil it.
+and the filter gain. The flown miss is piecewise smooth: the attitude response's regimes (braking curve,
+deadbeat settling, rate and acceleration limits) and the corrector's bounds are kinks that
+the sampled flight crosses as a parameter changes, and a reversal whose switch moves from
+one cycle's estimate to the next cycle's makes a small step. Measured on a sample of the
+final bank: a quadratic through eleven flights 5e-7 rad apart has the forward-mode slope
+to 6e-7, with residuals of 1.5e-8 m; 5e-6 apart, it spans a kink and its slope is 3.5e-4
+off. Each derivative is therefore compared with the slope of a robust line through
+eleven flights at ``theta + k h`` (k = -5..5, h = 5e-7 in the units of SCALES): the
+Theil-Sen slope, then a least-squares line through the points within 3 mm of it (a jump
+that a point took would be centimetres; the change between neighbours is a few mm), with
+at least seven points kept. A wrong derivative cannot hide in that fit; a point that
+jumped cannot spoil it.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ SAMPLES = 4
 PARAMETERS = ("final_bank_rad", "filter_gain", "corridor.width_at_zero", "hold_speed_mps")
 SCALES = np.asarray([1.0, 1.0, 1000.0, 1000.0])  # rad, -, m, m/s
 #: The line fit's spacing in those units, and its offsets.
-LINE_STEP = 5e-6
+LINE_STEP = 5e-7
 OFFSETS = np.arange(-5, 6)
 #: A point farther than this from the robust line is an outlier (see the module docstring), m.
 OUTLIER_M = 3e-3
@@ -116,8 +116,8 @@ def test_the_miss_derivatives_with_respect_to_four_guidance_parameters_match_cen
     # the corridor and the hold speed too, whose decisions are continuous in them.
     assert np.all(np.abs(exact) > 1.0), exact
     assert np.all(kept >= 7), kept
-    # 1e-4: well above the line's own error (clean points are ~1e-6 m off a line of
-    # ~1e3 m per unit over a 5e-5 span: 1e-5 relative), well below a missed term.
+    # 1e-4: well above the line's own error (points ~1e-8 m off a line of ~1e3 m per unit
+    # over a 5e-6 span: 1e-5 relative), well below a missed term.
     np.testing.assert_allclose(exact, slopes, rtol=1e-4, atol=1e-2)
 
 

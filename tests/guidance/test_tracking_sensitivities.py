@@ -26,9 +26,9 @@ from edla_jax.guidance.reference_tracking import VerticalLiftProfile, _node_sens
 from edla_jax.models import great_circle_angle_rad
 from edla_jax.simulation import specific_energy_J_kg
 
-# The predictor's step of the law (reference_tracking's default): the derivatives and
-# the differences must be those of the same discrete prediction.
-DT_S, MAX_STEPS = 2.0, 2000
+# The predictor's step: the derivatives and the differences must be those of the same
+# discrete prediction. Half a second rather than the law's 2 s, for the kinks (below).
+DT_S, MAX_STEPS = 0.5, 4000
 
 #: (altitude m, speed m/s, flight-path angle deg): early, mid and late states of a
 #: lifting Apollo entry, inside the energies the reference tabulates.
@@ -40,9 +40,10 @@ NODES = ((62_000.0, 9_500.0, -1.0), (55_000.0, 6_500.0, -0.5), (40_000.0, 3_000.
 # range moves by kilometres per 1e-5 of vertical L/D, across many kinks. Central
 # differences at steps that span many kinks give the slope of the trend; forward mode
 # gives the slope between kinks, which differs from it by an amount of order the step:
-# measured 0.65 % at node 0 with the law's 2 s step (F1 and F2/F3 alike) and 0.15 % at
-# 0.5 s. The bound is 1 %: a wrong map from (h, gamma) to (D, dh/dt), a missing term or a
-# sign error is an error of order one.
+# at node 0 with the law's 2 s step, 0.65 % on one reference flight and 1.1 % on another
+# (the kinks are where the reference's table has its nodes), 0.15 % at 0.5 s. The bound is
+# 1 %: a wrong map from (h, gamma) to (D, dh/dt), a missing term or a sign error is an
+# error of order one.
 STEP_H_M, STEP_GAMMA_RAD, STEP_OFFSET = 10.0, 1e-4, 1e-4
 RELATIVE = 1e-2
 
