@@ -1,7 +1,7 @@
 """Configs: TOML files parsed once into validated tables (pydantic, one-line errors
 naming the file and the key), and the library objects those tables describe: the entry
-problem, the optimisation specs, the dispersion, the closed-loop guidance, the robust and
-batched problems, the ascent and staging inputs.
+problem, the optimisation specs, the dispersion, the closed-loop guidance and its tuning,
+the robust and batched problems, the ascent and staging inputs.
 
 This is the one place that knows TOML and pydantic. It may import every numeric layer
 (:mod:`edla_jax.models` ... :mod:`edla_jax.dispersion`); never the files, plots or command
@@ -74,6 +74,12 @@ from .robust import robust_dt_s as robust_dt_s
 from .robust import robust_options as robust_options
 from .robust import robust_statistics as robust_statistics
 from .robust import target_deg as target_deg
+from .tuning import CONFIG_PARAMETERS as CONFIG_PARAMETERS
+from .tuning import TuningConfig as TuningConfig
+from .tuning import TuningSetup as TuningSetup
+from .tuning import parse_tuning as parse_tuning
+from .tuning import resolved_values as resolved_values
+from .tuning import tuned_guidance_table as tuned_guidance_table
 from .schema import MAX_BATCH_SIZE as MAX_BATCH_SIZE
 from .schema import MAX_ITERATIONS as MAX_ITERATIONS
 from .schema import MAX_RK4_STEPS as MAX_RK4_STEPS

@@ -313,8 +313,8 @@ class TerminationConfig(Table):
 
 class Config(FileConfig):
     """A validated config. Tables of the later commands (objective, constraints,
-    optimiser, dispersion, robust, batch, staging, stages) are carried through unread by
-    ``simulate``; ``guidance`` is read by ``simulate`` and ``dispersion``
+    optimiser, dispersion, robust, tuning, batch, staging, stages) are carried through
+    unread by ``simulate``; ``guidance`` is read by ``simulate`` and ``dispersion``
     (:mod:`edla_jax.config.guidance`), ``phases`` and ``parachutes`` by ``simulate``
     (:mod:`edla_jax.config.phases`)."""
 
@@ -332,6 +332,7 @@ class Config(FileConfig):
     dispersion: Optional[dict[str, Any]] = None
     guidance: Optional[dict[str, Any]] = None
     robust: Optional[dict[str, Any]] = None
+    tuning: Optional[dict[str, Any]] = None
     batch: Optional[dict[str, Any]] = None
     staging: Optional[dict[str, Any]] = None
     stages: Optional[list[dict[str, Any]]] = None

@@ -34,6 +34,7 @@ from .tables import table_csv as table_csv
 from .tables import unit_of as unit_of
 from .tables import write_netcdf as write_netcdf
 from .tables import write_parquet as write_parquet
+from .toml_text import toml_text as toml_text
 from .writer import OutputFolderError as OutputFolderError
 from .writer import ResultWriter as ResultWriter
 from .writer import check_output_folder as check_output_folder

@@ -1,7 +1,8 @@
 """One function per command: a loaded config in, what the command writes out.
 
 ``run_simulate``, ``run_optimise`` (and ``run_robust``, ``run_optimise_batch`` for configs
-with ``[robust]`` or ``[batch]``), ``run_dispersion``, ``run_ascent``, ``run_staging`` (and
+with ``[robust]`` or ``[batch]``), ``run_dispersion``, ``run_guidance_tuning`` (``tune``),
+``run_ascent``, ``run_staging`` (and
 ``run_guided_flight``, what ``run_simulate`` runs for a config with ``[guidance]``) read
 a config's tables into the library's objects (:mod:`edla_jax.config`), call the library,
 and return the arrays and summary dicts of the command's files, writing nothing but the
@@ -32,5 +33,7 @@ from .robust import run_robust as run_robust
 from .samples import refly_sample as refly_sample
 from .samples import sample_problem as sample_problem
 from .samples import sample_table as sample_table
+from .tuning import TuningResult as TuningResult
+from .tuning import run_guidance_tuning as run_guidance_tuning
 from .simulate import SimulationResult as SimulationResult
 from .simulate import run_simulate as run_simulate
