@@ -39,6 +39,7 @@ __all__ = [
     "command_optimise",
     "command_simulate",
     "command_staging",
+    "command_tune",
 ]
 
 
@@ -125,6 +126,11 @@ def _entry_checks(config) -> list[str]:
     if config.dispersion is not None:
         parse_dispersion(config)
         commands.append("dispersion")
+    if config.tuning is not None:
+        from ..jobs.tuning import check_tuning
+
+        check_tuning(config)
+        commands.append("tune")
     return commands
 
 
@@ -368,6 +374,61 @@ def command_dispersion(args) -> int:
         print(f"{args.config}: guided ({g['law']}): {line}")
     print(f"results in {out.resolve()}")
     return 0
+
+
+def command_tune(args) -> int:
+    """``edla-jax tune CONFIG [--out DIR] [--iterations N] [--train-samples N]
+    [--validate-samples N] [--no-plots]``: ``summary.json``, ``history.csv``,
+    ``tuned_guidance.toml``, ``validation_samples.npz`` and the figures."""
+    config = load_config(args.config)
+    from ..jobs.tuning import check_tuning
+
+    overrides = dict(iterations=args.iterations, train_samples=args.train_samples,
+                     validate_samples=args.validate_samples)
+    check_tuning(config, **overrides)  # bad input: ConfigError (exit 2) before anything runs
+    from ..io import toml_text
+    from ..jobs import run_guidance_tuning
+    from ..plots import plot_tuning
+
+    out = Path(args.out)
+    result = run_guidance_tuning(config, progress=True, **overrides)
+    s = result.summary
+    comment = (f"The [guidance] table of {args.config} tuned by edla-jax tune ({s['optimisation']['status']} after "
+               f"{s['optimisation']['iterations']} iterations):\n"
+               + "\n".join(f"  {p['guidance_key']}: {p['config_before']:.6g} -> {p['config_after']:.6g} {p['config_unit']}"
+                           for p in s["parameters"].values())
+               + "\nPaste it over the config's [guidance] table.")
+    with ResultWriter(out) as w:
+        w.write_json("summary.json", s)
+        w.write_csv("history.csv", result.history_header, result.history)
+        w.write_text("tuned_guidance.toml", toml_text("guidance", result.guidance_table, comment))
+        if result.arrays:
+            w.write_npz("validation_samples.npz", result.arrays, compressed=True)
+        if not args.no_plots:
+            plot_tuning(result, w.path)
+    o, t = s["optimisation"], s["training"]
+    if o["message"]:
+        print(f"{args.config}: {o['message']}", file=sys.stderr)
+    changes = ", ".join(f"{n} {p['config_before']:.4g} -> {p['config_after']:.4g} {p['config_unit']}"
+                        for n, p in s["parameters"].items())
+    line = (f"{args.config}: tuning {o['status']} after {o['iterations']} iterations on {s['tuning']['train_samples']} "
+            f"samples ({s['wall_time_s']:.0f} s): {changes}; training q{s['tuning']['percentile']:g} miss "
+            f"{t['objective_before_m']:.0f} -> {t['objective_after_m']:.0f} m")
+    v = s["validation"]
+    if v is not None:
+        def stats(name):
+            x = v[name]
+            if x["miss_p99_m"] is None:
+                return f"{name}: no successful sample"
+            text = (f"{name} median {x['miss_median_m'] / 1e3:.3f} km, p99 {x['miss_p99_m'] / 1e3:.3f} km, "
+                    f"max {x['miss_max_m'] / 1e3:.3f} km")
+            if x["load_factor_exceedance"] is not None:
+                text += f", P(g > {x['load_factor_exceedance']['limit']:g}) {x['load_factor_exceedance']['probability']:.3g}"
+            return text + f", {x['failed']} failed"
+        line += f"; on {v['samples']} fresh samples: {stats('default')}; {stats('tuned')}"
+    print(line)
+    print(f"results in {out.resolve()}")
+    return 0 if o["status"] in ("converged", "max_iterations") else 1
 
 
 def command_staging(args) -> int:

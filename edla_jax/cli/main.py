@@ -110,6 +110,13 @@ def build_parser() -> argparse.ArgumentParser:
     dis.add_argument("--no-plots", action="store_true", help="write no PNG figures")
     tables(dis, "samples")
 
+    tun = command("tune", "robust tuning of the [guidance] law's parameters over the config's [tuning] and "
+                  "[dispersion] tables", _handler("command_tune"), "out/tune")
+    tun.add_argument("--iterations", type=int, default=None, help="override tuning.iterations")
+    tun.add_argument("--train-samples", type=int, default=None, help="override tuning.train_samples")
+    tun.add_argument("--validate-samples", type=int, default=None, help="override tuning.validate_samples (0: none)")
+    tun.add_argument("--no-plots", action="store_true", help="write no PNG figures")
+
     stg = command("staging", "optimal stage mass ratios for a required delta-v (section 3.5)",
                   _handler("command_staging"), "out/staging")
     stg.add_argument("--no-plots", action="store_true", help="write no PNG figures")
@@ -143,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run one command; ``argv`` defaults to the process's arguments (a console run, where
     the process is the command's own: only then are process-wide settings made)."""
     args = build_parser().parse_args(argv)
-    if argv is None and args.command == "dispersion":
+    if argv is None and args.command in ("dispersion", "tune"):
         _one_cpu_device_per_core()
     _enable_compilation_cache()
     from ..config import ConfigError

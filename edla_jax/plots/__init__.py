@@ -1,5 +1,6 @@
 """Figures (PNG, matplotlib's Agg canvas, never pyplot) of every command: trajectories,
-optimisations (nominal, robust, batched), dispersions, guided flights and dispersions,
+optimisations (nominal, robust, batched), dispersions, guided flights and dispersions and
+the tuning of their guidance,
 ascents and staging, and the
 lecture notes' figures regenerated from the theory. One style module sets the canvas, the
 DPI and the shared line styles.
@@ -26,6 +27,7 @@ from .lecture_figures import write_figures as write_figures
 from .optimise import plot_optimisation as plot_optimisation
 from .phases import plot_descent as plot_descent
 from .robust import plot_robust as plot_robust
+from .tuning import plot_tuning as plot_tuning
 from .style import DPI as DPI
 from .style import LIMIT_STYLE as LIMIT_STYLE
 from .style import new_figure as new_figure

@@ -24,7 +24,8 @@ def test_every_shipped_config_checks(config, capsys, tmp_path, monkeypatch):
 def test_the_commands_each_config_is_valid_for_are_named(capsys):
     for name, expected in (("apollo_robust", "simulate, optimise (robust), dispersion"),
                            ("shuttle_crossrange", "simulate, optimise"), ("saturn_v", "ascent, staging"),
-                           ("staging_saturn_v", "staging")):
+                           ("staging_saturn_v", "staging"),
+                           ("apollo10_guided", "simulate, dispersion, tune")):
         assert main(["check", str(ROOT / "configs" / f"{name}.toml")]) == 0
         assert capsys.readouterr().out.strip().endswith(f"valid for {expected}")
 
