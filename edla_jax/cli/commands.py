@@ -23,6 +23,7 @@ from ..config import (
     parse_batch,
     parse_dispersion,
     parse_guidance,
+    parse_tuning,
     read_optimise_tables,
     read_robust_spec,
     require_staging,
@@ -127,9 +128,7 @@ def _entry_checks(config) -> list[str]:
         parse_dispersion(config)
         commands.append("dispersion")
     if config.tuning is not None:
-        from ..jobs.tuning import check_tuning
-
-        check_tuning(config)
+        parse_tuning(config)
         commands.append("tune")
     return commands
 
@@ -381,11 +380,9 @@ def command_tune(args) -> int:
     [--validate-samples N] [--no-plots]``: ``summary.json``, ``history.csv``,
     ``tuned_guidance.toml``, ``validation_samples.npz`` and the figures."""
     config = load_config(args.config)
-    from ..jobs.tuning import check_tuning
-
     overrides = dict(iterations=args.iterations, train_samples=args.train_samples,
                      validate_samples=args.validate_samples)
-    check_tuning(config, **overrides)  # bad input: ConfigError (exit 2) before anything runs
+    parse_tuning(config, **overrides)  # bad input: ConfigError (exit 2) before anything runs
     from ..io import toml_text
     from ..jobs import run_guidance_tuning
     from ..plots import plot_tuning

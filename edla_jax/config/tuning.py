@@ -158,13 +158,33 @@ def _guidance_value(table: dict, key: str, default: float) -> float:
     return float(node)
 
 
-def parse_tuning(cfg: Config) -> TuningSetup:
-    """Validate ``[tuning]`` with ``[guidance]`` and ``[dispersion]``; raises
-    :class:`ConfigError` naming ``tuning.<key>`` (or the other table's key)."""
+def _check_override(cfg: Config, key: str, value: int | None, low: int, high: int) -> None:
+    if value is not None and not low <= value <= high:
+        flag = "--" + key.replace("_", "-")
+        raise ConfigError(cfg.source, f"tuning.{key}", f"an integer in {low} ... {high} (from {flag}), got {value}")
+
+
+def parse_tuning(cfg: Config, *, iterations: int | None = None, train_samples: int | None = None,
+                 validate_samples: int | None = None) -> TuningSetup:
+    """Validate ``[tuning]`` with ``[guidance]`` and ``[dispersion]``, with the command
+    line's overrides of ``tuning.iterations``, ``train_samples``, ``validate_samples``
+    applied; raises :class:`ConfigError` naming ``tuning.<key>`` (or the other table's key)."""
     source = cfg.source
     if cfg.tuning is None:
         raise ConfigError(source, "tuning", "a [tuning] table (parameters, bounds, ...)")
     spec = validate_model(TuningConfig, cfg.tuning, source, prefix="tuning")
+    _check_override(cfg, "iterations", iterations, 1, MAX_ITERATIONS)
+    _check_override(cfg, "train_samples", train_samples, 2, MAX_TRAIN_SAMPLES)
+    _check_override(cfg, "validate_samples", validate_samples, 0, MAX_SAMPLES)
+    update = {k: v for k, v in (("iterations", iterations), ("train_samples", train_samples),
+                                ("validate_samples", validate_samples)) if v is not None}
+    spec = spec.model_copy(update=update)
+    if spec.first_train_sample < spec.validate_samples:
+        # The validation flies samples 0 ... validate_samples - 1: training on any of
+        # them would validate the law on samples it was tuned on.
+        raise ConfigError(source, "tuning.first_train_sample",
+                          f"a first training sample >= validate_samples = {spec.validate_samples} (the validation "
+                          f"flies samples 0 ... {spec.validate_samples - 1}), got {spec.first_train_sample}")
     if cfg.guidance is None:
         raise ConfigError(source, "guidance", "a [guidance] table: the law a [tuning] tunes")
     if cfg.dispersion is None:

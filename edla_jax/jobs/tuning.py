@@ -26,11 +26,7 @@ import jax
 import numpy as np
 
 from ..config import (
-    MAX_ITERATIONS,
-    MAX_SAMPLES,
     Config,
-    ConfigError,
-    TuningSetup,
     build_problem,
     guidance_of,
     parse_dispersion,
@@ -40,7 +36,6 @@ from ..config import (
     resolved_values,
     tuned_guidance_table,
 )
-from ..config.tuning import MAX_TRAIN_SAMPLES
 from ..dispersion import MonteCarloResult, describe, exceedance, monte_carlo
 from ..guidance import GuidedSimulation
 from ..optimise import OptimisationResult, SolverOptions, build_guidance_tuning, tune_guidance
@@ -120,38 +115,12 @@ def validation_statistics(mc: MonteCarloResult, load_percentile: float, limit_g:
     return out
 
 
-def _check_override(cfg: Config, key: str, value: int | None, low: int, high: int, flag: str) -> None:
-    if value is not None and not low <= value <= high:
-        raise ConfigError(cfg.source, f"tuning.{key}", f"an integer in {low} ... {high} (from {flag}), got {value}")
-
-
-def check_tuning(cfg: Config, iterations: int | None = None, train_samples: int | None = None,
-                 validate_samples: int | None = None) -> TuningSetup:
-    """``[tuning]`` (:func:`edla_jax.config.parse_tuning`) with the command line's
-    overrides applied and checked; raises :class:`ConfigError` naming ``tuning.<key>``."""
-    setup = parse_tuning(cfg)
-    _check_override(cfg, "iterations", iterations, 1, MAX_ITERATIONS, "--iterations")
-    _check_override(cfg, "train_samples", train_samples, 2, MAX_TRAIN_SAMPLES, "--train-samples")
-    _check_override(cfg, "validate_samples", validate_samples, 0, MAX_SAMPLES, "--validate-samples")
-    update = {k: v for k, v in (("iterations", iterations), ("train_samples", train_samples),
-                                ("validate_samples", validate_samples)) if v is not None}
-    spec = setup.spec.model_copy(update=update)
-    if spec.first_train_sample < spec.validate_samples:
-        # Validation samples are 0 ... validate_samples - 1: training on any of them
-        # would validate the law on samples it was tuned on.
-        raise ConfigError(cfg.source, "tuning.first_train_sample",
-                          f"a first training sample >= validate_samples = {spec.validate_samples} (the validation "
-                          f"flies samples 0 ... {spec.validate_samples - 1}), got {spec.first_train_sample}")
-    return TuningSetup(spec=spec, guidance=setup.guidance, dispersion=setup.dispersion, parameters=setup.parameters,
-                       bounds=setup.bounds, max_load_factor_g=setup.max_load_factor_g)
-
-
 def run_guidance_tuning(cfg: Config, *, iterations: int | None = None, train_samples: int | None = None,
                         validate_samples: int | None = None, progress: bool = False) -> TuningResult:
     """Tune the config's guidance (see the module docstring); ``iterations``,
     ``train_samples``, ``validate_samples`` override the ``[tuning]`` keys."""
     start = time.perf_counter()
-    setup = check_tuning(cfg, iterations, train_samples, validate_samples)
+    setup = parse_tuning(cfg, iterations=iterations, train_samples=train_samples, validate_samples=validate_samples)
     spec = setup.spec
     problem = build_problem(cfg)
     loop = guidance_of(cfg, problem, setup.guidance)

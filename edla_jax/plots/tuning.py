@@ -6,7 +6,7 @@
 * ``tuning_convergence.png``: the training objective (the smoothed percentile of the
   training samples' miss, m) and the worst scaled violation per SQP iteration;
 * ``tuning_parameters.png``: each tuned parameter per iteration (in its ``[guidance]``
-  key's unit: degrees for an angle), its bounds dashed.
+  key's unit: degrees for an angle), its bounds in the title.
 
 The result drawn is a :class:`edla_jax.jobs.TuningResult`.
 """
@@ -66,7 +66,12 @@ def plot_tuning_convergence(result, path) -> None:
     ax1.set_ylabel(f"smoothed q{t['percentile']:g} of the miss (m)")
     ax1.set_title(f"training objective ({t['train_samples']} samples)")
     ax1.grid(True, alpha=0.3)
-    ax2.semilogy(it, np.maximum(rows[:, header.index("worst_violation")], 1e-16), "o-", color="tab:red")
+    violation = rows[:, header.index("worst_violation")]
+    if np.any(violation > 0.0):
+        ax2.semilogy(it, np.maximum(violation, 1e-16), "o-", color="tab:red")
+    else:
+        ax2.plot(it, violation, "o-", color="tab:red")
+        ax2.text(0.5, 0.6, "every iterate feasible", transform=ax2.transAxes, ha="center")
     ax2.set_xlabel("SQP iteration")
     ax2.set_ylabel("worst scaled violation")
     limit = t["max_load_factor_g"]
@@ -76,7 +81,7 @@ def plot_tuning_convergence(result, path) -> None:
 
 
 def plot_tuning_parameters(result, path) -> None:
-    """Each tuned parameter per iteration in its [guidance] key's unit, bounds dashed."""
+    """Each tuned parameter per iteration in its [guidance] key's unit, with its bounds."""
     params = result.summary["parameters"]
     names = list(result.names)
     k = len(names)
@@ -90,10 +95,10 @@ def plot_tuning_parameters(result, path) -> None:
         to_key = math.degrees if p["config_unit"] == "deg" and p["unit"] != "deg" else (lambda x: x)
         ax.plot(it, [to_key(x) for x in iterates[:, j]], "o-", label="iterate")
         ax.axhline(p["config_after"], color="tab:green", lw=1.0, label=f"tuned {p['config_after']:.4g}")
-        for bound in ("lower", "upper"):
-            if p[bound] is not None:
-                ax.axhline(to_key(p[bound]), color="0.4", ls="--", lw=1.0)
-        ax.set_title(f"{p['guidance_key']} ({p['config_unit']})", fontsize=9)
+        # The bounds are usually far from the iterates: named in the title, not drawn.
+        lo, hi = (("-inf" if p["lower"] is None else f"{to_key(p['lower']):.4g}"),
+                  ("inf" if p["upper"] is None else f"{to_key(p['upper']):.4g}"))
+        ax.set_title(f"{p['guidance_key']} ({p['config_unit']}), bounds [{lo}, {hi}]", fontsize=9)
         ax.set_xlabel("SQP iteration")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)

@@ -21,7 +21,6 @@ from edla_jax.config import (
     tuned_guidance_table,
 )
 from edla_jax.io import toml_text
-from edla_jax.jobs.tuning import check_tuning
 from edla_jax.optimise import TUNABLE_PARAMETERS
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -89,7 +88,7 @@ BAD = {
 def test_a_bad_value_is_one_error_naming_the_key(case):
     edit, key, expected = BAD[case]
     with pytest.raises(ConfigError) as err:
-        check_tuning(_config(edit))
+        parse_tuning(_config(edit))
     assert err.value.key == key, str(err.value)
     assert expected in str(err.value), str(err.value)
     assert not err.value.others
