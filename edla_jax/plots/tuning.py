@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from .style import new_figure, save_figure
 
@@ -62,6 +63,8 @@ def plot_tuning_convergence(result, path) -> None:
     fig = new_figure(11.0, 4.0)
     ax1, ax2 = fig.subplots(1, 2)
     ax1.plot(it, rows[:, header.index("objective_m")], "o-")
+    for ax in (ax1, ax2):
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax1.set_xlabel("SQP iteration")
     ax1.set_ylabel(f"smoothed q{t['percentile']:g} of the miss (m)")
     ax1.set_title(f"training objective ({t['train_samples']} samples)")
@@ -100,6 +103,7 @@ def plot_tuning_parameters(result, path) -> None:
                   ("inf" if p["upper"] is None else f"{to_key(p['upper']):.4g}"))
         ax.set_title(f"{p['guidance_key']} ({p['config_unit']}), bounds [{lo}, {hi}]", fontsize=9)
         ax.set_xlabel("SQP iteration")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
     for ax in axes[k:]:
