@@ -181,6 +181,8 @@ if TYPE_CHECKING:
     from .jobs import run_staging as run_staging
     from .jobs import SimulationResult as SimulationResult
     from .jobs import StagingResult as StagingResult
+    from .jobs import TuningResult as TuningResult
+    from .jobs import run_guidance_tuning as run_guidance_tuning
 
 # Each public name and the subpackage it lives in (the same names as above; a test
 # keeps the two lists equal).
@@ -335,6 +337,8 @@ _SUBPACKAGE_OF = {
     "run_staging": "jobs",
     "SimulationResult": "jobs",
     "StagingResult": "jobs",
+    "TuningResult": "jobs",
+    "run_guidance_tuning": "jobs",
 }
 
 __all__ = sorted(_SUBPACKAGE_OF)
