@@ -4,7 +4,9 @@ One TOML file can serve both commands: ``staging`` reads ``[staging]`` and ``[[s
 (``isp_s`` and ``structural_ratio`` — or the stage masses, from which β follows), ``ascent``
 reads ``[[stages]]`` (thrust, Isp, propellant and dry mass, drag area), ``[ascent]``,
 ``[launch]``, ``[guidance]`` and the environment tables ``[planet]``, ``[atmosphere]``,
-``[dynamics]``, ``[aero]`` of the entry config (the same tables). The
+``[dynamics]`` and ``[vehicle.aero]`` of the entry config (the same tables and names;
+the top-level ``[aero]`` of older ascent configs is still read, with a deprecation
+notice on stderr). The
 core ``Config`` is made for entry (it requires ``[vehicle]`` and ``[initial]``), so these
 files have their own top-level model. Every key is documented in ``docs/ascent.md``.
 
@@ -15,6 +17,7 @@ expectation), raised before anything is computed or written.
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 from typing import Any, Literal
 
@@ -133,6 +136,11 @@ class PitchTable(Table):
             raise BadValue("time_s", "[first, last] node times with last > first")
         if self.lower_deg > self.upper_deg:
             raise BadValue("lower_deg", "lower_deg <= upper_deg")
+        # One full turn at most: the library refuses larger angles as likely unit mistakes.
+        for name in ("thrust_angle_deg", "lower_deg", "upper_deg"):
+            value = getattr(self, name)
+            if any(abs(x) > 360.0 and math.isfinite(x) for x in (value if isinstance(value, list) else [value])):
+                raise BadValue(name, f"angles in degrees within [-360, 360] (got {value})")
         return self
 
 
@@ -168,13 +176,24 @@ class AscentConstraintsTable(Table):
     max_acceleration_g: float | None = Field(None, gt=0)
 
 
+class AscentVehicleTable(Table):
+    """``[vehicle]`` of an ascent config: its aerodynamics only (the stages hold the
+    masses, areas and engines)."""
+
+    aero: AeroConfig = AeroConfig(model="constant", drag_coefficient=0.3)
+
+
+#: The former spelling of ``[vehicle.aero]`` in an ascent config, still read.
+DEPRECATED_AERO_KEY = "aero"
+
+
 class AscentFileConfig(FileConfig):
     """A chapter-3 config (``staging`` and ``ascent``)."""
 
     planet: PlanetConfig = PlanetConfig()
     atmosphere: AtmosphereConfig = AtmosphereConfig()
     dynamics: DynamicsConfig = DynamicsConfig(model="nonrotating")
-    aero: AeroConfig = AeroConfig(model="constant", drag_coefficient=0.3)
+    vehicle: AscentVehicleTable = AscentVehicleTable()
     launch: LaunchTable = LaunchTable()
     guidance: GuidanceTable = GuidanceTable()
     ascent: AscentTable | None = None
@@ -185,11 +204,37 @@ class AscentFileConfig(FileConfig):
     stages: list[StageConfig] = Field(min_length=1)
     notes: Any | None = None  # free text: data sources, uncertainty
 
+    @property
+    def aero(self) -> AeroConfig:
+        """``[vehicle.aero]``: the launcher's aerodynamics."""
+        return self.vehicle.aero
+
 
 def parse_ascent_config(data: dict, source: str = "<memory>") -> AscentFileConfig:
-    """Validate a chapter-3 config dict; raises :class:`ConfigError`."""
-    data = expand_atmosphere_file(expand_table_files(data, source, (("aero",),)), source)
+    """Validate a chapter-3 config dict; raises :class:`ConfigError`.
+
+    The aerodynamics are ``[vehicle.aero]``, as in an entry config; a top-level ``[aero]``
+    (the former spelling) is moved there, with a one-line notice on stderr."""
+    data = _canonical_aero(data, source)
+    data = expand_atmosphere_file(expand_table_files(data, source, (("vehicle", "aero"),)), source)
     return validate_file(AscentFileConfig, data, source)
+
+
+def _canonical_aero(data: dict, source: str) -> dict:
+    """``data`` with a top-level ``[aero]`` moved to ``[vehicle.aero]`` (a copy)."""
+    if not isinstance(data, dict) or DEPRECATED_AERO_KEY not in data:
+        return data
+    vehicle = data.get("vehicle", {})
+    if not isinstance(vehicle, dict):
+        return data  # the schema reports the wrong type of [vehicle]
+    if "aero" in vehicle:
+        raise ConfigError(source, DEPRECATED_AERO_KEY,
+                          "the aerodynamics once, as [vehicle.aero] ([aero] is its deprecated spelling), not both")
+    print(f"{source}: key 'aero': deprecated spelling of [vehicle.aero] (as in entry configs); read as [vehicle.aero]",
+          file=sys.stderr)
+    out = {k: v for k, v in data.items() if k != DEPRECATED_AERO_KEY}
+    out["vehicle"] = {**vehicle, "aero": data[DEPRECATED_AERO_KEY]}
+    return out
 
 
 def load_ascent_config(path: str | Path) -> AscentFileConfig:

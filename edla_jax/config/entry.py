@@ -250,6 +250,12 @@ class ScheduleConfig(Table):
     def _bounds(self):
         if self.lower > self.upper:
             raise BadValue("lower", f"lower <= upper (got lower {self.lower} > upper {self.upper})")
+        # One full turn is the widest a bank or angle of attack needs (the library
+        # refuses larger angles as likely unit mistakes).
+        for name in ("values", "lower", "upper"):
+            value = getattr(self, name)
+            if any(abs(x) > 360.0 and math.isfinite(x) for x in (value if isinstance(value, list) else [value])):
+                raise BadValue(name, f"angles in degrees within [-360, 360] (got {value})")
         return self
 
 

@@ -43,6 +43,7 @@ from ..simulation import (
     FlightOutcome,
     Schedule,
     TrajectoryStatus,
+    check_initial_state,
     flight_condition,
     peak_fields,
     require_simple_environment,
@@ -165,6 +166,7 @@ def simulate_guided(
         envelope_speeds_mps: (L,) speed levels for ``envelope_altitude_m``, m/s.
         history: keep the per-cycle history (static).
     """
+    check_initial_state(problem.initial_state, "simulate_guided: problem.initial_state")
     require_simple_environment(problem, "simulate_guided")
     steps_per_cycle = max(1, round(period_s / dt_s))
     dt = period_s / steps_per_cycle

@@ -52,6 +52,7 @@ from .problem import HEAT_LOAD as HEAT_LOAD
 from .problem import EntryProblem as EntryProblem
 from .problem import SolverSettings as SolverSettings
 from .problem import Termination as Termination
+from .problem import check_initial_state as check_initial_state
 from .problem import require_simple_environment as require_simple_environment
 from .problem import vector_field as vector_field
 from .rk4 import RK4 as RK4

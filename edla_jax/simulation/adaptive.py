@@ -34,7 +34,7 @@ from ..dynamics import LAT, STATE_SIZE, H, V
 from .controls import ControlSchedules
 from .forces import FlightCondition, flight_condition
 from .outcome import AbstractOutcome, peak_fields
-from .problem import HEAT_LOAD, EntryProblem, vector_field
+from .problem import HEAT_LOAD, EntryProblem, check_initial_state, vector_field
 from .rk4 import rk4_step
 from .status import TrajectoryStatus
 
@@ -234,7 +234,12 @@ def simulate(problem: EntryProblem, throw: bool = False, guidance=None):
 
     Returns:
         The :class:`Trajectory` (a :class:`edla_jax.guidance.GuidedFlight` with ``guidance``).
+
+    Raises:
+        ValueError: a concrete ``problem.initial_state`` that is not a finite (7,) state
+            with positive speed and mass (:func:`check_initial_state`).
     """
+    check_initial_state(problem.initial_state, "simulate: problem.initial_state")
     if guidance is not None:
         flight = guidance(problem, history=True)
         return TrajectoryStatus.error_if(flight, flight.status) if throw else flight

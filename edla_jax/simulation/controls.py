@@ -15,8 +15,12 @@ leaves. A time schedule with span ``[0, t_f]`` is a schedule in normalised time
 
 from __future__ import annotations
 
+import math
+
 import equinox as eqx
+import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
@@ -26,6 +30,22 @@ from ..models import Planet
 INDEPENDENT_VARIABLES = ("time", "energy", "speed")
 INTERPOLATIONS = ("linear", "cubic")
 
+#: Largest magnitude, rad, accepted for a node value or a finite bound of a
+#: :class:`Schedule`: one full turn. A bank, angle of attack or pitch angle is
+#: meaningful within (-2 pi, 2 pi] (a bank beyond +-pi is the same attitude, a
+#: commanded reversal at most a full turn), while any angle in degrees above 6.3 deg,
+#: i.e. every realistic bank or trim angle, exceeds it: a value past it is taken as
+#: degrees given where radians were expected and refused.
+MAX_ANGLE_RAD = 2.0 * math.pi
+
+
+def _concrete(x) -> np.ndarray | None:
+    """The value of ``x`` if it is concrete, None for a tracer (under jit, vmap, grad)."""
+    try:
+        return np.asarray(x)
+    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+        return None
+
 
 def specific_energy_J_kg(state: Array, planet: Planet) -> Array:
     """Specific mechanical energy v^2/2 - mu/r of the relative motion, J/kg."""
@@ -34,6 +54,13 @@ def specific_energy_J_kg(state: Array, planet: Planet) -> Array:
 
 class Schedule(eqx.Module):
     """One control, interpolated in time (s), energy (J/kg) or relative speed (m/s).
+
+    The node values and bounds are in radians; :meth:`from_degrees` takes degrees. A
+    concrete node value or finite bound of magnitude above :data:`MAX_ANGLE_RAD`
+    (2 pi: one full turn, which no bank, angle of attack or pitch angle needs) is
+    refused with a ``ValueError``: it is almost surely degrees (``Schedule([55., 65.])``
+    meant as 55 deg would otherwise fly 55 rad). Traced values (under ``jit``, ``vmap``,
+    ``grad``) are not checked.
 
     Attributes:
         values_rad: node values, rad; one node is a constant control.
@@ -78,6 +105,36 @@ class Schedule(eqx.Module):
             raise ValueError(f"independent must be one of {INDEPENDENT_VARIABLES}, got {self.independent!r}")
         if self.values_rad.ndim != 1:
             raise ValueError("values_rad must be one-dimensional")
+        for name in ("values_rad", "lower_rad", "upper_rad"):
+            value = _concrete(getattr(self, name))
+            if value is None:
+                continue
+            finite = value[np.isfinite(value)]
+            if finite.size and np.max(np.abs(finite)) > MAX_ANGLE_RAD:
+                raise ValueError(
+                    f"Schedule: {name} must be in radians (|value| <= 2 pi); got {np.max(np.abs(finite)):g}, "
+                    "which looks like degrees: use Schedule.from_degrees(...) or convert with numpy.radians"
+                )
+
+    @classmethod
+    def from_degrees(
+        cls,
+        values_deg: ArrayLike,
+        start: ArrayLike = 0.0,
+        end: ArrayLike = 1.0,
+        lower_deg: ArrayLike = -jnp.inf,
+        upper_deg: ArrayLike = jnp.inf,
+        independent: str = "time",
+        interpolation: str = "linear",
+    ) -> Schedule:
+        """The schedule of node values ``values_deg`` and bounds ``lower_deg``,
+        ``upper_deg`` in degrees (stored in radians); the other arguments as for
+        :class:`Schedule`."""
+        return cls(
+            jnp.deg2rad(jnp.asarray(values_deg, dtype=float)), start, end,
+            jnp.deg2rad(jnp.asarray(lower_deg, dtype=float)), jnp.deg2rad(jnp.asarray(upper_deg, dtype=float)),
+            independent, interpolation,
+        )
 
     @property
     def nodes_rad(self) -> Array:

@@ -62,7 +62,7 @@ from ..dynamics import (
 )
 from .forces import flight_condition
 from .outcome import FlightOutcome, peak_fields
-from .problem import EntryProblem, require_simple_environment
+from .problem import EntryProblem, check_initial_state, require_simple_environment
 from .rk4 import rk4_step
 from .status import TrajectoryStatus
 
@@ -296,6 +296,7 @@ def simulate_fixed_step(
             ``"spherical"`` or ``"cartesian"``. The two forms are the same equations; they
             differ by the RK4 truncation error only.
     """
+    check_initial_state(problem.initial_state, "simulate_fixed_step: problem.initial_state")
     require_simple_environment(problem, "simulate_fixed_step", winds=True)
     form = _form(problem, state_form)
     n_steps, dt, levels = _setup(problem, dt_s, envelope_speeds_mps)

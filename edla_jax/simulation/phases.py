@@ -48,7 +48,7 @@ from .adaptive import (
 from .controls import ControlSchedules, constant_controls
 from .forces import FlightCondition, flight_condition
 from .outcome import peak_fields
-from .problem import HEAT_LOAD, EntryProblem
+from .problem import HEAT_LOAD, EntryProblem, check_initial_state
 from .status import TrajectoryStatus
 
 __all__ = [
@@ -417,7 +417,12 @@ def simulate_phases(problem: PhasedProblem, throw: bool = False) -> PhasedTrajec
 
     Returns:
         The :class:`PhasedTrajectory`.
+
+    Raises:
+        ValueError: a concrete ``problem.entry.initial_state`` that is not a finite (7,)
+            state with positive speed and mass.
     """
+    check_initial_state(problem.entry.initial_state, "simulate_phases: problem.entry.initial_state")
     entry = problem.entry
     settings = entry.settings
     max_time = entry.termination.max_time_s

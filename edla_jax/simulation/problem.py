@@ -12,18 +12,48 @@ from __future__ import annotations
 import math
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
-from ..dynamics import DYNAMICS_MODELS, STATE_SIZE
+from ..dynamics import DYNAMICS_MODELS, MASS, STATE_NAMES, STATE_SIZE, V
 from ..models import AbstractAtmosphere, AbstractWind, Planet, Vehicle, real_field
 from .controls import ControlSchedules
 from .forces import flight_condition
 
-__all__ = ["HEAT_LOAD", "EntryProblem", "SolverSettings", "Termination", "require_simple_environment", "vector_field"]
+__all__ = ["HEAT_LOAD", "EntryProblem", "SolverSettings", "Termination", "check_initial_state",
+           "require_simple_environment", "vector_field"]
 
 HEAT_LOAD = STATE_SIZE  # index of the heat load in the integrated state
+
+
+def check_initial_state(state, name: str = "initial_state") -> None:
+    """Raise a ``ValueError`` naming ``name`` unless ``state`` is a finite array of shape
+    (7,), ``[h_m, lon_rad, lat_rad, v_mps, gamma_rad, psi_rad, m_kg]``, with a positive
+    speed and mass.
+
+    Checked only where ``state`` is concrete: a tracer (under ``jit``, ``vmap``, ``grad``)
+    passes unchecked, so that a batch or a derivative traces as before; a wrong shape
+    would otherwise surface late, as a broadcasting error inside the integrator.
+    """
+    layout = "[" + ", ".join(STATE_NAMES) + "]"
+    shape = getattr(state, "shape", None)
+    if shape is None:
+        shape = np.shape(state)
+    if tuple(shape) != (STATE_SIZE,):
+        raise ValueError(f"{name}: expected shape ({STATE_SIZE},), {layout}, got shape {tuple(shape)}")
+    try:
+        value = np.asarray(state, dtype=float)
+    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+        return
+    bad = [STATE_NAMES[i] for i in range(STATE_SIZE) if not np.isfinite(value[i])]
+    if bad:
+        raise ValueError(f"{name}: expected finite values {layout}; {', '.join(bad)} not finite (got {value.tolist()})")
+    for i in (V, MASS):
+        if not value[i] > 0:
+            raise ValueError(f"{name}: {STATE_NAMES[i]} (index {i} of {layout}) must be > 0, got {value[i]:g}")
 
 
 class Termination(eqx.Module):
@@ -100,6 +130,17 @@ class EntryProblem(eqx.Module):
     termination: Termination
     settings: SolverSettings = SolverSettings()
     wind: AbstractWind | None = None
+
+    def __check_init__(self):
+        # A batch of problems may be built with a leading axis on every leaf (vmapped
+        # afterwards): the layout is checked on the last axis, the single state by the
+        # integrators.
+        shape = self.initial_state.shape
+        if shape[-1:] != (STATE_SIZE,):
+            layout = "[" + ", ".join(STATE_NAMES) + "]"
+            raise ValueError(f"EntryProblem: initial_state: expected shape ({STATE_SIZE},), {layout}, got shape {shape}")
+        if self.initial_state.ndim == 1:
+            check_initial_state(self.initial_state, "EntryProblem: initial_state")
 
 
 def require_simple_environment(problem: EntryProblem, flown_by: str, winds: bool = False) -> None:

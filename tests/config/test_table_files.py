@@ -47,10 +47,10 @@ def test_a_mach_only_csv_is_a_single_row_without_lift(tmp_path):
 
 
 def test_an_ascent_config_reads_its_drag_table_from_a_file_beside_it(tmp_path):
-    aero = SATURN["aero"]
+    aero = SATURN["vehicle"]["aero"]
     (tmp_path / "drag.csv").write_text("mach,drag\n" + "".join(f"{m},{d}\n" for m, d in zip(aero["mach"], aero["drag"][0])))
     data = copy.deepcopy(SATURN)
-    data["aero"] = {"model": "table", "file": "drag.csv"}
+    data["vehicle"]["aero"] = {"model": "table", "file": "drag.csv"}
     got = aero_of(parse_ascent_config(data, source=str(tmp_path / "ascent.toml")).aero)
     expected = aero_of(parse_ascent_config(copy.deepcopy(SATURN)).aero)
     np.testing.assert_array_equal(got.drag, expected.drag)

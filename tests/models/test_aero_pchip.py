@@ -106,9 +106,9 @@ def test_pchip_is_c1_and_its_table_derivatives_are_finite_on_flat_data():
 def test_the_config_names_the_interpolation_and_refuses_an_unknown_one():
     raw = read_toml(CONFIGS / "saturn_v.toml")
     assert parse_ascent_config(raw, source="saturn_v.toml").aero.interpolation == "pchip"
-    raw["aero"]["interpolation"] = "hermite"
+    raw["vehicle"]["aero"]["interpolation"] = "hermite"
     assert parse_ascent_config(raw, source="saturn_v.toml").aero.interpolation == "hermite"
-    raw["aero"]["interpolation"] = "akima"
-    with pytest.raises(ConfigError, match=r"aero\.interpolation") as err:
+    raw["vehicle"]["aero"]["interpolation"] = "akima"
+    with pytest.raises(ConfigError, match=r"vehicle\.aero\.interpolation") as err:
         parse_ascent_config(raw, source="saturn_v.toml")
     assert "\n" not in str(err.value)
