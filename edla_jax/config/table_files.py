@@ -1,6 +1,6 @@
 """Aerodynamic and atmosphere tables read from CSV files named in a config.
 
-An ``aero`` table (``[vehicle.aero]`` of an entry config, ``[aero]`` of an ascent config)
+An ``aero`` table (``[vehicle.aero]`` of an entry config, and of an ascent config)
 with ``model = "table"`` may give ``file = "drag.csv"`` instead of the inline
 ``alpha_deg``, ``mach``, ``lift`` and ``drag`` lists. The path is relative to the config
 file. The CSV is tidy, one row per breakpoint, with a header naming its columns:
