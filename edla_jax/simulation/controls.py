@@ -31,11 +31,12 @@ INDEPENDENT_VARIABLES = ("time", "energy", "speed")
 INTERPOLATIONS = ("linear", "cubic")
 
 #: Largest magnitude, rad, accepted for a node value or a finite bound of a
-#: :class:`Schedule`: one full turn. A bank, angle of attack or pitch angle is
-#: meaningful within (-2 pi, 2 pi] (a bank beyond +-pi is the same attitude, a
-#: commanded reversal at most a full turn), while any angle in degrees above 6.3 deg,
-#: i.e. every realistic bank or trim angle, exceeds it: a value past it is taken as
-#: degrees given where radians were expected and refused.
+#: :class:`Schedule`: one full turn. A bank, angle of attack or pitch angle never needs
+#: more (a bank beyond +-pi is the same attitude; the bounds of a bank are at most
+#: +-180 deg), while an angle written in degrees exceeds it as soon as it is above
+#: 6.28 deg, which every bank schedule in use and most trim angles are: a value past
+#: it is degrees given where radians were expected, and is refused. A small angle in
+#: degrees (an angle of attack of 5) cannot be told from radians and is not caught.
 MAX_ANGLE_RAD = 2.0 * math.pi
 
 
