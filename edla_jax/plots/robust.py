@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .style import new_figure, save_figure
+from .style import label_miss_distribution, new_figure, save_figure
 
 _COLOURS = {"nominal": "tab:orange", "robust": "tab:blue"}
 
@@ -34,13 +34,7 @@ def plot_miss(result, path) -> None:
                      label=f"{name} schedule: {objective} = {val['objective'] / 1e3:.2f} km")
         ax2.hist(x, bins=60, alpha=0.5, color=_COLOURS[name], label=f"{name}")
         ax2.axvline(val["objective"] / 1e3, color=_COLOURS[name], ls="--")
-    ax1.set_xlabel("miss distance (km)")
-    ax1.set_ylabel("P(miss > x)")
-    ax1.grid(True, which="both", alpha=0.3)
-    ax1.legend(fontsize=8)
-    ax2.set_xlabel("miss distance (km)")
-    ax2.set_ylabel("samples")
-    ax2.legend(fontsize=8)
+    label_miss_distribution(ax1, ax2)
     fig.suptitle(f"Miss distance on {s['validation']['samples']} fresh samples (seed {s['validation']['seed']})")
     save_figure(fig, path)
 

@@ -13,7 +13,7 @@ from collections.abc import Callable
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-__all__ = ["DPI", "LIMIT_STYLE", "PathFn", "new_figure", "save_figure"]
+__all__ = ["DPI", "LIMIT_STYLE", "PathFn", "label_miss_distribution", "new_figure", "save_figure"]
 
 DPI = 120
 LIMIT_STYLE = dict(color="tab:red", linestyle="--", linewidth=1.2)
@@ -31,3 +31,15 @@ def new_figure(width_in: float, height_in: float) -> Figure:
 def save_figure(fig: Figure, path: str | os.PathLike[str]) -> None:
     """Write ``fig`` as a PNG at the project's DPI."""
     fig.savefig(path, format="png", dpi=DPI)
+
+
+def label_miss_distribution(ax_exceedance, ax_histogram) -> None:
+    """Axis labels, grid and legends of a miss-distance figure: the exceedance curve
+    ``P(miss > x)`` (log scale) beside the histogram, both in km."""
+    ax_exceedance.set_xlabel("miss distance (km)")
+    ax_exceedance.set_ylabel("P(miss > x)")
+    ax_exceedance.grid(True, which="both", alpha=0.3)
+    ax_exceedance.legend(fontsize=8)
+    ax_histogram.set_xlabel("miss distance (km)")
+    ax_histogram.set_ylabel("samples")
+    ax_histogram.legend(fontsize=8)

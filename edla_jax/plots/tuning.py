@@ -18,7 +18,7 @@ import math
 import numpy as np
 from matplotlib.ticker import MaxNLocator
 
-from .style import new_figure, save_figure
+from .style import label_miss_distribution, new_figure, save_figure
 
 __all__ = ["plot_tuning", "plot_tuning_convergence", "plot_tuning_miss", "plot_tuning_parameters"]
 
@@ -43,13 +43,7 @@ def plot_tuning_miss(result, path) -> None:
         ax2.hist(x, bins=max(10, min(60, n // 5)), alpha=0.5, color=_COLOURS[name], label=name)
         ax2.axvline(p99, color=_COLOURS[name], ls="--", lw=1.0, label=f"{name} p99")
     ax1.axhline(0.01, color="0.5", ls=":", lw=1.0)
-    ax1.set_xlabel("miss distance (km)")
-    ax1.set_ylabel("P(miss > x)")
-    ax1.grid(True, which="both", alpha=0.3)
-    ax1.legend(fontsize=8)
-    ax2.set_xlabel("miss distance (km)")
-    ax2.set_ylabel("samples")
-    ax2.legend(fontsize=8)
+    label_miss_distribution(ax1, ax2)
     fig.suptitle(f"Miss distance on {v['samples']} fresh samples (0 ... {v['samples'] - 1}, seed {v['seed']}): "
                  "default vs tuned guidance")
     save_figure(fig, path)
