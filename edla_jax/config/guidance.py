@@ -85,6 +85,9 @@ class CorridorConfig(Table):
     width_deg_per_mps: float | None = Field(None, ge=0.0)
     min_width_deg: float | None = Field(None, ge=0.0, le=180.0)
     max_width_deg: float | None = Field(None, gt=0.0, le=180.0)
+    # A reversal is flown this many guidance periods after the estimated crossing of the
+    # corridor's edge (AbstractCorridor.reversal); within the coming period by design.
+    delay_periods: float | None = Field(None, ge=0.0, le=1.0)
 
     @model_validator(mode="after")
     def _kind(self):
@@ -207,21 +210,25 @@ def guidance_target(cfg: Config, spec: GuidanceConfig) -> tuple[float, float]:
 
 
 def _corridor(spec: CorridorConfig):
+    delay = {} if spec.delay_periods is None else {"delay_periods": spec.delay_periods}
     if spec.kind == "crossrange":
         names = dict(zip(("width_at_zero", "width_per_mps", "min_width", "max_width"), _CROSSRANGE_KEYS))
-        return CrossrangeCorridor(**{k: getattr(spec, v) for k, v in names.items() if getattr(spec, v) is not None})
+        return CrossrangeCorridor(**{k: getattr(spec, v) for k, v in names.items() if getattr(spec, v) is not None},
+                                  **delay)
     names = dict(zip(("width_at_zero", "width_per_mps", "min_width", "max_width"), _HEADING_KEYS))
-    return HeadingCorridor(**{k: math.radians(getattr(spec, v)) for k, v in names.items() if getattr(spec, v) is not None})
+    return HeadingCorridor(**{k: math.radians(getattr(spec, v)) for k, v in names.items() if getattr(spec, v) is not None},
+                           **delay)
 
 
 def resolved_widths(spec: CorridorConfig) -> dict[str, float]:
-    """The corridor's four widths under their keys for its kind, the library's defaults
-    filled in where the table gives none."""
+    """The corridor's four widths under their keys for its kind, and its reversal delay,
+    the library's defaults filled in where the table gives none."""
     corridor = _corridor(spec)
     names = ("width_at_zero", "width_per_mps", "min_width", "max_width")
+    delay = {"delay_periods": float(corridor.delay_periods)}
     if spec.kind == "crossrange":
-        return {k: float(getattr(corridor, n)) for k, n in zip(_CROSSRANGE_KEYS, names)}
-    return {k: math.degrees(float(getattr(corridor, n))) for k, n in zip(_HEADING_KEYS, names)}
+        return {**{k: float(getattr(corridor, n)) for k, n in zip(_CROSSRANGE_KEYS, names)}, **delay}
+    return {**{k: math.degrees(float(getattr(corridor, n))) for k, n in zip(_HEADING_KEYS, names)}, **delay}
 
 
 def _navigation_sigma(spec: NavigationConfig, radius_m: float, target_lat_deg: float) -> list[float]:

@@ -90,6 +90,7 @@ def _parameters(law: str, corridor_kind: str) -> dict[str, ConfigParameter]:
         "initial_guess_rad": ConfigParameter("initial_guess_deg", "rad", True, (0.0, _PI)),
         "filter_gain": ConfigParameter("filter_gain", "1", False, (0.0, 1.0)),
         "hold_speed_mps": ConfigParameter("hold_speed_mps", "m/s", False, (0.0, math.inf)),
+        "corridor.delay_periods": ConfigParameter("corridor.delay_periods", "1", False, (0.0, 1.0)),
         **corridor,
     }
 

@@ -41,7 +41,7 @@ def test_the_least_table_takes_every_default_and_the_terminal_condition():
     table = resolved_guidance(cfg, spec)
     assert table["target"] == {**TARGET, "altitude_m": 5683.0, "speed_mps": 119.67}
     assert table["corridor"] == {"kind": "crossrange", "width_at_zero_m": 500.0, "width_m_per_mps": 4.0,
-                                 "min_width_m": 500.0, "max_width_m": 60000.0}
+                                 "min_width_m": 500.0, "max_width_m": 60000.0, "delay_periods": 0.5}
     assert "reference" not in table and table["navigation_sigma"] == [0.0] * 7
 
 
@@ -80,6 +80,12 @@ def test_a_heading_corridor_in_degrees():
     widths = resolved_guidance(cfg)["corridor"]
     assert widths["width_at_zero_deg"] == pytest.approx(2.0) and widths["min_width_deg"] == pytest.approx(1.0)
     assert "width_at_zero_m" not in widths
+
+
+def test_the_reversal_delay_reaches_the_corridor():
+    cfg = _config({"target": dict(TARGET), "corridor": {"delay_periods": 0.25}})
+    assert float(guidance_of(cfg).law.corridor.delay_periods) == 0.25
+    assert resolved_guidance(cfg)["corridor"]["delay_periods"] == 0.25
 
 
 def test_the_target_may_set_its_own_terminal_condition():
@@ -144,6 +150,7 @@ BAD_TABLES = {
     "heading width in metres": (
         lambda t: t["corridor"].update(kind="heading"), "guidance.corridor.width_at_zero_m", "heading"),
     "negative corridor width": (_set("corridor.width_at_zero_m", -1.0), "guidance.corridor.width_at_zero_m", ">= 0"),
+    "reversal delay beyond a period": (_set("corridor.delay_periods", 1.5), "guidance.corridor.delay_periods", "<= 1"),
     "corridor bounds crossed": (_set("corridor.min_width_m", 70000.0), "guidance.corridor.min_width_m", "<="),
     "corridor minimum above the default maximum": (
         lambda t: t.update(corridor={"min_width_m": 70000.0}), "guidance.corridor.min_width_m", "maximum"),
