@@ -410,7 +410,7 @@ def command_ascent(args) -> int:
             plot_ascent(result.arrays, result.summary, out.path)
     s, b = result.summary, result.summary["delta_v_budget"]
     print(
-        f"{args.config}: {s['status']} at t = {s['t_final_s']:.1f} s, h = {s['final_altitude_km']:.1f} km, "
+        f"{args.config}: {s['status']} at t = {s['t_final_s']:.1f} s, h = {s['final_altitude_m'] / 1e3:.1f} km, "
         f"v = {s['final_speed_mps']:.0f} m/s, gamma = {s['final_flight_path_deg']:.2f} deg; delta-v: characteristic "
         f"{b['characteristic_mps']:.0f}, gravity {b['gravity_loss_mps']:.0f}, drag {b['drag_loss_mps']:.0f}, "
         f"steering {b['steering_loss_mps']:.0f}, gained {b['gained_mps']:.0f} m/s (closes to {b['closure_error_fraction']:.1e})"

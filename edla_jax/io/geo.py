@@ -30,45 +30,9 @@ from xml.sax.saxutils import escape
 
 import numpy as np
 
-from .results import _wrap_deg
+from .results import _OPTIONAL_COLUMNS, TABLE_COLUMNS, _convert, wrap_deg
 
 __all__ = ["TABLE_COLUMNS", "footprint_geojson", "footprint_kml", "track_geojson", "track_kml", "trajectory_table"]
-
-#: The CSV columns: (name in the table, array name, conversion).
-TABLE_COLUMNS = (
-    ("t_s", "t_s", 1.0),
-    ("altitude_m", "h_m", 1.0),
-    ("longitude_deg", "lon_rad", "lon"),
-    ("latitude_deg", "lat_rad", "deg"),
-    ("speed_mps", "v_mps", 1.0),
-    ("flight_path_deg", "gamma_rad", "deg"),
-    ("heading_deg", "psi_rad", "heading"),
-    ("mass_kg", "m_kg", 1.0),
-    ("alpha_deg", "alpha_rad", "deg"),
-    ("bank_deg", "sigma_rad", "deg"),
-    ("heat_rate_W_m2", "heat_rate_W_m2", 1.0),
-    ("heat_load_J_m2", "heat_load_J_m2", 1.0),
-    ("dynamic_pressure_Pa", "dynamic_pressure_Pa", 1.0),
-    ("load_factor_g", "load_factor_g", 1.0),
-    ("mach", "mach", 1.0),
-)
-# Optional arrays, written when the flight has them.
-_OPTIONAL_COLUMNS = (
-    ("geodetic_altitude_m", "geodetic_h_m", 1.0),
-    ("geodetic_latitude_deg", "geodetic_lat_rad", "deg"),
-    ("phase", "phase", 1.0),
-)
-
-
-def _convert(values: np.ndarray, how) -> np.ndarray:
-    if how == "deg":
-        return np.degrees(values)
-    if how == "lon":
-        return _wrap_deg(np.degrees(values), -180.0)
-    if how == "heading":
-        return _wrap_deg(np.degrees(values), 0.0)
-    return values * how
-
 
 def trajectory_table(arrays: Mapping[str, Any]) -> tuple[list[str], np.ndarray]:
     """(header, rows (n, k)) of the tidy trajectory table."""
@@ -82,7 +46,7 @@ def _positions(arrays: Mapping[str, Any]) -> np.ndarray:
     """(n, 3) [longitude (deg, wrapped), latitude (deg), altitude (m)]: geodetic where given."""
     lat = arrays["geodetic_lat_rad"] if "geodetic_lat_rad" in arrays else arrays["lat_rad"]
     alt = arrays["geodetic_h_m"] if "geodetic_h_m" in arrays else arrays["h_m"]
-    lon = _wrap_deg(np.degrees(np.asarray(arrays["lon_rad"], dtype=float)), -180.0)
+    lon = wrap_deg(np.degrees(np.asarray(arrays["lon_rad"], dtype=float)), -180.0)
     return np.column_stack([lon, np.degrees(np.asarray(lat, dtype=float)), np.asarray(alt, dtype=float)])
 
 
@@ -132,7 +96,7 @@ def track_geojson(arrays: Mapping[str, Any], properties: Mapping[str, Any] | Non
     ]
     if target is not None:
         lat, lon = target
-        features.append(_point("target", [_wrap_deg(np.asarray(lon, dtype=float), -180.0), lat]))
+        features.append(_point("target", [wrap_deg(np.asarray(lon, dtype=float), -180.0), lat]))
     return {"type": "FeatureCollection", "features": features}
 
 
@@ -151,7 +115,7 @@ def track_kml(arrays: Mapping[str, Any], name: str = "edla_jax flight",
     )
     marks = [("start", points[0]), ("end", points[-1])]
     if target is not None:
-        marks.append(("target", np.array([_wrap_deg(np.asarray(target[1], dtype=float), -180.0), target[0], 0.0])))
+        marks.append(("target", np.array([wrap_deg(np.asarray(target[1], dtype=float), -180.0), target[0], 0.0])))
     placemarks = "".join(
         f"<Placemark><name>{label}</name><Point><coordinates>{p[0]:.9f},{p[1]:.9f},{p[2]:.3f}</coordinates>"
         f"</Point></Placemark>" for label, p in marks
@@ -168,7 +132,7 @@ def _ring_deg(outline_lonlat_deg: np.ndarray, centre_lon_deg: float) -> np.ndarr
     centre's (so a ring across the antimeridian keeps its shape, with longitudes beyond
     +-180 on one side), counter-clockwise."""
     ring = np.array(outline_lonlat_deg, dtype=float)
-    ring[:, 0] = centre_lon_deg + _wrap_deg(ring[:, 0] - centre_lon_deg, -180.0)
+    ring[:, 0] = centre_lon_deg + wrap_deg(ring[:, 0] - centre_lon_deg, -180.0)
     x, y = ring[:, 0], ring[:, 1]
     if np.sum(x[:-1] * y[1:] - x[1:] * y[:-1]) < 0.0:  # twice the signed area: clockwise
         ring = ring[::-1]
@@ -190,7 +154,7 @@ def footprint_geojson(landing_lon_deg: np.ndarray, landing_lat_deg: np.ndarray,
             the fraction of samples inside).
         target: ``(latitude_deg, longitude_deg)`` marked as a Point.
     """
-    lon = _wrap_deg(np.asarray(landing_lon_deg, dtype=float), -180.0)
+    lon = wrap_deg(np.asarray(landing_lon_deg, dtype=float), -180.0)
     lat = np.asarray(landing_lat_deg, dtype=float)
     points = [[round(float(x), 7), round(float(y), 7)] for x, y in zip(lon, lat)]
     features = [{"type": "Feature", "geometry": {"type": "MultiPoint", "coordinates": points},
@@ -201,10 +165,10 @@ def footprint_geojson(landing_lon_deg: np.ndarray, landing_lat_deg: np.ndarray,
                          "geometry": {"type": "Polygon", "coordinates": [[[round(float(x), 7), round(float(y), 7)]
                                                                          for x, y in ring]]},
                          "properties": {"name": "footprint ellipse", **dict(properties or {})}})
-        features.append(_point("footprint centre", [_wrap_deg(float(centre_lonlat_deg[0]), -180.0),
+        features.append(_point("footprint centre", [wrap_deg(float(centre_lonlat_deg[0]), -180.0),
                                                     float(centre_lonlat_deg[1])]))
     if target is not None:
-        features.append(_point("target", [_wrap_deg(np.asarray(target[1], dtype=float), -180.0), target[0]]))
+        features.append(_point("target", [wrap_deg(np.asarray(target[1], dtype=float), -180.0), target[0]]))
     return {"type": "FeatureCollection", "features": features}
 
 
@@ -213,7 +177,7 @@ def footprint_kml(landing_lon_deg: np.ndarray, landing_lat_deg: np.ndarray,
                   name: str = "edla_jax footprint", target: tuple[float, float] | None = None) -> str:
     """The KML 2.2 document of a dispersion's footprint: the landings as one Placemark of
     Points, the ellipse as a Polygon, its centre and a target as Placemarks."""
-    lon = _wrap_deg(np.asarray(landing_lon_deg, dtype=float), -180.0)
+    lon = wrap_deg(np.asarray(landing_lon_deg, dtype=float), -180.0)
     lat = np.asarray(landing_lat_deg, dtype=float)
     landings = "".join(f"<Point><coordinates>{x:.7f},{y:.7f}</coordinates></Point>" for x, y in zip(lon, lat))
     parts = [f"<Placemark><name>landings</name><MultiGeometry>{landings}</MultiGeometry></Placemark>"]
@@ -223,9 +187,9 @@ def footprint_kml(landing_lon_deg: np.ndarray, landing_lat_deg: np.ndarray,
         coords = " ".join(f"{x:.7f},{y:.7f}" for x, y in ring)
         parts.append("<Placemark><name>footprint ellipse</name><Polygon><outerBoundaryIs><LinearRing>"
                      f"<coordinates>{coords}</coordinates></LinearRing></outerBoundaryIs></Polygon></Placemark>")
-        marks.append(("footprint centre", _wrap_deg(float(centre_lonlat_deg[0]), -180.0), float(centre_lonlat_deg[1])))
+        marks.append(("footprint centre", wrap_deg(float(centre_lonlat_deg[0]), -180.0), float(centre_lonlat_deg[1])))
     if target is not None:
-        marks.append(("target", _wrap_deg(float(target[1]), -180.0), float(target[0])))
+        marks.append(("target", wrap_deg(float(target[1]), -180.0), float(target[0])))
     parts += [f"<Placemark><name>{label}</name><Point><coordinates>{x:.7f},{y:.7f}</coordinates></Point></Placemark>"
               for label, x, y in marks]
     return ('<?xml version="1.0" encoding="UTF-8"?>\n'

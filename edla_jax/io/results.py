@@ -25,11 +25,19 @@ if TYPE_CHECKING:  # the simulation layer pulls in diffrax; io only needs its fi
 
 __all__ = [
     "STATE_COLUMNS",
+    "TABLE_COLUMNS",
     "TRAJECTORY_ARRAY_NAMES",
+    "UNIT_SUFFIXES",
+    "end_state",
+    "final_fields",
     "outcome_summary",
+    "peak_entry",
+    "statistics_in_degrees",
     "to_jsonable",
     "trajectory_arrays",
     "trajectory_summary",
+    "unit_stem",
+    "wrap_deg",
 ]
 
 # Column names of ``Trajectory.state``: the 7 states of edla_jax.dynamics, then the heat load.
@@ -109,9 +117,139 @@ def trajectory_arrays(traj: Trajectory) -> dict[str, np.ndarray]:
     return {name: np.concatenate([grid[name], final[name]]) for name in TRAJECTORY_ARRAY_NAMES}
 
 
-def _wrap_deg(angle_deg: float, low_deg: float) -> float:
+def wrap_deg(angle_deg: float, low_deg: float) -> float:
     """``angle_deg`` moved into ``[low_deg, low_deg + 360)``."""
     return (angle_deg - low_deg) % 360.0 + low_deg
+
+
+#: The CSV columns: (name in the table, array name, conversion).
+TABLE_COLUMNS = (
+    ("t_s", "t_s", 1.0),
+    ("altitude_m", "h_m", 1.0),
+    ("longitude_deg", "lon_rad", "lon"),
+    ("latitude_deg", "lat_rad", "deg"),
+    ("speed_mps", "v_mps", 1.0),
+    ("flight_path_deg", "gamma_rad", "deg"),
+    ("heading_deg", "psi_rad", "heading"),
+    ("mass_kg", "m_kg", 1.0),
+    ("alpha_deg", "alpha_rad", "deg"),
+    ("bank_deg", "sigma_rad", "deg"),
+    ("heat_rate_W_m2", "heat_rate_W_m2", 1.0),
+    ("heat_load_J_m2", "heat_load_J_m2", 1.0),
+    ("dynamic_pressure_Pa", "dynamic_pressure_Pa", 1.0),
+    ("load_factor_g", "load_factor_g", 1.0),
+    ("mach", "mach", 1.0),
+)
+# Optional arrays, written when the flight has them.
+_OPTIONAL_COLUMNS = (
+    ("geodetic_altitude_m", "geodetic_h_m", 1.0),
+    ("geodetic_latitude_deg", "geodetic_lat_rad", "deg"),
+    ("phase", "phase", 1.0),
+)
+
+
+def _convert(values: np.ndarray, how) -> np.ndarray:
+    if how == "deg":
+        return np.degrees(values)
+    if how == "lon":
+        return wrap_deg(np.degrees(values), -180.0)
+    if how == "heading":
+        return wrap_deg(np.degrees(values), 0.0)
+    return values * how
+
+
+#: The unit suffixes of ``summary.json`` keys (the longest that fits names the unit):
+#: s, m, m/s, degrees, Pa, W/m², J/m², kg, multiples of g0, N, m², kg/m³, K, J/kg.
+UNIT_SUFFIXES = ("_s", "_m", "_mps", "_deg", "_Pa", "_W_m2", "_J_m2", "_kg", "_g", "_N", "_m2", "_kg_m3", "_K", "_J_kg")
+
+
+def unit_stem(key: str) -> str:
+    """``key`` without its unit suffix (``peak_heat_rate_W_m2`` -> ``peak_heat_rate``)."""
+    suffix = max((s for s in UNIT_SUFFIXES if key.endswith(s)), key=len, default="")
+    return key[: len(key) - len(suffix)]
+
+
+def end_state(arrays: Mapping[str, Any]) -> dict[str, float]:
+    """The last point of ``arrays`` (``trajectory.npz`` names, SI, radians) as a
+    ``summary.json`` ``final`` block: the ``trajectory.csv`` names and conversions
+    (degrees, longitude in [-180, 180), heading in [0, 360)), for the columns the
+    flight has."""
+    return {name: float(_convert(np.asarray(arrays[key], dtype=float)[-1], how))
+            for name, key, how in (*TABLE_COLUMNS, *_OPTIONAL_COLUMNS) if key in arrays}
+
+
+def final_fields(arrays: Mapping[str, Any]) -> dict[str, Any]:
+    """``final`` (:func:`end_state`) and the end values a reader looks for first:
+    ``final_altitude_m``, ``final_speed_mps``, ``final_lat_deg``, ``final_lon_deg``,
+    ``final_flight_path_deg``, ``final_heading_deg``."""
+    end = end_state(arrays)
+    return {
+        "final": end,
+        "final_altitude_m": end["altitude_m"],
+        "final_speed_mps": end["speed_mps"],
+        "final_lat_deg": end["latitude_deg"],
+        "final_lon_deg": end["longitude_deg"],
+        "final_flight_path_deg": end["flight_path_deg"],
+        "final_heading_deg": end["heading_deg"],
+    }
+
+
+def peak_entry(arrays: Mapping[str, Any], key: str, value: Any = None, time_s: Any = None,
+               column: str | None = None) -> dict[str, float | None]:
+    """A peak with where it happened: ``{key: value, <stem>_time_s, <stem>_altitude_m}``
+    (``<stem>`` is ``key`` without its unit). Without ``value`` and ``time_s`` the peak is
+    the largest entry of ``arrays[column]``, at its saved time; with a ``time_s`` (an
+    outcome's exact peak time, between saved points) the altitude is interpolated in
+    ``arrays["t_s"], arrays["h_m"]``."""
+    t = np.asarray(arrays["t_s"], dtype=float)
+    h = np.asarray(arrays["h_m"], dtype=float)
+    if value is None:
+        x = np.asarray(arrays[column], dtype=float)
+        k = int(np.argmax(x))
+        value, time_s = float(x[k]), float(t[k])
+    value = float(np.asarray(value))
+    time_s = None if time_s is None else float(np.asarray(time_s))
+    finite = time_s is not None and math.isfinite(time_s)
+    stem = unit_stem(key)
+    return {
+        key: value,
+        f"{stem}_time_s": time_s if finite else None,
+        f"{stem}_altitude_m": float(np.interp(time_s, t, h)) if finite else None,
+    }
+
+
+def statistics_in_degrees(statistics: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """``statistics`` (per column, :func:`~edla_jax.dispersion.describe` entries with
+    ``percentile_intervals``) with every ``*_rad`` column in degrees under its ``*_deg``
+    name. A longitude's (heading's) location values (mean, min, max, percentiles and
+    their intervals) move by the one multiple of 360 that brings the mean into
+    [-180, 180) ([0, 360)): wrapping each value alone would tear a footprint that
+    straddles the antimeridian apart; the spread does not change."""
+    out: dict[str, Any] = {}
+    for name, entry in statistics.items():
+        if not name.endswith("_rad"):
+            out[name] = entry
+            continue
+        low = -180.0 if "lon" in name else 0.0 if "psi" in name else None
+        mean = entry.get("mean")
+        shift = 0.0
+        if low is not None and mean is not None:
+            mean_deg = math.degrees(mean)
+            shift = wrap_deg(mean_deg, low) - mean_deg
+
+        def convert(value, location):
+            if isinstance(value, Mapping):
+                return {k: convert(v, location) for k, v in value.items()}
+            if isinstance(value, (list, tuple)):
+                return [convert(v, location) for v in value]
+            if value is None or isinstance(value, (bool, int)):
+                return value
+            return math.degrees(float(value)) + (shift if location else 0.0)
+
+        out[name[: -len("_rad")] + "_deg"] = {
+            k: (v if k == "count" else convert(v, k != "std")) for k, v in entry.items()
+        }
+    return out
 
 
 def trajectory_summary(
@@ -121,13 +259,13 @@ def trajectory_summary(
 ) -> dict[str, Any]:
     """The ``summary.json`` fields that come from one trajectory, as plain Python values.
 
-    Keys: ``final`` (the end state under the ``trajectory.npz`` names, SI),
-    ``peak_heat_rate_W_m2``, ``heat_load_J_m2``, ``peak_load_factor_g``,
-    ``peak_dynamic_pressure_Pa``, ``t_final_s``, ``status`` (its name), ``status_code``,
-    ``num_steps`` (solver steps), ``num_points`` (entries of ``trajectory.npz``), and
-    for reading by eye ``final_altitude_km``, ``final_speed_mps``, ``final_lat_deg``,
-    ``final_lon_deg`` (in [-180, 180)), ``final_flight_path_deg``,
-    ``final_heading_deg`` (in [0, 360)), ``downrange_deg`` (great-circle angle from
+    Keys: ``final`` (:func:`end_state`: the end under the ``trajectory.csv`` names, in
+    degrees, longitude in [-180, 180), heading in [0, 360)) and its
+    :func:`final_fields`; ``peak_heat_rate_W_m2``, ``peak_load_factor_g``,
+    ``peak_dynamic_pressure_Pa``, each with its ``<peak>_time_s`` and
+    ``<peak>_altitude_m`` (:func:`peak_entry`); ``heat_load_J_m2``, ``t_final_s``,
+    ``status`` (its name), ``status_code``, ``num_steps`` (solver steps),
+    ``num_points`` (entries of ``trajectory.npz``), ``downrange_deg`` (great-circle angle from
     the first point to the last) and, where ``radius_m`` is given, ``downrange_m``
     (that angle times the radius). The caller adds ``wall_time_s`` and the resolved config.
 
@@ -153,35 +291,28 @@ def outcome_summary(
         from ..simulation import STATUS_NAMES
 
         status_names = STATUS_NAMES
-    final = {name: float(np.asarray(values)[-1]) for name, values in arrays.items()}
+    from ..models import great_circle_angle_rad
+    from ..simulation import PEAK_QUANTITIES
+
     code = int(np.asarray(outcome.status))
     status = status_names[code] if 0 <= code < len(status_names) else f"unknown_{code}"
-    from ..models import great_circle_angle_rad
-
-    angle = float(great_circle_angle_rad(
-        float(arrays["lat_rad"][0]), float(arrays["lon_rad"][0]), final["lat_rad"], final["lon_rad"]
-    ))
+    lat, lon = np.asarray(arrays["lat_rad"], dtype=float), np.asarray(arrays["lon_rad"], dtype=float)
+    angle = float(great_circle_angle_rad(float(lat[0]), float(lon[0]), float(lat[-1]), float(lon[-1])))
     summary: dict[str, Any] = {
         "status": status,
         "status_code": code,
-        "t_final_s": final["t_s"],
-        "final": final,
-        "peak_heat_rate_W_m2": float(np.asarray(outcome.peak_heat_rate_W_m2)),
+        "t_final_s": float(np.asarray(arrays["t_s"])[-1]),
+        **final_fields(arrays),
+    }
+    for quantity in PEAK_QUANTITIES:
+        key = f"peak_{quantity}"
+        summary.update(peak_entry(arrays, key, getattr(outcome, key), getattr(outcome, f"{unit_stem(key)}_time_s")))
+    summary.update({
         "heat_load_J_m2": float(np.asarray(outcome.heat_load_J_m2)),
-        "peak_load_factor_g": float(np.asarray(outcome.peak_load_factor_g)),
-        "peak_dynamic_pressure_Pa": float(np.asarray(outcome.peak_dynamic_pressure_Pa)),
         "num_steps": int(np.asarray(outcome.num_steps)),
         "num_points": int(arrays["t_s"].shape[0]),
-        "final_altitude_km": final["h_m"] / 1000.0,
-        "final_speed_mps": final["v_mps"],
-        "final_lat_deg": math.degrees(final["lat_rad"]),
-        # The state's angles accumulate (a track can pass the antimeridian, a heading can
-        # turn past North); the degrees are wrapped to the ranges a reader expects.
-        "final_lon_deg": _wrap_deg(math.degrees(final["lon_rad"]), -180.0),
-        "final_flight_path_deg": math.degrees(final["gamma_rad"]),
-        "final_heading_deg": _wrap_deg(math.degrees(final["psi_rad"]), 0.0),
         "downrange_deg": math.degrees(angle),
-    }
+    })
     if radius_m is not None:
         summary["downrange_m"] = angle * float(np.asarray(radius_m))
     return summary

@@ -26,6 +26,7 @@ from ..config import (
     stage_isp_s,
     stage_structural_ratios,
 )
+from ..io import final_fields, peak_entry
 from ..dynamics import MASS, relative_to_inertial
 from ..models.constants import G0_STANDARD_MPS2
 from ..optimise import gradient_staging, optimise_ascent
@@ -333,24 +334,20 @@ def run_ascent(config: AscentFileConfig) -> AscentResult:
     b["closure_error_fraction"] = abs(b["closure_error_mps"]) / b["characteristic_mps"] if b["characteristic_mps"] > 0 else 0.0
     for key in ("gravity_loss_mps", "drag_loss_mps", "steering_loss_mps", "gained_mps"):
         b[key.replace("_mps", "_fraction")] = b[key] / b["characteristic_mps"] if b["characteristic_mps"] > 0 else 0.0
-    final = {name: float(arrays[name][-1]) for name in ("t_s", "h_m", "lon_rad", "lat_rad", "v_mps", "gamma_rad", "psi_rad", "m_kg")}
     last = problem.stages[-1]
     final_stage_dry_plus_payload = float(problem.payload_kg + last.dry_mass_kg)
     summary: dict[str, Any] = {
         "status": status,
         "t_final_s": float(traj.t_final_s),
-        "final": final,
-        "final_altitude_km": final["h_m"] / 1e3,
-        "final_speed_mps": final["v_mps"],
-        "final_flight_path_deg": math.degrees(final["gamma_rad"]),
+        **final_fields(arrays),
         "orbit": _orbit(problem, y),
         "delta_v_budget": b,
         "liftoff_mass_kg": float(problem.liftoff_mass_kg),
         "payload_kg": float(problem.payload_kg),
         "propellant_remaining_kg": float(y[MASS]) - final_stage_dry_plus_payload,
-        "peak_dynamic_pressure_Pa": float(np.max(arrays["dynamic_pressure_Pa"])),
-        "peak_acceleration_g": float(np.max(arrays["acceleration_g"])),
-        "peak_sensed_acceleration_g": float(np.max(arrays["sensed_acceleration_g"])),
+        **peak_entry(arrays, "peak_dynamic_pressure_Pa", column="dynamic_pressure_Pa"),
+        **peak_entry(arrays, "peak_acceleration_g", column="acceleration_g"),
+        **peak_entry(arrays, "peak_sensed_acceleration_g", column="sensed_acceleration_g"),
         "liftoff_thrust_to_weight": float(problem.stages[0].thrust_N / (problem.liftoff_mass_kg * 9.80665)),
         "segments": _events(problem, traj),
         "wall_time_s": wall,

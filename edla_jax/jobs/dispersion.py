@@ -44,6 +44,7 @@ from ..dispersion import (
     lonlat_of_downrange_crossrange,
     monte_carlo,
 )
+from ..io import statistics_in_degrees
 from ..dynamics import LAT, LON, PSI
 from ..simulation import STATUS_NAMES, TrajectoryStatus
 from .common import fingerprint, load_dispersion_batches, progress_bar, save_dispersion_batch
@@ -145,7 +146,7 @@ def samples_and_summary(cfg: Config, spec: DispersionSpec, mc: MonteCarloResult,
         "status_codes": {name: code for code, name in enumerate(STATUS_NAMES)},
         "status_counts": mc.status_counts,
         "failures": mc.failures,
-        "statistics": mc.statistics,
+        "statistics": statistics_in_degrees(mc.statistics),
         "exceedance": mc.exceedance,
         "footprint": mc.footprint,
         "inputs": {key: describe(samples[key]) for key in model.keys},

@@ -26,7 +26,7 @@ import numpy as np
 from ..config import Config, build_problem, optimisation_spec, read_optimise_tables, resolved
 from ..config import FINAL_KEYS, OptimiseSetup
 from ..dynamics import GAMMA, LAT, LON, PSI, H, V
-from ..io import trajectory_arrays, trajectory_summary
+from ..io import trajectory_arrays, trajectory_summary, wrap_deg
 from ..models import great_circle_angle_rad
 from ..optimise import PATH_LIMITS, History, build_optimisation, run_optimisation
 from ..simulation import STATUS_NAMES, Trajectory, simulate
@@ -194,7 +194,7 @@ def run_optimise(
         "objective": float(ev.objective),
         "objective_terms": terms,
         "final_latitude_deg": math.degrees(float(fs[LAT])),
-        "final_longitude_deg": math.degrees(float(fs[LON])),
+        "final_longitude_deg": wrap_deg(math.degrees(float(fs[LON])), -180.0),
         "t_final_s": result.t_final_s,
         "worst_violation": result.worst_violation,
         "violations": result.violations,

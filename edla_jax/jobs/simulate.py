@@ -21,11 +21,11 @@ import numpy as np
 
 from ..config import Config, build_phased_problem, build_problem, resolved
 from ..guidance import GuidedFlight
-from ..io import trajectory_arrays, trajectory_summary
+from ..io import outcome_summary, trajectory_arrays
 from ..simulation import STATUS_NAMES, PhasedTrajectory, Trajectory, simulate, simulate_phases
 from .guided import run_guided_flight
 
-__all__ = ["SimulationResult", "run_simulate"]
+__all__ = ["SimulationResult", "flight_summary", "run_simulate"]
 
 _simulate_jit = eqx.filter_jit(simulate)
 _simulate_phases_jit = eqx.filter_jit(simulate_phases)
@@ -57,23 +57,32 @@ def run_simulate(config: Config) -> SimulationResult:
     start = time.perf_counter()
     traj = jax.block_until_ready(_simulate_jit(problem))
     wall = time.perf_counter() - start
-    summary = trajectory_summary(traj, STATUS_NAMES, radius_m=float(problem.planet.radius_m))
     arrays = trajectory_arrays(traj)
-    _add_geodetic(problem.planet, arrays, summary)
+    _add_geodetic(problem.planet, arrays)
+    summary = flight_summary(arrays, traj, float(problem.planet.radius_m))
     summary["wall_time_s"] = wall
     summary["config"] = resolved(config)
     return SimulationResult(arrays=arrays, summary=summary, trajectory=traj)
 
 
-def _add_geodetic(planet, arrays: dict[str, np.ndarray], summary: dict) -> None:
+def _add_geodetic(planet, arrays: dict[str, np.ndarray]) -> None:
     """Over an oblate planet: the geodetic altitude and latitude of every point
-    (``geodetic_h_m``, ``geodetic_lat_rad``) and of the end (``final_geodetic_*``)."""
+    (``geodetic_h_m``, ``geodetic_lat_rad``)."""
     if not planet.oblate:
         return
     h, lat = planet.geodetic(jnp.asarray(arrays["h_m"]), jnp.asarray(arrays["lat_rad"]))
     arrays["geodetic_h_m"], arrays["geodetic_lat_rad"] = np.asarray(h), np.asarray(lat)
-    summary["final_geodetic_altitude_m"] = float(h[-1])
-    summary["final_geodetic_lat_deg"] = math.degrees(float(lat[-1]))
+
+
+def flight_summary(arrays: dict[str, np.ndarray], outcome, radius_m: float) -> dict:
+    """:func:`~edla_jax.io.outcome_summary` of a flight, with the geodetic end
+    (``final_geodetic_altitude_m``, ``final_geodetic_lat_deg``) where the arrays have it."""
+    summary = outcome_summary(arrays, outcome, STATUS_NAMES, radius_m=radius_m)
+    final = summary["final"]
+    if "geodetic_altitude_m" in final:
+        summary["final_geodetic_altitude_m"] = final["geodetic_altitude_m"]
+        summary["final_geodetic_lat_deg"] = final["geodetic_latitude_deg"]
+    return summary
 
 
 def phase_column(traj: PhasedTrajectory, arrays: dict[str, np.ndarray]) -> np.ndarray:
@@ -114,14 +123,14 @@ def phased_summary(traj: PhasedTrajectory, summary: dict) -> dict:
         "window_violated": bool(traj.parachute_window_violated[k]),
     } for k, name in enumerate(traj.parachute_names)]
     final = summary["final"]
-    v, gamma = final["v_mps"], final["gamma_rad"]
+    v, gamma = final["speed_mps"], math.radians(final["flight_path_deg"])
     landing = {
         "phase": traj.phase_names[int(traj.final_phase)], "time_s": summary["t_final_s"],
-        "altitude_m": summary.get("final_geodetic_altitude_m", final["h_m"]),
+        "altitude_m": summary.get("final_geodetic_altitude_m", final["altitude_m"]),
         "latitude_deg": summary.get("final_geodetic_lat_deg", summary["final_lat_deg"]),
         "longitude_deg": summary["final_lon_deg"], "speed_mps": v,
         "vertical_speed_mps": v * math.sin(gamma), "horizontal_speed_mps": v * math.cos(gamma),
-        "mass_kg": final["m_kg"], "downrange_m": summary["downrange_m"],
+        "mass_kg": final["mass_kg"], "downrange_m": summary["downrange_m"],
     }
     if "final_geodetic_lat_deg" in summary:
         landing["geocentric_latitude_deg"] = summary["final_lat_deg"]
@@ -136,8 +145,8 @@ def _run_phased(config: Config) -> SimulationResult:
     radius = float(problem.entry.planet.radius_m)
     arrays = trajectory_arrays(traj)
     arrays["phase"] = phase_column(traj, arrays)
-    summary = trajectory_summary(traj, STATUS_NAMES, radius_m=radius)
-    _add_geodetic(problem.entry.planet, arrays, summary)
+    _add_geodetic(problem.entry.planet, arrays)
+    summary = flight_summary(arrays, traj, radius)
     summary.update(phased_summary(traj, summary))
     summary["wall_time_s"] = wall
     summary["config"] = resolved(config)

@@ -55,7 +55,7 @@ def test_every_shipped_config_runs(config, tmp_path):
     assert set(TRAJECTORY_ARRAY_NAMES) <= set(arrays.files)
     t = arrays["t_s"]
     assert np.all(np.diff(t) > 0) and t[-1] == pytest.approx(summary["t_final_s"])
-    assert arrays["h_m"][-1] == pytest.approx(summary["final"]["h_m"])
+    assert arrays["h_m"][-1] == pytest.approx(summary["final"]["altitude_m"])
     for name in TRAJECTORY_ARRAY_NAMES:
         assert np.all(np.isfinite(arrays[name])), name
     for png in ("altitude_speed.png", "time_histories.png", "ground_track.png", "controls.png"):

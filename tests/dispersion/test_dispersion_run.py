@@ -170,7 +170,7 @@ def test_planted_failures_are_classified_and_excluded(diffrax_case):
     # The statistics are those of the successful samples alone.
     for name in OUTCOME_NAMES:
         want = describe(cols[name][:n_regular])
-        got = summary["statistics"][name]
+        got = mc.statistics[name]
         for key in ("mean", "std", "min", "max"):
             np.testing.assert_allclose(got[key], want[key], rtol=1e-12, err_msg=name)
     ex = summary["exceedance"]["max_load_factor_g"]
@@ -340,7 +340,8 @@ def test_cli_writes_samples_summary_and_plots(tmp_path, capsys):
     assert (out / "footprint.kml").read_text().startswith("<?xml")
     for key in ("statistics", "exceedance", "footprint", "failures", "status_codes", "samples_per_second", "config"):
         assert key in summary
-    for name in OUTCOME_NAMES:
+    for name in OUTCOME_NAMES:  # the summary gives the angles in degrees
+        name = name[: -len("_rad")] + "_deg" if name.endswith("_rad") else name
         assert set(summary["statistics"][name]["percentiles"]) == {"0.13", "1", "50", "99", "99.87"}
     with np.load(out / "samples.npz") as s:
         for key in ("initial.flight_path_deg", "vehicle.mass_kg", "final_h_m", "final_lon_rad", "final_lat_rad",
@@ -357,7 +358,7 @@ def test_statistics_reproduce_the_results_before_the_library_redesign(rk4_runs):
     RK4 step is the same arithmetic and the samples the same random numbers."""
     want = json.loads((ROOT / "tests" / "data" / "baseline_results.json").read_text())["dispersion_small_rk4"]
     _, small, _ = rk4_runs
-    stats = small.summary["statistics"]
+    stats = small.result.statistics  # radians, as the baseline (the summary's are degrees)
     # (The baseline predates the invalid_input class, which none of these samples is.)
     assert small.summary["status_counts"] == {**want.pop("status_counts"), "invalid_input": 0}
     for name, expected in want.items():

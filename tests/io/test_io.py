@@ -14,9 +14,11 @@ import pytest
 
 from edla_jax.io import (
     STATE_COLUMNS,
+    TABLE_COLUMNS,
     TRAJECTORY_ARRAY_NAMES,
     ResultWriter,
     to_jsonable,
+    trajectory_table,
     trajectory_arrays,
     trajectory_summary,
 )
@@ -152,11 +154,13 @@ REQUIRED_SUMMARY_KEYS = {
 def test_summary_keys_values_and_json():
     summary = trajectory_summary(make_trajectory(status=3), STATUS_NAMES, radius_m=RADIUS_M)
     assert REQUIRED_SUMMARY_KEYS <= set(summary)
-    assert tuple(summary["final"]) == TRAJECTORY_ARRAY_NAMES
+    # The end in the trajectory.csv names and units (degrees, wrapped), not the state's radians.
+    assert tuple(summary["final"]) == tuple(name for name, _, _ in TABLE_COLUMNS)
     final = _profile(np.asarray(T_FINAL))
-    for name, value in summary["final"].items():
-        assert type(value) is float
-        assert value == pytest.approx(float(final[name]), rel=1e-14), name
+    header, rows = trajectory_table({name: np.atleast_1d(value) for name, value in final.items()})
+    for name, value in zip(header, rows[-1]):
+        assert type(summary["final"][name]) is float
+        assert summary["final"][name] == pytest.approx(float(value), rel=1e-14), name
     assert summary["status"] == "skip_out" and summary["status_code"] == 3
     assert type(summary["status_code"]) is int and type(summary["num_steps"]) is int
     assert summary["num_steps"] == 42
@@ -193,7 +197,9 @@ def test_summary_degrees_are_wrapped():
     summary = trajectory_summary(traj, STATUS_NAMES)
     assert summary["final_lon_deg"] == pytest.approx(-170.0)
     assert summary["final_heading_deg"] == pytest.approx(330.0)
-    assert summary["final"]["lon_rad"] == pytest.approx(math.radians(190.0))  # the state itself
+    assert summary["final"]["longitude_deg"] == pytest.approx(-170.0)
+    assert summary["final"]["heading_deg"] == pytest.approx(330.0)
+    assert not any(key.endswith("_rad") for key in (*summary, *summary["final"]))
 
 
 def test_summary_unknown_status_and_default_names():

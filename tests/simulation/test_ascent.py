@@ -197,7 +197,7 @@ def test_saturn_v_budget_closes_and_is_of_the_notes_order(saturn):
     assert 1000.0 < b["gravity_loss_mps"] < 2400.0
     assert 20.0 < b["drag_loss_mps"] < 0.01 * b["characteristic_mps"]
     assert s["orbit"]["inertial_speed_mps"] == pytest.approx(s["orbit"]["circular_speed_mps"], rel=1e-6)
-    assert abs(s["final_altitude_km"] - 185.0) < 5.0
+    assert abs(s["final_altitude_m"] / 1e3 - 185.0) < 5.0
     assert abs(s["final_flight_path_deg"]) < 0.5
     # The S-IC's centre engine goes out at 3.9 g; T/m stays below it after (3.5 g at burnout).
     assert s["peak_acceleration_g"] <= 3.9 * (1 + 1e-9)
@@ -211,7 +211,7 @@ def test_two_stage_reaches_its_orbit_within_its_limits():
     assert s["status"] == "orbit_cutoff"
     # The shipped (optimised) kick and pitch program reach the target: 200 km, gamma = 0,
     # circular speed (the cut-off event), before the upper stage's propellant runs out.
-    assert abs(s["final_altitude_km"] - 200.0) < 0.05
+    assert abs(s["final_altitude_m"] / 1e3 - 200.0) < 0.05
     assert abs(s["final_flight_path_deg"]) < 0.01
     assert s["orbit"]["inertial_speed_mps"] == pytest.approx(s["orbit"]["circular_speed_mps"], rel=1e-9)
     assert s["orbit"]["eccentricity"] < 1e-5

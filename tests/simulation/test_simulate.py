@@ -486,10 +486,11 @@ def test_apollo10_reproduces_the_results_before_the_library_redesign():
     want = json.loads((CONFIGS.parent / "tests" / "data" / "baseline_results.json").read_text())["simulate_apollo10"]
     from edla_jax.jobs import run_simulate
 
-    got = run_simulate(load_config(CONFIGS / "apollo10.toml")).summary
+    run = run_simulate(load_config(CONFIGS / "apollo10.toml"))
+    got = run.summary
     assert got["status"] == want["status"]
     for key in ("t_final_s", "peak_heat_rate_W_m2", "heat_load_J_m2", "peak_load_factor_g", "peak_dynamic_pressure_Pa",
                 "downrange_m"):
         assert got[key] == pytest.approx(want[key], rel=1e-9), key
-    for key, value in want["final"].items():
-        assert got["final"][key] == pytest.approx(value, rel=1e-9, abs=1e-9), key
+    for key, value in want["final"].items():  # the state under the trajectory.npz names
+        assert run.arrays[key][-1] == pytest.approx(value, rel=1e-9, abs=1e-9), key
