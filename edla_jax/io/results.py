@@ -159,8 +159,8 @@ def _convert(values: np.ndarray, how) -> np.ndarray:
 
 
 #: The unit suffixes of ``summary.json`` keys (the longest that fits names the unit):
-#: s, m, m/s, degrees, Pa, W/m², J/m², kg, multiples of g0, N, m², kg/m³, K, J/kg.
-UNIT_SUFFIXES = ("_s", "_m", "_mps", "_deg", "_Pa", "_W_m2", "_J_m2", "_kg", "_g", "_N", "_m2", "_kg_m3", "_K", "_J_kg")
+#: s, m, m/s, degrees, Pa, W/m², J/m², kg, multiples of g0, N, m², kg/m³, K, J/kg, s/m.
+UNIT_SUFFIXES = ("_s", "_m", "_mps", "_deg", "_Pa", "_W_m2", "_J_m2", "_kg", "_g", "_N", "_m2", "_kg_m3", "_K", "_J_kg", "_s_m")
 
 
 def unit_stem(key: str) -> str:

@@ -60,7 +60,7 @@ def _staging_entry(sol, payload_kg: float | None, betas: list[float], dv: float,
         "stage_to_payload": w.tolist(),
         "stack_to_payload": np.asarray(sol.stack_to_payload, float).tolist(),
         "total_to_payload": float(sol.total_to_payload),
-        "lagrange_multiplier": float(sol.lagrange_multiplier_s_m),
+        "lagrange_multiplier_s_m": float(sol.lagrange_multiplier_s_m),
         "delta_v_mps": float(sol.delta_v_mps),
         "stage_ratios": (np.asarray(sol.stack_to_payload)[:-1] / np.asarray(sol.stack_to_payload)[1:]).tolist(),
     }

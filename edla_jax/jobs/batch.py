@@ -31,6 +31,7 @@ import numpy as np
 from ..config import BatchSpec, Config, ConfigError, batch_problem_of, parse_batch
 from ..config import read_optimise_tables, resolved
 from ..dynamics import LAT, LON
+from ..io import wrap_deg
 from ..optimise import HISTORY_COLUMNS, OptimiserStatus, optimise_batch
 from .common import load_solver_checkpoint, progress_bar, save_solver_checkpoint
 from .optimise import config_fingerprint, planned_optimisation
@@ -128,7 +129,7 @@ def run_optimise_batch(
         "iterations": its,
         "objective": ev.objective,
         "final_latitude_deg": np.degrees(fs[:, LAT]),
-        "final_longitude_deg": np.degrees(fs[:, LON]),
+        "final_longitude_deg": wrap_deg(np.degrees(fs[:, LON]), -180.0),
         "t_final_s": ev.t_final_s,
         "worst_violation": ev.worst_violation,
         "peak_heat_rate_W_m2": ev.peak_heat_rate_W_m2,

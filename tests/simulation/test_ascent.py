@@ -250,7 +250,7 @@ def _without_limits(path):
 def test_staging_headline_is_the_best_feasible_design(saturn_staging):
     summary = saturn_staging
     design = summary["design"]
-    for key in ("mass_ratios", "stage_to_payload", "total_to_payload", "lagrange_multiplier", "stage_masses_kg"):
+    for key in ("mass_ratios", "stage_to_payload", "total_to_payload", "lagrange_multiplier_s_m", "stage_masses_kg"):
         assert key in summary and key in summary["methods"]["lagrange"]
         assert summary[key] == design[key]  # the top-level keys are the design's
     assert summary["methods"]["closed_form"]["form"] == "not_applicable"
