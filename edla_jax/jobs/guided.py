@@ -27,7 +27,7 @@ from jax import Array
 from ..config import Config, GuidanceConfig, build_problem, guidance_of, parse_guidance, resolved, resolved_guidance
 from ..dispersion import MonteCarloResult, describe, exceedance, guided_outcome
 from ..guidance import GuidedFlight, GuidedSimulation
-from ..io import TRAJECTORY_ARRAY_NAMES, outcome_summary
+from ..io import TRAJECTORY_ARRAY_NAMES, outcome_summary, wrap_deg
 from ..simulation import STATUS_NAMES, ControlSchedules, EntryProblem, Schedule, flight_condition
 
 __all__ = [
@@ -127,7 +127,10 @@ def guided_fields(flight: GuidedFlight) -> dict:
 
 def _flight_block(config: Config, spec: GuidanceConfig) -> dict:
     table = resolved_guidance(config, spec)
-    return {"law": spec.law, "target": table["target"], "period_s": spec.period_s, "dt_s": spec.dt_s}
+    target = dict(table["target"])
+    if target.get("longitude_deg") is not None:  # as the config may give it; a summary's is wrapped
+        target["longitude_deg"] = wrap_deg(float(target["longitude_deg"]), -180.0)
+    return {"law": spec.law, "target": target, "period_s": spec.period_s, "dt_s": spec.dt_s}
 
 
 @eqx.filter_jit

@@ -14,6 +14,7 @@ import pytest
 from edla_jax.cli import main
 from edla_jax.config import ConfigError, load_config
 from edla_jax.io import TRAJECTORY_ARRAY_NAMES
+from summary_conventions import check_summary
 
 ROOT = Path(__file__).resolve().parents[2]
 ALL_CONFIGS = sorted((ROOT / "configs").glob("*.toml"))
@@ -46,6 +47,7 @@ def test_every_shipped_config_runs(config, tmp_path):
     out = tmp_path / "out"
     assert main(["simulate", str(config), "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
+    check_summary(summary)
     for key in ("final", "peak_heat_rate_W_m2", "heat_load_J_m2", "peak_load_factor_g",
                 "peak_dynamic_pressure_Pa", "t_final_s", "status", "wall_time_s", "config"):
         assert key in summary, key
@@ -74,6 +76,8 @@ def test_every_shipped_config_runs(config, tmp_path):
     if summary["config"].get("phases"):
         # A flight to the ground lands on the terrain in its last phase, every phase flown.
         assert summary["landing"]["altitude_m"] == pytest.approx(summary["config"]["termination"]["altitude_m"], abs=1e-6)
+        assert summary["landing"]["longitude_deg"] == summary["final_lon_deg"]
+        assert summary["landing"]["speed_mps"] == summary["final"]["speed_mps"]
         assert all(p["reached"] for p in summary["phases"])
         assert not any(c["window_violated"] for c in summary["parachutes"])
         assert arrays["phase"][-1] == len(summary["phases"]) - 1

@@ -10,6 +10,7 @@ import pytest
 
 from edla_jax.cli import main
 from edla_jax.config import ConfigError, load_config, parse_config, read_robust_spec, read_toml
+from summary_conventions import check_summary
 
 ROOT = Path(__file__).resolve().parents[2]
 SMALL = ROOT / "tests" / "data" / "apollo_robust_small.toml"
@@ -60,6 +61,7 @@ def test_robust_schedule_beats_the_nominal_on_fresh_samples(robust_run):
 
 def test_robust_command_files(robust_run):
     _, out, s = robust_run
+    check_summary(s)
     for name in ("summary.json", "controls.npz", "history.csv", "validation_samples.npz",
                  "robust_miss_distribution.png", "robust_loads.png", "robust_footprint.png",
                  "robust_controls.png", "robust_convergence.png"):
