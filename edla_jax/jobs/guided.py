@@ -181,6 +181,14 @@ def guided_limits(spec: GuidanceConfig, limits: Mapping[str, float]) -> dict[str
     return out
 
 
+def _navigation_sigma_named(sigma) -> dict[str, float]:
+    """The 1-sigma navigation errors on the state (SI, radians) under the summary's names
+    and units (the resolved config keeps the state-ordered list)."""
+    h, lon, lat, v, gamma, psi, m = (float(x) for x in sigma)
+    return {"altitude_m": h, "longitude_deg": math.degrees(lon), "latitude_deg": math.degrees(lat), "speed_mps": v,
+            "flight_path_deg": math.degrees(gamma), "heading_deg": math.degrees(psi), "mass_kg": m}
+
+
 def guided_dispersion_summary(config: Config, spec: GuidanceConfig, mc: MonteCarloResult) -> dict:
     """The ``guidance`` block of a guided dispersion's ``summary.json``: the miss
     distance's statistics (mean, max, the :data:`MISS_PERCENTILES`), its components, the
@@ -196,7 +204,7 @@ def guided_dispersion_summary(config: Config, spec: GuidanceConfig, mc: MonteCar
         "miss_crossrange_m": describe(cols["miss_crossrange_m"][ok], MISS_PERCENTILES),
         "reversals": describe(cols["reversals"][ok], MISS_PERCENTILES),
         "mean_abs_bank_deg": describe(np.degrees(cols["mean_abs_bank_rad"][ok]), MISS_PERCENTILES),
-        "navigation_sigma": resolved_guidance(config, spec)["navigation_sigma"],
+        "navigation_sigma": _navigation_sigma_named(resolved_guidance(config, spec)["navigation_sigma"]),
     }
     limit = mc.limits.get("max_load_factor_g")
     if limit is not None:
