@@ -32,7 +32,7 @@ NAME_KEYED = {"status_codes", "status_counts", "failures", "percentiles", "perce
               "kernel_scales", "constraints", "statistics", "exceedance", "transcription_final_errors",
               "dense_check", "values", "axes", "compile_s", "timing_s", "inputs", "sample_axes",
               # a staging limit's bound and value are in the unit its ``limit`` names
-              "limits"}
+              "limits", "load_factor_exceedance"}
 PEAK_EXEMPT_BLOCKS = {"statistics", "members", "inputs", "exceedance", "optimisation_samples", "validation",
                       "guidance", "design", "methods", "lagrange"}
 
