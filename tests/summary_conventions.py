@@ -23,6 +23,7 @@ DIMENSIONLESS = {
     "structural_ratio", "mass_ratio", "density_ratio", "lift_drag_ratio", "mean_ratio", "sigma_level",
     "level", "samples_used", "n_sigma", "stage_to_payload", "stack_to_payload", "thrust_to_weight_at_ignition",
     "relative_difference_from_lagrange", "inside_fraction_if_normal", "max_abs_decision_vector",
+    "objective_ratio_robust_to_nominal",
 }
 DIMENSIONLESS_ENDINGS = ("_fraction", "_ratio", "_ratios", "_count", "_counts", "_index", "_probability",
                          "_over_limit", "_history", "_scales", "_coefficient", "_norm")
@@ -38,8 +39,9 @@ PEAK_EXEMPT_BLOCKS = {"statistics", "members", "inputs", "exceedance", "optimisa
 
 
 def _has_unit(key: str) -> bool:
-    """A unit suffix, or a difference in that unit (``final_altitude_m_error``)."""
-    return key.removesuffix("_error").endswith(UNIT_SUFFIXES)
+    """A unit suffix, or a difference or statistics in that unit (``final_altitude_m_error``,
+    ``miss_distance_m_percentiles``)."""
+    return key.removesuffix("_error").removesuffix("_percentiles").endswith(UNIT_SUFFIXES)
 
 
 def _leaves(tree, path=()):
