@@ -144,3 +144,21 @@ def test_the_held_bank_is_the_value_at_the_moment_the_hold_speed_is_crossed():
     # Its derivative with respect to the hold speed is the interpolation's.
     d = jax.grad(lambda h: G.held_on_entry(40.0, 60.0, 320.0, 280.0, h))(300.0)
     assert abs(float(d) - (-20.0 / 40.0)) < 1e-12
+
+
+def test_within_a_dt_squared_of_the_command_the_roll_settles_at_rest_in_two_steps():
+    """The deadbeat region of the attitude law (|e - w dt/2| <= a_max dt^2): from any error
+    and rate inside it the sampled double integrator lands on the command at rest after
+    exactly two steps, and stays there (no chattering about the command)."""
+    limits = G.BankLimits()  # a_max dt^2 = 5 deg at dt = 1 s
+    dt = 1.0
+    for e_deg, w_deg_s in ((2.0, 0.0), (-1.5, 0.5), (0.3, -0.4), (1.0, 1.0)):
+        command = math.radians(10.0)
+        sigma, rate = command - math.radians(e_deg), math.radians(w_deg_s)
+        for _ in range(2):
+            a = G.roll_acceleration_rad_s2(sigma, rate, command, limits, dt)
+            assert abs(float(a)) <= math.radians(5.0)  # inside the deadbeat region: unsaturated
+            sigma, rate = G.bank_after_rad(sigma, rate, a, dt)
+        assert abs(float(sigma) - command) < 1e-12 and abs(float(rate)) < 1e-12, (e_deg, w_deg_s)
+        a = G.roll_acceleration_rad_s2(sigma, rate, command, limits, dt)
+        assert abs(float(a)) < 1e-12
