@@ -25,6 +25,7 @@ from ..guidance import (
     CrossrangeCorridor,
     GuidedSimulation,
     HeadingCorridor,
+    PredictedCrossrangeCorridor,
     PredictorCorrector,
     Target,
     onboard_model,
@@ -63,8 +64,9 @@ MAX_REFERENCE_NODES = 100_000
 #: Corrector iterations per guidance cycle.
 MAX_NEWTON_ITERATIONS = 1000
 
-_CROSSRANGE_KEYS = ("width_at_zero_m", "width_m_per_mps", "min_width_m", "max_width_m")
-_HEADING_KEYS = ("width_at_zero_deg", "width_deg_per_mps", "min_width_deg", "max_width_deg")
+_CROSSRANGE_KEYS = ("width_at_zero_m", "width_m_per_mps", "min_width_m", "max_width_m", "width_m_per_mps2")
+_HEADING_KEYS = ("width_at_zero_deg", "width_deg_per_mps", "min_width_deg", "max_width_deg", "width_deg_per_mps2")
+_WIDTH_NAMES = ("width_at_zero", "width_per_mps", "min_width", "max_width", "width_per_mps2")
 _ANGLE = dict(ge=0.0, le=180.0)
 
 
@@ -76,22 +78,25 @@ class GuidanceTargetConfig(Table):
 
 
 class CorridorConfig(Table):
-    kind: Literal["crossrange", "heading"] = "crossrange"
+    # "predicted_crossrange": the predictive lateral logic (widths on the predicted miss, m).
+    kind: Literal["crossrange", "heading", "predicted_crossrange"] = "crossrange"
     width_at_zero_m: float | None = Field(None, ge=0.0)
     width_m_per_mps: float | None = Field(None, ge=0.0)
     min_width_m: float | None = Field(None, ge=0.0)
     max_width_m: float | None = Field(None, gt=0.0)
+    width_m_per_mps2: float | None = Field(None, ge=0.0)
     width_at_zero_deg: float | None = Field(None, ge=0.0, le=180.0)
     width_deg_per_mps: float | None = Field(None, ge=0.0)
     min_width_deg: float | None = Field(None, ge=0.0, le=180.0)
     max_width_deg: float | None = Field(None, gt=0.0, le=180.0)
+    width_deg_per_mps2: float | None = Field(None, ge=0.0)
     # A reversal is flown this many guidance periods after the estimated crossing of the
     # corridor's edge (AbstractCorridor.reversal); within the coming period by design.
     delay_periods: float | None = Field(None, ge=0.0, le=1.0)
 
     @model_validator(mode="after")
     def _kind(self):
-        own, other = (_CROSSRANGE_KEYS, _HEADING_KEYS) if self.kind == "crossrange" else (_HEADING_KEYS, _CROSSRANGE_KEYS)
+        own, other = (_HEADING_KEYS, _CROSSRANGE_KEYS) if self.kind == "heading" else (_CROSSRANGE_KEYS, _HEADING_KEYS)
         for key in other:
             if getattr(self, key) is not None:
                 raise BadValue(key, f"one of {list(own)} for kind = \"{self.kind}\" ({key} is for the other kind)")
@@ -168,6 +173,9 @@ class GuidanceConfig(Table):
             raise BadValue("min_bank_deg", f"min_bank_deg <= max_bank_deg (got {self.min_bank_deg} > {self.max_bank_deg})")
         if self.reference is not None and self.law != "reference_tracking":
             raise BadValue("reference", "no [guidance.reference] table unless law = \"reference_tracking\"")
+        if self.law == "reference_tracking" and self.corridor.kind == "predicted_crossrange":
+            raise BadValue("corridor.kind", "\"crossrange\" or \"heading\" for law = \"reference_tracking\" (the "
+                                            "predictive lateral logic needs the predictor-corrector's predictor)")
         return self
 
 
@@ -194,7 +202,7 @@ def parse_guidance(cfg: Config) -> GuidanceConfig:
         raise ConfigError(source, "guidance.target.speed_mps", f"expected a value below the initial speed {v0:g} m/s, got {speed:g}")
     corridor = _corridor(spec.corridor)
     if float(corridor.min_width) > float(corridor.max_width):
-        key = "min_width_m" if spec.corridor.kind == "crossrange" else "min_width_deg"
+        key = "min_width_deg" if spec.corridor.kind == "heading" else "min_width_m"
         raise ConfigError(source, f"guidance.corridor.{key}",
                           "expected a minimum width <= the maximum width (the defaults filled in: "
                           f"{resolved_widths(spec.corridor)})")
@@ -211,22 +219,22 @@ def guidance_target(cfg: Config, spec: GuidanceConfig) -> tuple[float, float]:
 
 def _corridor(spec: CorridorConfig):
     delay = {} if spec.delay_periods is None else {"delay_periods": spec.delay_periods}
-    if spec.kind == "crossrange":
-        names = dict(zip(("width_at_zero", "width_per_mps", "min_width", "max_width"), _CROSSRANGE_KEYS))
-        return CrossrangeCorridor(**{k: getattr(spec, v) for k, v in names.items() if getattr(spec, v) is not None},
-                                  **delay)
-    names = dict(zip(("width_at_zero", "width_per_mps", "min_width", "max_width"), _HEADING_KEYS))
+    if spec.kind != "heading":
+        names = dict(zip(_WIDTH_NAMES, _CROSSRANGE_KEYS))
+        kind = PredictedCrossrangeCorridor if spec.kind == "predicted_crossrange" else CrossrangeCorridor
+        return kind(**{k: getattr(spec, v) for k, v in names.items() if getattr(spec, v) is not None}, **delay)
+    names = dict(zip(_WIDTH_NAMES, _HEADING_KEYS))
     return HeadingCorridor(**{k: math.radians(getattr(spec, v)) for k, v in names.items() if getattr(spec, v) is not None},
                            **delay)
 
 
 def resolved_widths(spec: CorridorConfig) -> dict[str, float]:
-    """The corridor's four widths under their keys for its kind, and its reversal delay,
+    """The corridor's five width coefficients under their keys for its kind, and its reversal delay,
     the library's defaults filled in where the table gives none."""
     corridor = _corridor(spec)
-    names = ("width_at_zero", "width_per_mps", "min_width", "max_width")
+    names = _WIDTH_NAMES
     delay = {"delay_periods": float(corridor.delay_periods)}
-    if spec.kind == "crossrange":
+    if spec.kind != "heading":
         return {**{k: float(getattr(corridor, n)) for k, n in zip(_CROSSRANGE_KEYS, names)}, **delay}
     return {**{k: math.degrees(float(getattr(corridor, n))) for k, n in zip(_HEADING_KEYS, names)}, **delay}
 
@@ -288,7 +296,7 @@ def resolved_guidance(cfg: Config, spec: GuidanceConfig | None = None) -> dict[s
     out = spec.model_dump()
     out["target"]["altitude_m"], out["target"]["speed_mps"] = guidance_target(cfg, spec)
     out["corridor"].update(resolved_widths(spec.corridor))
-    for key in _HEADING_KEYS if spec.corridor.kind == "crossrange" else _CROSSRANGE_KEYS:
+    for key in _CROSSRANGE_KEYS if spec.corridor.kind == "heading" else _HEADING_KEYS:
         out["corridor"].pop(key, None)
     if spec.law == "reference_tracking":
         out["reference"] = _reference_arguments(spec.reference)

@@ -74,7 +74,7 @@ def _parameters(law: str, corridor_kind: str) -> dict[str, ConfigParameter]:
         # The reference is flown (and tabulated down to the hold speed) with the corridor
         # when the law is built: only the tracking gain acts on the built law alone.
         return {"gain": ConfigParameter("reference.gain", "1", False, (0.0, math.inf))}
-    if corridor_kind == "crossrange":
+    if corridor_kind != "heading":
         corridor = {
             "corridor.width_at_zero": ConfigParameter("corridor.width_at_zero_m", "m", False, (0.0, math.inf)),
             "corridor.width_per_mps": ConfigParameter("corridor.width_m_per_mps", "m/(m/s)", False, (0.0, math.inf)),

@@ -6,7 +6,8 @@ integrator (:func:`simulate_guided`) calls it at a fixed period with a rate- and
 acceleration-limited bank response between commands. The laws: the numerical
 predictor-corrector of FNPEG (:class:`PredictorCorrector`) and Apollo-style reference
 tracking with exact sensitivities (:class:`ReferenceTracking`); bank reversals from a
-lateral corridor (:class:`CrossrangeCorridor`, :class:`HeadingCorridor`).
+lateral corridor (:class:`CrossrangeCorridor`, :class:`HeadingCorridor`, or the predictive
+logic's :class:`PredictedCrossrangeCorridor`).
 
 This layer may import :mod:`edla_jax.models`, :mod:`edla_jax.dynamics` and
 :mod:`edla_jax.simulation` only.
@@ -23,6 +24,8 @@ from .closed_loop import simulate_guided as simulate_guided
 from .lateral import AbstractCorridor as AbstractCorridor
 from .lateral import CrossrangeCorridor as CrossrangeCorridor
 from .lateral import HeadingCorridor as HeadingCorridor
+from .lateral import PredictedCrossrangeCorridor as PredictedCrossrangeCorridor
+from .lateral import PredictedLateralMiss as PredictedLateralMiss
 from .lateral import crossrange_m as crossrange_m
 from .lateral import bearing_rad as bearing_rad
 from .lateral import heading_error_rad as heading_error_rad

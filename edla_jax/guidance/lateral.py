@@ -9,7 +9,13 @@ Unified Method", JGCD 37(3), 2014, §IV; the NPCG toolbox). Two measures of the 
   the vehicle is heading along, ``R asin(sin d sin(beta - psi))`` (``d`` the angle to the
   target, ``beta`` its bearing), m — Apollo's lateral range;
 * :class:`HeadingCorridor`: the bearing of the target relative to the heading,
-  ``beta - psi`` wrapped to [-pi, pi), rad — FNPEG's heading error.
+  ``beta - psi`` wrapped to [-pi, pi), rad — FNPEG's heading error;
+* :class:`PredictedCrossrangeCorridor`: the *predicted* lateral miss, the end of the
+  predicted flight's distance from the great circle through the vehicle and the target
+  (positive: the target to the right of the end), flown with either bank sign
+  from now on (the predictive lateral logic of Smith, "Predictive Lateral Logic for
+  Numerical Entry Guidance Algorithms", AAS 16-216, 2016). Only a law with a predictor
+  (:class:`edla_jax.guidance.PredictorCorrector`) can fly it.
 
 Both are positive with the target to the right of the track. With this project's sign
 convention (DESIGN.md: sigma > 0 turns the heading towards smaller psi, to the left) an
@@ -33,8 +39,8 @@ from jax.typing import ArrayLike
 from ..dynamics import LAT, LON, PSI
 from ..models import Planet, great_circle_angle_rad, real_field
 
-__all__ = ["AbstractCorridor", "CrossrangeCorridor", "HeadingCorridor", "bearing_rad", "crossrange_m",
-           "heading_error_rad", "wrap_angle_rad"]
+__all__ = ["AbstractCorridor", "CrossrangeCorridor", "HeadingCorridor", "PredictedCrossrangeCorridor",
+           "PredictedLateralMiss", "bearing_rad", "crossrange_m", "heading_error_rad", "wrap_angle_rad"]
 
 
 def wrap_angle_rad(angle_rad: ArrayLike) -> Array:
@@ -87,17 +93,15 @@ class AbstractCorridor(eqx.Module):
         return jnp.clip(self.width_at_zero + (self.width_per_mps + self.width_per_mps2 * v) * v, self.min_width,
                         self.max_width)
 
-    def bank_sign(self, error: ArrayLike, speed_mps: ArrayLike, sign: ArrayLike) -> Array:
-        """The bank sign after the check: the sign that turns towards the target once the
-        error has left the corridor, else ``sign``."""
-        return jnp.where(self.margin(error, speed_mps, sign) > 0.0, -jnp.asarray(sign, dtype=float), sign)
-
-    def margin(self, error: ArrayLike, speed_mps: ArrayLike, sign: ArrayLike) -> Array:
+    def margin(self, error, speed_mps: ArrayLike, sign: ArrayLike) -> Array:
         """``sign error - width``: positive once the error has left the corridor on the
-        side that the bank sign ``sign`` turns away from (a reversal is due)."""
+        side that the bank sign ``sign`` turns away from (a reversal is due).
+
+        ``error`` is what :meth:`lateral_error` returns (a subclass may measure it
+        otherwise, and override this)."""
         return sign * jnp.asarray(error, dtype=float) - self.width(speed_mps)
 
-    def reversal(self, error: ArrayLike, speed_mps: ArrayLike, sign: ArrayLike,
+    def reversal(self, error, speed_mps: ArrayLike, sign: ArrayLike,
                  previous_margin: ArrayLike) -> tuple[Array, Array]:
         """The check of one guidance cycle: (sign, switch fraction).
 
@@ -151,3 +155,61 @@ class HeadingCorridor(AbstractCorridor):
 
     def lateral_error(self, state, target_lat_rad, target_lon_rad, planet):
         return heading_error_rad(state[LAT], state[LON], state[PSI], target_lat_rad, target_lon_rad)
+
+
+class PredictedLateralMiss(eqx.Module):
+    """The lateral error of the predictive logic: the end of the predicted flight's
+    distance from the great circle through the vehicle and the target (m, positive: the
+    end left of it, so the target to the right, as for :func:`crossrange_m`), flown from
+    now on with the bank sign ``+1`` (``plus_m``) and ``-1`` (``minus_m``)."""
+
+    plus_m: Array = real_field()
+    minus_m: Array = real_field()
+
+    def with_sign(self, sign: ArrayLike) -> tuple[Array, Array]:
+        """(the miss flying ``sign``, the miss flying the other sign), m."""
+        positive = jnp.asarray(sign) > 0
+        return jnp.where(positive, self.plus_m, self.minus_m), jnp.where(positive, self.minus_m, self.plus_m)
+
+
+class PredictedCrossrangeCorridor(AbstractCorridor):
+    """Predictive lateral logic (Smith 2016): reversals on the predicted lateral miss,
+    comparing the two bank signs (widths in m, m/(m/s), m/(m/s)^2).
+
+    Every cycle the law predicts the rest of the flight twice, with its current bank
+    magnitude profile and either sign (:class:`PredictedLateralMiss`). Flying the sign
+    ``s`` the end drifts to the side ``s`` turns to: the target ends ``c_s`` to its right
+    (``s c_s > 0``), and a reversal now would end with the target ``c_-s`` to the right
+    (``s c_-s < 0`` while the other sign still overcorrects). As the sign is kept, the
+    reversed prediction comes back towards the target; the reversal is flown when it
+    lands within the corridor on the other side, provided that keeping the sign would
+    miss beyond it::
+
+        margin = min(s c_s - width(v), s c_-s + width(v))
+
+    so each reversal leaves a predicted miss of at most ``width(v)``, and the width
+    narrowing with speed brings the last one in. At a reversal the new sign's first term
+    is minus the old second, so the logic never reverses straight back (hysteresis
+    without a memory). Unlike the present cross-track error of :class:`CrossrangeCorridor`,
+    the predicted miss holds what the rest of the flight will do to it (the heading's
+    drift, the planet's rotation, the lateral authority left). The margin is continuous,
+    and the reversal is flown at its interpolated crossing as for every corridor
+    (:meth:`AbstractCorridor.reversal`).
+    """
+
+    width_at_zero: Array = real_field(1000.0)
+    width_per_mps: Array = real_field(7.0)
+    width_per_mps2: Array = real_field(0.0)
+    min_width: Array = real_field(1000.0)
+    max_width: Array = real_field(100000.0)
+    delay_periods: Array = real_field(0.5)
+
+    def lateral_error(self, state, target_lat_rad, target_lon_rad, planet):
+        raise TypeError("PredictedCrossrangeCorridor measures the predicted lateral miss: only a law with a "
+                        "predictor (PredictorCorrector) can fly it")
+
+    def margin(self, error: PredictedLateralMiss, speed_mps, sign):
+        keep, other = error.with_sign(sign)
+        sign = jnp.asarray(sign, dtype=float)
+        width = self.width(speed_mps)
+        return jnp.minimum(sign * keep - width, sign * other + width)

@@ -22,7 +22,9 @@ of the *solution* by the implicit function theorem,
 ``d sigma_0*/d theta = -(dz/d theta) / (dz/d sigma_0)``, not of the unrolled iteration.
 
 The bank sign comes from the lateral corridor (:class:`edla_jax.guidance.CrossrangeCorridor`
-by default, or :class:`edla_jax.guidance.HeadingCorridor`). Path constraints (load factor,
+by default, or :class:`edla_jax.guidance.HeadingCorridor`), or from the predictive lateral
+logic (:class:`edla_jax.guidance.PredictedCrossrangeCorridor`: two more predictions per
+cycle, the profile flown with either sign, compare the lateral misses they end with). Path constraints (load factor,
 heat rate) are enforced as FNPEG does, by limiting the bank magnitude so that the flight
 stays above the constraint boundary ``h_b(v)`` of the h-v plane. At fixed speed a load
 ``n ~ rho`` and a heat rate ``q ~ sqrt(rho)`` fall exponentially with altitude, so the
@@ -48,10 +50,11 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from ..dynamics import GAMMA, H, V
+from ..dynamics import GAMMA, LAT, LON, H, V
 from ..models import load_factor_g, real_field, scale_height_m
 from ..simulation import Schedule, specific_energy_J_kg
-from .lateral import AbstractCorridor, CrossrangeCorridor
+from .lateral import (AbstractCorridor, CrossrangeCorridor, PredictedCrossrangeCorridor, PredictedLateralMiss, bearing_rad,
+                      crossrange_m)
 from .law import (AbstractGuidanceLaw, GuidanceState, SensedAcceleration, estimate_ratios, held_on_entry,
                   signed_command)
 from .predictor import AbstractBankControls, OnboardModel, Target, predict_final_state, range_error_m
@@ -140,15 +143,42 @@ class PredictorCorrector(AbstractGuidanceLaw):
         sign = jnp.where(jnp.asarray(bank_rad) < 0, -1.0, 1.0)
         return GuidanceState(parameter=self.initial_guess_rad, sign=sign, command_rad=bank_rad)
 
-    def range_error(self, sigma_0_rad: Array, t_s: Array, state: Array, carry: GuidanceState) -> Array:
-        """The predicted range error (m) of the profile starting at ``sigma_0_rad``."""
+    def predicted_final_state(self, sigma_0_rad: Array, t_s: Array, state: Array, carry: GuidanceState,
+                              sign: Array) -> Array:
+        """The end of the flight predicted from ``state`` with the profile starting at
+        ``sigma_0_rad`` and the bank sign ``sign``, on the onboard model rescaled by the
+        carried estimates (7-state)."""
         model = self.model.rescaled(carry.density_ratio, carry.lift_drag_ratio)
         profile = EnergyBankProfile(model.alpha, sigma_0_rad, self.final_bank_rad,
                                     specific_energy_J_kg(state, model.planet), self.target.energy_J_kg(model.planet),
-                                    carry.sign)
+                                    sign)
         final, _ = predict_final_state(model, t_s, state, profile, self.target, self.predictor_dt_s,
                                        self.max_predictor_steps)
-        return range_error_m(state, final, self.target, model.planet)
+        return final
+
+    def range_error(self, sigma_0_rad: Array, t_s: Array, state: Array, carry: GuidanceState) -> Array:
+        """The predicted range error (m) of the profile starting at ``sigma_0_rad``."""
+        final = self.predicted_final_state(sigma_0_rad, t_s, state, carry, carry.sign)
+        return range_error_m(state, final, self.target, self.model.planet)
+
+    def predicted_lateral_miss(self, sigma_0_rad: Array, t_s: Array, state: Array,
+                               carry: GuidanceState) -> PredictedLateralMiss:
+        """The target's cross-track distance from the predicted end, flying the profile
+        from ``sigma_0_rad`` with either bank sign from now on, m (the lateral error of
+        :class:`edla_jax.guidance.PredictedCrossrangeCorridor`)."""
+        planet, target = self.model.planet, self.target
+        to_target = bearing_rad(state[LAT], state[LON], target.latitude_rad, target.longitude_rad)
+
+        def miss(sign):
+            # The end's distance from the great circle through the vehicle and the
+            # target, with the sign of the target's side (positive: the end is left of
+            # that circle, the target right of the end). Measured from the vehicle, not
+            # along the end's heading: a predicted flight that turns far would otherwise
+            # put a target abeam behind the end's heading.
+            end = self.predicted_final_state(sigma_0_rad, t_s, state, carry, sign)
+            return -crossrange_m(state[LAT], state[LON], to_target, end[LAT], end[LON], planet.radius_m)
+
+        return PredictedLateralMiss(miss(jnp.asarray(1.0)), miss(jnp.asarray(-1.0)))
 
     def solve(self, t_s: Array, state: Array, carry: GuidanceState) -> Array:
         """``sigma_0`` with zero predicted range error (bounded Newton, warm-started),
@@ -224,5 +254,9 @@ class PredictorCorrector(AbstractGuidanceLaw):
         sigma_0 = jnp.where(hold, held_on_entry(carry.parameter, solved, carry.previous_speed_mps, v, self.hold_speed_mps),
                             solved)
         magnitude = jnp.minimum(sigma_0, self.magnitude_limit_rad(state, sensed, carry))
-        error = self.corridor.lateral_error(state, self.target.latitude_rad, self.target.longitude_rad, self.model.planet)
+        if isinstance(self.corridor, PredictedCrossrangeCorridor):
+            error = self.predicted_lateral_miss(sigma_0, t_s, state, carry)
+        else:
+            error = self.corridor.lateral_error(state, self.target.latitude_rad, self.target.longitude_rad,
+                                                self.model.planet)
         return signed_command(self.corridor, error, v, hold, magnitude, sigma_0, density, ld, carry)

@@ -38,7 +38,7 @@ from ..models import great_circle_angle_rad, real_field
 from ..simulation import EntryProblem, Schedule, specific_energy_J_kg
 from .attitude import BankLimits
 from .closed_loop import simulate_guided
-from .lateral import AbstractCorridor, CrossrangeCorridor
+from .lateral import AbstractCorridor, CrossrangeCorridor, PredictedCrossrangeCorridor
 from .law import AbstractGuidanceLaw, GuidanceState, estimate_ratios, held_on_entry, signed_command
 from .predictor import AbstractBankControls, OnboardModel, Target, onboard_model, predict_final_state
 from .predictor_corrector import PredictorCorrector
@@ -114,6 +114,11 @@ class ReferenceTracking(AbstractGuidanceLaw):
     max_bank_rad: Array = real_field(math.pi)
     filter_gain: Array = real_field(0.1)
     sensing_threshold_mps2: Array = real_field(0.05 * 9.80665)
+
+    def __check_init__(self):
+        if isinstance(self.corridor, PredictedCrossrangeCorridor):
+            raise TypeError("corridor: reference tracking has no predictor to fly the predictive lateral logic "
+                            "(PredictedCrossrangeCorridor); use CrossrangeCorridor or HeadingCorridor")
 
     def initial_state(self, t_s, state, bank_rad) -> GuidanceState:
         sign = jnp.where(jnp.asarray(bank_rad) < 0, -1.0, 1.0)

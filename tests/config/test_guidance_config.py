@@ -18,7 +18,14 @@ from edla_jax.config import (
     read_toml,
     resolved_guidance,
 )
-from edla_jax.guidance import CrossrangeCorridor, GuidedSimulation, HeadingCorridor, PredictorCorrector, reference_tracking
+from edla_jax.guidance import (
+    CrossrangeCorridor,
+    GuidedSimulation,
+    HeadingCorridor,
+    PredictedCrossrangeCorridor,
+    PredictorCorrector,
+    reference_tracking,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 APOLLO_GUIDED = ROOT / "configs" / "apollo10_guided.toml"
@@ -41,7 +48,8 @@ def test_the_least_table_takes_every_default_and_the_terminal_condition():
     table = resolved_guidance(cfg, spec)
     assert table["target"] == {**TARGET, "altitude_m": 5683.0, "speed_mps": 119.67}
     assert table["corridor"] == {"kind": "crossrange", "width_at_zero_m": 500.0, "width_m_per_mps": 4.0,
-                                 "min_width_m": 500.0, "max_width_m": 60000.0, "delay_periods": 0.5}
+                                 "min_width_m": 500.0, "max_width_m": 60000.0, "width_m_per_mps2": 0.0,
+                                 "delay_periods": 0.5}
     assert "reference" not in table and table["navigation_sigma"] == [0.0] * 7
 
 
@@ -80,6 +88,19 @@ def test_a_heading_corridor_in_degrees():
     widths = resolved_guidance(cfg)["corridor"]
     assert widths["width_at_zero_deg"] == pytest.approx(2.0) and widths["min_width_deg"] == pytest.approx(1.0)
     assert "width_at_zero_m" not in widths
+
+
+def test_the_predictive_lateral_logic_takes_its_widths_in_metres():
+    table = {"target": dict(TARGET),
+             "corridor": {"kind": "predicted_crossrange", "width_at_zero_m": 800.0, "width_m_per_mps2": 1e-3}}
+    cfg = _config(table)
+    corridor = guidance_of(cfg).law.corridor
+    assert isinstance(corridor, PredictedCrossrangeCorridor)
+    assert (float(corridor.width_at_zero), float(corridor.width_per_mps2)) == (800.0, 1e-3)
+    assert float(corridor.width_per_mps) == 7.0  # the library's default for the predicted miss
+    widths = resolved_guidance(cfg)["corridor"]
+    assert widths["kind"] == "predicted_crossrange" and widths["width_m_per_mps"] == 7.0
+    assert "width_at_zero_deg" not in widths
 
 
 def test_the_reversal_delay_reaches_the_corridor():
@@ -161,6 +182,12 @@ BAD_TABLES = {
     "too few reference nodes": (
         lambda t: t.update(law="reference_tracking", reference={"nodes": 1}), "guidance.reference.nodes", ">= 2"),
     "not a table": (lambda t: t.update(target=3.0), "guidance.target", "table"),
+    "predictive lateral logic with reference tracking": (
+        lambda t: (t.update(law="reference_tracking"), t["corridor"].update(kind="predicted_crossrange")),
+        "guidance.corridor.kind", "predictor"),
+    "heading width for the predictive logic": (
+        lambda t: t.update(corridor={"kind": "predicted_crossrange", "min_width_deg": 1.0}),
+        "guidance.corridor.min_width_deg", "predicted_crossrange"),
 }
 
 

@@ -7,6 +7,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from edla_jax import guidance as G
 from edla_jax.dynamics import DYNAMICS_MODELS
@@ -66,10 +67,56 @@ def test_the_corridor_reverses_towards_the_target_only_outside_its_width():
     corridor = G.CrossrangeCorridor(width_at_zero=1000.0, width_per_mps=1.0, width_per_mps2=0.0, min_width=0.0,
                                     max_width=1e9)
     # width at 4000 m/s: 5 km. Target 6 km to the right: sigma < 0 turns right (DESIGN.md).
-    assert float(corridor.bank_sign(6000.0, 4000.0, 1.0)) == -1.0
-    assert float(corridor.bank_sign(-6000.0, 4000.0, -1.0)) == 1.0
-    assert float(corridor.bank_sign(4000.0, 4000.0, 1.0)) == 1.0  # inside: kept
-    assert float(corridor.bank_sign(4000.0, 2000.0, 1.0)) == -1.0  # narrower at 2 km/s: 3 km
+    # The last cycle's margin was positive too (no crossing to interpolate): at once.
+    def sign(error, speed, current):
+        flown, fraction = corridor.reversal(error, speed, current, 1000.0)
+        assert float(fraction) == 0.0
+        return float(flown)
+
+    assert sign(6000.0, 4000.0, 1.0) == -1.0
+    assert sign(-6000.0, 4000.0, -1.0) == 1.0
+    assert float(corridor.reversal(4000.0, 4000.0, 1.0, -2000.0)[0]) == 1.0  # inside and falling: kept
+    assert sign(4000.0, 2000.0, 1.0) == -1.0  # narrower at 2 km/s: 3 km
+
+
+def _predicted(plus_m, minus_m):
+    return G.PredictedLateralMiss(plus_m, minus_m)
+
+
+def test_the_predictive_logic_reverses_when_the_other_sign_lands_within_the_corridor():
+    corridor = G.PredictedCrossrangeCorridor(width_at_zero=2000.0, width_per_mps=0.0, min_width=0.0)
+    # Flying +1 the end drifts left (target 30 km to its right); reversed now it would
+    # end 5 km right of the target: outside the 2 km corridor, kept.
+    assert float(corridor.margin(_predicted(30e3, -5e3), 0.0, 1.0)) == pytest.approx(-3000.0)
+    # Reversed now it would end 1.5 km right: within, and keeping misses by 30 km: due.
+    assert float(corridor.margin(_predicted(30e3, -1.5e3), 0.0, 1.0)) == pytest.approx(500.0)
+    # Even reversed it would end on the same side (late): due.
+    assert float(corridor.margin(_predicted(30e3, 1e3), 0.0, 1.0)) > 0.0
+    # Keeping the sign misses by less than the width: kept whatever the other sign does.
+    assert float(corridor.margin(_predicted(1.5e3, -0.5e3), 0.0, 1.0)) == pytest.approx(-500.0)
+    # The mirror image with the other sign.
+    assert float(corridor.margin(_predicted(1.5e3, -30e3), 0.0, -1.0)) == pytest.approx(500.0)
+
+
+def test_the_predictive_logic_never_reverses_straight_back():
+    """At a reversal the new sign's margin is minus the old second term: for any pair of
+    predicted misses, the margins with the two signs are never both positive."""
+    corridor = G.PredictedCrossrangeCorridor(width_at_zero=2000.0, width_per_mps=0.0, min_width=0.0)
+    rng = np.random.default_rng(5)
+    pairs = rng.uniform(-50e3, 50e3, size=(2000, 2))
+    plus = jax.vmap(lambda p: corridor.margin(_predicted(p[0], p[1]), 0.0, 1.0))(pairs)
+    minus = jax.vmap(lambda p: corridor.margin(_predicted(p[0], p[1]), 0.0, -1.0))(pairs)
+    assert not np.any((np.asarray(plus) > 0) & (np.asarray(minus) > 0))
+    assert np.any(np.asarray(plus) > 0) and np.any(np.asarray(minus) > 0)
+
+
+def test_only_a_law_with_a_predictor_flies_the_predictive_logic(apollo):
+    with pytest.raises(TypeError, match="predictor"):
+        G.PredictedCrossrangeCorridor().lateral_error(apollo.initial_state, 0.0, 0.0, apollo.planet)
+    table = jnp.linspace(0.0, 1.0, 3)
+    with pytest.raises(TypeError, match="predictor"):
+        G.ReferenceTracking(G.onboard_model(apollo), G.Target(0.0, 0.0, 5000.0, 100.0), G.PredictedCrossrangeCorridor(),
+                            *([table] * 8))
 
 
 def test_positive_bank_turns_the_heading_left_as_the_lateral_logic_assumes(apollo):

@@ -55,3 +55,21 @@ def test_reference_tracking_lands_every_perturbed_start_within_2_km(tracking_law
     n = len(PERTURBATIONS)
     assert np.all(flights.status[:n] == 1)
     assert np.all(flights.miss_m[:n] < 2000.0), flights.miss_m
+
+
+def test_the_predictive_lateral_logic_lands_every_perturbed_start_within_2_km(apollo, apollo_target, perturbed_batch,
+                                                                              fly_batch):
+    """The predictor-corrector with the predictive lateral logic (the predicted lateral
+    miss with both bank signs, Smith 2016) instead of the cross-track corridor: the same
+    bound, with the reversals the corridor of the predicted miss asks for."""
+    problems, errors = perturbed_batch
+    law = G.PredictorCorrector(model=G.onboard_model(apollo), target=apollo_target,
+                               corridor=G.PredictedCrossrangeCorridor())
+    flights = jax.device_get(fly_batch(problems, law, errors))
+    n = len(PERTURBATIONS)
+    assert np.all(flights.status[:n] == 1)
+    assert np.all(flights.miss_m[:n] < 2000.0), flights.miss_m
+    assert np.all(np.abs(flights.miss_crossrange_m[:n]) < 2000.0), flights.miss_crossrange_m
+    # A first reversal at least (the end drifts to the side of the entry's bank sign);
+    # no chattering: far fewer reversals than guidance cycles.
+    assert np.all(flights.reversals[:n] >= 1) and np.all(flights.reversals[:n] <= 12), flights.reversals
