@@ -10,7 +10,10 @@ aerodynamic dispersions) flown three ways, all samples the same (common random n
    period 2 s (``--period``), predictor step 16 s (``--predictor-dt``) within a budget of
    50 steps (``--predictor-steps``: an 800 s horizon, 1.6 times the flight), one Newton
    step per cycle warm-started);
-3. Apollo-style reference tracking in the loop (``--tracking-samples``, default 10^5).
+3. Apollo-style reference tracking in the loop (``--tracking-samples``, default 10^5);
+4. with ``--predictive-samples N`` (default 0: not flown), the predictor-corrector with
+   the predictive lateral logic (``PredictedCrossrangeCorridor``, its defaults) on the
+   first N of the same samples, beside the corridor logic's misses on those samples.
 
 Each guided law flies to the published target (15.4121 S, 194.8501 E) and ends at the
 drogue condition of the config. Prints per law: samples per second (after compilation),
@@ -19,7 +22,7 @@ the same samples the median, 99th percentile and worst miss, the 99.87th percent
 the peak load factor against the 10 g limit, P(peak g > 10 g), and the reversals.
 
     python experiments/bench_guidance.py [--samples 10000] [--tracking-samples 100000] [--period 2]
-        [--predictor-dt 16] [--predictor-steps 50] [--batch-size 2000] [--quick]
+        [--predictor-dt 16] [--predictor-steps 50] [--batch-size 2000] [--predictive-samples 0] [--quick]
 
 Runs on every CPU core (one forced host device per core) or on whatever accelerator JAX sees.
 """
@@ -50,6 +53,8 @@ def main(argv=None) -> int:
     parser.add_argument("--predictor-dt", type=float, default=16.0, help="predictor-corrector's predictor step, s")
     parser.add_argument("--predictor-steps", type=int, default=50,
                         help="predictor-corrector's step budget (a vmapped batch runs as long as its longest prediction)")
+    parser.add_argument("--predictive-samples", type=int, default=0,
+                        help="predictor-corrector samples with the predictive lateral logic (0: not flown)")
     parser.add_argument("--quick", action="store_true", help="256 and 1024 samples: a smoke run")
     args = parser.parse_args(argv)
     if args.quick:
@@ -58,6 +63,7 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT))
     import math
 
+    import equinox as eqx
     import jax
     import numpy as np
 
@@ -107,6 +113,19 @@ def main(argv=None) -> int:
                             max_predictor_steps=args.predictor_steps)
     pc_mc, pc_wall, pc_rate = run(args.samples, guidance=G.GuidedSimulation(pc, period_s=args.period, dt_s=1.0))
     row("predictor-corrector", pc_mc, pc_wall, pc_rate, open_rate)
+
+    if args.predictive_samples:
+        pll = eqx.tree_at(lambda law: law.corridor, pc, G.PredictedCrossrangeCorridor())
+        pll_mc, pll_wall, pll_rate = run(args.predictive_samples,
+                                         guidance=G.GuidedSimulation(pll, period_s=args.period, dt_s=1.0))
+        m_pll = row("PC, predictive lateral", pll_mc, pll_wall, pll_rate, open_rate)
+        k = min(args.predictive_samples, args.samples)
+        m_cor = miss_of(pc_mc)[:k][pc_mc.ok[:k]] / 1e3
+        print(f"on the first {k} samples: corridor logic median {np.median(m_cor):.2f} km, p99 "
+              f"{np.percentile(m_cor, 99):.2f} km, max {m_cor.max():.2f} km, reversals "
+              f"{np.mean(pc_mc.columns['reversals'][:k]):.1f}; predictive: median {np.median(m_pll[:k]):.2f} km, p99 "
+              f"{np.percentile(m_pll[:k], 99):.2f} km, max {m_pll[:k].max():.2f} km, reversals "
+              f"{np.mean(pll_mc.columns['reversals'][:k]):.1f}; cost {pc_rate / pll_rate:.2f}x per sample")
 
     t0 = time.perf_counter()
     tracking = G.reference_tracking(problem, target)

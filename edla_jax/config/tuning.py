@@ -78,12 +78,16 @@ def _parameters(law: str, corridor_kind: str) -> dict[str, ConfigParameter]:
         corridor = {
             "corridor.width_at_zero": ConfigParameter("corridor.width_at_zero_m", "m", False, (0.0, math.inf)),
             "corridor.width_per_mps": ConfigParameter("corridor.width_m_per_mps", "m/(m/s)", False, (0.0, math.inf)),
+            "corridor.width_per_mps2": ConfigParameter("corridor.width_m_per_mps2", "m/(m/s)^2", False,
+                                                       (0.0, math.inf)),
         }
     else:
         corridor = {
             "corridor.width_at_zero": ConfigParameter("corridor.width_at_zero_deg", "rad", True, (0.0, _PI)),
             "corridor.width_per_mps": ConfigParameter("corridor.width_deg_per_mps", "rad/(m/s)", True,
                                                       (0.0, math.inf)),
+            "corridor.width_per_mps2": ConfigParameter("corridor.width_deg_per_mps2", "rad/(m/s)^2", True,
+                                                       (0.0, math.inf)),
         }
     return {
         "final_bank_rad": ConfigParameter("final_bank_deg", "rad", True, (0.0, _PI)),

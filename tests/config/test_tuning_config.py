@@ -65,8 +65,7 @@ def _set(key, value):
 BAD = {
     "unknown parameter": (_set("parameters", ["final_bank_deg"]), "tuning.parameters", "final_bank_rad"),
     "no parameter": (_set("parameters", []), "tuning.parameters", "at least 1"),
-    "a parameter no [guidance] key sets": (_set("parameters", ["corridor.width_per_mps2"]), "tuning.parameters",
-                                           "hold_speed_mps"),
+    "a parameter of the other law": (_set("parameters", ["gain"]), "tuning.parameters", "hold_speed_mps"),
     "misspelt key": (_set("iteratoins", 3), "tuning.iteratoins", "iterations"),
     "one training sample": (_set("train_samples", 1), "tuning.train_samples", ">= 2"),
     "negative validation": (_set("validate_samples", -1), "tuning.validate_samples", ">= 0"),
