@@ -154,13 +154,14 @@ def main(argv: list[str] | None = None) -> int:
         _one_cpu_device_per_core()
     _enable_compilation_cache()
     from ..config import ConfigError
-    from ..io import FormatError, OutputFolderError, check_output_folder, require_formats
+    from ..io import FormatError, OutputFolderError, check_output_folder, output_lock, require_formats
 
     try:
         if args.out is not None:
             check_output_folder(args.out)  # before any work: a run must not fail at its last step
         require_formats(getattr(args, "formats", None) or ())  # a missing extra, likewise
-        return args.func(args)
+        with output_lock(args.out):  # one running process per --out
+            return args.func(args)
     except ConfigError as err:
         for line in err.lines():  # every problem the validation found, one line each
             print(f"edla-jax: error: {line}", file=sys.stderr)

@@ -16,12 +16,16 @@ from .geo import footprint_kml as footprint_kml
 from .geo import track_geojson as track_geojson
 from .geo import track_kml as track_kml
 from .geo import trajectory_table as trajectory_table
+from .lock import OutputLockedError as OutputLockedError
+from .lock import lock_path as lock_path
+from .lock import output_lock as output_lock
 from .results import STATE_COLUMNS as STATE_COLUMNS
 from .results import TABLE_COLUMNS as TABLE_COLUMNS
 from .results import TRAJECTORY_ARRAY_NAMES as TRAJECTORY_ARRAY_NAMES
 from .results import UNIT_SUFFIXES as UNIT_SUFFIXES
 from .results import end_state as end_state
 from .results import final_fields as final_fields
+from .results import first_nonfinite as first_nonfinite
 from .results import outcome_summary as outcome_summary
 from .results import peak_entry as peak_entry
 from .results import statistics_in_degrees as statistics_in_degrees

@@ -30,6 +30,7 @@ __all__ = [
     "UNIT_SUFFIXES",
     "end_state",
     "final_fields",
+    "first_nonfinite",
     "outcome_summary",
     "peak_entry",
     "statistics_in_degrees",
@@ -218,6 +219,42 @@ def peak_entry(arrays: Mapping[str, Any], key: str, value: Any = None, time_s: A
     }
 
 
+#: Statuses that already say a flight failed: a non-finite value found in its saved arrays
+#: leaves them as they are, and turns any other status into ``non_finite``.
+_FAILED_STATUSES = ("non_finite", "solver_failure", "invalid_input")
+
+
+def first_nonfinite(arrays: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The first saved point of a flight where a quantity is not finite, or None.
+
+    Every array of ``arrays`` (``trajectory.npz`` names: the state, the controls, the loads,
+    the Mach number, ...) is searched along the flight. The answer names the quantities
+    under their ``trajectory.csv`` names (``altitude_m``, ``bank_deg``, ...; an array the
+    table does not have under its own name): ``quantity`` the first of them in the
+    table's column order (state, controls, loads), ``quantities`` all that are
+    non-finite at that point, ``time_s`` its time (None where the time itself is not
+    finite) and ``point_index`` its index in ``trajectory.npz``. Saved points are the
+    resolution: quantities that go non-finite between two of them are reported together
+    at the later one.
+    """
+    names = {key: name for name, key, _ in (*TABLE_COLUMNS, *_OPTIONAL_COLUMNS)}
+    columns = [(names.get(key, key), np.asarray(value)) for key, value in arrays.items()]
+    columns = [(name, v.astype(float)) for name, v in columns
+               if v.ndim == 1 and (np.issubdtype(v.dtype, np.floating) or np.issubdtype(v.dtype, np.complexfloating))]
+    if not columns:
+        return None
+    n = min(v.shape[0] for _, v in columns)
+    bad = np.stack([~np.isfinite(v[:n]) for _, v in columns])  # (columns, points)
+    at = np.flatnonzero(bad.any(axis=0))
+    if at.size == 0:
+        return None
+    k = int(at[0])
+    quantities = [columns[i][0] for i in np.flatnonzero(bad[:, k])]
+    t = float(np.asarray(arrays["t_s"], dtype=float)[k]) if "t_s" in arrays else math.nan
+    return {"quantity": quantities[0], "quantities": quantities, "time_s": t if math.isfinite(t) else None,
+            "point_index": k}
+
+
 def statistics_in_degrees(statistics: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
     """``statistics`` (per column, :func:`~edla_jax.dispersion.describe` entries with
     ``percentile_intervals``) with every ``*_rad`` column in degrees under its ``*_deg``
@@ -266,7 +303,10 @@ def trajectory_summary(
     ``<peak>_altitude_m`` (:func:`peak_entry`); ``heat_load_J_m2``, ``t_final_s``,
     ``status`` (its name), ``status_code``, ``num_steps`` (solver steps),
     ``num_points`` (entries of ``trajectory.npz``), ``downrange_deg`` (great-circle angle from
-    the first point to the last) and, where ``radius_m`` is given, ``downrange_m``
+    the first point to the last), ``nonfinite`` (:func:`first_nonfinite`: the first
+    quantity that went non-finite and when, or None; with one, a status that is not
+    already a failure becomes ``non_finite``, the event's status kept as
+    ``nonfinite["status_of_flight"]``) and, where ``radius_m`` is given, ``downrange_m``
     (that angle times the radius). The caller adds ``wall_time_s`` and the resolved config.
 
     Args:
@@ -296,6 +336,13 @@ def outcome_summary(
 
     code = int(np.asarray(outcome.status))
     status = status_names[code] if 0 <= code < len(status_names) else f"unknown_{code}"
+    nonfinite = first_nonfinite(arrays)
+    if nonfinite is not None and status not in _FAILED_STATUSES and "non_finite" in status_names:
+        # A value the in-flight check does not see (a control, a load, the Mach number)
+        # went non-finite: the flight is not a success whatever event ended it.
+        nonfinite["status_of_flight"] = status
+        status = "non_finite"
+        code = list(status_names).index(status)
     lat, lon = np.asarray(arrays["lat_rad"], dtype=float), np.asarray(arrays["lon_rad"], dtype=float)
     angle = float(great_circle_angle_rad(float(lat[0]), float(lon[0]), float(lat[-1]), float(lon[-1])))
     summary: dict[str, Any] = {
@@ -312,6 +359,7 @@ def outcome_summary(
         "num_steps": int(np.asarray(outcome.num_steps)),
         "num_points": int(arrays["t_s"].shape[0]),
         "downrange_deg": math.degrees(angle),
+        "nonfinite": nonfinite,
     })
     if radius_m is not None:
         summary["downrange_m"] = angle * float(np.asarray(radius_m))

@@ -2,7 +2,8 @@
 
 :class:`ResultWriter` writes a run's files into a hidden folder next to the output folder
 and moves them into place only when the whole ``with`` block has succeeded: a run that
-fails or is stopped (Ctrl-C) leaves either all its files or none.
+fails or is stopped (Ctrl-C, SIGTERM) leaves either all its files or none. The files are
+flushed to disk (fsync) before they are renamed into place.
 """
 
 from __future__ import annotations
@@ -53,29 +54,34 @@ def check_output_folder(out_dir: str | os.PathLike[str]) -> Path:
 
 
 class _DeferInterrupt:
-    """Hold SIGINT while the finished files are moved into place, then deliver it: the
-    move is the one moment where an interrupt would leave a half-updated folder."""
+    """Hold SIGINT and SIGTERM while the finished files are moved into place, then deliver
+    them: the move is the one moment where a stop would leave a half-updated folder."""
+
+    _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __enter__(self):
-        self._pending = False
+        self._pending: list[int] = []
+        self._previous: dict[int, Any] = {}
         # Python handlers can only be set from the main thread, and one installed from C
         # (getsignal -> None) could not be restored afterwards.
-        self._active = (
-            threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGINT) is not None
-        )
-        if self._active:
-            self._previous = signal.getsignal(signal.SIGINT)
-            signal.signal(signal.SIGINT, self._hold)
+        if threading.current_thread() is threading.main_thread():
+            for signum in self._SIGNALS:
+                previous = signal.getsignal(signum)
+                if previous is not None:
+                    self._previous[signum] = previous
+                    signal.signal(signum, self._hold)
         return self
 
     def _hold(self, signum, frame):
-        self._pending = True
+        self._pending.append(signum)
 
     def __exit__(self, *exc):
-        if self._active:
-            signal.signal(signal.SIGINT, self._previous)
-            if self._pending:
-                raise KeyboardInterrupt
+        for signum, previous in self._previous.items():
+            signal.signal(signum, previous)
+        if signal.SIGTERM in self._pending:
+            os.kill(os.getpid(), signal.SIGTERM)  # to its own handler, or the default: the end
+        if signal.SIGINT in self._pending:
+            raise KeyboardInterrupt
         return False
 
 
@@ -164,16 +170,30 @@ class ResultWriter:
                 shutil.rmtree(entry, ignore_errors=True)
 
     def _commit(self, tmp: Path) -> None:
+        # On disk before they are renamed into place: after a crash of the machine the
+        # folder holds the new files whole, or the old ones.
+        folders = {tmp}
+        for name in self._written:
+            if (tmp / name).exists():
+                _fsync(tmp / name)
+                folders.add((tmp / name).parent)
+        for folder in folders:
+            _fsync(folder)
         if not self.out_dir.exists():
             # One rename publishes the whole folder at once.
             os.replace(tmp, self.out_dir)
+            _fsync(self.out_dir.parent)
             return
+        moved = set()
         for name in self._written:
             if not (tmp / name).exists():  # a path() asked for but never written
                 continue
             dest = self.out_dir / name
             dest.parent.mkdir(parents=True, exist_ok=True)
             os.replace(tmp / name, dest)
+            moved.add(dest.parent)
+        for folder in moved:
+            _fsync(folder)
 
     # -- writing ---------------------------------------------------------------------
     @property
@@ -272,6 +292,26 @@ def _csv_cell(value: Any) -> Any:
         if item.ndim == 0:
             return _csv_cell(item.item())
     return value
+
+
+def _fsync(path: Path) -> None:
+    """Flush a file's data (or a folder's entries) to disk. A folder that cannot be opened
+    or flushed (not every system allows it) is left to the system; a file's failure is an
+    error."""
+    folder = path.is_dir()
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        if folder:
+            return
+        raise
+    try:
+        os.fsync(fd)
+    except OSError:
+        if not folder:
+            raise
+    finally:
+        os.close(fd)
 
 
 def _pid_alive(pid: int) -> bool:

@@ -26,7 +26,7 @@ from ..config import (
     stage_isp_s,
     stage_structural_ratios,
 )
-from ..io import final_fields, peak_entry
+from ..io import final_fields, first_nonfinite, peak_entry
 from ..dynamics import MASS, relative_to_inertial
 from ..models.constants import G0_STANDARD_MPS2
 from ..optimise import gradient_staging, optimise_ascent
@@ -327,6 +327,9 @@ def run_ascent(config: AscentFileConfig) -> AscentResult:
     arrays = _arrays(problem, traj)
     y = np.asarray(traj.final_state, float)
     status = AscentStatus(int(traj.status)).name
+    nonfinite = first_nonfinite(arrays)
+    if nonfinite is not None and status not in ("non_finite", "solver_failure"):
+        nonfinite["status_of_flight"], status = status, "non_finite"
     b = {k: float(getattr(budget, k)) for k in (
         "characteristic_mps", "gravity_loss_mps", "drag_loss_mps", "steering_loss_mps", "gained_mps",
         "rotation_mps", "thrust_integral_mps", "closure_error_mps")}
@@ -350,6 +353,7 @@ def run_ascent(config: AscentFileConfig) -> AscentResult:
         **peak_entry(arrays, "peak_sensed_acceleration_g", column="sensed_acceleration_g"),
         "liftoff_thrust_to_weight": float(problem.stages[0].thrust_N / (problem.liftoff_mass_kg * 9.80665)),
         "segments": _events(problem, traj),
+        "nonfinite": nonfinite,
         "wall_time_s": wall,
         "config": config.model_dump(),
     }

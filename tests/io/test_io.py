@@ -169,8 +169,9 @@ def test_summary_keys_values_and_json():
     assert summary["peak_heat_rate_W_m2"] == pytest.approx(1e5 * (1 + T_FINAL))
     assert summary["final_lat_deg"] == pytest.approx(math.degrees(-0.2 + 0.005 * T_FINAL))
     assert summary["final_lon_deg"] == pytest.approx(math.degrees(0.1 + 0.01 * T_FINAL))
+    assert summary["nonfinite"] is None  # every saved quantity finite
     for key, value in summary.items():
-        if key != "final":
+        if key not in ("final", "nonfinite"):
             assert type(value) in (float, int, str), key
     # Strict JSON: the standard library round-trips it without NaN/Infinity tokens.
     assert json.loads(json.dumps(summary, allow_nan=False)) == summary
