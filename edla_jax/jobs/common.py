@@ -80,9 +80,11 @@ def save_dispersion_batch(folder: Path, batch: Batch, run_fingerprint: str) -> N
 
 
 def load_dispersion_batches(folder: Path, run_fingerprint: str) -> list[Batch]:
-    """The batches a run with this fingerprint left in ``folder``, in order (a damaged
-    file is left out: its samples are run again). Raises :class:`ConfigError` when the
-    folder holds another run's checkpoints."""
+    """The batches a run with this fingerprint left in ``folder``, in order, no two
+    overlapping. A file is taken by the fingerprint in its own header, so the files of
+    another run in the same folder are left out one by one; so are a damaged file and one
+    whose name is not that of the batch it holds (their samples are run again). Raises
+    :class:`ConfigError` when the folder holds another run's checkpoints only."""
     batches, foreign = [], False
     for file in sorted(folder.glob("samples_*_*.ckpt")):
         try:
@@ -95,6 +97,12 @@ def load_dispersion_batches(folder: Path, run_fingerprint: str) -> list[Batch]:
             foreign = True
             continue
         meta = header["meta"]
+        try:
+            named = file.name == _batch_name(int(meta["start"]), int(meta["stop"]))
+        except (KeyError, TypeError, ValueError):
+            continue
+        if not named:  # a copied or renamed file: not the batch its name says
+            continue
 
         def like_of(h, meta=meta):
             def part(prefix):
@@ -111,7 +119,11 @@ def load_dispersion_batches(folder: Path, run_fingerprint: str) -> list[Batch]:
                              {k: np.asarray(v) for k, v in tree["outcomes"].items()}))
     if foreign and not batches:
         raise ConfigError(folder, None, "checkpoints of a different config or dispersion: run without --resume to start afresh")
-    return sorted(batches, key=lambda b: b.start)
+    kept: list[Batch] = []
+    for b in sorted(batches, key=lambda b: (b.start, b.stop)):
+        if not kept or b.start >= kept[-1].stop:  # rows are taken once
+            kept.append(b)
+    return kept
 
 
 def progress_bar(total: int, desc: str, unit: str = "it", initial: int = 0):
