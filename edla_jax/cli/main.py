@@ -1,8 +1,9 @@
 """The ``edla-jax`` command line: the parser, and the set-up a command needs before JAX starts.
 
 Exit status: 0 on success, 2 on bad input (one line on stderr naming the file, the key
-and what was expected; no result files are left behind), 1 on an unexpected failure,
-130 on an interrupt.
+and what was expected; no result files are left behind; also for an --out that another
+running command holds, see edla_jax.io.output_lock), 1 on an unexpected failure, 130 on an
+interrupt, 143 on SIGTERM.
 """
 
 from __future__ import annotations

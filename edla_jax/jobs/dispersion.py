@@ -146,6 +146,10 @@ def samples_and_summary(cfg: Config, spec: DispersionSpec, mc: MonteCarloResult,
         "status_codes": {name: code for code, name in enumerate(STATUS_NAMES)},
         "status_counts": mc.status_counts,
         "failures": mc.failures,
+        # Per outcome, the samples where it is not finite (such a sample is never a success).
+        "nonfinite_counts": {(name[:-4] + "_deg" if name.endswith("_rad") else name):
+                             int(np.sum(~np.isfinite(np.asarray(col, dtype=float))))
+                             for name, col in cols.items() if not np.all(np.isfinite(np.asarray(col, dtype=float)))},
         "statistics": statistics_in_degrees(mc.statistics),
         "exceedance": mc.exceedance,
         "footprint": mc.footprint,

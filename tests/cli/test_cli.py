@@ -280,7 +280,7 @@ def test_out_in_a_folder_without_write_permission_is_refused(tmp_path, monkeypat
 
 
 def test_missing_file_exits_2(tmp_path, capsys):
-    assert main(["simulate", str(tmp_path / "nope.toml")]) == 2
+    assert main(["simulate", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "out")]) == 2
     assert "nope.toml" in capsys.readouterr().err
 
 
@@ -295,7 +295,8 @@ def test_console_script_runs_without_traceback(tmp_path):
     exe = shutil.which("edla-jax")
     cmd = [exe] if exe else [sys.executable, "-m", "edla_jax"]
     path = _write(tmp_path, _apollo_with("mass_kg = 5498.22", "mass_kg = -1.0"))
-    proc = subprocess.run([*cmd, "simulate", str(path)], capture_output=True, text=True, timeout=120)
+    proc = subprocess.run([*cmd, "simulate", str(path), "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                          timeout=120)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and "vehicle.mass_kg" in proc.stderr
 

@@ -166,6 +166,10 @@ def test_planted_failures_are_classified_and_excluded(diffrax_case):
     assert summary["successful"] == n_regular and summary["failed"] == len(PLANTS)
     assert summary["failures"] == {"crash": 1, "skip_out": 1, "max_time": 0, "non_finite": 1, "solver_failure": 0,
                                    "invalid_input": 0}
+    # The NaN-mass sample alone has non-finite outcomes (it stops at once: its mass, and the
+    # load factor that divides by it).
+    assert summary["nonfinite_counts"] == {"final_m_kg": 1, "peak_load_factor_g": 1}
+    assert not any(name.endswith("_rad") for name in summary["nonfinite_counts"])
     assert list(samples["success"]) == [True] * n_regular + [False] * len(PLANTS)
     # The statistics are those of the successful samples alone.
     for name in OUTCOME_NAMES:
