@@ -133,7 +133,7 @@ class _NanDragBelowMach(eqx.Module):
         return cl, jnp.broadcast_to(cd, shape)
 
 
-@pytest.mark.slow  # a compile and 2,000 rejected steps: ~25 s on two shared cores
+@pytest.mark.slow  # a compile of its own and a step budget run out
 def test_a_flight_into_a_region_of_nan_forces_is_not_a_success():
     """Forces that are NaN below Mach 20: the adaptive integrator rejects every step into
     that region and shrinks its steps at the edge until its step budget runs out. The
