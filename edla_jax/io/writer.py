@@ -91,7 +91,10 @@ class ResultWriter:
     Every file goes into a hidden temporary folder beside ``out_dir`` (same file
     system, so the final move is a rename). When the ``with`` block ends normally the
     files are moved into ``out_dir`` (created if needed; files of the same name are
-    replaced, others left alone). When it ends with an exception — a bad config, a
+    replaced) and the files an earlier writer put there that this one did not write are
+    removed, so that the folder holds one run's results (``.<name>.files.json`` beside
+    the folder lists the files of the last run; a file it does not list, the user's own
+    or a checkpoint, is left alone). When it ends with an exception — a bad config, a
     ``KeyboardInterrupt`` — the temporary folder is deleted, ``out_dir`` is not touched,
     and the exception goes on. Temporary folders left by a killed process are cleared
     by the next writer of the same ``out_dir``.
@@ -151,6 +154,32 @@ class ResultWriter:
     def _prefix(self) -> str:
         return f".{self.out_dir.name}.partial-"
 
+    @property
+    def manifest_path(self) -> Path:
+        """The list of the files the last successful writer of ``out_dir`` wrote there."""
+        return self.out_dir.parent / f".{self.out_dir.name}.files.json"
+
+    def _previous_files(self) -> list[str]:
+        """The files of the last run's manifest (none if it is missing or damaged; names
+        that would leave the folder are not taken)."""
+        try:
+            files = json.loads(self.manifest_path.read_text(encoding="utf-8")).get("files", [])
+        except (OSError, ValueError, AttributeError):
+            return []
+        if not isinstance(files, list):
+            return []
+        return [name for name in files if isinstance(name, str) and _inside(name)]
+
+    def _write_manifest(self, names: list[str]) -> None:
+        target = self.manifest_path
+        tmp = target.with_name(f"{target.name}.{os.getpid()}.tmp")
+        with open(tmp, "w", encoding="utf-8") as f:
+            json.dump({"files": names}, f, indent=1)
+            f.write("\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, target)
+
     def _make_tmp(self, parent: Path) -> Path:
         # Not tempfile.mkdtemp: its folder is private (0700), and when out_dir does not
         # exist yet this folder *becomes* out_dir, so it gets the ordinary umask.
@@ -170,30 +199,44 @@ class ResultWriter:
                 shutil.rmtree(entry, ignore_errors=True)
 
     def _commit(self, tmp: Path) -> None:
+        written = [name for name in self._written if (tmp / name).exists()]  # a path() asked for, never written: not
         # On disk before they are renamed into place: after a crash of the machine the
         # folder holds the new files whole, or the old ones.
         folders = {tmp}
-        for name in self._written:
-            if (tmp / name).exists():
-                _fsync(tmp / name)
-                folders.add((tmp / name).parent)
+        for name in written:
+            _fsync(tmp / name)
+            folders.add((tmp / name).parent)
         for folder in folders:
             _fsync(folder)
         if not self.out_dir.exists():
             # One rename publishes the whole folder at once.
             os.replace(tmp, self.out_dir)
             _fsync(self.out_dir.parent)
+            self._write_manifest(written)
             return
+        stale = [name for name in self._previous_files() if name not in written]
         moved = set()
-        for name in self._written:
-            if not (tmp / name).exists():  # a path() asked for but never written
-                continue
+        for name in written:
             dest = self.out_dir / name
             dest.parent.mkdir(parents=True, exist_ok=True)
             os.replace(tmp / name, dest)
             moved.add(dest.parent)
+        for name in stale:  # an earlier run's file this run does not write: not left beside its results
+            old = self.out_dir / name
+            if old.is_file() or old.is_symlink():
+                old.unlink()
+                moved.add(old.parent)
+                for folder in old.parents:  # subfolders it leaves empty
+                    if folder == self.out_dir or not folder.is_relative_to(self.out_dir):
+                        break
+                    try:
+                        folder.rmdir()
+                    except OSError:
+                        break
         for folder in moved:
-            _fsync(folder)
+            if folder.exists():
+                _fsync(folder)
+        self._write_manifest(written)
 
     # -- writing ---------------------------------------------------------------------
     @property
@@ -292,6 +335,12 @@ def _csv_cell(value: Any) -> Any:
         if item.ndim == 0:
             return _csv_cell(item.item())
     return value
+
+
+def _inside(name: str) -> bool:
+    """Whether ``name`` is a relative path that stays inside a folder."""
+    rel = Path(name)
+    return bool(rel.parts) and not rel.is_absolute() and ".." not in rel.parts
 
 
 def _fsync(path: Path) -> None:

@@ -63,7 +63,8 @@ def test_kill_9_during_a_dispersion_then_resume_gives_the_uninterrupted_results(
             np.testing.assert_array_equal(a[name], b[name], err_msg=name)
     assert (out / "samples.csv").read_bytes() == (reference / "samples.csv").read_bytes()
     assert not lock_path(out).exists() and not (out / "checkpoints").exists()
-    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == [".out.files.json",
+                                                                                 ".reference.files.json"]
 
 
 GLIDE = ROOT / "tests" / "data" / "glide_max_range.toml"

@@ -6,6 +6,7 @@ import csv
 import json
 import math
 import os
+from pathlib import Path
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -250,7 +251,8 @@ def _write_everything(w, arrays, summary):
 
 
 def _leftovers(parent, name="out"):
-    return [p for p in os.listdir(parent) if p.startswith(f".{name}.")]
+    """Hidden entries beside the folder other than its manifest (the temporary folders)."""
+    return [p for p in os.listdir(parent) if p.startswith(f".{name}.") and p != f".{name}.files.json"]
 
 
 def test_writer_success_writes_all_files(tmp_path):
@@ -292,6 +294,51 @@ def test_writer_into_existing_folder_replaces_only_its_files(tmp_path):
     assert (out / "keep.txt").read_text() == "keep"
     assert (out / "sub" / "deeper.txt").read_text() == "deep"
     assert _leftovers(tmp_path) == []
+
+
+def test_a_second_run_into_the_folder_leaves_none_of_the_first_runs_other_files(tmp_path):
+    """The first run's figures and subfolder files are gone after a second run that does
+    not write them (no apollo10 figures beside an msl summary); the user's own file and a
+    checkpoint written into the folder by the job itself (neither listed) stay."""
+    out = tmp_path / "out"
+    with ResultWriter(out) as w:
+        w.write_json("summary.json", {"run": 1})
+        w.write_text("figure_a.png", "a")
+        w.write_text("sub/only_first.txt", "1")
+        w.write_text("both.txt", "1")
+    assert json.loads((tmp_path / ".out.files.json").read_text())["files"] == [
+        "summary.json", "figure_a.png", "sub/only_first.txt", "both.txt"]
+    (out / "notes_of_mine.txt").write_text("mine")
+    (out / "checkpoint.ckpt").write_bytes(b"resume")
+    with ResultWriter(out) as w:
+        w.write_json("summary.json", {"run": 2})
+        w.write_text("both.txt", "2")
+        w.write_text("figure_b.png", "b")
+    assert sorted(os.listdir(out)) == ["both.txt", "checkpoint.ckpt", "figure_b.png", "notes_of_mine.txt", "summary.json"]
+    assert (out / "both.txt").read_text() == "2" and json.loads((out / "summary.json").read_text()) == {"run": 2}
+    assert _leftovers(tmp_path) == []
+    # A failed third run changes nothing, the manifest included.
+    manifest = (tmp_path / ".out.files.json").read_bytes()
+    with pytest.raises(RuntimeError):
+        with ResultWriter(out) as w:
+            w.write_text("summary.json", "never")
+            raise RuntimeError
+    assert (tmp_path / ".out.files.json").read_bytes() == manifest
+    assert sorted(os.listdir(out)) == ["both.txt", "checkpoint.ckpt", "figure_b.png", "notes_of_mine.txt", "summary.json"]
+
+
+def test_a_tampered_manifest_removes_nothing_outside_the_folder(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (tmp_path / "precious.txt").write_text("keep")
+    (tmp_path / ".out.files.json").write_text(json.dumps({"files": ["../precious.txt", str(tmp_path / "precious.txt")]}))
+    with ResultWriter(out) as w:
+        w.write_text("a.txt", "a")
+    assert (tmp_path / "precious.txt").read_text() == "keep"
+    (tmp_path / ".out.files.json").write_text("not json")
+    with ResultWriter(out) as w:
+        w.write_text("b.txt", "b")
+    assert sorted(os.listdir(out)) == ["a.txt", "b.txt"]  # an unreadable list: nothing taken away
 
 
 @pytest.mark.parametrize("error", [RuntimeError, KeyboardInterrupt])
@@ -407,7 +454,8 @@ def test_ctrl_c_during_the_final_move_is_held_until_all_files_are_in_place(tmp_p
     def replace_and_interrupt(src, dst):
         if not calls:
             os.kill(os.getpid(), signal.SIGINT)
-        calls.append(dst)
+        if Path(dst).parent == out:  # the results (then the manifest beside the folder)
+            calls.append(dst)
         real_replace(src, dst)
 
     handler = signal.getsignal(signal.SIGINT)

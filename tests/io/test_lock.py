@@ -9,6 +9,7 @@ import signal
 import socket
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -133,7 +134,8 @@ def test_every_file_is_on_disk_before_it_is_renamed_into_place(tmp_path, monkeyp
         real_fsync(path)
 
     def replace(src, dst):
-        order.append((os.path.realpath(src), os.path.realpath(src) in synced))
+        if ".partial-" in str(src):  # the results' moves (the manifest beside is fsynced as it is written)
+            order.append((os.path.realpath(src), os.path.realpath(src) in synced))
         real_replace(src, dst)
 
     monkeypatch.setattr(writer_module, "_fsync", fsync)
@@ -161,7 +163,8 @@ def test_sigterm_during_the_final_move_is_held_until_all_files_are_in_place(tmp_
     def replace_and_terminate(src, dst):
         if not calls:
             os.kill(os.getpid(), signal.SIGTERM)
-        calls.append(dst)
+        if Path(dst).parent == out:  # the results (then the manifest beside the folder)
+            calls.append(dst)
         real_replace(src, dst)
 
     def stop(signum, frame):
