@@ -1,8 +1,9 @@
 """The ``edla-jax`` command line: the parser, and the set-up a command needs before JAX starts.
 
 Exit status: 0 on success, 2 on bad input (one line on stderr naming the file, the key
-and what was expected; no result files are left behind), 1 on an unexpected failure,
-130 on an interrupt.
+and what was expected; no result files are left behind; also for an --out that another
+running command holds, see edla_jax.io.output_lock), 1 on an unexpected failure, 130 on an
+interrupt, 143 on SIGTERM.
 """
 
 from __future__ import annotations
@@ -154,13 +155,14 @@ def main(argv: list[str] | None = None) -> int:
         _one_cpu_device_per_core()
     _enable_compilation_cache()
     from ..config import ConfigError
-    from ..io import FormatError, OutputFolderError, check_output_folder, require_formats
+    from ..io import FormatError, OutputFolderError, check_output_folder, output_lock, require_formats
 
     try:
         if args.out is not None:
             check_output_folder(args.out)  # before any work: a run must not fail at its last step
         require_formats(getattr(args, "formats", None) or ())  # a missing extra, likewise
-        return args.func(args)
+        with output_lock(args.out):  # one running process per --out
+            return args.func(args)
     except ConfigError as err:
         for line in err.lines():  # every problem the validation found, one line each
             print(f"edla-jax: error: {line}", file=sys.stderr)
