@@ -162,8 +162,10 @@ class DispersionSpec(Table):
     samples: int = Field(gt=0, le=MAX_SAMPLES)
     batch_size: int = Field(10_000, gt=0, le=MAX_BATCH_SIZE)
     seed: int = Field(0, ge=0, le=MAX_SEED)
-    integrator: Literal["diffrax", "rk4"] = "diffrax"
+    integrator: Literal["auto", "diffrax", "rk4"] = "auto"
     rk4_dt_s: float = Field(1.0, gt=0)
+    auto_landing_tolerance_m: float = Field(100.0, gt=0)
+    auto_peak_tolerance: float = Field(0.005, gt=0)
     envelope_levels: int = Field(40, ge=2, le=400)
     success: list[Literal[STATUS_NAMES]] | None = Field(None, min_length=1)
     confidence: float = Field(0.95, gt=0, lt=1)
@@ -269,6 +271,10 @@ def parse_dispersion(cfg: Config) -> tuple[DispersionSpec, DispersionModel]:
     if spec.wind is not None and cfg.guidance is not None:
         raise ConfigError(source, "dispersion.wind", "no wind perturbation with [guidance]: a guided dispersion "
                           "flies still air")
+    if spec.integrator != "rk4" and "rk4_dt_s" in cfg.dispersion and cfg.guidance is None:
+        raise ConfigError(source, "dispersion.rk4_dt_s",
+                          f"rk4_dt_s only with integrator = \"rk4\" (integrator = \"{spec.integrator}\""
+                          + (" chooses its own step" if spec.integrator == "auto" else "") + ")")
     rk4_steps = cfg.termination.max_time_s / spec.rk4_dt_s
     if rk4_steps > MAX_RK4_STEPS:
         raise ConfigError(source, "dispersion.rk4_dt_s",
@@ -309,6 +315,8 @@ def _machine_memory_bytes() -> int | None:
 def _saved_points(cfg: Config, spec: DispersionSpec) -> int | None:
     """Saved points per flight of an adaptive (diffrax) batch, or None for a batch that
     keeps only its states (fixed-step or guided)."""
+    # "auto" counts as the fixed-step path it normally chooses; a run that falls back
+    # to the adaptive solver checks its memory again then.
     if spec.integrator == "diffrax" and cfg.guidance is None:
         return int(cfg.termination.max_time_s / cfg.simulation.save_dt_s) + 1
     return None

@@ -59,6 +59,8 @@ from .runner import run_samples as run_samples
 from .runner import guided_outcome as guided_outcome
 from .runner import navigation_error as navigation_error
 from .runner import sample_outcome as sample_outcome
+from .step_selection import StepChoice as StepChoice
+from .step_selection import choose_rk4_step as choose_rk4_step
 from .statistics import PERCENTILES as PERCENTILES
 from .statistics import describe as describe
 from .statistics import downrange_crossrange_m as downrange_crossrange_m

@@ -23,6 +23,7 @@ from . import statistics as ds
 from .distributions import Dispersion
 from .model import DispersionModel, build_dispersion_model, nominal_problem, success_statuses
 from .runner import Batch, RunRecord, run_samples
+from .step_selection import StepChoice, choose_rk4_step
 
 __all__ = [
     "FAILURE_KINDS",
@@ -147,6 +148,9 @@ class MonteCarloResult:
         footprint: the 3-sigma (downrange, crossrange) ellipse of the successes.
         status_counts, failures: counts per status name and per failure class.
         confidence: the confidence of the intervals.
+        limits: the outcome limits whose exceedance is reported.
+        step_choice: for ``integrator = "auto"``, the step
+            :func:`~edla_jax.dispersion.choose_rk4_step` chose (None otherwise).
     """
 
     problem: EntryProblem
@@ -166,6 +170,7 @@ class MonteCarloResult:
     failures: dict
     confidence: float
     limits: dict = field(default_factory=dict)
+    step_choice: StepChoice | None = None
 
     @property
     def num_samples(self) -> int:
@@ -232,6 +237,7 @@ def monte_carlo(
     on_batch: Callable[[Batch, int], None] | None = None,
     lanes: int | None = None,
     guidance: GuidedSimulation | None = None,
+    auto_tolerances: Mapping[str, float] | None = None,
 ) -> MonteCarloResult:
     """Fly ``samples`` dispersed copies of ``problem`` and summarise them.
 
@@ -242,8 +248,11 @@ def monte_carlo(
         samples: sample count (samples ``0 .. samples - 1`` of the dispersion's seed).
         batch_size: samples per compiled call (over every device).
         integrator: ``"diffrax"`` (the adaptive solver of
-            :func:`~edla_jax.simulation.simulate`) or ``"rk4"`` (the fixed-step batch
-            integrator, step ``rk4_dt_s``, lane-streamed).
+            :func:`~edla_jax.simulation.simulate`), ``"rk4"`` (the fixed-step batch
+            integrator, step ``rk4_dt_s``, lane-streamed) or ``"auto"`` (the fixed-step
+            integrator at the step :func:`~edla_jax.dispersion.choose_rk4_step` chooses
+            with ``auto_tolerances``, the adaptive one where no step meets them; the
+            choice is in the result's ``step_choice``).
         envelope_levels: speed levels of the altitude-speed envelope.
         success: the status names that count as a success (default
             :func:`success_statuses`).
@@ -254,6 +263,9 @@ def monte_carlo(
         done, on_batch: continue after an earlier run's batches; a callback after each
             batch (see :func:`~edla_jax.dispersion.run_samples`).
         lanes: rk4: trajectories in flight per device.
+        auto_tolerances: ``"auto"``: keyword arguments of
+            :func:`~edla_jax.dispersion.choose_rk4_step` (``landing_tolerance_m``,
+            ``peak_tolerance``, ...).
         guidance: fly every sample with this guidance in the loop (the true state is the
             dispersed problem, the law keeps its own nominal onboard model; ``integrator``
             is then not used); the columns gain :data:`GUIDED_OUTCOMES`.
@@ -262,9 +274,13 @@ def monte_carlo(
         raise ValueError(f"samples: expected an integer >= 1, got {samples!r}")
     if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
         raise ValueError(f"batch_size: expected an integer >= 1, got {batch_size!r}")
-    if integrator not in ("diffrax", "rk4"):
-        raise ValueError(f"integrator: expected 'diffrax' or 'rk4', got {integrator!r}")
+    if integrator not in ("auto", "diffrax", "rk4"):
+        raise ValueError(f"integrator: expected 'auto', 'diffrax' or 'rk4', got {integrator!r}")
     model = dispersion if isinstance(dispersion, DispersionModel) else build_dispersion_model(problem, dispersion)
+    choice = None
+    if integrator == "auto" and guidance is None:
+        choice = choose_rk4_step(problem, model, **dict(auto_tolerances or {}))
+        integrator, rk4_dt_s = choice.integrator, (choice.rk4_dt_s if choice.rk4_dt_s is not None else rk4_dt_s)
     wrapped = nominal_problem(problem, model)
     success_codes = success_statuses(problem.termination, None if success is None else tuple(success))
     levels = envelope_levels_mps(problem, envelope_levels)
@@ -278,4 +294,5 @@ def monte_carlo(
         )
     record = run_samples(model, wrapped, samples, batch_size, integrator=integrator, rk4_dt_s=rk4_dt_s, levels_m=levels,
                          devices=devices, done=done, on_batch=on_batch, stop_rule=rule, lanes=lanes, guidance=guidance)
-    return summarise(wrapped, model, record, success_codes, levels, limits, confidence)
+    return dataclasses.replace(summarise(wrapped, model, record, success_codes, levels, limits, confidence),
+                               step_choice=choice)

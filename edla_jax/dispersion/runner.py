@@ -221,6 +221,9 @@ def make_batch_function(
     ``guidance``, every sample is flown in closed loop instead
     (:func:`guided_outcome`; ``integrator`` is not used).
     """
+    if guidance is None and integrator not in ("diffrax", "rk4"):
+        raise ValueError(f"integrator: expected 'diffrax' or 'rk4' (choose an 'auto' step with "
+                         f"choose_rk4_step first), got {integrator!r}")
     mesh = _mesh(devices)
     sharded = NamedSharding(mesh, PartitionSpec("samples"))
     replicated = NamedSharding(mesh, PartitionSpec())

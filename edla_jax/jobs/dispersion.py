@@ -12,6 +12,7 @@ again with their per-cycle bank histories.
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +22,7 @@ import numpy as np
 
 from ..config import (
     MAX_BATCH_SIZE,
+    MAX_RK4_STEPS,
     MAX_SAMPLES,
     Config,
     ConfigError,
@@ -39,6 +41,8 @@ from ..dispersion import (
     Batch,
     MonteCarloResult,
     RunRecord,
+    StepChoice,
+    choose_rk4_step,
     describe,
     ellipse_outline_m,
     lonlat_of_downrange_crossrange,
@@ -92,14 +96,17 @@ def footprint_outline_deg(mc: MonteCarloResult | None, points: int = 73) -> tupl
     return lonlat[:-1], lonlat[-1]
 
 
-def run_fingerprint(cfg: Config, spec: DispersionSpec) -> str:
+def run_fingerprint(cfg: Config, spec: DispersionSpec, choice: StepChoice | None = None) -> str:
     """What determines sample i's outcome: everything but the sample count, the batch
     size and the stopping rule (the guidance table, where there is one, with its
-    defaults filled in)."""
+    defaults filled in), and for ``integrator = "auto"`` the integrator and step chosen
+    (``choice``), so that checkpoints flown at another step are never resumed."""
     out = resolved(cfg)
     disp = dict(out.get("dispersion") or {})
     for key in ("samples", "batch_size", "stop"):
         disp.pop(key, None)
+    if choice is not None:
+        disp["auto_choice"] = {"integrator": choice.integrator, "rk4_dt_s": choice.rk4_dt_s}
     out["dispersion"] = disp
     if cfg.guidance is not None:
         out["guidance"] = resolved_guidance(cfg)
@@ -176,6 +183,37 @@ def samples_and_summary(cfg: Config, spec: DispersionSpec, mc: MonteCarloResult,
     return samples, summary
 
 
+def choose_integrator(config: Config, spec: DispersionSpec, model, problem) -> tuple[str, float, StepChoice]:
+    """``integrator = "auto"``: the integrator and step of
+    :func:`~edla_jax.dispersion.choose_rk4_step` at the table's tolerances, with one line
+    on stderr saying what was chosen; a fallback to the adaptive solver checks that its
+    batches fit in memory."""
+    choice = choose_rk4_step(problem, model, landing_tolerance_m=spec.auto_landing_tolerance_m,
+                             peak_tolerance=spec.auto_peak_tolerance, max_steps=MAX_RK4_STEPS)
+    land, peak = choice.worst_landing_difference_m, choice.worst_peak_relative_difference
+    if choice.integrator == "rk4":
+        print(f"dispersion: integrator auto: rk4 step {choice.rk4_dt_s:g} s (on {choice.checked_samples} samples "
+              f"against the adaptive solver: landing within {land:.3g} m <= {spec.auto_landing_tolerance_m:g} m, "
+              f"peaks within {peak:.3g} <= {spec.auto_peak_tolerance:g})", file=sys.stderr)
+        return "rk4", float(choice.rk4_dt_s), choice
+    print(f"dispersion: integrator auto: no rk4 step down to {choice.steps_tried_s[-1]:g} s meets landing "
+          f"{spec.auto_landing_tolerance_m:g} m and peaks {spec.auto_peak_tolerance:g} (at it: {land:.3g} m, "
+          f"{peak:.3g}); using the adaptive solver", file=sys.stderr)
+    check_dispersion_memory(config, spec.model_copy(update={"integrator": "diffrax"}), model)
+    return "diffrax", spec.rk4_dt_s, choice
+
+
+def integrator_selection(spec: DispersionSpec, choice: StepChoice | None) -> dict:
+    """``summary.json``'s ``integrator_selection``: the integrator asked for and used,
+    and for ``"auto"`` the chosen step, the checked samples and the achieved accuracy
+    against the adaptive solver beside the tolerances."""
+    if choice is None:
+        return {"requested": spec.integrator, "used": spec.integrator,
+                "rk4_dt_s": spec.rk4_dt_s if spec.integrator == "rk4" else None}
+    fields = choice.as_dict()
+    return {"requested": "auto", "used": fields.pop("integrator"), **fields}
+
+
 def run_dispersion(
     config: Config,
     *,
@@ -223,7 +261,10 @@ def run_dispersion(
     limits = limits_of(config, spec)
     if guided_spec is not None:
         limits = guided_limits(guided_spec, limits)
-    run_fp = run_fingerprint(config, spec)
+    integrator, rk4_dt_s, choice = spec.integrator, spec.rk4_dt_s, None
+    if guided is None and spec.integrator == "auto":
+        integrator, rk4_dt_s, choice = choose_integrator(config, spec, model, problem)
+    run_fp = run_fingerprint(config, spec, choice)
     folder = Path(checkpoint_dir) if checkpoint_dir is not None else None
     done: list[Batch] = []
     if folder is not None:
@@ -247,7 +288,7 @@ def run_dispersion(
     start = time.perf_counter()
     try:
         mc = monte_carlo(
-            problem, model, spec.samples, batch_size=spec.batch_size, integrator=spec.integrator, rk4_dt_s=spec.rk4_dt_s,
+            problem, model, spec.samples, batch_size=spec.batch_size, integrator=integrator, rk4_dt_s=rk4_dt_s,
             envelope_levels=spec.envelope_levels, success=None if spec.success is None else tuple(spec.success),
             limits=limits, confidence=spec.confidence, stop=stop, devices=devices, done=done,
             on_batch=after_batch, guidance=guided,
@@ -256,9 +297,13 @@ def run_dispersion(
         if bar is not None:
             bar.close()
     arrays, summary = samples_and_summary(config, spec, mc, spec.samples)
+    summary["integrator"] = integrator
+    summary["rk4_dt_s"] = rk4_dt_s if integrator == "rk4" else None
+    summary["integrator_selection"] = integrator_selection(spec, choice)
     histories = None
     if guided is not None:
         summary["integrator"], summary["rk4_dt_s"] = "guided", None
+        summary["integrator_selection"] = {"requested": spec.integrator, "used": "guided"}
         summary["guidance"] = guided_dispersion_summary(config, guided_spec, mc)
         histories = sample_histories(mc, guided, history_sample_indices(mc, history_samples))
         summary["guidance"]["history_samples"] = [int(i) for i in histories.get("sample_index", [])]

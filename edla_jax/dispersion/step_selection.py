@@ -1,0 +1,158 @@
+"""The fixed-step integrator's step for a dispersion, chosen to meet a stated accuracy.
+
+:func:`choose_rk4_step` flies a few of the run's own samples (samples ``0 .. k-1`` of the
+model's seed) with the adaptive solver (:func:`edla_jax.simulation.simulate`, the
+reference) and with the fixed-step RK4 integrator
+(:func:`edla_jax.simulation.simulate_fixed_step`) at a candidate step, from a coarse step
+halving down to a floor, and keeps the first (largest) step at which every checked
+sample ends with the reference's status, lands within ``landing_tolerance_m`` of the
+reference's landing point and has every peak (heat rate, load factor, dynamic pressure)
+within ``peak_tolerance`` (relative) of the reference's. When no step down to the floor
+meets it, the choice is the adaptive integrator.
+
+The choice is a function of the problem, the model (its seed included) and the
+arguments only, so a resumed run chooses the same step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import jax
+import numpy as np
+
+from ..dynamics import LAT, LON
+from ..simulation import EntryProblem
+from .model import DispersionModel, nominal_problem
+from .runner import outcomes_for_inputs
+
+__all__ = ["PEAK_FIELDS", "StepChoice", "choose_rk4_step", "landing_distance_m"]
+
+#: The peaks whose relative difference to the adaptive solver's is bounded.
+PEAK_FIELDS = ("peak_heat_rate_W_m2", "peak_load_factor_g", "peak_dynamic_pressure_Pa")
+
+
+@dataclass(frozen=True)
+class StepChoice:
+    """The outcome of :func:`choose_rk4_step`.
+
+    Attributes:
+        integrator: ``"rk4"``, or ``"diffrax"`` when no step down to the floor met the
+            tolerances (the fallback).
+        rk4_dt_s: the chosen step, s (None for the fallback).
+        checked_samples: how many samples were flown with both integrators.
+        worst_landing_difference_m: at the chosen step (or at the floor, for the
+            fallback), the largest landing distance between the two integrators over
+            the checked samples, m (inf where a status differed or an outcome was not
+            finite in one of them).
+        worst_peak_relative_difference: likewise, the largest relative peak difference.
+        landing_tolerance_m, peak_tolerance: the tolerances asked for.
+        steps_tried_s: every step flown, s, largest first.
+    """
+
+    integrator: str
+    rk4_dt_s: float | None
+    checked_samples: int
+    worst_landing_difference_m: float
+    worst_peak_relative_difference: float
+    landing_tolerance_m: float
+    peak_tolerance: float
+    steps_tried_s: tuple[float, ...]
+
+    def as_dict(self) -> dict:
+        """JSON-ready (non-finite differences as None)."""
+        out = asdict(self)
+        out["steps_tried_s"] = list(self.steps_tried_s)
+        for key in ("worst_landing_difference_m", "worst_peak_relative_difference"):
+            if not math.isfinite(out[key]):
+                out[key] = None
+        return out
+
+
+def landing_distance_m(lon_a_rad, lat_a_rad, lon_b_rad, lat_b_rad, radius_m: float) -> np.ndarray:
+    """Great-circle distance between landing points on a sphere of ``radius_m``, m
+    (haversine form: well conditioned for the small distances compared here)."""
+    dlat, dlon = np.asarray(lat_b_rad) - lat_a_rad, np.asarray(lon_b_rad) - lon_a_rad
+    h = np.sin(dlat / 2) ** 2 + np.cos(lat_a_rad) * np.cos(lat_b_rad) * np.sin(dlon / 2) ** 2
+    return 2.0 * radius_m * np.arcsin(np.sqrt(np.clip(h, 0.0, 1.0)))
+
+
+def _differences(ref: dict, test: dict, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per sample: landing distance (m) and worst relative peak difference; inf where the
+    statuses differ or a compared value is finite in one integrator only."""
+    same_status = ref["status"] == test["status"]
+    land = landing_distance_m(ref["final_state"][:, LON], ref["final_state"][:, LAT],
+                              test["final_state"][:, LON], test["final_state"][:, LAT], radius_m)
+    # A sample whose landing is not finite in either integrator (the same failure in
+    # both) has no landing to compare; one finite in one integrator only is a mismatch.
+    both_nan = ~np.isfinite(land) & ~np.isfinite(ref["final_state"][:, LAT]) & ~np.isfinite(test["final_state"][:, LAT])
+    land = np.where(both_nan, 0.0, np.where(np.isfinite(land), land, np.inf))
+    rel = np.zeros_like(land)
+    for name in PEAK_FIELDS:
+        a, b = ref[name], test[name]
+        d = np.abs(b - a) / np.maximum(np.abs(a), np.finfo(float).tiny)
+        d = np.where(~np.isfinite(a) & ~np.isfinite(b), 0.0, np.where(np.isfinite(d), d, np.inf))
+        rel = np.maximum(rel, d)
+    return np.where(same_status, land, np.inf), np.where(same_status, rel, np.inf)
+
+
+def _outcomes(model, problem, levels, inputs, integrator: str, dt_s: float) -> dict:
+    out = jax.device_get(outcomes_for_inputs(model, problem, levels, inputs, integrator, float(dt_s)))
+    return {name: np.asarray(getattr(out, name)) for name in ("status", "final_state", *PEAK_FIELDS)}
+
+
+def choose_rk4_step(
+    problem: EntryProblem,
+    model: DispersionModel,
+    *,
+    landing_tolerance_m: float = 100.0,
+    peak_tolerance: float = 0.005,
+    samples: int = 8,
+    start_dt_s: float = 8.0,
+    min_dt_s: float = 0.125,
+    max_steps: int | None = None,
+) -> StepChoice:
+    """The largest step of ``start_dt_s, start_dt_s / 2, ... >= min_dt_s`` at which the
+    fixed-step integrator meets the tolerances against the adaptive solver on samples
+    ``0 .. samples - 1`` of ``model`` (see the module docstring).
+
+    Args:
+        problem: the nominal problem (wrapped by :func:`nominal_problem` here, as
+            :func:`~edla_jax.dispersion.monte_carlo` does).
+        model: the dispersion model (its seed draws the checked samples).
+        landing_tolerance_m: the largest landing distance to the adaptive solver's, m.
+        peak_tolerance: the largest relative difference of each peak.
+        samples: how many of the run's first samples are checked.
+        start_dt_s, min_dt_s: the first and the smallest step tried, s.
+        max_steps: skip steps that need more RK4 steps than this over
+            ``termination.max_time_s``.
+    """
+    for name, value in (("landing_tolerance_m", landing_tolerance_m), ("peak_tolerance", peak_tolerance),
+                        ("start_dt_s", start_dt_s), ("min_dt_s", min_dt_s)):
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name}: expected a finite number > 0, got {value!r}")
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+        raise ValueError(f"samples: expected an integer >= 1, got {samples!r}")
+    wrapped = nominal_problem(problem, model)
+    radius = float(problem.planet.radius_m)
+    levels = np.zeros(2)
+    inputs = jax.vmap(model.sample)(np.arange(samples))
+    ref = _outcomes(model, wrapped, levels, inputs, "diffrax", 1.0)
+    max_time = float(problem.termination.max_time_s)
+    steps, dt = [], float(start_dt_s)
+    while dt >= min_dt_s * (1 - 1e-12):
+        if max_steps is None or max_time / dt <= max_steps:
+            steps.append(dt)
+        dt /= 2
+    tried: list[float] = []
+    land = rel = math.inf
+    for dt in steps:
+        tried.append(dt)
+        land_s, rel_s = _differences(ref, _outcomes(model, wrapped, levels, inputs, "rk4", dt), radius)
+        land, rel = float(np.max(land_s)), float(np.max(rel_s))
+        if land <= landing_tolerance_m and rel <= peak_tolerance:
+            return StepChoice("rk4", dt, samples, land, rel, float(landing_tolerance_m), float(peak_tolerance),
+                              tuple(tried))
+    return StepChoice("diffrax", None, samples, land, rel, float(landing_tolerance_m), float(peak_tolerance),
+                      tuple(tried))

@@ -1,0 +1,189 @@
+"""``integrator = "auto"``: the fixed-step integrator at a step chosen against the adaptive
+solver (:func:`edla_jax.dispersion.choose_rk4_step`), its report in ``summary.json``,
+its fallback, its validation and its place in the run fingerprint."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from edla_jax.config import ConfigError, build_problem, parse_config, parse_dispersion, read_toml
+from edla_jax.config.dispersion import dispersion_memory_bytes
+from edla_jax.dispersion import choose_rk4_step, nominal_problem, outcomes_for_inputs
+from edla_jax.dispersion.step_selection import PEAK_FIELDS, StepChoice, landing_distance_m
+from edla_jax.dynamics import LAT, LON
+from edla_jax.jobs import run_dispersion
+from edla_jax.jobs.dispersion import run_fingerprint
+
+ROOT = Path(__file__).resolve().parents[2]
+SMALL = ROOT / "tests" / "data" / "dispersion_small.toml"
+
+
+def _config(drop_integrator: bool = True, **overrides):
+    data = read_toml(SMALL)
+    table = dict(data["dispersion"])
+    if drop_integrator:
+        table.pop("integrator")
+    data["dispersion"] = {**table, **overrides}
+    return parse_config(data, source=str(SMALL))
+
+
+@pytest.fixture(scope="module")
+def small():
+    cfg = _config()
+    spec, model = parse_dispersion(cfg)
+    return cfg, spec, model, build_problem(cfg)
+
+
+@pytest.fixture(scope="module")
+def default_choice(small):
+    _, _, model, problem = small
+    return choose_rk4_step(problem, model)
+
+
+def test_default_integrator_is_auto(small):
+    _, spec, _, _ = small
+    assert spec.integrator == "auto"
+    assert (spec.auto_landing_tolerance_m, spec.auto_peak_tolerance) == (100.0, 0.005)
+
+
+def test_choice_meets_its_tolerances_on_other_samples(small, default_choice):
+    """The chosen step against the adaptive solver on samples 8..15, which the choice never
+    flew. The bound is 3x the tolerances: the 8 checked samples bound the RK4 error of
+    samples like them, and the truncation error varies smoothly with the dispersed inputs,
+    so an unchecked sample may exceed the largest checked error by a modest factor, not by
+    the 2^4 = 16 of the next coarser step's fourth-order error."""
+    _, _, model, problem = small
+    c = default_choice
+    assert c.integrator == "rk4" and c.rk4_dt_s is not None
+    assert c.checked_samples == 8
+    assert c.worst_landing_difference_m <= c.landing_tolerance_m
+    assert c.worst_peak_relative_difference <= c.peak_tolerance
+    wrapped = nominal_problem(problem, model)
+    levels = np.zeros(2)
+    inputs = jax.vmap(model.sample)(np.arange(8, 16))
+    ref = jax.device_get(outcomes_for_inputs(model, wrapped, levels, inputs, "diffrax", 1.0))
+    fix = jax.device_get(outcomes_for_inputs(model, wrapped, levels, inputs, "rk4", c.rk4_dt_s))
+    np.testing.assert_array_equal(fix.status, ref.status)
+    land = landing_distance_m(ref.final_state[:, LON], ref.final_state[:, LAT], fix.final_state[:, LON],
+                              fix.final_state[:, LAT], float(problem.planet.radius_m))
+    assert np.all(land <= 3 * c.landing_tolerance_m), land
+    for name in PEAK_FIELDS:
+        a, b = getattr(ref, name), getattr(fix, name)
+        assert np.all(np.abs(b - a) <= 3 * c.peak_tolerance * np.abs(a)), name
+
+
+@pytest.mark.slow
+def test_tighter_tolerance_picks_a_smaller_step(small, default_choice):
+    _, _, model, problem = small
+    # Half the default choice's achieved landing difference: the step must shrink. Not
+    # much less: the difference levels off at the adaptive reference's own error (its
+    # rtol = 1e-6 leaves a few metres) once the RK4 error falls below it.
+    tight = choose_rk4_step(problem, model, landing_tolerance_m=default_choice.worst_landing_difference_m / 2,
+                            start_dt_s=default_choice.rk4_dt_s)
+    assert tight.integrator == "rk4"
+    assert tight.rk4_dt_s < default_choice.rk4_dt_s
+    assert tight.worst_landing_difference_m <= tight.landing_tolerance_m
+    assert tight.steps_tried_s[0] == default_choice.rk4_dt_s and tight.steps_tried_s[-1] == tight.rk4_dt_s
+
+
+@pytest.mark.slow
+def test_impossible_tolerance_falls_back_to_the_adaptive_solver(small, default_choice):
+    _, _, model, problem = small
+    # 1 micrometre of landing: far below what RK4 reaches at these steps. The steps are
+    # those the default choice compiled already (only the start differs).
+    dt = default_choice.rk4_dt_s
+    c = choose_rk4_step(problem, model, landing_tolerance_m=1e-6, start_dt_s=dt, min_dt_s=dt)
+    assert c.integrator == "diffrax" and c.rk4_dt_s is None
+    assert c.steps_tried_s == (dt,)
+    assert c.worst_landing_difference_m > 1e-6
+    out = c.as_dict()
+    assert out["integrator"] == "diffrax" and out["rk4_dt_s"] is None
+
+
+def test_choose_rk4_step_rejects_bad_tolerances(small):
+    _, _, model, problem = small
+    for kwargs in ({"landing_tolerance_m": 0.0}, {"peak_tolerance": -1.0}, {"landing_tolerance_m": math.nan},
+                   {"samples": 0}):
+        with pytest.raises(ValueError):
+            choose_rk4_step(problem, model, **kwargs)
+
+
+@pytest.mark.parametrize("key, value", [("auto_landing_tolerance_m", 0.0), ("auto_landing_tolerance_m", -5.0),
+                                        ("auto_peak_tolerance", 0.0), ("auto_peak_tolerance", float("inf")),
+                                        ("auto_peak_tolerance", float("nan")), ("integrator", "euler")])
+def test_config_rejects_bad_auto_keys(key, value):
+    with pytest.raises(ConfigError, match=f"dispersion.{key}"):
+        parse_dispersion(_config(**{key: value}))
+
+
+def test_rk4_step_only_with_rk4():
+    with pytest.raises(ConfigError, match="dispersion.rk4_dt_s"):
+        parse_dispersion(_config(rk4_dt_s=2.0))
+    spec, _ = parse_dispersion(_config(integrator="rk4", rk4_dt_s=2.0))
+    assert (spec.integrator, spec.rk4_dt_s) == ("rk4", 2.0)
+
+
+def test_memory_estimate_counts_auto_as_fixed_step(small):
+    cfg, spec, model, _ = small
+    auto = dispersion_memory_bytes(cfg, spec, model)
+    assert auto == dispersion_memory_bytes(cfg, spec.model_copy(update={"integrator": "rk4"}), model)
+    assert auto[0] < dispersion_memory_bytes(cfg, spec.model_copy(update={"integrator": "diffrax"}), model)[0]
+
+
+def test_fingerprint_holds_the_chosen_step(small):
+    cfg, spec, _, _ = small
+    a = StepChoice("rk4", 4.0, 8, 1.0, 1e-4, 100.0, 0.005, (8.0, 4.0))
+    b = StepChoice("rk4", 2.0, 8, 1.0, 1e-4, 100.0, 0.005, (8.0, 4.0, 2.0))
+    assert run_fingerprint(cfg, spec, a) != run_fingerprint(cfg, spec, b)
+    assert run_fingerprint(cfg, spec, a) == run_fingerprint(cfg, spec, StepChoice(*[getattr(a, f) for f in a.__dataclass_fields__]))
+
+
+@pytest.mark.slow
+def test_summary_reports_the_choice(small, default_choice, tmp_path, capsys):
+    cfg, _, _, _ = small
+    res = run_dispersion(cfg, samples=16, batch_size=16, checkpoint_dir=tmp_path / "ck")
+    sel = res.summary["integrator_selection"]
+    assert res.summary["integrator"] == "rk4" and res.summary["rk4_dt_s"] == default_choice.rk4_dt_s
+    assert sel["requested"] == "auto" and sel["used"] == "rk4"
+    assert sel["rk4_dt_s"] == default_choice.rk4_dt_s and sel["checked_samples"] == 8
+    assert sel["worst_landing_difference_m"] == pytest.approx(default_choice.worst_landing_difference_m)
+    assert sel["worst_peak_relative_difference"] == pytest.approx(default_choice.worst_peak_relative_difference)
+    assert (sel["landing_tolerance_m"], sel["peak_tolerance"]) == (100.0, 0.005)
+    err = capsys.readouterr().err
+    assert f"rk4 step {default_choice.rk4_dt_s:g} s" in err
+    # A resume chooses the same step, so it takes the checkpoints: nothing is flown again.
+    again = run_dispersion(cfg, samples=16, batch_size=16, checkpoint_dir=tmp_path / "ck", resume=True)
+    assert again.summary["resumed_samples"] == 16
+    np.testing.assert_array_equal(again.samples["peak_heat_rate_W_m2"], res.samples["peak_heat_rate_W_m2"])
+
+
+@pytest.mark.slow
+def test_job_falls_back_to_the_adaptive_solver(small, tmp_path, capsys):
+    """An impossible landing tolerance (1 micrometre): the run flies the adaptive solver
+    and says so, in summary.json and on stderr. The steps tried are cut to one (the
+    start and floor keys are not config keys, so the library default is patched)."""
+    import edla_jax.jobs.dispersion as job
+
+    cfg = _config(auto_landing_tolerance_m=1e-6)
+    spec, model = parse_dispersion(cfg)
+    real = job.choose_rk4_step
+
+    def one_step(*args, **kwargs):
+        return real(*args, **kwargs, start_dt_s=8.0, min_dt_s=8.0)
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(job, "choose_rk4_step", one_step)
+    try:
+        res = run_dispersion(cfg, samples=8, batch_size=8, parsed=(spec, model))
+    finally:
+        mp.undo()
+    sel = res.summary["integrator_selection"]
+    assert res.summary["integrator"] == "diffrax" and res.summary["rk4_dt_s"] is None
+    assert sel["used"] == "diffrax" and sel["rk4_dt_s"] is None and sel["steps_tried_s"] == [8.0]
+    assert sel["worst_landing_difference_m"] > 1e-6
+    assert "using the adaptive solver" in capsys.readouterr().err
