@@ -271,10 +271,12 @@ def parse_dispersion(cfg: Config) -> tuple[DispersionSpec, DispersionModel]:
     if spec.wind is not None and cfg.guidance is not None:
         raise ConfigError(source, "dispersion.wind", "no wind perturbation with [guidance]: a guided dispersion "
                           "flies still air")
-    if spec.integrator != "rk4" and "rk4_dt_s" in cfg.dispersion and cfg.guidance is None:
+    # A step written without an integrator key would otherwise be silently replaced by
+    # the automatic choice.
+    if spec.integrator == "auto" and "rk4_dt_s" in cfg.dispersion and cfg.guidance is None:
         raise ConfigError(source, "dispersion.rk4_dt_s",
-                          f"rk4_dt_s only with integrator = \"rk4\" (integrator = \"{spec.integrator}\""
-                          + (" chooses its own step" if spec.integrator == "auto" else "") + ")")
+                          "rk4_dt_s with integrator = \"rk4\" (integrator = \"auto\", the default, chooses its "
+                          "own step; see auto_landing_tolerance_m and auto_peak_tolerance)")
     rk4_steps = cfg.termination.max_time_s / spec.rk4_dt_s
     if rk4_steps > MAX_RK4_STEPS:
         raise ConfigError(source, "dispersion.rk4_dt_s",

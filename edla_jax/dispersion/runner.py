@@ -92,6 +92,9 @@ def sample_outcome(problem: EntryProblem, integrator: str, rk4_dt_s: float, leve
     """
     if integrator == "diffrax":
         return outcome_of_trajectory(simulate(problem), levels_m)
+    if integrator != "rk4":
+        raise ValueError(f"integrator: expected 'diffrax' or 'rk4' (choose an 'auto' step with "
+                         f"choose_rk4_step first), got {integrator!r}")
     return simulate_fixed_step(problem, rk4_dt_s, levels_m)
 
 

@@ -23,8 +23,9 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from ..config import Config, build_problem, guidance_of, parse_dispersion, parse_guidance
+from ..config import MAX_RK4_STEPS, Config, build_problem, guidance_of, parse_dispersion, parse_guidance
 from ..dispersion import (
+    choose_rk4_step,
     envelope_levels_mps,
     guided_outcome,
     nominal_problem,
@@ -137,7 +138,14 @@ def refly_sample(config: Config, index: int, *, parsed: tuple | None = None) -> 
     problem = nominal_problem(nominal, model)
     guidance = guidance_of(config, nominal, parse_guidance(config)) if config.guidance is not None else None
     levels = jnp.asarray(envelope_levels_mps(nominal, spec.envelope_levels), dtype=float)
-    inputs, outcome = _fly(model, problem, levels, jnp.asarray(index), spec.integrator, spec.rk4_dt_s, guidance)
+    integrator, rk4_dt_s = spec.integrator, spec.rk4_dt_s
+    if guidance is None and integrator == "auto":
+        # The run's own choice: it depends on the config only.
+        choice = choose_rk4_step(nominal, model, landing_tolerance_m=spec.auto_landing_tolerance_m,
+                                 peak_tolerance=spec.auto_peak_tolerance, max_steps=MAX_RK4_STEPS)
+        integrator = choice.integrator
+        rk4_dt_s = choice.rk4_dt_s if choice.rk4_dt_s is not None else spec.rk4_dt_s
+    inputs, outcome = _fly(model, problem, levels, jnp.asarray(index), integrator, rk4_dt_s, guidance)
     outcomes = {name: np.asarray(getattr(outcome, name))[None] for name in outcome.__dataclass_fields__
                 if getattr(outcome, name) is not None}
     values = np.asarray(inputs.values, dtype=float)[None]

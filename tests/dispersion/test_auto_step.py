@@ -16,7 +16,7 @@ from edla_jax.config.dispersion import dispersion_memory_bytes
 from edla_jax.dispersion import choose_rk4_step, nominal_problem, outcomes_for_inputs
 from edla_jax.dispersion.step_selection import PEAK_FIELDS, StepChoice, landing_distance_m
 from edla_jax.dynamics import LAT, LON
-from edla_jax.jobs import run_dispersion
+from edla_jax.jobs import refly_sample, run_dispersion
 from edla_jax.jobs.dispersion import run_fingerprint
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -121,9 +121,11 @@ def test_config_rejects_bad_auto_keys(key, value):
         parse_dispersion(_config(**{key: value}))
 
 
-def test_rk4_step_only_with_rk4():
+def test_rk4_step_not_with_auto():
     with pytest.raises(ConfigError, match="dispersion.rk4_dt_s"):
         parse_dispersion(_config(rk4_dt_s=2.0))
+    with pytest.raises(ConfigError, match="dispersion.rk4_dt_s"):
+        parse_dispersion(_config(integrator="auto", rk4_dt_s=2.0))
     spec, _ = parse_dispersion(_config(integrator="rk4", rk4_dt_s=2.0))
     assert (spec.integrator, spec.rk4_dt_s) == ("rk4", 2.0)
 
@@ -160,6 +162,11 @@ def test_summary_reports_the_choice(small, default_choice, tmp_path, capsys):
     again = run_dispersion(cfg, samples=16, batch_size=16, checkpoint_dir=tmp_path / "ck", resume=True)
     assert again.summary["resumed_samples"] == 16
     np.testing.assert_array_equal(again.samples["peak_heat_rate_W_m2"], res.samples["peak_heat_rate_W_m2"])
+    # A sample flown again alone uses the run's chosen step, not rk4_dt_s's default: its
+    # landing agrees to the rounding of a differently compiled program (docs/dispersion.md).
+    row = refly_sample(cfg, 3)
+    for name in ("final_lat_rad", "final_lon_rad"):
+        np.testing.assert_allclose(row[name], res.samples[name][3:4], rtol=0, atol=1e-10)
 
 
 @pytest.mark.slow
