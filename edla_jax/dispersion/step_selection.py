@@ -11,19 +11,27 @@ within ``peak_tolerance`` (relative) of the reference's. When no step down to th
 meets it, the choice is the adaptive integrator.
 
 The choice is a function of the problem, the model (its seed included) and the
-arguments only, so a resumed run chooses the same step.
+arguments only, so a resumed run chooses the same step. With JAX's persistent cache on
+(the CLI), the choice is kept on disk beside the compiled programs
+(``<jax_compilation_cache_dir>/edla_step_choices``) under a key of all of these, the
+package's source, the JAX version and the host CPU, so a repeated command on the same
+config does not fly the check again; an unreadable entry is ignored and recomputed.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import jax
 import numpy as np
 
 from ..dynamics import LAT, LON
 from ..simulation import EntryProblem
+from .executable_cache import _host_cpu, _source_hash, cache_directory
 from .model import DispersionModel, nominal_problem
 from .runner import outcomes_for_inputs
 
@@ -102,6 +110,51 @@ def _outcomes(model, problem, levels, inputs, integrator: str, dt_s: float) -> d
     return {name: np.asarray(getattr(out, name)) for name in ("status", "final_state", *PEAK_FIELDS)}
 
 
+def _cache_file(problem, model, arguments: dict) -> Path | None:
+    where = cache_directory()
+    if where is None:
+        return None
+    import jaxlib
+
+    digest = hashlib.sha256()
+    leaves, treedef = jax.tree_util.tree_flatten((problem, model))
+    for part in (_source_hash(), _host_cpu(), jax.__version__, jaxlib.__version__, str(treedef),
+                 json.dumps(arguments, sort_keys=True)):
+        digest.update(part.encode())
+    for leaf in leaves:
+        a = np.asarray(leaf)
+        digest.update(f"{a.dtype}{a.shape}".encode())
+        digest.update(np.ascontiguousarray(a).tobytes())
+    return where.parent / "edla_step_choices" / f"{digest.hexdigest()}.json"
+
+
+def _load(file: Path | None) -> StepChoice | None:
+    if file is None:
+        return None
+    try:
+        d = json.loads(file.read_text())
+        return StepChoice(str(d["integrator"]), None if d["rk4_dt_s"] is None else float(d["rk4_dt_s"]),
+                          int(d["checked_samples"]), float(d["worst_landing_difference_m"]),
+                          float(d["worst_peak_relative_difference"]), float(d["landing_tolerance_m"]),
+                          float(d["peak_tolerance"]), tuple(float(x) for x in d["steps_tried_s"]))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _store(file: Path | None, choice: StepChoice) -> None:
+    if file is None:
+        return
+    d = asdict(choice)
+    d["steps_tried_s"] = list(choice.steps_tried_s)
+    try:
+        file.parent.mkdir(parents=True, exist_ok=True)
+        tmp = file.with_suffix(f".{id(choice)}.tmp")
+        tmp.write_text(json.dumps(d))  # inf is written as Infinity and read back as inf
+        tmp.replace(file)
+    except OSError:
+        pass
+
+
 def choose_rk4_step(
     problem: EntryProblem,
     model: DispersionModel,
@@ -134,6 +187,19 @@ def choose_rk4_step(
             raise ValueError(f"{name}: expected a finite number > 0, got {value!r}")
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
         raise ValueError(f"samples: expected an integer >= 1, got {samples!r}")
+    arguments = {"landing_tolerance_m": float(landing_tolerance_m), "peak_tolerance": float(peak_tolerance),
+                 "samples": samples, "start_dt_s": float(start_dt_s), "min_dt_s": float(min_dt_s),
+                 "max_steps": max_steps}
+    file = _cache_file(problem, model, arguments)
+    cached = _load(file)
+    if cached is not None:
+        return cached
+    choice = _choose(problem, model, landing_tolerance_m, peak_tolerance, samples, start_dt_s, min_dt_s, max_steps)
+    _store(file, choice)
+    return choice
+
+
+def _choose(problem, model, landing_tolerance_m, peak_tolerance, samples, start_dt_s, min_dt_s, max_steps):
     wrapped = nominal_problem(problem, model)
     radius = float(problem.planet.radius_m)
     levels = np.zeros(2)

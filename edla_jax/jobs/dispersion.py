@@ -262,8 +262,10 @@ def run_dispersion(
     if guided_spec is not None:
         limits = guided_limits(guided_spec, limits)
     integrator, rk4_dt_s, choice = spec.integrator, spec.rk4_dt_s, None
+    start = time.perf_counter()
     if guided is None and spec.integrator == "auto":
         integrator, rk4_dt_s, choice = choose_integrator(config, spec, model, problem)
+    selection_s = time.perf_counter() - start
     run_fp = run_fingerprint(config, spec, choice)
     folder = Path(checkpoint_dir) if checkpoint_dir is not None else None
     done: list[Batch] = []
@@ -285,7 +287,6 @@ def run_dispersion(
         if on_batch is not None:
             on_batch(batch.stop, total)
 
-    start = time.perf_counter()
     try:
         mc = monte_carlo(
             problem, model, spec.samples, batch_size=spec.batch_size, integrator=integrator, rk4_dt_s=rk4_dt_s,
@@ -300,6 +301,8 @@ def run_dispersion(
     summary["integrator"] = integrator
     summary["rk4_dt_s"] = rk4_dt_s if integrator == "rk4" else None
     summary["integrator_selection"] = integrator_selection(spec, choice)
+    if choice is not None:
+        summary["integrator_selection"]["wall_time_s"] = selection_s
     histories = None
     if guided is not None:
         summary["integrator"], summary["rk4_dt_s"] = "guided", None

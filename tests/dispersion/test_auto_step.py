@@ -194,3 +194,33 @@ def test_job_falls_back_to_the_adaptive_solver(small, tmp_path, capsys):
     assert sel["used"] == "diffrax" and sel["rk4_dt_s"] is None and sel["steps_tried_s"] == [8.0]
     assert sel["worst_landing_difference_m"] > 1e-6
     assert "using the adaptive solver" in capsys.readouterr().err
+
+
+def test_choice_is_kept_on_disk_under_its_inputs(small, tmp_path, monkeypatch):
+    """With the persistent cache on, a second call with the same inputs reads the choice
+    back instead of flying the check; other tolerances or a damaged file fly it again.
+    The flights are replaced by a counter: this is about the cache, not the choice."""
+    import edla_jax.dispersion.step_selection as ss
+
+    _, _, model, problem = small
+    monkeypatch.setattr(ss, "cache_directory", lambda: tmp_path / "edla_executables")
+    calls = []
+
+    def fake(problem, model, landing, peak, *rest):
+        calls.append(landing)
+        return StepChoice("rk4", 2.0, 8, landing / 2, math.inf, landing, peak, (8.0, 4.0, 2.0))
+
+    monkeypatch.setattr(ss, "_choose", fake)
+    first = choose_rk4_step(problem, model, landing_tolerance_m=50.0)
+    assert choose_rk4_step(problem, model, landing_tolerance_m=50.0) == first and calls == [50.0]
+    assert first.worst_peak_relative_difference == math.inf  # a non-finite value survives the file
+    choose_rk4_step(problem, model, landing_tolerance_m=60.0)
+    assert calls == [50.0, 60.0]
+    (file,) = [f for f in (tmp_path / "edla_step_choices").iterdir() if f.read_text().find("50.0") >= 0]
+    file.write_text("{not json")
+    assert choose_rk4_step(problem, model, landing_tolerance_m=50.0) == first and calls == [50.0, 60.0, 50.0]
+    # Another seed is another model: another key.
+    import dataclasses
+
+    choose_rk4_step(problem, dataclasses.replace(model, seed=model.seed + 1), landing_tolerance_m=50.0)
+    assert calls == [50.0, 60.0, 50.0, 50.0]
