@@ -195,12 +195,17 @@ class PredictedCrossrangeCorridor(AbstractCorridor):
     drift, the planet's rotation, the lateral authority left). The margin is continuous,
     and the reversal is flown at its interpolated crossing as for every corridor
     (:meth:`AbstractCorridor.reversal`).
+
+    The default width is quadratic in the speed, ``800 m + 1e-3 v^2`` (50 km at 7 km/s,
+    9.8 km at 3 km/s, 1.8 km at 1 km/s, 890 m at 300 m/s): wide while much lateral
+    authority is left, so the first reversal waits until the reversed flight lands near
+    the target, and narrow at the end.
     """
 
-    width_at_zero: Array = real_field(1000.0)
-    width_per_mps: Array = real_field(7.0)
-    width_per_mps2: Array = real_field(0.0)
-    min_width: Array = real_field(1000.0)
+    width_at_zero: Array = real_field(800.0)
+    width_per_mps: Array = real_field(0.0)
+    width_per_mps2: Array = real_field(1e-3)
+    min_width: Array = real_field(800.0)
     max_width: Array = real_field(100000.0)
     delay_periods: Array = real_field(0.5)
 

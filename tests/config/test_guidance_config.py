@@ -92,14 +92,14 @@ def test_a_heading_corridor_in_degrees():
 
 def test_the_predictive_lateral_logic_takes_its_widths_in_metres():
     table = {"target": dict(TARGET),
-             "corridor": {"kind": "predicted_crossrange", "width_at_zero_m": 800.0, "width_m_per_mps2": 1e-3}}
+             "corridor": {"kind": "predicted_crossrange", "width_at_zero_m": 600.0, "width_m_per_mps2": 2e-3}}
     cfg = _config(table)
     corridor = guidance_of(cfg).law.corridor
     assert isinstance(corridor, PredictedCrossrangeCorridor)
-    assert (float(corridor.width_at_zero), float(corridor.width_per_mps2)) == (800.0, 1e-3)
-    assert float(corridor.width_per_mps) == 7.0  # the library's default for the predicted miss
+    assert (float(corridor.width_at_zero), float(corridor.width_per_mps2)) == (600.0, 2e-3)
+    assert float(corridor.min_width) == 800.0  # the library's default for the predicted miss
     widths = resolved_guidance(cfg)["corridor"]
-    assert widths["kind"] == "predicted_crossrange" and widths["width_m_per_mps"] == 7.0
+    assert widths["kind"] == "predicted_crossrange" and widths["min_width_m"] == 800.0
     assert "width_at_zero_deg" not in widths
 
 
