@@ -167,3 +167,40 @@ def test_the_limiter_parameters_have_the_derivatives_of_the_limited_peak_load(li
     binding = exact[:, 0] > 1.0  # g per unit margin: the boundary moves with the margin
     assert binding.any(), exact
     assert np.all(_matches(exact, fds, rtol=1e-4, atol=1e-9)), (exact, fds)
+
+
+#: The predictive lateral logic's parameters differentiated, and their units' scales.
+PREDICTIVE_PARAMETERS = ("corridor.width_at_zero", "corridor.width_per_mps2")
+PREDICTIVE_SCALES = np.asarray([1000.0, 1e-3])  # m, m/(m/s)^2
+
+
+@pytest.mark.slow  # about 200 s on two shared cores: a jacfwd and 44 flights of a program of its own
+def test_the_predictive_lateral_logic_has_the_derivatives_of_the_flown_miss(apollo, apollo_target, dispersed):
+    """The predictive logic's margin (the predicted misses with both signs, two more
+    predictions a cycle) is continuous and its reversals go through the same interpolated
+    switch, so the miss has derivatives with respect to its widths: the forward-mode
+    slope against the robust line of eleven flights, as above."""
+    base = G.PredictorCorrector(model=G.onboard_model(apollo), target=apollo_target, newton_iterations=6,
+                                corridor=G.PredictedCrossrangeCorridor())
+
+    def misses(u):
+        theta = u * PREDICTIVE_SCALES
+        law = eqx.tree_at(lambda l: (l.corridor.width_at_zero, l.corridor.width_per_mps2), base, (theta[0], theta[1]))
+        return jax.vmap(lambda q: G.simulate_guided(q, law).miss_m)(dispersed)
+
+    theta = np.asarray([800.0, 1e-3]) / PREDICTIVE_SCALES
+    exact = np.asarray(jax.jit(jax.jacfwd(misses))(jnp.asarray(theta)))
+    flown = jax.jit(misses)
+    x = LINE_STEP * OFFSETS
+    slopes, kept = np.zeros_like(exact), np.zeros(exact.shape, dtype=int)
+    for k in range(theta.size):
+        ys = np.stack([np.asarray(flown(jnp.asarray(theta).at[k].add(dx))) for dx in x])
+        for n in range(ys.shape[1]):
+            slopes[n, k], kept[n, k] = robust_slope(x, ys[:, n])
+    assert np.all(np.isfinite(exact))
+    assert np.all(kept >= 7), kept
+    # The widths move the landings (more than a metre per unit of the scales) on most
+    # samples; a sample whose reversals all fall where the margin's other term binds
+    # may not feel one of them.
+    assert np.mean(np.abs(exact) > 1.0) >= 0.5, exact
+    np.testing.assert_allclose(exact, slopes, rtol=1e-4, atol=1e-2)
