@@ -12,8 +12,9 @@ on a loaded config (:mod:`~edla_jax.jobs`); the command line (:mod:`~edla_jax.cl
 names below are the public surface, imported on first use so that a command pays only for
 what it runs.
 
-Importing the package turns on float64 (``jax_enable_x64``), the one global setting it
-changes: entry trajectories span speeds of 10 km/s down to metres per second and
+Importing the package turns on float64 (``jax_enable_x64``, through the
+``JAX_ENABLE_X64`` environment variable when JAX is not imported yet, so child processes
+inherit it), the one global setting it changes: entry trajectories span speeds of 10 km/s down to metres per second and
 densities over eight decades, and the gradient checks need double precision. Set
 ``EDLA_JAX_FLOAT32=1`` before importing to keep JAX's float32 default (for large batches on
 accelerators).
@@ -21,14 +22,21 @@ accelerators).
 
 import importlib as _importlib
 import os as _os
+import sys as _sys
 from importlib.metadata import PackageNotFoundError as _NotFound
 from importlib.metadata import version as _version
 from typing import TYPE_CHECKING
 
-import jax as _jax
-
+# JAX itself is not imported here: ``edla-jax --help`` and the command line's argument
+# parsing import this package and must answer without JAX's start-up. JAX reads
+# ``JAX_ENABLE_X64`` when it is first imported, so setting it here has the effect of
+# ``jax.config.update("jax_enable_x64", True)`` at that import; a JAX imported already is
+# updated directly.
 if _os.environ.get("EDLA_JAX_FLOAT32", "") not in ("1", "true", "yes"):
-    _jax.config.update("jax_enable_x64", True)
+    if "jax" in _sys.modules:
+        _sys.modules["jax"].config.update("jax_enable_x64", True)
+    else:
+        _os.environ["JAX_ENABLE_X64"] = "1"
 
 if TYPE_CHECKING:
     from .models import EARTH as EARTH

@@ -163,7 +163,8 @@ def command_simulate(args) -> int:
     if config.phases or config.parachutes:
         build_phased_problem(config)
     from ..jobs import run_simulate
-    from ..plots import plot_bank_command, plot_descent, plot_trajectory
+    if not args.no_plots:  # matplotlib's import, only where figures are drawn
+        from ..plots import plot_bank_command, plot_descent, plot_trajectory
 
     result = run_simulate(config)
     s = result.summary
@@ -216,7 +217,8 @@ def command_optimise(args) -> int:
         return _optimise_robust(args, config)
     read_optimise_tables(config)  # bad tables: ConfigError before anything runs or is written
     from ..jobs import CHECKPOINT, run_optimise
-    from ..plots import plot_optimisation
+    if not args.no_plots:  # matplotlib's import, only where figures are drawn
+        from ..plots import plot_optimisation
 
     out = Path(args.out)
     result = run_optimise(config, iterations=args.iterations, checkpoint=out / CHECKPOINT, resume=args.resume,
@@ -247,7 +249,8 @@ def _optimise_batch(args, config) -> int:
     import numpy as np
 
     from ..jobs import CHECKPOINT, run_optimise_batch
-    from ..plots import plot_batch
+    if not args.no_plots:  # matplotlib's import, only where figures are drawn
+        from ..plots import plot_batch
 
     out = Path(args.out)
     result = run_optimise_batch(config, iterations=args.iterations, checkpoint=out / CHECKPOINT, resume=args.resume,
@@ -278,7 +281,8 @@ def _optimise_robust(args, config) -> int:
     ``validation_samples.npz`` and the figures."""
     _check_robust(config)  # bad input: ConfigError (exit 2) before anything runs
     from ..jobs import run_robust
-    from ..plots import plot_robust
+    if not args.no_plots:  # matplotlib's import, only where figures are drawn
+        from ..plots import plot_robust
 
     out = Path(args.out)
     result = run_robust(config, iterations=args.iterations, out_dir=out, resume=args.resume, progress=True)
@@ -315,7 +319,8 @@ def command_dispersion(args) -> int:
 
     from ..io import footprint_geojson, footprint_kml
     from ..jobs import run_dispersion, sample_table
-    from ..plots import plot_dispersion, plot_guided_dispersion
+    if not args.no_plots:  # matplotlib's import, only where figures are drawn
+        from ..plots import plot_dispersion, plot_guided_dispersion
 
     out = Path(args.out)
     checkpoints = out / "checkpoints"
@@ -385,7 +390,8 @@ def command_tune(args) -> int:
     parse_tuning(config, **overrides)  # bad input: ConfigError (exit 2) before anything runs
     from ..io import toml_text
     from ..jobs import run_guidance_tuning
-    from ..plots import plot_tuning
+    if not args.no_plots:  # matplotlib's import, only where figures are drawn
+        from ..plots import plot_tuning
 
     out = Path(args.out)
     result = run_guidance_tuning(config, progress=True, **overrides)
@@ -433,7 +439,8 @@ def command_staging(args) -> int:
     config = load_ascent_config(args.config)
     require_staging(config)
     from ..jobs import run_staging
-    from ..plots import plot_staging
+    if not args.no_plots:  # matplotlib's import, only where figures are drawn
+        from ..plots import plot_staging
 
     result = run_staging(config)
     with ResultWriter(args.out) as out:
@@ -458,7 +465,8 @@ def command_ascent(args) -> int:
     config = load_ascent_config(args.config)
     build_ascent_problem(config)  # every check of the config before any work or file
     from ..jobs import run_ascent
-    from ..plots import plot_ascent
+    if not args.no_plots:  # matplotlib's import, only where figures are drawn
+        from ..plots import plot_ascent
 
     result = run_ascent(config)
     with ResultWriter(args.out) as out:

@@ -31,22 +31,95 @@ def _one_cpu_device_per_core() -> None:
     os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores}".strip()
 
 
-def _enable_compilation_cache() -> None:
+def _enable_compilation_cache() -> bool:
     """JAX's persistent compilation cache: a repeated run of a command skips XLA
     compilation, which dominates the wall time of short optimisations and small
-    dispersions. ``EDLA_JAX_CACHE_DIR`` moves it; ``EDLA_JAX_CACHE_DIR=off`` turns it off."""
+    dispersions. ``EDLA_JAX_CACHE_DIR`` moves it; ``EDLA_JAX_CACHE_DIR=off`` turns it off.
+    Returns whether the cache is on."""
     where = os.environ.get("EDLA_JAX_CACHE_DIR", str(Path.home() / ".cache" / "edla_jax" / "xla"))
     if where.lower() in ("off", "none", "0", ""):
-        return
+        return False
     import jax
 
     try:
         jax.config.update("jax_compilation_cache_dir", where)
-        # Cache even the quick compiles: a command compiles many small functions.
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+        # Cache even the quickest compiles: a command runs dozens of small eager
+        # operations (config building, post-processing), each compiled once per process,
+        # and reading one back is cheaper than compiling it.
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     except Exception:  # an old JAX without these options: run without the cache
-        pass
+        return False
+    return True
+
+
+def _error_checks_without_callbacks() -> None:
+    """Equinox's runtime checks (diffrax's check of the save grid, in every adaptive flight)
+    raise through a host callback by default, and JAX's persistent cache never keeps a
+    program with a host callback: every run of ``simulate`` compiled it afresh. With
+    ``EQX_ON_ERROR=nan`` a failed check fills its result with NaN instead (a flight that
+    then ends non-finite, reported by its status), the programs have no callback and are
+    cached. The commands never ask for a raising check (``throw=True``); a value the user
+    set is left alone. Equinox reads it when it is first imported, before any command."""
+    os.environ.setdefault("EQX_ON_ERROR", "nan")
+
+
+class _CompileNotice:
+    """Says on stderr what is being compiled when an XLA compilation takes more than
+    ``after_s`` (JAX's monitoring events mark each compilation's start and end), and how
+    long it took; quicker ones (a persistent-cache hit, the small eager operations) pass
+    silently."""
+
+    EVENT = "/jax/core/compile/backend_compile_duration"
+
+    def __init__(self, cached: bool, after_s: float = 1.0, stream=None):
+        self.cached = cached
+        self.after_s = after_s
+        self.stream = stream if stream is not None else sys.stderr
+        self.timers: dict[str, object] = {}
+        self.announced: set[str] = set()
+
+    @staticmethod
+    def _readable(fun_name) -> str:
+        name = str(fun_name)
+        for prefix in ("jit(", "pjit(", "jit_"):
+            if name.startswith(prefix):
+                name = name[len(prefix):]
+        return name.rstrip(")") or str(fun_name)
+
+    def started(self, event: str, value, **kwargs) -> None:
+        if event != self.EVENT:
+            return
+        import threading
+
+        name = str(kwargs.get("fun_name", "a program"))
+        timer = threading.Timer(self.after_s, self._announce, args=(name,))
+        timer.daemon = True
+        self.timers[name] = timer
+        timer.start()
+
+    def _announce(self, name: str) -> None:
+        self.announced.add(name)
+        why = " (the first run of this config's shape; later runs read it from the compilation cache)"
+        print(f"edla-jax: compiling {self._readable(name)}{why if self.cached else ''}...", file=self.stream,
+              flush=True)
+
+    def finished(self, event: str, duration_s: float, **kwargs) -> None:
+        if event != self.EVENT:
+            return
+        name = str(kwargs.get("fun_name", "a program"))
+        timer = self.timers.pop(name, None)
+        if timer is not None:
+            timer.cancel()
+        if name in self.announced:
+            self.announced.discard(name)
+            print(f"edla-jax: compiled {self._readable(name)} in {duration_s:.1f} s", file=self.stream, flush=True)
+
+    def install(self) -> None:
+        import jax.monitoring
+
+        jax.monitoring.register_scalar_listener(self.started)
+        jax.monitoring.register_event_duration_secs_listener(self.finished)
 
 
 def _handler(function: str):
@@ -150,9 +223,16 @@ def main(argv: list[str] | None = None) -> int:
     """Run one command; ``argv`` defaults to the process's arguments (a console run, where
     the process is the command's own: only then are process-wide settings made)."""
     args = build_parser().parse_args(argv)
-    if argv is None and args.command in ("dispersion", "tune"):
-        _one_cpu_device_per_core()
-    _enable_compilation_cache()
+    if argv is None:
+        _error_checks_without_callbacks()
+        if args.command in ("dispersion", "tune"):
+            _one_cpu_device_per_core()
+    cached = _enable_compilation_cache()
+    if argv is None and args.command != "check":
+        try:
+            _CompileNotice(cached).install()
+        except Exception:  # a JAX without these monitoring events: no notices
+            pass
     from ..config import ConfigError
     from ..io import FormatError, OutputFolderError, check_output_folder, require_formats
 
