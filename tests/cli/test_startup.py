@@ -1,0 +1,104 @@
+"""Start-up of the command line: ``--help`` and ``--version`` answer without importing
+JAX; ``import edla_jax`` still turns on float64; the programs a command compiles carry no
+host callback (which would keep them out of JAX's persistent cache); long compiles are
+announced."""
+
+import io
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from edla_jax.cli.main import _CompileNotice, _error_checks_without_callbacks
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _python(code: str, **env) -> str:
+    """Run ``code`` in a fresh interpreter on this tree; its stdout."""
+    environ = {k: v for k, v in os.environ.items() if k not in ("JAX_ENABLE_X64", "EQX_ON_ERROR")}
+    environ.update(PYTHONPATH=str(ROOT), EDLA_JAX_CACHE_DIR="off", **env)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=environ, cwd=ROOT,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    return done.stdout
+
+
+# Runs the console entry point on `argv` and reports which heavy modules it imported.
+_RUN_CLI = """
+import runpy, sys
+sys.argv = ["edla-jax", *{argv!r}]
+try:
+    runpy.run_module("edla_jax", run_name="__main__")
+except SystemExit as exit:
+    code = exit.code
+print("EXIT", code, "JAX", "jax" in sys.modules, "NUMPY", "numpy" in sys.modules)
+"""
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["--version"], ["simulate", "--help"], ["figures", "--help"],
+                                  ["dispersion", "--help"], ["simulate"]],
+                         ids=lambda a: " ".join(a))
+def test_help_version_and_usage_errors_do_not_import_jax(argv):
+    last = _python(_RUN_CLI.format(argv=argv)).strip().splitlines()[-1]
+    expected_exit = 2 if argv == ["simulate"] else 0  # a missing CONFIG argument is a usage error
+    assert last == f"EXIT {expected_exit} JAX False NUMPY False", last
+
+
+def test_importing_the_package_turns_on_float64_for_a_later_jax_import():
+    code = "import edla_jax, jax.numpy as jnp; print(jnp.asarray(1.0).dtype)"
+    assert _python(code).split() == ["float64"]
+    # JAX imported before the package: updated in place.
+    assert _python("import jax, edla_jax, jax.numpy as jnp; print(jnp.asarray(1.0).dtype)").split() == ["float64"]
+    # The documented opt-out.
+    assert _python(code, EDLA_JAX_FLOAT32="1").split() == ["float32"]
+
+
+def test_the_simulate_program_has_no_host_callback_under_the_cli_settings():
+    # JAX's persistent cache refuses a program with a host callback; Equinox's default
+    # runtime checks (diffrax checks the save grid of every adaptive flight) are one.
+    code = """
+import edla_jax
+from edla_jax.cli.main import _error_checks_without_callbacks
+_error_checks_without_callbacks()
+import equinox as eqx
+from edla_jax.config import build_problem, load_config
+from edla_jax.simulation import simulate
+problem = build_problem(load_config("configs/apollo10.toml"))
+print("CALLBACK", "callback" in eqx.filter_jit(simulate).lower(problem).lowered.as_text())
+"""
+    assert _python(code).split()[-2:] == ["CALLBACK", "False"]
+
+
+def test_the_error_check_setting_leaves_a_users_choice(monkeypatch):
+    monkeypatch.setenv("EQX_ON_ERROR", "raise")
+    _error_checks_without_callbacks()
+    assert os.environ["EQX_ON_ERROR"] == "raise"
+    monkeypatch.delenv("EQX_ON_ERROR")
+    _error_checks_without_callbacks()
+    assert os.environ["EQX_ON_ERROR"] == "nan"
+
+
+def test_a_long_compile_is_announced_and_a_quick_one_is_not():
+    out = io.StringIO()
+    notice = _CompileNotice(cached=True, after_s=0.05, stream=out)
+    event = _CompileNotice.EVENT
+    notice.started(event, 0.0, fun_name="jit(quick)")
+    notice.finished(event, 0.001, fun_name="jit(quick)")
+    notice.started(event, 0.0, fun_name="jit(simulate)")
+    time.sleep(0.5)  # ten times the threshold: the timer thread has printed
+    notice.finished(event, 0.5, fun_name="jit(simulate)")
+    notice.started("/jax/some/other/event", 0.0, fun_name="jit(other)")
+    time.sleep(0.2)
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 2, lines
+    assert lines[0].startswith("edla-jax: compiling simulate (") and "compilation cache" in lines[0]
+    assert lines[1] == "edla-jax: compiled simulate in 0.5 s"
+    quiet = io.StringIO()
+    uncached = _CompileNotice(cached=False, after_s=0.0, stream=quiet)
+    uncached.started(event, 0.0, fun_name="jit(step)")
+    time.sleep(0.2)
+    assert quiet.getvalue() == "edla-jax: compiling step...\n"
