@@ -12,9 +12,9 @@ on a loaded config (:mod:`~edla_jax.jobs`); the command line (:mod:`~edla_jax.cl
 names below are the public surface, imported on first use so that a command pays only for
 what it runs.
 
-Importing the package turns on float64 (``jax_enable_x64``, through the
-``JAX_ENABLE_X64`` environment variable when JAX is not imported yet, so child processes
-inherit it), the one global setting it changes: entry trajectories span speeds of 10 km/s down to metres per second and
+Importing the package turns on float64 (``jax_enable_x64``; when JAX is not imported yet,
+as soon as it is, so that the command line's ``--help`` does not start JAX), the one
+global setting it changes: entry trajectories span speeds of 10 km/s down to metres per second and
 densities over eight decades, and the gradient checks need double precision. Set
 ``EDLA_JAX_FLOAT32=1`` before importing to keep JAX's float32 default (for large batches on
 accelerators).
@@ -28,15 +28,42 @@ from importlib.metadata import version as _version
 from typing import TYPE_CHECKING
 
 # JAX itself is not imported here: ``edla-jax --help`` and the command line's argument
-# parsing import this package and must answer without JAX's start-up. JAX reads
-# ``JAX_ENABLE_X64`` when it is first imported, so setting it here has the effect of
-# ``jax.config.update("jax_enable_x64", True)`` at that import; a JAX imported already is
-# updated directly.
+# parsing import this package and must answer without JAX's start-up. A JAX imported
+# already is switched to float64 now; otherwise a one-shot import hook does it as soon as
+# JAX's own import completes, before any array can be made.
+
+
+class _Float64WhenJaxLoads:
+    """A :data:`sys.meta_path` finder that only watches for ``import jax``: it removes
+    itself, lets the usual finders locate JAX, and wraps that loader's ``exec_module`` so
+    that ``jax_enable_x64`` is set right after JAX's ``__init__`` has run."""
+
+    @classmethod
+    def find_spec(cls, fullname, path=None, target=None):
+        if fullname != "jax":
+            return None
+        if cls in _sys.meta_path:
+            _sys.meta_path.remove(cls)
+        from importlib.util import find_spec
+
+        spec = find_spec("jax")
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        run = spec.loader.exec_module  # a loader made for this one import
+
+        def exec_module(module):
+            run(module)
+            module.config.update("jax_enable_x64", True)
+
+        spec.loader.exec_module = exec_module
+        return spec
+
+
 if _os.environ.get("EDLA_JAX_FLOAT32", "") not in ("1", "true", "yes"):
     if "jax" in _sys.modules:
         _sys.modules["jax"].config.update("jax_enable_x64", True)
-    else:
-        _os.environ["JAX_ENABLE_X64"] = "1"
+    elif _Float64WhenJaxLoads not in _sys.meta_path:
+        _sys.meta_path.insert(0, _Float64WhenJaxLoads)
 
 if TYPE_CHECKING:
     from .models import EARTH as EARTH

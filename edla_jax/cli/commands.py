@@ -488,11 +488,25 @@ def command_ascent(args) -> int:
 def command_figures(args) -> int:
     """``edla-jax figures --out DIR``: the lecture notes' figures, written all together (or
     not at all)."""
+    from ..jobs.common import progress_bar
     from ..plots import lecture_figures
 
-    # Simulate before opening the writer: nothing is created if the simulations fail.
-    overlays = lecture_figures.compute_overlays()
-    with ResultWriter(args.out) as writer:
-        paths = lecture_figures.write_figures(writer.path, overlays)
+    # One step for the simulated overlays (most of the time: their compilation), one per
+    # figure and one for tables.md.
+    bar = progress_bar(len(lecture_figures.FIGURE_NAMES) + 2, "figures: simulating the overlays", unit="step")
+    try:
+        # Simulate before opening the writer: nothing is created if the simulations fail.
+        overlays = lecture_figures.compute_overlays()
+        bar.update()
+
+        def path_for(name):
+            bar.set_description(f"figures: {name}")
+            bar.update()
+            return writer.path(name)
+
+        with ResultWriter(args.out) as writer:
+            paths = lecture_figures.write_figures(path_for, overlays)
+    finally:
+        bar.close()
     print(f"wrote {len(paths)} files to {Path(args.out).resolve()}: " + ", ".join(p.name for p in paths))
     return 0

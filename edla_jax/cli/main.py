@@ -101,8 +101,14 @@ class _CompileNotice:
     def _announce(self, name: str) -> None:
         self.announced.add(name)
         why = " (the first run of this config's shape; later runs read it from the compilation cache)"
-        print(f"edla-jax: compiling {self._readable(name)}{why if self.cached else ''}...", file=self.stream,
-              flush=True)
+        self._say(f"edla-jax: compiling {self._readable(name)}{why if self.cached else ''}...")
+
+    def _say(self, line: str) -> None:
+        tqdm = sys.modules.get("tqdm")
+        if tqdm is not None and self.stream is sys.stderr:
+            tqdm.tqdm.write(line, file=self.stream)  # above a progress bar, which is redrawn
+        else:
+            print(line, file=self.stream, flush=True)
 
     def finished(self, event: str, duration_s: float, **kwargs) -> None:
         if event != self.EVENT:
@@ -113,7 +119,7 @@ class _CompileNotice:
             timer.cancel()
         if name in self.announced:
             self.announced.discard(name)
-            print(f"edla-jax: compiled {self._readable(name)} in {duration_s:.1f} s", file=self.stream, flush=True)
+            self._say(f"edla-jax: compiled {self._readable(name)} in {duration_s:.1f} s")
 
     def install(self) -> None:
         import jax.monitoring
