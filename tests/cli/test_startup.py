@@ -102,3 +102,28 @@ def test_a_long_compile_is_announced_and_a_quick_one_is_not():
     uncached.started(event, 0.0, fun_name="jit(step)")
     time.sleep(0.2)
     assert quiet.getvalue() == "edla-jax: compiling step...\n"
+
+
+def test_figures_shows_a_progress_bar_over_the_overlays_and_each_figure(tmp_path, monkeypatch, capsys):
+    from edla_jax.cli import main
+    from edla_jax.plots import lecture_figures
+
+    drawn = []
+
+    def write_figures(path_for, overlays):  # the real one draws for a minute; this one names the files
+        paths = []
+        for name in (*lecture_figures.FIGURE_NAMES, "tables.md"):
+            path = Path(path_for(name))
+            path.write_text(name)
+            drawn.append(name)
+            paths.append(path)
+        return paths
+
+    monkeypatch.setattr(lecture_figures, "compute_overlays", lambda: None)
+    monkeypatch.setattr(lecture_figures, "write_figures", write_figures)
+    assert main(["figures", "--out", str(tmp_path / "figs")]) == 0
+    err = capsys.readouterr().err
+    steps = len(lecture_figures.FIGURE_NAMES) + 2
+    # The bar is drawn at once (its later redraws are rate-limited, so not asserted).
+    assert "figures: simulating the overlays" in err and f"0/{steps}" in err, err
+    assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == sorted(drawn)
