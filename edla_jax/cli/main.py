@@ -78,6 +78,9 @@ class _CompileNotice:
         self.stream = stream if stream is not None else sys.stderr
         self.timers: dict[str, object] = {}
         self.announced: set[str] = set()
+        import threading
+
+        self.lock = threading.Lock()  # the timer threads against the compiling one
 
     @staticmethod
     def _readable(fun_name) -> str:
@@ -99,9 +102,12 @@ class _CompileNotice:
         timer.start()
 
     def _announce(self, name: str) -> None:
-        self.announced.add(name)
         why = " (the first run of this config's shape; later runs read it from the compilation cache)"
-        self._say(f"edla-jax: compiling {self._readable(name)}{why if self.cached else ''}...")
+        with self.lock:  # said before the compile's end can be
+            if self.timers.get(name) is None:  # finished meanwhile
+                return
+            self.announced.add(name)
+            self._say(f"edla-jax: compiling {self._readable(name)}{why if self.cached else ''}...")
 
     def _say(self, line: str) -> None:
         tqdm = sys.modules.get("tqdm")
@@ -114,11 +120,13 @@ class _CompileNotice:
         if event != self.EVENT:
             return
         name = str(kwargs.get("fun_name", "a program"))
-        timer = self.timers.pop(name, None)
-        if timer is not None:
-            timer.cancel()
-        if name in self.announced:
+        with self.lock:
+            timer = self.timers.pop(name, None)
+            if timer is not None:
+                timer.cancel()
+            announced = name in self.announced
             self.announced.discard(name)
+        if announced:
             self._say(f"edla-jax: compiled {self._readable(name)} in {duration_s:.1f} s")
 
     def install(self) -> None:
