@@ -177,7 +177,8 @@ def command_simulate(args) -> int:
             names = list(result.history)
             out.write_csv("guidance_history.csv", names, zip(*(result.history[n] for n in names)))
         if not args.no_plots:
-            plot_trajectory(result.arrays, out.path, limits=_limits(config, guidance), target=target)
+            plot_trajectory(result.arrays, out.path, limits=_limits(config, guidance), target=target,
+                            config=s.get("config"), guided=guidance is not None)
             if result.history is not None:
                 plot_bank_command(result.history, out.path("bank_command.png"), summary=s)
             if "landing" in s:
@@ -336,7 +337,9 @@ def command_dispersion(args) -> int:
         if result.histories:
             w.write_npz("guidance_histories.npz", result.histories)
         if not args.no_plots:
-            plot_dispersion(result.samples, result.summary, w.path)
+            nominal = _nominal_landing(config) if target is None else None
+            plot_dispersion(result.samples, result.summary, w.path, target=target, nominal=nominal,
+                            ellipse_outline_deg=outline)
             if "guidance" in result.summary:
                 plot_guided_dispersion(result.samples, result.summary, result.histories, w.path)
     shutil.rmtree(checkpoints, ignore_errors=True)
@@ -373,6 +376,19 @@ def command_dispersion(args) -> int:
         print(f"{args.config}: guided ({g['law']}): {line}")
     print(f"results in {out.resolve()}")
     return 0
+
+
+def _nominal_landing(config) -> tuple[float, float] | None:
+    """The landing point (latitude, longitude deg) of the config's undispersed flight, to
+    mark on the footprint; None (and a note) where it cannot be flown."""
+    from ..jobs import run_simulate
+
+    try:
+        final = run_simulate(config).summary["final"]
+    except Exception as exc:  # a figure's marker is not worth failing the command for
+        print(f"{config.source}: nominal landing not marked on the footprint ({exc})", file=sys.stderr)
+        return None
+    return float(final["latitude_deg"]), float(final["longitude_deg"])
 
 
 def command_tune(args) -> int:

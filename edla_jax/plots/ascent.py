@@ -18,7 +18,7 @@ import numpy as np
 
 from ..models import planet_preset
 from ..theory import bounded_lagrange_staging, lagrange_staging
-from .style import PathFn, new_figure, save_figure
+from .style import LABELS, LIMIT_STYLE, PathFn, limit_label, new_figure, save_figure
 
 __all__ = ["plot_ascent", "plot_staging", "staging_figures"]
 
@@ -38,23 +38,23 @@ def plot_ascent(arrays: Mapping[str, Any], summary: Mapping[str, Any], path: Pat
     fig = new_figure(9.0, 11.0)
     axes = fig.subplots(5, 1, sharex=True)
     panels = [
-        (a["h_m"] / 1e3, "altitude, km", None),
-        (a["v_mps"] / 1e3, "speed, km/s", a["inertial_speed_mps"] / 1e3),
-        (np.degrees(a["gamma_rad"]), "flight-path angle, deg", None),
-        (a["acceleration_g"], "acceleration, g", a["sensed_acceleration_g"]),
-        (a["m_kg"] / 1e3, "mass, t", None),
+        (a["h_m"] / 1e3, LABELS["altitude"], None),
+        (a["v_mps"] / 1e3, LABELS["speed"], a["inertial_speed_mps"] / 1e3),
+        (np.degrees(a["gamma_rad"]), LABELS["flight_path_angle"], None),
+        (a["acceleration_g"], LABELS["acceleration"], a["sensed_acceleration_g"]),
+        (a["m_kg"] / 1e3, LABELS["mass"], None),
     ]
     for ax, (y, label, extra) in zip(axes, panels):
-        ax.plot(t, y, color="tab:blue", label="relative" if label.startswith("speed") else ("T/m" if "accel" in label else None))
+        ax.plot(t, y, color="tab:blue", label="relative" if label == LABELS["speed"] else ("T/m" if label == LABELS["acceleration"] else None))
         if extra is not None:
             ax.plot(t, extra, color="tab:orange", linestyle="--",
-                    label="inertial" if label.startswith("speed") else "sensed |T + D|/m")
+                    label="inertial" if label == LABELS["speed"] else "sensed |T + D|/m")
             ax.legend(loc="best", fontsize=8)
         for tc in changes:
             ax.axvline(tc, color="0.6", linewidth=0.8, linestyle=":")
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
-    axes[-1].set_xlabel("time since lift-off, s")
+    axes[-1].set_xlabel(LABELS["time_since_liftoff"])
     fig.suptitle(f"staged ascent: {summary.get('status', '')} (dotted: stage changes)")
     save_figure(fig, path("ascent_time_histories.png"))
     names.append("ascent_time_histories.png")
@@ -68,8 +68,8 @@ def plot_ascent(arrays: Mapping[str, Any], summary: Mapping[str, Any], path: Pat
     angle = 2 * np.arcsin(np.sqrt(np.clip(hav, 0.0, 1.0)))
     r0 = radius if radius else _radius_from(summary)
     ax.plot(angle * r0 / 1e3, a["h_m"] / 1e3)
-    ax.set_xlabel("downrange, km")
-    ax.set_ylabel("altitude, km")
+    ax.set_xlabel(LABELS["downrange"])
+    ax.set_ylabel(LABELS["altitude"])
     ax.grid(True, alpha=0.3)
     ax.set_title("altitude against downrange")
     save_figure(fig, path("ascent_profile.png"))
@@ -78,14 +78,14 @@ def plot_ascent(arrays: Mapping[str, Any], summary: Mapping[str, Any], path: Pat
     fig = new_figure(8.0, 5.5)
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
     ax1.plot(t, a["dynamic_pressure_Pa"] / 1e3)
-    ax1.set_ylabel("dynamic pressure, kPa")
+    ax1.set_ylabel(LABELS["dynamic_pressure"])
     limit = summary["config"].get("constraints", {}).get("max_dynamic_pressure_Pa")
     if limit:
-        ax1.axhline(limit / 1e3, color="tab:red", linestyle="--", label="limit")
+        ax1.axhline(limit / 1e3, label=limit_label(limit, "max_dynamic_pressure_Pa"), **LIMIT_STYLE)
         ax1.legend()
     ax2.plot(t, a["mach"])
-    ax2.set_ylabel("Mach number")
-    ax2.set_xlabel("time since lift-off, s")
+    ax2.set_ylabel(LABELS["mach"])
+    ax2.set_xlabel(LABELS["time_since_liftoff"])
     for ax in (ax1, ax2):
         ax.grid(True, alpha=0.3)
     save_figure(fig, path("ascent_dynamic_pressure.png"))
@@ -101,7 +101,7 @@ def plot_ascent(arrays: Mapping[str, Any], summary: Mapping[str, Any], path: Pat
     bars = ax.bar(labels, values, color=colours)
     for bar, value in zip(bars, values):
         ax.annotate(f"{value:.0f}", (bar.get_x() + bar.get_width() / 2, bar.get_height()), ha="center", va="bottom", fontsize=8)
-    ax.set_ylabel("m/s")
+    ax.set_ylabel(LABELS["velocity_increment"])
     ax.set_title(f"delta-v budget (closes to {b['closure_error_fraction']:.1e} of the characteristic velocity)")
     ax.tick_params(axis="x", labelrotation=15)
     save_figure(fig, path("ascent_delta_v_budget.png"))
@@ -168,10 +168,10 @@ def staging_figures(summary: Mapping[str, Any]) -> dict[str, Any]:
                     ax.annotate(text, (bar.get_x() + bar.get_width() / 2, bar.get_height()),
                                 ha="center", va="bottom", fontsize=7)
     ax.set_xticks(np.arange(n) + 0.4 - width / 2, names)
-    ax.set_ylabel("stage gross mass, t" if with_mass else "stage weight / payload weight")
+    ax.set_ylabel(LABELS["stage_mass"] if with_mass else "stage weight / payload weight")
     ax.set_title(f"staging for {summary['required_delta_v_mps']:,.0f} m/s"
                  + (f", {summary['payload_kg'] / 1e3:g} t payload" if summary.get("payload_kg") else ""))
-    ax.legend(loc="upper right", fontsize=8, title="gross stage masses" + (", t" if with_mass else " / payload"),
+    ax.legend(loc="upper right", fontsize=8, title="gross stage masses" + (" (t)" if with_mass else " / payload"),
               title_fontsize=8)
     top = max(float(np.max(np.asarray(e[key], float) * scale)) for _, e, _, _ in bars)
     ax.set_ylim(0.0, 1.25 * top if top > 0 else 1.0)
@@ -213,7 +213,7 @@ def staging_figures(summary: Mapping[str, Any]) -> dict[str, Any]:
                     markerfacecolor="none", color="0.4",
                     label=f"unconstrained Lagrange at the required delta-v (infeasible): w_tot,1 = "
                           f"{reference['total_to_payload']:.2f}")
-    ax.set_xlabel("delta-v, km/s")
+    ax.set_xlabel(LABELS["delta_v"])
     ax.set_ylabel("lift-off / payload weight w_tot,1")
     ax.set_title(f"{n} stages, Isp {', '.join(f'{x:g}' for x in isp)} s")
     ax.grid(True, which="both", alpha=0.3)

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .style import new_figure, save_figure
+from .style import LABELS, new_figure, save_figure
 
 if TYPE_CHECKING:
     from ..jobs import BatchResult
@@ -108,7 +108,7 @@ def plot_member_controls(result: BatchResult, path) -> None:
                 ax.plot(t, nodes[i], "-", lw=0.8, color=cmap(norm(colour_by[i])), alpha=0.8)
             else:  # in the background: a failed member's nodes are not an answer
                 ax.plot(t, nodes[i], "--", lw=0.6, color="grey", alpha=0.35)
-        ax.set_ylabel(f"{key} (deg)")
+        ax.set_ylabel(LABELS["angle_of_attack" if key == "alpha" else "bank_angle"])
         ax.set_title(name, fontsize=9)
         ax.grid(True, alpha=0.3)
     ax.set_xlabel("time (s) (node positions; independent variable as in the config)")
@@ -141,7 +141,7 @@ def plot_batch_convergence(result: BatchResult, path) -> None:
     if h.shape[0] > 1:
         ax.plot(h[:, 0], h[:, 1], label="running")
         ax.plot(h[:, 0], h[:, 2], label="converged")
-        ax.set_xlabel("iteration")
+        ax.set_xlabel(LABELS["iteration"])
         ax.set_ylabel("members")
         ax.legend(fontsize=8)
     else:

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from .dispersion import scatter_landing_points
-from .style import PathFn, new_figure, save_figure
+from .style import LABELS, MARKERS, PathFn, label, new_figure, save_figure
 
 __all__ = [
     "MISS_CIRCLES",
@@ -48,7 +48,7 @@ def plot_bank_command(history: Mapping[str, Any], path, summary: Mapping[str, An
     top.step(t, _deg(history["command_rad"]), where="post", color="tab:orange", linewidth=1.2, label="command")
     top.plot(t, _deg(history["bank_rad"]), color="tab:blue", linewidth=1.5, label="flown (at each cycle)")
     top.axhline(0.0, color="0.5", linewidth=0.8)
-    top.set_ylabel("bank angle (deg)")
+    top.set_ylabel(LABELS["bank_angle"])
     top.grid(True, alpha=0.4)
     top.legend(loc="best", fontsize="small")
     for name, label, colour in (("density_ratio", "density ratio", "tab:green"),
@@ -56,7 +56,7 @@ def plot_bank_command(history: Mapping[str, Any], path, summary: Mapping[str, An
         if name in history:
             bottom.plot(t, np.asarray(history[name], dtype=float), color=colour, linewidth=1.2, label=label)
     bottom.axhline(1.0, color="0.5", linewidth=0.8)
-    bottom.set_xlabel("time (s)")
+    bottom.set_xlabel(LABELS["time"])
     bottom.set_ylabel("estimate / onboard model")
     bottom.grid(True, alpha=0.4)
     bottom.legend(loc="best", fontsize="small")
@@ -77,17 +77,17 @@ def plot_guided_footprint(samples: Mapping[str, Any], summary: Mapping[str, Any]
     miss = np.asarray(samples["miss_m"], dtype=float)[ok] / 1e3
     fig = new_figure(8.0, 7.0)
     ax = fig.subplots()
-    scatter_landing_points(ax, c, d, ok, size=4.0)
+    scatter_landing_points(ax, c, d, ok, size=4.0, fig=fig)
     angle = np.linspace(0.0, 2.0 * np.pi, 256)
     if miss.size:
         for p, style in zip(MISS_CIRCLES, _CIRCLE_STYLES):
             r = float(np.percentile(miss, p))
             ax.plot(r * np.sin(angle), r * np.cos(angle), color="k", linestyle=style, linewidth=1.0,
                     label=f"{p:g} % of misses within {r:.3g} km")
-    ax.plot(0.0, 0.0, "*", color="k", markerfacecolor="gold", markersize=16, label="target")
+    ax.plot(0.0, 0.0, label="target", zorder=5, **MARKERS["target"])
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("crossrange, right of the final heading (km)")
-    ax.set_ylabel("downrange, beyond the target (km)")
+    ax.set_xlabel(label("crossrange, right of the final heading", "km"))
+    ax.set_ylabel(label("downrange, beyond the target", "km"))
     law = ((summary.get("guidance") or {}).get("law") or "guided").replace("_", " ")
     ax.set_title(f"Guided landing footprint ({law})")
     ax.grid(True, alpha=0.4)
@@ -111,8 +111,8 @@ def plot_bank_histories(histories: Mapping[str, Any], path) -> None:
         ax.plot(t[flown], _deg(histories["bank_rad"][k])[flown], color=colour, linewidth=1.4,
                 label=f"sample {int(sample)} (miss {miss / 1e3:.3g} km)")
     ax.axhline(0.0, color="0.5", linewidth=0.8)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("bank angle (deg)")
+    ax.set_xlabel(LABELS["time"])
+    ax.set_ylabel(LABELS["bank_angle"])
     ax.set_title("Bank histories of dispersed samples (solid: flown, dashed: command)")
     ax.grid(True, alpha=0.4)
     if index.size:
@@ -134,8 +134,8 @@ def plot_miss_histogram(samples: Mapping[str, Any], summary: Mapping[str, Any], 
             q = float(np.percentile(miss, p)) * scale
             ax.axvline(q, color="k", linestyle=style, label=f"{p:g} %: {q:.4g} {unit}")
         ax.legend(loc="best", fontsize="small")
-    ax.set_xlabel(f"miss distance from the target ({unit})")
-    ax.set_ylabel("samples")
+    ax.set_xlabel(label("miss distance from the target", unit))
+    ax.set_ylabel(LABELS["samples"])
     ax.set_title(f"Miss distance ({int(ok.sum())} successful samples)")
     ax.grid(True, alpha=0.4)
     save_figure(fig, path)

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..simulation import constant_controls, flight_condition
-from .style import new_figure, save_figure
+from .style import LABELS, LIMIT_STYLE, QUANTITIES, limit_label, new_figure, save_figure
 from .trajectory import plot_trajectory
 
 
@@ -36,10 +36,10 @@ def plot_optimal_controls(result, path) -> None:
         lo, hi = np.min(c[f"{key}_deg"]), np.max(c[f"{key}_deg"])
         pad = max(5.0, 0.1 * (hi - lo))
         ax.set_ylim(max(table["lower"], lo) - pad, min(table["upper"], hi) + pad)
-        ax.set_ylabel(f"{key} (deg)")
+        ax.set_ylabel(LABELS["angle_of_attack" if key == "alpha" else "bank_angle"])
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=8)
-    ax.set_xlabel("time (s)")
+    ax.set_xlabel(LABELS["time"])
     fig.suptitle(f"optimal controls, t_f = {float(c['t_final_s']):.1f} s")
     save_figure(fig, path)
 
@@ -81,13 +81,13 @@ def plot_altitude_speed_limits(result, path) -> None:
             field, colour, label = styles[key]
             if np.nanmin(field) < limit < np.nanmax(field):
                 ax.contour(Vm / 1e3, Hm / 1e3, field, levels=[limit], colors=[colour], linestyles="--")
-                ax.plot([], [], "--", color=colour, label=f"{label} (at mean alpha)")
+                ax.plot([], [], "--", color=colour, label=f"{label} {limit_label(limit, key, '')[1:]} (at mean alpha)")
     final = result.summary["config"].get("constraints") or {}
     fin = (final.get("final") or {}) if isinstance(final, dict) else {}
     if fin.get("speed_mps") is not None and fin.get("altitude_m") is not None:
         ax.plot(fin["speed_mps"] / 1e3, fin["altitude_m"] / 1e3, "k*", ms=10, label="terminal target")
-    ax.set_xlabel("speed (km/s)")
-    ax.set_ylabel("altitude (km)")
+    ax.set_xlabel(LABELS["speed"])
+    ax.set_ylabel(LABELS["altitude"])
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     save_figure(fig, path)
@@ -96,18 +96,18 @@ def plot_altitude_speed_limits(result, path) -> None:
 def plot_path_constraints(result, path) -> None:
     a = result.arrays
     fig = new_figure(8.0, 6.0)
-    rows = (("heat_rate_W_m2", 1e3, "heat rate (kW/m^2)", "max_heat_rate_W_m2"),
-            ("load_factor_g", 1.0, "load factor (g)", "max_load_factor_g"),
-            ("dynamic_pressure_Pa", 1e3, "dynamic pressure (kPa)", "max_dynamic_pressure_Pa"))
-    for k, (name, unit, label, key) in enumerate(rows):
+    rows = (("heat_rate_W_m2", "max_heat_rate_W_m2"), ("load_factor_g", "max_load_factor_g"),
+            ("dynamic_pressure_Pa", "max_dynamic_pressure_Pa"))
+    for k, (name, key) in enumerate(rows):
+        q = QUANTITIES[name]
         ax = fig.add_subplot(3, 1, k + 1)
-        ax.plot(a["t_s"], a[name] / unit)
+        ax.plot(a["t_s"], a[name] * q.scale)
         if key in result.limits:
-            ax.axhline(result.limits[key] / unit, color="tab:red", ls="--", label="limit")
+            ax.axhline(result.limits[key] * q.scale, label=limit_label(result.limits[key], key), **LIMIT_STYLE)
             ax.legend(loc="best", fontsize=8)
-        ax.set_ylabel(label)
+        ax.set_ylabel(q.label)
         ax.grid(True, alpha=0.3)
-    ax.set_xlabel("time (s)")
+    ax.set_xlabel(LABELS["time"])
     save_figure(fig, path)
 
 
@@ -134,14 +134,21 @@ def plot_convergence(result, path) -> None:
     ax = fig.add_subplot(3, 1, 3)
     ax.semilogy(it, np.maximum(rows[:, col["grad_norm"]], 1e-16))
     ax.set_ylabel("gradient norm")
-    ax.set_xlabel("iteration")
+    ax.set_xlabel(LABELS["iteration"])
     ax.grid(True, alpha=0.3)
     save_figure(fig, path)
 
 
 def plot_optimisation(result, out_path_fn) -> list[str]:
     """Write every optimise figure (and the trajectory figures); returns the names."""
-    written = plot_trajectory(result.arrays, out_path_fn, limits=result.limits or None)
+    c = result.controls
+    nodes = {}
+    if str(c["independent"]) == "time":
+        nodes = {name: (np.asarray(c[f"{key}_node_positions"], float), np.asarray(c[f"{key}_nodes_deg"], float))
+                 for name, key in (("alpha_rad", "alpha"), ("sigma_rad", "bank"))
+                 if np.size(c[f"{key}_nodes_deg"]) > 1}
+    written = plot_trajectory(result.arrays, out_path_fn, limits=result.limits or None,
+                              config=result.summary.get("config"), nodes=nodes)
     for name, draw in (
         ("optimal_controls.png", plot_optimal_controls),
         ("altitude_speed_limits.png", plot_altitude_speed_limits),

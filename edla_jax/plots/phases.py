@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .style import new_figure, save_figure
+from .style import LABELS, label, new_figure, save_figure
 
 __all__ = ["plot_descent"]
 
@@ -37,9 +37,9 @@ def plot_descent(arrays: Mapping[str, Any], summary: Mapping[str, Any], path: st
     for ax in axes[1:]:
         ax.sharex(axes[0])
     side = fig.add_subplot(grid[:, 1])
-    panels = ((h_km, "altitude (km)", False), (v, "speed (m/s)", True),
-              (np.asarray(arrays["mach"], dtype=float), "Mach number", False),
-              (np.asarray(arrays["load_factor_g"], dtype=float), "load factor (g)", False))
+    panels = ((h_km, LABELS["altitude"], False), (v, label("speed", "m/s"), True),
+              (np.asarray(arrays["mach"], dtype=float), LABELS["mach"], False),
+              (np.asarray(arrays["load_factor_g"], dtype=float), LABELS["load_factor"], False))
     for k, name in enumerate(names):
         # Each phase's points, joined to the first point of the next so the line is unbroken.
         idx = np.flatnonzero(phase == k)
@@ -54,19 +54,19 @@ def plot_descent(arrays: Mapping[str, Any], summary: Mapping[str, Any], path: st
         if p["start_s"] is not None:
             for ax in axes:
                 ax.axvline(p["start_s"], color="0.5", linewidth=0.8, linestyle=":")
-    for ax, (_, label, log) in zip(axes, panels):
-        ax.set_ylabel(label)
+    for ax, (_, axis_label, log) in zip(axes, panels):
+        ax.set_ylabel(axis_label)
         if log:
             ax.set_yscale("log")
         ax.grid(True, alpha=0.4)
     axes[0].legend(loc="best", fontsize="small")
-    axes[-1].set_xlabel("time (s)")
+    axes[-1].set_xlabel(LABELS["time"])
     landing = summary["landing"]
     side.plot([landing["vertical_speed_mps"] * -1.0], [landing["altitude_m"] / 1e3], "s", color="k",
               label=f"touchdown {-landing['vertical_speed_mps']:.2f} m/s")
     side.set_xscale("log")
-    side.set_xlabel("sink speed (m/s)")
-    side.set_ylabel("altitude (km)")
+    side.set_xlabel(label("sink speed", "m/s"))
+    side.set_ylabel(LABELS["altitude"])
     side.grid(True, which="both", alpha=0.3)
     side.legend(loc="best", fontsize="small")
     opened = [c for c in summary["parachutes"] if c["open_s"] is not None]

@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .style import label_miss_distribution, new_figure, save_figure
+from .maps import east_north_km, map_axes
+from .style import LABELS, MARKERS, QUANTITIES, label_miss_distribution, new_figure, save_figure
 
 _COLOURS = {"nominal": "tab:orange", "robust": "tab:blue"}
 
@@ -43,7 +44,7 @@ def plot_loads(result, path) -> None:
     v = result.validation
     fig = new_figure(11.0, 4.5)
     axes = fig.subplots(1, 2)
-    items = (("peak_load_factor_g", 1.0, "peak load factor (g)"), ("peak_heat_rate_W_m2", 1e-6, "peak heat rate (MW/m$^2$)"))
+    items = tuple((key, QUANTITIES[key].scale, QUANTITIES[key].label) for key in ("peak_load_factor_g", "peak_heat_rate_W_m2"))
     cons = result.limits
     for ax, (key, unit, label) in zip(axes, items):
         for name in ("nominal", "robust"):
@@ -52,10 +53,15 @@ def plot_loads(result, path) -> None:
         for cname, c in cons.items():
             if c.outcome != key:
                 continue
-            line = c.threshold if c.statistic == "exceedance" else c.limit
-            ax.axvline(line * unit, color="k", ls="--", label=f"{cname} (limit {c.limit:g})")
+            q = QUANTITIES[key]
+            if c.statistic == "exceedance":
+                text = f"{cname}: P(> {c.threshold * q.scale:.6g} {q.unit}) <= {c.limit:g}"
+                line = c.threshold
+            else:
+                text, line = f"{cname} (limit {c.limit * q.scale:.6g} {q.unit})", c.limit
+            ax.axvline(line * unit, color="k", ls="--", label=text)
         ax.set_xlabel(label)
-        ax.set_ylabel("samples")
+        ax.set_ylabel(LABELS["samples"])
         ax.legend(fontsize=7)
         ax.grid(True, alpha=0.3)
     fig.suptitle("Peak loads on the fresh samples")
@@ -68,19 +74,17 @@ def plot_footprint(result, path) -> None:
     fig = new_figure(7.5, 6.5)
     ax = fig.subplots()
     lat_c = lon_c = None
+    radius = float(((s.get("config") or {}).get("planet") or {}).get("radius_m") or 6371.0e3)
     for name in ("nominal", "robust"):
         lat = np.asarray(v[f"{name}_final_latitude_deg"], dtype=float)
         lon = np.asarray(v[f"{name}_final_longitude_deg"], dtype=float)
         if lat_c is None:
             lat_c, lon_c = (target if target else (float(np.nanmedian(lat)), float(np.nanmedian(lon))))
-        north = (lat - lat_c) * 111.195
-        east = ((lon - lon_c + 180.0) % 360.0 - 180.0) * 111.195 * np.cos(np.radians(lat_c))
+        east, north = east_north_km(np.radians(lon), np.radians(lat), np.radians(lon_c), np.radians(lat_c), radius)
         ax.scatter(east, north, s=2, alpha=0.4, color=_COLOURS[name], label=name, rasterized=True)
     if target:
-        ax.plot(0.0, 0.0, "k*", ms=14, label="target")
-    ax.set_xlabel(f"east of {lon_c:.3f} deg (km)")
-    ax.set_ylabel(f"north of {lat_c:.3f} deg (km)")
-    ax.set_aspect("equal", adjustable="datalim")
+        ax.plot(0.0, 0.0, label="target", zorder=5, **MARKERS["target"])
+    map_axes(ax, f"{'the target' if target else 'the median landing'} ({lon_c:.3f}°, {lat_c:.3f}°)")
     ax.grid(True, alpha=0.3)
     legend = ax.legend()
     for handle in legend.legend_handles:
@@ -97,8 +101,8 @@ def plot_controls(result, path) -> None:
     for name in ("nominal", "robust"):
         t = c[f"{name}_bank_node_positions_s"]
         ax.plot(t, c[f"{name}_bank_nodes_deg"], "o-", color=_COLOURS[name], label=f"{name}-optimal bank nodes")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("bank angle (deg)")
+    ax.set_xlabel(LABELS["time"])
+    ax.set_ylabel(LABELS["bank_angle"])
     ax.grid(True, alpha=0.3)
     ax.legend()
     ax.set_title(f"Bank schedules ({str(c['interpolation'])} interpolation between the nodes)")
@@ -116,7 +120,7 @@ def plot_convergence(result, path) -> None:
     ax.semilogy(it, np.abs(h[:, cols.index("objective")]), label="|objective| (scaled)")
     ax.semilogy(it, np.maximum(h[:, cols.index("worst_violation")], 1e-16), label="worst scaled violation")
     ax.semilogy(it, np.maximum(h[:, cols.index("grad_norm")], 1e-16), label="KKT residual")
-    ax.set_xlabel("SQP iteration")
+    ax.set_xlabel(LABELS["sqp_iteration"])
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     ax.set_title("Robust optimisation")

@@ -18,7 +18,7 @@ import math
 import numpy as np
 from matplotlib.ticker import MaxNLocator
 
-from .style import label_miss_distribution, new_figure, save_figure
+from .style import LABELS, label_miss_distribution, new_figure, save_figure
 
 __all__ = ["plot_tuning", "plot_tuning_convergence", "plot_tuning_miss", "plot_tuning_parameters"]
 
@@ -59,7 +59,7 @@ def plot_tuning_convergence(result, path) -> None:
     ax1.plot(it, rows[:, header.index("objective_m")], "o-")
     for ax in (ax1, ax2):
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax1.set_xlabel("SQP iteration")
+    ax1.set_xlabel(LABELS["sqp_iteration"])
     ax1.set_ylabel(f"smoothed q{t['percentile']:g} of the miss (m)")
     ax1.set_title(f"training objective ({t['train_samples']} samples)")
     ax1.grid(True, alpha=0.3)
@@ -69,7 +69,7 @@ def plot_tuning_convergence(result, path) -> None:
     else:
         ax2.plot(it, violation, "o-", color="tab:red")
         ax2.text(0.5, 0.6, "every iterate feasible", transform=ax2.transAxes, ha="center")
-    ax2.set_xlabel("SQP iteration")
+    ax2.set_xlabel(LABELS["sqp_iteration"])
     ax2.set_ylabel("worst scaled violation")
     limit = t["max_load_factor_g"]
     ax2.set_title(f"q{t['load_percentile']:g} peak load <= {limit:g} g" if limit is not None else "no load constraint")
@@ -96,7 +96,7 @@ def plot_tuning_parameters(result, path) -> None:
         lo, hi = (("-inf" if p["lower"] is None else f"{to_key(p['lower']):.4g}"),
                   ("inf" if p["upper"] is None else f"{to_key(p['upper']):.4g}"))
         ax.set_title(f"{p['guidance_key']} ({p['config_unit']}), bounds [{lo}, {hi}]", fontsize=9)
-        ax.set_xlabel("SQP iteration")
+        ax.set_xlabel(LABELS["sqp_iteration"])
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)

@@ -12,6 +12,7 @@ from matplotlib.text import Text
 from edla_jax.config import load_ascent_config, parse_ascent_config
 from edla_jax.jobs import run_staging
 from edla_jax.plots import plot_staging, staging_figures
+from edla_jax.plots.style import LABELS
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
@@ -36,7 +37,7 @@ def test_stage_masses_have_no_negative_bar_and_lead_with_the_design(figures):
     legend = ax.get_legend()
     labels = [t.get_text() for t in legend.get_texts()]
     assert labels[0].startswith("chosen design (gradient)") and labels[0].endswith(" t")
-    assert legend.get_title().get_text().endswith(", t") and ax.get_ylabel() == "stage gross mass, t"
+    assert legend.get_title().get_text().endswith(" (t)") and ax.get_ylabel() == LABELS["stage_mass"] == "stage gross mass (t)"
     # The infeasible Lagrange optimum (a negative S-IC) is named, not drawn.
     assert not any(label.startswith("lagrange") for label in labels)
     texts = [t.get_text() for t in figs["staging_stage_masses.png"].findobj(Text)]
@@ -52,7 +53,7 @@ def test_total_against_delta_v_marks_the_chosen_design(figures):
     assert x[0] == pytest.approx(summary["required_delta_v_mps"] / 1e3)
     assert y[0] == pytest.approx(summary["design"]["total_to_payload"])
     labels = [line.get_label() for line in ax.get_lines() if isinstance(line, Line2D)]
-    assert any("km/s" in label for label in labels) and ax.get_xlabel() == "delta-v, km/s"
+    assert any("km/s" in label for label in labels) and ax.get_xlabel() == LABELS["delta_v"] == "delta-v (km/s)"
     assert any("(infeasible)" in label for label in labels)  # the Lagrange reference, labelled
 
 
