@@ -470,15 +470,22 @@ def command_staging(args) -> int:
 
 
 def command_ascent(args) -> int:
-    """``edla-jax ascent CONFIG``: ``trajectory.npz``, ``summary.json`` and the figures."""
+    """``edla-jax ascent CONFIG [--format F,...]``: ``trajectory.npz``, ``trajectory.csv``
+    (and ``trajectory.parquet``, ``trajectory.nc`` where asked), ``summary.json`` and the
+    figures."""
     config = load_ascent_config(args.config)
     build_ascent_problem(config)  # every check of the config before any work or file
     from ..jobs import run_ascent
+    from ..jobs.ascent import ascent_table
     from ..plots import plot_ascent
 
     result = run_ascent(config)
     with ResultWriter(args.out) as out:
         out.write_npz("trajectory.npz", result.arrays)
+        s = result.summary
+        metadata = {"title": "edla-jax ascent trajectory", "Conventions": "CF-1.8", "config": str(args.config),
+                    "status": str(s.get("status")), "t_final_s": str(s.get("t_final_s"))}
+        out.write_table("trajectory", ascent_table(result.arrays), _formats(args), metadata, dim="point")
         out.write_json("summary.json", result.summary)
         if not args.no_plots:
             plot_ascent(result.arrays, result.summary, out.path)

@@ -124,6 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
     asc = command("ascent", "a staged ascent and its delta-v budget (sections 3.3-3.4)",
                   _handler("command_ascent"), "out/ascent")
     asc.add_argument("--no-plots", action="store_true", help="write no PNG figures")
+    tables(asc, "trajectory")
 
     command("figures", "regenerate the lecture notes' figures from the theory and the full equations of motion",
             _handler("command_figures"), "out/figures", config=False)

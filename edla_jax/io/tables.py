@@ -76,7 +76,7 @@ _UNITS = (
 )
 
 _LONG_NAMES = {
-    "t_s": "time since entry",
+    "t_s": "time since the start of the flight (entry interface or lift-off)",
     "altitude_m": "altitude above the reference sphere",
     "longitude_deg": "longitude",
     "latitude_deg": "latitude",
@@ -119,6 +119,18 @@ _LONG_NAMES = {
     "miss_downrange_m": "downrange miss from the target",
     "miss_crossrange_m": "crossrange miss from the target",
     "reversals": "bank reversals",
+    "stage": "stage index flown (0: the first stage)",
+    "thrust_N": "thrust",
+    "thrust_angle_deg": "thrust angle from the relative velocity (positive up)",
+    "drag_N": "drag",
+    "acceleration_g": "thrust acceleration T/m",
+    "sensed_acceleration_g": "sensed (non-gravitational) acceleration |T + D|/m",
+    "inertial_speed_mps": "speed in the inertial frame",
+    "gravity_loss_mps": "accumulated gravity loss",
+    "drag_loss_mps": "accumulated drag loss",
+    "steering_loss_mps": "accumulated steering loss",
+    "rotation_mps": "accumulated gain from the planet's rotation",
+    "thrust_integral_mps": "accumulated thrust acceleration (characteristic velocity)",
 }
 
 

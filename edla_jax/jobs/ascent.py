@@ -33,7 +33,7 @@ from ..optimise import gradient_staging, optimise_ascent
 from ..simulation import AscentStatus, ascent_forces, delta_v_budget, inertial_speed_mps, simulate_ascent
 from ..simulation.ascent import DRAG, GRAVITY, ROTATION, STEERING, THRUST
 
-__all__ = ["AscentResult", "StagingResult", "run_ascent", "run_staging"]
+__all__ = ["ASCENT_TABLE_COLUMNS", "AscentResult", "StagingResult", "ascent_table", "run_ascent", "run_staging"]
 
 
 # ------------------------------------------------------------------------- staging
@@ -280,6 +280,54 @@ def _arrays(problem, traj) -> dict[str, np.ndarray]:
         "rotation_mps": y[:, ROTATION], "thrust_integral_mps": y[:, THRUST],
     }
     return out
+
+
+#: ``trajectory.csv`` of an ascent: (column, ``trajectory.npz`` array, conversion: a factor,
+#: ``"deg"``, ``"lon"`` (deg wrapped to [-180, 180)) or ``"heading"`` (deg, [0, 360))).
+#: The angle of attack and bank of the entry table are left out: an ascent flies neither.
+ASCENT_TABLE_COLUMNS = (
+    ("t_s", "t_s", 1.0),
+    ("altitude_m", "h_m", 1.0),
+    ("longitude_deg", "lon_rad", "lon"),
+    ("latitude_deg", "lat_rad", "deg"),
+    ("speed_mps", "v_mps", 1.0),
+    ("flight_path_deg", "gamma_rad", "deg"),
+    ("heading_deg", "psi_rad", "heading"),
+    ("mass_kg", "m_kg", 1.0),
+    ("stage", "stage", 1.0),
+    ("thrust_N", "thrust_N", 1.0),
+    ("thrust_angle_deg", "thrust_angle_rad", "deg"),
+    ("drag_N", "drag_N", 1.0),
+    ("dynamic_pressure_Pa", "dynamic_pressure_Pa", 1.0),
+    ("mach", "mach", 1.0),
+    ("load_factor_g", "load_factor_g", 1.0),
+    ("acceleration_g", "acceleration_g", 1.0),
+    ("sensed_acceleration_g", "sensed_acceleration_g", 1.0),
+    ("inertial_speed_mps", "inertial_speed_mps", 1.0),
+    ("gravity_loss_mps", "gravity_loss_mps", 1.0),
+    ("drag_loss_mps", "drag_loss_mps", 1.0),
+    ("steering_loss_mps", "steering_loss_mps", 1.0),
+    ("rotation_mps", "rotation_mps", 1.0),
+    ("thrust_integral_mps", "thrust_integral_mps", 1.0),
+)
+
+
+def ascent_table(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The tidy ``trajectory.csv`` table of an ascent's ``trajectory.npz`` arrays: one row
+    per point, the unit in each column's name, angles in degrees (longitude wrapped to
+    [-180, 180), heading to [0, 360)), float64; ``stage`` the stage index flown."""
+    from ..io import wrap_deg
+
+    def convert(values, how):
+        if how == "deg":
+            return np.degrees(values)
+        if how == "lon":
+            return wrap_deg(np.degrees(values), -180.0)
+        if how == "heading":
+            return wrap_deg(np.degrees(values), 0.0)
+        return values * how
+
+    return {name: convert(np.asarray(arrays[key], dtype=float), how) for name, key, how in ASCENT_TABLE_COLUMNS}
 
 
 def _events(problem, traj) -> list[dict[str, Any]]:

@@ -355,10 +355,15 @@ def test_cli_staging_writes_summary_and_plots(tmp_path, capsys):
 
 def test_cli_ascent_writes_trajectory_summary_and_plots(tmp_path, lunar):
     out = tmp_path / "ascent"
-    assert main(["ascent", str(CONFIGS / "lunar_ascent.toml"), "--out", str(out)]) == 0
+    assert main(["ascent", str(CONFIGS / "lunar_ascent.toml"), "--out", str(out), "--format", "parquet,netcdf"]) == 0
     data = np.load(out / "trajectory.npz")
     for name in ("t_s", "h_m", "v_mps", "gamma_rad", "m_kg", "acceleration_g", "dynamic_pressure_Pa"):
         assert name in data.files
+    # The same points as a tidy table (tests/io/test_ascent_table.py checks the formats).
+    rows = np.loadtxt(out / "trajectory.csv", delimiter=",", skiprows=1)
+    assert rows.shape[0] == data["t_s"].size
+    np.testing.assert_array_equal(rows[:, 0], data["t_s"])
+    assert (out / "trajectory.parquet").stat().st_size > 0 and (out / "trajectory.nc").stat().st_size > 0
     summary = json.loads((out / "summary.json").read_text())
     for key in ("characteristic_mps", "gravity_loss_mps", "drag_loss_mps", "steering_loss_mps", "gained_mps"):
         assert key in summary["delta_v_budget"]
