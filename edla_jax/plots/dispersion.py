@@ -135,23 +135,35 @@ def density_contour_levels(x, y, fractions=DENSITY_CONTOURS, cells: int = 120) -
     """Highest-density contours of the points ``(x, y)``: for each percentage ``p`` of
     ``fractions`` the density level whose region holds ``p`` % of the points, and the
     fraction (0..1) of the points inside that region as drawn (the density at each point
-    read off the same grid the contour is drawn from). Returns ``{"x", "y", "density"``
-    (the grid, density indexed [x, y]) ``, "levels": {p: (level, inside_fraction)}}``; an
+    read off the same grid the contour is drawn from).
+
+    The density is a smoothed histogram on a grid along the points' principal axes (so
+    that a narrow, inclined footprint is not blurred across its width), mapped back to
+    ``(x, y)``. Returns ``{"x", "y"`` (the grid's points, 2-D, as ``Axes.contour`` takes
+    them) ``, "density"`` (same shape) ``, "levels": {p: (level, inside_fraction)}}``; an
     empty dict for fewer than 10 points or a degenerate spread."""
     x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     keep = np.isfinite(x) & np.isfinite(y)
     x, y = x[keep], y[keep]
     if x.size < 10 or np.ptp(x) <= 0.0 or np.ptp(y) <= 0.0:
         return {}
-    cx, cy, density, ex, ey = _density_grid(x, y, cells)
-    ix = np.clip(np.searchsorted(ex, x, side="right") - 1, 0, cx.size - 1)
-    iy = np.clip(np.searchsorted(ey, y, side="right") - 1, 0, cy.size - 1)
-    at_points = density[ix, iy]
+    centre = np.array([x.mean(), y.mean()])
+    _, axes = np.linalg.eigh(np.cov(np.stack([x, y])))
+    u, w = ((np.column_stack([x, y]) - centre) @ axes).T  # the points along the principal axes
+    if np.ptp(u) <= 0.0 or np.ptp(w) <= 0.0:
+        return {}
+    cu, cw, density, eu, ew = _density_grid(u, w, cells)
+    iu = np.clip(np.searchsorted(eu, u, side="right") - 1, 0, cu.size - 1)
+    iw = np.clip(np.searchsorted(ew, w, side="right") - 1, 0, cw.size - 1)
+    at_points = density[iu, iw]
     levels = {}
     for p in fractions:
         level = float(np.quantile(at_points, 1.0 - p / 100.0))
         levels[p] = (level, float(np.mean(at_points >= level)))
-    return {"x": cx, "y": cy, "density": density, "levels": levels}
+    gu, gw = np.meshgrid(cu, cw, indexing="ij")
+    gx = centre[0] + axes[0, 0] * gu + axes[0, 1] * gw
+    gy = centre[1] + axes[1, 0] * gu + axes[1, 1] * gw
+    return {"x": gx, "y": gy, "density": density, "levels": levels}
 
 
 def _fitted_ellipse(x: np.ndarray, y: np.ndarray, n_sigma: float = 3.0, n: int = 200):
@@ -220,7 +232,7 @@ def footprint_figure(samples: Mapping[str, Any], summary: Mapping[str, Any], *,
     contours = density_contour_levels(xo, yo)
     for p, (level, inside) in sorted(contours.get("levels", {}).items(), reverse=True):
         style = PERCENTILE_STYLES.get(f"{p:g}", dict(color="k", linestyle="-"))
-        ax.contour(contours["x"], contours["y"], contours["density"].T, levels=[level], colors=[style["color"]],
+        ax.contour(contours["x"], contours["y"], contours["density"], levels=[level], colors=[style["color"]],
                    linestyles=[style["linestyle"]], linewidths=1.3)
         ax.plot([], [], linewidth=1.3, label=f"{p:g} % highest-density contour ({100 * inside:.1f} % inside)", **style)
     ell = summary.get("footprint") or {}

@@ -91,7 +91,7 @@ def plot_tuning_parameters(result, path) -> None:
         p = params[name]
         to_key = math.degrees if p["config_unit"] == "deg" and p["unit"] != "deg" else (lambda x: x)
         ax.plot(it, [to_key(x) for x in iterates[:, j]], "o-", label="iterate")
-        ax.axhline(p["config_after"], color="tab:green", lw=1.0, label=f"tuned {p['config_after']:.4g}")
+        ax.axhline(p["config_after"], color="tab:green", lw=1.0, label=f"tuned {p['config_after']:.4g} {p['config_unit']}")
         # The bounds are usually far from the iterates: named in the title, not drawn.
         lo, hi = (("-inf" if p["lower"] is None else f"{to_key(p['lower']):.4g}"),
                   ("inf" if p["upper"] is None else f"{to_key(p['upper']):.4g}"))
