@@ -114,19 +114,22 @@ def scatter_landing_points(ax, x, y, ok, size: float = 3.0, hexbin_above: int = 
 
 
 def _density_grid(x: np.ndarray, y: np.ndarray, cells: int = 120):
-    """A smoothed 2-D histogram of the points: the grid's centres and the density on it
-    (Gaussian kernel of Scott's bandwidth along each axis)."""
+    """A smoothed 2-D histogram of the points: the grid's centres, the density on it
+    (Gaussian kernel of Scott's bandwidth along each axis) and the cells' edges."""
     from scipy.ndimage import gaussian_filter
 
-    n = x.size
-    lo_x, hi_x, lo_y, hi_y = x.min(), x.max(), y.min(), y.max()
-    span = max(hi_x - lo_x, hi_y - lo_y, 1e-9)
-    pad = 0.1 * span
-    ex = np.linspace(lo_x - pad, hi_x + pad, cells + 1)
-    ey = np.linspace(lo_y - pad, hi_y + pad, cells + 1)
+    factor = x.size ** (-1.0 / 6.0)  # Scott's factor in two dimensions
+    edges, widths = [], []
+    for v in (x, y):
+        width = factor * float(np.std(v))  # the kernel's standard deviation on this axis
+        # Each axis its own range: a footprint hundreds of km long and tens wide keeps
+        # its width resolved; three kernel widths of margin hold the smoothed tails.
+        pad = 0.05 * float(np.ptp(v)) + 3.0 * width
+        edges.append(np.linspace(v.min() - pad, v.max() + pad, cells + 1))
+        widths.append(width)
+    ex, ey = edges
     counts, _, _ = np.histogram2d(x, y, bins=(ex, ey))
-    bandwidth = n ** (-1.0 / 6.0)  # Scott's factor in two dimensions
-    sigma = [max(bandwidth * np.std(v) / (e[1] - e[0]), 0.5) for v, e in ((x, ex), (y, ey))]
+    sigma = [max(w / (e[1] - e[0]), 0.5) for w, e in zip(widths, edges)]
     density = gaussian_filter(counts, sigma=sigma, mode="constant")
     return 0.5 * (ex[1:] + ex[:-1]), 0.5 * (ey[1:] + ey[:-1]), density, ex, ey
 

@@ -211,12 +211,30 @@ def test_footprint_with_the_summary_ellipse_prints_the_summary_semi_axes():
 
 def test_density_levels_of_a_normal_spread():
     """For a bivariate normal the 50/90/99 % highest-density regions are its ellipses of
-    Mahalanobis radius sqrt(-2 ln(1 - p)): the fraction inside the levels found matches."""
+    Mahalanobis radius sqrt(-2 ln(1 - p)). Here a narrow spread (30:1) inclined at 30 deg:
+    the points above each level found hold p % of the sample, and the contour drawn at
+    that level encloses nearly the same points as the ellipse: they differ on under 3 %
+    of the sample (1.5 % at 50 %, measured; the smoothing widens the density by Scott's
+    factor, the grid rounds it), where a grid along x and y instead of the principal axes
+    smears the narrow width and differs on 22 % at 50 %."""
+    from edla_jax.plots.style import new_figure
+
     rng = np.random.default_rng(5)
-    x, y = rng.normal(0, 3.0, 40_000), rng.normal(0, 1.0, 40_000)
-    levels = density_contour_levels(x, y)["levels"]
-    for p, (_, inside) in levels.items():
+    n = 40_000
+    u, w = rng.normal(0, 30.0, n), rng.normal(0, 1.0, n)
+    c, s = math.cos(math.radians(30.0)), math.sin(math.radians(30.0))
+    x, y = c * u - s * w, s * u + c * w
+    result = density_contour_levels(x, y)
+    ax = new_figure(4, 4).subplots()
+    for p, (level, inside) in result["levels"].items():
         assert inside == pytest.approx(p / 100, abs=0.005)
+        within = (u / 30.0) ** 2 + w**2 <= -2.0 * math.log(1.0 - p / 100)
+        contour = ax.contour(result["x"], result["y"], result["density"], levels=[level])
+        drawn = np.zeros(n, bool)
+        for path in contour.get_paths():
+            for poly in path.to_polygons():
+                drawn ^= Path(poly).contains_points(np.column_stack([x, y]))
+        assert np.mean(drawn != within) < 0.03, p
     assert density_contour_levels(x[:5], y[:5]) == {}
 
 
