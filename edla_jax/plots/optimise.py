@@ -2,7 +2,8 @@
 
 Besides the trajectory figures of ``simulate`` (:func:`edla_jax.plots.plot_trajectory`):
 
-* ``optimal_controls.png``: alpha and bank against time, the nodes marked, the bounds drawn;
+* ``optimal_controls.png``: alpha and bank against time (a panel for each that varies),
+  the nodes marked, the bounds drawn;
 * ``altitude_speed_limits.png``: altitude against speed with the constraint boundaries
   (heat rate, load factor, dynamic pressure limits as contours of the vehicle's own models
   at the mean flown angle of attack) and the terminal target;
@@ -18,15 +19,20 @@ import numpy as np
 
 from ..simulation import constant_controls, flight_condition
 from .style import LABELS, LIMIT_STYLE, QUANTITIES, limit_label, new_figure, save_figure
-from .trajectory import plot_trajectory
+from .trajectory import CONSTANT_TOLERANCE_DEG, plot_trajectory
 
 
 def plot_optimal_controls(result, path) -> None:
     c = result.controls
     cfg = result.summary["config"]["controls"]
-    fig = new_figure(8.0, 6.0)
-    for k, (name, key) in enumerate((("angle of attack", "alpha"), ("bank angle", "bank"))):
-        ax = fig.add_subplot(2, 1, k + 1)
+    controls = (("angle of attack", "alpha"), ("bank angle", "bank"))
+    # A panel only for a control that varies; a constant one is named in the title.
+    varying = [(n, k) for n, k in controls if np.ptp(np.asarray(c[f"{k}_deg"], float)) > CONSTANT_TOLERANCE_DEG]
+    constant = [f"{n} constant at {float(np.asarray(c[f'{k}_deg'])[0]):.4g}°" for n, k in controls if (n, k) not in varying]
+    varying = varying or [controls[1]]
+    fig = new_figure(8.0, 1.5 + 2.25 * len(varying))
+    for k, (name, key) in enumerate(varying):
+        ax = fig.add_subplot(len(varying), 1, k + 1)
         ax.plot(c["t_s"], c[f"{key}_deg"], label=f"{name} flown")
         if str(c["independent"]) == "time":
             ax.plot(c[f"{key}_node_positions"], c[f"{key}_nodes_deg"], "o", ms=3, label="nodes")
@@ -40,7 +46,7 @@ def plot_optimal_controls(result, path) -> None:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=8)
     ax.set_xlabel(LABELS["time"])
-    fig.suptitle(f"optimal controls, t_f = {float(c['t_final_s']):.1f} s")
+    fig.suptitle(f"optimal controls, t_f = {float(c['t_final_s']):.1f} s" + "".join(f"; {x}" for x in constant))
     save_figure(fig, path)
 
 
