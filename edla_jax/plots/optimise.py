@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..simulation import constant_controls, flight_condition
-from .style import LABELS, LIMIT_STYLE, QUANTITIES, limit_label, new_figure, save_figure
+from .style import LABELS, LIMIT_STYLE, MARKERS, QUANTITIES, limit_label, new_figure, save_figure
 from .trajectory import CONSTANT_TOLERANCE_DEG, plot_trajectory
 
 
@@ -35,7 +35,7 @@ def plot_optimal_controls(result, path) -> None:
         ax = fig.add_subplot(len(varying), 1, k + 1)
         ax.plot(c["t_s"], c[f"{key}_deg"], label=f"{name} flown")
         if str(c["independent"]) == "time":
-            ax.plot(c[f"{key}_node_positions"], c[f"{key}_nodes_deg"], "o", ms=3, label="nodes")
+            ax.plot(c[f"{key}_node_positions"], c[f"{key}_nodes_deg"], label="nodes", zorder=5, **MARKERS["nodes"])
         table = cfg["alpha_deg" if key == "alpha" else "bank_deg"]
         for bound in (table["lower"], table["upper"]):
             ax.axhline(bound, ls="--", lw=0.8, color="grey")
