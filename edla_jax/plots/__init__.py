@@ -3,7 +3,9 @@ optimisations (nominal, robust, batched), dispersions, guided flights and disper
 the tuning of their guidance,
 ascents and staging, and the
 lecture notes' figures regenerated from the theory. One style module sets the canvas, the
-DPI and the shared line styles.
+DPI, the shared line and marker styles and the one vocabulary of axis labels
+(:data:`~edla_jax.plots.style.LABELS`); :mod:`edla_jax.plots.maps` draws ground tracks and
+footprints as East/North km maps with a graticule.
 
 This layer may import the numeric layers (:mod:`edla_jax.models` ... :mod:`edla_jax.theory`);
 never the config, the optimiser, the dispersion or the command line (the results it draws
@@ -28,7 +30,9 @@ from .optimise import plot_optimisation as plot_optimisation
 from .phases import plot_descent as plot_descent
 from .robust import plot_robust as plot_robust
 from .tuning import plot_tuning as plot_tuning
+from .maps import east_north_km as east_north_km
 from .style import DPI as DPI
+from .style import LABELS as LABELS
 from .style import LIMIT_STYLE as LIMIT_STYLE
 from .style import new_figure as new_figure
 from .style import save_figure as save_figure
