@@ -316,9 +316,18 @@ def ascent_table(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """The tidy ``trajectory.csv`` table of an ascent's ``trajectory.npz`` arrays: one row
     per point, the unit in each column's name, angles in degrees (longitude wrapped to
     [-180, 180), heading to [0, 360)), float64; ``stage`` the stage index flown."""
-    from ..io.results import _convert  # the conversions of the entry's trajectory.csv
+    from ..io import wrap_deg
 
-    return {name: _convert(np.asarray(arrays[key], dtype=float), how) for name, key, how in ASCENT_TABLE_COLUMNS}
+    def convert(values, how):  # as the entry's trajectory.csv converts its columns
+        if how == "deg":
+            return np.degrees(values)
+        if how == "lon":
+            return wrap_deg(np.degrees(values), -180.0)
+        if how == "heading":
+            return wrap_deg(np.degrees(values), 0.0)
+        return values * how
+
+    return {name: convert(np.asarray(arrays[key], dtype=float), how) for name, key, how in ASCENT_TABLE_COLUMNS}
 
 
 def _events(problem, traj) -> list[dict[str, Any]]:
