@@ -165,10 +165,15 @@ def _acquire(lock: Path, record: dict, notice: Callable[[str], None]) -> None:
             if err.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
                 raise OutputFolderError(f"cannot create the lock file {lock} ({err.strerror})") from None
             raise
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+        except BaseException:  # interrupted while writing: leave no half-written lock
+            with contextlib.suppress(OSError):
+                os.unlink(lock)
+            raise
         return
     raise OutputLockedError(f"could not take the lock file {lock}: other processes keep replacing it")
 
@@ -215,15 +220,19 @@ def output_lock(out_dir: str | os.PathLike[str] | None,
     lock.parent.mkdir(parents=True, exist_ok=True)
     token = secrets.token_hex(8)
     record = {"pid": os.getpid(), "host": socket.gethostname(), "start": _start_time(os.getpid()), "token": token}
-    try:
-        _acquire(lock, record, notice)
-    except BaseException:
-        _remove_empty(made)
-        raise
+    # The handler goes in before the lock file exists: a SIGTERM that arrives as soon as
+    # the file can be seen must still end the run through the clean-up below.
     handle_term = (threading.current_thread() is threading.main_thread()
                    and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL)
     if handle_term:
         signal.signal(signal.SIGTERM, _terminate)
+    try:
+        _acquire(lock, record, notice)
+    except BaseException:
+        if handle_term:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        _remove_empty(made)
+        raise
     try:
         yield lock
     finally:
