@@ -20,6 +20,7 @@ from .lock import OutputLockedError as OutputLockedError
 from .lock import lock_path as lock_path
 from .lock import output_lock as output_lock
 from .results import STATE_COLUMNS as STATE_COLUMNS
+from .results import FLIGHT_STATE_COLUMNS as FLIGHT_STATE_COLUMNS
 from .results import TABLE_COLUMNS as TABLE_COLUMNS
 from .results import TRAJECTORY_ARRAY_NAMES as TRAJECTORY_ARRAY_NAMES
 from .results import UNIT_SUFFIXES as UNIT_SUFFIXES
@@ -29,6 +30,7 @@ from .results import first_nonfinite as first_nonfinite
 from .results import outcome_summary as outcome_summary
 from .results import peak_entry as peak_entry
 from .results import statistics_in_degrees as statistics_in_degrees
+from .results import table_of as table_of
 from .results import to_jsonable as to_jsonable
 from .results import trajectory_arrays as trajectory_arrays
 from .results import trajectory_summary as trajectory_summary

@@ -25,6 +25,7 @@ if TYPE_CHECKING:  # the simulation layer pulls in diffrax; io only needs its fi
 
 __all__ = [
     "STATE_COLUMNS",
+    "FLIGHT_STATE_COLUMNS",
     "TABLE_COLUMNS",
     "TRAJECTORY_ARRAY_NAMES",
     "UNIT_SUFFIXES",
@@ -34,6 +35,7 @@ __all__ = [
     "outcome_summary",
     "peak_entry",
     "statistics_in_degrees",
+    "table_of",
     "to_jsonable",
     "trajectory_arrays",
     "trajectory_summary",
@@ -123,8 +125,10 @@ def wrap_deg(angle_deg: float, low_deg: float) -> float:
     return (angle_deg - low_deg) % 360.0 + low_deg
 
 
-#: The CSV columns: (name in the table, array name, conversion).
-TABLE_COLUMNS = (
+#: The columns of the time and state, first in every flight's table (entry and ascent):
+#: (name in the table, array name, conversion: a factor, ``"deg"``, ``"lon"`` (degrees in
+#: [-180, 180)) or ``"heading"`` (degrees in [0, 360))).
+FLIGHT_STATE_COLUMNS = (
     ("t_s", "t_s", 1.0),
     ("altitude_m", "h_m", 1.0),
     ("longitude_deg", "lon_rad", "lon"),
@@ -133,6 +137,10 @@ TABLE_COLUMNS = (
     ("flight_path_deg", "gamma_rad", "deg"),
     ("heading_deg", "psi_rad", "heading"),
     ("mass_kg", "m_kg", 1.0),
+)
+#: The CSV columns of an entry: (name in the table, array name, conversion).
+TABLE_COLUMNS = (
+    *FLIGHT_STATE_COLUMNS,
     ("alpha_deg", "alpha_rad", "deg"),
     ("bank_deg", "sigma_rad", "deg"),
     ("heat_rate_W_m2", "heat_rate_W_m2", 1.0),
@@ -157,6 +165,12 @@ def _convert(values: np.ndarray, how) -> np.ndarray:
     if how == "heading":
         return wrap_deg(np.degrees(values), 0.0)
     return values * how
+
+
+def table_of(arrays: Mapping[str, Any], columns) -> dict[str, np.ndarray]:
+    """The tidy table of ``arrays`` (``trajectory.npz`` names, SI, radians): for each
+    ``(name, array name, conversion)`` of ``columns``, the converted column (float64)."""
+    return {name: _convert(np.asarray(arrays[key], dtype=float), how) for name, key, how in columns}
 
 
 #: The unit suffixes of ``summary.json`` keys (the longest that fits names the unit):

@@ -26,7 +26,7 @@ from ..config import (
     stage_isp_s,
     stage_structural_ratios,
 )
-from ..io import final_fields, first_nonfinite, peak_entry
+from ..io import FLIGHT_STATE_COLUMNS, final_fields, first_nonfinite, peak_entry, table_of
 from ..dynamics import MASS, relative_to_inertial
 from ..models.constants import G0_STANDARD_MPS2
 from ..optimise import gradient_staging, optimise_ascent
@@ -282,18 +282,12 @@ def _arrays(problem, traj) -> dict[str, np.ndarray]:
     return out
 
 
-#: ``trajectory.csv`` of an ascent: (column, ``trajectory.npz`` array, conversion: a factor,
-#: ``"deg"``, ``"lon"`` (deg wrapped to [-180, 180)) or ``"heading"`` (deg, [0, 360))).
-#: The angle of attack and bank of the entry table are left out: an ascent flies neither.
+#: ``trajectory.csv`` of an ascent: the time and state as every flight's table has them
+#: (:data:`edla_jax.io.FLIGHT_STATE_COLUMNS`), then the ascent's own (column,
+#: ``trajectory.npz`` array, factor or angle conversion). The angle of attack and bank of
+#: the entry table are left out: an ascent flies neither.
 ASCENT_TABLE_COLUMNS = (
-    ("t_s", "t_s", 1.0),
-    ("altitude_m", "h_m", 1.0),
-    ("longitude_deg", "lon_rad", "lon"),
-    ("latitude_deg", "lat_rad", "deg"),
-    ("speed_mps", "v_mps", 1.0),
-    ("flight_path_deg", "gamma_rad", "deg"),
-    ("heading_deg", "psi_rad", "heading"),
-    ("mass_kg", "m_kg", 1.0),
+    *FLIGHT_STATE_COLUMNS,
     ("stage", "stage", 1.0),
     ("thrust_N", "thrust_N", 1.0),
     ("thrust_angle_deg", "thrust_angle_rad", "deg"),
@@ -316,18 +310,7 @@ def ascent_table(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """The tidy ``trajectory.csv`` table of an ascent's ``trajectory.npz`` arrays: one row
     per point, the unit in each column's name, angles in degrees (longitude wrapped to
     [-180, 180), heading to [0, 360)), float64; ``stage`` the stage index flown."""
-    from ..io import wrap_deg
-
-    def convert(values, how):  # as the entry's trajectory.csv converts its columns
-        if how == "deg":
-            return np.degrees(values)
-        if how == "lon":
-            return wrap_deg(np.degrees(values), -180.0)
-        if how == "heading":
-            return wrap_deg(np.degrees(values), 0.0)
-        return values * how
-
-    return {name: convert(np.asarray(arrays[key], dtype=float), how) for name, key, how in ASCENT_TABLE_COLUMNS}
+    return table_of(arrays, ASCENT_TABLE_COLUMNS)
 
 
 def _events(problem, traj) -> list[dict[str, Any]]:
