@@ -163,7 +163,8 @@ def command_simulate(args) -> int:
     if config.phases or config.parachutes:
         build_phased_problem(config)
     from ..jobs import run_simulate
-    from ..plots import plot_bank_command, plot_descent, plot_trajectory
+    if not args.no_plots:  # matplotlib's import, only where figures are drawn
+        from ..plots import plot_bank_command, plot_descent, plot_trajectory
 
     result = run_simulate(config)
     s = result.summary
@@ -177,7 +178,8 @@ def command_simulate(args) -> int:
             names = list(result.history)
             out.write_csv("guidance_history.csv", names, zip(*(result.history[n] for n in names)))
         if not args.no_plots:
-            plot_trajectory(result.arrays, out.path, limits=_limits(config, guidance), target=target)
+            plot_trajectory(result.arrays, out.path, limits=_limits(config, guidance), target=target,
+                            config=s.get("config"), guided=guidance is not None)
             if result.history is not None:
                 plot_bank_command(result.history, out.path("bank_command.png"), summary=s)
             if "landing" in s:
@@ -216,7 +218,8 @@ def command_optimise(args) -> int:
         return _optimise_robust(args, config)
     read_optimise_tables(config)  # bad tables: ConfigError before anything runs or is written
     from ..jobs import CHECKPOINT, run_optimise
-    from ..plots import plot_optimisation
+    if not args.no_plots:  # matplotlib's import, only where figures are drawn
+        from ..plots import plot_optimisation
 
     out = Path(args.out)
     result = run_optimise(config, iterations=args.iterations, checkpoint=out / CHECKPOINT, resume=args.resume,
@@ -247,7 +250,8 @@ def _optimise_batch(args, config) -> int:
     import numpy as np
 
     from ..jobs import CHECKPOINT, run_optimise_batch
-    from ..plots import plot_batch
+    if not args.no_plots:  # matplotlib's import, only where figures are drawn
+        from ..plots import plot_batch
 
     out = Path(args.out)
     result = run_optimise_batch(config, iterations=args.iterations, checkpoint=out / CHECKPOINT, resume=args.resume,
@@ -278,7 +282,8 @@ def _optimise_robust(args, config) -> int:
     ``validation_samples.npz`` and the figures."""
     _check_robust(config)  # bad input: ConfigError (exit 2) before anything runs
     from ..jobs import run_robust
-    from ..plots import plot_robust
+    if not args.no_plots:  # matplotlib's import, only where figures are drawn
+        from ..plots import plot_robust
 
     out = Path(args.out)
     result = run_robust(config, iterations=args.iterations, out_dir=out, resume=args.resume, progress=True)
@@ -315,7 +320,8 @@ def command_dispersion(args) -> int:
 
     from ..io import footprint_geojson, footprint_kml
     from ..jobs import run_dispersion, sample_table
-    from ..plots import plot_dispersion, plot_guided_dispersion
+    if not args.no_plots:  # matplotlib's import, only where figures are drawn
+        from ..plots import plot_dispersion, plot_guided_dispersion
 
     out = Path(args.out)
     checkpoints = out / "checkpoints"
@@ -336,7 +342,9 @@ def command_dispersion(args) -> int:
         if result.histories:
             w.write_npz("guidance_histories.npz", result.histories)
         if not args.no_plots:
-            plot_dispersion(result.samples, result.summary, w.path)
+            nominal = _nominal_landing(config) if target is None else None
+            plot_dispersion(result.samples, result.summary, w.path, target=target, nominal=nominal,
+                            ellipse_outline_deg=outline)
             if "guidance" in result.summary:
                 plot_guided_dispersion(result.samples, result.summary, result.histories, w.path)
     shutil.rmtree(checkpoints, ignore_errors=True)
@@ -375,6 +383,19 @@ def command_dispersion(args) -> int:
     return 0
 
 
+def _nominal_landing(config) -> tuple[float, float] | None:
+    """The landing point (latitude, longitude deg) of the config's undispersed flight, to
+    mark on the footprint; None (and a note) where it cannot be flown."""
+    from ..jobs import run_simulate
+
+    try:
+        final = run_simulate(config).summary["final"]
+    except Exception as exc:  # a figure's marker is not worth failing the command for
+        print(f"{config.source}: nominal landing not marked on the footprint ({exc})", file=sys.stderr)
+        return None
+    return float(final["latitude_deg"]), float(final["longitude_deg"])
+
+
 def command_tune(args) -> int:
     """``edla-jax tune CONFIG [--out DIR] [--iterations N] [--train-samples N]
     [--validate-samples N] [--no-plots]``: ``summary.json``, ``history.csv``,
@@ -385,7 +406,8 @@ def command_tune(args) -> int:
     parse_tuning(config, **overrides)  # bad input: ConfigError (exit 2) before anything runs
     from ..io import toml_text
     from ..jobs import run_guidance_tuning
-    from ..plots import plot_tuning
+    if not args.no_plots:  # matplotlib's import, only where figures are drawn
+        from ..plots import plot_tuning
 
     out = Path(args.out)
     result = run_guidance_tuning(config, progress=True, **overrides)
@@ -433,7 +455,8 @@ def command_staging(args) -> int:
     config = load_ascent_config(args.config)
     require_staging(config)
     from ..jobs import run_staging
-    from ..plots import plot_staging
+    if not args.no_plots:  # matplotlib's import, only where figures are drawn
+        from ..plots import plot_staging
 
     result = run_staging(config)
     with ResultWriter(args.out) as out:
@@ -454,15 +477,23 @@ def command_staging(args) -> int:
 
 
 def command_ascent(args) -> int:
-    """``edla-jax ascent CONFIG``: ``trajectory.npz``, ``summary.json`` and the figures."""
+    """``edla-jax ascent CONFIG [--format F,...]``: ``trajectory.npz``, ``trajectory.csv``
+    (and ``trajectory.parquet``, ``trajectory.nc`` where asked), ``summary.json`` and the
+    figures."""
     config = load_ascent_config(args.config)
     build_ascent_problem(config)  # every check of the config before any work or file
     from ..jobs import run_ascent
-    from ..plots import plot_ascent
+    from ..jobs.ascent import ascent_table
+    if not args.no_plots:  # matplotlib's import, only where figures are drawn
+        from ..plots import plot_ascent
 
     result = run_ascent(config)
     with ResultWriter(args.out) as out:
         out.write_npz("trajectory.npz", result.arrays)
+        s = result.summary
+        metadata = {"title": "edla-jax ascent trajectory", "Conventions": "CF-1.8", "config": str(args.config),
+                    "status": str(s.get("status")), "t_final_s": str(s.get("t_final_s"))}
+        out.write_table("trajectory", ascent_table(result.arrays), _formats(args), metadata, dim="point")
         out.write_json("summary.json", result.summary)
         if not args.no_plots:
             plot_ascent(result.arrays, result.summary, out.path)
@@ -480,11 +511,25 @@ def command_ascent(args) -> int:
 def command_figures(args) -> int:
     """``edla-jax figures --out DIR``: the lecture notes' figures, written all together (or
     not at all)."""
+    from ..jobs.common import progress_bar
     from ..plots import lecture_figures
 
-    # Simulate before opening the writer: nothing is created if the simulations fail.
-    overlays = lecture_figures.compute_overlays()
-    with ResultWriter(args.out) as writer:
-        paths = lecture_figures.write_figures(writer.path, overlays)
+    # One step for the simulated overlays (most of the time: their compilation), one per
+    # figure and one for tables.md.
+    bar = progress_bar(len(lecture_figures.FIGURE_NAMES) + 2, "figures: simulating the overlays", unit="step")
+    try:
+        # Simulate before opening the writer: nothing is created if the simulations fail.
+        overlays = lecture_figures.compute_overlays()
+        bar.update()
+
+        def path_for(name):
+            bar.set_description(f"figures: {name}")
+            bar.update()
+            return writer.path(name)
+
+        with ResultWriter(args.out) as writer:
+            paths = lecture_figures.write_figures(path_for, overlays)
+    finally:
+        bar.close()
     print(f"wrote {len(paths)} files to {Path(args.out).resolve()}: " + ", ".join(p.name for p in paths))
     return 0

@@ -26,14 +26,14 @@ from ..config import (
     stage_isp_s,
     stage_structural_ratios,
 )
-from ..io import final_fields, first_nonfinite, peak_entry
+from ..io import FLIGHT_STATE_COLUMNS, final_fields, first_nonfinite, peak_entry, table_of
 from ..dynamics import MASS, relative_to_inertial
 from ..models.constants import G0_STANDARD_MPS2
 from ..optimise import gradient_staging, optimise_ascent
 from ..simulation import AscentStatus, ascent_forces, delta_v_budget, inertial_speed_mps, simulate_ascent
 from ..simulation.ascent import DRAG, GRAVITY, ROTATION, STEERING, THRUST
 
-__all__ = ["AscentResult", "StagingResult", "run_ascent", "run_staging"]
+__all__ = ["ASCENT_TABLE_COLUMNS", "AscentResult", "StagingResult", "ascent_table", "run_ascent", "run_staging"]
 
 
 # ------------------------------------------------------------------------- staging
@@ -280,6 +280,37 @@ def _arrays(problem, traj) -> dict[str, np.ndarray]:
         "rotation_mps": y[:, ROTATION], "thrust_integral_mps": y[:, THRUST],
     }
     return out
+
+
+#: ``trajectory.csv`` of an ascent: the time and state as every flight's table has them
+#: (:data:`edla_jax.io.FLIGHT_STATE_COLUMNS`), then the ascent's own (column,
+#: ``trajectory.npz`` array, factor or angle conversion). The angle of attack and bank of
+#: the entry table are left out: an ascent flies neither.
+ASCENT_TABLE_COLUMNS = (
+    *FLIGHT_STATE_COLUMNS,
+    ("stage", "stage", 1.0),
+    ("thrust_N", "thrust_N", 1.0),
+    ("thrust_angle_deg", "thrust_angle_rad", "deg"),
+    ("drag_N", "drag_N", 1.0),
+    ("dynamic_pressure_Pa", "dynamic_pressure_Pa", 1.0),
+    ("mach", "mach", 1.0),
+    ("load_factor_g", "load_factor_g", 1.0),
+    ("acceleration_g", "acceleration_g", 1.0),
+    ("sensed_acceleration_g", "sensed_acceleration_g", 1.0),
+    ("inertial_speed_mps", "inertial_speed_mps", 1.0),
+    ("gravity_loss_mps", "gravity_loss_mps", 1.0),
+    ("drag_loss_mps", "drag_loss_mps", 1.0),
+    ("steering_loss_mps", "steering_loss_mps", 1.0),
+    ("rotation_mps", "rotation_mps", 1.0),
+    ("thrust_integral_mps", "thrust_integral_mps", 1.0),
+)
+
+
+def ascent_table(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The tidy ``trajectory.csv`` table of an ascent's ``trajectory.npz`` arrays: one row
+    per point, the unit in each column's name, angles in degrees (longitude wrapped to
+    [-180, 180), heading to [0, 360)), float64; ``stage`` the stage index flown."""
+    return table_of(arrays, ASCENT_TABLE_COLUMNS)
 
 
 def _events(problem, traj) -> list[dict[str, Any]]:
