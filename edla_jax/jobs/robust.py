@@ -47,6 +47,7 @@ from ..config import (
 from ..config.robust import RobustSpec
 from ..optimise import OUTCOMES, optimise_robust, validation_outcomes
 from ..optimise.robust_stats import statistic
+from ..simulation import TrajectoryStatus
 from .common import check_iterations_override
 from .optimise import CHECKPOINT, config_fingerprint, run_optimise, solver_run_hooks
 
@@ -172,8 +173,12 @@ def run_robust(config: Config, iterations: int | None = None, out_dir: str | Pat
                                 samples=int(spec.validation_samples if validation_samples is None else validation_samples),
                                 rk4_dt_s=prob.dt_s, target_rad=target_rad, state_form=spec.state_form,
                                 batch=VALIDATION_BATCH)
-        rep = _statistics_report(prob, spec, o)
+        # A sample drawn outside the inputs' physical range enters no statistic (it is a
+        # failure, counted in failed_fraction).
+        valid = o["status"] != TrajectoryStatus.invalid_input
+        rep = _statistics_report(prob, spec, {k: np.asarray(v)[valid] for k, v in o.items() if k in OUTCOMES})
         rep["failed_fraction"] = float(np.mean(~np.isin(o["status"], prob.success_codes)))
+        rep["invalid_input_count"] = int(np.sum(~valid))
         validation[name] = rep
         for k, v in o.items():
             if k != "input_values":
@@ -211,6 +216,7 @@ def run_robust(config: Config, iterations: int | None = None, out_dir: str | Pat
             "target_deg": list(target_deg(config, spec)) if target_deg(config, spec) else None,
             "samples": spec.samples, "seed": spec.seed, "validation_samples": validation["samples"],
             "validation_seed": spec.validation_seed, "rk4_dt_s": prob.dt_s,
+            "invalid_input_count": prob.invalid_input_samples, "samples_used": prob.num_samples,
             "objective": stat_names[0],
             "objective_scale": float(prob.objective_scale),
             "constraints": {n: c.limit for n, c in zip(stat_names[1:], spec.constraints)},

@@ -43,7 +43,7 @@ from jax import Array
 from ..dispersion import DispersionInputs, DispersionModel, make_batch_function, nominal_problem
 from ..dynamics import LAT, LON, V
 from ..models import check_number, great_circle_angle_rad
-from ..simulation import ControlSchedules, EntryProblem, simulate_fixed_step
+from ..simulation import ControlSchedules, EntryProblem, TrajectoryStatus, simulate_fixed_step
 from .nominal import FreeNodes, OptimisationResult, run_optimisation
 from .robust_stats import STATISTICS, default_bandwidth, smooth_quantile, statistic
 from .solvers import Evaluation, History, SolverOptions, StepReport
@@ -244,6 +244,8 @@ class RobustOptimisation(FreeNodes):
     state_form: str = eqx.field(static=True)
     free_alpha: bool = eqx.field(static=True)
     free_bank: bool = eqx.field(static=True)
+    # Drawn samples left out for an input outside its physical range (see build_robust).
+    invalid_input_samples: int = eqx.field(static=True, default=0)
 
     def num_equalities(self) -> int:
         return 0
@@ -392,7 +394,8 @@ def build_robust(
     bandwidth_factor: float = 1.0,
 ) -> RobustOptimisation:
     """The :class:`RobustOptimisation` of ``problem``'s schedules on the first ``samples``
-    samples of ``model`` (drawn once), the kernel scales of the smoothed statistics frozen
+    samples of ``model`` (drawn once; a sample with an input outside its physical range
+    is left out, and counted in ``invalid_input_samples``), the kernel scales of the smoothed statistics frozen
     from the starting schedules' outcomes (:func:`~edla_jax.optimise.robust_stats.default_bandwidth`
     times ``bandwidth_factor``, unless a statistic gives its ``bandwidth``), and the
     objective's scale its ``scale`` or the magnitude of the starting value.
@@ -414,7 +417,7 @@ def build_robust(
         raise ValueError(f"samples: expected an integer >= 2, got {samples!r}")
     stats = [objective, *constraints]
     base = nominal_problem(problem, model)
-    inputs = model.sample_batch(jnp.arange(samples))
+    inputs, invalid = _valid_samples(model, samples)
     prob = RobustOptimisation(
         base=base, model=model, inputs=inputs, target_rad=jnp.asarray(target_rad, dtype=float),
         objective_scale=jnp.asarray(1.0), limits=jnp.asarray([k.limit for k in constraints], dtype=float),
@@ -423,6 +426,7 @@ def build_robust(
         success_codes=tuple(int(c) for c in success_codes),
         specs=tuple((s.outcome, s.statistic, s.percentile) for s in stats),
         dt_s=float(rk4_dt_s), state_form=state_form, free_alpha=free_alpha, free_bank=free_bank,
+        invalid_input_samples=invalid,
     )
     out, _ = eqx.filter_jit(prob.outcomes)(prob.base)
     taus = [s.bandwidth if s.bandwidth is not None
@@ -434,6 +438,25 @@ def build_robust(
         start = float(eqx.filter_jit(prob.statistics)(out)[0])
         scale = abs(start) if math.isfinite(start) and start != 0.0 else 1.0
     return eqx.tree_at(lambda p: p.objective_scale, prob, jnp.asarray(scale, dtype=float))
+
+
+def _valid_samples(model: DispersionModel, samples: int) -> tuple[DispersionInputs, int]:
+    """Samples ``0 .. samples - 1`` of ``model`` without those drawn with an input outside
+    its physical range (``DispersionModel.out_of_range``: a mass, area, coefficient or
+    scale at or below zero), and how many were left out. Such a flight means nothing: in
+    a Monte Carlo it is classed ``TrajectoryStatus.invalid_input``; here it would enter
+    every statistic as if it had flown (its outcomes may be finite), so it is dropped.
+    The samples are fixed (common random numbers), so which ones are invalid does not
+    change with the controls."""
+    drawn = model.sample_batch(jnp.arange(samples))
+    invalid = model.out_of_range(np.asarray(drawn.values))
+    keep = np.flatnonzero(~invalid)
+    if keep.size < 2:
+        raise ValueError(f"samples: {int(invalid.sum())} of the {samples} samples have an input outside its physical "
+                         "range (a mass, area, coefficient or scale <= 0); at least 2 valid samples are needed")
+    if keep.size == samples:
+        return drawn, 0
+    return jax.tree.map(lambda a: a[jnp.asarray(keep)], drawn), int(invalid.sum())
 
 
 def optimise_robust(
@@ -458,8 +481,9 @@ def validation_outcomes(problem: EntryProblem, model: DispersionModel, controls:
     """Fly ``controls`` on samples ``0 .. samples - 1`` of ``model`` (a seed other than the
     optimisation's: fresh samples) with the lane-streamed RK4 of a Monte Carlo (the same
     integrator, state form and step as the optimisation samples: the same results as the
-    vmapped path); returns per-sample :data:`OUTCOMES`, ``status``, the landing point in
-    degrees and the inputs (NumPy)."""
+    vmapped path); returns per-sample :data:`OUTCOMES`, ``status`` (``invalid_input``
+    for a sample drawn outside the inputs' physical range), the landing point in degrees
+    and the inputs (NumPy)."""
     flown = eqx.tree_at(lambda p: p.controls, nominal_problem(problem, model), controls)
     run, n_dev = make_batch_function(model, flown, "rk4", rk4_dt_s, np.zeros(0), state_form=state_form)
     batch = max(n_dev, min(batch, samples) // n_dev * n_dev)
@@ -478,7 +502,10 @@ def validation_outcomes(problem: EntryProblem, model: DispersionModel, controls:
     flights = jax.tree.map(jnp.asarray, out)
     outcomes = outcomes_of(flights, radius, (x0[:, LAT], x0[:, LON]), jnp.asarray(target_rad, dtype=float))
     res = {name: np.asarray(getattr(outcomes, name)) for name in OUTCOMES}
-    res["status"] = np.asarray(out.status)
+    # As in a Monte Carlo: a sample drawn outside the inputs' physical range is a failure
+    # of its own class, whatever its flight did.
+    res["status"] = np.where(model.out_of_range(np.asarray(inputs.values)), np.int32(TrajectoryStatus.invalid_input),
+                             np.asarray(out.status)).astype(np.int32)
     res["final_latitude_deg"] = np.degrees(np.asarray(out.final_state[:, LAT]))
     res["final_longitude_deg"] = np.degrees(np.asarray(out.final_state[:, LON]))
     res["input_values"] = np.asarray(inputs.values)

@@ -164,3 +164,39 @@ def test_validation_path_equals_the_optimisation_path():
     radius = float(prob.base.planet.radius_m)
     # arccos loses digits near zero separation (misses here are > 10 km): 1e-3 m.
     np.testing.assert_allclose(val["miss_distance_m"], radius * angle, atol=1e-3)
+
+
+def test_samples_outside_the_physical_range_enter_no_robust_statistic():
+    """A wide normal on the drag coefficient draws some samples with C_D <= 0: the robust
+    problem leaves them out of its fixed samples (and counts them), and the validation
+    path classes them invalid_input, as a Monte Carlo does, so none counts as a success."""
+    from edla_jax.config import build_problem, build_robust_problem, model_with_seed
+    from edla_jax.optimise import validation_outcomes
+    from edla_jax.simulation import TrajectoryStatus
+
+    table = read_toml(SMALL)
+    table["dispersion"]["vary"]["vehicle.aero.drag_coefficient"] = {"distribution": "normal", "relative_std": 0.6}
+    cfg = parse_config(table, source=str(SMALL))
+    spec = read_robust_spec(cfg)
+    model = model_with_seed(cfg, spec.seed)
+    # Ten samples, eight of them valid, and eight validation samples: the shapes of the
+    # test above, whose compiled flights this one reuses.
+    n = 10
+    drawn = np.asarray(model.sample_batch(np.arange(n)).values)
+    column = model.keys.index("vehicle.aero.drag_coefficient")
+    bad = drawn[:, column] <= 0.0
+    # With a 0.6 relative sigma, P(C_D <= 0) = 5 %: seed 1 draws it at samples 6 and 7.
+    np.testing.assert_array_equal(np.flatnonzero(bad), [6, 7])
+    np.testing.assert_array_equal(model.out_of_range(drawn), bad)
+
+    prob = build_robust_problem(cfg, spec, samples=n)
+    assert prob.invalid_input_samples == int(bad.sum())
+    assert prob.num_samples == n - int(bad.sum())
+    # The samples kept are the valid draws, in order, unchanged.
+    np.testing.assert_array_equal(np.asarray(prob.inputs.values), drawn[~bad])
+    assert np.all(np.asarray(prob.inputs.values)[:, column] > 0.0)
+
+    val = validation_outcomes(build_problem(cfg), model, prob.base.controls, samples=8, rk4_dt_s=prob.dt_s,
+                              target_rad=tuple(float(x) for x in prob.target_rad), state_form=spec.state_form)
+    np.testing.assert_array_equal(val["status"] == TrajectoryStatus.invalid_input, bad[:8])
+    assert not np.any(np.isin(val["status"][bad[:8]], prob.success_codes))
