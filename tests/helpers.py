@@ -7,6 +7,7 @@ scale and states the tolerance that follows.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -32,3 +33,52 @@ def central_difference_jacobian(f, z, step):
     columns = [(np.asarray(f(z + steps[k] * eye[k])) - np.asarray(f(z - steps[k] * eye[k]))) / (2.0 * steps[k])
                for k in range(z.shape[0])]
     return np.stack(columns, axis=-1)
+
+
+#: The relative change of an input that stands for another CPU's rounding: a few ulps of
+#: float64 (2.2e-16), more than any reordering of a sum or a fused multiply-add moves a
+#: value by, so that an answer steady under it is steady on any machine.
+ROUNDING = 1e-12
+
+
+def perturbed(x, relative=ROUNDING):
+    """``x`` (a number or an array) times ``1 + relative``, in float64."""
+    return np.asarray(x, dtype=float) * (1.0 + relative) if np.ndim(x) else float(x) * (1.0 + relative)
+
+
+def assert_rounding_robust(run, perturbations, quantities, tol, reference=None, check=None):
+    """Assert that an optimisation's asserted quantities survive a rounding-level change of
+    its inputs: what a test asserts must hold on any CPU, so it must be a converged answer
+    or a property with a margin that such a change cannot cross.
+
+    Args:
+        run: ``run(perturbation)`` solves the test's problem with its inputs changed as
+            ``perturbation`` says (``None``: unchanged) and returns the result.
+        perturbations: what ``run`` is called with, e.g. ``[("guess", +1e-12),
+            ("entry_speed", -1e-12)]``.
+        quantities: ``quantities(result)`` returns a dict of the asserted quantities
+            (numbers or arrays).
+        tol: name -> the absolute tolerance the test asserts that quantity to (in its
+            unit); a perturbed value must lie within it of the unperturbed one.
+        reference: the unperturbed result (default ``run(None)``): the test's own.
+        check: ``check(result)`` runs the test's own assertions on a perturbed result.
+
+    Returns:
+        perturbation -> name -> the largest absolute change, for the record.
+    """
+    base = quantities(run(None) if reference is None else reference)
+    moved = {}
+    for p in perturbations:
+        result = run(p)
+        if check is not None:
+            check(result)
+        values = quantities(result)
+        moved[p] = {}
+        for name, limit in tol.items():
+            change = float(np.max(np.abs(np.asarray(values[name], dtype=float) - np.asarray(base[name], dtype=float))))
+            moved[p][name] = change
+            if os.environ.get("ROUNDING_REPORT"):  # the changes, printed for a record (with pytest -s)
+                print(f"rounding check: {p!r} moved {name} by {change:.3g} (tolerance {limit:.3g})")
+            assert change <= limit, (f"{name} moved by {change:.3g} (> {limit:.3g}) under the input change {p!r}: "
+                                     "the answer follows the rounding")
+    return moved

@@ -5,6 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from helpers import ROUNDING, assert_rounding_robust, perturbed
+
 from edla_jax.optimise import gradient_staging
 from edla_jax.theory import StagingConstraints, bounded_lagrange_staging, lagrange_staging
 
@@ -34,15 +36,39 @@ def test_the_bounded_optimum_drops_a_stage_the_lagrange_optimum_gives_negative_m
     assert float(bounded.total_to_payload) == pytest.approx(float(two.total_to_payload), rel=1e-6)
 
 
+def _staging_inputs(change, dv, isp, beta):
+    """The inputs with ``change`` = (name, relative) applied (None: unchanged)."""
+    inputs = {"dv": float(dv), "isp": np.asarray(isp, dtype=float), "beta": np.asarray(beta, dtype=float)}
+    if change is not None:
+        name, relative = change
+        inputs[name] = perturbed(inputs[name], relative)
+    return inputs
+
+
+STAGING_CHANGES = [("dv", ROUNDING), ("isp", -ROUNDING), ("beta", ROUNDING)]
+
+
+def _staging_quantities(opt):
+    return {"mass_ratios": np.asarray(opt.mass_ratios), "total_to_payload": float(opt.total_to_payload)}
+
+
 def test_a_rounding_level_change_of_the_inputs_moves_the_answer_by_less_than_its_tolerance():
     # Another CPU's rounding: the converged answer must not move past the tolerance the
     # first test asserts. The objective is quadratic in the mass ratios' error at the
     # optimum, so its last digits fix them to about sqrt(eps) ~ 1e-8: a 1e-12 change of the
     # inputs moves them by about that, two orders below the 1e-6 asserted.
     exact = lagrange_staging(DV, ISP, BETA)
-    moved = gradient_staging(DV * (1 + 1e-12), ISP * (1 + 1e-12), BETA)
-    np.testing.assert_allclose(moved.mass_ratios, exact.mass_ratios, rtol=1e-6)
-    assert abs(float(moved.total_to_payload) / float(exact.total_to_payload) - 1.0) < 1e-6
+
+    def run(change):
+        x = _staging_inputs(change, DV, ISP, BETA)
+        return gradient_staging(x["dv"], jnp.asarray(x["isp"]), jnp.asarray(x["beta"]), method="lbfgs")
+
+    def check(opt):
+        np.testing.assert_allclose(opt.mass_ratios, exact.mass_ratios, rtol=1e-6)
+        assert abs(float(opt.total_to_payload) / float(exact.total_to_payload) - 1.0) < 1e-6
+
+    tol = {"mass_ratios": 1e-6 * float(jnp.max(exact.mass_ratios)), "total_to_payload": 1e-6 * float(exact.total_to_payload)}
+    assert_rounding_robust(run, STAGING_CHANGES, _staging_quantities, tol, check=check)
 
 
 # The Saturn V-like stages of configs/staging_saturn_v.toml: Isp, beta = dry/gross, thrusts.
@@ -91,11 +117,24 @@ def test_the_constrained_optimum_is_scipys(min_thrust_to_weight, min_stage_mass_
     # Both solvers converge far below 1e-6 (they agree to about 1e-8 in mu, 1e-9 in
     # w_tot,1): 1e-6 is the feasibility tolerance of the staging command, the scale at
     # which a difference would matter.
-    np.testing.assert_allclose(opt.mass_ratios, ref.x, rtol=1e-6)
-    assert float(opt.total_to_payload) == pytest.approx(float(np.exp(ref.fun)), rel=1e-6)
-    assert float(opt.mass_ratios[0]) > 1.1  # the first stage is kept
-    assert float(jnp.max(limits.rows(opt.mass_ratios, SAT_BETA))) < 1e-6
-    assert abs(float(opt.delta_v_mps) - SAT_DV) < 1e-6 * SAT_DV
+    def check(o):
+        np.testing.assert_allclose(o.mass_ratios, ref.x, rtol=1e-6)
+        assert float(o.total_to_payload) == pytest.approx(float(np.exp(ref.fun)), rel=1e-6)
+        assert float(o.mass_ratios[0]) > 1.1  # the first stage is kept
+        assert float(jnp.max(limits.rows(o.mass_ratios, SAT_BETA))) < 1e-6
+        assert abs(float(o.delta_v_mps) - SAT_DV) < 1e-6 * SAT_DV
+
+    check(opt)
+
+    # The same answer, to the tolerances above, under a rounding-level change of the
+    # inputs (the thrust limits active at the optimum move with them by ~1e-12).
+    def run(change):
+        x = _staging_inputs(change, SAT_DV, SAT_ISP, SAT_BETA)
+        return gradient_staging(x["dv"], x["isp"], x["beta"], constraints=limits)
+
+    tol = {"mass_ratios": 1e-6 * float(np.max(ref.x)), "total_to_payload": 1e-6 * float(np.exp(ref.fun))}
+    assert_rounding_robust(run, STAGING_CHANGES, _staging_quantities, tol, reference=opt,
+                           check=lambda o: np.testing.assert_allclose(o.mass_ratios, ref.x, rtol=1e-6))
 
 
 def test_without_limits_the_bounded_optimum_is_the_enumeration_of_dropped_stages():
@@ -105,6 +144,11 @@ def test_without_limits_the_bounded_optimum_is_the_enumeration_of_dropped_stages
     assert float(exact.mass_ratios[0]) == 1.0 and bool(exact.feasible)
     np.testing.assert_allclose(opt.mass_ratios, exact.mass_ratios, rtol=1e-6)
     assert float(opt.total_to_payload) == pytest.approx(float(exact.total_to_payload), rel=1e-6)
+    # A stage dropped at its bound stays dropped, and the answer stays, under a
+    # rounding-level change of the inputs.
+    tol = {"mass_ratios": 1e-6 * float(np.max(exact.mass_ratios)), "total_to_payload": 1e-6 * float(exact.total_to_payload)}
+    assert_rounding_robust(lambda c: gradient_staging(*_staging_inputs(c, SAT_DV, SAT_ISP, SAT_BETA).values()),
+                           STAGING_CHANGES, _staging_quantities, tol, reference=opt)
     # Where the Lagrange optimum is feasible, it is the bounded optimum.
     general = lagrange_staging(DV, ISP, BETA)
     np.testing.assert_allclose(bounded_lagrange_staging(DV, ISP, BETA).mass_ratios, general.mass_ratios, rtol=1e-12)

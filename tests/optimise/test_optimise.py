@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import ROUNDING, assert_rounding_robust, perturbed
 
 from edla_jax.cli import main
 from edla_jax.config import (
@@ -75,6 +76,59 @@ def test_sqp_reaches_the_known_maximum_range(glide_result, zero_bank_range):
     assert abs(got_m - equilibrium) / equilibrium < 0.10, (got_m, equilibrium)
 
 
+def _config_with(path, change, edit=None):
+    """The config file ``path`` read as a table, ``edit(table)`` applied, then ``change`` =
+    (path of keys, relative) applied to a number or a list of numbers of it (None:
+    unchanged)."""
+    data = read_toml(path)
+    if edit is not None:
+        edit(data)
+    if change is not None:
+        keys, relative = change
+        table = data
+        for key in keys[:-1]:
+            table = table[key]
+        value = perturbed(table[keys[-1]], relative)
+        table[keys[-1]] = value.tolist() if isinstance(value, np.ndarray) else value
+    return parse_config(data, str(path))
+
+
+def _glide_with(change, edit=None):
+    return _config_with(GLIDE, change, edit)
+
+
+def _glide_quantities(result):
+    s = result.summary
+    return {"objective": s["optimisation"]["objective"], "t_final_s": s["optimisation"]["t_final_s"],
+            "downrange_m": s["downrange_m"], "bank_nodes_deg": result.controls["bank_nodes_deg"]}
+
+
+#: A rounding-level change of the guess and of the entry state (another CPU's rounding).
+GLIDE_CHANGES = [(("controls", "bank_deg", "values"), ROUNDING), (("initial", "speed_mps"), -ROUNDING),
+                 (("initial", "flight_path_deg"), ROUNDING)]
+
+
+def test_the_glide_optimum_does_not_follow_a_rounding_level_change_of_the_inputs(glide_result, zero_bank_range):
+    """The SQP converges (its objective_tolerance is 1e-10), so a relative 1e-12 on the
+    guess or the entry state moves the optimum by far less than the tolerances the tests
+    above assert: 1e-6 in the objective, 1e-6 of the final time and the range, and the
+    bank within 0.5 deg of zero (here to within 0.05 deg of the unperturbed nodes)."""
+    expected_m, _ = zero_bank_range
+
+    def run(change):
+        return run_optimise(_glide_with(change))
+
+    def check(result):
+        assert result.summary["optimisation"]["status"] == "converged", result.summary["optimisation"]
+        assert abs(result.summary["downrange_m"] - expected_m) / expected_m < 2e-6
+        assert np.max(np.abs(result.controls["bank_nodes_deg"])) < 0.5
+
+    s = glide_result.summary
+    tol = {"objective": 1e-6, "t_final_s": 1e-6 * s["optimisation"]["t_final_s"], "downrange_m": 1e-6 * s["downrange_m"],
+           "bank_nodes_deg": 0.05}
+    assert_rounding_robust(run, GLIDE_CHANGES, _glide_quantities, tol, reference=glide_result, check=check)
+
+
 def test_terminal_condition_met_by_the_dense_resimulation(glide_result):
     check = glide_result.summary["optimisation"]["dense_check"]
     # The adaptive re-simulation ends on the altitude event, so h is met exactly; the
@@ -97,22 +151,36 @@ def test_history_and_controls(glide_result):
     assert c["bank_nodes_deg"].shape == (4,) and float(c["t_final_s"]) > 0
 
 
-@pytest.mark.slow  # ~30 s: 400 L-BFGS iterations; the SQP test above is the default check
-def test_lbfgs_augmented_lagrangian_reaches_the_same_answer(glide_config, zero_bank_range):
-    data = read_toml(GLIDE)
+def _lbfgs(data):
     data["optimiser"].update(method="lbfgs", iterations=400, inner_iterations=40, constraint_tolerance=1e-6,
                              objective_tolerance=1e-12, gradient_tolerance=1e-7, penalty_initial=100.0)
-    cfg = parse_config(data, str(GLIDE))
-    result = run_optimise(cfg)
-    expected_m, _ = zero_bank_range
+
+
+def _check_lbfgs(result, expected_m):
     o = result.summary["optimisation"]
-    # Converged, not stopped at the limit: 86-130 of the 400 iterations under a 1e-12
-    # change of the guess or the entry state, so the answer below is the converged one.
+    # Converged, not stopped at the limit (86-130 of the 400 iterations under a 1e-12
+    # change of the guess or the entry state), so the answer below is the converged one.
     assert o["status"] == "converged", o
     assert o["worst_violation"] <= 1e-6, o
     # Penalty/multiplier convergence is slower than SQP's: 1e-5 of the range here.
     assert abs(result.summary["downrange_m"] - expected_m) / expected_m < 1e-5
     assert np.max(np.abs(result.controls["bank_nodes_deg"])) < 1.0
+
+
+@pytest.mark.slow  # ~30 s: 400 L-BFGS iterations; the SQP test above is the default check
+def test_lbfgs_augmented_lagrangian_reaches_the_same_answer(glide_config, zero_bank_range):
+    _check_lbfgs(run_optimise(_glide_with(None, _lbfgs)), zero_bank_range[0])
+
+
+@pytest.mark.slow  # four L-BFGS runs
+def test_the_lbfgs_answer_does_not_follow_a_rounding_level_change_of_the_inputs(zero_bank_range):
+    """Each run converges and meets the assertions above; the range moves by less than
+    the 1e-5 of it that they assert, the bank nodes by less than 0.5 deg."""
+    expected_m = zero_bank_range[0]
+    reference = run_optimise(_glide_with(None, _lbfgs))
+    tol = {"downrange_m": 1e-5 * expected_m, "bank_nodes_deg": 0.5}
+    assert_rounding_robust(lambda c: run_optimise(_glide_with(c, _lbfgs)), GLIDE_CHANGES, _glide_quantities, tol,
+                           reference=reference, check=lambda r: _check_lbfgs(r, expected_m))
 
 
 @pytest.mark.parametrize("method", ["sqp", "lbfgs"])
@@ -233,6 +301,33 @@ def test_shuttle_benchmark_converges_and_meets_the_end_conditions(name):
     # Betts' optima: 34.1412 deg (no heating limit), about 30.6 deg (q <= 70 BTU/ft^2/s).
     expected = 30.6 if name.endswith("heat") else 34.1412
     assert abs(s["final_lat_deg"] - expected) < 0.1, s["final_lat_deg"]
+
+
+def _check_shuttle(result, name):
+    o, s = result.summary["optimisation"], result.summary
+    assert o["status"] == "converged", o
+    dense = o["dense_check"]
+    assert abs(dense["final_altitude_m_error"]) < 1e-3 * 24384.0
+    assert abs(dense["final_speed_mps_error"]) < 1e-3 * 762.0
+    assert abs(dense["final_flight_path_deg_error"]) < 0.05
+    if name.endswith("heat"):
+        assert dense["max_heat_rate_W_m2_peak_over_limit"] < 1.005
+    assert abs(s["final_lat_deg"] - (30.6 if name.endswith("heat") else 34.1412)) < 0.1, s["final_lat_deg"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["shuttle_crossrange", "shuttle_crossrange_heat"])
+def test_the_shuttle_optimum_does_not_follow_a_rounding_level_change_of_the_inputs(name):
+    """Under a relative 1e-12 on the guesses and the entry state each run converges and
+    meets the benchmark's acceptance above, and the crossrange moves by less than a tenth
+    of its 0.1 deg tolerance (a converged optimum moves by about the SQP's tolerances)."""
+    path = ROOT / "configs" / f"{name}.toml"
+    reference = run_optimise(load_config(path))
+    changes = [(("controls", "bank_deg", "values"), ROUNDING), (("controls", "alpha_deg", "values"), -ROUNDING),
+               (("initial", "speed_mps"), ROUNDING)]
+    assert_rounding_robust(lambda c: run_optimise(_config_with(path, c)), changes,
+                           lambda r: {"final_lat_deg": r.summary["final_lat_deg"]}, {"final_lat_deg": 0.01},
+                           reference=reference, check=lambda r: _check_shuttle(r, name))
 
 
 def test_qp_subproblem_matches_a_reference_solution():

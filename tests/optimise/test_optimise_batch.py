@@ -22,6 +22,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import ROUNDING, assert_rounding_robust, perturbed
 
 from edla_jax.cli import main
 from edla_jax.config import ConfigError, build_batch_problem, load_config, parse_batch, parse_config, read_toml
@@ -146,6 +147,44 @@ def test_chunked_step_driver_equals_the_whole_batch_step(steps_result):
     # tolerance of the step-driver-vs-one-call test above.
     np.testing.assert_allclose(a.per_member["objective"], b.per_member["objective"], rtol=0, atol=F_TOL)
     np.testing.assert_allclose(a.controls["decision_vector"], b.controls["decision_vector"], atol=Z_TOL)
+
+
+def _perturbed_config(change):
+    """The batch config with ``change`` = (what, relative): the members' flight-path
+    angles, their speeds, or the bank guess, changed by ``relative``."""
+    what, relative = change
+    gamma, speed = GAMMA, SPEED
+    if what == "gamma":
+        gamma = perturbed(np.asarray(GAMMA), relative).tolist()
+    if what == "speed":
+        speed = perturbed(np.asarray(SPEED), relative).tolist()
+    data = read_toml(GLIDE)
+    data["batch"] = {"mode": "zip", "single_member": 1,
+                     "values": {"initial.flight_path_deg": gamma, "initial.speed_mps": speed}}
+    if what == "bank":
+        data["controls"]["bank_deg"]["values"] = perturbed(np.asarray(data["controls"]["bank_deg"]["values"]),
+                                                          relative).tolist()
+    return parse_config(data, source=str(GLIDE))
+
+
+@pytest.mark.slow  # three batched solves, ~50 s each
+def test_the_batch_answers_do_not_follow_a_rounding_level_change_of_the_inputs(steps_result):
+    """A relative 1e-12 on the members' entry states or on the guess: every member still
+    converges, in as many iterations (which the driver comparisons above assert equal),
+    to its answer within the tolerances of the module docstring."""
+    def quantities(r):
+        return {"objective": np.asarray(r.per_member["objective"]), "decision_vector": r.controls["decision_vector"],
+                "t_final_s": np.asarray(r.per_member["t_final_s"]),
+                "iterations": np.asarray(r.per_member["iterations"], dtype=float)}
+
+    def check(r):
+        assert list(r.per_member["status"]) == ["converged", "converged"]
+
+    t_final = float(np.max(steps_result.per_member["t_final_s"]))
+    tol = {"objective": F_TOL, "decision_vector": Z_TOL, "t_final_s": TF_RTOL * t_final, "iterations": 0.0}
+    assert_rounding_robust(lambda c: run_optimise_batch(_perturbed_config(c), driver="steps"),
+                           [("gamma", ROUNDING), ("speed", -ROUNDING), ("bank", ROUNDING)], quantities, tol,
+                           reference=steps_result, check=check)
 
 
 def test_resume_from_a_checkpoint_gives_the_same_result(tmp_path, steps_result):

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
+from helpers import ROUNDING, assert_rounding_robust, perturbed
+
 from edla_jax.optimise import (
     SQP,
     AbstractConstrainedProblem,
@@ -71,6 +73,43 @@ def test_solvers_reach_the_constrained_minimum(name, reference):
     # the distance to any other point satisfying the constraints.
     z = state.best.z if name != "levenberg_marquardt" else state.inner.z
     np.testing.assert_allclose(np.asarray(z), reference, atol=1e-6)
+
+
+class StartedRosenbrock(Rosenbrock):
+    """The same problem from a given initial guess."""
+
+    start: jax.Array
+
+    def initial_z(self):
+        return self.start
+
+
+@pytest.mark.parametrize("name", sorted(SOLVERS))
+def test_the_minimum_does_not_follow_a_rounding_level_change_of_the_guess(name, reference):
+    # Another CPU's rounding, as a relative 1e-12 on the guess (each component in turn,
+    # both signs): each solver still converges, to within the 1e-6 asserted above of the
+    # unperturbed answer (a converged answer moves by about the solver's tolerance).
+    solve = jax.jit(lambda p: solve_optimisation(p, BestSoFar(SOLVERS[name]), 2000))
+    z0 = np.asarray([-0.5, 0.8])
+
+    def run(change):
+        start = z0.copy()
+        if change is not None:
+            k, relative = change
+            start[k] = perturbed(start[k], relative)
+        return solve(StartedRosenbrock(shift=jnp.asarray(0.0), start=jnp.asarray(start)))
+
+    def z_of(state):
+        return {"z": np.asarray(state.best.z if name != "levenberg_marquardt" else state.inner.z)}
+
+    def check(state):
+        assert state.status == OptimiserStatus.converged, int(state.status)
+        np.testing.assert_allclose(z_of(state)["z"], reference, atol=1e-6)
+
+    reference_state = run(None)
+    check(reference_state)
+    assert_rounding_robust(run, [(0, ROUNDING), (0, -ROUNDING), (1, ROUNDING), (1, -ROUNDING)], z_of, {"z": 1e-6},
+                           reference=reference_state, check=check)
 
 
 def test_a_solver_sees_only_the_interface():
