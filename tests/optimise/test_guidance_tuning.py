@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import math
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import CONFIGS
+from helpers import CONFIGS, ROUNDING, assert_rounding_robust, perturbed
 
 from edla_jax import guidance as G
 from edla_jax.config import build_problem, load_config, parse_dispersion
@@ -54,12 +55,43 @@ def test_the_decision_vector_is_the_scaled_parameters_written_into_the_law(setup
     assert tuning.navigation_errors.shape == (2, 7)
 
 
-@pytest.mark.slow
-def test_one_sqp_step_lowers_the_training_percentile(setup):
-    problem, model, loop = setup
+def _two_sqp_steps(problem, model, loop):
     tuning = build_guidance_tuning(problem, model, loop, ["final_bank_rad", "corridor.width_per_mps"], samples=8,
                                    first_sample=1_000_000, bounds={"final_bank_rad": (0.0, 1.5),
                                                                    "corridor.width_per_mps": (0.5, 10.0)})
     start = float(tuning.evaluate(tuning.initial_z()).objective)
     result = tune_guidance(tuning, SolverOptions(method="sqp", trust_radius=0.5), iterations=2)
-    assert float(result.evaluation.objective) < start
+    return start, float(result.evaluation.objective)
+
+
+@pytest.mark.slow
+def test_one_sqp_step_lowers_the_training_percentile(setup):
+    start, after = _two_sqp_steps(*setup)
+    assert after < start
+
+
+@pytest.mark.slow
+def test_the_lowered_percentile_does_not_follow_a_rounding_level_change_of_the_law(setup):
+    """Two SQP steps from the law's parameters changed by a relative 1e-12 (each in turn)
+    still lower the objective, and end within a tenth of the decrease of the unchanged
+    run's end: the decrease is a property with a margin, not a rounding accident."""
+    problem, model, loop = setup
+
+    def run(change):
+        law = loop
+        if change is not None:
+            name, relative = change
+            where = {"final_bank_rad": lambda g: g.law.final_bank_rad,
+                     "corridor.width_per_mps": lambda g: g.law.corridor.width_per_mps}[name]
+            law = eqx.tree_at(where, loop, jnp.asarray(perturbed(float(where(loop)), relative)))
+        return _two_sqp_steps(problem, model, law)
+
+    def check(run_result):
+        start_, after_ = run_result
+        assert after_ < start_, run_result
+
+    start, after = run(None)
+    check((start, after))
+    assert_rounding_robust(run, [("final_bank_rad", ROUNDING), ("corridor.width_per_mps", -ROUNDING)],
+                           lambda r: {"objective": r[1]}, {"objective": 0.1 * (start - after)}, reference=(start, after),
+                           check=check)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import ROUNDING, assert_rounding_robust, perturbed
 
 from edla_jax.cli import main
 from edla_jax.config import ConfigError, load_config, parse_config, read_robust_spec, read_toml
@@ -23,9 +24,8 @@ def robust_run(tmp_path_factory):
     return code, out, json.loads((out / "summary.json").read_text())
 
 
-def test_robust_schedule_beats_the_nominal_on_fresh_samples(robust_run):
-    code, out, s = robust_run
-    assert code == 0
+def _check_robust_beats_nominal(s):
+    """The assertions on a robust run's summary ``s`` (the command's, or run_robust's)."""
     v = s["validation"]
     # Fresh samples: another seed than the optimisation's, and other numbers.
     assert v["seed"] != s["robust"]["seed"]
@@ -35,16 +35,15 @@ def test_robust_schedule_beats_the_nominal_on_fresh_samples(robust_run):
     # samples, lower is better; the empirical percentile agrees in direction. The
     # nominal-optimal open-loop schedule hits the target only when nothing is dispersed
     # (its 99th-percentile miss is 424 km). The robust SQP on 24 samples brings it to
-    # about 0.58x. Its path depends on the machine's rounding (the samples' outcomes are
-    # only piecewise smooth): with the config's inputs perturbed by a relative +-1e-12
-    # in turn (bank guess, entry speed, flight-path angle), four runs converged at
-    # 0.577-0.580x and two stopped at the iteration limit with their best feasible
-    # iterates at 0.601x and 0.613x (in one, a sample dives through the vertical, where
-    # the spherical state's derivatives are noise, and the line search cannot leave
-    # it). So the status is not asserted; the bound (0.7x) is clear of where the path can
-    # end, and of the noise of 400 validation samples (the empirical 99th percentile's
-    # 95 % interval spans about +-15 % here).
-    assert robust["objective"] < 0.7 * nominal["objective"]
+    # 0.58x here. Where it ends follows the machine's rounding: the samples' outcomes are
+    # only piecewise smooth, and the smoothed percentile has several local minima, so a
+    # relative 1e-12 on an input (the rounding test below) sends the SQP to another one.
+    # Under six such changes it converged at 0.577-0.625x (31-42 iterations; a tighter
+    # objective tolerance, 1e-6, reaches the same 0.624x point in 98), and once it stopped
+    # at its 60 iterations with its best feasible iterate at 0.660x. So the status is not
+    # asserted, and the bound, 0.8x, lies past the worst of these by 1.7 times their
+    # spread (0.083): a 20 % cut of the nominal schedule's 99th-percentile miss.
+    assert robust["objective"] < 0.8 * nominal["objective"]
     # The schedule returned is the best iterate that meets the robust constraints on the
     # optimisation samples (to the constraint tolerance), converged or not.
     o = s["optimisation"]
@@ -57,6 +56,57 @@ def test_robust_schedule_beats_the_nominal_on_fresh_samples(robust_run):
     assert robust["statistics"][key]["value"] < nominal["statistics"][key]["value"]
     # The optimisation-sample statistics are reported beside the validation's.
     assert s["optimisation_samples"]["robust"]["objective"] < s["optimisation_samples"]["nominal"]["objective"]
+
+
+def test_robust_schedule_beats_the_nominal_on_fresh_samples(robust_run):
+    code, out, s = robust_run
+    assert code == 0
+    _check_robust_beats_nominal(s)
+
+
+#: A relative 1e-12 on the bank guess, the entry speed and the flight-path angle, each
+#: way (another CPU's rounding).
+ROBUST_CHANGES = [(keys, sign * ROUNDING) for keys in (("controls", "bank_deg", "values"), ("initial", "speed_mps"),
+                                                       ("initial", "flight_path_deg")) for sign in (1, -1)]
+
+
+def _robust_quantities(s):
+    v = s["validation"]
+    return {"ratio": v["robust"]["objective"] / v["nominal"]["objective"],
+            "optimisation_objective": s["optimisation"]["objective"]}
+
+
+@pytest.mark.slow  # a robust optimisation per change (~25 s each, ~3 min where the change recompiles the flights)
+@pytest.mark.parametrize("change", ROBUST_CHANGES, ids=lambda c: f"{c[0][-1]}{c[1]:+g}" if isinstance(c, tuple) else None)
+def test_the_robust_answer_does_not_follow_a_rounding_level_change_of_the_inputs(robust_run, change):
+    """Every assertion on the result holds from the perturbed inputs too, and the
+    validation ratio stays within the margin of the 0.8x bound, the optimisation
+    objective (the smoothed percentile on the optimisation samples, scaled by its starting
+    value) within 0.15 of the unperturbed run's. The SQP may end at another local minimum
+    or at its iteration limit (see the command test), so these are properties with a
+    margin, not one converged answer: the six changes moved the ratio by at most 0.081
+    and the objective by at most 0.079."""
+    from edla_jax.jobs.robust import run_robust
+
+    _, _, reference = robust_run
+
+    def run(c):
+        data = read_toml(SMALL)
+        keys, relative = c
+        table = data
+        for key in keys[:-1]:
+            table = table[key]
+        value = perturbed(table[keys[-1]], relative)
+        table[keys[-1]] = value.tolist() if isinstance(value, np.ndarray) else value
+        return run_robust(parse_config(data, source=str(SMALL))).summary
+
+    def check(s):
+        assert s["optimisation"]["status"] in ("converged", "max_iterations"), s["optimisation"]
+        _check_robust_beats_nominal(s)
+
+    margin = 0.8 - _robust_quantities(reference)["ratio"]
+    assert_rounding_robust(run, [change], _robust_quantities, {"ratio": margin, "optimisation_objective": 0.15},
+                           reference=reference, check=check)
 
 
 def test_robust_command_files(robust_run):

@@ -366,21 +366,28 @@ def test_cli_ascent_writes_trajectory_summary_and_plots(tmp_path, lunar):
         assert (out / name).stat().st_size > 0
 
 
-@pytest.mark.slow
-def test_optimiser_reaches_the_lunar_target_from_an_untuned_start():
-    # About a minute of compilation and 60 Levenberg-Marquardt steps: deselected by default
-    # (experiments/ascent_optimisation.py measures the same on the Saturn V-like case).
+def _lunar_ascent_optimum(change=None):
+    """The lunar ascent optimised from an untuned start (kick 8 deg, zero pitch nodes),
+    the start's kick or payload changed by ``change`` = (what, relative) (None: as is)."""
     from edla_jax.config import build_ascent_problem, build_ascent_target
     from edla_jax.optimise import optimise_ascent
 
     cfg = load_ascent_config(CONFIGS / "lunar_ascent.toml")
     problem = build_ascent_problem(cfg)
+    kick, payload = math.radians(8.0), float(problem.payload_kg)
+    if change is not None:
+        what, relative = change
+        kick, payload = (kick * (1 + relative), payload) if what == "kick" else (kick, payload * (1 + relative))
     start = eqx.tree_at(
-        lambda p: (p.guidance.kick_rad, p.guidance.pitch.values_rad), problem,
-        (jnp.asarray(math.radians(8.0)), jnp.zeros_like(problem.guidance.pitch.values_rad)),
+        lambda p: (p.guidance.kick_rad, p.guidance.pitch.values_rad, p.payload_kg), problem,
+        (jnp.asarray(kick), jnp.zeros_like(problem.guidance.pitch.values_rad), jnp.asarray(payload)),
     )
     result = optimise_ascent(start, build_ascent_target(cfg), free=("kick", "pitch"), outer_iterations=4, inner_iterations=15)
     traj, _ = _fly(result.problem)
+    return result, traj
+
+
+def _check_lunar_ascent(result, traj):
     y = traj.final_state
     assert traj.status == AscentStatus.orbit_cutoff
     assert abs(float(y[A.H]) - 18_000.0) < 50.0  # 5e-3 of the scaled residual
@@ -388,3 +395,25 @@ def test_optimiser_reaches_the_lunar_target_from_an_untuned_start():
     # Cut off before the propellant ran out: the optimum keeps a margin.
     stage = result.problem.stages[-1]
     assert float(y[A.MASS]) > float(result.problem.payload_kg + stage.dry_mass_kg)
+
+
+@pytest.mark.slow
+def test_optimiser_reaches_the_lunar_target_from_an_untuned_start():
+    # About a minute of compilation and 60 Levenberg-Marquardt steps: deselected by default
+    # (experiments/ascent_optimisation.py measures the same on the Saturn V-like case).
+    _check_lunar_ascent(*_lunar_ascent_optimum())
+
+
+@pytest.mark.slow
+def test_the_lunar_ascent_optimum_does_not_follow_a_rounding_level_change_of_the_start():
+    """A relative 1e-12 on the start's kick or on the payload: the same assertions hold,
+    and the cut-off altitude and flight-path angle move by less than a tenth of their
+    tolerances (5 m, 0.005 deg)."""
+    from helpers import ROUNDING, assert_rounding_robust
+
+    def quantities(run):
+        y = run[1].final_state
+        return {"h_m": float(y[A.H]), "gamma_deg": math.degrees(float(y[A.GAMMA]))}
+
+    assert_rounding_robust(_lunar_ascent_optimum, [("kick", ROUNDING), ("payload", -ROUNDING)], quantities,
+                           {"h_m": 5.0, "gamma_deg": 0.005}, check=lambda run: _check_lunar_ascent(*run))
