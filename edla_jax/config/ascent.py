@@ -105,7 +105,7 @@ class StagingTable(Table):
     )
     optimiser: Literal["lbfgs", "adam"] = "lbfgs"
     penalty_weight: float = Field(100.0, gt=0)
-    outer_iterations: int = Field(12, gt=0, le=MAX_ITERATIONS)
+    outer_iterations: int = Field(24, gt=0, le=MAX_ITERATIONS)
     inner_iterations: int = Field(200, gt=0, le=MAX_ITERATIONS)
     learning_rate: float = Field(0.05, gt=0)
 

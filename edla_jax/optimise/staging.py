@@ -71,7 +71,7 @@ def gradient_staging(
     g0_mps2: float = G0_STANDARD_MPS2,
     method: str = "lbfgs",
     penalty_weight: float = 100.0,
-    outer_iterations: int = 12,
+    outer_iterations: int = 24,
     inner_iterations: int = 200,
     learning_rate: float = 0.05,
     constraints: StagingConstraints | None = None,

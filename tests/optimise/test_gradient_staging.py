@@ -127,14 +127,24 @@ def test_the_constrained_optimum_is_scipys(min_thrust_to_weight, min_stage_mass_
     check(opt)
 
     # The same answer, to the tolerances above, under a rounding-level change of the
-    # inputs (the thrust limits active at the optimum move with them by ~1e-12).
+    # inputs, the payload (which sizes the thrust limits) included: the augmented
+    # Lagrangian's outer iterations must have converged the active limit's multiplier
+    # (with 12 of them, a relative 1e-12 on the payload moved mu_1 by 2e-6).
     def run(change):
+        if change is not None and change[0] == "payload":
+            moved = StagingConstraints(perturbed(SAT_PAYLOAD_KG, change[1]), thrust_N=SAT_THRUST_N,
+                                       min_thrust_to_weight=min_thrust_to_weight, min_stage_mass_kg=min_stage_mass_kg)
+            return gradient_staging(SAT_DV, SAT_ISP, SAT_BETA, constraints=moved)
         x = _staging_inputs(change, SAT_DV, SAT_ISP, SAT_BETA)
         return gradient_staging(x["dv"], x["isp"], x["beta"], constraints=limits)
 
-    tol = {"mass_ratios": 1e-6 * float(np.max(ref.x)), "total_to_payload": 1e-6 * float(np.exp(ref.fun))}
-    assert_rounding_robust(run, STAGING_CHANGES, _staging_quantities, tol, reference=opt,
-                           check=lambda o: np.testing.assert_allclose(o.mass_ratios, ref.x, rtol=1e-6))
+    def check_rows(o):
+        np.testing.assert_allclose(o.mass_ratios, ref.x, rtol=1e-6)
+        assert float(o.total_to_payload) == pytest.approx(float(np.exp(ref.fun)), rel=1e-6)
+
+    tol = {"mass_ratios": 1e-6 * float(np.min(ref.x)), "total_to_payload": 1e-6 * float(np.exp(ref.fun))}
+    assert_rounding_robust(run, [*STAGING_CHANGES, ("payload", -ROUNDING), ("payload", ROUNDING)], _staging_quantities,
+                           tol, reference=opt, check=check_rows)
 
 
 def test_without_limits_the_bounded_optimum_is_the_enumeration_of_dropped_stages():

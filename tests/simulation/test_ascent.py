@@ -267,6 +267,38 @@ def test_staging_headline_is_the_best_feasible_design(saturn_staging):
     assert "unconstrained Lagrange optimum is infeasible" in summary["note"]
 
 
+def test_the_staging_design_does_not_follow_a_rounding_level_change_of_the_inputs(saturn_staging):
+    """The design above, from the delta-v or the payload changed by a relative 1e-12: the
+    same limits met and binding, and the mass ratios and the thrust-to-weight ratios
+    within the 1e-6 (relative) that the tests assert."""
+    import tomllib
+
+    from helpers import ROUNDING, assert_rounding_robust, perturbed
+
+    path = CONFIGS / "staging_saturn_v.toml"
+
+    def run(change):
+        data = tomllib.loads(path.read_text())
+        key, relative = change
+        data["staging"][key] = perturbed(data["staging"][key], relative)
+        return run_staging(parse_ascent_config(data, str(path))).summary
+
+    def quantities(summary):
+        d = summary["design"]
+        return {"mass_ratios": d["mass_ratios"], "thrust_to_weight": d["thrust_to_weight_at_ignition"]}
+
+    def check(summary):
+        d = summary["design"]
+        assert summary["feasible"] and d["method"] == "gradient" and all(row["met"] for row in d["limits"])
+        assert [row["binding"] for row in d["limits"]] == [False, True, False]
+        assert d["thrust_to_weight_at_ignition"][1] == pytest.approx(0.75, rel=1e-6)
+
+    d = saturn_staging["design"]
+    tol = {"mass_ratios": 1e-6 * max(d["mass_ratios"]), "thrust_to_weight": 1e-6 * max(d["thrust_to_weight_at_ignition"])}
+    assert_rounding_robust(run, [("delta_v_mps", ROUNDING), ("payload_kg", -ROUNDING)], quantities, tol,
+                           reference=saturn_staging, check=check)
+
+
 def test_staging_without_thrust_limits_drops_the_first_stage():
     # The ideal-delta-v model alone: the bounded optimum flies two hydrogen stages, the
     # exact optimum of the box (every subset of kept stages solved by Lagrange).
