@@ -286,27 +286,16 @@ def test_bad_tables_raise_config_error_in_python(glide_config):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["shuttle_crossrange", "shuttle_crossrange_heat"])
 def test_shuttle_benchmark_converges_and_meets_the_end_conditions(name):
-    cfg = load_config(ROOT / "configs" / f"{name}.toml")
-    result = run_optimise(cfg)
-    o, s = result.summary["optimisation"], result.summary
-    assert o["status"] == "converged", o
-    dense = o["dense_check"]
-    # The problem's acceptance: h and v within 0.1 %, gamma within 0.05 deg, on the
-    # dense (adaptive) re-simulation of the returned controls.
-    assert abs(dense["final_altitude_m_error"]) < 1e-3 * 24384.0
-    assert abs(dense["final_speed_mps_error"]) < 1e-3 * 762.0
-    assert abs(dense["final_flight_path_deg_error"]) < 0.05
-    if name.endswith("heat"):
-        assert dense["max_heat_rate_W_m2_peak_over_limit"] < 1.005
-    # Betts' optima: 34.1412 deg (no heating limit), about 30.6 deg (q <= 70 BTU/ft^2/s).
-    expected = 30.6 if name.endswith("heat") else 34.1412
-    assert abs(s["final_lat_deg"] - expected) < 0.1, s["final_lat_deg"]
+    _check_shuttle(run_optimise(load_config(ROOT / "configs" / f"{name}.toml")), name)
 
 
 def _check_shuttle(result, name):
     o, s = result.summary["optimisation"], result.summary
     assert o["status"] == "converged", o
     dense = o["dense_check"]
+    # The problem's acceptance: h and v within 0.1 %, gamma within 0.05 deg, on the
+    # dense (adaptive) re-simulation of the returned controls; Betts' optima: 34.1412 deg
+    # (no heating limit), about 30.6 deg (q <= 70 BTU/ft^2/s).
     assert abs(dense["final_altitude_m_error"]) < 1e-3 * 24384.0
     assert abs(dense["final_speed_mps_error"]) < 1e-3 * 762.0
     assert abs(dense["final_flight_path_deg_error"]) < 0.05
