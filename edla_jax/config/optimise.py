@@ -123,6 +123,8 @@ class OptimiserConfig(Table):
     memory_size: int = Field(10, gt=0, le=1000)
     checkpoint_every: int = Field(25, gt=0, le=MAX_ITERATIONS)
     bounds: Literal["squash", "clip"] = "squash"
+    dense_check: Literal["rk4", "adaptive"] = "rk4"
+    dense_check_dt_s: float | None = Field(None, gt=0)
 
 
 class OptimiseSetup(NamedTuple):

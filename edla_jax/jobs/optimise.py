@@ -29,12 +29,77 @@ from ..dynamics import GAMMA, LAT, LON, PSI, H, V
 from ..io import trajectory_arrays, trajectory_summary, wrap_deg
 from ..models import great_circle_angle_rad
 from ..optimise import PATH_LIMITS, History, build_optimisation, run_optimisation
-from ..simulation import STATUS_NAMES, Trajectory, simulate
+from ..dynamics import STATE_SIZE
+from ..simulation import STATUS_NAMES, Trajectory, flight_condition, rk4_step, simulate, simulate_fixed_step, vector_field
 from .common import check_iterations_override, fingerprint, load_solver_checkpoint, progress_bar, save_solver_checkpoint
 
 __all__ = ["CHECKPOINT", "OptimiseResult", "config_fingerprint", "planned_optimisation", "run_optimise", "solver_run_hooks"]
 
 _simulate_jit = eqx.filter_jit(simulate)
+#: The re-simulation's RK4 step is the optimiser's own step divided by this.
+RK4_CHECK_REFINEMENT = 4
+
+
+def _check_step_s(t_final_s: float, steps: int) -> float:
+    """The default RK4 step of the re-simulation, s: the transcription's step
+    ``t_final_s / steps`` over :data:`RK4_CHECK_REFINEMENT`, rounded down to two
+    significant digits (the step is static in the compiled program, so a repeated run
+    whose final time moved by rounding reuses it)."""
+    dt = t_final_s / steps / RK4_CHECK_REFINEMENT
+    exponent = math.floor(math.log10(dt)) - 1
+    digits = max(math.floor(dt / 10.0**exponent + 1e-9), 1)
+    return digits / 10.0**-exponent if exponent < 0 else digits * 10.0**exponent
+
+
+def rk4_trajectory(problem, dt_s: float) -> Trajectory:
+    """The flight of ``problem`` by fixed RK4 steps of about ``dt_s`` seconds, as a
+    :class:`~edla_jax.simulation.Trajectory` (what the adaptive
+    :func:`~edla_jax.simulation.simulate` returns, without its diffrax program).
+
+    The end (event, status, final state, heat load and peaks) is
+    :func:`~edla_jax.simulation.simulate_fixed_step`'s, which ends on the same events as
+    the adaptive solve; the time history on the save grid is an RK4 integration of the
+    same vector field with substeps of at most ``dt_s``, masked after the end.
+
+    Args:
+        problem: the trajectory (an :class:`~edla_jax.simulation.EntryProblem`).
+        dt_s: RK4 step, s (static).
+    """
+    end = simulate_fixed_step(problem, dt_s)
+    settings = problem.settings
+    n_saved = settings.num_saved(problem.termination.max_time_s)
+    save_dt = settings.save_dt_s
+    substeps = max(1, math.ceil(save_dt / dt_s - 1e-9))
+    h = save_dt / substeps
+    grid = jnp.arange(n_saved, dtype=float) * save_dt
+    y0 = jnp.concatenate([problem.initial_state, jnp.zeros(1)])
+
+    def interval(y, t0):
+        def sub(i, y):
+            return rk4_step(lambda t, y: vector_field(t, y, problem), t0 + i * h, y, h)
+
+        return jax.lax.fori_loop(0, substeps, sub, y), y
+
+    _, ys = jax.lax.scan(interval, y0, grid)
+    valid = (grid <= end.t_final_s) & jnp.all(jnp.isfinite(ys), axis=1)
+    ys = jnp.where(valid[:, None], ys, end.final_state[None, :])
+
+    def condition_at(t, y):
+        return flight_condition(t, y[:STATE_SIZE], problem.vehicle, problem.controls, problem.atmosphere,
+                                problem.planet, problem.wind)[1]
+
+    return Trajectory(
+        t_s=grid, state=ys, valid=valid, condition=jax.vmap(condition_at)(grid, ys), t_final_s=end.t_final_s,
+        final_state=end.final_state, final_condition=condition_at(end.t_final_s, end.final_state),
+        status=end.status, num_steps=end.num_steps, heat_load_J_m2=end.heat_load_J_m2,
+        peak_heat_rate_W_m2=end.peak_heat_rate_W_m2, peak_heat_rate_time_s=end.peak_heat_rate_time_s,
+        peak_load_factor_g=end.peak_load_factor_g, peak_load_factor_time_s=end.peak_load_factor_time_s,
+        peak_dynamic_pressure_Pa=end.peak_dynamic_pressure_Pa,
+        peak_dynamic_pressure_time_s=end.peak_dynamic_pressure_time_s,
+    )
+
+
+_rk4_trajectory_jit = eqx.filter_jit(rk4_trajectory)
 #: The optimiser's checkpoint file in an output folder.
 CHECKPOINT = "checkpoint.ckpt"
 
@@ -156,14 +221,22 @@ def run_optimise(
     ev = result.evaluation
     problem_opt = result.problem
     t_sim = time.perf_counter()
-    traj = jax.block_until_ready(_simulate_jit(problem_opt))
+    check = {"method": setup.optimiser.dense_check}
+    if check["method"] == "adaptive":
+        traj = jax.block_until_ready(_simulate_jit(problem_opt))
+    else:
+        dt_s = setup.optimiser.dense_check_dt_s
+        if dt_s is None:
+            dt_s = _check_step_s(result.t_final_s, spec.transcription.steps)
+        check["dt_s"] = float(dt_s)
+        traj = jax.block_until_ready(_rk4_trajectory_jit(problem_opt, float(dt_s)))
     resim_s = time.perf_counter() - t_sim
 
     arrays = trajectory_arrays(traj)
     radius = float(problem_opt.planet.radius_m)
     summary = trajectory_summary(traj, STATUS_NAMES, radius_m=radius)
     cons = setup.constraints
-    dense = _final_errors(np.asarray(traj.final_state), cons)
+    dense = {**check, **_final_errors(np.asarray(traj.final_state), cons)}
     dense_peaks = {
         "max_heat_rate_W_m2": float(traj.peak_heat_rate_W_m2),
         "max_load_factor_g": float(traj.peak_load_factor_g),
