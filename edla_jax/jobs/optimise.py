@@ -30,7 +30,7 @@ from ..io import trajectory_arrays, trajectory_summary, wrap_deg
 from ..models import great_circle_angle_rad
 from ..optimise import PATH_LIMITS, History, build_optimisation, run_optimisation
 from ..dynamics import STATE_SIZE
-from ..simulation import STATUS_NAMES, Trajectory, flight_condition, rk4_step, simulate, simulate_fixed_step, vector_field
+from ..simulation import STATUS_NAMES, Trajectory, flight_condition, simulate, simulate_fixed_step, vector_field
 from .common import check_iterations_override, fingerprint, load_solver_checkpoint, progress_bar, save_solver_checkpoint
 
 __all__ = ["CHECKPOINT", "OptimiseResult", "config_fingerprint", "planned_optimisation", "run_optimise", "solver_run_hooks"]
@@ -74,11 +74,25 @@ def rk4_trajectory(problem, dt_s: float) -> Trajectory:
     grid = jnp.arange(n_saved, dtype=float) * save_dt
     y0 = jnp.concatenate([problem.initial_state, jnp.zeros(1)])
 
-    def interval(y, t0):
-        def sub(i, y):
-            return rk4_step(lambda t, y: vector_field(t, y, problem), t0 + i * h, y, h)
+    # One RK4 stage per pass, so the compiled loop holds one copy of the vector field
+    # (a four-stage body compiles four): stage j of a step evaluates the field at
+    # t + c_j h, y + a_j h k_{j-1} and adds b_j k_j to the step's increment.
+    c_stage = jnp.asarray([0.0, 0.5, 0.5, 1.0])
+    b_stage = jnp.asarray([1.0, 2.0, 2.0, 1.0]) / 6.0
 
-        return jax.lax.fori_loop(0, substeps, sub, y), y
+    def interval(y, t0):
+        def stage(i, carry):
+            y, k, increment = carry
+            j = i % 4
+            t = t0 + (i // 4) * h + c_stage[j] * h
+            k = vector_field(t, y + (c_stage[j] * h) * k, problem)
+            increment = increment + b_stage[j] * k
+            last = j == 3
+            return (jnp.where(last, y + h * increment, y), jnp.where(last, 0.0, k),
+                    jnp.where(last, 0.0, increment))
+
+        zero = jnp.zeros_like(y)
+        return jax.lax.fori_loop(0, 4 * substeps, stage, (y, zero, zero))[0], y
 
     _, ys = jax.lax.scan(interval, y0, grid)
     valid = (grid <= end.t_final_s) & jnp.all(jnp.isfinite(ys), axis=1)
