@@ -4,10 +4,12 @@
 (:func:`~edla_jax.config.optimisation_spec`), solves the problem
 (:func:`~edla_jax.optimise.run_optimisation`) with a progress bar and a checkpoint every
 ``optimiser.checkpoint_every`` iterations where asked for, and returns what the command
-writes. The optimum is re-flown by the adaptive solver (:func:`edla_jax.simulation.simulate`,
-ending on the config's termination events): ``trajectory.npz`` and ``summary.json`` are that
-dense re-simulation, and ``summary.json["optimisation"]["dense_check"]`` reports how well it
-meets each constraint, beside the transcription's own violations.
+writes. The optimum is re-flown, ending on the config's termination events, by fixed RK4
+steps of a quarter of the optimiser's (:func:`rk4_trajectory`; ``[optimiser] dense_check =
+"rk4"``, the default) or by the adaptive solver (:func:`edla_jax.simulation.simulate`;
+``"adaptive"``): ``trajectory.npz`` and ``summary.json`` are that dense re-simulation, and
+``summary.json["optimisation"]["dense_check"]`` names it (``method``, ``dt_s``) and reports
+how well it meets each constraint, beside the transcription's own violations.
 """
 
 from __future__ import annotations
