@@ -5,7 +5,7 @@
 (:func:`~edla_jax.optimise.run_optimisation`) with a progress bar and a checkpoint every
 ``optimiser.checkpoint_every`` iterations where asked for, and returns what the command
 writes. The optimum is re-flown, ending on the config's termination events, by fixed RK4
-steps of a quarter of the optimiser's (:func:`rk4_trajectory`; ``[optimiser] dense_check =
+steps of an eighth of the optimiser's (:func:`rk4_trajectory`; ``[optimiser] dense_check =
 "rk4"``, the default) or by the adaptive solver (:func:`edla_jax.simulation.simulate`;
 ``"adaptive"``): ``trajectory.npz`` and ``summary.json`` are that dense re-simulation, and
 ``summary.json["optimisation"]["dense_check"]`` names it (``method``, ``dt_s``) and reports
@@ -39,7 +39,7 @@ __all__ = ["CHECKPOINT", "OptimiseResult", "config_fingerprint", "planned_optimi
 
 _simulate_jit = eqx.filter_jit(simulate)
 #: The re-simulation's RK4 step is the optimiser's own step divided by this.
-RK4_CHECK_REFINEMENT = 4
+RK4_CHECK_REFINEMENT = 8
 
 
 def _check_step_s(t_final_s: float, steps: int) -> float:

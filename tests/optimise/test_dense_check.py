@@ -32,10 +32,11 @@ def flights():
     return problem, adaptive, dt_s, rk4(problem, dt_s), rk4(problem, dt_s / 2)
 
 
-def test_default_step_is_a_quarter_of_the_optimisers_rounded_down():
-    assert _check_step_s(2008.48, 200) == 2.5
-    assert _check_step_s(1000.0, 400) == 0.62
-    assert _check_step_s(99.0, 10) == 2.4
+def test_default_step_is_an_eighth_of_the_optimisers_rounded_down():
+    assert _check_step_s(2008.48, 200) == 1.2
+    assert _check_step_s(1000.0, 400) == 0.31
+    assert _check_step_s(99.0, 10) == 1.2
+    assert _check_step_s(8000.0, 100) == 10.0
 
 
 def test_rk4_check_ends_where_the_adaptive_solve_ends_within_its_step_error(flights):

@@ -131,14 +131,14 @@ def test_the_glide_optimum_does_not_follow_a_rounding_level_change_of_the_inputs
 
 def test_terminal_condition_met_by_the_dense_resimulation(glide_result):
     check = glide_result.summary["optimisation"]["dense_check"]
-    # The default check is the RK4 flight at a quarter of the optimiser's step
+    # The default check is the RK4 flight at an eighth of the optimiser's step
     # (tests/optimise/test_dense_check.py: it ends where the adaptive solve ends, to its
     # step error). It ends on the altitude event, located inside the step, so h is met
     # exactly; the time and position agree with the optimiser's flight to its truncation
     # error.
     assert check["method"] == "rk4"
     t_f, steps = glide_result.summary["optimisation"]["t_final_s"], 200
-    assert 0.9 * t_f / steps / 4 < check["dt_s"] <= t_f / steps / 4
+    assert 0.9 * t_f / steps / 8 < check["dt_s"] <= t_f / steps / 8
     assert abs(check["final_altitude_m_error"]) < 1e-6
     assert glide_result.summary["status"] == "altitude_reached"
     assert abs(glide_result.summary["t_final_s"] - glide_result.summary["optimisation"]["t_final_s"]) < 0.05
@@ -300,7 +300,7 @@ def _check_shuttle(result, name):
     assert o["status"] == "converged", o
     dense = o["dense_check"]
     # The problem's acceptance: h and v within 0.1 %, gamma within 0.05 deg, on the
-    # dense re-simulation of the returned controls (RK4 at a quarter of the optimiser's
+    # dense re-simulation of the returned controls (RK4 at an eighth of the optimiser's
     # step, which agrees with the adaptive solve to its step error); Betts' optima: 34.1412 deg
     # (no heating limit), about 30.6 deg (q <= 70 BTU/ft^2/s).
     assert abs(dense["final_altitude_m_error"]) < 1e-3 * 24384.0
