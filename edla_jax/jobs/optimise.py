@@ -27,11 +27,10 @@ import numpy as np
 
 from ..config import Config, build_problem, optimisation_spec, read_optimise_tables, resolved
 from ..config import FINAL_KEYS, OptimiseSetup
-from ..dynamics import GAMMA, LAT, LON, PSI, H, V
+from ..dynamics import GAMMA, LAT, LON, PSI, STATE_SIZE, H, V
 from ..io import trajectory_arrays, trajectory_summary, wrap_deg
 from ..models import great_circle_angle_rad
 from ..optimise import PATH_LIMITS, History, build_optimisation, run_optimisation
-from ..dynamics import STATE_SIZE
 from ..simulation import STATUS_NAMES, Trajectory, flight_condition, simulate, simulate_fixed_step, vector_field
 from .common import check_iterations_override, fingerprint, load_solver_checkpoint, progress_bar, save_solver_checkpoint
 
