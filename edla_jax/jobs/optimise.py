@@ -34,14 +34,15 @@ from ..optimise import PATH_LIMITS, History, build_optimisation, run_optimisatio
 from ..simulation import STATUS_NAMES, Trajectory, flight_condition, simulate, simulate_fixed_step, vector_field
 from .common import check_iterations_override, fingerprint, load_solver_checkpoint, progress_bar, save_solver_checkpoint
 
-__all__ = ["CHECKPOINT", "OptimiseResult", "config_fingerprint", "planned_optimisation", "run_optimise", "solver_run_hooks"]
+__all__ = ["CHECKPOINT", "OptimiseResult", "config_fingerprint", "default_check_step_s", "planned_optimisation",
+           "rk4_trajectory", "run_optimise", "solver_run_hooks"]
 
 _simulate_jit = eqx.filter_jit(simulate)
 #: The re-simulation's RK4 step is the optimiser's own step divided by this.
 RK4_CHECK_REFINEMENT = 8
 
 
-def _check_step_s(t_final_s: float, steps: int) -> float:
+def default_check_step_s(t_final_s: float, steps: int) -> float:
     """The default RK4 step of the re-simulation, s: the transcription's step
     ``t_final_s / steps`` over :data:`RK4_CHECK_REFINEMENT`, rounded down to two
     significant digits (the step is static in the compiled program, so a repeated run
@@ -242,7 +243,7 @@ def run_optimise(
     else:
         dt_s = setup.optimiser.dense_check_dt_s
         if dt_s is None:
-            dt_s = _check_step_s(result.t_final_s, spec.transcription.steps)
+            dt_s = default_check_step_s(result.t_final_s, spec.transcription.steps)
         check["dt_s"] = float(dt_s)
         traj = jax.block_until_ready(_rk4_trajectory_jit(problem_opt, float(dt_s)))
     resim_s = time.perf_counter() - t_sim

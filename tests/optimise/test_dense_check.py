@@ -12,7 +12,7 @@ from edla_jax.cli import main
 from edla_jax.config import ConfigError, build_problem, load_config, parse_config, read_optimise_tables, read_toml
 from edla_jax.dynamics import GAMMA, LAT, LON, H, V
 from edla_jax.jobs import run_optimise
-from edla_jax.jobs.optimise import _check_step_s, rk4_trajectory
+from edla_jax.jobs.optimise import default_check_step_s, rk4_trajectory
 from edla_jax.simulation import simulate
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -27,16 +27,16 @@ def flights():
     steps and at half that step."""
     problem = build_problem(load_config(GLIDE))
     adaptive = jax.jit(simulate)(problem)
-    dt_s = _check_step_s(float(adaptive.t_final_s), 200)
+    dt_s = default_check_step_s(float(adaptive.t_final_s), 200)
     rk4 = eqx.filter_jit(rk4_trajectory)
     return problem, adaptive, dt_s, rk4(problem, dt_s), rk4(problem, dt_s / 2)
 
 
 def test_default_step_is_an_eighth_of_the_optimisers_rounded_down():
-    assert _check_step_s(2008.48, 200) == 1.2
-    assert _check_step_s(1000.0, 400) == 0.31
-    assert _check_step_s(99.0, 10) == 1.2
-    assert _check_step_s(8000.0, 100) == 10.0
+    assert default_check_step_s(2008.48, 200) == 1.2
+    assert default_check_step_s(1000.0, 400) == 0.31
+    assert default_check_step_s(99.0, 10) == 1.2
+    assert default_check_step_s(8000.0, 100) == 10.0
 
 
 def test_rk4_check_ends_where_the_adaptive_solve_ends_within_its_step_error(flights):
