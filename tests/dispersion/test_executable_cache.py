@@ -7,6 +7,7 @@ jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 from edla_jax.dispersion import executable_cache as ec  # noqa: E402
 
@@ -15,7 +16,23 @@ def _fn(params, x):
     return {"y": jnp.sin(params["a"] * x) + params["b"], "n": jnp.sum(x)}
 
 
-def test_compiled_program_is_kept_loaded_and_rebuilt_when_damaged(tmp_path, monkeypatch):
+@pytest.fixture
+def without_jax_persistent_cache():
+    """JAX's own persistent cache off for the test. A CLI test run earlier in the same
+    process turns it on (with every program cached, however quick its compilation); a
+    program JAX serves from it is, by design, not kept here (see the module under test),
+    so the files this test counts would depend on which tests ran before it."""
+    from jax._src import compilation_cache
+
+    before = jax.config.jax_compilation_cache_dir
+    jax.config.update("jax_compilation_cache_dir", None)
+    compilation_cache.reset_cache()
+    yield
+    jax.config.update("jax_compilation_cache_dir", before)
+    compilation_cache.reset_cache()
+
+
+def test_compiled_program_is_kept_loaded_and_rebuilt_when_damaged(tmp_path, monkeypatch, without_jax_persistent_cache):
     monkeypatch.setattr(ec, "cache_directory", lambda: tmp_path)
     args = ({"a": jnp.asarray(2.0), "b": jnp.arange(3.0)}, jnp.linspace(0.0, 1.0, 3))
     out_treedef = jax.tree_util.tree_structure({"y": 0.0, "n": 0.0})
