@@ -30,6 +30,7 @@ import jax
 import numpy as np
 
 from ..dynamics import LAT, LON
+from ..models import haversine
 from ..simulation import EntryProblem
 from .executable_cache import _host_cpu, _source_hash, cache_directory
 from .model import DispersionModel, nominal_problem
@@ -80,9 +81,10 @@ class StepChoice:
 
 def landing_distance_m(lon_a_rad, lat_a_rad, lon_b_rad, lat_b_rad, radius_m: float) -> np.ndarray:
     """Great-circle distance between landing points on a sphere of ``radius_m``, m
-    (haversine form: well conditioned for the small distances compared here)."""
-    dlat, dlon = np.asarray(lat_b_rad) - lat_a_rad, np.asarray(lon_b_rad) - lon_a_rad
-    h = np.sin(dlat / 2) ** 2 + np.cos(lat_a_rad) * np.cos(lat_b_rad) * np.sin(dlon / 2) ** 2
+    (:func:`edla_jax.models.haversine`: well conditioned for the small distances compared
+    here). A non-finite point gives NaN, which :func:`edla_jax.models.great_circle_angle_rad`
+    would turn into 0: the comparison must see it."""
+    h = np.asarray(haversine(lat_a_rad, lon_a_rad, lat_b_rad, lon_b_rad))
     return 2.0 * radius_m * np.arcsin(np.sqrt(np.clip(h, 0.0, 1.0)))
 
 
@@ -133,10 +135,7 @@ def _load(file: Path | None) -> StepChoice | None:
         return None
     try:
         d = json.loads(file.read_text())
-        return StepChoice(str(d["integrator"]), None if d["rk4_dt_s"] is None else float(d["rk4_dt_s"]),
-                          int(d["checked_samples"]), float(d["worst_landing_difference_m"]),
-                          float(d["worst_peak_relative_difference"]), float(d["landing_tolerance_m"]),
-                          float(d["peak_tolerance"]), tuple(float(x) for x in d["steps_tried_s"]))
+        return StepChoice(**{**d, "steps_tried_s": tuple(float(x) for x in d["steps_tried_s"])})
     except (OSError, ValueError, KeyError, TypeError):
         return None
 
