@@ -31,7 +31,8 @@ from ..dynamics import GAMMA, LAT, LON, PSI, STATE_SIZE, H, V
 from ..io import trajectory_arrays, trajectory_summary, wrap_deg
 from ..models import great_circle_angle_rad
 from ..optimise import PATH_LIMITS, History, build_optimisation, run_optimisation
-from ..simulation import STATUS_NAMES, Trajectory, flight_condition, simulate, simulate_fixed_step, vector_field
+from ..simulation import (STATUS_NAMES, Trajectory, flight_condition, rk4_step, simulate, simulate_fixed_step,
+                          vector_field)
 from .common import check_iterations_override, fingerprint, load_solver_checkpoint, progress_bar, save_solver_checkpoint
 
 __all__ = ["CHECKPOINT", "OptimiseResult", "config_fingerprint", "default_check_step_s", "planned_optimisation",
@@ -61,7 +62,8 @@ def rk4_trajectory(problem, dt_s: float) -> Trajectory:
     The end (event, status, final state, heat load and peaks) is
     :func:`~edla_jax.simulation.simulate_fixed_step`'s, which ends on the same events as
     the adaptive solve; the time history on the save grid is an RK4 integration of the
-    same vector field with substeps of at most ``dt_s``, masked after the end.
+    same vector field (:func:`~edla_jax.simulation.rk4_step`) with substeps of at most
+    ``dt_s``, masked after the end.
 
     Args:
         problem: the trajectory (an :class:`~edla_jax.simulation.EntryProblem`).
@@ -76,25 +78,12 @@ def rk4_trajectory(problem, dt_s: float) -> Trajectory:
     grid = jnp.arange(n_saved, dtype=float) * save_dt
     y0 = jnp.concatenate([problem.initial_state, jnp.zeros(1)])
 
-    # One RK4 stage per pass, so the compiled loop holds one copy of the vector field
-    # (a four-stage body compiles four): stage j of a step evaluates the field at
-    # t + c_j h, y + a_j h k_{j-1} and adds b_j k_j to the step's increment.
-    c_stage = jnp.asarray([0.0, 0.5, 0.5, 1.0])
-    b_stage = jnp.asarray([1.0, 2.0, 2.0, 1.0]) / 6.0
+    def field(t, y):
+        return vector_field(t, y, problem)
 
     def interval(y, t0):
-        def stage(i, carry):
-            y, k, increment = carry
-            j = i % 4
-            t = t0 + (i // 4) * h + c_stage[j] * h
-            k = vector_field(t, y + (c_stage[j] * h) * k, problem)
-            increment = increment + b_stage[j] * k
-            last = j == 3
-            return (jnp.where(last, y + h * increment, y), jnp.where(last, 0.0, k),
-                    jnp.where(last, 0.0, increment))
-
-        zero = jnp.zeros_like(y)
-        return jax.lax.fori_loop(0, 4 * substeps, stage, (y, zero, zero))[0], y
+        step = lambda i, y: rk4_step(field, t0 + i * h, y, h)  # noqa: E731
+        return jax.lax.fori_loop(0, substeps, step, y), y
 
     _, ys = jax.lax.scan(interval, y0, grid)
     valid = (grid <= end.t_final_s) & jnp.all(jnp.isfinite(ys), axis=1)
