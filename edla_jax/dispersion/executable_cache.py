@@ -15,10 +15,10 @@ not runnable is ignored and rebuilt: the cache can only cost a compilation, neve
 a result. Programs with host callbacks (a progress bar, ``io_callback``) are never kept:
 their callbacks live in the process that compiled them. An executable is kept only after
 it has run as a later process will load it
-(deserialised): one that JAX itself served from its persistent cache serialises, on XLA
-CPU with jaxlib 0.10, into one that cannot run ("Function ... not found"), so when JAX's
-cache has the program but this one does not (after an edit of the package that leaves
-the program unchanged), the run falls back to JAX's cache, as without this module.
+(deserialised). One that JAX itself served from its persistent cache serialises, on XLA
+CPU with jaxlib 0.10, into one that cannot run ("Function ... not found"), so a program
+is named by its key here: JAX's cache holds it only where this one has held it, and
+when it still does (a kept file removed by hand) the run falls back to JAX's cache.
 """
 
 from __future__ import annotations
@@ -85,13 +85,16 @@ def _key(name: str, leaves: list, treedef, extra: str) -> str:
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
 
 
-def compile_cached(fn: Callable, args: tuple, out_treedef, *, name: str, extra: str = "") -> Callable:
+def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, extra: str = "") -> Callable:
     """``fn`` compiled for ``args`` (a tuple of pytrees of arrays, shardings as they will be
     called with), as a callable of arguments of the same structure.
 
-    ``out_treedef`` is the tree definition of ``fn``'s result (the caller builds it
-    without tracing ``fn``: not tracing is the point). Without a cache directory this is
-    ``jax.jit(fn)``. ``extra`` names static settings that the arguments do not show.
+    ``out_treedef`` is the tree definition of ``fn``'s result, where the caller can build
+    it without tracing ``fn`` (not tracing is the point); None: the structure is learnt
+    from the one trace that compiles the program and kept on disk with it. Without a
+    cache directory this is ``jax.jit(fn)``. ``extra`` names static settings that the
+    arguments do not show (static fields of equinox modules are part of the tree
+    definition, which is in the key).
     """
     folder = cache_directory()
     if folder is None:
@@ -99,17 +102,29 @@ def compile_cached(fn: Callable, args: tuple, out_treedef, *, name: str, extra: 
     from jax.experimental import serialize_executable
 
     leaves, treedef = jax.tree_util.tree_flatten(args)
+    traced_structure = []
 
     def flat(*flat_leaves):
         out = fn(*jax.tree_util.tree_unflatten(treedef, list(flat_leaves)))
-        return jax.tree_util.tree_leaves(out)
+        out_leaves, structure = jax.tree_util.tree_flatten(out)
+        traced_structure.append(structure)
+        return out_leaves
 
-    path = folder / f"{name}-{_key(name, leaves, treedef, extra)}.bin"
+    key = _key(name, leaves, treedef, extra)
+    # The program is named by its key, so that JAX's persistent cache holds it only when
+    # this cache has held it: an executable JAX serves from its cache serialises into one
+    # that cannot run (see the module's docstring), one compiled afresh into one that does.
+    flat.__name__ = f"{name.replace('-', '_')}_{key[:12]}"
+    path = folder / f"{name}-{key}.bin"
     compiled = None
     if path.exists():
         try:
-            payload, in_tree, out_tree = pickle.loads(path.read_bytes())
+            payload, in_tree, out_tree, kept_structure, uses_lapack = _loads(path.read_bytes())
+            if uses_lapack:
+                _initialise_lapack()
             compiled = serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
+            if out_treedef is None:
+                out_treedef = kept_structure
         except Exception:  # stale or truncated: rebuild below
             compiled = None
     fallback = None
@@ -117,17 +132,19 @@ def compile_cached(fn: Callable, args: tuple, out_treedef, *, name: str, extra: 
         lowered = jax.jit(flat).lower(*leaves)
         fallback = lowered.compile()
         compiled = fallback
+        if out_treedef is None:
+            out_treedef = traced_structure[-1]
         try:
             if "callback" in lowered.as_text():
                 # A host callback is a Python object of this process: such a program
                 # cannot be kept (one loaded back crashed the process).
                 raise ValueError("a program with host callbacks is not kept")
-            payload = serialize_executable.serialize(fallback)
+            payload = (*serialize_executable.serialize(fallback), out_treedef, "lapack_" in lowered.as_text())
             # Run the batch with the executable as a later process will load it (an
             # executable that JAX itself loaded from its persistent cache serialises into
             # one that cannot run on XLA CPU, jaxlib 0.10: "Function ... not found"); it
             # is kept only once it has run.
-            compiled = serialize_executable.deserialize_and_load(*payload)
+            compiled = serialize_executable.deserialize_and_load(*payload[:3])
         except Exception:
             payload = None
     state = {"compiled": compiled, "checked": False}
@@ -151,11 +168,57 @@ def compile_cached(fn: Callable, args: tuple, out_treedef, *, name: str, extra: 
     return call
 
 
+def _sentinels() -> dict[str, object]:
+    """Objects that tree definitions hold by identity: Equinox marks an absent field with
+    its ``MISSING`` singleton and tests ``is MISSING`` when it unflattens, so a pickled
+    copy would be taken for a value. They are pickled by name instead."""
+    try:
+        from equinox._module._flatten import MISSING
+    except ImportError:  # another Equinox: its modules' structures are learnt by tracing
+        return {}
+    return {"equinox.MISSING": MISSING}
+
+
+def _dumps(payload) -> bytes:
+    import io
+
+    by_id = {id(obj): name for name, obj in _sentinels().items()}
+    buffer = io.BytesIO()
+    pickler = pickle.Pickler(buffer)
+    pickler.persistent_id = lambda obj: by_id.get(id(obj))
+    pickler.dump(payload)
+    return buffer.getvalue()
+
+
+def _loads(data: bytes):
+    import io
+
+    sentinels = _sentinels()
+    unpickler = pickle.Unpickler(io.BytesIO(data))
+    unpickler.persistent_load = lambda name: sentinels[name]  # an unknown name: stale, rebuilt
+    return unpickler.load()
+
+
+def _initialise_lapack() -> None:
+    """XLA:CPU's LAPACK kernels (QR, triangular solves) reach LAPACK through function
+    pointers that jaxlib fills in only when a program using them is lowered in this
+    process; a loaded executable that calls them before any such lowering crashes the
+    process. Fill them in as that lowering would."""
+    try:
+        from jax._src.lax.linalg import initialize_lapack
+
+        initialize_lapack()
+    except Exception:  # another JAX: lower a small QR, which does the same
+        import jax.numpy as jnp
+
+        jax.jit(jnp.linalg.qr).lower(jax.ShapeDtypeStruct((2, 2), jnp.float64))
+
+
 def _write(path: Path, payload) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_bytes(pickle.dumps(payload))
+        tmp.write_bytes(_dumps(payload))
         tmp.replace(path)
     except Exception:  # a read-only or full disk: run without keeping it
         pass

@@ -31,6 +31,19 @@ _simulate_jit = eqx.filter_jit(simulate)
 _simulate_phases_jit = eqx.filter_jit(simulate_phases)
 
 
+def _fly(program, jitted, problem, name: str):
+    """``program(problem)`` through the on-disk executable cache where the CLI has turned
+    it on (a repeated command loads the compiled flight instead of tracing diffrax, which
+    costs more than the flight and the compilation together), else through ``jitted``.
+    A problem with a non-array leaf (which ``jitted`` would treat as static) takes the
+    plain path: the cache's key knows arrays and static fields only."""
+    from ..dispersion import cache_directory, compile_cached
+
+    if cache_directory() is None or not all(eqx.is_array(leaf) for leaf in jax.tree_util.tree_leaves(problem)):
+        return jitted(problem)
+    return compile_cached(program, (problem,), name=name)(problem)
+
+
 @dataclass(frozen=True)
 class SimulationResult:
     """What ``edla-jax simulate`` writes: ``trajectory.npz`` arrays and ``summary.json``;
@@ -55,7 +68,7 @@ def run_simulate(config: Config) -> SimulationResult:
                                 history=run.history)
     problem = build_problem(config)
     start = time.perf_counter()
-    traj = jax.block_until_ready(_simulate_jit(problem))
+    traj = jax.block_until_ready(_fly(simulate, _simulate_jit, problem, "simulate"))
     wall = time.perf_counter() - start
     arrays = trajectory_arrays(traj)
     _add_geodetic(problem.planet, arrays)
@@ -140,7 +153,7 @@ def phased_summary(traj: PhasedTrajectory, summary: dict) -> dict:
 def _run_phased(config: Config) -> SimulationResult:
     problem = build_phased_problem(config)
     start = time.perf_counter()
-    traj = jax.block_until_ready(_simulate_phases_jit(problem))
+    traj = jax.block_until_ready(_fly(simulate_phases, _simulate_phases_jit, problem, "simulate-phases"))
     wall = time.perf_counter() - start
     radius = float(problem.entry.planet.radius_m)
     arrays = trajectory_arrays(traj)

@@ -99,3 +99,60 @@ def test_a_program_with_a_host_callback_is_not_kept(tmp_path, monkeypatch):
     f = ec.compile_cached(fn, (jnp.asarray(3.0),), jax.tree_util.tree_structure(0.0), name="cb")
     assert float(f(jnp.asarray(3.0))) == 6.0 and seen == [3.0]
     assert not list(tmp_path.glob("cb-*.bin"))
+
+
+_FRESH_PROCESS = '''
+import sys
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_compilation_cache_dir", sys.argv[1])
+from edla_jax.dispersion import executable_cache as ec
+
+traces = []
+
+
+class Factors(eqx.Module):
+    q: jax.Array
+    r: jax.Array
+    label: str = eqx.field(static=True)
+
+
+def factor(a):
+    traces.append(1)
+    q, r = jnp.linalg.qr(a)  # a LAPACK kernel of XLA:CPU
+    return Factors(q, r, "qr")
+
+
+a = jnp.arange(9.0).reshape(3, 3) + jnp.eye(3)
+out = ec.compile_cached(factor, (a,), name="qr")(a)
+np.testing.assert_allclose(np.asarray(out.q @ out.r), np.asarray(a), rtol=0, atol=1e-12)
+print(len(traces), type(out).__name__, out.label)
+'''
+
+
+def test_a_later_process_loads_the_program_and_its_result_structure_without_tracing(tmp_path):
+    """What the command line relies on: a second process runs the kept executable without
+    tracing the function, rebuilds the result's structure (an equinox module, whose tree
+    definition holds Equinox's absent-field marker) from the file, and runs a program
+    calling LAPACK, whose kernels a process sets up only when it lowers such a program
+    (without that set-up the second process crashes)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "fresh.py"
+    script.write_text(_FRESH_PROCESS)
+    cache = tmp_path / "cache"
+
+    def run() -> str:
+        done = subprocess.run([sys.executable, str(script), str(cache)], capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr[-2000:]
+        return done.stdout.split()
+
+    assert run() == ["1", "Factors", "qr"]  # traced once, compiled and kept
+    assert len(list((cache / "edla_executables").glob("qr-*.bin"))) == 1
+    assert run() == ["0", "Factors", "qr"]  # loaded: no trace
