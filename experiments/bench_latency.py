@@ -10,7 +10,12 @@ compilation cache in a fresh folder:
   target warm <= 2.5 s, cold <= 8 s;
 * the figures' extra time: the warm ``simulate`` with figures minus without (target <= 1.5 s);
 * the quick-start ``optimise configs/shuttle_crossrange.toml``, cold and warm;
-* ``figures`` (the lecture notes' figures), cold and warm; target <= 20 s.
+* ``figures`` (the lecture notes' figures), cold and warm; target <= 20 s;
+* ``--dispersion``: the whole ``edla-jax dispersion`` command on a config without an
+  ``integrator`` key (``configs/apollo10_dispersion.toml`` with its ``integrator`` and
+  ``rk4_dt_s`` removed), ``--samples`` samples, cold cache and warm, against a NumPy RK4
+  of the same dynamics at its largest step landing within 100 m of the adaptive
+  reference (:func:`dispersion_section`); target >= 3x warm, >= 2x cold.
 
 The CasADi/IPOPT peer of the optimisation (Hermite-Simpson, N = 200) runs only where
 ``casadi`` imports and a peer script is given (``--peer SCRIPT``); otherwise the line says
@@ -20,11 +25,13 @@ it was skipped and prints the peer's figures recorded in ``experiments/bench_opt
     python experiments/bench_latency.py --only simulate,help
     python experiments/bench_latency.py --repeats 3     # warm runs repeated, median kept
     python experiments/bench_latency.py --tree ../other # another checkout's code (before/after)
+    python experiments/bench_latency.py --only dispersion --samples 10000   # the dispersion section alone
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import shutil
@@ -36,7 +43,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PARTS = ("help", "simulate", "optimise", "figures")
+PARTS = ("help", "simulate", "optimise", "figures", "dispersion")
 
 
 def _load() -> str:
@@ -71,9 +78,13 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=1, help="warm runs of each command (median kept)")
     parser.add_argument("--peer", default=None, help="the CasADi/IPOPT peer script of the Shuttle problem")
     parser.add_argument("--tree", default=str(ROOT), help="the checkout whose code and configs run (default: this one)")
+    parser.add_argument("--dispersion", action="store_true", help="add the dispersion section (also: --only dispersion)")
+    parser.add_argument("--samples", type=int, default=100_000, help="dispersion section: samples of the command")
     args = parser.parse_args()
     tree = Path(args.tree).resolve()
     parts = [p.strip() for p in args.only.split(",") if p.strip()]
+    if args.only == parser.get_default("only") and not args.dispersion:
+        parts.remove("dispersion")  # minutes of its own: asked for by --dispersion or --only
     bad = [p for p in parts if p not in PARTS]
     if bad:
         parser.error(f"unknown part {bad[0]!r} (expected some of {', '.join(PARTS)})")
@@ -116,9 +127,121 @@ def main() -> None:
             wall, cpu, _ = _run(["figures", "--out", out()], env, tree)
             _line("figures, cold cache", wall, cpu, "<= 20 s")
             _line("figures, warm cache", *warm(["figures"]), "<= 20 s")
+        if "dispersion" in parts:
+            dispersion_section(args.samples, scratch, env, tree)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     print(f"after: {_load()}")
+
+
+def dispersion_section(samples: int, scratch: Path, env: dict, tree: Path = ROOT, numpy_samples: int = 20_000,
+                       reference_samples: int = 20, steps_s: tuple[float, ...] = (32.0, 16.0, 8.0, 4.0, 2.0, 1.0, 0.5, 0.25),
+                       landing_m: float = 100.0) -> None:
+    """The whole ``edla-jax dispersion`` command on a config without an ``integrator`` key,
+    against a NumPy RK4 of the same dynamics (``experiments/bench_dispersion.py``'s, in
+    the spherical and the Cartesian state, the faster kept).
+
+    The config is ``configs/apollo10_dispersion.toml`` with its ``integrator`` and
+    ``rk4_dt_s`` lines removed (so the command chooses its own step), run with
+    ``--samples samples --no-plots`` from a fresh process twice, with a persistent cache
+    of its own: cold (empty) and warm. The NumPy RK4's step is the largest of ``steps_s``
+    at which every one of the first ``reference_samples`` samples lands within
+    ``landing_m`` of the adaptive reference (``simulate`` at rtol = atol = 1e-11, as
+    bench_dispersion's reference); its rate is measured on the first ``numpy_samples``
+    samples (all of them if fewer) and the time of ``samples`` extrapolated from that
+    rate (it integrates every sample the same way, so its time grows linearly)."""
+    import numpy as np
+
+    sys.path.insert(0, str(ROOT / "experiments"))
+    from bench_dispersion import NumpyApollo, NumpyApolloCartesian, numpy_rk4, position_error_m
+
+    import equinox as eqx
+    import jax
+    import jax.numpy as jnp
+
+    import edla_jax as ej
+    from edla_jax.config import build_problem, parse_dispersion
+    from edla_jax.dispersion import nominal_problem
+    from edla_jax.simulation import SolverSettings, simulate
+
+    source = tree / "configs" / "apollo10_dispersion.toml"
+    config = scratch / "apollo10_dispersion_auto.toml"
+    lines = source.read_text().splitlines(keepends=True)
+    config.write_text("".join(ln for ln in lines if not ln.lstrip().startswith(("integrator", "rk4_dt_s"))))
+    denv = dict(env, EDLA_JAX_CACHE_DIR=str(scratch / "cache_dispersion"))  # its own, so cold is cold
+    print(f"  dispersion: {samples} samples, {config.name} (configs/apollo10_dispersion.toml without "
+          f"integrator / rk4_dt_s), --no-plots", flush=True)
+    runs = {}
+    for label in ("cold", "warm"):
+        out = scratch / f"dispersion_{label}"
+        wall, cpu, _ = _run(["dispersion", str(config), "--samples", str(samples), "--no-plots", "--out", str(out)],
+                            denv, tree)
+        summary = json.loads((out / "summary.json").read_text())
+        runs[label] = (wall, cpu, summary)
+        _line(f"dispersion {samples} samples, {label} cache", wall, cpu)
+    summary = runs["warm"][2]
+    sel = summary.get("integrator_selection", {})
+    print(f"    integrator used: {summary.get('integrator')} at rk4_dt_s {summary.get('rk4_dt_s')} (selection: "
+          f"landing within {sel.get('worst_landing_difference_m')} m, peaks within "
+          f"{sel.get('worst_peak_relative_difference')} of the adaptive solver on {sel.get('checked_samples')} samples)",
+          flush=True)
+    with np.load(scratch / "dispersion_warm" / "samples.npz") as f:
+        cmd_final = np.stack([f[k] for k in ("final_h_m", "final_lon_rad", "final_lat_rad")])
+
+    # The same samples as the command (same seed and order), as batched problems.
+    cfg = ej.load_config(config)
+    spec, model = parse_dispersion(cfg)
+    problem = nominal_problem(build_problem(cfg), model)
+    n_np = min(samples, max(numpy_samples, reference_samples))
+    problems = jax.vmap(lambda x: model.apply(problem, x))(model.sample_batch(jnp.arange(n_np)))
+    y0 = np.concatenate([np.asarray(problems.initial_state).T, np.zeros((1, n_np))])
+    tight = eqx.filter_jit(simulate)
+    settings = SolverSettings(dynamics=problem.settings.dynamics, rtol=1e-11, atol=1e-11,
+                              save_dt_s=problem.settings.save_dt_s)
+    k = min(reference_samples, n_np)
+    ref = np.stack([np.asarray(tight(eqx.tree_at(lambda q: q.settings, jax.tree.map(lambda a, i=i: a[i], problems),
+                                                 settings)).final_state[:3]) for i in range(k)], axis=1)
+    radius = float(problem.planet.radius_m)
+    err_cmd = position_error_m(cmd_final[:, :k], ref, radius)
+    print(f"    the command's landing points vs the rtol 1e-11 reference ({k} samples): max {np.max(err_cmd):.2f} m",
+          flush=True)
+
+    t_max = float(problem.termination.max_time_s)
+    best = None
+    for form, cls in (("spherical", NumpyApollo), ("cartesian", NumpyApolloCartesian)):
+        full = cls(problems, problem.termination)
+        dt_ok, err_ok = None, None
+        for dt in steps_s:  # largest first: the first step landing within landing_m
+            m = full.take(np.arange(k))
+            start = m.to_cartesian(y0[:, :k]) if form == "cartesian" else y0[:, :k]
+            final, _ = numpy_rk4(m, start, dt, t_max)
+            if form == "cartesian":
+                final = m.to_spherical(final)
+            err = float(np.max(position_error_m(final[:, :k], ref, radius)))  # NaN (a failure) rejects the step
+            if err <= landing_m:
+                dt_ok, err_ok = dt, err
+                break
+        if dt_ok is None:
+            print(f"    NumPy RK4 {form}: no step of {steps_s} lands within {landing_m:g} m", flush=True)
+            continue
+        start = full.to_cartesian(y0) if form == "cartesian" else y0
+        t0 = time.perf_counter()
+        numpy_rk4(full, start, dt_ok, t_max)
+        rate = n_np / (time.perf_counter() - t0)
+        print(f"    NumPy RK4 {form} state: largest step within {landing_m:g} m: {dt_ok:g} s (max {err_ok:.1f} m on "
+              f"{k} samples); {n_np} samples at {rate:.0f} samples/s -> {samples / rate:.1f} s for {samples}"
+              f"{' (extrapolated)' if n_np < samples else ''}", flush=True)
+        if best is None or rate > best[1]:
+            best = (form, rate)
+    if best is None:
+        return
+    numpy_s = samples / best[1]
+    for label, target in (("warm", 3.0), ("cold", 2.0)):
+        ratio = numpy_s / runs[label][0]
+        print(f"  dispersion whole command {label} vs NumPy RK4 ({best[0]}): {ratio:.2f}x   target >= {target:g}x "
+              f"({'met' if ratio >= target else 'NOT met'})", flush=True)
+    print(f"  dispersion command's own rate (warm, in-process): {summary.get('samples_per_second', float('nan')):.0f}"
+          f" samples/s = {summary.get('samples_per_second', float('nan')) / best[1]:.2f}x NumPy", flush=True)
 
 
 def _peer(script: str | None) -> None:
