@@ -12,7 +12,9 @@ shooting), built as ``edla-jax optimise`` builds it. In one process, on whatever
    ``n x iterations``; beside it the unbatched ``jit(scan_steps)`` of one problem alone
    (``batch.single_member``, the nominal entry), divided by ``iterations``. Compilation is
    excluded (ahead-of-time ``lower().compile()``, timed apart), each program is called
-   once to warm up, then ``--repeats`` times; the median is kept. ``ratio`` = batched per
+   once to warm up, then ``--repeats`` times, the batched calls alternating with calls
+   of the problem alone (both see the same load on a shared machine); the medians are
+   kept. ``ratio`` = batched per
    member / alone (target <= 1x: batching then pays for itself).
 2. **Where one iteration goes.** At the sizes of ``--breakdown-sizes`` (and alone), from
    the members' states after the scan above (mid-run iterates), each building block of
@@ -113,6 +115,22 @@ class Timed:
         return statistics.median(walls), out
 
 
+def time_pair(a: Timed, a_args: tuple, b: Timed, b_args: tuple, repeats: int) -> tuple[float, float, object]:
+    """Median wall seconds of ``a`` and of ``b``, their calls alternating (so both see the
+    same load on a shared machine), after one warm-up call each; and ``b``'s output."""
+    jax.block_until_ready(a.compiled(*a_args))
+    out = jax.block_until_ready(b.compiled(*b_args))
+    wa, wb = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(a.compiled(*a_args))
+        t1 = time.perf_counter()
+        out = jax.block_until_ready(b.compiled(*b_args))
+        wb.append(time.perf_counter() - t1)
+        wa.append(t1 - t0)
+    return statistics.median(wa), statistics.median(wb), out
+
+
 def qp_data(problem, solver, state):
     """The QP of the SQP step at ``state`` (the step's own preamble: the rows split,
     the Hessian approximation of the state, the step box). ``solver``, ``state``: the
@@ -203,7 +221,9 @@ def main() -> int:
             break
         vs = members_of(n)
         prog = Timed(scan_many, dyn, vs)
-        wall, (states, records) = prog.time(dyn, vs, repeats=args.repeats)
+        # The problem alone is timed again beside each size, alternating with it.
+        alone_n, wall, (states, records) = time_pair(alone, (dyn, v_alone), prog, (dyn, vs), args.repeats)
+        alone_it = alone_n / K
         final_states[n] = (vs, states)
         per = wall / (n * K)
         # Line-search halvings per iteration: the batch runs each iteration's line search
@@ -211,7 +231,8 @@ def main() -> int:
         halvings = np.asarray(records)[:, :, 1]  # (members, iterations)
         ls_max, ls_mean = float(np.mean(halvings.max(axis=0))), float(np.mean(halvings))
         flops_ratio = (prog.flops / n / alone.flops) if prog.flops and alone.flops else None
-        row = {"wall_s": wall, "per_member_iteration_s": per, "ratio": per / alone_it, "compile_s": prog.compile_s,
+        row = {"wall_s": wall, "per_member_iteration_s": per, "alone_per_iteration_s": alone_it,
+               "ratio": per / alone_it, "compile_s": prog.compile_s,
                "line_search_halvings_max_mean": [ls_max, ls_mean], "flops_per_member_ratio": flops_ratio}
         results["sizes"][str(n)] = row
         fr = f"{flops_ratio:.2f}" if flops_ratio is not None else "n/a"
@@ -239,54 +260,62 @@ def main() -> int:
         return lambda d, vs, ss: jax.vmap(lambda v, s: fn(d, v, s))(vs, ss)
 
     blocks = ("jacobian", "flight", "qp", "step")
-    sizes = [("alone", None)] + [(n, n) for n in args.breakdown_sizes if n in final_states]
+    singles = {"jacobian": jac_one, "flight": flight_one, "step": step_one}
+
+    def trials_of(records) -> float:
+        # Flights of a step's line search: 1 + halvings (+1 when the second-order
+        # correction was tried: not in the record, so not counted); batched, the most
+        # any member needed.
+        return 1.0 + float(np.max(np.asarray(records)[..., 1]))
+
+    def rest_of(row) -> float:
+        return row["step"] - row["jacobian"] - row["qp"] - row["trials"] * row["flight"]
+
+    def show(label, row):
+        fl = ", ".join(f"{row['flops_per_member'][b]:.2e}" if row["flops_per_member"][b] else "n/a" for b in blocks)
+        print(f"{label:>7}  " + "  ".join(f"{1e3 * row[b]:>9.3f}" for b in blocks)
+              + f"  {row['trials']:>6.0f}  {1e3 * row['rest']:>7.3f}"
+              f"  {1e3 * (row['jacobian'] + row['trials'] * row['flight']):>19.3f}  {fl}", flush=True)
+
+    todo = [n for n in args.breakdown_sizes if n in final_states]
     missing = [n for n in args.breakdown_sizes if n not in final_states]
     if missing:
         print(f"(breakdown sizes {missing} skipped: not among the sizes measured)")
-    print(f"\nwhere one SQP iteration goes, ms per member (from the iterates after {K} iterations):")
-    print(f"{'members':>7}  " + "  ".join(f"{b:>9}" for b in blocks) + f"  {'trials':>6}  {'rest':>7}  "
-          f"{'jac+trials x flight':>19}  flops/member jac, flight, qp, step")
-    alone_row = None
-    for label, n in sizes:
+    if todo and not out_of_time():
+        print(f"\nwhere one SQP iteration goes, ms per member (from the iterates after {K} iterations; each size's "
+              f"blocks timed alternating with the same blocks of the problem alone):")
+        print(f"{'members':>7}  " + "  ".join(f"{b:>9}" for b in blocks) + f"  {'trials':>6}  {'rest':>7}  "
+              f"{'jac+trials x flight':>19}  flops/member jac, flight, qp, step")
+        one_args = (dyn, v_alone, alone_state)
+        one = {name: Timed(fn, *one_args) for name, fn in singles.items()}
+        one_data = jax.block_until_ready(jax.jit(qp_data_one)(*one_args))
+        one["qp"] = Timed(qp_one, one_data)
+        one_in = {**{name: one_args for name in singles}, "qp": (one_data,)}
+    for n in todo:
         if out_of_time():
             print("(time limit: the rest of the breakdown not run)")
             break
-        if n is None:
-            v, s = v_alone, alone_state
-            fns = {"jacobian": jac_one, "flight": flight_one, "step": step_one}
-            data_fn, qp_fn, per_n = qp_data_one, qp_one, 1
-        else:
-            v, s = final_states[n]
-            fns = {"jacobian": batched(jac_one), "flight": batched(flight_one), "step": batched(step_one)}
-            data_fn, qp_fn, per_n = batched(qp_data_one), jax.vmap(qp_one), n
-        row, flops = {}, {}
-        for name in ("jacobian", "flight", "step"):
-            t = Timed(fns[name], dyn, v, s)
-            wall, out = t.time(dyn, v, s, repeats=args.repeats)
-            row[name] = wall / per_n
-            flops[name] = t.flops / per_n if t.flops else None
+        vs, ss = final_states[n]
+        many_args = (dyn, vs, ss)
+        many = {name: Timed(batched(fn), *many_args) for name, fn in singles.items()}
+        data = jax.block_until_ready(jax.jit(batched(qp_data_one))(*many_args))
+        many["qp"] = Timed(jax.vmap(qp_one), data)
+        many_in = {**{name: many_args for name in singles}, "qp": (data,)}
+        row_one, row = {}, {}
+        for name in blocks:
+            wa, wb, out = time_pair(one[name], one_in[name], many[name], many_in[name], args.repeats)
+            row_one[name], row[name] = wa, wb / n
             if name == "step":
-                # Flights of this step's line search: 1 + halvings (+1 when the second-order
-                # correction was tried: not in the record, so not counted).
-                k = np.asarray(out[1])[..., 1]
-                trials = 1.0 + float(np.max(k))
-        data = jax.block_until_ready(jax.jit(data_fn)(dyn, v, s))
-        t = Timed(qp_fn, data)
-        wall, _ = t.time(data, repeats=args.repeats)
-        row["qp"], flops["qp"] = wall / per_n, (t.flops / per_n if t.flops else None)
-        row["trials"] = trials
-        row["rest"] = row["step"] - row["jacobian"] - row["qp"] - trials * row["flight"]
-        row["flops_per_member"] = flops
-        results["breakdown"][str(label)] = row
-        if n is None:
-            alone_row = row
-        fl = ", ".join(f"{flops[b]:.2e}" if flops[b] else "n/a" for b in blocks)
-        print(f"{label:>7}  " + "  ".join(f"{1e3 * row[b]:>9.3f}" for b in blocks)
-              + f"  {trials:>6.0f}  {1e3 * row['rest']:>7.3f}  {1e3 * (row['jacobian'] + trials * row['flight']):>19.3f}"
-              f"  {fl}", flush=True)
-        if alone_row is not None and n is not None:
-            print(f"{'':>7}  " + "  ".join(f"{row[b] / alone_row[b]:>8.2f}x" for b in blocks)
-                  + "   (batched per member / alone)")
+                row["trials"] = trials_of(out[1])
+                row_one["trials"] = trials_of(jax.block_until_ready(one["step"].compiled(*one_args))[1])
+        row_one["flops_per_member"] = {b: one[b].flops for b in blocks}
+        row["flops_per_member"] = {b: (many[b].flops / n if many[b].flops else None) for b in blocks}
+        row_one["rest"], row["rest"] = rest_of(row_one), rest_of(row)
+        results["breakdown"][str(n)] = {"batched": row, "alone": row_one}
+        show("alone", row_one)
+        show(str(n), row)
+        print(f"{'':>7}  " + "  ".join(f"{row[b] / row_one[b]:>8.2f}x" for b in blocks)
+              + "   (batched per member / alone)", flush=True)
     results["load_after"] = _load()
     results["wall_s"] = time.perf_counter() - start
     print(f"\nafter: {results['load_after']}; this run {results['wall_s']:.0f} s")
