@@ -134,7 +134,7 @@ def main() -> None:
     print(f"after: {_load()}")
 
 
-def dispersion_section(samples: int, scratch: Path, env: dict, tree: Path = ROOT, numpy_samples: int = 20_000,
+def dispersion_section(samples: int, scratch: Path, env: dict, tree: Path = ROOT, numpy_samples: int | None = None,
                        reference_samples: int = 20, steps_s: tuple[float, ...] = (32.0, 16.0, 8.0, 4.0, 2.0, 1.0, 0.5, 0.25),
                        landing_m: float = 100.0) -> None:
     """The whole ``edla-jax dispersion`` command on a config without an ``integrator`` key,
@@ -192,7 +192,7 @@ def dispersion_section(samples: int, scratch: Path, env: dict, tree: Path = ROOT
     cfg = ej.load_config(config)
     spec, model = parse_dispersion(cfg)
     problem = nominal_problem(build_problem(cfg), model)
-    n_np = min(samples, max(numpy_samples, reference_samples))
+    n_np = samples if numpy_samples is None else min(samples, max(numpy_samples, reference_samples))
     problems = jax.vmap(lambda x: model.apply(problem, x))(model.sample_batch(jnp.arange(n_np)))
     y0 = np.concatenate([np.asarray(problems.initial_state).T, np.zeros((1, n_np))])
     tight = eqx.filter_jit(simulate)
@@ -220,6 +220,7 @@ def dispersion_section(samples: int, scratch: Path, env: dict, tree: Path = ROOT
             err = float(np.max(position_error_m(final[:, :k], ref, radius)))  # NaN (a failure) rejects the step
             if err <= landing_m:
                 dt_ok, err_ok = dt, err
+                same = float(np.max(position_error_m(final[:, :k], cmd_final[:, :k], radius)))
                 break
         if dt_ok is None:
             print(f"    NumPy RK4 {form}: no step of {steps_s} lands within {landing_m:g} m", flush=True)
@@ -229,7 +230,7 @@ def dispersion_section(samples: int, scratch: Path, env: dict, tree: Path = ROOT
         numpy_rk4(full, start, dt_ok, t_max)
         rate = n_np / (time.perf_counter() - t0)
         print(f"    NumPy RK4 {form} state: largest step within {landing_m:g} m: {dt_ok:g} s (max {err_ok:.1f} m on "
-              f"{k} samples); {n_np} samples at {rate:.0f} samples/s -> {samples / rate:.1f} s for {samples}"
+              f"{k} samples; {same:.2g} m from the command's at the same samples); {n_np} samples at {rate:.0f} samples/s -> {samples / rate:.1f} s for {samples}"
               f"{' (extrapolated)' if n_np < samples else ''}", flush=True)
         if best is None or rate > best[1]:
             best = (form, rate)
