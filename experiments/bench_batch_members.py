@@ -43,7 +43,9 @@ shooting), built as ``edla-jax optimise`` builds it. In one process, on whatever
     python experiments/bench_batch_members.py --sizes 1 32 256 1000 --breakdown-sizes 100 1000 --time-limit 420
 
 Members of a batch of ``n``: ``n`` of the config's 100 members evenly spread over its grid
-(``n`` <= 100), or the 100 repeated (``n`` > 100). ``--time-limit`` stops before a size
+(``n`` <= 100), or the 100 repeated (``n`` > 100); every batch holds the member solved
+alone (so the batch of 1 is that problem vmapped). The breakdown's blocks are timed over
+21 calls (12 with ``--quick``), alternating with the problem alone's. ``--time-limit`` stops before a size
 that would start past it (what was measured is still printed). ``--json PATH`` writes
 every number.
 """
@@ -193,6 +195,8 @@ def main() -> int:
     def members_of(n: int) -> jnp.ndarray:
         m = values_all.shape[0]
         idx = np.round(np.linspace(0, m - 1, n)).astype(int) if n <= m else np.arange(n) % m
+        if spec.single_member not in idx:  # every batch holds the problem solved alone
+            idx[np.argmin(np.abs(idx - spec.single_member))] = spec.single_member
         return jnp.asarray(values_all[idx])
 
     def scan_one(d, v):
@@ -207,10 +211,11 @@ def main() -> int:
     alone = Timed(scan_one, dyn, v_alone)
     alone_s, (alone_state, alone_records) = alone.time(dyn, v_alone, repeats=args.repeats)
     alone_it = alone_s / K
+    alone_ls = float(np.mean(np.asarray(alone_records)[:, 1]))
     results["alone"] = {"wall_s": alone_s, "per_iteration_s": alone_it, "compile_s": alone.compile_s,
-                        "flops": alone.flops}
-    print(f"\none problem alone (member {spec.single_member}): {1e3 * alone_it:.2f} ms per iteration "
-          f"(compile {alone.compile_s:.1f} s)")
+                        "flops": alone.flops, "line_search_halvings_mean": alone_ls}
+    print(f"\none problem alone (member {spec.single_member}): {1e3 * alone_it:.2f} ms per iteration, "
+          f"{alone_ls:.2f} line-search halvings per iteration (compile {alone.compile_s:.1f} s)")
     header = (f"{'members':>7}  {'batch call s':>12}  {'ms / member / it':>16}  {'alone ms / it':>13}  "
               f"{'ratio':>6}  {'ls max/mean':>11}  {'flops ratio':>11}  {'compile s':>9}")
     print("\n" + header)
@@ -291,6 +296,9 @@ def main() -> int:
         one_data = jax.block_until_ready(jax.jit(qp_data_one)(*one_args))
         one["qp"] = Timed(qp_one, one_data)
         one_in = {**{name: one_args for name in singles}, "qp": (one_data,)}
+    # A block takes milliseconds: more calls than the scans' for a median that holds on a
+    # loaded machine.
+    block_repeats = max(args.repeats, 4 * args.repeats if args.quick else 21)
     for n in todo:
         if out_of_time():
             print("(time limit: the rest of the breakdown not run)")
@@ -303,7 +311,7 @@ def main() -> int:
         many_in = {**{name: many_args for name in singles}, "qp": (data,)}
         row_one, row = {}, {}
         for name in blocks:
-            wa, wb, out = time_pair(one[name], one_in[name], many[name], many_in[name], args.repeats)
+            wa, wb, out = time_pair(one[name], one_in[name], many[name], many_in[name], block_repeats)
             row_one[name], row[name] = wa, wb / n
             if name == "step":
                 row["trials"] = trials_of(out[1])

@@ -185,6 +185,12 @@ def dispersion_section(samples: int, scratch: Path, env: dict, tree: Path = ROOT
           f"landing within {sel.get('worst_landing_difference_m')} m, peaks within "
           f"{sel.get('worst_peak_relative_difference')} of the adaptive solver on {sel.get('checked_samples')} samples)",
           flush=True)
+    for label in ("cold", "warm"):
+        s_ = runs[label][2]
+        print(f"    {label}: in-process {s_.get('total_wall_time_s', float('nan')):.1f} s of the command's "
+              f"{runs[label][0]:.1f} s (step selection {s_['integrator_selection'].get('wall_time_s', 0.0):.1f} s, "
+              f"first batch {s_.get('first_batch_s') or float('nan'):.1f} s, "
+              f"{s_.get('samples_per_second_after_first_batch') or float('nan'):.0f} samples/s after it)", flush=True)
     with np.load(scratch / "dispersion_warm" / "samples.npz") as f:
         cmd_final = np.stack([f[k] for k in ("final_h_m", "final_lon_rad", "final_lat_rad")])
 
@@ -226,21 +232,23 @@ def dispersion_section(samples: int, scratch: Path, env: dict, tree: Path = ROOT
             print(f"    NumPy RK4 {form}: no step of {steps_s} lands within {landing_m:g} m", flush=True)
             continue
         start = full.to_cartesian(y0) if form == "cartesian" else y0
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         numpy_rk4(full, start, dt_ok, t_max)
         rate = n_np / (time.perf_counter() - t0)
+        cpu_s = (time.process_time() - c0) * samples / n_np
         print(f"    NumPy RK4 {form} state: largest step within {landing_m:g} m: {dt_ok:g} s (max {err_ok:.1f} m on "
               f"{k} samples; {same:.2g} m from the command's at the same samples); {n_np} samples at {rate:.0f} samples/s -> {samples / rate:.1f} s for {samples}"
-              f"{' (extrapolated)' if n_np < samples else ''}", flush=True)
+              f"{' (extrapolated)' if n_np < samples else ''}, cpu {cpu_s:.1f} s", flush=True)
         if best is None or rate > best[1]:
-            best = (form, rate)
+            best = (form, rate, cpu_s)
     if best is None:
         return
     numpy_s = samples / best[1]
     for label, target in (("warm", 3.0), ("cold", 2.0)):
         ratio = numpy_s / runs[label][0]
-        print(f"  dispersion whole command {label} vs NumPy RK4 ({best[0]}): {ratio:.2f}x   target >= {target:g}x "
-              f"({'met' if ratio >= target else 'NOT met'})", flush=True)
+        print(f"  dispersion whole command {label} vs NumPy RK4 ({best[0]}): {ratio:.2f}x wall, "
+              f"{best[2] / runs[label][1]:.2f}x cpu   target >= {target:g}x ({'met' if ratio >= target else 'NOT met'})",
+              flush=True)
     print(f"  dispersion command's own rate (warm, in-process): {summary.get('samples_per_second', float('nan')):.0f}"
           f" samples/s = {summary.get('samples_per_second', float('nan')) / best[1]:.2f}x NumPy", flush=True)
 
