@@ -39,7 +39,7 @@ shooting), built as ``edla-jax optimise`` builds it. In one process, on whatever
    counted once) of each program is printed beside its time where XLA gives one.
 
     python experiments/bench_batch_members.py                 # sizes 1 4 8 32 100, 10 iterations
-    python experiments/bench_batch_members.py --quick         # sizes 1 4 8, 3 iterations (~2 min on 2 cores)
+    python experiments/bench_batch_members.py --quick         # sizes 1 4 8, 3 iterations (2-3 min on 2 shared cores)
     python experiments/bench_batch_members.py --sizes 1 32 256 1000 --breakdown-sizes 100 1000 --time-limit 420
 
 Members of a batch of ``n``: ``n`` of the config's 100 members evenly spread over its grid
