@@ -33,7 +33,7 @@ from typing import Any
 
 import jax
 
-__all__ = ["cache_directory", "compile_cached"]
+__all__ = ["cache_directory", "call_cached", "compile_cached"]
 
 
 def cache_directory() -> Path | None:
@@ -166,6 +166,20 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
         return jax.tree_util.tree_unflatten(out_treedef, out)
 
     return call
+
+
+def call_cached(fn: Callable, jitted: Callable, *args, name: str):
+    """``fn(*args)`` through the kept executable where the cache is on (a repeated command
+    loads the compiled program instead of tracing it; for a program called once or a few
+    times per process: each call reads the file), else ``jitted(*args)`` (``fn`` jitted at
+    the caller's module, so that repeated calls reuse its trace). Arguments with a
+    non-array leaf (which ``eqx.filter_jit`` would treat as static) take the plain path:
+    the cache's key knows arrays and static fields only."""
+    import equinox as eqx
+
+    if cache_directory() is None or not all(eqx.is_array(leaf) for leaf in jax.tree_util.tree_leaves(args)):
+        return jitted(*args)
+    return compile_cached(fn, args, name=name)(*args)
 
 
 def _sentinels() -> dict[str, object]:

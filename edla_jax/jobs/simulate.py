@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..config import Config, build_phased_problem, build_problem, resolved
+from ..dispersion import call_cached
 from ..guidance import GuidedFlight
 from ..io import outcome_summary, trajectory_arrays
 from ..simulation import STATUS_NAMES, PhasedTrajectory, Trajectory, simulate, simulate_phases
@@ -29,19 +30,6 @@ __all__ = ["SimulationResult", "flight_summary", "run_simulate"]
 
 _simulate_jit = eqx.filter_jit(simulate)
 _simulate_phases_jit = eqx.filter_jit(simulate_phases)
-
-
-def _fly(program, jitted, problem, name: str):
-    """``program(problem)`` through the on-disk executable cache where the CLI has turned
-    it on (a repeated command loads the compiled flight instead of tracing diffrax, which
-    costs more than the flight and the compilation together), else through ``jitted``.
-    A problem with a non-array leaf (which ``jitted`` would treat as static) takes the
-    plain path: the cache's key knows arrays and static fields only."""
-    from ..dispersion import cache_directory, compile_cached
-
-    if cache_directory() is None or not all(eqx.is_array(leaf) for leaf in jax.tree_util.tree_leaves(problem)):
-        return jitted(problem)
-    return compile_cached(program, (problem,), name=name)(problem)
 
 
 @dataclass(frozen=True)
@@ -68,7 +56,7 @@ def run_simulate(config: Config) -> SimulationResult:
                                 history=run.history)
     problem = build_problem(config)
     start = time.perf_counter()
-    traj = jax.block_until_ready(_fly(simulate, _simulate_jit, problem, "simulate"))
+    traj = jax.block_until_ready(call_cached(simulate, _simulate_jit, problem, name="simulate"))
     wall = time.perf_counter() - start
     arrays = trajectory_arrays(traj)
     _add_geodetic(problem.planet, arrays)
@@ -153,7 +141,7 @@ def phased_summary(traj: PhasedTrajectory, summary: dict) -> dict:
 def _run_phased(config: Config) -> SimulationResult:
     problem = build_phased_problem(config)
     start = time.perf_counter()
-    traj = jax.block_until_ready(_fly(simulate_phases, _simulate_phases_jit, problem, "simulate-phases"))
+    traj = jax.block_until_ready(call_cached(simulate_phases, _simulate_phases_jit, problem, name="simulate-phases"))
     wall = time.perf_counter() - start
     radius = float(problem.entry.planet.radius_m)
     arrays = trajectory_arrays(traj)

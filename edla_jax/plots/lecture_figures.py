@@ -39,7 +39,7 @@ import numpy as np
 from ..dynamics import SpecificForce, nonrotating, rotating
 from ..models import EARTH, ConstantAero, NoHeating, Planet, Propulsion, Vacuum, Vehicle
 from ..models.constants import G0_STANDARD_MPS2
-from ..simulation import EntryProblem, SolverSettings, Termination, constant_controls
+from ..simulation import EntryProblem, SolverSettings, Termination, constant_controls, simulate
 from ..theory import entry_theory as et
 from ..theory import ideal_velocity_increment_mps
 from ..theory.entry_theory import numeric as nm
@@ -90,12 +90,21 @@ class NumericalOverlays:
     terms: dict[str, np.ndarray] = field(default_factory=dict)  # Fig. 1.1: v/v_orb and terms / g
 
 
+def _simulate_batch(stacked):
+    """The overlays' flights, vmapped; a repeated ``edla-jax figures`` loads the compiled
+    program instead of tracing the adaptive solver again (the kept executables of
+    :func:`edla_jax.dispersion.call_cached`, where the command line turned the cache on)."""
+    from ..dispersion import call_cached
+
+    return call_cached(jax.vmap(simulate), nm.simulate_batch, stacked, name="figures-overlay")
+
+
 def _glide_histories(lift_to_drag: tuple[float, ...], save_dt_s: float = 4.0) -> dict[float, dict[str, np.ndarray]]:
     problems = []
     for e in lift_to_drag:
         h, v, gam = nm.equilibrium_glide_state(0.95, e, 300.0)
         problems.append(nm.glide_problem(e, h, v, gam, final_speed_mps=800.0, max_time_s=12000.0, save_dt_s=save_dt_s))
-    traj = nm.simulate_batch(nm.stack_problems(problems))
+    traj = _simulate_batch(nm.stack_problems(problems))
     return {e: nm.nondimensional_history(nm.unstack(traj, i), p) for i, (e, p) in enumerate(zip(lift_to_drag, problems))}
 
 
@@ -105,7 +114,7 @@ def _ballistic_histories(gammas_deg: tuple[float, ...], save_dt_s: float = 0.25)
                              final_speed_mps=0.03 * BALLISTIC_SPEED_MPS, max_time_s=2500.0, save_dt_s=save_dt_s)
         for g in gammas_deg
     ]
-    traj = nm.simulate_batch(nm.stack_problems(problems))
+    traj = _simulate_batch(nm.stack_problems(problems))
     return {g: nm.nondimensional_history(nm.unstack(traj, i), p) for i, (g, p) in enumerate(zip(gammas_deg, problems))}
 
 
@@ -132,7 +141,7 @@ def _rocket_burns(structural_ratios: tuple[float, ...], payload_ratios: np.ndarr
                 settings=SolverSettings(dynamics="flat", rtol=1e-10, atol=1e-10, save_dt_s=10.0),
             ))
             cases.append((eps, lam))
-    traj = nm.simulate_batch(nm.stack_problems(problems))
+    traj = _simulate_batch(nm.stack_problems(problems))
     dv = (np.asarray(traj.final_state)[:, 3] - v0) / (G0_STANDARD_MPS2 * isp)
     out: dict[float, tuple[np.ndarray, np.ndarray]] = {}
     for eps in structural_ratios:
