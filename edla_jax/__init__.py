@@ -27,16 +27,19 @@ from importlib.metadata import PackageNotFoundError as _NotFound
 from importlib.metadata import version as _version
 from typing import TYPE_CHECKING
 
-# JAX itself is not imported here: ``edla-jax --help`` and the command line's argument
-# parsing import this package and must answer without JAX's start-up. A JAX imported
-# already is switched to float64 now; otherwise a one-shot import hook does it as soon as
-# JAX's own import completes, before any array can be made.
+# JAX itself is not imported here: ``edla-jax --help``, the command line's argument
+# parsing and its config checks import this package and must answer without JAX's
+# start-up. What must be set on JAX (float64 here; the command line's compile notices)
+# is set at once on a JAX imported already, otherwise by a one-shot import hook as soon
+# as JAX's own import completes, before any array can be made.
+
+_ON_JAX_IMPORT: list = []  # callbacks waiting for JAX's import, in registration order
 
 
-class _Float64WhenJaxLoads:
+class _WhenJaxLoads:
     """A :data:`sys.meta_path` finder that only watches for ``import jax``: it removes
     itself, lets the usual finders locate JAX, and wraps that loader's ``exec_module`` so
-    that ``jax_enable_x64`` is set right after JAX's ``__init__`` has run."""
+    that the waiting callbacks run right after JAX's ``__init__`` has."""
 
     @classmethod
     def find_spec(cls, fullname, path=None, target=None):
@@ -53,17 +56,28 @@ class _Float64WhenJaxLoads:
 
         def exec_module(module):
             run(module)
-            module.config.update("jax_enable_x64", True)
+            waiting = list(_ON_JAX_IMPORT)
+            _ON_JAX_IMPORT.clear()
+            for callback in waiting:
+                callback(module)
 
         spec.loader.exec_module = exec_module
         return spec
 
 
-if _os.environ.get("EDLA_JAX_FLOAT32", "") not in ("1", "true", "yes"):
+def on_jax_import(callback) -> None:
+    """Call ``callback(jax)`` once JAX is imported: now if it is, else as soon as its
+    import completes (callbacks run in the order they were given, once each)."""
     if "jax" in _sys.modules:
-        _sys.modules["jax"].config.update("jax_enable_x64", True)
-    elif _Float64WhenJaxLoads not in _sys.meta_path:
-        _sys.meta_path.insert(0, _Float64WhenJaxLoads)
+        callback(_sys.modules["jax"])
+        return
+    _ON_JAX_IMPORT.append(callback)
+    if _WhenJaxLoads not in _sys.meta_path:
+        _sys.meta_path.insert(0, _WhenJaxLoads)
+
+
+if _os.environ.get("EDLA_JAX_FLOAT32", "") not in ("1", "true", "yes"):
+    on_jax_import(lambda jax: jax.config.update("jax_enable_x64", True))
 
 if TYPE_CHECKING:
     from .models import EARTH as EARTH

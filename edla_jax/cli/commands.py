@@ -1,7 +1,8 @@
 """The handlers of the ``edla-jax`` commands: validate, run the job, write, draw, report.
 
 Each handler validates its config first (a bad one raises
-:class:`~edla_jax.config.ConfigError` before anything runs or is written), calls its job
+:class:`~edla_jax.config.ConfigError` before anything runs or is written, and before
+JAX is imported: nothing numeric is imported at the top of this module), calls its job
 (:mod:`edla_jax.jobs`), writes the files atomically (:class:`~edla_jax.io.ResultWriter`)
 and prints a one-paragraph report. The jobs and plots are imported where they are used, so
 that a command pays only for what it runs.
@@ -30,7 +31,6 @@ from ..config import (
     robust_options,
 )
 from ..io import ResultWriter
-from ..simulation import TrajectoryStatus
 
 __all__ = [
     "command_ascent",
@@ -81,6 +81,8 @@ def _write_trajectory(out: ResultWriter, arrays, summary, config_path, target=No
 
 
 def _status_text(name: str) -> str:
+    from ..simulation import TrajectoryStatus
+
     try:
         return TrajectoryStatus[name].message
     except KeyError:

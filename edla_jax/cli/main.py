@@ -32,23 +32,37 @@ def _one_cpu_device_per_core() -> None:
     os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores}".strip()
 
 
+#: JAX's options of its persistent cache, read from these environment variables when JAX
+#: is imported: the folder, and the smallest compile time and entry size kept. Cache
+#: even the quickest compiles: a command runs dozens of small eager operations (config
+#: building, post-processing), each compiled once per process, and reading one back is
+#: cheaper than compiling it.
+_CACHE_OPTIONS = {"JAX_COMPILATION_CACHE_DIR": None, "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": 0.0,
+                  "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": 0}
+
+
 def _enable_compilation_cache() -> bool:
     """JAX's persistent compilation cache: a repeated run of a command skips XLA
     compilation, which dominates the wall time of short optimisations and small
     dispersions. ``EDLA_JAX_CACHE_DIR`` moves it; ``EDLA_JAX_CACHE_DIR=off`` turns it off.
-    Returns whether the cache is on."""
+    Returns whether the cache is on.
+
+    JAX is not imported for this: its options are set in the environment, which JAX reads
+    when it is imported (a command that stops at a config error never starts JAX); an
+    option the user set there is left alone. A JAX imported already is configured
+    directly."""
     where = os.environ.get("EDLA_JAX_CACHE_DIR", str(Path.home() / ".cache" / "edla_jax" / "xla"))
     if where.lower() in ("off", "none", "0", ""):
         return False
-    import jax
-
+    values = {name: where if value is None else value for name, value in _CACHE_OPTIONS.items()}
+    jax = sys.modules.get("jax")
+    if jax is None:
+        for name, value in values.items():
+            os.environ.setdefault(name, str(value))
+        return True
     try:
-        jax.config.update("jax_compilation_cache_dir", where)
-        # Cache even the quickest compiles: a command runs dozens of small eager
-        # operations (config building, post-processing), each compiled once per process,
-        # and reading one back is cheaper than compiling it.
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+        for name, value in values.items():
+            jax.config.update(name.lower(), value)
     except Exception:  # an old JAX without these options: run without the cache
         return False
     return True
@@ -131,10 +145,20 @@ class _CompileNotice:
             self._say(f"edla-jax: compiled {self._readable(name)} in {duration_s:.1f} s")
 
     def install(self) -> None:
-        import jax.monitoring
+        """Listen to JAX's compile events: at once if JAX is imported, else as soon as it
+        is (a command that stops before JAX starts installs nothing)."""
+        from .. import on_jax_import
 
-        jax.monitoring.register_scalar_listener(self.started)
-        jax.monitoring.register_event_duration_secs_listener(self.finished)
+        on_jax_import(self._listen)
+
+    def _listen(self, jax) -> None:
+        try:
+            import jax.monitoring
+
+            jax.monitoring.register_scalar_listener(self.started)
+            jax.monitoring.register_event_duration_secs_listener(self.finished)
+        except Exception:  # a JAX without these monitoring events: no notices
+            pass
 
 
 def _handler(function: str):

@@ -5,7 +5,9 @@ the robust and batched problems, the ascent and staging inputs.
 
 This is the one place that knows TOML and pydantic. It may import every numeric layer
 (:mod:`edla_jax.models` ... :mod:`edla_jax.dispersion`); never the files, plots or command
-line.
+line. The schemas and their checks import none of them (the names they check against
+come from :mod:`edla_jax.names`): a config is read and validated without starting JAX, and
+each builder imports the numeric modules it builds from where it builds.
 """
 
 from .ascent import AscentFileConfig as AscentFileConfig
@@ -28,6 +30,7 @@ from .dispersion import dispersion_of as dispersion_of
 from .dispersion import limits_of as limits_of
 from .dispersion import model_of as model_of
 from .dispersion import parse_dispersion as parse_dispersion
+from .dispersion import read_dispersion_spec as read_dispersion_spec
 from .dispersion import stop_rule_of as stop_rule_of
 from .dispersion import success_codes_of as success_codes_of
 from .entry import MAX_SAVED_POINTS as MAX_SAVED_POINTS
@@ -54,6 +57,7 @@ from .guidance import GuidanceConfig as GuidanceConfig
 from .guidance import guidance_of as guidance_of
 from .guidance import guidance_target as guidance_target
 from .guidance import parse_guidance as parse_guidance
+from .guidance import read_guidance as read_guidance
 from .guidance import resolved_guidance as resolved_guidance
 from .optimise import FINAL_KEYS as FINAL_KEYS
 from .optimise import OptimisationSpec as OptimisationSpec

@@ -19,19 +19,19 @@ from __future__ import annotations
 import math
 import sys
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
-import jax.numpy as jnp
 from pydantic import Field, model_validator
 
-from ..optimise import AscentTarget
-from ..simulation import AscentProblem, AscentSettings, Guidance, Schedule, Stage
-from ..theory import PROPELLANTS, StagingConstraints
+from ..names import PROPELLANT_NAMES
 from .entry import AeroConfig, AtmosphereConfig, DynamicsConfig, PlanetConfig, aero_of, build_atmosphere, build_planet
 from .errors import ConfigError
 from .files import read_toml
 from .table_files import expand_atmosphere_file, expand_table_files
 from .schema import MAX_ITERATIONS, MAX_STEP_BUDGET, BadValue, FileConfig, MissingFor, Table, validate_file
+
+if TYPE_CHECKING:
+    from ..simulation import AscentProblem
 
 __all__ = [
     "AscentFileConfig",
@@ -50,7 +50,7 @@ class StageConfig(Table):
 
     name: str | None = None
     isp_s: float | None = Field(None, gt=0)
-    propellant: Literal[tuple(PROPELLANTS)] | None = None  # Table 3.1 preset for isp_s
+    propellant: Literal[PROPELLANT_NAMES] | None = None  # Table 3.1 preset for isp_s
     structural_ratio: float | None = Field(None, gt=0, lt=1)
     thrust_N: float | None = Field(None, gt=0)
     propellant_kg: float | None = Field(None, gt=0)
@@ -85,6 +85,8 @@ class StageConfig(Table):
 
     @property
     def isp(self) -> float:
+        from ..theory import PROPELLANTS
+
         return self.isp_s if self.isp_s is not None else PROPELLANTS[self.propellant].isp_s
 
     @property
@@ -280,6 +282,7 @@ def build_staging_constraints(cfg: AscentFileConfig):
     stages = cfg.stages
     if not any(getattr(s, key) is not None for s in stages for key in _STAGING_LIMITS):
         return None
+    from ..theory import StagingConstraints
 
     def column(key, absent):
         return [getattr(s, key) if getattr(s, key) is not None else absent for s in stages]
@@ -315,6 +318,10 @@ def _require_ascent(cfg: AscentFileConfig) -> None:
 def build_ascent_problem(cfg: AscentFileConfig) -> AscentProblem:
     """The :class:`~edla_jax.simulation.AscentProblem` a config describes."""
     _require_ascent(cfg)
+    import jax.numpy as jnp
+
+    from ..simulation import AscentProblem, AscentSettings, Guidance, Schedule, Stage
+
     planet = build_planet(cfg)
     stages = tuple(
         Stage(
@@ -357,6 +364,10 @@ def build_ascent_target(cfg: AscentFileConfig):
     t = cfg.target
     if t is None:
         return None
+    import jax.numpy as jnp
+
+    from ..optimise import AscentTarget
+
     return AscentTarget(
         altitude_m=jnp.asarray(t.altitude_m, float), flight_path_rad=jnp.asarray(math.radians(t.flight_path_deg), float),
         dynamic_pressure_weight=t.dynamic_pressure_weight, acceleration_weight=t.acceleration_weight,

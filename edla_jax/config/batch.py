@@ -20,18 +20,20 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from pydantic import Field
 
-from ..dispersion import DispersionKeyError
-from ..optimise import BATCH_KEYS, BatchProblem, TrajectoryOptimisation, build_batch
+from ..names import BATCH_KEYS
 from .dispersion import config_nominal_inputs
 from .entry import Config
 from .errors import ConfigError
 from .optimise import read_optimise_tables
 from .schema import Table, validate_model
+
+if TYPE_CHECKING:
+    from ..optimise import BatchProblem, TrajectoryOptimisation
 
 __all__ = ["MAX_MEMBERS", "BatchSpec", "BatchTable", "batch_problem_of", "build_batch_problem", "parse_batch"]
 
@@ -158,6 +160,9 @@ def parse_batch(cfg: Config) -> BatchSpec:
 def batch_problem_of(cfg: Config, spec: BatchSpec, optimisation: TrajectoryOptimisation) -> BatchProblem:
     """The :class:`~edla_jax.optimise.BatchProblem` of a config's optimisation over its
     ``[batch]`` keys (the member values written as the file states the nominal ones)."""
+    from ..dispersion import DispersionKeyError
+    from ..optimise import build_batch
+
     try:
         return build_batch(optimisation, spec.keys, entry_frame=cfg.initial.frame,
                            entry_position="radius" if cfg.initial.radius_m is not None else "altitude",

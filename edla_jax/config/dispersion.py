@@ -10,33 +10,20 @@ file gives them (in the config's ``initial.frame``, at its altitude or radius).
 from __future__ import annotations
 
 import os
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from pydantic import Field, model_validator
 
-from ..dispersion import (
-    OUTCOME_LIMITS,
-    OUTCOME_NAMES,
-    DensityPerturbation,
-    Dispersion,
-    DispersionKeyError,
-    DispersionModel,
-    LogNormal,
-    MultivariateNormal,
-    Normal,
-    PercentileStop,
-    TruncatedNormal,
-    Uniform,
-    WindPerturbation,
-    build_dispersion_model,
-    success_statuses,
-)
-from ..simulation import STATUS_NAMES, EntryProblem
+from ..names import OUTCOME_LIMITS, OUTCOME_NAMES, STATUS_NAMES
 from .entry import Config, build_problem, build_termination, require_simple_environment
 from .errors import ConfigError
 from .schema import MAX_BATCH_SIZE, MAX_RK4_STEPS, MAX_SAMPLES, MAX_SEED, Table, validate_model
+
+if TYPE_CHECKING:
+    from ..dispersion import Dispersion, DispersionModel, PercentileStop
+    from ..simulation import EntryProblem
 
 __all__ = [
     "DIFFRAX_BYTES_PER_SAVED_POINT",
@@ -53,6 +40,7 @@ __all__ = [
     "limits_of",
     "model_of",
     "parse_dispersion",
+    "read_dispersion_spec",
     "stop_rule_of",
     "success_codes_of",
 ]
@@ -188,6 +176,8 @@ class DispersionSpec(Table):
 
 
 def _distribution(entry: VaryConfig):
+    from ..dispersion import LogNormal, Normal, TruncatedNormal, Uniform
+
     d = entry.distribution
     if d == "normal":
         return Normal(std=entry.std, relative_std=entry.relative_std, mean=entry.mean)
@@ -202,6 +192,8 @@ def _distribution(entry: VaryConfig):
 
 def dispersion_of(spec: DispersionSpec) -> Dispersion:
     """The :class:`~edla_jax.dispersion.Dispersion` of a validated ``[dispersion]`` table."""
+    from ..dispersion import DensityPerturbation, Dispersion, MultivariateNormal, WindPerturbation
+
     density = None
     if spec.density is not None:
         d = spec.density
@@ -244,6 +236,8 @@ def config_nominal_inputs(cfg: Config) -> dict[str, float]:
 def model_of(cfg: Config, dispersion: Dispersion, problem: EntryProblem | None = None) -> DispersionModel:
     """The :class:`~edla_jax.dispersion.DispersionModel` of ``dispersion`` about the config's
     problem; raises :class:`ConfigError` naming ``dispersion.<key>``."""
+    from ..dispersion import DispersionKeyError, build_dispersion_model
+
     problem = build_problem(cfg) if problem is None else problem
     try:
         return build_dispersion_model(
@@ -258,8 +252,8 @@ def model_of(cfg: Config, dispersion: Dispersion, problem: EntryProblem | None =
         raise ConfigError(cfg.source, where, err.expected) from None
 
 
-def parse_dispersion(cfg: Config) -> tuple[DispersionSpec, DispersionModel]:
-    """Validate ``cfg.dispersion`` and build its :class:`~edla_jax.dispersion.DispersionModel`;
+def read_dispersion_spec(cfg: Config) -> DispersionSpec:
+    """Validate ``cfg.dispersion`` as far as it can be without building its model (no JAX);
     raises :class:`ConfigError` (naming ``dispersion.<key>``) on bad input."""
     source = cfg.source
     if cfg.dispersion is None:
@@ -289,6 +283,14 @@ def parse_dispersion(cfg: Config) -> tuple[DispersionSpec, DispersionModel]:
     both = sorted(set(grouped) & set(spec.vary))
     if both:
         raise ConfigError(source, f"dispersion.vary.{both[0]}", "a key either in [dispersion.vary] or in a multivariate group, not both")
+    return spec
+
+
+def parse_dispersion(cfg: Config) -> tuple[DispersionSpec, DispersionModel]:
+    """Validate ``cfg.dispersion`` and build its :class:`~edla_jax.dispersion.DispersionModel`;
+    raises :class:`ConfigError` (naming ``dispersion.<key>``) on bad input."""
+    source = cfg.source
+    spec = read_dispersion_spec(cfg)
     try:
         dispersion = dispersion_of(spec)
     except ValueError as err:
@@ -367,6 +369,8 @@ def check_dispersion_memory(cfg: Config, spec: DispersionSpec, model: Dispersion
 def success_codes_of(cfg: Config, spec: DispersionSpec) -> tuple[int, ...]:
     """The status codes that count as a successful sample (``dispersion.success``, or the
     default of :func:`~edla_jax.dispersion.success_statuses`)."""
+    from ..dispersion import success_statuses
+
     return success_statuses(build_termination(cfg), None if spec.success is None else tuple(spec.success))
 
 
@@ -380,6 +384,8 @@ def limits_of(cfg: Config, spec: DispersionSpec) -> dict[str, float]:
 
 def stop_rule_of(cfg: Config, spec: DispersionSpec) -> PercentileStop | None:
     """The adaptive stopping rule of ``[dispersion.stop]`` (None without one)."""
+    from ..dispersion import PercentileStop
+
     s = spec.stop
     if s is None:
         return None

@@ -15,40 +15,21 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Literal, Optional
+from typing import TYPE_CHECKING, Any, Literal, Optional
 
-import jax.numpy as jnp
 from pydantic import Field, model_validator
 
-from ..dynamics import inertial_to_relative
-from ..models.ellipsoid import geocentric_from_geodetic
-from ..models import (
-    SUTTON_GRAVES_K_EARTH,
-    SUTTON_GRAVES_K_MARS,
-    TABLE_INTERPOLATIONS,
-    USSA1976,
-    Chapman,
-    ConstantAero,
-    Exponential,
-    WindProfile,
-    Isothermal,
-    NoHeating,
-    PolynomialAero,
-    PolynomialAlpha,
-    Propulsion,
-    SuttonGraves,
-    TableAero,
-    TabulatedAtmosphere,
-    Vacuum,
-    Vehicle,
-    mars_exponential,
-    planet_preset,
-)
-from ..simulation import ControlSchedules, EntryProblem, Schedule, SolverSettings, Termination
+from ..names import PLANET_PRESETS, TABLE_INTERPOLATIONS
 from .errors import ConfigError
 from .files import read_toml
 from .table_files import MAX_TABLE_FILE_ROWS, expand_atmosphere_file, expand_table_files, expand_wind_file
 from .schema import MAX_STEP_BUDGET, BadValue, FileConfig, MissingFor, Table, validate_file
+
+if TYPE_CHECKING:
+    from ..models import Vehicle, WindProfile
+    from ..simulation import ControlSchedules, EntryProblem, Schedule, Termination
+
+# The schemas and checks import nothing numeric (no JAX for a bad config); builders import theirs.
 
 __all__ = [
     "MAX_SAVED_POINTS",
@@ -365,7 +346,7 @@ def parse_config(data: dict, source: str = "<memory>") -> Config:
             f"expected at most {MAX_SAVED_POINTS} saved points over termination.max_time_s = {t.max_time_s} s "
             f"(save_dt_s >= {t.max_time_s / MAX_SAVED_POINTS:g}), got {n_saved:.0f}",
         )
-    if cfg.initial.radius_m is not None and cfg.initial.coordinates == "geodetic" and build_planet(cfg).oblate:
+    if cfg.initial.radius_m is not None and cfg.initial.coordinates == "geodetic" and _oblate(cfg):
         raise ConfigError(source, "initial.radius_m", "initial.altitude_m (geodetic, above the ellipsoid) with a "
                           "planet that has a flattening, or initial.coordinates = \"geocentric\"")
     if cfg.dynamics.model == "free_flight" and cfg.vehicle.propulsion.thrust_N > 0.0:
@@ -386,13 +367,25 @@ def load_config(path: str | Path) -> Config:
 
 # ---------------------------------------------------------------- building models
 
+def _oblate(cfg: Config) -> bool:
+    """Whether the config's planet has a flattening (as :attr:`~edla_jax.models.Planet.oblate`
+    of :func:`build_planet`, without building it)."""
+    p = cfg.planet
+    flattening = p.flattening if p.flattening is not None else PLANET_PRESETS[p.preset].get("flattening", 0.0)
+    return flattening != 0.0
+
+
 def build_planet(cfg: Config):
+    from ..models import planet_preset
+
     p = cfg.planet
     return planet_preset(p.preset, radius_m=p.radius_m, mu_m3_s2=p.mu_m3_s2, g0_mps2=p.g0_mps2, omega_rad_s=p.omega_rad_s,
                          j2=p.j2, flattening=p.flattening)
 
 
 def build_atmosphere(cfg: Config, planet=None):
+    from ..models import USSA1976, Exponential, Isothermal, TabulatedAtmosphere, Vacuum, mars_exponential
+
     a = cfg.atmosphere
     planet = build_planet(cfg) if planet is None else planet
     optional = {
@@ -430,6 +423,8 @@ def build_aero(cfg: Config):
 
 def aero_of(a: AeroConfig):
     """The aerodynamic model of an ``aero`` table."""
+    from ..models import ConstantAero, PolynomialAero, TableAero
+
     if a.model == "constant":
         return ConstantAero(lift_coefficient=a.lift_coefficient or 0.0, drag_coefficient=a.drag_coefficient)
     if a.model == "polynomial":
@@ -439,6 +434,8 @@ def aero_of(a: AeroConfig):
 
 
 def build_heating(cfg: Config):
+    from ..models import SUTTON_GRAVES_K_EARTH, SUTTON_GRAVES_K_MARS, Chapman, NoHeating, PolynomialAlpha, SuttonGraves
+
     h, v = cfg.vehicle.heating, cfg.vehicle
     if h.model == "sutton_graves":
         default_k = SUTTON_GRAVES_K_MARS if cfg.planet.preset == "mars" else SUTTON_GRAVES_K_EARTH
@@ -451,6 +448,8 @@ def build_heating(cfg: Config):
 
 
 def build_vehicle(cfg: Config) -> Vehicle:
+    from ..models import Propulsion, Vehicle
+
     v = cfg.vehicle
     engine = Propulsion(
         thrust_N=v.propulsion.thrust_N, isp_s=v.propulsion.isp_s, thrust_angle_rad=math.radians(v.propulsion.thrust_angle_deg)
@@ -459,6 +458,8 @@ def build_vehicle(cfg: Config) -> Vehicle:
 
 
 def _schedule(s: ScheduleConfig, independent: str, span: tuple[float, float], interpolation: str = "linear") -> Schedule:
+    from ..simulation import Schedule
+
     return Schedule(
         values_rad=[math.radians(x) for x in s.values],
         start=span[0],
@@ -471,6 +472,8 @@ def _schedule(s: ScheduleConfig, independent: str, span: tuple[float, float], in
 
 
 def build_controls(cfg: Config) -> ControlSchedules:
+    from ..simulation import ControlSchedules
+
     c = cfg.controls
     span = tuple(c.span) if c.span is not None else (0.0, cfg.termination.max_time_s)
     return ControlSchedules(
@@ -483,12 +486,16 @@ def initial_altitude_m(cfg: Config) -> float:
     i = cfg.initial
     if i.altitude_m is not None:
         return i.altitude_m
-    radius = cfg.planet.radius_m or float(planet_preset(cfg.planet.preset).radius_m)
+    radius = cfg.planet.radius_m or PLANET_PRESETS[cfg.planet.preset]["radius_m"]
     return i.radius_m - radius
 
 
 def build_initial_state(cfg: Config, planet=None):
     """The initial state ``[h, lon, lat, v, gamma, psi, m]`` (SI, relative velocity)."""
+    import jax.numpy as jnp
+
+    from ..dynamics import inertial_to_relative
+
     planet = build_planet(cfg) if planet is None else planet
     i = cfg.initial
     h = initial_altitude_m(cfg)
@@ -504,6 +511,8 @@ def build_initial_state(cfg: Config, planet=None):
 
 def build_wind(cfg: Config) -> WindProfile | None:
     """The ``[wind]`` profile (None without one)."""
+    from ..models import WindProfile
+
     w = cfg.wind
     return None if w is None else WindProfile(altitude_m=w.altitude_m, east_mps=w.east_mps, north_mps=w.north_mps)
 
@@ -514,7 +523,7 @@ def require_simple_environment(cfg: Config, command: str, winds: bool = False) -
     if cfg.wind is not None and not winds:
         raise ConfigError(cfg.source, "wind", f"no [wind] table for {command}: winds are flown by simulate "
                           "(with or without [[phases]]) and an unguided dispersion only")
-    if build_planet(cfg).oblate:
+    if _oblate(cfg):
         raise ConfigError(cfg.source, "planet.flattening", f"a spherical planet (flattening 0) for {command}: "
                           "geodetic altitudes are flown by simulate (with or without [[phases]]) only")
 
@@ -523,6 +532,8 @@ def _geocentric_start(planet, h_geodetic, lat_geodetic, gamma, psi):
     """The state's altitude and geocentric latitude of a geodetic position, and the
     flight-path angle and heading of a velocity given in the geodetic local frame (the
     ellipsoid's normal for up) on the geocentric one."""
+    from ..models.ellipsoid import geocentric_from_geodetic
+
     r, lat_c = (float(x) for x in geocentric_from_geodetic(lat_geodetic, h_geodetic, planet.radius_m, planet.flattening))
     tilt = lat_geodetic - lat_c  # the geodetic up leans this far north of the geocentric up
     east, north, up = math.cos(gamma) * math.sin(psi), math.cos(gamma) * math.cos(psi), math.sin(gamma)
@@ -532,6 +543,8 @@ def _geocentric_start(planet, h_geodetic, lat_geodetic, gamma, psi):
 
 
 def build_termination(cfg: Config) -> Termination:
+    from ..simulation import Termination
+
     t = cfg.termination
     skip = t.skip_altitude_m
     if skip is None:
@@ -543,6 +556,8 @@ def build_termination(cfg: Config) -> Termination:
 
 def build_problem(cfg: Config) -> EntryProblem:
     """The :class:`EntryProblem` a config describes."""
+    from ..simulation import EntryProblem, SolverSettings
+
     planet = build_planet(cfg)
     s = cfg.simulation
     settings = SolverSettings(

@@ -13,28 +13,21 @@ longitude by the planet radius, the longitude at the target's latitude).
 
 from __future__ import annotations
 
+import functools
 import inspect
 import math
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import Field, model_validator
 
-from ..guidance import (
-    CORRECTOR_DERIVATIVES,
-    BankLimits,
-    CrossrangeCorridor,
-    GuidedSimulation,
-    HeadingCorridor,
-    PredictedCrossrangeCorridor,
-    PredictorCorrector,
-    Target,
-    onboard_model,
-    reference_tracking,
-)
-from ..simulation import EntryProblem
+from ..names import CORRECTOR_DERIVATIVES
 from .entry import Config, build_planet, build_problem, initial_altitude_m, require_simple_environment
 from .errors import ConfigError
 from .schema import MAX_RK4_STEPS, BadValue, Table, validate_model
+
+if TYPE_CHECKING:
+    from ..guidance import GuidedSimulation, PredictorCorrector, Target
+    from ..simulation import EntryProblem
 
 __all__ = [
     "GUIDANCE_LAWS",
@@ -50,6 +43,7 @@ __all__ = [
     "guidance_of",
     "guidance_target",
     "parse_guidance",
+    "read_guidance",
     "resolved_guidance",
     "resolved_widths",
 ]
@@ -128,15 +122,28 @@ class ReferenceConfig(Table):
     max_predictor_steps: int | None = Field(None, ge=1, le=MAX_RK4_STEPS)
 
 
-#: The defaults of :func:`~edla_jax.guidance.reference_tracking` for the keys of ``[guidance.reference]``.
-REFERENCE_DEFAULTS = {k: inspect.signature(reference_tracking).parameters[k].default for k in ReferenceConfig.model_fields}
+@functools.cache
+def _reference_defaults() -> dict[str, Any]:
+    from ..guidance.reference_tracking import reference_tracking  # the library's own, whatever the package holds
+
+    return {k: inspect.signature(reference_tracking).parameters[k].default for k in ReferenceConfig.model_fields}
+
+
+def __getattr__(name: str):
+    # REFERENCE_DEFAULTS is read from the guidance law's signature on first use: importing
+    # the schema does not import the law (nor JAX).
+    if name == "REFERENCE_DEFAULTS":
+        return _reference_defaults()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _reference_arguments(spec: ReferenceConfig | None) -> dict[str, Any]:
     """The keyword arguments of :func:`~edla_jax.guidance.reference_tracking` the
-    ``[guidance.reference]`` table gives, the function's defaults filled in."""
+    ``[guidance.reference]`` table gives, the function's defaults filled in
+    (:data:`REFERENCE_DEFAULTS`: the defaults of :func:`~edla_jax.guidance.reference_tracking`
+    for the keys of ``[guidance.reference]``)."""
     given = {} if spec is None else {k: v for k, v in spec.model_dump().items() if v is not None}
-    return {k: given.get(k, default) for k, default in REFERENCE_DEFAULTS.items()}
+    return {k: given.get(k, default) for k, default in _reference_defaults().items()}
 
 
 class GuidanceConfig(Table):
@@ -179,9 +186,10 @@ class GuidanceConfig(Table):
         return self
 
 
-def parse_guidance(cfg: Config) -> GuidanceConfig:
-    """Validate ``cfg.guidance`` against the config it sits in; raises :class:`ConfigError`
-    naming ``guidance.<key>``."""
+def read_guidance(cfg: Config) -> GuidanceConfig:
+    """Validate ``cfg.guidance`` as far as it can be without building the law (no JAX):
+    every check of :func:`parse_guidance` but the corridor's widths with the library's
+    defaults filled in; raises :class:`ConfigError` naming ``guidance.<key>``."""
     source = cfg.source
     if cfg.guidance is None:
         raise ConfigError(source, "guidance", "a [guidance] table (law, [guidance.target], ...)")
@@ -200,6 +208,14 @@ def parse_guidance(cfg: Config) -> GuidanceConfig:
         raise ConfigError(source, "guidance.target.altitude_m", f"expected a value below the initial altitude {h0:g} m, got {altitude:g}")
     if not speed < v0:
         raise ConfigError(source, "guidance.target.speed_mps", f"expected a value below the initial speed {v0:g} m/s, got {speed:g}")
+    return spec
+
+
+def parse_guidance(cfg: Config) -> GuidanceConfig:
+    """Validate ``cfg.guidance`` against the config it sits in; raises :class:`ConfigError`
+    naming ``guidance.<key>``."""
+    source = cfg.source
+    spec = read_guidance(cfg)
     corridor = _corridor(spec.corridor)
     if float(corridor.min_width) > float(corridor.max_width):
         key = "min_width_deg" if spec.corridor.kind == "heading" else "min_width_m"
@@ -218,6 +234,8 @@ def guidance_target(cfg: Config, spec: GuidanceConfig) -> tuple[float, float]:
 
 
 def _corridor(spec: CorridorConfig):
+    from ..guidance import CrossrangeCorridor, HeadingCorridor, PredictedCrossrangeCorridor
+
     delay = {} if spec.delay_periods is None else {"delay_periods": spec.delay_periods}
     if spec.kind != "heading":
         names = dict(zip(_WIDTH_NAMES, _CROSSRANGE_KEYS))
@@ -247,6 +265,8 @@ def _navigation_sigma(spec: NavigationConfig, radius_m: float, target_lat_deg: f
 
 
 def _predictor_corrector(spec: GuidanceConfig, problem: EntryProblem, target: Target, corridor) -> PredictorCorrector:
+    from ..guidance import PredictorCorrector, onboard_model
+
     inf = math.inf
     return PredictorCorrector(
         model=onboard_model(problem), target=target, corridor=corridor,
@@ -271,6 +291,8 @@ def guidance_of(cfg: Config, problem: EntryProblem | None = None, spec: Guidance
     ``law = "reference_tracking"`` builds its reference by flying the nominal (eagerly,
     once) with the predictor-corrector the table's other keys describe.
     """
+    from ..guidance import BankLimits, GuidedSimulation, Target, reference_tracking
+
     spec = parse_guidance(cfg) if spec is None else spec
     problem = build_problem(cfg) if problem is None else problem
     altitude, speed = guidance_target(cfg, spec)

@@ -13,22 +13,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from typing import TYPE_CHECKING, Literal, NamedTuple
 
 from pydantic import Field, model_validator
 
-from ..optimise import (
-    OBJECTIVE_KINDS,
-    Constraints,
-    FinalConditions,
-    FreeControls,
-    ObjectiveTerm,
-    SolverOptions,
-    Transcription,
-)
+from ..names import OBJECTIVE_KINDS
 from .entry import Config, require_simple_environment
 from .errors import ConfigError
 from .schema import MAX_ITERATIONS, BadValue, Table, validate_model
+
+if TYPE_CHECKING:
+    from ..optimise import Constraints, FreeControls, ObjectiveTerm, SolverOptions, Transcription
 
 __all__ = [
     "FINAL_KEYS",
@@ -165,6 +160,8 @@ def read_optimise_tables(cfg: Config) -> OptimiseSetup:
 
 def solver_options(opt: OptimiserConfig) -> SolverOptions:
     """The :class:`~edla_jax.optimise.SolverOptions` of an ``[optimiser]`` table."""
+    from ..optimise import SolverOptions
+
     return SolverOptions(
         method=opt.method, inner_iterations=opt.inner_iterations, constraint_tolerance=opt.constraint_tolerance,
         gradient_tolerance=opt.gradient_tolerance, objective_tolerance=opt.objective_tolerance,
@@ -192,6 +189,8 @@ def _radians(value: float | None) -> float | None:
 
 def optimisation_spec(cfg: Config, setup: OptimiseSetup | None = None) -> OptimisationSpec:
     """The library objects of a config's optimisation tables (validated first)."""
+    from ..optimise import Constraints, FinalConditions, FreeControls, ObjectiveTerm, Transcription
+
     obj, cons, opt = read_optimise_tables(cfg) if setup is None else setup
     terms = tuple(
         ObjectiveTerm(

@@ -14,16 +14,18 @@ Errors are one-line :class:`~edla_jax.config.ConfigError` naming ``phases[i].<ke
 from __future__ import annotations
 
 import math
-from typing import Literal, Optional
+from typing import TYPE_CHECKING, Literal, Optional
 
 from pydantic import Field, model_validator
 
-from ..models import Vehicle
-from ..simulation import DeployWindow, Parachute, Phase, PhasedProblem, Trigger, constant_controls
 from .entry import AeroConfig, Config, aero_of, build_problem
 from .errors import ConfigError
 from .schema import BadValue, Table, validate_model
 from .table_files import expand_table_files
+
+if TYPE_CHECKING:
+    from ..models import Vehicle
+    from ..simulation import DeployWindow, PhasedProblem
 
 __all__ = ["ENTRY_PHASE", "MAX_PHASES", "ParachuteConfig", "PhaseConfig", "build_phased_problem", "parse_phases"]
 
@@ -115,6 +117,8 @@ def parse_phases(config: Config) -> tuple[list[PhaseConfig], list[ParachuteConfi
 
 
 def _window(chute: ParachuteConfig) -> DeployWindow:
+    from ..simulation import DeployWindow
+
     mach = chute.mach_window or [0.0, math.inf]
     q = chute.dynamic_pressure_window_Pa or [0.0, math.inf]
     return DeployWindow(mach[0], mach[1], q[0], q[1])
@@ -126,6 +130,9 @@ def build_phased_problem(config: Config) -> PhasedProblem:
     phases_cfg, chutes_cfg = parse_phases(config)
     if not phases_cfg:
         raise ConfigError(config.source, "phases", "at least one [[phases]] entry for a flight to the ground")
+    from ..models import Vehicle
+    from ..simulation import Parachute, Phase, PhasedProblem, Trigger, constant_controls
+
     entry = build_problem(config)
     vehicle: Vehicle = entry.vehicle
     phases = []

@@ -9,29 +9,22 @@ config (the dispersion's model with ``robust.seed``, the statistics as library o
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
-import equinox as eqx
 from pydantic import Field, model_validator
 
-from ..dispersion import DispersionModel
-from ..optimise import (
-    DEFAULT_STATE_FORM,
-    OUTCOMES,
-    QP_RELAXATION_WEIGHT,
-    RobustConstraint,
-    RobustObjective,
-    RobustOptimisation,
-    SolverOptions,
-    build_robust,
-)
-from ..optimise.robust_stats import STATISTICS
-from ..simulation import ControlSchedules
-from .dispersion import parse_dispersion, success_codes_of
+from ..names import DEFAULT_STATE_FORM, STATISTICS
+from ..names import ROBUST_OUTCOMES as OUTCOMES
+from .dispersion import parse_dispersion, read_dispersion_spec, success_codes_of
 from .entry import Config, build_problem
 from .errors import ConfigError
 from .optimise import ObjectiveConfig, OptimiserConfig
 from .schema import MAX_ITERATIONS, MAX_RK4_STEPS, MAX_SAMPLES, MAX_SEED, BadValue, Table, validate_model
+
+if TYPE_CHECKING:
+    from ..dispersion import DispersionModel
+    from ..optimise import RobustConstraint, RobustObjective, RobustOptimisation, SolverOptions
+    from ..simulation import ControlSchedules
 
 __all__ = [
     "RobustConstraintConfig",
@@ -118,8 +111,9 @@ def read_robust_spec(cfg: Config) -> RobustSpec:
     spec = validate_model(RobustSpec, cfg.robust, cfg.source, prefix="robust")
     if cfg.dispersion is None:
         raise ConfigError(cfg.source, "dispersion", "a [dispersion] table: the distributions a robust optimisation samples")
-    # Every table the run will read is checked now, not when its stage starts.
-    parse_dispersion(cfg)
+    # Every table the run will read is checked now, not when its stage starts (the
+    # dispersion's model, which needs JAX, after the tables that do not).
+    read_dispersion_spec(cfg)
     rk4_steps = cfg.termination.max_time_s / robust_dt_s(cfg, spec)
     if spec.rk4_dt_s is not None and rk4_steps > MAX_RK4_STEPS:
         raise ConfigError(cfg.source, "robust.rk4_dt_s",
@@ -136,6 +130,7 @@ def read_robust_spec(cfg: Config) -> RobustSpec:
     if uses_miss and target_deg(cfg, spec) is None:
         raise ConfigError(cfg.source, "robust.target_latitude_deg",
                           "a target (robust.target_latitude_deg and target_longitude_deg, or an [objective] of kind \"target\") for miss_distance_m")
+    parse_dispersion(cfg)
     return spec
 
 
@@ -169,6 +164,8 @@ def robust_dt_s(cfg: Config, spec: RobustSpec) -> float:
 
 def robust_statistics(spec: RobustSpec) -> tuple[RobustObjective, tuple[RobustConstraint, ...]]:
     """The objective and the constraints of ``[robust]`` as library objects."""
+    from ..optimise import RobustConstraint, RobustObjective
+
     o = spec.objective
     objective = RobustObjective(outcome=o.outcome, statistic=o.statistic, percentile=o.percentile,
                                 threshold=o.threshold, bandwidth=o.bandwidth, scale=o.scale)
@@ -182,6 +179,8 @@ def robust_statistics(spec: RobustSpec) -> tuple[RobustObjective, tuple[RobustCo
 
 def robust_options(cfg: Config, spec: RobustSpec) -> tuple[SolverOptions, OptimiserConfig]:
     """The SQP options of a robust optimisation (and the validated ``[optimiser]`` table)."""
+    from ..optimise import QP_RELAXATION_WEIGHT, SolverOptions
+
     opt = validate_model(OptimiserConfig, cfg.optimiser or {}, cfg.source, prefix="optimiser")
     if opt.method != "sqp":
         raise ConfigError(cfg.source, "optimiser.method",
@@ -202,6 +201,10 @@ def build_robust_problem(cfg: Config, spec: RobustSpec | None = None, controls: 
     """The :class:`~edla_jax.optimise.RobustOptimisation` of a config: the dispersion's model
     with ``robust.seed``, its first ``samples`` (default ``robust.samples``) samples drawn
     once, the starting schedules ``controls`` (default the config's)."""
+    import equinox as eqx
+
+    from ..optimise import build_robust
+
     spec = read_robust_spec(cfg) if spec is None else spec
     dspec, _ = parse_dispersion(cfg)
     model = model_with_seed(cfg, spec.seed)

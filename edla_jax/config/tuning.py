@@ -23,11 +23,11 @@ from typing import Annotated, Any
 
 from pydantic import Field, model_validator
 
-from ..optimise import TUNABLE_PARAMETERS
-from .dispersion import DispersionSpec, limits_of, parse_dispersion
+from ..names import TUNABLE_PARAMETER_NAMES as TUNABLE_PARAMETERS
+from .dispersion import DispersionSpec, limits_of, parse_dispersion, read_dispersion_spec
 from .entry import Config
 from .errors import ConfigError
-from .guidance import GuidanceConfig, parse_guidance
+from .guidance import GuidanceConfig, parse_guidance, read_guidance
 from .schema import MAX_ITERATIONS, MAX_SAMPLES, BadValue, Table, validate_model
 
 __all__ = [
@@ -194,8 +194,10 @@ def parse_tuning(cfg: Config, *, iterations: int | None = None, train_samples: i
         raise ConfigError(source, "guidance", "a [guidance] table: the law a [tuning] tunes")
     if cfg.dispersion is None:
         raise ConfigError(source, "dispersion", "a [dispersion] table: the distributions a [tuning] samples")
-    guidance = parse_guidance(cfg)
-    dispersion, _ = parse_dispersion(cfg)
+    # The tables' own checks first, then those that build the law and the dispersion's
+    # model (JAX).
+    guidance = read_guidance(cfg)
+    read_dispersion_spec(cfg)
     table = _parameters(guidance.law, guidance.corridor.kind)
     parameters = {}
     for name in spec.parameters:
@@ -204,6 +206,8 @@ def parse_tuning(cfg: Config, *, iterations: int | None = None, train_samples: i
                               f"parameters a [guidance] key sets for law = \"{guidance.law}\" "
                               f"({', '.join(table)}), got {name!r}")
         parameters[name] = table[name]
+    guidance = parse_guidance(cfg)
+    dispersion, _ = parse_dispersion(cfg)
     resolved = resolved_values(guidance, parameters)
     bounds = {}
     for name, p in parameters.items():

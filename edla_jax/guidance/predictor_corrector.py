@@ -50,6 +50,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from ..names import CORRECTOR_DERIVATIVES  # the configs check it without JAX
 from ..dynamics import GAMMA, LAT, LON, H, V
 from ..models import load_factor_g, real_field, scale_height_m
 from ..simulation import Schedule, specific_energy_J_kg
@@ -61,7 +62,6 @@ from .predictor import AbstractBankControls, OnboardModel, Target, predict_final
 
 __all__ = ["CORRECTOR_DERIVATIVES", "EnergyBankProfile", "PredictorCorrector"]
 
-CORRECTOR_DERIVATIVES = ("exact", "secant")
 
 # Arguments of arccos are kept this far inside [-1, 1] (its slope is infinite at the ends).
 _COS_EDGE = 1.0 - 1e-12

@@ -22,8 +22,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import equinox as eqx
-import jax
 import numpy as np
 
 __all__ = ["CheckpointError", "read_checkpoint", "read_checkpoint_header", "write_checkpoint"]
@@ -45,6 +43,8 @@ def write_checkpoint(path: str | os.PathLike, tree: Any, *, kind: str, fingerpri
     rename)."""
     path = Path(path)
     header = json.dumps({"kind": kind, "fingerprint": fingerprint, "meta": meta or {}}, sort_keys=True).encode()
+    import equinox as eqx  # here: importing the result files' layer does not start JAX
+
     buffer = io.BytesIO()
     eqx.tree_serialise_leaves(buffer, tree)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -104,6 +104,9 @@ def read_checkpoint(path: str | os.PathLike, like: Any = None, *, kind: str, fin
     if header["fingerprint"] != fingerprint:
         raise CheckpointError(path, "a checkpoint of another run (its config differs; run without --resume to start afresh)")
     template = like_of(header) if like_of is not None else like
+    import equinox as eqx
+    import jax
+
     try:
         tree = eqx.tree_deserialise_leaves(io.BytesIO(payload), template)
     except Exception as err:  # truncated arrays: numpy raises several kinds

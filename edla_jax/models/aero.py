@@ -32,15 +32,13 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from ..names import TABLE_INTERPOLATIONS  # the configs check it without JAX
 from ._fields import real_field
 from .constants import RAD_DEG
 
 __all__ = ["TABLE_INTERPOLATIONS", "AbstractAero", "ConstantAero", "PolynomialAero", "ScaledAero", "TableAero",
            "hermite_weights", "pchip"]
 
-#: Interpolations of :class:`TableAero`: the shape-preserving cubic (default) and the
-#: finite-difference cubic Hermite.
-TABLE_INTERPOLATIONS = ("pchip", "hermite")
 
 
 class AbstractAero(eqx.Module):

@@ -17,6 +17,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
+from ..names import PLANET_PRESETS
 from ._fields import real_field
 from .ellipsoid import geodetic_from_geocentric
 
@@ -99,24 +100,8 @@ class Planet(eqx.Module):
         return jnp.sqrt(self.mu_m3_s2 / jnp.asarray(radius_m))
 
 
-# Presets. Earth: mean radius (the value of DESIGN.md), WGS-84 mu and sidereal rate.
-# Mars: the Mars Science Laboratory data set (Dutta & Braun 2014). Moon: IAU mean
-# radius, GM of the DE430 ephemeris, sidereal rotation (27.32 d).
-# Oblate presets. WGS 84 (NIMA TR8350.2, 3rd ed., 2000): a, 1/f, GM, omega, and J2 from
-# EGM96's normalised C20 = -0.484165371736e-3 (J2 = -sqrt(5) C20). Mars: the IAU/IAG 2015
-# ellipsoid (Archinal et al. 2018: a = 3396.19 km, b = 3376.20 km), J2 = 1.9556e-3 (the
-# rounded value of the MRO gravity fields, Konopliv et al. 2016, at their 3396 km
-# reference radius, here taken at a) and the Mars Science Laboratory data set's mu and
-# rate.
-_PRESETS = {
-    "earth": dict(radius_m=6371000.0, mu_m3_s2=3.986004418e14, omega_rad_s=7.2921159e-5),
-    "mars": dict(radius_m=3397000.0, mu_m3_s2=4.2828e13, omega_rad_s=7.0882e-5),
-    "moon": dict(radius_m=1737400.0, mu_m3_s2=4.9028e12, omega_rad_s=2.6617e-6),
-    "earth_wgs84": dict(radius_m=6378137.0, mu_m3_s2=3.986004418e14, omega_rad_s=7.292115e-5,
-                        j2=1.082626683553e-3, flattening=1.0 / 298.257223563),
-    "mars_iau": dict(radius_m=3396190.0, mu_m3_s2=4.2828e13, omega_rad_s=7.0882e-5,
-                     j2=1.9556e-3, flattening=(3396.19 - 3376.20) / 3396.19),
-}
+# The presets' fields and their sources: edla_jax.names (the configs read them without JAX).
+_PRESETS = PLANET_PRESETS
 
 def planet_preset(name: str, **overrides: float) -> Planet:
     """A preset planet (``earth``, ``mars``, ``moon``: spheres; ``earth_wgs84``,

@@ -43,6 +43,7 @@ from jax import Array
 from ..dispersion import DispersionInputs, DispersionModel, make_batch_function, nominal_problem
 from ..dynamics import LAT, LON, V
 from ..models import check_number, great_circle_angle_rad
+from ..names import DEFAULT_STATE_FORM  # the configs check it without JAX
 from ..simulation import ControlSchedules, EntryProblem, TrajectoryStatus, simulate_fixed_step
 from .nominal import FreeNodes, OptimisationResult, run_optimisation
 from .robust_stats import STATISTICS, default_bandwidth, smooth_quantile, statistic
@@ -71,10 +72,6 @@ __all__ = [
 #: all but the most feasible one in the box (the statistics' rows are O(1)).
 QP_RELAXATION_WEIGHT = 1e3
 
-#: The integrated state of the robust flights: the vmapped forward-mode Jacobian through
-#: the spherical state vectorises better on a CPU than through the Cartesian one, and the
-#: Jacobian dominates an iteration.
-DEFAULT_STATE_FORM = "spherical"
 
 class SampleOutcomes(eqx.Module):
     """The outcomes of dispersed flights that a robust statistic can read (SI, the suffix

@@ -40,9 +40,10 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from ..names import STATISTICS  # the configs check it without JAX
+
 __all__ = ["STATISTICS", "cvar", "default_bandwidth", "mean", "smooth_exceedance", "smooth_quantile", "statistic", "std"]
 
-STATISTICS = ("mean", "std", "quantile", "cvar", "exceedance")
 
 # Bisection iterations of the smoothed quantile: the bracket [min x - 40 tau, max x +
 # 40 tau] shrinks by 2^-100, far below a float64 ulp of any outcome scale.

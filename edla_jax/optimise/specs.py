@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass, field
 
 from ..models import check_number
+from ..names import OBJECTIVE_KINDS  # the configs check it without JAX
 
 __all__ = [
     "FINAL_CONDITIONS",
@@ -33,17 +34,6 @@ __all__ = [
     "Transcription",
 ]
 
-OBJECTIVE_KINDS = (
-    "max_final_latitude",
-    "min_final_latitude",
-    "max_downrange",
-    "target_downrange",
-    "target",
-    "min_heat_load",
-    "min_peak_heat_rate",
-    "min_peak_load_factor",
-    "min_peak_dynamic_pressure",
-)
 #: Objective kinds that minimise a path peak (by an epigraph bound), and the path quantity.
 PEAK_KINDS = {
     "min_peak_heat_rate": "heat_rate_W_m2",

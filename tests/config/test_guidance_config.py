@@ -227,7 +227,7 @@ def _msl_reference_config(**reference):
 
 
 def test_reference_tracking_is_called_by_name_with_the_table(monkeypatch):
-    import edla_jax.config.guidance as config_guidance
+    import edla_jax.guidance
 
     calls = []
 
@@ -235,7 +235,8 @@ def test_reference_tracking_is_called_by_name_with_the_table(monkeypatch):
         calls.append((problem, target, kwargs))
         return kwargs["reference_law"]  # any law: the loop around it is what is checked
 
-    monkeypatch.setattr(config_guidance, "reference_tracking", fake)
+    # The config imports the law where it builds it: the package's name is the one replaced.
+    monkeypatch.setattr(edla_jax.guidance, "reference_tracking", fake)
     cfg = _msl_reference_config(nodes=20, gain=3.0)
     gs = guidance_of(cfg)
     (problem, target, kwargs), = calls
