@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def _python(code: str, **env) -> str:
     """Run ``code`` in a fresh interpreter on this tree; its stdout."""
     environ = {k: v for k, v in os.environ.items() if k not in ("JAX_ENABLE_X64", "EQX_ON_ERROR")}
-    environ.update(PYTHONPATH=str(ROOT), EDLA_JAX_CACHE_DIR="off", **env)
+    environ.update({"PYTHONPATH": str(ROOT), "EDLA_JAX_CACHE_DIR": "off", **env})
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=environ, cwd=ROOT,
                           timeout=300)
     assert done.returncode == 0, done.stderr
@@ -127,3 +127,103 @@ def test_figures_shows_a_progress_bar_over_the_overlays_and_each_figure(tmp_path
     # The bar is drawn at once (its later redraws are rate-limited, so not asserted).
     assert "figures: simulating the overlays" in err and f"0/{steps}" in err, err
     assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == sorted(drawn)
+
+
+# (command, config, table, key, a bad value): each command's own table where it has one.
+_BAD_INPUTS = [
+    ("simulate", "apollo10.toml", "vehicle", "mass_kg", "-1.0"),
+    ("optimise", "apollo10_target.toml", "optimiser", "iterations", "0"),
+    ("dispersion", "apollo10_dispersion.toml", "dispersion", "samples", "-5"),
+    ("tune", "apollo10_guided.toml", "tuning", "percentile", "150.0"),
+    ("staging", "staging_saturn_v.toml", "staging", "delta_v_mps", "-1.0"),
+    ("ascent", "two_stage_200km.toml", "ascent", "payload_kg", "-8000.0"),
+    ("check", "apollo10.toml", "initial", "speed_mps", "-5.0"),
+]
+
+
+def _edited(tmp_path: Path, name: str, table: str, key: str, line: str) -> Path:
+    """A copy of ``configs/<name>`` with the first ``key = ...`` line of ``[table]``
+    replaced by ``line``."""
+    lines = (ROOT / "configs" / name).read_text().splitlines()
+    start = lines.index(f"[{table}]")
+    k = next(i for i in range(start + 1, len(lines)) if lines[i].split("=")[0].strip() == key)
+    lines[k] = line
+    path = tmp_path / f"{table}_{line.split('=')[0].strip()}_{name}"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+# Runs main() in one process on each argv and reports, per run, its exit status and
+# stderr, then which numeric modules the process imported.
+_RUN_MAIN = """
+import contextlib, io, json, sys
+from edla_jax.cli import main
+runs = []
+for argv in {argvs!r}:
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = main(argv)
+    runs.append([code, err.getvalue()])
+print(json.dumps({{"runs": runs, "numeric": sorted(m for m in ("jax", "jaxlib", "equinox", "diffrax", "optax")
+                                                 if m in sys.modules)}}))
+"""
+
+
+def test_every_command_answers_a_config_error_without_importing_jax(tmp_path):
+    import json
+
+    cases, argvs = [], []
+    for command, name, table, key, bad in _BAD_INPUTS:
+        for kind, line, where in (("unknown key", f"{key}x = 1", f"{table}.{key}x"),
+                                  ("bad value", f"{key} = {bad}", f"{table}.{key}")):
+            path = _edited(tmp_path, name, table, key, line)
+            out = [] if command == "check" else ["--out", str(tmp_path / "out" / f"{command}_{len(argvs)}")]
+            cases.append((command, kind, where))
+            argvs.append([command, str(path), *out])
+    cache = tmp_path / "xla"  # the cache on: its set-up must not import JAX either
+    report = json.loads(_python(_RUN_MAIN.format(argvs=argvs), EDLA_JAX_CACHE_DIR=str(cache)).strip().splitlines()[-1])
+    for (command, kind, where), (code, err) in zip(cases, report["runs"]):
+        lines = err.strip().splitlines()
+        assert code == 2 and len(lines) == 1, (command, kind, err)
+        assert lines[0].startswith("edla-jax: error: ") and f"'{where}'" in lines[0], (command, kind, lines[0])
+    assert report["numeric"] == [], report["numeric"]
+    assert not (tmp_path / "out").exists()  # nothing written
+
+
+def test_a_config_error_on_the_console_answers_without_jax_and_quickly(tmp_path):
+    bad = _edited(tmp_path, "apollo10.toml", "vehicle", "mass_kg", "masss_kg = 5498.22")
+    started = time.perf_counter()
+    last = _python(_RUN_CLI.format(argv=["simulate", str(bad), "--out", str(tmp_path / "out")]),
+                   EDLA_JAX_CACHE_DIR=str(tmp_path / "xla")).strip().splitlines()[-1]
+    wall_s = time.perf_counter() - started
+    assert last == "EXIT 2 JAX False NUMPY True", last
+    # JAX's import alone takes seconds on a loaded CI machine; the error path is a fraction
+    # of a second (docs/performance.md), so this bound only catches JAX coming back.
+    assert wall_s < 10.0, wall_s
+    print(f"config error answered in {wall_s:.2f} s")
+
+
+def test_the_cache_and_the_notices_are_set_up_before_jax_and_take_effect_when_it_loads(tmp_path):
+    code = """
+import os, sys
+from edla_jax.cli.main import _CompileNotice, _enable_compilation_cache
+print("CACHED", _enable_compilation_cache())
+seen = []
+notice = _CompileNotice(cached=True)
+notice.started = lambda event, value, **kwargs: seen.append(event)
+notice.install()
+print("JAX", "jax" in sys.modules)
+import jax
+jax.jit(lambda x: x + 1.0)(1.0)
+print("DIR", jax.config.jax_compilation_cache_dir == os.environ["EDLA_JAX_CACHE_DIR"])
+print("MIN", jax.config.jax_persistent_cache_min_compile_time_secs, jax.config.jax_persistent_cache_min_entry_size_bytes)
+print("NOTICE", _CompileNotice.EVENT in seen, "X64", jax.config.jax_enable_x64)
+"""
+    out = _python(code, EDLA_JAX_CACHE_DIR=str(tmp_path / "xla")).split()
+    assert out == ["CACHED", "True", "JAX", "False", "DIR", "True", "MIN", "0.0", "0", "NOTICE", "True", "X64", "True"], out
+    # A value the user gave JAX is left alone; the cache off sets nothing.
+    out = _python(code, EDLA_JAX_CACHE_DIR=str(tmp_path / "xla"), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="2.5").split()
+    assert out[6:9] == ["MIN", "2.5", "0"], out
+    out = _python(code.replace('jax.config.jax_compilation_cache_dir == os.environ["EDLA_JAX_CACHE_DIR"]',
+                               'jax.config.jax_compilation_cache_dir'), EDLA_JAX_CACHE_DIR="off").split()
+    assert out[:6] == ["CACHED", "False", "JAX", "False", "DIR", "None"], out
