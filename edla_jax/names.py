@@ -16,6 +16,8 @@ __all__ = [
     "BATCH_KEYS",
     "CORRECTOR_DERIVATIVES",
     "DEFAULT_STATE_FORM",
+    "DISPERSIBLE_KEYS",
+    "DISPERSION_NODE_KEY",
     "OBJECTIVE_KINDS",
     "OUTCOME_LIMITS",
     "OUTCOME_NAMES",
@@ -83,6 +85,33 @@ ROBUST_OUTCOMES = ("miss_distance_m", "peak_heat_rate_W_m2", "heat_load_J_m2", "
 #: the spherical state vectorises better on a CPU than through the Cartesian one, and the
 #: Jacobian dominates an iteration.
 DEFAULT_STATE_FORM = "spherical"
+
+#: Every scalar input a dispersion may vary (:data:`edla_jax.dispersion.DISPERSIBLE_KEYS`),
+#: besides the control nodes (:data:`DISPERSION_NODE_KEY`).
+DISPERSIBLE_KEYS = (
+    "initial.altitude_m",
+    "initial.radius_m",
+    "initial.longitude_deg",
+    "initial.latitude_deg",
+    "initial.speed_mps",
+    "initial.flight_path_deg",
+    "initial.heading_deg",
+    "initial.mass_kg",
+    "vehicle.mass_kg",
+    "vehicle.reference_area_m2",
+    "vehicle.nose_radius_m",
+    "vehicle.aero.lift_coefficient",
+    "vehicle.aero.drag_coefficient",
+    "vehicle.aero.lift_scale",
+    "vehicle.aero.drag_scale",
+    "vehicle.heating.k",
+    "vehicle.heating.scale",
+    "atmosphere.density_scale",
+    "controls.bank_deg.offset",
+    "controls.alpha_deg.offset",
+)
+#: The pattern of a control node's key (:data:`edla_jax.dispersion.NODE_KEY`).
+DISPERSION_NODE_KEY = r"^controls\.(bank_deg|alpha_deg)\.values\[(\d+)\]$"
 
 #: The keys a ``[batch]`` may vary (:data:`edla_jax.optimise.BATCH_KEYS`).
 BATCH_KEYS = (

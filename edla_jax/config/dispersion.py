@@ -10,13 +10,14 @@ file gives them (in the config's ``initial.frame``, at its altitude or radius).
 from __future__ import annotations
 
 import os
+import re
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from pydantic import Field, model_validator
 
-from ..names import OUTCOME_LIMITS, OUTCOME_NAMES, STATUS_NAMES
+from ..names import DISPERSIBLE_KEYS, DISPERSION_NODE_KEY, OUTCOME_LIMITS, OUTCOME_NAMES, STATUS_NAMES
 from .entry import Config, build_problem, build_termination, require_simple_environment
 from .errors import ConfigError
 from .schema import MAX_BATCH_SIZE, MAX_RK4_STEPS, MAX_SAMPLES, MAX_SEED, Table, validate_model
@@ -283,6 +284,16 @@ def read_dispersion_spec(cfg: Config) -> DispersionSpec:
     both = sorted(set(grouped) & set(spec.vary))
     if both:
         raise ConfigError(source, f"dispersion.vary.{both[0]}", "a key either in [dispersion.vary] or in a multivariate group, not both")
+    for key in (*spec.vary, *grouped):  # as the model checks them, before it is built
+        node = re.match(DISPERSION_NODE_KEY, key)
+        if node is not None:
+            count = len(getattr(cfg.controls, node.group(1)).values)
+            if int(node.group(2)) >= count:
+                raise ConfigError(source, f"dispersion.vary.{key}",
+                                  f"a node index below {count} (controls.{node.group(1)}.values has {count})")
+        elif key not in DISPERSIBLE_KEYS:
+            raise ConfigError(source, f"dispersion.vary.{key}", "a dispersible input: one of "
+                              + ", ".join(DISPERSIBLE_KEYS) + ", controls.bank_deg.values[i], controls.alpha_deg.values[i]")
     return spec
 
 

@@ -180,6 +180,11 @@ def test_every_command_answers_a_config_error_without_importing_jax(tmp_path):
             out = [] if command == "check" else ["--out", str(tmp_path / "out" / f"{command}_{len(argvs)}")]
             cases.append((command, kind, where))
             argvs.append([command, str(path), *out])
+    # An input a dispersion cannot vary: checked before the model is built.
+    path = _edited(tmp_path, "apollo10_dispersion.toml", "dispersion.vary", '"vehicle.mass_kg"',
+                   '"vehicle.masss_kg" = { distribution = "normal", std = 1.0 }')
+    cases.append(("dispersion", "unknown input", "dispersion.vary.vehicle.masss_kg"))
+    argvs.append(["dispersion", str(path), "--out", str(tmp_path / "out" / "vary")])
     cache = tmp_path / "xla"  # the cache on: its set-up must not import JAX either
     report = json.loads(_python(_RUN_MAIN.format(argvs=argvs), EDLA_JAX_CACHE_DIR=str(cache)).strip().splitlines()[-1])
     for (command, kind, where), (code, err) in zip(cases, report["runs"]):

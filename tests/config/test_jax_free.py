@@ -78,6 +78,8 @@ def test_the_names_equal_the_numeric_layers_own():
     assert names.TUNABLE_PARAMETER_NAMES == tuple(optimise.TUNABLE_PARAMETERS)
     assert names.OUTCOME_NAMES == dispersion.OUTCOME_NAMES
     assert names.OUTCOME_LIMITS == dispersion.OUTCOME_LIMITS
+    assert names.DISPERSIBLE_KEYS == dispersion.DISPERSIBLE_KEYS
+    assert names.DISPERSION_NODE_KEY == dispersion.NODE_KEY.pattern
     assert names.PROPELLANT_NAMES == tuple(theory.PROPELLANTS)
     # Sets the numeric modules take from edla_jax.names: the same objects.
     assert models.TABLE_INTERPOLATIONS is names.TABLE_INTERPOLATIONS
