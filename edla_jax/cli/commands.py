@@ -107,9 +107,22 @@ def _check_robust(config):
 def _entry_checks(config) -> list[str]:
     """Validate every table of an entry config for the commands that read it (nothing
     runs); the commands it is valid for."""
-    from ..config import build_problem
+    from ..config import build_problem, parse_phases, read_dispersion_spec, read_guidance
 
-    build_problem(config)  # the models' own checks (table shapes, finite values)
+    # First the tables' own checks, which need no model built (and no JAX) ...
+    if config.phases or config.parachutes:
+        parse_phases(config)
+    if config.guidance is not None:
+        read_guidance(config)
+    _one_optimisation_kind(config)
+    if config.batch is not None:
+        parse_batch(config)
+    elif config.robust is None and config.objective is not None:
+        read_optimise_tables(config)
+    if config.dispersion is not None:
+        read_dispersion_spec(config)
+    # ... then every check, the models' own included (table shapes, finite values).
+    build_problem(config)
     commands = ["simulate"]
     if config.phases or config.parachutes:
         build_phased_problem(config)

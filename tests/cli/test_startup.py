@@ -138,6 +138,8 @@ _BAD_INPUTS = [
     ("staging", "staging_saturn_v.toml", "staging", "delta_v_mps", "-1.0"),
     ("ascent", "two_stage_200km.toml", "ascent", "payload_kg", "-8000.0"),
     ("check", "apollo10.toml", "initial", "speed_mps", "-5.0"),
+    ("check", "apollo10_dispersion.toml", "dispersion", "samples", "-5"),
+    ("check", "apollo10_target.toml", "optimiser", "iterations", "0"),
 ]
 
 
