@@ -19,7 +19,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _python(code: str, **env) -> str:
     """Run ``code`` in a fresh interpreter on this tree; its stdout."""
-    environ = {k: v for k, v in os.environ.items() if k not in ("JAX_ENABLE_X64", "EQX_ON_ERROR")}
+    settings = ("JAX_ENABLE_X64", "EQX_ON_ERROR", "JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS",
+                "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES")  # what the tests set themselves
+    environ = {k: v for k, v in os.environ.items() if k not in settings}
     environ.update({"PYTHONPATH": str(ROOT), "EDLA_JAX_CACHE_DIR": "off", **env})
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=environ, cwd=ROOT,
                           timeout=300)
