@@ -130,8 +130,18 @@ def read_robust_spec(cfg: Config) -> RobustSpec:
     if uses_miss and target_deg(cfg, spec) is None:
         raise ConfigError(cfg.source, "robust.target_latitude_deg",
                           "a target (robust.target_latitude_deg and target_longitude_deg, or an [objective] of kind \"target\") for miss_distance_m")
+    _robust_optimiser(cfg)
     parse_dispersion(cfg)
     return spec
+
+
+def _robust_optimiser(cfg: Config) -> OptimiserConfig:
+    """The validated ``[optimiser]`` of a robust optimisation."""
+    opt = validate_model(OptimiserConfig, cfg.optimiser or {}, cfg.source, prefix="optimiser")
+    if opt.method != "sqp":
+        raise ConfigError(cfg.source, "optimiser.method",
+                          "\"sqp\" for a robust optimisation (its Jacobian is forward mode through the samples' flights)")
+    return opt
 
 
 def target_deg(cfg: Config, spec: RobustSpec) -> tuple[float, float] | None:
@@ -179,12 +189,9 @@ def robust_statistics(spec: RobustSpec) -> tuple[RobustObjective, tuple[RobustCo
 
 def robust_options(cfg: Config, spec: RobustSpec) -> tuple[SolverOptions, OptimiserConfig]:
     """The SQP options of a robust optimisation (and the validated ``[optimiser]`` table)."""
+    opt = _robust_optimiser(cfg)
     from ..optimise import QP_RELAXATION_WEIGHT, SolverOptions
 
-    opt = validate_model(OptimiserConfig, cfg.optimiser or {}, cfg.source, prefix="optimiser")
-    if opt.method != "sqp":
-        raise ConfigError(cfg.source, "optimiser.method",
-                          "\"sqp\" for a robust optimisation (its Jacobian is forward mode through the samples' flights)")
     # The SQP's step box: robust.trust_radius_deg on every node. A full QP step (a 1 rad
     # box) can jump from an infeasible nominal optimum into a region where many samples
     # skip out, whose statistics are not smooth (a sample's miss jumps when it changes

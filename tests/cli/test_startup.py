@@ -135,6 +135,7 @@ def test_figures_shows_a_progress_bar_over_the_overlays_and_each_figure(tmp_path
 _BAD_INPUTS = [
     ("simulate", "apollo10.toml", "vehicle", "mass_kg", "-1.0"),
     ("optimise", "apollo10_target.toml", "optimiser", "iterations", "0"),
+    ("optimise", "apollo_robust.toml", "optimiser", "method", '"lbfgs"'),
     ("dispersion", "apollo10_dispersion.toml", "dispersion", "samples", "-5"),
     ("tune", "apollo10_guided.toml", "tuning", "percentile", "150.0"),
     ("staging", "staging_saturn_v.toml", "staging", "delta_v_mps", "-1.0"),
