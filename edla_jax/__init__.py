@@ -8,9 +8,10 @@ closed forms (:mod:`~edla_jax.theory`); closed-loop entry guidance
 (:mod:`~edla_jax.guidance`); optimisation (:mod:`~edla_jax.optimise`) and Monte
 Carlo dispersions (:mod:`~edla_jax.dispersion`); configs (:mod:`~edla_jax.config`), result
 files (:mod:`~edla_jax.io`) and figures (:mod:`~edla_jax.plots`); one function per command
-on a loaded config (:mod:`~edla_jax.jobs`); the command line (:mod:`~edla_jax.cli`). The
-names below are the public surface, imported on first use so that a command pays only for
-what it runs.
+on a loaded config (:mod:`~edla_jax.jobs`); the command line (:mod:`~edla_jax.cli`). Beside
+the layers, :mod:`~edla_jax.names` holds the names the configs are checked against, free of
+JAX, for every layer to use. The names below are the public surface, imported on first use
+so that a command pays only for what it runs.
 
 Importing the package turns on float64 (``jax_enable_x64``; when JAX is not imported yet,
 as soon as it is, so that the command line's ``--help`` does not start JAX), the one
