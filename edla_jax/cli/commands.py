@@ -1,7 +1,8 @@
 """The handlers of the ``edla-jax`` commands: validate, run the job, write, draw, report.
 
 Each handler validates its config first (a bad one raises
-:class:`~edla_jax.config.ConfigError` before anything runs or is written), calls its job
+:class:`~edla_jax.config.ConfigError` before anything runs or is written, and before
+JAX is imported: nothing numeric is imported at the top of this module), calls its job
 (:mod:`edla_jax.jobs`), writes the files atomically (:class:`~edla_jax.io.ResultWriter`)
 and prints a one-paragraph report. The jobs and plots are imported where they are used, so
 that a command pays only for what it runs.
@@ -30,7 +31,6 @@ from ..config import (
     robust_options,
 )
 from ..io import ResultWriter
-from ..simulation import TrajectoryStatus
 
 __all__ = [
     "command_ascent",
@@ -81,6 +81,8 @@ def _write_trajectory(out: ResultWriter, arrays, summary, config_path, target=No
 
 
 def _status_text(name: str) -> str:
+    from ..simulation import TrajectoryStatus
+
     try:
         return TrajectoryStatus[name].message
     except KeyError:
@@ -105,9 +107,22 @@ def _check_robust(config):
 def _entry_checks(config) -> list[str]:
     """Validate every table of an entry config for the commands that read it (nothing
     runs); the commands it is valid for."""
-    from ..config import build_problem
+    from ..config import build_problem, parse_phases, read_dispersion_spec, read_guidance
 
-    build_problem(config)  # the models' own checks (table shapes, finite values)
+    # First the tables' own checks, which need no model built (and no JAX) ...
+    if config.phases or config.parachutes:
+        parse_phases(config)
+    if config.guidance is not None:
+        read_guidance(config)
+    _one_optimisation_kind(config)
+    if config.batch is not None:
+        parse_batch(config)
+    elif config.robust is None and config.objective is not None:
+        read_optimise_tables(config)
+    if config.dispersion is not None:
+        read_dispersion_spec(config)
+    # ... then every check, the models' own included (table shapes, finite values).
+    build_problem(config)
     commands = ["simulate"]
     if config.phases or config.parachutes:
         build_phased_problem(config)
