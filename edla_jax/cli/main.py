@@ -103,7 +103,12 @@ class _CompileNotice:
         for prefix in ("jit(", "pjit(", "jit_"):
             if name.startswith(prefix):
                 name = name[len(prefix):]
-        return name.rstrip(")") or str(fun_name)
+        name = name.rstrip(")") or str(fun_name)
+        # A kept executable's program is named by its cache key (name_0123456789ab).
+        stem, _, key = name.rpartition("_")
+        if stem and len(key) == 12 and all(c in "0123456789abcdef" for c in key):
+            name = stem
+        return name
 
     def started(self, event: str, value, **kwargs) -> None:
         if event != self.EVENT:
