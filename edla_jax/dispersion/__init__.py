@@ -20,9 +20,9 @@ from .distributions import MultivariateNormal as MultivariateNormal
 from .distributions import Normal as Normal
 from .distributions import TruncatedNormal as TruncatedNormal
 from .distributions import Uniform as Uniform
-from .executable_cache import cache_directory as cache_directory
-from .executable_cache import call_cached as call_cached
-from .executable_cache import compile_cached as compile_cached
+from ..simulation.executable_cache import cache_directory as cache_directory
+from ..simulation.executable_cache import call_cached as call_cached
+from ..simulation.executable_cache import compile_cached as compile_cached
 from .model import DISPERSIBLE_KEYS as DISPERSIBLE_KEYS
 from .model import INITIAL_KEYS as INITIAL_KEYS
 from .model import NODE_KEY as NODE_KEY

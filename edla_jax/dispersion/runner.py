@@ -42,7 +42,7 @@ from ..simulation import (
     simulate_fixed_step,
     simulate_fixed_step_lanes,
 )
-from .executable_cache import compile_cached
+from ..simulation.executable_cache import compile_cached
 from .model import DispersionInputs, DispersionModel
 
 __all__ = [

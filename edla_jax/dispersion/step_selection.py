@@ -32,7 +32,7 @@ import numpy as np
 from ..dynamics import LAT, LON
 from ..models import haversine
 from ..simulation import EntryProblem
-from .executable_cache import _host_cpu, _source_hash, cache_directory
+from ..simulation.executable_cache import host_cpu_hash, source_hash, cache_directory
 from .model import DispersionModel, nominal_problem
 from .runner import outcomes_for_inputs
 
@@ -120,7 +120,7 @@ def _cache_file(problem, model, arguments: dict) -> Path | None:
 
     digest = hashlib.sha256()
     leaves, treedef = jax.tree_util.tree_flatten((problem, model))
-    for part in (_source_hash(), _host_cpu(), jax.__version__, jaxlib.__version__, str(treedef),
+    for part in (source_hash(), host_cpu_hash(), jax.__version__, jaxlib.__version__, str(treedef),
                  json.dumps(arguments, sort_keys=True)):
         digest.update(part.encode())
     for leaf in leaves:

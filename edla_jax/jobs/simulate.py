@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..config import Config, build_phased_problem, build_problem, resolved
-from ..dispersion import call_cached
+from ..simulation.executable_cache import call_cached
 from ..guidance import GuidedFlight
 from ..io import outcome_summary, trajectory_arrays
 from ..simulation import STATUS_NAMES, PhasedTrajectory, Trajectory, simulate, simulate_phases

@@ -93,8 +93,8 @@ class NumericalOverlays:
 def _simulate_batch(stacked):
     """The overlays' flights, vmapped; a repeated ``edla-jax figures`` loads the compiled
     program instead of tracing the adaptive solver again (the kept executables of
-    :func:`edla_jax.dispersion.call_cached`, where the command line turned the cache on)."""
-    from ..dispersion import call_cached
+    :func:`edla_jax.simulation.executable_cache.call_cached`, where the command line turned the cache on)."""
+    from ..simulation.executable_cache import call_cached
 
     return call_cached(jax.vmap(simulate), nm.simulate_batch, stacked, name="figures-overlay")
 

@@ -9,7 +9,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from edla_jax.dispersion import executable_cache as ec  # noqa: E402
+from edla_jax.simulation import executable_cache as ec  # noqa: E402
 
 
 def _fn(params, x):
@@ -111,7 +111,7 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_compilation_cache_dir", sys.argv[1])
-from edla_jax.dispersion import executable_cache as ec
+from edla_jax.simulation import executable_cache as ec
 
 traces = []
 

@@ -33,7 +33,7 @@ from typing import Any
 
 import jax
 
-__all__ = ["cache_directory", "call_cached", "compile_cached"]
+__all__ = ["cache_directory", "call_cached", "compile_cached", "host_cpu_hash", "source_hash"]
 
 
 def cache_directory() -> Path | None:
@@ -44,7 +44,9 @@ def cache_directory() -> Path | None:
 
 
 @lru_cache(maxsize=1)
-def _source_hash() -> str:
+def source_hash() -> str:
+    """A digest of the package's source (every ``.py`` file): a kept program or choice is
+    stale after any edit."""
     digest = hashlib.sha256()
     root = Path(__file__).resolve().parents[1]  # the whole package
     for path in sorted(root.rglob("*.py")):
@@ -54,8 +56,8 @@ def _source_hash() -> str:
 
 
 @lru_cache(maxsize=1)
-def _host_cpu() -> str:
-    """The host CPU's model and feature flags (XLA:CPU compiles for them): a cache folder
+def host_cpu_hash() -> str:
+    """A digest of the host CPU's model and feature flags (XLA:CPU compiles for them): a cache folder
     shared between machines must not hand one's executables to another."""
     import platform
 
@@ -75,12 +77,12 @@ def _host_cpu() -> str:
 def _key(name: str, leaves: list, treedef, extra: str) -> str:
     import jaxlib
 
-    parts = [name, extra, _source_hash(), jax.__version__, jaxlib.__version__, str(treedef)]
+    parts = [name, extra, source_hash(), jax.__version__, jaxlib.__version__, str(treedef)]
     for leaf in leaves:
         sharding = getattr(leaf, "sharding", None)
         parts.append(f"{getattr(leaf, 'shape', ())}:{getattr(leaf, 'dtype', type(leaf))}:{sharding}")
     parts.append(",".join(f"{d.platform}:{d.device_kind}:{d.id}" for d in jax.devices()))
-    parts.append(_host_cpu())
+    parts.append(host_cpu_hash())
     parts.append(str(jax.process_count()))
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
 
