@@ -13,6 +13,9 @@ tests are compiled afresh, which is the cost of any process this long."""
 from __future__ import annotations
 
 import gc
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import jax
@@ -35,6 +38,26 @@ def _map_count() -> int:
 
 
 _MAP_LIMIT = _max_map_count()
+
+
+def pytest_configure(config):
+    """The command-line tests run the CLI in-process, which turns on JAX's persistent
+    compilation cache at ``EDLA_JAX_CACHE_DIR`` (default ``~/.cache/edla_jax``). The suite
+    gives it a folder of its own for the run, shared by the xdist workers (they inherit
+    the environment of the process that configures them): a test run neither writes
+    into the user's cache nor depends on what an earlier run left there, and a program
+    one worker compiled is read back by the other. A folder the user names is kept."""
+    if hasattr(config, "workerinput") or "EDLA_JAX_CACHE_DIR" in os.environ:
+        return
+    folder = tempfile.mkdtemp(prefix="edla_jax_test_cache_")
+    os.environ["EDLA_JAX_CACHE_DIR"] = folder
+    config._edla_jax_cache_dir = folder
+
+
+def pytest_unconfigure(config):
+    folder = getattr(config, "_edla_jax_cache_dir", None)
+    if folder is not None:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def pytest_runtest_teardown(item, nextitem):

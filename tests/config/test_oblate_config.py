@@ -81,6 +81,7 @@ def test_commands_that_fly_a_sphere_refuse_an_ellipsoid():
         parse_config(data, source="msl.toml")
 
 
+@pytest.mark.slow
 def test_a_flight_to_the_ground_over_the_ellipsoid_lands_at_geodetic_zero(tmp_path):
     config = tmp_path / "polar.toml"
     config.write_text("""

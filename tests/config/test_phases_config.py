@@ -106,6 +106,7 @@ max_time_s = 3000.0
 """
 
 
+@pytest.mark.slow
 def test_simulate_flies_to_the_ground_and_reports_the_landing(tmp_path, capsys):
     config = tmp_path / "small.toml"
     config.write_text(_SMALL)

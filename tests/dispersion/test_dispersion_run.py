@@ -182,6 +182,7 @@ def test_planted_failures_are_classified_and_excluded(diffrax_case):
     assert ex["count"] == exceedance(cols["peak_load_factor_g"][:n_regular], 8.0)["count"]
 
 
+@pytest.mark.slow
 def test_rk4_batched_path_agrees_with_simulate_to_its_stated_accuracy(diffrax_case, rk4_runs):
     """The rk4 integrator (4 s steps, as the shipped Apollo 10 config) against the diffrax
     path of the same samples: the landing point within 100 m (the issue's accuracy

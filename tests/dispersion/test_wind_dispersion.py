@@ -65,6 +65,7 @@ def test_fixed_step_flies_a_wind_as_the_adaptive_solver_does():
     assert drift == pytest.approx(8.0 * float(adaptive.t_final_s), rel=0.02)
 
 
+@pytest.mark.slow
 def test_a_dispersed_wind_spreads_the_landing_points():
     """Each landing moves by the time-average of the wind perturbation met on the way
     down; with a 3 km correlation over a 10 km fall that average keeps a large part of the

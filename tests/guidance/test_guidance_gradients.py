@@ -109,6 +109,7 @@ def _matches(exact, fds, rtol, atol=0.0):
     return np.any([np.abs(exact - fd) <= atol + rtol * np.abs(fd) for fd in fds], axis=0)
 
 
+@pytest.mark.slow
 def test_the_miss_derivatives_with_respect_to_four_guidance_parameters_match_central_differences(derivatives):
     _, exact, slopes, kept, _ = derivatives
     assert np.all(np.isfinite(exact))
@@ -121,6 +122,7 @@ def test_the_miss_derivatives_with_respect_to_four_guidance_parameters_match_cen
     np.testing.assert_allclose(exact, slopes, rtol=1e-4, atol=1e-2)
 
 
+@pytest.mark.slow
 def test_a_smoothed_99th_percentile_of_the_dispersed_miss_has_the_chain_rule_derivative(misses_of, derivatives):
     theta, exact, slopes, _, flown = derivatives
     stat = lambda m: smooth_quantile(m, 0.99, TAU_M)  # noqa: E731
@@ -155,6 +157,7 @@ def limiter_derivatives(apollo, apollo_target, dispersed):
     return exact, fds, np.asarray(flown(jnp.asarray(theta)))
 
 
+@pytest.mark.slow
 def test_the_limiter_parameters_have_the_derivatives_of_the_limited_peak_load(limiter_derivatives):
     """The peak load is what the limiter shapes. Where the bank is already lift-up at the
     peak (the limiter saturated) the derivative is zero; where the limiter holds the flight

@@ -45,6 +45,7 @@ def test_a_navigation_error_is_what_the_guidance_sees(predictor_corrector_flight
     assert flights.miss_m[-1] != flights.miss_m[0]
 
 
+@pytest.mark.slow
 def test_reference_tracking_lands_every_perturbed_start_within_2_km(tracking_law, perturbed_batch, fly_batch):
     """The cheap law tracks a predictor-corrector nominal with linear sensitivities on a
     200-node reference table; the table's interpolation is a bias of the landing (60

@@ -89,6 +89,7 @@ def test_optimise():
     _with_peaks_in_flight(result.summary, result.arrays)
 
 
+@pytest.mark.slow
 def test_dispersion():
     result = run_dispersion(load_config(DATA / "dispersion_small.toml"), samples=8, batch_size=8)
     check_summary(result.summary)
@@ -100,12 +101,14 @@ def test_dispersion():
     assert stats["final_lon_deg"]["std"] == pytest.approx(float(np.std(lon, ddof=1)), rel=1e-9)
 
 
+@pytest.mark.slow
 def test_guided_dispersion():
     result = run_dispersion(load_config(CONFIGS / "apollo10_guided.toml"), samples=4, batch_size=4,
                             history_samples=0)
     check_summary(result.summary)
 
 
+@pytest.mark.slow
 def test_ascent():
     result = run_ascent(load_ascent_config(CONFIGS / "two_stage_200km.toml"))
     check_summary(result.summary)

@@ -93,6 +93,7 @@ def test_member_problem_holds_the_member_values():
     assert batch.prob.base.initial_state.shape == (7,)
 
 
+@pytest.mark.slow
 def test_batch_member_equals_the_same_problem_solved_alone(steps_result):
     r = steps_result
     assert list(r.per_member["status"]) == ["converged", "converged"]

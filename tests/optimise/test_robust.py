@@ -58,6 +58,7 @@ def _check_robust_beats_nominal(s):
     assert s["optimisation_samples"]["robust"]["objective"] < s["optimisation_samples"]["nominal"]["objective"]
 
 
+@pytest.mark.slow
 def test_robust_schedule_beats_the_nominal_on_fresh_samples(robust_run):
     code, out, s = robust_run
     assert code == 0

@@ -116,6 +116,7 @@ def test_statistic_gradients_through_dispersed_flights(small_problem):
     assert err.max() < 1e-5, err.max(axis=1)
 
 
+@pytest.mark.slow
 def test_rows_and_jacobian_equal_central_differences(small_problem):
     """The robust problem's SQP rows (objective and constraint statistics) and their
     per-sample-forward, reverse-through-the-statistics Jacobian."""

@@ -16,6 +16,7 @@ def overlays():
     return compute_overlays(quick=True)
 
 
+@pytest.mark.slow
 def test_vacuum_burns_give_the_ideal_velocity_increment(overlays):
     """The full EOM in force-free vacuum reproduce Tsiolkovsky, -log(eps(1-lambda)+lambda)
     (the integration tolerance is 1e-10; 1e-7 allows for the start speed of 1 m/s being

@@ -101,6 +101,7 @@ def test_throttled_burn_time_matches_its_closed_form(free_flight):
     assert duration == pytest.approx(expected, rel=1e-8)
 
 
+@pytest.mark.slow
 def test_vertical_burn_in_free_space_gives_the_burnout_range():
     # One stage from rest, held vertical for the whole burn: the height gained is
     # the burnout range of §3.2.4, the speed is g0 Isp log(Lambda).
@@ -157,6 +158,7 @@ def test_lunar_ascent_budget_closes_and_reaches_orbit(lunar):
     assert lunar.summary["status"] == "orbit_cutoff"
 
 
+@pytest.mark.slow
 def test_gradient_of_the_final_state_matches_central_differences(lunar):
     problem = eqx.tree_at(lambda p: p.settings, lunar.problem,
                           A.AscentSettings(dynamics="nonrotating", rtol=1e-11, atol=1e-11, points_per_segment=0, cutoff="orbit"))

@@ -151,6 +151,7 @@ def _landing_downrange_m(problem: PhasedProblem) -> jax.Array:
     return EARTH.radius_m * simulate_phases(problem).final_state[1]
 
 
+@pytest.mark.slow
 def test_landing_gradient_matches_central_differences(fly):
     """d(landing downrange)/d(deploy Mach) and /d(entry flight-path angle) against central
     differences. The steps (0.02 in Mach, 1e-4 rad) keep the truncation error (~h^2 of

@@ -125,6 +125,7 @@ def test_air_relative_quantities_at_one_state():
     assert float(force.lateral_mps2) == pytest.approx(drag @ side, rel=1e-10)
 
 
+@pytest.mark.slow
 def test_parachute_drifts_by_wind_times_duration_on_the_rotating_earth():
     """A constant wind W on a parachute descent of duration T moves the landing point by
     W T. The canopy takes up the wind within v_t / g ~ 1 s of a 1,000 s descent, and the
@@ -159,6 +160,7 @@ def test_parachute_drifts_by_wind_times_duration_on_the_rotating_earth():
     assert drift == pytest.approx(math.hypot(WIND_E, WIND_N) * t, rel=1e-2)
 
 
+@pytest.mark.slow
 def test_landing_gradient_with_respect_to_the_wind(flat_sim):
     """d(landing east)/d(east wind) by reverse mode through the events against central
     differences (1 m/s steps; the flight is exactly linear in a uniform wind on the flat
