@@ -320,6 +320,9 @@ def command_dispersion(args) -> int:
 
     from ..io import footprint_geojson, footprint_kml
     from ..jobs import run_dispersion, sample_table
+    if args.out is None:  # a process other than 0 of a multi-process run: it flies its share, writes nothing
+        run_dispersion(config, samples=args.samples, batch_size=args.batch_size, resume=args.resume, parsed=parsed)
+        return 0
     if not args.no_plots:  # matplotlib's import, only where figures are drawn
         from ..plots import plot_dispersion, plot_guided_dispersion
 

@@ -14,6 +14,8 @@ import os
 import sys
 from pathlib import Path
 
+from .. import distributed  # the standard library only, until a multi-process run starts
+
 __all__ = ["build_parser", "main"]
 
 
@@ -197,6 +199,16 @@ def build_parser() -> argparse.ArgumentParser:
     dis.add_argument("--batch-size", type=int, default=None, help="override dispersion.batch_size")
     dis.add_argument("--no-plots", action="store_true", help="write no PNG figures")
     tables(dis, "samples")
+    several = dis.add_argument_group(
+        "several processes", "run as one of N processes sharing the batches over all their devices (process 0 "
+        "writes the results; without these flags, JAX_COORDINATOR_ADDRESS or a Slurm / Open MPI launch of "
+        "several tasks starts them too; see docs/dispersion.md)")
+    several.add_argument("--coordinator", type=distributed.coordinator_argument, default=None, metavar="HOST:PORT",
+                         help="address of process 0, where the processes meet")
+    several.add_argument("--processes", type=distributed.process_count_argument, default=None, metavar="N",
+                         help="how many processes run the dispersion (1: a plain run)")
+    several.add_argument("--process-id", type=distributed.process_id_argument, default=None, metavar="I",
+                         help="this process's index, 0 ... N-1 (0 writes the results)")
 
     tun = command("tune", "robust tuning of the [guidance] law's parameters over the config's [tuning] and "
                   "[dispersion] tables", _handler("command_tune"), "out/tune")
@@ -243,6 +255,8 @@ def main(argv: list[str] | None = None) -> int:
         _error_checks_without_callbacks()
         if args.command in ("dispersion", "tune"):
             _one_cpu_device_per_core()
+    if args.command == "dispersion":  # several processes: their runtime starts before any other JAX use
+        distributed.start_for_command(args, console=argv is None)
     cached = _enable_compilation_cache()
     if argv is None and args.command != "check":
         try:

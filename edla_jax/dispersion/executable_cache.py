@@ -91,10 +91,14 @@ def compile_cached(fn: Callable, args: tuple, out_treedef, *, name: str, extra: 
 
     ``out_treedef`` is the tree definition of ``fn``'s result (the caller builds it
     without tracing ``fn``: not tracing is the point). Without a cache directory this is
-    ``jax.jit(fn)``. ``extra`` names static settings that the arguments do not show.
+    ``jax.jit(fn)``, and so it is in a multi-process run. ``extra`` names static settings that the arguments do not show.
     """
     folder = cache_directory()
-    if folder is None:
+    if folder is None or jax.process_count() > 1:
+        # Several processes: each compiles its own part of a program over every process's
+        # devices, the key names no process (processes on one machine would share a
+        # file), and a failed load, recompiled on one process only, would leave the
+        # others in another program; JAX's own persistent cache serves them instead.
         return jax.jit(fn)
     from jax.experimental import serialize_executable
 

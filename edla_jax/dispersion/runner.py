@@ -10,6 +10,12 @@ sees (``jax.devices()``: one CPU, several GPUs, or every device of every host af
 and the last batch to the batch size (the padding repeats the last index and is
 discarded), so nothing recompiles.
 
+Several processes (:mod:`edla_jax.distributed`): each process builds the global index
+array from the same host indices (each puts its own devices' shards), runs the same
+program, and gathers every outcome back (``process_allgather``), so every process holds
+every sample and the same statistics; the stopping rule's decision is process 0's
+(:mod:`edla_jax.dispersion.distributed`).
+
 A sample's outcome depends only on its index (its random numbers come from
 ``fold_in(key(seed), i)``), so the batch size, the device count and a resume do not
 change any result.
@@ -42,6 +48,7 @@ from ..simulation import (
     simulate_fixed_step,
     simulate_fixed_step_lanes,
 )
+from .distributed import from_first
 from .executable_cache import compile_cached
 from .model import DispersionInputs, DispersionModel
 
@@ -393,6 +400,8 @@ def run_samples(
             on_batch(finished, num_samples)
         if stop_rule is not None and next_start < num_samples:
             halt, record = stop_rule(_concat(done_inputs), _concat(done_outcomes))
+            if jax.process_count() > 1:  # every process stops where process 0 does
+                halt = bool(from_first(np.int32(bool(halt))))
             history.append({"samples": next_start, **record})
             if halt:
                 stopped = True

@@ -48,6 +48,7 @@ from ..dispersion import (
     lonlat_of_downrange_crossrange,
     monte_carlo,
 )
+from ..dispersion.distributed import from_first, is_main_process, share_batches
 from ..io import statistics_in_degrees
 from ..dynamics import LAT, LON, PSI
 from ..simulation import STATUS_NAMES, TrajectoryStatus
@@ -232,7 +233,9 @@ def run_dispersion(
     Args:
         samples, batch_size: override ``dispersion.samples`` / ``dispersion.batch_size``.
         checkpoint_dir: write a checkpoint per batch there (and resume from it when
-            ``resume``).
+            ``resume``). Several processes (:mod:`edla_jax.distributed`): every process
+            calls this alike; process 0 alone reads and writes the checkpoints, hands the
+            batches it resumes to the others, and shows the progress bar.
         devices: the devices to shard over (default: all of ``jax.devices()``).
         on_batch: ``f(done, total)`` after each batch (after its checkpoint is written).
         parsed: ``parse_dispersion(config)`` if the caller has it already (building the
@@ -265,18 +268,32 @@ def run_dispersion(
     start = time.perf_counter()
     if guided is None and spec.integrator == "auto":
         integrator, rk4_dt_s, choice = choose_integrator(config, spec, model, problem)
+        if jax.process_count() > 1:  # every process flies process 0's choice
+            rk4, rk4_dt_s = from_first((np.int32(integrator == "rk4"), np.float64(rk4_dt_s)))
+            integrator, rk4_dt_s = ("rk4" if rk4 else "diffrax"), float(rk4_dt_s)
     selection_s = time.perf_counter() - start
     run_fp = run_fingerprint(config, spec, choice)
-    folder = Path(checkpoint_dir) if checkpoint_dir is not None else None
+    main = is_main_process()  # several processes: only process 0 reads and writes checkpoints
+    folder = Path(checkpoint_dir) if checkpoint_dir is not None and main else None
     done: list[Batch] = []
+    refused = None
     if folder is not None:
         if resume and folder.exists():
-            done = load_dispersion_batches(folder, run_fp)
+            try:
+                done = load_dispersion_batches(folder, run_fp)
+            except ConfigError as err:
+                refused = {"path": err.path, "key": err.key, "expected": err.expected}
         elif folder.exists():
             for old in folder.glob("samples_*_*.ckpt"):
                 old.unlink()
-        folder.mkdir(parents=True, exist_ok=True)
+        if refused is None:
+            folder.mkdir(parents=True, exist_ok=True)
+    if jax.process_count() > 1:  # process 0's finished batches (or its refusal), on every process
+        done, refused = share_batches(done, refused)
+    if refused is not None:
+        raise ConfigError(refused["path"], refused["key"], refused["expected"])
     resumed = sum(min(b.stop, spec.samples) - b.start for b in done if b.start < spec.samples)
+    progress = progress and main
     bar = progress_bar(spec.samples, "dispersion", unit="samples", initial=min(resumed, spec.samples)) if progress else None
 
     def after_batch(batch: Batch, total: int) -> None:
@@ -308,7 +325,8 @@ def run_dispersion(
         summary["integrator"], summary["rk4_dt_s"] = "guided", None
         summary["integrator_selection"] = {"requested": spec.integrator, "used": "guided"}
         summary["guidance"] = guided_dispersion_summary(config, guided_spec, mc)
-        histories = sample_histories(mc, guided, history_sample_indices(mc, history_samples))
+        # Flown again for guidance_histories.npz, which process 0 alone writes.
+        histories = sample_histories(mc, guided, history_sample_indices(mc, history_samples if main else 0))
         summary["guidance"]["history_samples"] = [int(i) for i in histories.get("sample_index", [])]
     summary["total_wall_time_s"] = time.perf_counter() - start
     return DispersionResult(samples=arrays, summary=summary, record=mc.record, result=mc, histories=histories)
