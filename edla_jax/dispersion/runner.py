@@ -12,9 +12,9 @@ discarded), so nothing recompiles.
 
 Several processes (:mod:`edla_jax.distributed`): each process builds the global index
 array from the same host indices (each puts its own devices' shards), runs the same
-program, and gathers every outcome back (``process_allgather``), so every process holds
-every sample and the same statistics; the stopping rule's decision is process 0's
-(:mod:`edla_jax.dispersion.distributed`).
+program, and gathers every outcome back (an all-gather onto every device), so every
+process holds every sample and the same statistics; the stopping rule's decision is
+process 0's (:mod:`edla_jax.dispersion.distributed`).
 
 A sample's outcome depends only on its index (its random numbers come from
 ``fold_in(key(seed), i)``), so the batch size, the device count and a resume do not
@@ -264,11 +264,13 @@ def make_batch_function(
             )
         return compiled.get(indices.shape, program)(*args)
 
-    def fetch(out):
-        if jax.process_count() > 1:
-            from jax.experimental import multihost_utils
+    # Several processes: one program copies every output to every device (all-gathers),
+    # and each process reads its own copy; one collective per batch, not one per leaf.
+    gather = jax.jit(lambda tree: tree, out_shardings=replicated) if jax.process_count() > 1 else None
 
-            return multihost_utils.process_allgather(out, tiled=True)
+    def fetch(out):
+        if gather is not None:
+            return jax.tree.map(lambda x: np.asarray(x.addressable_data(0)), gather(out))
         return jax.device_get(out)
 
     def run(indices: np.ndarray):

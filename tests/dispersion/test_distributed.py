@@ -172,7 +172,7 @@ sys.exit(main({argv!r}))
 
 def _two_processes(config: Path, out: Path, *flags: str, timeout_s: float = 300) -> tuple[float, list[str]]:
     """Run the dispersion as two processes of one device each; the wall time and each
-    process's stderr."""
+    process's stderr. (experiments/bench_latency.py --distributed times the same.)"""
     address = f"127.0.0.1:{_free_port()}"
     start = time.perf_counter()
     procs = [subprocess.Popen([sys.executable, "-m", "edla_jax", "dispersion", str(config), "--no-plots",
@@ -220,32 +220,44 @@ def _assert_same_run(got: Path, want: Path, resumed: int):
     assert not (got / "checkpoints").exists()
 
 
-@pytest.mark.slow
-def test_two_processes_fly_the_samples_and_statistics_of_one(tmp_path):
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The config, the one-process run's output folder (two devices, as the two
+    processes have together) and a copy of its first batch's checkpoint."""
+    tmp_path = tmp_path_factory.mktemp("distributed")
     config = _config(tmp_path)
-    reference, kept = tmp_path / "one", tmp_path / "kept"
-    argv = ["dispersion", str(config), "--no-plots", "--out", str(reference)]
-    start = time.perf_counter()
+    out, kept = tmp_path / "one", tmp_path / "kept"
+    argv = ["dispersion", str(config), "--no-plots", "--out", str(out)]
     done = subprocess.run([sys.executable, "-c", _REFERENCE.format(kept=str(kept), argv=argv)],
                           capture_output=True, text=True, env=_environment(2), timeout=300)
-    one_s = time.perf_counter() - start
     assert done.returncode == 0, done.stderr[-3000:]
     assert [p.name for p in kept.glob("*.ckpt")] == [_batch_name(0, 16)]
+    return config, out, kept
 
-    # A fresh run: process 0 writes the results, process 1 nothing (same --out on one machine).
-    fresh = tmp_path / "two"
-    two_s, errs = _two_processes(config, fresh)
-    _assert_same_run(fresh, reference, resumed=0)
-    assert "results in" not in errs[1] and "dispersion:" not in errs[1]  # no progress bar but process 0's
 
-    # A resume: process 0 reads the checkpoint it finds and hands the batch to process 1.
+@pytest.mark.slow
+def test_two_processes_fly_the_samples_and_statistics_of_one(reference, tmp_path):
+    # Process 0 writes the results, process 1 nothing (both are given the same --out).
+    config, one, _ = reference
+    two = tmp_path / "two"
+    _two_processes(config, two)
+    _assert_same_run(two, one, resumed=0)
+    # Nothing beside what one process writes (the results and the writer's list of them).
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".two.files.json", "two"]
+    assert sorted(p.name for p in two.iterdir()) == sorted(p.name for p in one.iterdir())
+
+
+@pytest.mark.slow
+def test_two_processes_resume_on_the_checkpoints_process_0_finds(reference, tmp_path):
+    # Process 0 reads the checkpoint and hands the batch to process 1: both fly the rest.
+    config, one, kept = reference
     resumed = tmp_path / "resumed"
     (resumed / "checkpoints").mkdir(parents=True)
     for f in kept.glob("*.ckpt"):
         (resumed / "checkpoints" / f.name).write_bytes(f.read_bytes())
-    _two_processes(config, resumed, "--resume")
-    _assert_same_run(resumed, reference, resumed=16)
-    print(f"one process (2 devices) {one_s:.1f} s, two processes (1 device each) {two_s:.1f} s")
+    _, errs = _two_processes(config, resumed, "--resume")
+    _assert_same_run(resumed, one, resumed=16)
+    assert "dispersion:" in errs[0] and "dispersion:" not in errs[1]  # the progress bar is process 0's alone
 
 
 @pytest.mark.slow
