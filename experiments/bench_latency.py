@@ -10,7 +10,12 @@ compilation cache in a fresh folder:
   target warm <= 2.5 s, cold <= 8 s;
 * the figures' extra time: the warm ``simulate`` with figures minus without (target <= 1.5 s);
 * the quick-start ``optimise configs/shuttle_crossrange.toml``, cold and warm;
-* ``figures`` (the lecture notes' figures), cold and warm; target <= 20 s.
+* ``figures`` (the lecture notes' figures), cold and warm; target <= 20 s;
+* with ``--distributed``: the small test dispersion (tests/data/dispersion_small.toml on
+  the fixed-step integrator, ``--no-plots``) as two processes of one CPU device each
+  (``--coordinator``, Gloo on this machine) beside one process of two devices, compiles
+  included (no persistent cache: with a warm one, process 1 still compiled afresh on
+  this machine), and their ratio.
 
 The CasADi/IPOPT peer of the optimisation (Hermite-Simpson, N = 200) runs only where
 ``casadi`` imports and a peer script is given (``--peer SCRIPT``); otherwise the line says
@@ -20,6 +25,7 @@ it was skipped and prints the peer's figures recorded in ``experiments/bench_opt
     python experiments/bench_latency.py --only simulate,help
     python experiments/bench_latency.py --repeats 3     # warm runs repeated, median kept
     python experiments/bench_latency.py --tree ../other # another checkout's code (before/after)
+    python experiments/bench_latency.py --only help --distributed   # the two-process section
 """
 
 from __future__ import annotations
@@ -71,6 +77,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=1, help="warm runs of each command (median kept)")
     parser.add_argument("--peer", default=None, help="the CasADi/IPOPT peer script of the Shuttle problem")
     parser.add_argument("--tree", default=str(ROOT), help="the checkout whose code and configs run (default: this one)")
+    parser.add_argument("--distributed", action="store_true",
+                        help="also time a small dispersion as two processes against one process")
     args = parser.parse_args()
     tree = Path(args.tree).resolve()
     parts = [p.strip() for p in args.only.split(",") if p.strip()]
@@ -116,9 +124,50 @@ def main() -> None:
             wall, cpu, _ = _run(["figures", "--out", out()], env, tree)
             _line("figures, cold cache", wall, cpu, "<= 20 s")
             _line("figures, warm cache", *warm(["figures"]), "<= 20 s")
+        if args.distributed:
+            _distributed(env, tree, scratch)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     print(f"after: {_load()}")
+
+
+def _distributed(env: dict, tree: Path, scratch: Path) -> None:
+    """The small dispersion as one process of two CPU devices and as two processes of one
+    device each (the same global device count, so the same samples), cold."""
+    import socket
+
+    text = (tree / "tests" / "data" / "dispersion_small.toml").read_text()
+    config = scratch / "dispersion_small_rk4.toml"
+    config.write_text(text.replace('integrator = "diffrax"', 'integrator = "rk4"\nrk4_dt_s = 4.0'))
+    base = {k: v for k, v in env.items() if not k.startswith(("SLURM_", "OMPI_", "JAX_COORDINATOR"))}
+    base.update(EDLA_JAX_CACHE_DIR="off", JAX_PLATFORMS="cpu")
+    argv = [sys.executable, "-m", "edla_jax", "dispersion", str(config), "--no-plots"]
+
+    def timed(commands: list[tuple[list[str], dict]]) -> tuple[float, float]:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        start = time.perf_counter()
+        procs = [subprocess.Popen(c, env=e, cwd=tree, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                 for c, e in commands]
+        errs = [p.communicate()[1] for p in procs]
+        wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        for p, err in zip(procs, errs):
+            if p.returncode != 0:
+                raise SystemExit(f"{' '.join(p.args)} failed ({p.returncode}):\n{err[-2000:]}")
+        return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+    one = timed([(argv + ["--out", str(scratch / "dist_one")],
+                  {**base, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"})])
+    _line("dispersion small, 1 process x 2 devices", *one)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        address = f"127.0.0.1:{s.getsockname()[1]}"
+    two = timed([(argv + ["--out", str(scratch / "dist_two"), "--coordinator", address, "--processes", "2",
+                          "--process-id", str(i)], {**base, "XLA_FLAGS": "--xla_force_host_platform_device_count=1"})
+                 for i in (0, 1)])
+    _line("dispersion small, 2 processes x 1 device", *two)
+    print(f"  {'  two processes / one process':<44} wall {two[0] / one[0]:6.2f} x   cpu {two[1] / one[1]:6.2f} x",
+          flush=True)
 
 
 def _peer(script: str | None) -> None:
