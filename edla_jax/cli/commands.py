@@ -320,8 +320,10 @@ def command_dispersion(args) -> int:
 
     from ..io import footprint_geojson, footprint_kml
     from ..jobs import run_dispersion, sample_table
+    from ..dispersion.distributed import wait_for_all
     if args.out is None:  # a process other than 0 of a multi-process run: it flies its share, writes nothing
         run_dispersion(config, samples=args.samples, batch_size=args.batch_size, resume=args.resume, parsed=parsed)
+        wait_for_all()  # until process 0 has written the results
         return 0
     if not args.no_plots:  # matplotlib's import, only where figures are drawn
         from ..plots import plot_dispersion, plot_guided_dispersion
@@ -351,6 +353,7 @@ def command_dispersion(args) -> int:
             if "guidance" in result.summary:
                 plot_guided_dispersion(result.samples, result.summary, result.histories, w.path)
     shutil.rmtree(checkpoints, ignore_errors=True)
+    wait_for_all()  # several processes: the others wait for the files
     s = result.summary
     stats = s["statistics"]
 

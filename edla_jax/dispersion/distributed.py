@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import jax
 import numpy as np
 
-__all__ = ["from_first", "is_main_process", "pack_batches", "share_batches", "unpack_batches"]
+__all__ = ["from_first", "is_main_process", "pack_batches", "share_batches", "unpack_batches", "wait_for_all"]
 
 
 def is_main_process() -> bool:
@@ -40,6 +40,16 @@ def from_first(tree):
     # The others contribute zeros to a sum: exact for the integers and bytes sent here
     # (a float's -0.0 would come back +0.0).
     return multihost_utils.broadcast_one_to_all(jax.tree.map(np.asarray, tree))
+
+
+def wait_for_all() -> None:
+    """Return once every process has called it (a collective; nothing with one process).
+    Process 0 calls it when its files are written, the others when they have flown their
+    share: they wait here rather than in JAX's shutdown barrier, which gives up after
+    ``shutdown_timeout_seconds`` (300 s) and aborts every process, process 0 in the
+    middle of writing a large run's files included."""
+    if jax.process_count() > 1:
+        from_first(np.int32(0))
 
 
 def _bytes_from_first(payload: bytes) -> bytes:

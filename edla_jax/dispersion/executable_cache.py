@@ -90,8 +90,9 @@ def compile_cached(fn: Callable, args: tuple, out_treedef, *, name: str, extra: 
     called with), as a callable of arguments of the same structure.
 
     ``out_treedef`` is the tree definition of ``fn``'s result (the caller builds it
-    without tracing ``fn``: not tracing is the point). Without a cache directory this is
-    ``jax.jit(fn)``, and so it is in a multi-process run. ``extra`` names static settings that the arguments do not show.
+    without tracing ``fn``: not tracing is the point). Without a cache directory, and in a
+    multi-process run, this is ``jax.jit(fn)``. ``extra`` names static settings that the
+    arguments do not show.
     """
     folder = cache_directory()
     if folder is None or jax.process_count() > 1:
