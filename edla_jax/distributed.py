@@ -40,6 +40,7 @@ import sys
 __all__ = [
     "CLUSTER_VARIABLES",
     "JAX_VARIABLES",
+    "SHUTDOWN_TIMEOUT_S",
     "DistributedSetupError",
     "announced_processes",
     "coordinator_argument",
@@ -59,6 +60,10 @@ CLUSTER_VARIABLES = {
     "slurm": (("SLURM_JOB_ID", "SLURM_NODELIST", "SLURM_NTASKS", "SLURM_PROCID", "SLURM_LOCALID"), "SLURM_NTASKS"),
     "open-mpi": (("OMPI_MCA_orte_hnp_uri", "OMPI_COMM_WORLD_SIZE", "OMPI_COMM_WORLD_RANK"), "OMPI_COMM_WORLD_SIZE"),
 }
+
+
+#: The command line's wait, s, of an ending process for the others (JAX's default: 300).
+SHUTDOWN_TIMEOUT_S = 30
 
 
 class DistributedSetupError(ValueError):
@@ -123,13 +128,16 @@ def requested(coordinator: str | None = None, processes: int | None = None, proc
 
 
 def initialise(coordinator: str | None = None, processes: int | None = None, process_id: int | None = None,
-               *, timeout_s: int = 300) -> tuple[int, int]:
+               *, timeout_s: int = 300, shutdown_timeout_s: int = 300) -> tuple[int, int]:
     """Start JAX's multi-process runtime (:func:`jax.distributed.initialize`) with these
     settings, JAX filling in the ones left None from the environment (module docstring);
     every process of the run calls it, before any other JAX use. Returns (this process's
     index, the process count).
 
-    ``timeout_s``: how long a process waits for the others to connect.
+    ``timeout_s``: how long a process waits for the others to connect;
+    ``shutdown_timeout_s``: how long a process ending waits for the others to end too,
+    after which JAX aborts every process still running (so a process that stops early
+    ends the others then).
 
     Raises:
         DistributedSetupError: settings that do not fit together (checked before JAX is
@@ -149,7 +157,8 @@ def initialise(coordinator: str | None = None, processes: int | None = None, pro
         # CPU run across processes fails.
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
     try:
-        jax.distributed.initialize(coordinator, processes, process_id, initialization_timeout=int(timeout_s))
+        jax.distributed.initialize(coordinator, processes, process_id, initialization_timeout=int(timeout_s),
+                                   shutdown_timeout_seconds=int(shutdown_timeout_s))
     except ValueError as err:  # what JAX could not find (no coordinator, no count, no index)
         raise DistributedSetupError(
             f"{err} (give --coordinator HOST:PORT, --processes N and --process-id I, or run under a launcher JAX "
@@ -171,7 +180,11 @@ def start_for_command(args, console: bool = True) -> None:
     if not requested(coordinator, processes, process_id, None if console else {}):
         return
     try:
-        index, _count = initialise(coordinator, processes, process_id)
+        # The command's processes meet once process 0 has written its files
+        # (edla_jax.dispersion.distributed.wait_for_all), so they end within moments of
+        # each other; a shorter wait at the end only shortens how long the others run on
+        # after one process has stopped early.
+        index, _count = initialise(coordinator, processes, process_id, shutdown_timeout_s=SHUTDOWN_TIMEOUT_S)
     except DistributedSetupError as err:
         print(f"edla-jax: error: {err}", file=sys.stderr)
         raise SystemExit(2) from None

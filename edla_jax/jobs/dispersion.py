@@ -48,7 +48,7 @@ from ..dispersion import (
     lonlat_of_downrange_crossrange,
     monte_carlo,
 )
-from ..dispersion.distributed import from_first, is_main_process, share_batches
+from ..dispersion.distributed import from_first, is_main_process, share_batches, wait_for_all
 from ..io import statistics_in_degrees
 from ..dynamics import LAT, LON, PSI
 from ..simulation import STATUS_NAMES, TrajectoryStatus
@@ -264,6 +264,10 @@ def run_dispersion(
     limits = limits_of(config, spec)
     if guided_spec is not None:
         limits = guided_limits(guided_spec, limits)
+    # Several processes: they meet before any work whose length may differ between them.
+    # On CPUs the first collective sets up Gloo's channels, which waits only 30 s for the
+    # last process to come; later collectives wait as long as it takes.
+    wait_for_all()
     integrator, rk4_dt_s, choice = spec.integrator, spec.rk4_dt_s, None
     start = time.perf_counter()
     if guided is None and spec.integrator == "auto":
