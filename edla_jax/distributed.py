@@ -17,8 +17,8 @@ Where the three settings come from, first match first:
   ``JAX_COORDINATOR_ADDRESS`` (``HOST:PORT`` of process 0), ``JAX_COORDINATOR_PORT`` (a
   port for an address JAX derives from a cluster), ``JAX_COORDINATOR_BIND_ADDRESS`` and
   ``JAX_LOCAL_DEVICE_IDS``;
-- a cluster launcher JAX detects: Slurm (``srun``: ``SLURM_JOB_ID``, ``SLURM_NODELIST``,
-  ``SLURM_NTASKS``, ``SLURM_PROCID``, ``SLURM_LOCALID``) and Open MPI (``mpirun``:
+- a cluster launcher JAX detects: Slurm (a job step, ``srun``: ``SLURM_JOB_ID``,
+  ``SLURM_STEP_NODELIST``, ``SLURM_NTASKS``, ``SLURM_PROCID``, ``SLURM_LOCALID``) and Open MPI (``mpirun``:
   ``OMPI_MCA_orte_hnp_uri``, ``OMPI_COMM_WORLD_SIZE``, ``OMPI_COMM_WORLD_RANK``,
   ``OMPI_COMM_WORLD_LOCAL_RANK``); the coordinator is then the launcher's first node.
 
@@ -57,7 +57,8 @@ JAX_VARIABLES = ("JAX_COORDINATOR_ADDRESS", "JAX_COORDINATOR_PORT", "JAX_COORDIN
 #: Per launcher JAX detects: the variables that must all be set, and the one with the
 #: process count.
 CLUSTER_VARIABLES = {
-    "slurm": (("SLURM_JOB_ID", "SLURM_NODELIST", "SLURM_NTASKS", "SLURM_PROCID", "SLURM_LOCALID"), "SLURM_NTASKS"),
+    "slurm": (("SLURM_JOB_ID", "SLURM_STEP_NODELIST", "SLURM_NTASKS", "SLURM_PROCID", "SLURM_LOCALID"),
+              "SLURM_NTASKS"),
     "open-mpi": (("OMPI_MCA_orte_hnp_uri", "OMPI_COMM_WORLD_SIZE", "OMPI_COMM_WORLD_RANK"), "OMPI_COMM_WORLD_SIZE"),
 }
 

@@ -79,7 +79,7 @@ def test_good_flags_are_read():
 
 
 def test_the_environment_decides_only_where_the_flags_say_nothing():
-    slurm = {"SLURM_JOB_ID": "7", "SLURM_NODELIST": "n[1-2]", "SLURM_PROCID": "0", "SLURM_LOCALID": "0"}
+    slurm = {"SLURM_JOB_ID": "7", "SLURM_STEP_NODELIST": "n[1-2]", "SLURM_PROCID": "0", "SLURM_LOCALID": "0"}
     assert not distributed.requested(environ={})
     assert distributed.requested(environ={"JAX_COORDINATOR_ADDRESS": "n1:1234"})
     assert distributed.requested(environ={**slurm, "SLURM_NTASKS": "2"})
