@@ -94,12 +94,16 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
     ``out_treedef`` is the tree definition of ``fn``'s result, where the caller can build
     it without tracing ``fn`` (not tracing is the point); None: the structure is learnt
     from the one trace that compiles the program and kept on disk with it. Without a
-    cache directory this is ``jax.jit(fn)``. ``extra`` names static settings that the
-    arguments do not show (static fields of equinox modules are part of the tree
-    definition, which is in the key).
+    cache directory, and in a multi-process run, this is ``jax.jit(fn)``. ``extra`` names
+    static settings that the arguments do not show (static fields of equinox modules are
+    part of the tree definition, which is in the key).
     """
     folder = cache_directory()
-    if folder is None:
+    if folder is None or jax.process_count() > 1:
+        # Several processes: each compiles its own part of a program over every process's
+        # devices, the key names no process (processes on one machine would share a
+        # file), and a failed load, recompiled on one process only, would leave the
+        # others in another program; JAX's own persistent cache serves them instead.
         return jax.jit(fn)
     from jax.experimental import serialize_executable
 
