@@ -49,7 +49,7 @@ from .monte_carlo import outcome_columns as outcome_columns
 from .monte_carlo import summarise as summarise
 from .runner import ACCELERATOR_LANES as ACCELERATOR_LANES
 from .runner import CPU_LANES as CPU_LANES
-from .runner import Batch as Batch
+from .batches import Batch as Batch
 from .runner import RunRecord as RunRecord
 from .runner import default_lanes as default_lanes
 from .runner import first_crossing as first_crossing

@@ -21,6 +21,8 @@ from collections.abc import Sequence
 import jax
 import numpy as np
 
+from .batches import Batch
+
 __all__ = ["from_first", "is_main_process", "pack_batches", "share_batches", "unpack_batches", "wait_for_all"]
 
 
@@ -82,8 +84,6 @@ def pack_batches(batches: Sequence, note: dict[str, str] | None = None) -> bytes
 
 def unpack_batches(payload: bytes) -> tuple[list, dict[str, str] | None]:
     """The batches and the note :func:`pack_batches` packed."""
-    from .runner import Batch
-
     with np.load(io.BytesIO(payload), allow_pickle=False) as data:
         parts: dict[int, dict] = {}
         for name in data.files:

@@ -49,6 +49,7 @@ from ..simulation import (
     simulate_fixed_step_lanes,
 )
 from ..simulation.executable_cache import compile_cached
+from .batches import Batch
 from .distributed import from_first
 from .model import DispersionInputs, DispersionModel
 
@@ -279,18 +280,6 @@ def make_batch_function(
     run.launch, run.fetch = launch, fetch
     return run, mesh.devices.size
 
-
-
-@dataclass
-class Batch:
-    """One finished batch: samples ``start .. stop - 1``, their inputs and outcomes (NumPy,
-    one leading axis entry per sample, named by the fields of
-    :class:`~edla_jax.dispersion.DispersionInputs` and :class:`~edla_jax.simulation.FlightOutcome`)."""
-
-    start: int
-    stop: int
-    inputs: dict[str, np.ndarray]
-    outcomes: dict[str, np.ndarray]
 
 
 @dataclass

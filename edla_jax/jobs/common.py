@@ -21,6 +21,7 @@ from ..io import CheckpointError, read_checkpoint, read_checkpoint_header, to_js
 from ..optimise import History
 
 __all__ = [
+    "batch_file_name",
     "check_iterations_override",
     "fingerprint",
     "load_dispersion_batches",
@@ -64,7 +65,8 @@ def load_solver_checkpoint(path: Path, template, run_fingerprint: str, source: s
     return state, [list(r) for r in np.asarray(tree["history"])]
 
 
-def _batch_name(start: int, stop: int) -> str:
+def batch_file_name(start: int, stop: int) -> str:
+    """The checkpoint file of the batch of samples ``start .. stop - 1``."""
     return f"samples_{start:010d}_{stop:010d}.ckpt"
 
 
@@ -74,7 +76,7 @@ def save_dispersion_batch(folder: Path, batch: Batch, run_fingerprint: str) -> N
     shapes |= {f"outcomes.{k}": list(v.shape) for k, v in batch.outcomes.items()}
     dtypes = {f"inputs.{k}": str(v.dtype) for k, v in batch.inputs.items()}
     dtypes |= {f"outcomes.{k}": str(v.dtype) for k, v in batch.outcomes.items()}
-    write_checkpoint(folder / _batch_name(batch.start, batch.stop), {"inputs": batch.inputs, "outcomes": batch.outcomes},
+    write_checkpoint(folder / batch_file_name(batch.start, batch.stop), {"inputs": batch.inputs, "outcomes": batch.outcomes},
                      kind=_BATCH_KIND, fingerprint=run_fingerprint,
                      meta={"start": batch.start, "stop": batch.stop, "shapes": shapes, "dtypes": dtypes})
 
@@ -98,7 +100,7 @@ def load_dispersion_batches(folder: Path, run_fingerprint: str) -> list[Batch]:
             continue
         meta = header["meta"]
         try:
-            named = file.name == _batch_name(int(meta["start"]), int(meta["stop"]))
+            named = file.name == batch_file_name(int(meta["start"]), int(meta["stop"]))
         except (KeyError, TypeError, ValueError):
             continue
         if not named:  # a copied or renamed file: not the batch its name says

@@ -21,7 +21,7 @@ from edla_jax import distributed
 from edla_jax.cli.main import build_parser
 from edla_jax.dispersion import Batch
 from edla_jax.dispersion.distributed import from_first, pack_batches, share_batches, unpack_batches
-from edla_jax.jobs.common import _batch_name
+from edla_jax.jobs.common import batch_file_name
 
 ROOT = Path(__file__).resolve().parents[2]
 SMALL = ROOT / "tests" / "data" / "dispersion_small.toml"
@@ -231,7 +231,7 @@ def reference(tmp_path_factory):
     done = subprocess.run([sys.executable, "-c", _REFERENCE.format(kept=str(kept), argv=argv)],
                           capture_output=True, text=True, env=_environment(2), timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
-    assert [p.name for p in kept.glob("*.ckpt")] == [_batch_name(0, 16)]
+    assert [p.name for p in kept.glob("*.ckpt")] == [batch_file_name(0, 16)]
     return config, out, kept
 
 
