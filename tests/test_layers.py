@@ -257,3 +257,27 @@ def test_tests_import_private_names_only_of_the_package_they_test(path):
             if private:
                 assert folder is not None and _layer(node.module) == folder, (
                     f"{path.name}:{node.lineno} imports {private} from {node.module}")
+
+
+def test_the_jobs_namespace_loads_each_job_on_first_use():
+    """``edla_jax.jobs`` imports a job's module when one of its names is first used: every
+    public name resolves to the object of the module it names, and a command's job does
+    not load the others (here: ``run_simulate`` without the optimisers)."""
+    import subprocess
+    import sys
+
+    script = (
+        "import importlib, sys\n"
+        "import edla_jax.jobs as jobs\n"
+        "from edla_jax.jobs import run_simulate\n"
+        "assert 'edla_jax.jobs.optimise' not in sys.modules and 'edla_jax.optimise' not in sys.modules\n"
+        "for name in jobs.__all__:\n"
+        "    module = importlib.import_module('edla_jax.jobs.' + jobs._MODULES[name])\n"
+        "    assert getattr(jobs, name) is getattr(module, name), name\n"
+        "assert sorted(jobs.__all__) == sorted(n for n in dir(jobs) if n in jobs._MODULES)\n"
+        "print(len(jobs.__all__))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
+                          cwd=PACKAGE.parent)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert int(done.stdout) >= 20

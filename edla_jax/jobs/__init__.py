@@ -11,29 +11,51 @@ and draws the figures.
 
 This layer may import :mod:`edla_jax.config`, :mod:`edla_jax.io` and the numeric layers;
 never :mod:`edla_jax.plots` or :mod:`edla_jax.cli`.
+
+Each name is imported from its module on first use, so that a command loads the job it
+runs and not the imports of the others (the optimisers', for one).
 """
 
-from .ascent import AscentResult as AscentResult
-from .ascent import StagingResult as StagingResult
-from .ascent import run_ascent as run_ascent
-from .ascent import run_staging as run_staging
-from .batch import BatchResult as BatchResult
-from .batch import run_optimise_batch as run_optimise_batch
-from .common import fingerprint as fingerprint
-from .dispersion import DispersionResult as DispersionResult
-from .dispersion import run_dispersion as run_dispersion
-from .guided import GuidedRun as GuidedRun
-from .guided import run_guided_flight as run_guided_flight
-from .optimise import CHECKPOINT as CHECKPOINT
-from .optimise import OptimiseResult as OptimiseResult
-from .optimise import run_optimise as run_optimise
-from .robust import ROBUST_CHECKPOINT as ROBUST_CHECKPOINT
-from .robust import RobustResult as RobustResult
-from .robust import run_robust as run_robust
-from .samples import refly_sample as refly_sample
-from .samples import sample_problem as sample_problem
-from .samples import sample_table as sample_table
-from .tuning import TuningResult as TuningResult
-from .tuning import run_guidance_tuning as run_guidance_tuning
-from .simulate import SimulationResult as SimulationResult
-from .simulate import run_simulate as run_simulate
+from importlib import import_module
+
+_MODULES = {
+    "AscentResult": "ascent",
+    "StagingResult": "ascent",
+    "run_ascent": "ascent",
+    "run_staging": "ascent",
+    "BatchResult": "batch",
+    "run_optimise_batch": "batch",
+    "fingerprint": "common",
+    "DispersionResult": "dispersion",
+    "run_dispersion": "dispersion",
+    "GuidedRun": "guided",
+    "run_guided_flight": "guided",
+    "CHECKPOINT": "optimise",
+    "OptimiseResult": "optimise",
+    "run_optimise": "optimise",
+    "ROBUST_CHECKPOINT": "robust",
+    "RobustResult": "robust",
+    "run_robust": "robust",
+    "refly_sample": "samples",
+    "sample_problem": "samples",
+    "sample_table": "samples",
+    "TuningResult": "tuning",
+    "run_guidance_tuning": "tuning",
+    "SimulationResult": "simulate",
+    "run_simulate": "simulate",
+}
+
+__all__ = sorted(_MODULES)
+
+
+def __getattr__(name: str):
+    module = _MODULES.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_MODULES))
