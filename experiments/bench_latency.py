@@ -16,6 +16,11 @@ compilation cache in a fresh folder:
   ``rk4_dt_s`` removed), ``--samples`` samples, cold cache and warm, against a NumPy RK4
   of the same dynamics at its largest step landing within 100 m of the adaptive
   reference (:func:`dispersion_section`); target >= 3x warm, >= 2x cold.
+* with ``--distributed``: the small test dispersion (tests/data/dispersion_small.toml on
+  the fixed-step integrator, ``--no-plots``) as two processes of one CPU device each
+  (``--coordinator``, Gloo on this machine) beside one process of two devices, compiles
+  included (no persistent cache: with a warm one, process 1 still compiled afresh on
+  this machine), and their ratio.
 
 The CasADi/IPOPT peer of the optimisation (Hermite-Simpson, N = 200) runs only where
 ``casadi`` imports and a peer script is given (``--peer SCRIPT``); otherwise the line says
@@ -26,6 +31,7 @@ it was skipped and prints the peer's figures recorded in ``experiments/bench_opt
     python experiments/bench_latency.py --repeats 3     # warm runs repeated, median kept
     python experiments/bench_latency.py --tree ../other # another checkout's code (before/after)
     python experiments/bench_latency.py --only dispersion --samples 10000   # the dispersion section alone
+    python experiments/bench_latency.py --only help --distributed   # the two-process section
 """
 
 from __future__ import annotations
@@ -80,6 +86,8 @@ def main() -> None:
     parser.add_argument("--tree", default=str(ROOT), help="the checkout whose code and configs run (default: this one)")
     parser.add_argument("--dispersion", action="store_true", help="add the dispersion section (also: --only dispersion)")
     parser.add_argument("--samples", type=int, default=100_000, help="dispersion section: samples of the command")
+    parser.add_argument("--distributed", action="store_true",
+                        help="also time a small dispersion as two processes against one process")
     args = parser.parse_args()
     tree = Path(args.tree).resolve()
     parts = [p.strip() for p in args.only.split(",") if p.strip()]
@@ -129,6 +137,8 @@ def main() -> None:
             _line("figures, warm cache", *warm(["figures"]), "<= 20 s")
         if "dispersion" in parts:
             dispersion_section(args.samples, scratch, env, tree)
+        if args.distributed:
+            _distributed(env, tree, scratch)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     print(f"after: {_load()}")
@@ -147,9 +157,10 @@ def dispersion_section(samples: int, scratch: Path, env: dict, tree: Path = ROOT
     of its own: cold (empty) and warm. The NumPy RK4's step is the largest of ``steps_s``
     at which every one of the first ``reference_samples`` samples lands within
     ``landing_m`` of the adaptive reference (``simulate`` at rtol = atol = 1e-11, as
-    bench_dispersion's reference); its rate is measured on the first ``numpy_samples``
-    samples (all of them if fewer) and the time of ``samples`` extrapolated from that
-    rate (it integrates every sample the same way, so its time grows linearly)."""
+    bench_dispersion's reference). It then integrates all ``samples`` samples, timed
+    (wall and CPU); with ``numpy_samples`` fewer, the time of ``samples`` is extrapolated
+    from their rate (every sample is integrated the same way, so the time grows
+    linearly) and the line says so."""
     import numpy as np
 
     sys.path.insert(0, str(ROOT / "experiments"))
@@ -251,6 +262,45 @@ def dispersion_section(samples: int, scratch: Path, env: dict, tree: Path = ROOT
               flush=True)
     print(f"  dispersion command's own rate (warm, in-process): {summary.get('samples_per_second', float('nan')):.0f}"
           f" samples/s = {summary.get('samples_per_second', float('nan')) / best[1]:.2f}x NumPy", flush=True)
+
+
+def _distributed(env: dict, tree: Path, scratch: Path) -> None:
+    """The small dispersion as one process of two CPU devices and as two processes of one
+    device each (the same global device count, so the same samples), cold."""
+    import socket
+
+    text = (tree / "tests" / "data" / "dispersion_small.toml").read_text()
+    config = scratch / "dispersion_small_rk4.toml"
+    config.write_text(text.replace('integrator = "diffrax"', 'integrator = "rk4"\nrk4_dt_s = 4.0'))
+    base = {k: v for k, v in env.items() if not k.startswith(("SLURM_", "OMPI_", "JAX_COORDINATOR"))}
+    base.update(EDLA_JAX_CACHE_DIR="off", JAX_PLATFORMS="cpu")
+    argv = [sys.executable, "-m", "edla_jax", "dispersion", str(config), "--no-plots"]
+
+    def timed(commands: list[tuple[list[str], dict]]) -> tuple[float, float]:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        start = time.perf_counter()
+        procs = [subprocess.Popen(c, env=e, cwd=tree, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                 for c, e in commands]
+        errs = [p.communicate()[1] for p in procs]
+        wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        for p, err in zip(procs, errs):
+            if p.returncode != 0:
+                raise SystemExit(f"{' '.join(p.args)} failed ({p.returncode}):\n{err[-2000:]}")
+        return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+    one = timed([(argv + ["--out", str(scratch / "dist_one")],
+                  {**base, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"})])
+    _line("dispersion small, 1 process x 2 devices", *one)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        address = f"127.0.0.1:{s.getsockname()[1]}"
+    two = timed([(argv + ["--out", str(scratch / "dist_two"), "--coordinator", address, "--processes", "2",
+                          "--process-id", str(i)], {**base, "XLA_FLAGS": "--xla_force_host_platform_device_count=1"})
+                 for i in (0, 1)])
+    _line("dispersion small, 2 processes x 1 device", *two)
+    print(f"  {'  two processes / one process':<44} wall {two[0] / one[0]:6.2f} x   cpu {two[1] / one[1]:6.2f} x",
+          flush=True)
 
 
 def _peer(script: str | None) -> None:

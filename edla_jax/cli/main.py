@@ -14,6 +14,8 @@ import os
 import sys
 from pathlib import Path
 
+from .. import distributed  # the standard library only, until a multi-process run starts
+
 __all__ = ["build_parser", "main"]
 
 
@@ -32,23 +34,37 @@ def _one_cpu_device_per_core() -> None:
     os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores}".strip()
 
 
+#: JAX's options of its persistent cache, read from these environment variables when JAX
+#: is imported: the folder, and the smallest compile time and entry size kept. Cache
+#: even the quickest compiles: a command runs dozens of small eager operations (config
+#: building, post-processing), each compiled once per process, and reading one back is
+#: cheaper than compiling it.
+_CACHE_OPTIONS = {"JAX_COMPILATION_CACHE_DIR": None, "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": 0.0,
+                  "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": 0}
+
+
 def _enable_compilation_cache() -> bool:
     """JAX's persistent compilation cache: a repeated run of a command skips XLA
     compilation, which dominates the wall time of short optimisations and small
     dispersions. ``EDLA_JAX_CACHE_DIR`` moves it; ``EDLA_JAX_CACHE_DIR=off`` turns it off.
-    Returns whether the cache is on."""
+    Returns whether the cache is on.
+
+    JAX is not imported for this: its options are set in the environment, which JAX reads
+    when it is imported (a command that stops at a config error never starts JAX); an
+    option the user set there is left alone. A JAX imported already is configured
+    directly."""
     where = os.environ.get("EDLA_JAX_CACHE_DIR", str(Path.home() / ".cache" / "edla_jax" / "xla"))
     if where.lower() in ("off", "none", "0", ""):
         return False
-    import jax
-
+    values = {name: where if value is None else value for name, value in _CACHE_OPTIONS.items()}
+    jax = sys.modules.get("jax")
+    if jax is None:
+        for name, value in values.items():
+            os.environ.setdefault(name, str(value))
+        return True
     try:
-        jax.config.update("jax_compilation_cache_dir", where)
-        # Cache even the quickest compiles: a command runs dozens of small eager
-        # operations (config building, post-processing), each compiled once per process,
-        # and reading one back is cheaper than compiling it.
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+        for name, value in values.items():
+            jax.config.update(name.lower(), value)
     except Exception:  # an old JAX without these options: run without the cache
         return False
     return True
@@ -89,7 +105,12 @@ class _CompileNotice:
         for prefix in ("jit(", "pjit(", "jit_"):
             if name.startswith(prefix):
                 name = name[len(prefix):]
-        return name.rstrip(")") or str(fun_name)
+        name = name.rstrip(")") or str(fun_name)
+        # A kept executable's program is named by its cache key (name_0123456789ab).
+        stem, _, key = name.rpartition("_")
+        if stem and len(key) == 12 and all(c in "0123456789abcdef" for c in key):
+            name = stem
+        return name
 
     def started(self, event: str, value, **kwargs) -> None:
         if event != self.EVENT:
@@ -131,10 +152,20 @@ class _CompileNotice:
             self._say(f"edla-jax: compiled {self._readable(name)} in {duration_s:.1f} s")
 
     def install(self) -> None:
-        import jax.monitoring
+        """Listen to JAX's compile events: at once if JAX is imported, else as soon as it
+        is (a command that stops before JAX starts installs nothing)."""
+        from .. import on_jax_import
 
-        jax.monitoring.register_scalar_listener(self.started)
-        jax.monitoring.register_event_duration_secs_listener(self.finished)
+        on_jax_import(self._listen)
+
+    def _listen(self, jax) -> None:
+        try:
+            import jax.monitoring
+
+            jax.monitoring.register_scalar_listener(self.started)
+            jax.monitoring.register_event_duration_secs_listener(self.finished)
+        except Exception:  # a JAX without these monitoring events: no notices
+            pass
 
 
 def _handler(function: str):
@@ -197,6 +228,16 @@ def build_parser() -> argparse.ArgumentParser:
     dis.add_argument("--batch-size", type=int, default=None, help="override dispersion.batch_size")
     dis.add_argument("--no-plots", action="store_true", help="write no PNG figures")
     tables(dis, "samples")
+    several = dis.add_argument_group(
+        "several processes", "run as one of N processes sharing the batches over all their devices (process 0 "
+        "writes the results; without these flags, JAX_COORDINATOR_ADDRESS or a Slurm / Open MPI launch of "
+        "several tasks starts them too; see docs/dispersion.md)")
+    several.add_argument("--coordinator", type=distributed.coordinator_argument, default=None, metavar="HOST:PORT",
+                         help="address of process 0, where the processes meet")
+    several.add_argument("--processes", type=distributed.process_count_argument, default=None, metavar="N",
+                         help="how many processes run the dispersion (1: a plain run)")
+    several.add_argument("--process-id", type=distributed.process_id_argument, default=None, metavar="I",
+                         help="this process's index, 0 ... N-1 (0 writes the results)")
 
     tun = command("tune", "robust tuning of the [guidance] law's parameters over the config's [tuning] and "
                   "[dispersion] tables", _handler("command_tune"), "out/tune")
@@ -243,6 +284,8 @@ def main(argv: list[str] | None = None) -> int:
         _error_checks_without_callbacks()
         if args.command in ("dispersion", "tune"):
             _one_cpu_device_per_core()
+    if args.command == "dispersion":  # several processes: their runtime starts before any other JAX use
+        distributed.start_for_command(args, console=argv is None)
     cached = _enable_compilation_cache()
     if argv is None and args.command != "check":
         try:

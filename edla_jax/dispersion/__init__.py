@@ -20,8 +20,9 @@ from .distributions import MultivariateNormal as MultivariateNormal
 from .distributions import Normal as Normal
 from .distributions import TruncatedNormal as TruncatedNormal
 from .distributions import Uniform as Uniform
-from .executable_cache import cache_directory as cache_directory
-from .executable_cache import compile_cached as compile_cached
+from ..simulation.executable_cache import cache_directory as cache_directory
+from ..simulation.executable_cache import call_cached as call_cached
+from ..simulation.executable_cache import compile_cached as compile_cached
 from .model import DISPERSIBLE_KEYS as DISPERSIBLE_KEYS
 from .model import INITIAL_KEYS as INITIAL_KEYS
 from .model import NODE_KEY as NODE_KEY
@@ -48,7 +49,7 @@ from .monte_carlo import outcome_columns as outcome_columns
 from .monte_carlo import summarise as summarise
 from .runner import ACCELERATOR_LANES as ACCELERATOR_LANES
 from .runner import CPU_LANES as CPU_LANES
-from .runner import Batch as Batch
+from .batches import Batch as Batch
 from .runner import RunRecord as RunRecord
 from .runner import default_lanes as default_lanes
 from .runner import first_crossing as first_crossing

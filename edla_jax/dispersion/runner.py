@@ -10,6 +10,12 @@ sees (``jax.devices()``: one CPU, several GPUs, or every device of every host af
 and the last batch to the batch size (the padding repeats the last index and is
 discarded), so nothing recompiles.
 
+Several processes (:mod:`edla_jax.distributed`): each process builds the global index
+array from the same host indices (each puts its own devices' shards), runs the same
+program, and gathers every outcome back (an all-gather onto every device), so every
+process holds every sample and the same statistics; the stopping rule's decision is
+process 0's (:mod:`edla_jax.dispersion.distributed`).
+
 A sample's outcome depends only on its index (its random numbers come from
 ``fold_in(key(seed), i)``), so the batch size, the device count and a resume do not
 change any result.
@@ -42,7 +48,9 @@ from ..simulation import (
     simulate_fixed_step,
     simulate_fixed_step_lanes,
 )
-from .executable_cache import compile_cached
+from ..simulation.executable_cache import compile_cached
+from .batches import Batch
+from .distributed import from_first
 from .model import DispersionInputs, DispersionModel
 
 __all__ = [
@@ -257,11 +265,13 @@ def make_batch_function(
             )
         return compiled.get(indices.shape, program)(*args)
 
-    def fetch(out):
-        if jax.process_count() > 1:
-            from jax.experimental import multihost_utils
+    # Several processes: one program copies every output to every device (all-gathers),
+    # and each process reads its own copy; one collective per batch, not one per leaf.
+    gather = jax.jit(lambda tree: tree, out_shardings=replicated) if jax.process_count() > 1 else None
 
-            return multihost_utils.process_allgather(out, tiled=True)
+    def fetch(out):
+        if gather is not None:
+            return jax.tree.map(lambda x: np.asarray(x.addressable_data(0)), gather(out))
         return jax.device_get(out)
 
     def run(indices: np.ndarray):
@@ -270,18 +280,6 @@ def make_batch_function(
     run.launch, run.fetch = launch, fetch
     return run, mesh.devices.size
 
-
-
-@dataclass
-class Batch:
-    """One finished batch: samples ``start .. stop - 1``, their inputs and outcomes (NumPy,
-    one leading axis entry per sample, named by the fields of
-    :class:`~edla_jax.dispersion.DispersionInputs` and :class:`~edla_jax.simulation.FlightOutcome`)."""
-
-    start: int
-    stop: int
-    inputs: dict[str, np.ndarray]
-    outcomes: dict[str, np.ndarray]
 
 
 @dataclass
@@ -393,6 +391,8 @@ def run_samples(
             on_batch(finished, num_samples)
         if stop_rule is not None and next_start < num_samples:
             halt, record = stop_rule(_concat(done_inputs), _concat(done_outcomes))
+            if jax.process_count() > 1:  # every process stops where process 0 does
+                halt = bool(from_first(np.int32(bool(halt))))
             history.append({"samples": next_start, **record})
             if halt:
                 stopped = True

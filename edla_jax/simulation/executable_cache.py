@@ -33,7 +33,7 @@ from typing import Any
 
 import jax
 
-__all__ = ["cache_directory", "compile_cached"]
+__all__ = ["cache_directory", "call_cached", "compile_cached", "host_cpu_hash", "source_hash"]
 
 
 def cache_directory() -> Path | None:
@@ -44,7 +44,9 @@ def cache_directory() -> Path | None:
 
 
 @lru_cache(maxsize=1)
-def _source_hash() -> str:
+def source_hash() -> str:
+    """A digest of the package's source (every ``.py`` file): a kept program or choice is
+    stale after any edit."""
     digest = hashlib.sha256()
     root = Path(__file__).resolve().parents[1]  # the whole package
     for path in sorted(root.rglob("*.py")):
@@ -54,8 +56,8 @@ def _source_hash() -> str:
 
 
 @lru_cache(maxsize=1)
-def _host_cpu() -> str:
-    """The host CPU's model and feature flags (XLA:CPU compiles for them): a cache folder
+def host_cpu_hash() -> str:
+    """A digest of the host CPU's model and feature flags (XLA:CPU compiles for them): a cache folder
     shared between machines must not hand one's executables to another."""
     import platform
 
@@ -75,12 +77,12 @@ def _host_cpu() -> str:
 def _key(name: str, leaves: list, treedef, extra: str) -> str:
     import jaxlib
 
-    parts = [name, extra, _source_hash(), jax.__version__, jaxlib.__version__, str(treedef)]
+    parts = [name, extra, source_hash(), jax.__version__, jaxlib.__version__, str(treedef)]
     for leaf in leaves:
         sharding = getattr(leaf, "sharding", None)
         parts.append(f"{getattr(leaf, 'shape', ())}:{getattr(leaf, 'dtype', type(leaf))}:{sharding}")
     parts.append(",".join(f"{d.platform}:{d.device_kind}:{d.id}" for d in jax.devices()))
-    parts.append(_host_cpu())
+    parts.append(host_cpu_hash())
     parts.append(str(jax.process_count()))
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
 
@@ -92,12 +94,16 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
     ``out_treedef`` is the tree definition of ``fn``'s result, where the caller can build
     it without tracing ``fn`` (not tracing is the point); None: the structure is learnt
     from the one trace that compiles the program and kept on disk with it. Without a
-    cache directory this is ``jax.jit(fn)``. ``extra`` names static settings that the
-    arguments do not show (static fields of equinox modules are part of the tree
-    definition, which is in the key).
+    cache directory, and in a multi-process run, this is ``jax.jit(fn)``. ``extra`` names
+    static settings that the arguments do not show (static fields of equinox modules are
+    part of the tree definition, which is in the key).
     """
     folder = cache_directory()
-    if folder is None:
+    if folder is None or jax.process_count() > 1:
+        # Several processes: each compiles its own part of a program over every process's
+        # devices, the key names no process (processes on one machine would share a
+        # file), and a failed load, recompiled on one process only, would leave the
+        # others in another program; JAX's own persistent cache serves them instead.
         return jax.jit(fn)
     from jax.experimental import serialize_executable
 
@@ -166,6 +172,20 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
         return jax.tree_util.tree_unflatten(out_treedef, out)
 
     return call
+
+
+def call_cached(fn: Callable, jitted: Callable, *args, name: str):
+    """``fn(*args)`` through the kept executable where the cache is on (a repeated command
+    loads the compiled program instead of tracing it; for a program called once or a few
+    times per process: each call reads the file), else ``jitted(*args)`` (``fn`` jitted at
+    the caller's module, so that repeated calls reuse its trace). Arguments with a
+    non-array leaf (which ``eqx.filter_jit`` would treat as static) take the plain path:
+    the cache's key knows arrays and static fields only."""
+    import equinox as eqx
+
+    if cache_directory() is None or not all(eqx.is_array(leaf) for leaf in jax.tree_util.tree_leaves(args)):
+        return jitted(*args)
+    return compile_cached(fn, args, name=name)(*args)
 
 
 def _sentinels() -> dict[str, object]:
