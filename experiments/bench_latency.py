@@ -9,22 +9,31 @@ compilation cache in a fresh folder:
 * ``simulate configs/apollo10.toml --no-plots``, cold cache (first run) and warm (repeated);
   target warm <= 2.5 s, cold <= 8 s;
 * the figures' extra time: the warm ``simulate`` with figures minus without (target <= 1.5 s);
-* the quick-start ``optimise configs/shuttle_crossrange.toml``, cold and warm;
+* the quick-start ``optimise configs/shuttle_crossrange.toml``, cold and warm, beside the
+  CasADi/IPOPT peer's whole script on the same problem, also a fresh process; target
+  edla-jax / peer wall time warm <= 1x, cold <= 2x;
 * ``figures`` (the lecture notes' figures), cold and warm; target <= 20 s.
 
-The CasADi/IPOPT peer of the optimisation (Hermite-Simpson, N = 200) runs only where
-``casadi`` imports and a peer script is given (``--peer SCRIPT``); otherwise the line says
-it was skipped and prints the peer's figures recorded in ``experiments/bench_optimise.py``.
+The CasADi/IPOPT peer of the optimisation (``experiments/peer_casadi_shuttle.py``:
+Hermite-Simpson, N = 200) runs where a peer script is given (``--peer SCRIPT``) and an
+interpreter with ``casadi`` is at hand: ``--peer-python PYTHON`` (casadi may live in an
+environment of its own), else this interpreter if casadi imports in it. The script is run
+as ``PYTHON SCRIPT --json PATH``, and the optimum it writes is printed beside edla-jax's.
+Otherwise the line says it was skipped and prints the peer's figures recorded in
+``experiments/bench_optimise.py``.
 
     python experiments/bench_latency.py                 # everything (several minutes on 2 cores)
     python experiments/bench_latency.py --only simulate,help
     python experiments/bench_latency.py --repeats 3     # warm runs repeated, median kept
     python experiments/bench_latency.py --tree ../other # another checkout's code (before/after)
+    python experiments/bench_latency.py --only optimise --peer experiments/peer_casadi_shuttle.py \
+        --peer-python /path/to/casadi-venv/bin/python
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import shutil
@@ -70,6 +79,8 @@ def main() -> None:
     parser.add_argument("--only", default=",".join(PARTS), help=f"comma-separated subset of {', '.join(PARTS)}")
     parser.add_argument("--repeats", type=int, default=1, help="warm runs of each command (median kept)")
     parser.add_argument("--peer", default=None, help="the CasADi/IPOPT peer script of the Shuttle problem")
+    parser.add_argument("--peer-python", default=None, metavar="PYTHON",
+                        help="the interpreter with casadi that runs the peer (default: this one, if casadi imports)")
     parser.add_argument("--tree", default=str(ROOT), help="the checkout whose code and configs run (default: this one)")
     args = parser.parse_args()
     tree = Path(args.tree).resolve()
@@ -108,10 +119,17 @@ def main() -> None:
             _line("  the figures' extra time", drawn[0] - bare[0], drawn[1] - bare[1], "<= 1.5 s")
         if "optimise" in parts:
             opt = ["optimise", "configs/shuttle_crossrange.toml"]
-            wall, cpu, _ = _run(opt + ["--out", out()], env, tree)
-            _line("optimise shuttle_crossrange, cold cache", wall, cpu)
-            _line("optimise shuttle_crossrange, warm cache", *warm(opt))
-            _peer(args.peer)
+            cold_out = out()
+            cold = _run(opt + ["--out", cold_out], env, tree)[:2]
+            _line("optimise shuttle_crossrange, cold cache", *cold)
+            hot = warm(opt)
+            _line("optimise shuttle_crossrange, warm cache", *hot)
+            _optimum_line("edla-jax optimum", _edla_optimum(Path(cold_out)))
+            peer = _peer(args.peer, args.peer_python, scratch, args.repeats)
+            if peer is not None:
+                for label, ours, target in (("cold", cold, 2.0), ("warm", hot, 1.0)):
+                    print(f"  edla-jax / peer, {label}: wall {ours[0] / peer[0]:5.2f}x   cpu {ours[1] / peer[1]:5.2f}x"
+                          f"   target wall <= {target:g}x", flush=True)
         if "figures" in parts:
             wall, cpu, _ = _run(["figures", "--out", out()], env, tree)
             _line("figures, cold cache", wall, cpu, "<= 20 s")
@@ -121,14 +139,43 @@ def main() -> None:
     print(f"after: {_load()}")
 
 
-def _peer(script: str | None) -> None:
-    """The CasADi/IPOPT peer's whole script, where it can run here."""
+def _edla_optimum(out_dir: Path) -> dict:
+    """The optimum ``edla-jax optimise`` wrote (summary.json), in the peer's keys."""
     try:
-        import casadi  # noqa: F401
-    except ImportError:
-        casadi = None
-    if casadi is None or script is None:
-        why = "casadi is not installed" if casadi is None else "no --peer script given"
+        summary = json.loads((out_dir / "summary.json").read_text())["optimisation"]
+    except (OSError, KeyError, ValueError):
+        return {}
+    return {"final_latitude_deg": summary.get("final_latitude_deg"), "final_time_s": summary.get("t_final_s"),
+            "status": summary.get("status"), "iterations": summary.get("iterations")}
+
+
+def _optimum_line(label: str, optimum: dict) -> None:
+    if optimum.get("final_latitude_deg") is None or optimum.get("final_time_s") is None:
+        print(f"  {label}: not reported", flush=True)
+        return
+    print(f"  {label:<44} final latitude {optimum['final_latitude_deg']:.5f} deg, t_f {optimum['final_time_s']:.2f} s"
+          f" ({optimum.get('status')}, {optimum.get('iterations')} iterations)", flush=True)
+
+
+def _peer_python(peer_python: str | None) -> tuple[str | None, str]:
+    """The interpreter that runs the peer and, where there is none, why."""
+    if peer_python is None:
+        try:
+            import casadi  # noqa: F401
+        except ImportError:
+            return None, "casadi is not installed here (give --peer-python)"
+        return sys.executable, ""
+    try:
+        ok = subprocess.run([peer_python, "-c", "import casadi"], capture_output=True).returncode == 0
+    except OSError:
+        return None, f"--peer-python {peer_python} does not run"
+    return (peer_python, "") if ok else (None, f"casadi does not import in {peer_python}")
+
+
+def _peer(script: str | None, peer_python: str | None, scratch: Path, repeats: int) -> tuple[float, float] | None:
+    """The CasADi/IPOPT peer's whole script in a fresh process, where it can run: (wall, cpu) seconds."""
+    python, why = _peer_python(peer_python) if script is not None else (None, "no --peer script given")
+    if python is None:
         sys.path.insert(0, str(ROOT / "experiments"))
         try:
             from bench_optimise import PEER_BUILD_S, PEER_SOLVE_S
@@ -138,13 +185,31 @@ def _peer(script: str | None) -> None:
         except Exception:
             recorded = ""
         print(f"  CasADi/IPOPT peer: skipped ({why}){recorded}", flush=True)
-        return
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    start = time.perf_counter()
-    subprocess.run([sys.executable, script], check=True, capture_output=True, cwd=ROOT)
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    _line("CasADi/IPOPT peer, whole script", time.perf_counter() - start,
-          (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime))
+        return None
+    script_path = str(Path(script).resolve())
+    times, result = [], {}
+    for k in range(max(1, repeats)):
+        report = scratch / f"peer{k}.json"
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        start = time.perf_counter()
+        done = subprocess.run([python, script_path, "--json", str(report)], capture_output=True, text=True, cwd=ROOT)
+        wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if done.returncode != 0:
+            raise SystemExit(f"peer {script} failed ({done.returncode}):\n{done.stderr[-2000:]}{done.stdout[-2000:]}")
+        times.append((wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)))
+        result = json.loads(report.read_text()) if report.exists() else {}
+    wall, cpu = statistics.median(t[0] for t in times), statistics.median(t[1] for t in times)
+    _line("CasADi/IPOPT peer, whole script", wall, cpu)
+    if result:
+        _optimum_line("CasADi/IPOPT peer optimum", {"final_latitude_deg": result.get("final_latitude_deg"),
+                                                    "final_time_s": result.get("final_time_s"),
+                                                    "status": result.get("ipopt_status"),
+                                                    "iterations": result.get("ipopt_iterations")})
+        if "build_s" in result and "solve_s" in result:
+            print(f"  {'  of which (in the script)':<44} import {result.get('import_s', float('nan')):.2f} s, "
+                  f"build {result['build_s']:.2f} s, IPOPT {result['solve_s']:.2f} s", flush=True)
+    return wall, cpu
 
 
 if __name__ == "__main__":

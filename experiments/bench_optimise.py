@@ -12,7 +12,9 @@ value_and_grad / jacrev for the adaptive diffrax one).
 
 Ratios are printed against the peer measured on the same kind of machine: CasADi + IPOPT
 on a Hermite-Simpson collocation (200 intervals), 0.3 s solve after a 0.5-0.9 s build;
-the target is 5x the peer's build + solve (4-6 s), compile included.
+the target is 5x the peer's build + solve (4-6 s), compile included. The peer's script is
+``experiments/peer_casadi_shuttle.py`` (it needs only casadi and numpy, so it runs in an
+environment of its own); ``experiments/bench_latency.py --peer`` runs it beside the CLI.
 
     python experiments/bench_optimise.py            # both cases, full
     python experiments/bench_optimise.py --quick    # case (a) only, fewer timing repeats
