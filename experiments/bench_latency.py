@@ -95,8 +95,11 @@ def main() -> None:
     env["PYTHONPATH"] = os.pathsep.join([str(tree), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     runs = iter(range(10**6))
 
+    outs: list[Path] = []
+
     def out() -> str:
-        return str(scratch / f"out{next(runs)}")
+        outs.append(scratch / f"out{next(runs)}")
+        return str(outs[-1])
 
     def warm(argv: list[str]) -> tuple[float, float]:
         times = [_run(argv + ["--out", out()], env, tree)[:2] for _ in range(max(1, args.repeats))]
@@ -125,6 +128,12 @@ def main() -> None:
             hot = warm(opt)
             _line("optimise shuttle_crossrange, warm cache", *hot)
             _optimum_line("edla-jax optimum", _edla_optimum(Path(cold_out)))
+            for label, folder in (("cold", Path(cold_out)), ("warm", outs[-1])):
+                t = _edla_optimum(folder).get("times", {})
+                if t and all(isinstance(v, (int, float)) for v in t.values()):
+                    print(f"  {'  of which (' + label + ', in the command)':<44} setup {t['setup_s']:.2f} s, first "
+                          f"iteration {t['first_iteration_s']:.2f} s, the rest {t['iterations_s']:.2f} s, "
+                          f"re-simulation {t['resimulation_s']:.2f} s; job {t['command_s']:.2f} s", flush=True)
             peer = _peer(args.peer, args.peer_python, scratch, args.repeats)
             if peer is not None:
                 for label, ours, target in (("cold", cold, 2.0), ("warm", hot, 1.0)):
@@ -142,11 +151,14 @@ def main() -> None:
 def _edla_optimum(out_dir: Path) -> dict:
     """The optimum ``edla-jax optimise`` wrote (summary.json), in the peer's keys."""
     try:
-        summary = json.loads((out_dir / "summary.json").read_text())["optimisation"]
+        whole = json.loads((out_dir / "summary.json").read_text())
+        summary = whole["optimisation"]
     except (OSError, KeyError, ValueError):
         return {}
+    times = {k: summary.get(k) for k in ("setup_s", "first_iteration_s", "iterations_s", "resimulation_s")}
+    times["command_s"] = whole.get("wall_time_s")
     return {"final_latitude_deg": summary.get("final_latitude_deg"), "final_time_s": summary.get("t_final_s"),
-            "status": summary.get("status"), "iterations": summary.get("iterations")}
+            "status": summary.get("status"), "iterations": summary.get("iterations"), "times": times}
 
 
 def _optimum_line(label: str, optimum: dict) -> None:
