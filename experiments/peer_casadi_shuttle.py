@@ -28,6 +28,8 @@ algorithmic differentiation.
 
     python experiments/peer_casadi_shuttle.py                 # prints the optimum and the times
     python experiments/peer_casadi_shuttle.py --json out.json # also writes them
+    python experiments/peer_casadi_shuttle.py --check         # also re-flies the optimum by RK4
+    python experiments/peer_casadi_shuttle.py --heating-limit 70  # case (b)
 """
 
 from __future__ import annotations
