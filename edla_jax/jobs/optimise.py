@@ -14,6 +14,7 @@ how well it meets each constraint, beside the transcription's own violations.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import time
@@ -33,6 +34,7 @@ from ..models import great_circle_angle_rad
 from ..optimise import PATH_LIMITS, History, build_optimisation, run_optimisation
 from ..simulation import (STATUS_NAMES, Trajectory, flight_condition, rk4_step, simulate, simulate_fixed_step,
                           vector_field)
+from ..simulation.executable_cache import call_cached
 from .common import check_iterations_override, fingerprint, load_solver_checkpoint, progress_bar, save_solver_checkpoint
 
 __all__ = ["CHECKPOINT", "OptimiseResult", "config_fingerprint", "default_check_step_s", "planned_optimisation",
@@ -234,7 +236,9 @@ def run_optimise(
         if dt_s is None:
             dt_s = default_check_step_s(result.t_final_s, spec.transcription.steps)
         check["dt_s"] = float(dt_s)
-        traj = jax.block_until_ready(_rk4_trajectory_jit(problem_opt, float(dt_s)))
+        traj = jax.block_until_ready(call_cached(functools.partial(rk4_trajectory, dt_s=float(dt_s)),
+                                                 lambda p: _rk4_trajectory_jit(p, float(dt_s)), problem_opt,
+                                                 name=f"dense-check-dt{float(dt_s)!r}"))
     resim_s = time.perf_counter() - t_sim
 
     arrays = trajectory_arrays(traj)

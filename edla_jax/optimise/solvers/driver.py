@@ -100,6 +100,19 @@ class History:
 _step_jit = eqx.filter_jit(optimisation_step)
 
 
+def _step_program(problem, solver, state) -> Callable:
+    """The jitted step; where the command line keeps executables, the kept one (a repeated
+    command loads it instead of tracing the solver, the flight and its Jacobian again).
+    Arguments with a non-array leaf, which ``eqx.filter_jit`` treats as static, take the
+    plain path."""
+    from ...simulation.executable_cache import cache_directory, compile_cached
+
+    args = (problem, solver, state)
+    if cache_directory() is None or not all(eqx.is_array(leaf) for leaf in jax.tree_util.tree_leaves(args)):
+        return _step_jit
+    return compile_cached(optimisation_step, args, name="optimiser-step")
+
+
 @dataclass
 class StepRun:
     """The outcome of :func:`run_steps`: the final state, the history and the timings."""
@@ -129,9 +142,10 @@ def run_steps(problem: AbstractConstrainedProblem, solver: AbstractSolver, max_i
     wall0 = history.wall_time_s
     first_step_s = None
     loop_start = time.perf_counter()
+    step = _step_program(problem, solver, state)
     while int(state.status) == OptimiserStatus.running and int(state.iteration) < max_iterations:
         t_step = time.perf_counter()
-        state, report = _step_jit(problem, solver, state)
+        state, report = step(problem, solver, state)
         record = np.asarray(report.record)
         now = time.perf_counter()
         if first_step_s is None:
