@@ -76,7 +76,7 @@ def _write_trajectory(out: ResultWriter, arrays, summary, config_path, target=No
     metadata = {"title": "edla-jax trajectory", "Conventions": "CF-1.8",
                 **{k: str(v) for k, v in properties.items() if v is not None}}
     out.write_table("trajectory", dict(zip(header, rows.T)), formats, metadata, dim="point")
-    out.write_json("ground_track.geojson", track_geojson(arrays, properties, target))
+    out.write_json("ground_track.geojson", track_geojson(arrays, properties, target), compact=True)
     out.write_text("ground_track.kml", track_kml(arrays, name=str(config_path), target=target))
 
 
@@ -357,7 +357,7 @@ def command_dispersion(args) -> int:
         w.write_npz("samples.npz", table.npz_arrays(), compressed=True)
         w.write_table("samples", table.columns, _formats(args), table.attrs, dataset=table.dataset())
         w.write_json("summary.json", result.summary)
-        w.write_json("footprint.geojson", footprint_geojson(*landings, outline, centre, ellipse, target))
+        w.write_json("footprint.geojson", footprint_geojson(*landings, outline, centre, ellipse, target), compact=True)
         w.write_text("footprint.kml", footprint_kml(*landings, outline, centre, name=str(args.config), target=target))
         if result.histories:
             w.write_npz("guidance_histories.npz", result.histories)

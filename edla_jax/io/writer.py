@@ -272,8 +272,14 @@ class ResultWriter:
             save(f, **data)
         return self.final_path(name)
 
-    def write_json(self, name: str, obj: Any) -> Path:
-        """Write ``obj`` as indented JSON (see :func:`to_jsonable` for the conversions)."""
+    def write_json(self, name: str, obj: Any, compact: bool = False) -> Path:
+        """Write ``obj`` as indented JSON (see :func:`to_jsonable` for the conversions);
+        ``compact``: without indentation or spaces, for data files that people open in
+        other programs rather than read (a dispersion's GeoJSON footprint holds every
+        landing point: indented, each coordinate pair takes four lines)."""
+        if compact:
+            text = json.dumps(to_jsonable(obj), allow_nan=False, separators=(",", ":"))
+            return self.write_text(name, text + "\n")
         text = json.dumps(to_jsonable(obj), indent=2, allow_nan=False)
         return self.write_text(name, text + "\n")
 

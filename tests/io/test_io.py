@@ -468,3 +468,16 @@ def test_ctrl_c_during_the_final_move_is_held_until_all_files_are_in_place(tmp_p
     assert sorted(os.listdir(out)) == ["a.txt", "b.txt", "c.txt"]
     assert _leftovers(tmp_path) == []
     assert signal.getsignal(signal.SIGINT) is handler  # restored
+
+
+def test_compact_json_is_the_same_document_without_whitespace(tmp_path):
+    doc = {"type": "FeatureCollection", "features": [{"coordinates": [[1.5, -2.25], [np.float64(3.0), 4]],
+                                                      "nan": float("nan")}]}
+    with ResultWriter(tmp_path / "out") as w:
+        w.write_json("indented.json", doc)
+        w.write_json("compact.json", doc, compact=True)
+    indented = (tmp_path / "out" / "indented.json").read_text()
+    compact = (tmp_path / "out" / "compact.json").read_text()
+    assert json.loads(compact) == json.loads(indented)
+    assert compact.endswith("\n") and not any(c in compact.rstrip("\n") for c in " \n")
+    assert len(compact) < len(indented) / 2
