@@ -86,34 +86,8 @@ ROBUST_OUTCOMES = ("miss_distance_m", "peak_heat_rate_W_m2", "heat_load_J_m2", "
 #: Jacobian dominates an iteration.
 DEFAULT_STATE_FORM = "spherical"
 
-#: Every scalar input a dispersion may vary (:data:`edla_jax.dispersion.DISPERSIBLE_KEYS`),
-#: besides the control nodes (:data:`DISPERSION_NODE_KEY`).
-DISPERSIBLE_KEYS = (
-    "initial.altitude_m",
-    "initial.radius_m",
-    "initial.longitude_deg",
-    "initial.latitude_deg",
-    "initial.speed_mps",
-    "initial.flight_path_deg",
-    "initial.heading_deg",
-    "initial.mass_kg",
-    "vehicle.mass_kg",
-    "vehicle.reference_area_m2",
-    "vehicle.nose_radius_m",
-    "vehicle.aero.lift_coefficient",
-    "vehicle.aero.drag_coefficient",
-    "vehicle.aero.lift_scale",
-    "vehicle.aero.drag_scale",
-    "vehicle.heating.k",
-    "vehicle.heating.scale",
-    "atmosphere.density_scale",
-    "controls.bank_deg.offset",
-    "controls.alpha_deg.offset",
-)
-#: The pattern of a control node's key (:data:`edla_jax.dispersion.NODE_KEY`).
-DISPERSION_NODE_KEY = r"^controls\.(bank_deg|alpha_deg)\.values\[(\d+)\]$"
-
-#: The keys a ``[batch]`` may vary (:data:`edla_jax.optimise.BATCH_KEYS`).
+#: The scalar inputs of an entry config that a ``[batch]`` sweeps
+#: (:data:`edla_jax.optimise.BATCH_KEYS`) and a dispersion may vary.
 BATCH_KEYS = (
     "initial.altitude_m",
     "initial.radius_m",
@@ -134,6 +108,11 @@ BATCH_KEYS = (
     "vehicle.heating.scale",
     "atmosphere.density_scale",
 )
+#: Every scalar input a dispersion may vary (:data:`edla_jax.dispersion.DISPERSIBLE_KEYS`):
+#: those and the controls' offsets, besides the control nodes (:data:`DISPERSION_NODE_KEY`).
+DISPERSIBLE_KEYS = (*BATCH_KEYS, "controls.bank_deg.offset", "controls.alpha_deg.offset")
+#: The pattern of a control node's key (:data:`edla_jax.dispersion.NODE_KEY`).
+DISPERSION_NODE_KEY = r"^controls\.(bank_deg|alpha_deg)\.values\[(\d+)\]$"
 
 #: The guidance parameters a tuning may tune (the keys of :data:`edla_jax.optimise.TUNABLE_PARAMETERS`).
 TUNABLE_PARAMETER_NAMES = ("final_bank_rad", "initial_guess_rad", "filter_gain", "hold_speed_mps", "gain",

@@ -34,6 +34,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from ..names import DISPERSIBLE_KEYS as DISPERSIBLE_KEYS  # every scalar dispersible input, besides the nodes
+from ..names import DISPERSION_NODE_KEY
 from ..dynamics import LAT, LON, MASS, PSI, H, V, inertial_to_relative, relative_to_inertial
 from ..models import (
     USSA1976,
@@ -66,22 +68,6 @@ __all__ = [
 #: The entry-state inputs, in the order of ``DispersionModel.initial_nominal`` (with one of
 #: altitude or radius).
 INITIAL_KEYS = ("altitude_m", "radius_m", "longitude_deg", "latitude_deg", "speed_mps", "flight_path_deg", "heading_deg")
-#: Every scalar dispersible input (besides the control nodes ``controls.<name>.values[i]``).
-DISPERSIBLE_KEYS = (
-    *(f"initial.{k}" for k in (*INITIAL_KEYS, "mass_kg")),
-    "vehicle.mass_kg",
-    "vehicle.reference_area_m2",
-    "vehicle.nose_radius_m",
-    "vehicle.aero.lift_coefficient",
-    "vehicle.aero.drag_coefficient",
-    "vehicle.aero.lift_scale",
-    "vehicle.aero.drag_scale",
-    "vehicle.heating.k",
-    "vehicle.heating.scale",
-    "atmosphere.density_scale",
-    "controls.bank_deg.offset",
-    "controls.alpha_deg.offset",
-)
 #: The inputs that must stay above zero for a flight to mean anything: a sample drawn
 #: with one at or below zero (a wide normal on a mass, say) is flown but classed
 #: ``TrajectoryStatus.invalid_input``, never a success.
@@ -99,7 +85,7 @@ POSITIVE_KEYS = (
     "atmosphere.density_scale",
 )
 #: A control node input: ``controls.bank_deg.values[3]``.
-NODE_KEY = re.compile(r"^controls\.(bank_deg|alpha_deg)\.values\[(\d+)\]$")
+NODE_KEY = re.compile(DISPERSION_NODE_KEY)
 
 
 class DispersionKeyError(ValueError):
