@@ -19,6 +19,7 @@ import tempfile
 from pathlib import Path
 
 import jax
+import pytest
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
@@ -58,6 +59,26 @@ def pytest_unconfigure(config):
     folder = getattr(config, "_edla_jax_cache_dir", None)
     if folder is not None:
         shutil.rmtree(folder, ignore_errors=True)
+
+
+_CACHE_SETTINGS = ("jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs",
+                   "jax_persistent_cache_min_entry_size_bytes")
+
+
+@pytest.fixture(autouse=True)
+def _jax_cache_settings_restored():
+    """A command-line test run in-process turns JAX's persistent cache on for the whole
+    process (as a console run does), and with it the kept executables of
+    :mod:`edla_jax.simulation.executable_cache`. They are turned off again after it, so
+    that no library test runs through them because of which tests its worker ran before."""
+    before = {name: getattr(jax.config, name) for name in _CACHE_SETTINGS}
+    yield
+    if any(getattr(jax.config, name) != value for name, value in before.items()):
+        from jax._src import compilation_cache
+
+        for name, value in before.items():
+            jax.config.update(name, value)
+        compilation_cache.reset_cache()
 
 
 def pytest_runtest_teardown(item, nextitem):

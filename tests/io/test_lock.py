@@ -183,3 +183,38 @@ def test_sigterm_during_the_final_move_is_held_until_all_files_are_in_place(tmp_
     finally:
         signal.signal(signal.SIGTERM, previous)
     assert len(calls) == 3 and sorted(os.listdir(out)) == ["a.txt", "b.txt", "c.txt"]
+
+
+def test_a_sigterm_during_jax_s_import_is_taken_after_it(monkeypatch):
+    """An exception raised by the SIGTERM handler inside JAX's import unwinds through its
+    C++ extension and aborts the process (seen: exit -6, lock left behind). While JAX is
+    being imported the handler sends the signal again shortly instead; otherwise it ends
+    the run with 128 + the signal."""
+    import importlib.machinery
+    import types
+
+    from edla_jax.io import lock as lock_module
+
+    sent = []
+
+    class Timer:
+        def __init__(self, delay, function, args):
+            self.delay, self.function, self.args = delay, function, args
+            self.daemon = False
+
+        def start(self):
+            sent.append((self.delay, self.function, self.args))
+
+    monkeypatch.setattr(lock_module.threading, "Timer", Timer)
+    importing = types.ModuleType("jax")
+    importing.__spec__ = importlib.machinery.ModuleSpec("jax", None)
+    importing.__spec__._initializing = True
+    monkeypatch.setitem(sys.modules, "jax", importing)
+    assert lock_module._terminate(signal.SIGTERM, None) is None
+    ((delay, function, args),) = sent
+    assert 0 < delay < 1 and function is os.kill and args == (os.getpid(), signal.SIGTERM)
+
+    importing.__spec__._initializing = False  # the import has finished
+    with pytest.raises(SystemExit) as ended:
+        lock_module._terminate(signal.SIGTERM, None)
+    assert ended.value.code == 128 + signal.SIGTERM and len(sent) == 1

@@ -221,7 +221,7 @@ def test_driver_reports_a_failed_flight_and_returns_the_best_iterate(glide_confi
             state = eqx.tree_at(lambda s: s.inner.z, state, jnp.full_like(state.z, jnp.nan))
         return real(prob, solver, state)
 
-    monkeypatch.setattr(driver, "_step_jit", failing)
+    monkeypatch.setattr(driver, "_step_program", lambda *args: failing)
     result = run_optimise(glide_config)
     o = result.summary["optimisation"]
     assert o["status"] == "non_finite"
