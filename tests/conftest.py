@@ -42,17 +42,27 @@ _MAP_LIMIT = _max_map_count()
 
 
 def pytest_configure(config):
-    """The command-line tests run the CLI in-process, which turns on JAX's persistent
-    compilation cache at ``EDLA_JAX_CACHE_DIR`` (default ``~/.cache/edla_jax``). The suite
-    gives it a folder of its own for the run, shared by the xdist workers (they inherit
-    the environment of the process that configures them): a test run neither writes
-    into the user's cache nor depends on what an earlier run left there, and a program
-    one worker compiled is read back by the other. A folder the user names is kept."""
-    if hasattr(config, "workerinput") or "EDLA_JAX_CACHE_DIR" in os.environ:
-        return
-    folder = tempfile.mkdtemp(prefix="edla_jax_test_cache_")
-    os.environ["EDLA_JAX_CACHE_DIR"] = folder
-    config._edla_jax_cache_dir = folder
+    """One persistent compilation cache for the whole run, in a folder of its own shared by
+    the xdist workers (they inherit the environment of the process that configures them,
+    and each turns the cache on here): a program one worker compiled, or an earlier test
+    compiled before the caches were cleared, is read back instead of compiled again. The
+    command-line tests use the same folder (``EDLA_JAX_CACHE_DIR``), so a run neither
+    writes into the user's ``~/.cache/edla_jax`` nor depends on what an earlier run left.
+    The executables the command line keeps (:mod:`edla_jax.simulation.executable_cache`)
+    are off (``EDLA_JAX_KEEP_EXECUTABLES=off``) except in the tests that turn them on, so
+    every test traces what it runs. A cache folder the user names is used, and kept."""
+    if not hasattr(config, "workerinput"):
+        if "EDLA_JAX_CACHE_DIR" not in os.environ:
+            folder = tempfile.mkdtemp(prefix="edla_jax_test_cache_")
+            os.environ["EDLA_JAX_CACHE_DIR"] = folder
+            config._edla_jax_cache_dir = folder
+        os.environ.setdefault("EDLA_JAX_KEEP_EXECUTABLES", "off")
+    where = os.environ.get("EDLA_JAX_CACHE_DIR", "")
+    if where.lower() not in ("", "off", "none", "0"):
+        jax.config.update("jax_compilation_cache_dir", where)
+        # Only the compiles worth reading back: thousands of quick ones would cost more
+        # in writes than they save.
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
 def pytest_unconfigure(config):
@@ -67,10 +77,9 @@ _CACHE_SETTINGS = ("jax_compilation_cache_dir", "jax_persistent_cache_min_compil
 
 @pytest.fixture(autouse=True)
 def _jax_cache_settings_restored():
-    """A command-line test run in-process turns JAX's persistent cache on for the whole
-    process (as a console run does), and with it the kept executables of
-    :mod:`edla_jax.simulation.executable_cache`. They are turned off again after it, so
-    that no library test runs through them because of which tests its worker ran before."""
+    """A command-line test run in-process sets JAX's persistent cache for the whole process
+    (as a console run does); the run's settings are restored after it, so that no test
+    runs with another test's settings because of which tests its worker ran before."""
     before = {name: getattr(jax.config, name) for name in _CACHE_SETTINGS}
     yield
     if any(getattr(jax.config, name) != value for name, value in before.items()):

@@ -38,7 +38,10 @@ __all__ = ["cache_directory", "call_cached", "compile_cached", "host_cpu_hash", 
 
 def cache_directory() -> Path | None:
     """Where executables are kept: ``<jax_compilation_cache_dir>/edla_executables``, or None
-    when JAX's persistent cache is off (library use, tests: plain ``jax.jit`` then)."""
+    (plain ``jax.jit`` then) when JAX's persistent cache is off (library use) or
+    ``EDLA_JAX_KEEP_EXECUTABLES=off`` (JAX's cache alone: every run traces again)."""
+    if os.environ.get("EDLA_JAX_KEEP_EXECUTABLES", "").lower() in ("off", "0", "no", "false"):
+        return None
     where = jax.config.jax_compilation_cache_dir
     return None if not where else Path(where) / "edla_executables"
 

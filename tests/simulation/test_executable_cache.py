@@ -1,6 +1,11 @@
 """The on-disk executable cache: a second process (here: a second call) loads the compiled
 program instead of tracing it, with the same results; a damaged file is rebuilt."""
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import jax
 
 jax.config.update("jax_enable_x64", True)
@@ -141,18 +146,48 @@ def test_a_later_process_loads_the_program_and_its_result_structure_without_trac
     definition holds Equinox's absent-field marker) from the file, and runs a program
     calling LAPACK, whose kernels a process sets up only when it lowers such a program
     (without that set-up the second process crashes)."""
-    import subprocess
-    import sys
-
     script = tmp_path / "fresh.py"
     script.write_text(_FRESH_PROCESS)
     cache = tmp_path / "cache"
 
+    env = {k: v for k, v in os.environ.items() if k != "EDLA_JAX_KEEP_EXECUTABLES"}
+
     def run() -> str:
-        done = subprocess.run([sys.executable, str(script), str(cache)], capture_output=True, text=True, timeout=300)
+        done = subprocess.run([sys.executable, str(script), str(cache)], capture_output=True, text=True, timeout=300,
+                              env=env)
         assert done.returncode == 0, done.stderr[-2000:]
         return done.stdout.split()
 
     assert run() == ["1", "Factors", "qr"]  # traced once, compiled and kept
     assert len(list((cache / "edla_executables").glob("qr-*.bin"))) == 1
     assert run() == ["0", "Factors", "qr"]  # loaded: no trace
+
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_a_repeated_simulate_command_loads_its_flight_and_writes_the_same_files(tmp_path):
+    """The command line end to end: the first ``edla-jax simulate`` keeps its compiled
+    flight, the second loads it (the file is read, not rewritten) and writes the same
+    trajectory and summary (its wall time aside)."""
+    import json
+
+    env = {k: v for k, v in os.environ.items() if k != "EDLA_JAX_KEEP_EXECUTABLES"}
+    env.update(EDLA_JAX_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=str(ROOT))
+
+    def simulate(out: str) -> dict:
+        done = subprocess.run([sys.executable, "-m", "edla_jax", "simulate", str(ROOT / "configs" / "apollo10.toml"),
+                               "--no-plots", "--out", str(tmp_path / out)], capture_output=True, text=True,
+                              timeout=600, env=env, cwd=tmp_path)
+        assert done.returncode == 0, done.stderr[-2000:]
+        summary = json.loads((tmp_path / out / "summary.json").read_text())
+        summary.pop("wall_time_s")
+        return summary
+
+    first = simulate("first")
+    (kept,) = (tmp_path / "cache" / "edla_executables").glob("simulate-*.bin")
+    stamp = kept.stat().st_mtime_ns
+    second = simulate("second")
+    assert kept.stat().st_mtime_ns == stamp
+    assert second == first
+    assert (tmp_path / "second" / "trajectory.csv").read_bytes() == (tmp_path / "first" / "trajectory.csv").read_bytes()
