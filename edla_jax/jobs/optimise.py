@@ -238,7 +238,7 @@ def run_optimise(
         check["dt_s"] = float(dt_s)
         traj = jax.block_until_ready(call_cached(functools.partial(rk4_trajectory, dt_s=float(dt_s)),
                                                  lambda p: _rk4_trajectory_jit(p, float(dt_s)), problem_opt,
-                                                 name=f"dense-check-dt{float(dt_s)!r}"))
+                                                 name="dense-check", extra=f"dt_s={float(dt_s)!r}"))
     resim_s = time.perf_counter() - t_sim
 
     arrays = trajectory_arrays(traj)

@@ -33,7 +33,7 @@ from typing import Any
 
 import jax
 
-__all__ = ["cache_directory", "call_cached", "compile_cached", "host_cpu_hash", "source_hash"]
+__all__ = ["cache_directory", "cached_program", "call_cached", "compile_cached", "host_cpu_hash", "source_hash"]
 
 
 def cache_directory() -> Path | None:
@@ -144,11 +144,12 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
         if out_treedef is None:
             out_treedef = traced_structure[-1]
         try:
-            if "callback" in lowered.as_text():
+            text = lowered.as_text()
+            if "callback" in text:
                 # A host callback is a Python object of this process: such a program
                 # cannot be kept (one loaded back crashed the process).
                 raise ValueError("a program with host callbacks is not kept")
-            payload = (*serialize_executable.serialize(fallback), out_treedef, "lapack_" in lowered.as_text())
+            payload = (*serialize_executable.serialize(fallback), out_treedef, "lapack_" in text)
             # Run the batch with the executable as a later process will load it (an
             # executable that JAX itself loaded from its persistent cache serialises into
             # one that cannot run on XLA CPU, jaxlib 0.10: "Function ... not found"); it
@@ -177,18 +178,24 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
     return call
 
 
-def call_cached(fn: Callable, jitted: Callable, *args, name: str):
-    """``fn(*args)`` through the kept executable where the cache is on (a repeated command
-    loads the compiled program instead of tracing it; for a program called once or a few
-    times per process: each call reads the file), else ``jitted(*args)`` (``fn`` jitted at
-    the caller's module, so that repeated calls reuse its trace). Arguments with a
-    non-array leaf (which ``eqx.filter_jit`` would treat as static) take the plain path:
-    the cache's key knows arrays and static fields only."""
+def cached_program(fn: Callable, jitted: Callable, args: tuple, *, name: str, extra: str = "") -> Callable:
+    """A callable of arguments shaped as ``args``: the kept executable of ``fn`` where the
+    cache is on (a repeated command loads the compiled program instead of tracing it;
+    building it reads the file, so build it once per process and call it as often as
+    needed), else ``jitted`` (``fn`` jitted at the caller's module, so that repeated calls
+    reuse its trace). Arguments with a non-array leaf (which ``eqx.filter_jit`` would
+    treat as static) take the plain path: the cache's key knows arrays and static fields
+    only. ``extra`` as for :func:`compile_cached`."""
     import equinox as eqx
 
     if cache_directory() is None or not all(eqx.is_array(leaf) for leaf in jax.tree_util.tree_leaves(args)):
-        return jitted(*args)
-    return compile_cached(fn, args, name=name)(*args)
+        return jitted
+    return compile_cached(fn, args, name=name, extra=extra)
+
+
+def call_cached(fn: Callable, jitted: Callable, *args, name: str, extra: str = ""):
+    """``fn(*args)`` through :func:`cached_program`, for a program called once per process."""
+    return cached_program(fn, jitted, args, name=name, extra=extra)(*args)
 
 
 def _sentinels() -> dict[str, object]:

@@ -102,15 +102,10 @@ _step_jit = eqx.filter_jit(optimisation_step)
 
 def _step_program(problem, solver, state) -> Callable:
     """The jitted step; where the command line keeps executables, the kept one (a repeated
-    command loads it instead of tracing the solver, the flight and its Jacobian again).
-    Arguments with a non-array leaf, which ``eqx.filter_jit`` treats as static, take the
-    plain path."""
-    from ...simulation.executable_cache import cache_directory, compile_cached
+    command loads it instead of tracing the solver, the flight and its Jacobian again)."""
+    from ...simulation.executable_cache import cached_program
 
-    args = (problem, solver, state)
-    if cache_directory() is None or not all(eqx.is_array(leaf) for leaf in jax.tree_util.tree_leaves(args)):
-        return _step_jit
-    return compile_cached(optimisation_step, args, name="optimiser-step")
+    return cached_program(optimisation_step, _step_jit, (problem, solver, state), name="optimiser-step")
 
 
 @dataclass
