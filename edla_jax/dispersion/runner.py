@@ -391,8 +391,7 @@ def run_samples(
             on_batch(finished, num_samples)
         if stop_rule is not None and next_start < num_samples:
             halt, record = stop_rule(_concat(done_inputs), _concat(done_outcomes))
-            if jax.process_count() > 1:  # every process stops where process 0 does
-                halt = bool(from_first(np.int32(bool(halt))))
+            halt = bool(from_first(np.int32(bool(halt))))  # several processes: where process 0 stops
             history.append({"samples": next_start, **record})
             if halt:
                 stopped = True

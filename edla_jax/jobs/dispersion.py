@@ -273,8 +273,9 @@ def run_dispersion(
     if guided is None and spec.integrator == "auto":
         integrator, rk4_dt_s, choice = choose_integrator(config, spec, model, problem)
         if jax.process_count() > 1:  # every process flies process 0's choice
-            rk4, rk4_dt_s = from_first((np.int32(integrator == "rk4"), np.float64(rk4_dt_s)))
-            integrator, rk4_dt_s = ("rk4" if rk4 else "diffrax"), float(rk4_dt_s)
+            rk4, dt = from_first((np.int32(integrator == "rk4"), np.float64(np.nan if rk4_dt_s is None else rk4_dt_s)))
+            # the fallback to diffrax carries the spec's step, None when it names none
+            integrator, rk4_dt_s = ("rk4", float(dt)) if rk4 else ("diffrax", spec.rk4_dt_s)
     selection_s = time.perf_counter() - start
     run_fp = run_fingerprint(config, spec, choice)
     main = is_main_process()  # several processes: only process 0 reads and writes checkpoints
