@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import equinox as eqx
 import jax
@@ -21,10 +22,11 @@ import numpy as np
 
 from ..config import Config, build_phased_problem, build_problem, resolved
 from ..simulation.executable_cache import call_cached
-from ..guidance import GuidedFlight
 from ..io import outcome_summary, trajectory_arrays
 from ..simulation import STATUS_NAMES, PhasedTrajectory, Trajectory, simulate, simulate_phases
-from .guided import run_guided_flight
+
+if TYPE_CHECKING:
+    from ..guidance import GuidedFlight
 
 __all__ = ["SimulationResult", "flight_summary", "run_simulate"]
 
@@ -51,6 +53,10 @@ def run_simulate(config: Config) -> SimulationResult:
     if config.phases:
         return _run_phased(config)
     if config.guidance is not None:
+        # Closed-loop guidance (and the dispersion layer it reports through) is imported
+        # only by the configs that fly it.
+        from .guided import run_guided_flight
+
         run = run_guided_flight(config)
         return SimulationResult(arrays=run.arrays, summary=run.summary, trajectory=None, flight=run.flight,
                                 history=run.history)

@@ -24,19 +24,21 @@ trajectory; nothing raises inside traced code unless ``throw=True`` asks for it.
 
 from __future__ import annotations
 
-import diffrax
 import jax
 import jax.numpy as jnp
-import optimistix as optx
 from jax import Array
 
 from ..dynamics import LAT, STATE_SIZE, H, V
+from ..lazy_imports import lazy_import
 from .controls import ControlSchedules
 from .forces import FlightCondition, flight_condition
 from .outcome import AbstractOutcome, peak_fields
 from .problem import HEAT_LOAD, EntryProblem, check_initial_state, vector_field
 from .rk4 import rk4_step
 from .status import TrajectoryStatus
+
+diffrax = lazy_import("diffrax")  # imported when a flight is first traced
+optx = lazy_import("optimistix")  # imported when a flight is first traced
 
 __all__ = ["Trajectory", "simulate"]
 

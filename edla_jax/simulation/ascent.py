@@ -40,18 +40,20 @@ from __future__ import annotations
 
 import math
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jax import Array
 
 from ..dynamics import DYNAMICS_MODELS, GAMMA, LAT, MASS, PSI, STATE_SIZE, H, SpecificForce, V
+from ..lazy_imports import lazy_import
 from ..models import AbstractAero, AbstractAtmosphere, Planet, dynamic_pressure_Pa, mach_number, real_field
 from ..models.constants import G0_STANDARD_MPS2
 from .adaptive import event_root_finder
 from .controls import Schedule
 from .status import AscentStatus
+
+diffrax = lazy_import("diffrax")  # imported when a flight is first traced
 
 __all__ = [
     "ASCENT_STATUS_NAMES",

@@ -28,7 +28,6 @@ landing site); the other terminating events are those of
 
 from __future__ import annotations
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -36,6 +35,7 @@ from jax import Array
 from jax.typing import ArrayLike
 
 from ..dynamics import DYNAMICS_MODELS, LAT, MASS, STATE_SIZE, H, V
+from ..lazy_imports import lazy_import
 from ..models import Vehicle, dynamic_pressure_Pa, mach_number
 from .adaptive import (
     Trajectory,
@@ -50,6 +50,8 @@ from .forces import FlightCondition, flight_condition
 from .outcome import peak_fields
 from .problem import HEAT_LOAD, EntryProblem, check_initial_state
 from .status import TrajectoryStatus
+
+diffrax = lazy_import("diffrax")  # imported when a flight is first traced
 
 __all__ = [
     "TRIGGER_QUANTITIES",

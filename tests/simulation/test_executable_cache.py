@@ -169,17 +169,24 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_a_repeated_simulate_command_loads_its_flight_and_writes_the_same_files(tmp_path):
     """The command line end to end: the first ``edla-jax simulate`` keeps its compiled
     flight, the second loads it (the file is read, not rewritten) and writes the same
-    trajectory and summary (its wall time aside)."""
+    trajectory and summary (its wall time aside). The second never imports diffrax (it
+    traces nothing), and neither imports the guidance or dispersion layers (the config
+    flies open loop); the modules imported are read from ``-X importtime``."""
     import json
+    import re
+
+    imported: list[set[str]] = []
 
     env = {k: v for k, v in os.environ.items() if k != "EDLA_JAX_KEEP_EXECUTABLES"}
     env.update(EDLA_JAX_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=str(ROOT))
 
     def simulate(out: str) -> dict:
-        done = subprocess.run([sys.executable, "-m", "edla_jax", "simulate", str(ROOT / "configs" / "apollo10.toml"),
+        done = subprocess.run([sys.executable, "-X", "importtime", "-m", "edla_jax", "simulate",
+                               str(ROOT / "configs" / "apollo10.toml"),
                                "--no-plots", "--out", str(tmp_path / out)], capture_output=True, text=True,
                               timeout=600, env=env, cwd=tmp_path)
         assert done.returncode == 0, done.stderr[-2000:]
+        imported.append(set(re.findall(r"^import time:.*\|\s*(\S+)$", done.stderr, flags=re.MULTILINE)))
         summary = json.loads((tmp_path / out / "summary.json").read_text())
         summary.pop("wall_time_s")
         return summary
@@ -191,3 +198,10 @@ def test_a_repeated_simulate_command_loads_its_flight_and_writes_the_same_files(
     assert kept.stat().st_mtime_ns == stamp
     assert second == first
     assert (tmp_path / "second" / "trajectory.csv").read_bytes() == (tmp_path / "first" / "trajectory.csv").read_bytes()
+    # diffrax's own import runs inside the lazy module's first attribute access, where
+    # -X importtime does not see it; its submodules' imports it sees.
+    diffrax = [{m for m in modules if m.startswith("diffrax.")} for modules in imported]
+    assert diffrax[0] and not diffrax[1]
+    assert "edla_jax.simulation.adaptive" in imported[1]
+    for modules in imported:
+        assert not {"edla_jax.guidance", "edla_jax.dispersion", "edla_jax.optimise"} & modules

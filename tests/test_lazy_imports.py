@@ -1,0 +1,45 @@
+"""``edla_jax.lazy_imports``: a module bound lazily runs its code on first attribute
+access, is the one object ``sys.modules`` holds, and a missing module fails at once."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from edla_jax.lazy_imports import lazy_import
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_module_loads_on_first_use_and_is_the_one_in_sys_modules(tmp_path):
+    # A module of its own that says when its code runs, in a fresh interpreter.
+    (tmp_path / "announcing.py").write_text("print('loaded')\nVALUE = 42\n")
+    script = (
+        "import sys\n"
+        "from edla_jax.lazy_imports import lazy_import\n"
+        "m = lazy_import('announcing')\n"
+        "assert sys.modules['announcing'] is m\n"
+        "print('bound')\n"
+        "print(m.VALUE)\n"
+        "import announcing\n"
+        "assert announcing is m and lazy_import('announcing') is m\n"
+    )
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), str(ROOT)]))
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, env=env)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["bound", "loaded", "42"]
+
+
+def test_a_module_imported_already_is_returned_as_it_is():
+    import json
+
+    assert lazy_import("json") is json
+
+
+def test_a_missing_module_fails_at_once():
+    with pytest.raises(ModuleNotFoundError, match="no_such_module_here"):
+        lazy_import("no_such_module_here")
