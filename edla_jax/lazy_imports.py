@@ -7,17 +7,24 @@ needs the package's classes, not diffrax. The modules that integrate therefore b
 ``diffrax = lazy_import("diffrax")`` at their top and use it only inside functions; the
 import runs the first time an attribute is read, i.e. when a flight is first traced.
 
+The package's own namespaces that gather many modules (:mod:`edla_jax.jobs`,
+:mod:`edla_jax.plots`) import each public name from its module on first use
+(:func:`lazy_attributes`), so that a command loads the job and the figures it runs and not
+the imports of the others.
+
 Standard library only (:class:`importlib.util.LazyLoader`, the recipe of the
 :mod:`importlib` documentation), so that importing this module costs nothing.
 """
 
 from __future__ import annotations
 
+import importlib
 import importlib.util
 import sys
+from collections.abc import Callable, Mapping
 from types import ModuleType
 
-__all__ = ["lazy_import"]
+__all__ = ["lazy_attributes", "lazy_import"]
 
 
 def lazy_import(name: str) -> ModuleType:
@@ -37,3 +44,23 @@ def lazy_import(name: str) -> ModuleType:
     sys.modules[name] = module
     loader.exec_module(module)
     return module
+
+
+def lazy_attributes(package: str, modules: Mapping[str, str]) -> tuple[Callable[[str], object], Callable[[], list[str]]]:
+    """The module ``__getattr__`` and ``__dir__`` (PEP 562) of ``package``, whose public
+    names are those of ``modules`` (name -> its submodule, relative to the package): a
+    name is imported from its submodule on first use and then bound in the package, so
+    that later uses are plain attribute reads."""
+
+    def __getattr__(name: str) -> object:
+        module = modules.get(name)
+        if module is None:
+            raise AttributeError(f"module {package!r} has no attribute {name!r}")
+        value = getattr(importlib.import_module(f".{module}", package), name)
+        setattr(sys.modules[package], name, value)
+        return value
+
+    def __dir__() -> list[str]:
+        return sorted(set(vars(sys.modules[package])) | set(modules))
+
+    return __getattr__, __dir__

@@ -259,23 +259,28 @@ def test_tests_import_private_names_only_of_the_package_they_test(path):
                     f"{path.name}:{node.lineno} imports {private} from {node.module}")
 
 
-def test_the_jobs_namespace_loads_each_job_on_first_use():
-    """``edla_jax.jobs`` imports a job's module when one of its names is first used: every
-    public name resolves to the object of the module it names, and a command's job does
-    not load the others (here: ``run_simulate`` without the optimisers)."""
+@pytest.mark.parametrize("namespace, first, absent", [
+    ("jobs", "run_simulate", ("edla_jax.jobs.optimise", "edla_jax.optimise")),
+    ("plots", "plot_trajectory", ("edla_jax.plots.ascent", "edla_jax.theory")),
+])
+def test_the_job_and_figure_namespaces_load_each_module_on_first_use(namespace, first, absent):
+    """``edla_jax.jobs`` and ``edla_jax.plots`` import a name's module when the name is
+    first used: every public name resolves to the object of the module it names, and a
+    command's job or figures do not load the others' (``run_simulate`` without the
+    optimisers, the trajectory figures without the staging figures' theory)."""
     import subprocess
     import sys
 
     script = (
         "import importlib, sys\n"
-        "import edla_jax.jobs as jobs\n"
-        "from edla_jax.jobs import run_simulate\n"
-        "assert 'edla_jax.jobs.optimise' not in sys.modules and 'edla_jax.optimise' not in sys.modules\n"
-        "for name in jobs.__all__:\n"
-        "    module = importlib.import_module('edla_jax.jobs.' + jobs._MODULES[name])\n"
-        "    assert getattr(jobs, name) is getattr(module, name), name\n"
-        "assert sorted(jobs.__all__) == sorted(n for n in dir(jobs) if n in jobs._MODULES)\n"
-        "print(len(jobs.__all__))\n"
+        f"import edla_jax.{namespace} as space\n"
+        f"from edla_jax.{namespace} import {first}\n"
+        f"assert not {{m for m in {absent!r} if m in sys.modules}}\n"
+        "for name in space.__all__:\n"
+        f"    module = importlib.import_module('edla_jax.{namespace}.' + space._MODULES[name])\n"
+        "    assert getattr(space, name) is getattr(module, name), name\n"
+        "assert sorted(space.__all__) == sorted(n for n in dir(space) if n in space._MODULES)\n"
+        "print(len(space.__all__))\n"
     )
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
                           cwd=PACKAGE.parent)

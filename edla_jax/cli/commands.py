@@ -354,7 +354,9 @@ def command_dispersion(args) -> int:
                                                                 "orientation_deg", "inside_fraction")}
     table = sample_table(result.samples, result.summary)
     with ResultWriter(out) as w:
-        w.write_npz("samples.npz", table.npz_arrays(), compressed=True)
+        # Not compressed: the samples are floats of full entropy, which deflate shrinks by
+        # an eighth at forty times the cost of the write (seconds for 10^5 samples).
+        w.write_npz("samples.npz", table.npz_arrays())
         w.write_table("samples", table.columns, _formats(args), table.attrs, dataset=table.dataset())
         w.write_json("summary.json", result.summary)
         w.write_json("footprint.geojson", footprint_geojson(*landings, outline, centre, ellipse, target), compact=True)
@@ -405,16 +407,15 @@ def command_dispersion(args) -> int:
 
 
 def _nominal_landing(config) -> tuple[float, float] | None:
-    """The landing point (latitude, longitude deg) of the config's undispersed flight, to
-    mark on the footprint; None (and a note) where it cannot be flown."""
-    from ..jobs import run_simulate
+    """:func:`edla_jax.jobs.nominal_landing_deg`, to mark on the footprint; None (and a
+    note) where the nominal cannot be flown."""
+    from ..jobs import nominal_landing_deg
 
     try:
-        final = run_simulate(config).summary["final"]
+        return nominal_landing_deg(config)
     except Exception as exc:  # a figure's marker is not worth failing the command for
         print(f"{config.source}: nominal landing not marked on the footprint ({exc})", file=sys.stderr)
         return None
-    return float(final["latitude_deg"]), float(final["longitude_deg"])
 
 
 def command_tune(args) -> int:

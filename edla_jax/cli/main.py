@@ -287,7 +287,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "dispersion":  # several processes: their runtime starts before any other JAX use
         distributed.start_for_command(args, console=argv is None)
     cached = _enable_compilation_cache()
-    if argv is None and args.command != "check":
+    # A multi-process run's other processes (their --out taken away above) compile what
+    # process 0 compiles: process 0 alone says so.
+    secondary = args.command == "dispersion" and args.out is None
+    if argv is None and args.command != "check" and not secondary:
         try:
             _CompileNotice(cached).install()
         except Exception:  # a JAX without these monitoring events: no notices

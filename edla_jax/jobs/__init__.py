@@ -16,7 +16,7 @@ Each name is imported from its module on first use, so that a command loads the 
 runs and not the imports of the others (the optimisers', for one).
 """
 
-from importlib import import_module
+from ..lazy_imports import lazy_attributes
 
 _MODULES = {
     "AscentResult": "ascent",
@@ -27,6 +27,7 @@ _MODULES = {
     "run_optimise_batch": "batch",
     "fingerprint": "common",
     "DispersionResult": "dispersion",
+    "nominal_landing_deg": "dispersion",
     "run_dispersion": "dispersion",
     "GuidedRun": "guided",
     "run_guided_flight": "guided",
@@ -48,14 +49,4 @@ _MODULES = {
 __all__ = sorted(_MODULES)
 
 
-def __getattr__(name: str):
-    module = _MODULES.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(import_module(f".{module}", __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_MODULES))
+__getattr__, __dir__ = lazy_attributes(__name__, _MODULES)

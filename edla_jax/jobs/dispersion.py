@@ -56,8 +56,8 @@ from .common import fingerprint, load_dispersion_batches, progress_bar, save_dis
 from .guided import HISTORY_SAMPLES, guided_dispersion_summary, guided_limits, history_sample_indices, sample_histories
 from .samples import sample_axes
 
-__all__ = ["OUTCOME_NAMES", "DispersionResult", "footprint_outline_deg", "run_dispersion", "run_fingerprint",
-           "samples_and_summary"]
+__all__ = ["OUTCOME_NAMES", "DispersionResult", "footprint_outline_deg", "nominal_landing_deg", "run_dispersion",
+           "run_fingerprint", "samples_and_summary"]
 
 
 @dataclass(frozen=True)
@@ -95,6 +95,16 @@ def footprint_outline_deg(mc: MonteCarloResult | None, points: int = 73) -> tupl
     lon, lat = lonlat_of_downrange_crossrange(entry[LON], entry[LAT], entry[PSI], down, cross, radius)
     lonlat = np.degrees(np.column_stack([lon, lat]))
     return lonlat[:-1], lonlat[-1]
+
+
+def nominal_landing_deg(config: Config) -> tuple[float, float]:
+    """Where the config's undispersed flight lands, (latitude, longitude) deg: its
+    ``edla-jax simulate`` flight (the adaptive solver, with the config's controls), which
+    the footprint figures mark beside the samples' landings."""
+    from .simulate import run_simulate
+
+    final = run_simulate(config).summary["final"]
+    return float(final["latitude_deg"]), float(final["longitude_deg"])
 
 
 def run_fingerprint(cfg: Config, spec: DispersionSpec, choice: StepChoice | None = None) -> str:

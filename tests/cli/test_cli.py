@@ -42,7 +42,14 @@ def test_every_launch_config_is_exercised_by_the_ascent_tests():
         assert path.name in tested, f"{path.name} is not run by tests/simulation/test_ascent.py"
 
 
-@pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.stem)
+# The heaviest shipped configs run under -m slow: a flight to the ground (the other one,
+# stardust_to_ground, runs by default) and a tabulated atmosphere read from a file (its
+# models are tested in tests/models).
+_HEAVY_CONFIGS = ("msl_to_ground", "msl_tes_atmosphere")
+
+
+@pytest.mark.parametrize("config", [pytest.param(p, marks=pytest.mark.slow) if p.stem in _HEAVY_CONFIGS else p
+                                    for p in CONFIGS], ids=lambda p: p.stem)
 def test_every_shipped_config_runs(config, tmp_path):
     out = tmp_path / "out"
     assert main(["simulate", str(config), "--out", str(out)]) == 0

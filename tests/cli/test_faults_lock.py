@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from edla_jax.cli import main
 from edla_jax.config import parse_config, read_toml
@@ -84,6 +85,7 @@ def _config(seed: int):
     return parse_config(data, source=str(SMALL))
 
 
+@pytest.mark.slow  # the resume tests of tests/dispersion stay in the default suite
 def test_a_resume_after_another_run_wrote_into_the_checkpoints_uses_none_of_its_rows(tmp_path):
     """Run A (seed 0) leaves both of its batch files; run B (seed 7) wrote its first batch
     into the same folder, replacing A's file of the same name, and was stopped. B's resume

@@ -240,8 +240,9 @@ def test_two_processes_fly_the_samples_and_statistics_of_one(reference, tmp_path
     # Process 0 writes the results, process 1 nothing (both are given the same --out).
     config, one, _ = reference
     two = tmp_path / "two"
-    _two_processes(config, two)
+    _, errors = _two_processes(config, two)
     _assert_same_run(two, one, resumed=0)
+    assert "edla-jax: compil" not in errors[1]  # the compile notices: process 0's alone
     # Nothing beside what one process writes (the results and the writer's list of them).
     assert sorted(p.name for p in tmp_path.iterdir()) == [".two.files.json", "two"]
     assert sorted(p.name for p in two.iterdir()) == sorted(p.name for p in one.iterdir())

@@ -148,6 +148,7 @@ def test_adaptive_flight_ends_on_the_speed_event(adaptive):
     assert prob.free_final_time and prob.tie_span  # the span end t_f is a decision variable
 
 
+@pytest.mark.slow  # gradients through the terminating events: tests/simulation/test_gradients.py in the default suite
 def test_adaptive_event_ended_rows_match_central_differences(adaptive):
     prob, z = adaptive
 

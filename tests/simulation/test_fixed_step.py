@@ -113,6 +113,7 @@ def test_both_state_forms_land_where_a_tight_simulate_does(apollo_nominal, form)
         assert abs(float(getattr(r, name) / getattr(ref, name)) - 1.0) < 1e-4, name
 
 
+@pytest.mark.slow  # the lanes' layout; the dispersion tests fly the default lanes
 def test_lane_streamed_batch_is_bit_identical_to_the_vmapped_one():
     cfg = load_config(SMALL)
     _, model = parse_dispersion(cfg)

@@ -101,6 +101,7 @@ def test_state_is_continuous_and_mass_drops_by_the_jettison(flight):
     assert float(flight.final_state[6]) == 46.0 - JETTISON_KG
 
 
+@pytest.mark.slow  # the phased flights' other checks stay in the default suite
 def test_first_phase_ends_where_a_single_phase_flight_stops_on_the_same_event(fly):
     """A speed trigger ends the entry phase; ``simulate`` stopped at that speed must
     reach the same state (two integrations agreeing to their tolerance)."""
