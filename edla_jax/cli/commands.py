@@ -15,21 +15,9 @@ import shutil
 import sys
 from pathlib import Path
 
-from ..config import (
-    ConfigError,
-    build_ascent_problem,
-    build_phased_problem,
-    load_ascent_config,
-    load_config,
-    parse_batch,
-    parse_dispersion,
-    parse_guidance,
-    parse_tuning,
-    read_optimise_tables,
-    read_robust_spec,
-    require_staging,
-    robust_options,
-)
+# The config package imports each schema module on first use: a command defines the
+# schemas of its own tables (imported in the command below), not every command's.
+from ..config import ConfigError, load_config
 from ..io import ResultWriter
 
 __all__ = [
@@ -97,6 +85,8 @@ def _one_optimisation_kind(config) -> None:
 def _check_robust(config):
     """The ``[robust]`` spec of ``config``, its options and (when it starts from the
     nominal optimum) the nominal tables validated; raises :class:`ConfigError`."""
+    from ..config import read_optimise_tables, read_robust_spec, robust_options
+
     spec = read_robust_spec(config)
     robust_options(config, spec)
     if spec.nominal_first:
@@ -107,7 +97,8 @@ def _check_robust(config):
 def _entry_checks(config) -> list[str]:
     """Validate every table of an entry config for the commands that read it (nothing
     runs); the commands it is valid for."""
-    from ..config import build_problem, parse_phases, read_dispersion_spec, read_guidance
+    from ..config import (build_phased_problem, build_problem, parse_batch, parse_dispersion, parse_guidance,
+                          parse_phases, parse_tuning, read_dispersion_spec, read_guidance, read_optimise_tables)
 
     # First the tables' own checks, which need no model built (and no JAX) ...
     if config.phases or config.parachutes:
@@ -152,7 +143,7 @@ def command_check(args) -> int:
     """``edla-jax check CONFIG``: validate the config for every command that reads it,
     running and writing nothing; exit 0 and one line naming those commands, or exit 2
     and the one-line error."""
-    from ..config import parse_ascent_config, parse_config, read_toml
+    from ..config import build_ascent_problem, parse_ascent_config, parse_config, read_toml, require_staging
 
     data = read_toml(args.config)  # read once: its tables say which schema it is written to
     if "stages" in data or "launch" in data or "staging" in data:
@@ -173,6 +164,8 @@ def command_check(args) -> int:
 def command_simulate(args) -> int:
     """``edla-jax simulate CONFIG``: ``trajectory.npz``, ``summary.json`` and the figures;
     with ``[guidance]``, the closed-loop flight and ``guidance_history.csv`` too."""
+    from ..config import build_phased_problem, parse_guidance
+
     config = load_config(args.config)
     guidance = parse_guidance(config) if config.guidance is not None else None  # bad input ends here
     if config.phases or config.parachutes:
@@ -225,6 +218,8 @@ def command_simulate(args) -> int:
 def command_optimise(args) -> int:
     """``edla-jax optimise CONFIG``: the nominal optimisation, or the batched one (a
     ``[batch]`` table) or the robust one (a ``[robust]`` table)."""
+    from ..config import read_optimise_tables
+
     config = load_config(args.config)
     _one_optimisation_kind(config)
     if config.batch is not None:
@@ -261,6 +256,8 @@ def command_optimise(args) -> int:
 def _optimise_batch(args, config) -> int:
     """``edla-jax optimise`` for a config with ``[batch]``: ``summary.json``, ``members.csv``,
     ``controls.npz``, ``history.csv`` and the figures."""
+    from ..config import parse_batch
+
     parse_batch(config)  # bad tables: ConfigError before anything runs or is written
     import numpy as np
 
@@ -325,6 +322,8 @@ def command_dispersion(args) -> int:
     [--no-plots] [--format F,...]``: ``samples.npz``, ``samples.csv`` (and ``samples.parquet``,
     ``samples.nc`` where asked), ``summary.json``, ``footprint.geojson`` and
     ``footprint.kml`` (the landings and the footprint ellipse, for map tools) and the figures."""
+    from ..config import parse_dispersion, parse_guidance
+
     config = load_config(args.config)
     parsed = parse_dispersion(config)  # bad input ends here, before anything is written
     target = None
@@ -422,6 +421,8 @@ def command_tune(args) -> int:
     """``edla-jax tune CONFIG [--out DIR] [--iterations N] [--train-samples N]
     [--validate-samples N] [--no-plots]``: ``summary.json``, ``history.csv``,
     ``tuned_guidance.toml``, ``validation_samples.npz`` and the figures."""
+    from ..config import parse_tuning
+
     config = load_config(args.config)
     overrides = dict(iterations=args.iterations, train_samples=args.train_samples,
                      validate_samples=args.validate_samples)
@@ -474,6 +475,8 @@ def command_tune(args) -> int:
 
 def command_staging(args) -> int:
     """``edla-jax staging CONFIG``: ``summary.json`` (and the figures)."""
+    from ..config import load_ascent_config, require_staging
+
     config = load_ascent_config(args.config)
     require_staging(config)
     from ..jobs import run_staging
@@ -502,6 +505,8 @@ def command_ascent(args) -> int:
     """``edla-jax ascent CONFIG [--format F,...]``: ``trajectory.npz``, ``trajectory.csv``
     (and ``trajectory.parquet``, ``trajectory.nc`` where asked), ``summary.json`` and the
     figures."""
+    from ..config import build_ascent_problem, load_ascent_config
+
     config = load_ascent_config(args.config)
     build_ascent_problem(config)  # every check of the config before any work or file
     from ..jobs import run_ascent
