@@ -277,10 +277,11 @@ class ResultWriter:
         ``compact``: without indentation or spaces, for data files that people open in
         other programs rather than read (a dispersion's GeoJSON footprint holds every
         landing point: indented, each coordinate pair takes four lines)."""
-        if compact:
-            text = json.dumps(to_jsonable(obj), allow_nan=False, separators=(",", ":"))
-            return self.write_text(name, text + "\n")
-        text = json.dumps(to_jsonable(obj), indent=2, allow_nan=False)
+        layout = dict(separators=(",", ":")) if compact else dict(indent=2)
+        try:  # plain data (a footprint's 10^5 points): JSON's C encoder alone, which refuses the rest
+            text = json.dumps(obj, allow_nan=False, **layout)
+        except (TypeError, ValueError):  # NumPy/JAX values, paths, sets, NaN: converted first
+            text = json.dumps(to_jsonable(obj), allow_nan=False, **layout)
         return self.write_text(name, text + "\n")
 
     def write_csv(self, name: str, header: Sequence[str], rows: Iterable[Sequence[Any]]) -> Path:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 import numpy as np
@@ -18,7 +18,9 @@ import numpy as np
 from ..config import MAX_ITERATIONS, Config, ConfigError
 from ..dispersion import Batch
 from ..io import CheckpointError, read_checkpoint, read_checkpoint_header, to_jsonable, write_checkpoint
-from ..optimise import History
+
+if TYPE_CHECKING:
+    from ..optimise import History
 
 __all__ = [
     "batch_file_name",
@@ -43,6 +45,8 @@ def fingerprint(payload: Any) -> str:
 
 def save_solver_checkpoint(path: Path, state, history: History | list, run_fingerprint: str) -> None:
     """A solver state (every leaf) and the history so far, atomically."""
+    from ..optimise import History  # the optimisers' import, only for their checkpoints
+
     rows = history.rows if isinstance(history, History) else history
     columns = history.columns if isinstance(history, History) else None
     table = np.asarray(rows, dtype=float).reshape(len(rows), -1) if rows else np.zeros((0, 0))
