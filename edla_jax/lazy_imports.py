@@ -7,10 +7,10 @@ needs the package's classes, not diffrax. The modules that integrate therefore b
 ``diffrax = lazy_import("diffrax")`` at their top and use it only inside functions; the
 import runs the first time an attribute is read, i.e. when a flight is first traced.
 
-The package's own namespaces that gather many modules (:mod:`edla_jax.jobs`,
-:mod:`edla_jax.plots`) import each public name from its module on first use
-(:func:`lazy_attributes`), so that a command loads the job and the figures it runs and not
-the imports of the others.
+The package's own namespaces that gather many modules (:mod:`edla_jax.config`,
+:mod:`edla_jax.jobs`, :mod:`edla_jax.plots`) import each public name from its module on first use
+(:func:`lazy_attributes`), so that a command loads the schemas, the job and the figures it
+runs and not the imports of the others.
 
 Standard library only (:class:`importlib.util.LazyLoader`, the recipe of the
 :mod:`importlib` documentation), so that importing this module costs nothing.

@@ -350,9 +350,16 @@ def write_mutant(mutant: Mutant, folder: Path) -> Path:
 def schema_names() -> set[str]:
     """Every key name the config schemas know (each pydantic field and alias of
     ``edla_jax.config``)."""
+    import importlib
+    import pkgutil
+
     import pydantic
 
-    import edla_jax.config  # noqa: F401 (registers the schemas)
+    import edla_jax.config
+
+    # The package imports its modules on first use: import every one, defining each schema.
+    for module in pkgutil.iter_modules(edla_jax.config.__path__):
+        importlib.import_module(f"edla_jax.config.{module.name}")
 
     names, todo = set(), [pydantic.BaseModel]
     while todo:
