@@ -32,6 +32,7 @@ from ..dynamics import LAT, STATE_SIZE, H, V
 from ..lazy_imports import lazy_import
 from .controls import ControlSchedules
 from .forces import FlightCondition, flight_condition
+from .jit_entry import jit_when_concrete
 from .outcome import AbstractOutcome, peak_fields
 from .problem import HEAT_LOAD, EntryProblem, check_initial_state, vector_field
 from .rk4 import rk4_step
@@ -220,8 +221,11 @@ def _control_kinks_s(controls: ControlSchedules, max_time_s: float) -> Array | N
 def simulate(problem: EntryProblem, throw: bool = False, guidance=None):
     """Integrate one trajectory until its first terminating event.
 
-    Pure and jit/vmap/grad compatible; wrap it in ``jax.jit`` (or ``eqx.filter_jit``)
-    at the call site. Gradients use diffrax's recursive checkpointing adjoint.
+    Pure and jit/vmap/grad compatible. Called on concrete inputs it compiles itself and
+    keeps the program for the next call of the same structure
+    (:func:`edla_jax.simulation.jit_entry.jit_when_concrete`); under a transformation it
+    is traced into the caller's program. Gradients use diffrax's recursive checkpointing
+    adjoint.
 
     Args:
         problem: the trajectory.
@@ -242,6 +246,11 @@ def simulate(problem: EntryProblem, throw: bool = False, guidance=None):
             with positive speed and mass (:func:`check_initial_state`).
     """
     check_initial_state(problem.initial_state, "simulate: problem.initial_state")
+    return _simulate(problem, throw, guidance)
+
+
+@jit_when_concrete
+def _simulate(problem: EntryProblem, throw: bool, guidance):
     if guidance is not None:
         flight = guidance(problem, history=True)
         return TrajectoryStatus.error_if(flight, flight.status) if throw else flight

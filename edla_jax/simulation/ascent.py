@@ -51,6 +51,7 @@ from ..models import AbstractAero, AbstractAtmosphere, Planet, dynamic_pressure_
 from ..models.constants import G0_STANDARD_MPS2
 from .adaptive import event_root_finder
 from .controls import Schedule
+from .jit_entry import jit_when_concrete
 from .status import AscentStatus
 
 diffrax = lazy_import("diffrax")  # imported when a flight is first traced
@@ -403,8 +404,10 @@ class AscentTrajectory(eqx.Module):
     segments: Segments
 
 
+@jit_when_concrete
 def simulate_ascent(problem: AscentProblem) -> AscentTrajectory:
-    """Fly the staged ascent. Pure and jit/vmap/grad compatible (wrap in ``eqx.filter_jit``)."""
+    """Fly the staged ascent. Pure and jit/vmap/grad compatible; called on concrete inputs
+    it compiles itself (:func:`edla_jax.simulation.jit_entry.jit_when_concrete`)."""
     table = segments(problem)
     settings = problem.settings
     n_points = settings.points_per_segment

@@ -61,6 +61,7 @@ from ..dynamics import (
     to_spherical,
 )
 from .forces import flight_condition
+from .jit_entry import jit_when_concrete
 from .outcome import FlightOutcome, peak_fields
 from .problem import EntryProblem, check_initial_state, require_simple_environment
 from .rk4 import rk4_step
@@ -298,6 +299,14 @@ def simulate_fixed_step(
     """
     check_initial_state(problem.initial_state, "simulate_fixed_step: problem.initial_state")
     require_simple_environment(problem, "simulate_fixed_step", winds=True)
+    if not isinstance(dt_s, jax.core.Tracer):
+        dt_s = float(dt_s)  # static: a concrete array step would otherwise be traced
+    return _simulate_fixed_step(problem, dt_s, envelope_speeds_mps, state_form)
+
+
+@jit_when_concrete
+def _simulate_fixed_step(problem: EntryProblem, dt_s: float, envelope_speeds_mps: Array | None,
+                         state_form: str) -> FlightOutcome:
     form = _form(problem, state_form)
     n_steps, dt, levels = _setup(problem, dt_s, envelope_speeds_mps)
     y0, f0, peak0, env0 = _start(problem, levels, form)

@@ -47,6 +47,7 @@ from .adaptive import (
 )
 from .controls import ControlSchedules, constant_controls
 from .forces import FlightCondition, flight_condition
+from .jit_entry import jit_when_concrete
 from .outcome import peak_fields
 from .problem import HEAT_LOAD, EntryProblem, check_initial_state
 from .status import TrajectoryStatus
@@ -409,7 +410,8 @@ def simulate_phases(problem: PhasedProblem, throw: bool = False) -> PhasedTrajec
     loads select the phase's model by :func:`jax.lax.switch`, so the program holds one
     integration whatever the number of phases.
 
-    Pure and jit/vmap/grad compatible (wrap it in ``jax.jit`` at the call site); the
+    Pure and jit/vmap/grad compatible, compiled by itself on concrete inputs
+    (:func:`edla_jax.simulation.jit_entry.jit_when_concrete`); the
     phases' start times and the landing state are differentiable through the events.
 
     Args:
@@ -425,6 +427,11 @@ def simulate_phases(problem: PhasedProblem, throw: bool = False) -> PhasedTrajec
             state with positive speed and mass.
     """
     check_initial_state(problem.entry.initial_state, "simulate_phases: problem.entry.initial_state")
+    return _simulate_phases(problem, throw)
+
+
+@jit_when_concrete
+def _simulate_phases(problem: PhasedProblem, throw: bool) -> PhasedTrajectory:
     entry = problem.entry
     settings = entry.settings
     max_time = entry.termination.max_time_s

@@ -99,20 +99,31 @@ def _set(problem, theta):
     return problem
 
 
-def _outputs(theta, problem):
+def _outputs_and_status(theta, problem):
     traj = simulate(_set(problem, theta))
     f = traj.final_state
-    return jnp.stack(
+    outputs = jnp.stack(
         [traj.t_final_s, f[0], f[1], f[2], f[3], f[4], f[5], traj.peak_load_factor_g,
          traj.peak_heat_rate_W_m2, traj.peak_dynamic_pressure_Pa, traj.heat_load_J_m2]
     )
+    return outputs, traj.status
 
 
-@pytest.fixture(scope="module", params=["altitude", "speed"])
+def _outputs(theta, problem):
+    return _outputs_and_status(theta, problem)[0]
+
+
+# The speed-ended case differentiates the same event machinery through another event
+# function; its reverse-mode program alone takes a minute to trace and compile on two
+# cores, so it runs under -m slow.
+@pytest.fixture(scope="module", params=["altitude", pytest.param("speed", marks=pytest.mark.slow)])
 def case(request):
     problem = capsule(request.param)
     theta0 = jnp.zeros(len(PARAMETERS))
-    status = int(simulate(problem).status)
+    # One compiled forward flight gives the status, the values and the differences.
+    forward = jax.jit(_outputs_and_status)
+    values, status = forward(theta0, problem)
+    status = int(status)
     # Steps: 1e-5 rad for angles, 1e-5 of the value for the others. Smaller steps let
     # the adaptive solver's noise (~rtol / step) dominate; larger ones the O(step^2)
     # truncation: measured on d t_final / d gamma0, steps of 1e-5 to 1e-6 agree with the
@@ -121,12 +132,11 @@ def case(request):
     sizes = {name: abs(float(_value(problem, name))) for name in PARAMETERS}
     steps = np.array([1e-5 if name in angles else 1e-5 * (sizes[name] or 1e3) for name in PARAMETERS])
     jac = jax.jit(jax.jacrev(_outputs))(theta0, problem)
-    forward = jax.jit(_outputs)
     eye = np.eye(len(PARAMETERS))
-    plus = np.stack([forward(jnp.asarray(steps[k] * eye[k]), problem) for k in range(len(steps))])
-    minus = np.stack([forward(jnp.asarray(-steps[k] * eye[k]), problem) for k in range(len(steps))])
+    plus = np.stack([forward(jnp.asarray(steps[k] * eye[k]), problem)[0] for k in range(len(steps))])
+    minus = np.stack([forward(jnp.asarray(-steps[k] * eye[k]), problem)[0] for k in range(len(steps))])
     fd = ((plus - minus) / (2.0 * steps[:, None])).T  # (outputs, parameters)
-    return request.param, status, np.asarray(jac), np.asarray(fd), np.asarray(_outputs(theta0, problem))
+    return request.param, status, np.asarray(jac), np.asarray(fd), np.asarray(values)
 
 
 def test_cases_end_on_their_event(case):
@@ -176,12 +186,11 @@ def test_event_time_gradient_is_not_the_frozen_state_gradient(case):
 def test_gradient_with_respect_to_the_threshold(case):
     """d t_final / d h_end = 1 / (dh/dt) at the event: the implicit-function result.
     (A speed-ended run does not depend on the altitude threshold at all.)"""
-    end, _, jac, _, _ = case
+    end, _, jac, _, values = case
     g = jac[OUTPUT_NAMES.index("t_final_s"), list(PARAMETERS).index("h_end")]
     if end == "speed":
         assert g == 0.0
         return
-    traj = simulate(capsule(end))
-    f = traj.final_state
-    h_dot = f[3] * jnp.sin(f[4])
+    v, gamma = values[OUTPUT_NAMES.index("v_mps")], values[OUTPUT_NAMES.index("gamma_rad")]
+    h_dot = v * np.sin(gamma)
     assert float(g) == pytest.approx(1.0 / float(h_dot), rel=1e-8)

@@ -1,0 +1,49 @@
+"""Entry points that compile themselves when called on concrete inputs.
+
+A flight function called outside any JAX transformation would otherwise run eagerly: the
+diffrax solve is compiled on its own, and everything around it (the save-grid
+post-processing, the peak refinement, the event root find) dispatches one primitive at a
+time, each its own small XLA program. On a 2-core CPU that made an un-jitted
+:func:`edla_jax.simulation.simulate` of a capsule entry take three times as long as the
+same call under ``jax.jit`` on its first call, and a repeated call, which a jitted
+function answers from its cache at once, nearly as long again.
+
+:func:`jit_when_concrete` gives the plain call what ``eqx.filter_jit`` at the call site
+gives: one program per input structure (arrays by shape and dtype, everything else by
+value, as :func:`equinox.filter_jit` treats them), kept for the next call. Under a
+transformation (``jit``, ``vmap``, ``grad``, ``eval_shape``: any leaf is a tracer) the
+function is traced inline, as it always was, so the caller's program holds it whole.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Callable, TypeVar
+
+import equinox as eqx
+import jax
+
+F = TypeVar("F", bound=Callable)
+
+
+def _traced(tree) -> bool:
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(tree))
+
+
+def jit_when_concrete(function: F) -> F:
+    """``function`` compiled (:func:`equinox.filter_jit`) when no argument holds a tracer,
+    and called as it is otherwise.
+
+    Checks that must see concrete values (a ``ValueError`` on a bad initial state) belong
+    before the call of the wrapped function: inside it, under the compilation, every array
+    is a tracer.
+    """
+    compiled = eqx.filter_jit(function)
+
+    @functools.wraps(function)
+    def call(*args, **kwargs):
+        if _traced((args, kwargs)):
+            return function(*args, **kwargs)
+        return compiled(*args, **kwargs)
+
+    return call  # type: ignore[return-value]
