@@ -42,10 +42,14 @@ def test_every_launch_config_is_exercised_by_the_ascent_tests():
         assert path.name in tested, f"{path.name} is not run by tests/simulation/test_ascent.py"
 
 
-# The heaviest shipped configs run under -m slow: a flight to the ground (the other one,
-# stardust_to_ground, runs by default) and a tabulated atmosphere read from a file (its
-# models are tested in tests/models).
-_HEAVY_CONFIGS = ("msl_to_ground", "msl_tes_atmosphere")
+# The default suite runs one of each kind of flight: an Apollo entry (whose compiled
+# flight apollo10_dispersion shares), an open-loop Shuttle entry and a guided one. The
+# others, each a program of its own (10-45 s of tracing and compiling on two cores), run
+# under -m slow; their models are tested in tests/models, tests/simulation (flights to the
+# ground through parachute phases) and tests/guidance.
+_HEAVY_CONFIGS = ("msl_to_ground", "msl_tes_atmosphere", "stardust_to_ground", "stardust", "msl", "msl_guided",
+                  "msl_dispersion", "apollo10_target", "apollo10_guided", "apollo_robust", "shuttle_corridor",
+                  "shuttle_crossrange", "shuttle_crossrange_heat")
 
 
 @pytest.mark.parametrize("config", [pytest.param(p, marks=pytest.mark.slow) if p.stem in _HEAVY_CONFIGS else p

@@ -68,6 +68,7 @@ def guided_run(tmp_path_factory):
     return code, out
 
 
+@pytest.mark.slow  # the guided dispersion run; tests/guidance flies the closed loop by default
 def test_guided_dispersion_reports_miss_statistics(guided_run, capsys):
     code, out = guided_run
     assert code == 0
@@ -91,6 +92,7 @@ def test_guided_dispersion_reports_miss_statistics(guided_run, capsys):
     assert not (out / "checkpoints").exists()
 
 
+@pytest.mark.slow  # the guided dispersion run; tests/guidance flies the closed loop by default
 def test_guided_dispersion_reflies_samples_with_their_histories(guided_run):
     _, out = guided_run
     samples = np.load(out / "samples.npz")
@@ -123,6 +125,7 @@ def _guided_config(**guidance):
     return parse_config(data, source=str(APOLLO_GUIDED))
 
 
+@pytest.mark.slow  # the guided dispersion run; tests/guidance flies the closed loop by default
 def test_guided_checkpoints_resume_only_for_the_same_guidance(guided_run, tmp_path):
     from edla_jax.jobs import run_dispersion
 
@@ -142,6 +145,7 @@ def test_guided_checkpoints_resume_only_for_the_same_guidance(guided_run, tmp_pa
                        resume=True, history_samples=0)
 
 
+@pytest.mark.slow  # the guided dispersion run; tests/guidance flies the closed loop by default
 def test_a_guided_sample_reflies_to_its_landing_point(guided_run):
     from edla_jax.config import load_config
     from edla_jax.jobs import refly_sample

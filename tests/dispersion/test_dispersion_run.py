@@ -126,6 +126,7 @@ def _fields(traj):
     }
 
 
+@pytest.mark.slow  # the adaptive batch and its single flights compiled; the default suite classifies failures in the RK4 batch (test_samples_drawn_outside...)
 def test_batched_diffrax_samples_equal_plain_simulate(diffrax_case):
     """The batched path runs `simulate` itself with every setting of the nominal, so a
     sample re-simulated alone must agree to rounding: the vmapped while loop takes the
@@ -146,6 +147,7 @@ def test_batched_diffrax_samples_equal_plain_simulate(diffrax_case):
                 assert not np.all(np.isfinite(got))
 
 
+@pytest.mark.slow  # the adaptive batch and its single flights compiled; the default suite classifies failures in the RK4 batch (test_samples_drawn_outside...)
 def test_planted_failures_are_classified_and_excluded(diffrax_case):
     cfg, model, problem, inputs, batched, _ = diffrax_case
     spec, _ = parse_dispersion(cfg)

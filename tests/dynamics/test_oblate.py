@@ -120,6 +120,7 @@ def test_j2_flight_matches_an_independent_cartesian_integration():
     assert np.linalg.norm(spherical[-1] - ref[-1]) > 1e3
 
 
+@pytest.mark.slow  # a flight of its own; the J2 flight against the Cartesian integration runs by default
 def test_the_atmosphere_and_the_ground_are_above_the_ellipsoid():
     """Over the pole the ellipsoid lies 21.4 km inside the equatorial-radius sphere: the
     density is the atmosphere's at the geodetic altitude, and the ground event fires at

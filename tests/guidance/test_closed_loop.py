@@ -10,6 +10,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from edla_jax import guidance as G
 from edla_jax.dynamics import LAT, LON, PSI
@@ -115,6 +116,7 @@ class ReversingLaw(G.AbstractGuidanceLaw):
         return sign * self.bank_rad, carry
 
 
+@pytest.mark.slow  # a closed loop of its own compiled; the loop's timing is also checked by the constant-command test
 def test_a_switch_within_the_period_flies_as_a_command_given_at_that_moment(apollo, apollo_target):
     """Half-way through a 2 s period (on a step boundary) the switch is the command given
     one 1 s step later by a 1 s loop; between step boundaries the flight is continuous in

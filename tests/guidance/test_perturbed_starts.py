@@ -58,6 +58,7 @@ def test_reference_tracking_lands_every_perturbed_start_within_2_km(tracking_law
     assert np.all(flights.miss_m[:n] < 2000.0), flights.miss_m
 
 
+@pytest.mark.slow  # a guided batch of its own; the predictor-corrector's perturbed starts run by default
 def test_the_predictive_lateral_logic_lands_every_perturbed_start_within_2_km(apollo, apollo_target, perturbed_batch,
                                                                               fly_batch):
     """The predictor-corrector with the predictive lateral logic (the predicted lateral

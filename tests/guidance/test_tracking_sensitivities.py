@@ -85,6 +85,7 @@ def sensitivity_case(apollo, apollo_target, tracking_law):
 
 
 @pytest.mark.parametrize("node", range(len(NODES)))
+@pytest.mark.slow  # finite-difference flights of the tracking law's gains, a program of their own
 def test_F2_F3_map_the_observed_drag_and_altitude_rate_to_the_range_as_differences_do(sensitivity_case, node):
     (f2, f3, _f1, _d, _h_dot), diffs, _, range_m = sensitivity_case[node]
     assert range_m > 100e3  # a real prediction, hundreds of km of flight
@@ -95,6 +96,7 @@ def test_F2_F3_map_the_observed_drag_and_altitude_rate_to_the_range_as_differenc
 
 
 @pytest.mark.parametrize("node", range(len(NODES)))
+@pytest.mark.slow  # finite-difference flights of the tracking law's gains, a program of their own
 def test_F1_is_the_range_per_vertical_lift_drag_offset(sensitivity_case, node):
     (_f2, _f3, f1, _d, _h_dot), _, d_offset, _ = sensitivity_case[node]
     assert f1 > 0  # more vertical lift, more range

@@ -82,6 +82,7 @@ def test_guided_simulate():
     _with_peaks_in_flight(run.summary, run.arrays)
 
 
+@pytest.mark.slow  # an optimisation through the command; the summaries of simulate, dispersion and the launch jobs are checked by default
 def test_optimise():
     result = run_optimise(load_config(DATA / "glide_max_range.toml"), iterations=2)
     check_summary(result.summary)
@@ -121,6 +122,7 @@ def test_staging():
     check_summary(run_staging(load_ascent_config(CONFIGS / "staging_saturn_v.toml")).summary)
 
 
+@pytest.mark.slow  # a batched optimisation; tests/optimise/test_optimise_batch.py checks the batch summary's keys by default
 def test_batch():
     data = read_toml(DATA / "glide_max_range.toml")
     data["batch"] = {"mode": "zip", "single_member": 0,

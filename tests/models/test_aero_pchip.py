@@ -67,6 +67,7 @@ _grid = st.lists(st.floats(0.05, 5.0), min_size=1, max_size=7).map(lambda h: np.
 
 @settings(max_examples=25, deadline=None)
 @given(alpha=_grid, mach=_grid, seed=st.integers(0, 2**32 - 1), data=st.data())
+@pytest.mark.slow  # 25 random table shapes, each compiled; the default suite compares the tables with SciPy's PCHIP
 def test_a_coefficient_never_leaves_the_range_of_its_cell(alpha, mach, seed, data):
     """Any table (not only monotone ones), any point: within the four corners of its
     cell, and monotone along a row whose data are."""

@@ -137,6 +137,7 @@ def adaptive():
     return prob, z
 
 
+@pytest.mark.slow  # the adaptive transcription's fixture, whose row check runs under -m slow too
 def test_adaptive_flight_ends_on_the_speed_event(adaptive):
     from edla_jax.simulation import TrajectoryStatus, simulate
 

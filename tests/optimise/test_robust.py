@@ -110,6 +110,7 @@ def test_the_robust_answer_does_not_follow_a_rounding_level_change_of_the_inputs
                            reference=reference, check=check)
 
 
+@pytest.mark.slow  # the robust command run: a minute and a half of tracing and compiling on two cores
 def test_robust_command_files(robust_run):
     _, out, s = robust_run
     check_summary(s)
@@ -129,6 +130,7 @@ def test_robust_command_files(robust_run):
     assert s["robust"]["samples"] == 24
 
 
+@pytest.mark.slow  # the robust command run: a minute and a half of tracing and compiling on two cores
 def test_resume_continues_from_the_checkpoint(robust_run, tmp_path):
     """--resume after a finished run reruns no iteration and gives the same schedule."""
     _, out, s = robust_run

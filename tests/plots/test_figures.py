@@ -27,6 +27,7 @@ def test_vacuum_burns_give_the_ideal_velocity_increment(overlays):
         np.testing.assert_allclose(dv, np.asarray(ideal_velocity_increment_mps(eps, lam, 300.0)) / (9.80665 * 300.0), rtol=1e-7)
 
 
+@pytest.mark.slow  # the overlays' three vmapped batches take a minute to compile; the figures without them run by default
 def test_overlay_glides_and_entries_are_near_the_theory(overlays):
     """Sanity of the overlays: glides started on the equilibrium stay within 5% of Zbar(u) for
     u in (0.2, 0.9) (the study finds at most 2.4% for E >= 1); the -89 deg entry's peak
@@ -40,6 +41,7 @@ def test_overlay_glides_and_entries_are_near_the_theory(overlays):
     assert abs(peak / float(et.ballistic_max_deceleration_mps2(h["v_mps"][0], 6371e3 / 900, np.deg2rad(-89.0))) - 1) < 0.05
 
 
+@pytest.mark.slow  # the overlays' three vmapped batches take a minute to compile; the figures without them run by default
 def test_run_figures_writes_every_png(tmp_path, overlays, monkeypatch):
     from edla_jax.plots import lecture_figures as figures
 

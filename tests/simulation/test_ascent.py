@@ -205,6 +205,7 @@ def test_saturn_v_budget_closes_and_is_of_the_notes_order(saturn):
     assert s["peak_acceleration_g"] <= 3.9 * (1 + 1e-9)
 
 
+@pytest.mark.slow  # an optimised ascent of its own; the Saturn V and lunar ascents run by default
 def test_two_stage_reaches_its_orbit_within_its_limits():
     cfg = load_ascent_config(CONFIGS / "two_stage_200km.toml")
     result = run_ascent(cfg)

@@ -426,6 +426,7 @@ def gravity_runs():
     return cases, problems, nm.simulate_batch(nm.stack_problems(problems))
 
 
+@pytest.mark.slow  # a batch of its own; the exact Allen-Eggers limit runs by default
 def test_gravity_and_curvature_trend_for_steep_entries(gravity_runs):
     """With gravity and curvature back, steep entries stay within a few per cent, and the
     error has the sign and size the physics predicts:
