@@ -85,24 +85,41 @@ def test_statistic_gradients_through_dispersed_flights(small_problem):
     area0 = float(prob.base.vehicle.reference_area_m2)
     nodes0 = prob.base.controls.bank.values_rad
     outcomes = ("miss_distance_m", "peak_load_factor_g", "peak_heat_rate_W_m2")
-    out0, _ = eqx.filter_jit(prob.outcomes)(prob.base)
-    taus = {k: rs.default_bandwidth(np.asarray(getattr(out0, k))) for k in outcomes}
-    thresholds = {k: float(np.median(np.asarray(getattr(out0, k)))) for k in outcomes}
 
-    def stats(theta):
+    def flown(theta):
         p = eqx.tree_at(lambda q: (q.controls.bank.values_rad, q.vehicle.reference_area_m2), prob.base,
                         (theta[:-1], area0 * theta[-1]))
         out, _ = sample_outcomes(p, prob.model, prob.inputs, prob.dt_s, prob.target_rad, prob.state_form)
+        return {k: getattr(out, k) for k in outcomes}
+
+    def stats_of(x, taus, thresholds):
         rows = []
         for k in outcomes:
-            x = getattr(out, k)
-            rows += [rs.mean(x), rs.std(x), rs.smooth_quantile(x, 0.95, taus[k]), rs.cvar(x, 0.9),
-                     rs.smooth_exceedance(x, thresholds[k], taus[k])]
+            rows += [rs.mean(x[k]), rs.std(x[k]), rs.smooth_quantile(x[k], 0.95, taus[k]), rs.cvar(x[k], 0.9),
+                     rs.smooth_exceedance(x[k], thresholds[k], taus[k])]
         return jnp.stack(rows)
 
+    # One compiled forward program gives the outcomes that set the bandwidths and
+    # thresholds, and the statistics of every difference (they are its arguments).
+    @jax.jit
+    def forward(theta, taus, thresholds):
+        x = flown(theta)
+        return x, stats_of(x, taus, thresholds)
+
     theta0 = jnp.concatenate([nodes0, jnp.ones(1)])
+    ones = {k: 1.0 for k in outcomes}
+    out0, _ = forward(theta0, ones, ones)
+    taus = {k: rs.default_bandwidth(np.asarray(out0[k])) for k in outcomes}
+    thresholds = {k: float(np.median(np.asarray(out0[k]))) for k in outcomes}
+
+    def stats(theta):
+        return stats_of(flown(theta), taus, thresholds)
+
     jac = np.asarray(jax.jit(jax.jacfwd(stats))(theta0))
-    f = jax.jit(stats)
+
+    def f(theta):
+        return forward(theta, taus, thresholds)[1]
+
     h = 1e-6  # rad on a node, a relative 1e-6 on the area
     fd = central_difference_jacobian(f, np.asarray(theta0), h)
     # Per statistic (row), against the row's largest derivative: central differences of
