@@ -32,7 +32,7 @@ def ballistic():
     v_E e^(-1/6), whatever the flight-path angle."""
     problem = nm.ballistic_problem(V_ENTRY, -30.0 * DEG, 100.0, altitude_entry_m=200e3, dynamics="flat", gravity=False,
                                    final_speed_mps=500.0, save_dt_s=0.5, max_time_s=600.0)
-    return problem, eqx.filter_jit(simulate)(problem)
+    return problem, simulate(problem)  # compiled by simulate itself, and kept for the tests below
 
 
 def _speed_at(traj: Trajectory, t: float) -> float:
@@ -87,9 +87,12 @@ def test_status_names_messages_and_codes():
 
 def test_throw_raises_on_a_failed_flight_and_only_then(ballistic):
     problem, _ = ballistic
-    good = jax.jit(lambda p: simulate(p, throw=True).t_final_s)(problem)
-    assert np.isfinite(float(good))
+    thrown = jax.jit(lambda p: simulate(p, throw=True).t_final_s)
+    assert np.isfinite(float(thrown(problem)))
     broken = eqx.tree_at(lambda p: p.initial_state, problem, problem.initial_state.at[6].set(jnp.nan))
-    assert eqx.filter_jit(simulate)(broken).status == TrajectoryStatus.non_finite
+    # A concrete NaN mass is refused before tracing; a traced one is a status, or raises.
+    with pytest.raises(ValueError, match="not finite"):
+        simulate(broken)
+    assert jax.jit(simulate)(broken).status == TrajectoryStatus.non_finite
     with pytest.raises(Exception, match="non_finite"):
-        jax.block_until_ready(jax.jit(lambda p: simulate(p, throw=True).t_final_s)(broken))
+        jax.block_until_ready(thrown(broken))
