@@ -167,19 +167,23 @@ def initialise(coordinator: str | None = None, processes: int | None = None, pro
     return jax.process_index(), jax.process_count()
 
 
-def start_for_command(args, console: bool = True) -> None:
+def start_for_command(args, console: bool = True) -> bool:
     """The command line's start of a multi-process run, before any other JAX use: with
     ``args.coordinator``, ``args.processes``, ``args.process_id`` (or, for a ``console``
     run, the environment) asking for several processes, :func:`initialise`; then on every
     process but 0, which writes nothing, ``args.out`` becomes None (no output folder is
     checked or locked there: on one machine or a shared file system the processes share
     the folder name, which only process 0 uses). Bad settings end the command with one
-    line on stderr and exit status 2."""
+    line on stderr and exit status 2.
+
+    Returns:
+        True on a process of a multi-process run other than process 0 (it writes and
+        reports nothing), False otherwise."""
     coordinator = getattr(args, "coordinator", None)
     processes = getattr(args, "processes", None)
     process_id = getattr(args, "process_id", None)
     if not requested(coordinator, processes, process_id, None if console else {}):
-        return
+        return False
     try:
         # The command's processes meet once process 0 has written its files
         # (edla_jax.dispersion.distributed.wait_for_all), so they end within moments of
@@ -191,3 +195,4 @@ def start_for_command(args, console: bool = True) -> None:
         raise SystemExit(2) from None
     if index != 0:
         args.out = None
+    return index != 0

@@ -284,12 +284,10 @@ def main(argv: list[str] | None = None) -> int:
         _error_checks_without_callbacks()
         if args.command in ("dispersion", "tune"):
             _one_cpu_device_per_core()
-    if args.command == "dispersion":  # several processes: their runtime starts before any other JAX use
-        distributed.start_for_command(args, console=argv is None)
+    # Several processes: their runtime starts before any other JAX use. The processes other
+    # than 0 compile what process 0 compiles: process 0 alone says so.
+    secondary = args.command == "dispersion" and distributed.start_for_command(args, console=argv is None)
     cached = _enable_compilation_cache()
-    # A multi-process run's other processes (their --out taken away above) compile what
-    # process 0 compiles: process 0 alone says so.
-    secondary = args.command == "dispersion" and args.out is None
     if argv is None and args.command != "check" and not secondary:
         try:
             _CompileNotice(cached).install()

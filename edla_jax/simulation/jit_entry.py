@@ -3,10 +3,9 @@
 A flight function called outside any JAX transformation would otherwise run eagerly: the
 diffrax solve is compiled on its own, and everything around it (the save-grid
 post-processing, the peak refinement, the event root find) dispatches one primitive at a
-time, each its own small XLA program. On a 2-core CPU that made an un-jitted
-:func:`edla_jax.simulation.simulate` of a capsule entry take three times as long as the
-same call under ``jax.jit`` on its first call, and a repeated call, which a jitted
-function answers from its cache at once, nearly as long again.
+time, each its own small XLA program. That is slower than the whole flight compiled as
+one program on the first call, and every repeated call pays it again, where a jitted
+function answers from its cache.
 
 :func:`jit_when_concrete` gives the plain call what ``eqx.filter_jit`` at the call site
 gives: one program per input structure (arrays by shape and dtype, everything else by

@@ -102,7 +102,7 @@ def test_a_process_index_past_the_count_ends_the_command_before_jax_starts(capsy
                                                "got 2")
     # One process: nothing starts, and the process keeps its output folder.
     one = _parse("--processes", "1", "--out", "here")
-    distributed.start_for_command(one)
+    assert distributed.start_for_command(one) is False  # not a secondary process
     assert one.out == "here"
 
 

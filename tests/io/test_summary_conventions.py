@@ -82,7 +82,6 @@ def test_guided_simulate():
     _with_peaks_in_flight(run.summary, run.arrays)
 
 
-@pytest.mark.slow  # an optimisation through the command; the summaries of simulate, dispersion and the launch jobs are checked by default
 def test_optimise():
     result = run_optimise(load_config(DATA / "glide_max_range.toml"), iterations=2)
     check_summary(result.summary)

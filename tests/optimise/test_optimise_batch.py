@@ -125,7 +125,7 @@ def test_batch_member_equals_the_same_problem_solved_alone(steps_result):
     assert abs(d["objective"]) <= F_TOL and d["max_abs_decision_vector"] <= Z_TOL
 
 
-@pytest.mark.slow  # the batched solve (steps_result) takes most of a minute; test_cli_writes_the_files_and_summary_keys runs a batch by default
+@pytest.mark.slow  # the batched solve (steps_result) takes most of a minute; test_cli_writes_the_files_and_summary_keys solves a batch by default
 def test_step_driver_equals_the_one_call_solve(steps_result):
     one = run_optimise_batch(_config(), driver="one_call")
     a, b = steps_result, one
@@ -138,7 +138,7 @@ def test_step_driver_equals_the_one_call_solve(steps_result):
     np.testing.assert_allclose(a.controls["decision_vector"], b.controls["decision_vector"], atol=Z_TOL)
 
 
-@pytest.mark.slow  # the batched solve (steps_result) takes most of a minute; test_cli_writes_the_files_and_summary_keys runs a batch by default
+@pytest.mark.slow  # the batched solve (steps_result) takes most of a minute; test_cli_writes_the_files_and_summary_keys solves a batch by default
 def test_chunked_step_driver_equals_the_whole_batch_step(steps_result):
     """Chunks of one member (each its own compiled step, every chunk written back into
     the batched state) give every member the answer of the default chunking."""
@@ -190,7 +190,7 @@ def test_the_batch_answers_do_not_follow_a_rounding_level_change_of_the_inputs(s
                            reference=steps_result, check=check)
 
 
-@pytest.mark.slow  # the batched solve (steps_result) takes most of a minute; test_cli_writes_the_files_and_summary_keys runs a batch by default
+@pytest.mark.slow  # the batched solve (steps_result) takes most of a minute; test_cli_writes_the_files_and_summary_keys solves a batch by default
 def test_resume_from_a_checkpoint_gives_the_same_result(tmp_path, steps_result):
     cfg = _config()
     ckpt = tmp_path / CHECKPOINT
@@ -204,7 +204,6 @@ def test_resume_from_a_checkpoint_gives_the_same_result(tmp_path, steps_result):
     assert len(full.history) == len(steps_result.history)
 
 
-@pytest.mark.slow  # a batched solve through the command; the batch schema, its members and its errors are checked by default
 def test_cli_writes_the_files_and_summary_keys(tmp_path, capsys):
     path = _write(tmp_path, _batch_table())
     out = tmp_path / "out"
