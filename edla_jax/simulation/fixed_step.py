@@ -61,7 +61,7 @@ from ..dynamics import (
     to_spherical,
 )
 from .forces import flight_condition
-from .jit_entry import jit_when_concrete
+from .jit_entry import is_traced, jit_when_concrete
 from .outcome import FlightOutcome, peak_fields
 from .problem import EntryProblem, check_initial_state, require_simple_environment
 from .rk4 import rk4_step
@@ -299,7 +299,7 @@ def simulate_fixed_step(
     """
     check_initial_state(problem.initial_state, "simulate_fixed_step: problem.initial_state")
     require_simple_environment(problem, "simulate_fixed_step", winds=True)
-    if not isinstance(dt_s, jax.core.Tracer):
+    if not is_traced(dt_s):
         dt_s = float(dt_s)  # static: a concrete array step would otherwise be traced
     return _simulate_fixed_step(problem, dt_s, envelope_speeds_mps, state_form)
 

@@ -25,7 +25,8 @@ import jax
 F = TypeVar("F", bound=Callable)
 
 
-def _traced(tree) -> bool:
+def is_traced(tree) -> bool:
+    """Whether any leaf of ``tree`` is a tracer (under ``jit``, ``vmap``, ``grad``, ...)."""
     return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(tree))
 
 
@@ -41,7 +42,7 @@ def jit_when_concrete(function: F) -> F:
 
     @functools.wraps(function)
     def call(*args, **kwargs):
-        if _traced((args, kwargs)):
+        if is_traced((args, kwargs)):
             return function(*args, **kwargs)
         return compiled(*args, **kwargs)
 
