@@ -13,6 +13,7 @@ On the host side of the jit boundary (plain NumPy and Python objects):
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -380,12 +381,21 @@ def outcome_summary(
     return summary
 
 
+def _json_key(key: Any) -> str:
+    """A mapping key as JSON's encoder writes it (``True`` -> ``"true"``, ``None`` ->
+    ``"null"``, numbers by their repr), so that a file is the same whether or not its
+    values needed converting; other keys by ``str``."""
+    if key is None or isinstance(key, (bool, int)) or (isinstance(key, float) and math.isfinite(key)):
+        return json.dumps(key)
+    return str(key)
+
+
 def to_jsonable(obj: Any) -> Any:
     """``obj`` with NumPy/JAX scalars and arrays turned into Python numbers and lists,
     tuples into lists, paths into strings, and NaN/inf into ``None``: strict JSON has no
     non-finite numbers, and other programs read these files."""
     if isinstance(obj, Mapping):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
+        return {_json_key(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (str, bool)) or obj is None:
         return obj
     if isinstance(obj, int):

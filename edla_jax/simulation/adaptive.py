@@ -24,6 +24,7 @@ trajectory; nothing raises inside traced code unless ``throw=True`` asks for it.
 
 from __future__ import annotations
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jax import Array
@@ -119,6 +120,44 @@ def _rk4_propagate(field, args, t0: Array, y0: Array, tau: Array, substeps: int 
     return jax.lax.fori_loop(0, substeps, step, y0)
 
 
+@eqx.filter_custom_jvp
+def _value_at_offset(t_k, state_k, t_j, state_j, tau, problem, i, *, quantities, field, dt):
+    """Quantity ``i`` of ``quantities(t, y, problem)`` at ``t_k + tau``, the state
+    propagated there from the grid point ``(t_k, state_k)`` by RK4; ``(t_j, state_j)`` is
+    the neighbouring grid point on ``tau``'s side (``tau`` is not differentiated).
+
+    Its derivative is that of the cubic Hermite interpolant between the two grid points
+    (their states and rates, both differentiable), whose error, ~ (dt / T)^4 / 384 of a
+    time scale T of the flight, is far below the solver tolerance. Differentiating the
+    propagation instead would trace and transpose a loop of RK4 steps, the larger part of
+    a gradient program's peak refinement; this way a forward flight carries none of it."""
+    y = _rk4_propagate(field, problem, t_k, state_k, tau)
+    return quantities(t_k + tau, y, problem)[i]
+
+
+@_value_at_offset.def_jvp
+def _value_at_offset_jvp(primals, tangents, *, quantities, field, dt):
+    t_k, state_k, t_j, state_j, tau, problem, i = primals
+    value = _value_at_offset(*primals, quantities=quantities, field=field, dt=dt)
+
+    def interpolated(t_k, state_k, t_j, state_j, problem):
+        span = t_j - t_k
+        s = tau / jnp.where(span == 0.0, dt, span)
+        h00, h10 = (1.0 + 2.0 * s) * (1.0 - s) ** 2, s * (1.0 - s) ** 2
+        h01, h11 = s * s * (3.0 - 2.0 * s), s * s * (s - 1.0)
+        y = (h00 * state_k + h10 * span * field(t_k, state_k, problem)
+             + h01 * state_j + h11 * span * field(t_j, state_j, problem))
+        return quantities(t_k + tau, y, problem)[i]
+
+    args = (t_k, state_k, t_j, state_j, problem)
+    diff, static = eqx.partition(args, eqx.is_inexact_array)
+    t_diff = jax.tree_util.tree_map(
+        lambda p, t: None if p is None else (jnp.zeros_like(p) if t is None else t),
+        diff, tangents[:4] + (tangents[5],), is_leaf=lambda x: x is None)
+    _, t_out = jax.jvp(lambda d: interpolated(*eqx.combine(d, static)), (diff,), (t_diff,))
+    return value, t_out
+
+
 def _refined_peaks(quantities, problem, ts, ys, values, valid, final_values, t_end, dt,
                    field=vector_field) -> tuple[Array, Array]:
     """Peaks of the quantities ``quantities(t, y, problem) -> (Q,)`` along the trajectory
@@ -161,22 +200,25 @@ def _refined_peaks(quantities, problem, ts, ys, values, valid, final_values, t_e
         # no derivative of them is ever traced. d phi/d tau is the rate of change of the
         # quantity along the trajectory, (d/dt + f . grad) q, taken by a JVP with tangent
         # (1, f), and d2 phi/d tau2 by a second JVP of that.
-        state_c, problem_c = jax.lax.stop_gradient((state_k, problem))
+        t_c, state_c, problem_c = jax.lax.stop_gradient((t_k, state_k, problem))
 
         def rate(t, y):
             f = field(t, y, problem_c)
             return jax.jvp(lambda t, y: quantity(t, y, problem_c), (t, y), (jnp.ones_like(t), f))[1]
 
         def newton_step(_, tau):
-            t = t_k + tau
-            y = _rk4_propagate(field, problem_c, t_k, state_c, tau)
+            t = t_c + tau
+            y = _rk4_propagate(field, problem_c, t_c, state_c, tau)
             slope, bend = jax.jvp(rate, (t, y), (jnp.ones_like(t), field(t, y, problem_c)))
             concave = bend < 0.0
             return jnp.where(concave, jnp.clip(tau - slope / jnp.where(concave, bend, -1.0), -dt, dt), tau)
 
-        tau = jax.lax.fori_loop(0, 3, newton_step, jnp.clip(-0.5 * dt * (y2 - y0) / safe_curvature, -dt, dt))
+        tau0 = jax.lax.stop_gradient(jnp.clip(-0.5 * dt * (y2 - y0) / safe_curvature, -dt, dt))
+        tau = jax.lax.fori_loop(0, 3, newton_step, tau0)
         tau = jax.lax.stop_gradient(jnp.where(interior, tau, 0.0))
-        refined = quantity(t_k + tau, _rk4_propagate(field, problem, t_k, state_k, tau), problem)
+        j = jnp.where(tau >= 0.0, kp, km)
+        refined = _value_at_offset(t_k, state_k, ts[j], ys[j], tau, problem, i,
+                                   quantities=quantities, field=field, dt=dt)
         moved = interior & (refined > y1)
         peak = jnp.where(moved, refined, y1)
         time = jnp.where(moved, t_k + tau, t_k)

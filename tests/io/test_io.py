@@ -238,6 +238,14 @@ def test_to_jsonable_conversions():
         to_jsonable({"x": object()})
 
 
+def test_keys_are_written_as_json_writes_them_whether_or_not_values_need_converting():
+    """The writer sends plain data straight to JSON's encoder and converts the rest first:
+    a mapping's keys must come out the same either way."""
+    keys = {True: 1, False: 2, None: 3, 1.5: 4, 7: 5, "s": 6}
+    assert to_jsonable(keys) == json.loads(json.dumps(keys))
+    assert to_jsonable({True: np.float64(1.0)}) == {"true": 1.0}
+
+
 # --- ResultWriter -------------------------------------------------------------------
 
 
