@@ -48,6 +48,7 @@ from ..models import (
     WindProfile,
 )
 from ..simulation import EntryProblem, Termination, TrajectoryStatus
+from ..simulation.jit_entry import jit_when_concrete
 from .density_profile import DensityProfileModel
 from .distributions import Dispersion, DistributionKind
 
@@ -194,8 +195,9 @@ class DispersionModel(eqx.Module):
         return np.any(values[:, columns] <= 0.0, axis=1)
 
     def sample_batch(self, indices: Array) -> DispersionInputs:
-        """:meth:`sample` vmapped over an integer array of indices."""
-        return jax.vmap(self.sample)(indices)
+        """:meth:`sample` vmapped over an integer array of indices (compiled when called on
+        concrete indices, :func:`~edla_jax.simulation.jit_entry.jit_when_concrete`)."""
+        return _sample_batch(self, indices)
 
     def apply(self, problem: EntryProblem, inputs: DispersionInputs) -> EntryProblem:
         """``problem`` (wrapped by :func:`nominal_problem`) with one sample's inputs
@@ -474,3 +476,8 @@ def success_statuses(termination: Termination, success: tuple[str, ...] | None =
     if float(termination.speed_mps) > 0.0 and float(termination.altitude_m) <= 0.0:
         return (int(TrajectoryStatus.speed_reached),)
     return (int(TrajectoryStatus.altitude_reached), int(TrajectoryStatus.speed_reached))
+
+
+@jit_when_concrete
+def _sample_batch(model: DispersionModel, indices: Array) -> DispersionInputs:
+    return jax.vmap(model.sample)(indices)
