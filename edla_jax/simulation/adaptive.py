@@ -24,6 +24,9 @@ trajectory; nothing raises inside traced code unless ``throw=True`` asks for it.
 
 from __future__ import annotations
 
+import functools
+from typing import Callable
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -94,12 +97,54 @@ def terminal_event_functions(problem_of) -> tuple[dict, dict]:
     return cond_fns, directions
 
 
-def event_root_finder() -> optx.Newton:
+def event_root_finder():
     """The root finder that locates a terminal event inside its step, for every adaptive
     integration: Newton's method to 1e-12, so that the event time (and its derivative, by
     the implicit function theorem) is that of the dense solution's crossing, not of a
-    loose iterate."""
-    return optx.Newton(rtol=1e-12, atol=1e-12)
+    loose iterate (:func:`_scalar_newton`)."""
+    return _scalar_newton()(rtol=1e-12, atol=1e-12)
+
+
+@functools.cache
+def _scalar_newton():
+    """Newton's method for diffrax's event root find, written for its shape: one scalar
+    time, and one value per event function, all zero but the triggered event's (or all
+    the same distance to the step's end when none triggered). Their sum has the root of
+    the triggered one, so each iteration is one forward-mode derivative of a scalar
+    function: :class:`optimistix.Newton` treats the values as a vector and solves a
+    least-squares system through lineax, whose program is several times larger. The
+    iterate is clipped to the step, and the iteration stops when both the step in time
+    and the value are within the tolerances (as Newton's Cauchy termination does).
+    Built on first use, as optimistix is imported then."""
+
+    class ScalarNewton(optx.AbstractRootFinder):
+        rtol: float
+        atol: float
+        norm: Callable = jnp.abs
+
+        def init(self, fn, y, args, options, f_struct, aux_struct, tags):
+            return jnp.full_like(y, jnp.inf), jnp.full_like(y, jnp.inf), jnp.asarray(0)
+
+        def step(self, fn, y, args, options, state, tags):
+            def total(t):
+                value, aux = fn(t, args)
+                return sum(jax.tree_util.tree_leaves(value)), aux
+
+            f, slope, aux = jax.jvp(total, (y,), (jnp.ones_like(y),), has_aux=True)
+            usable = jnp.isfinite(slope) & (slope != 0.0)
+            new_y = y - jnp.where(usable, f / jnp.where(usable, slope, 1.0), 0.0)
+            new_y = jnp.clip(new_y, options["lower"], options["upper"])
+            return new_y, (new_y - y, f, state[2] + 1), aux
+
+        def terminate(self, fn, y, args, options, state, tags):
+            diff, f, _ = state
+            small = (jnp.abs(diff) < self.atol + self.rtol * jnp.abs(y)) & (jnp.abs(f) < self.atol)
+            return small, optx.RESULTS.successful
+
+        def postprocess(self, fn, y, aux, args, options, state, tags, result):
+            return y, aux, {}
+
+    return ScalarNewton
 
 
 def _events() -> diffrax.Event:
