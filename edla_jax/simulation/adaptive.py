@@ -166,24 +166,24 @@ def _rk4_propagate(field, args, t0: Array, y0: Array, tau: Array, substeps: int 
 
 
 @eqx.filter_custom_jvp
-def _value_at_offset(t_k, state_k, t_j, state_j, tau, problem, i, *, quantities, field, dt):
-    """Quantity ``i`` of ``quantities(t, y, problem)`` at ``t_k + tau``, the state
-    propagated there from the grid point ``(t_k, state_k)`` by RK4; ``(t_j, state_j)`` is
-    the neighbouring grid point on ``tau``'s side (``tau`` is not differentiated).
+def _value_at_offset(t_k, state_k, t_j, state_j, tau, value, problem, i, *, quantities, field, dt):
+    """``value``, quantity ``i`` of ``quantities(t, y, problem)`` at ``t_k + tau`` with the
+    state propagated there from the grid point ``(t_k, state_k)`` (computed, without its
+    derivative, by the peak search), with the derivative of that quantity with respect to
+    the grid points and the problem; ``(t_j, state_j)`` is the neighbouring grid point on
+    ``tau``'s side (``tau`` is not differentiated).
 
-    Its derivative is that of the cubic Hermite interpolant between the two grid points
+    The derivative is that of the cubic Hermite interpolant between the two grid points
     (their states and rates, both differentiable), whose error, ~ (dt / T)^4 / 384 of a
     time scale T of the flight, is far below the solver tolerance. Differentiating the
     propagation instead would trace and transpose a loop of RK4 steps, the larger part of
     a gradient program's peak refinement; this way a forward flight carries none of it."""
-    y = _rk4_propagate(field, problem, t_k, state_k, tau)
-    return quantities(t_k + tau, y, problem)[i]
+    return value
 
 
 @_value_at_offset.def_jvp
 def _value_at_offset_jvp(primals, tangents, *, quantities, field, dt):
-    t_k, state_k, t_j, state_j, tau, problem, i = primals
-    value = _value_at_offset(*primals, quantities=quantities, field=field, dt=dt)
+    t_k, state_k, t_j, state_j, tau, value, problem, i = primals
 
     def interpolated(t_k, state_k, t_j, state_j, problem):
         span = t_j - t_k
@@ -198,7 +198,7 @@ def _value_at_offset_jvp(primals, tangents, *, quantities, field, dt):
     diff, static = eqx.partition(args, eqx.is_inexact_array)
     t_diff = jax.tree_util.tree_map(
         lambda p, t: None if p is None else (jnp.zeros_like(p) if t is None else t),
-        diff, tangents[:4] + (tangents[5],), is_leaf=lambda x: x is None)
+        diff, tangents[:4] + (tangents[6],), is_leaf=lambda x: x is None)
     _, t_out = jax.jvp(lambda d: interpolated(*eqx.combine(d, static)), (diff,), (t_diff,))
     return value, t_out
 
@@ -248,21 +248,28 @@ def _refined_peaks(quantities, problem, ts, ys, values, valid, final_values, t_e
         t_c, state_c, problem_c = jax.lax.stop_gradient((t_k, state_k, problem))
 
         def rate(t, y):
-            f = field(t, y, problem_c)
-            return jax.jvp(lambda t, y: quantity(t, y, problem_c), (t, y), (jnp.ones_like(t), f))[1]
+            # (the quantity, its rate along the trajectory)
+            return jax.jvp(lambda t, y: quantity(t, y, problem_c), (t, y), (jnp.ones_like(t), field(t, y, problem_c)))
 
-        def newton_step(_, tau):
+        def newton_step(_, carry):
+            # One evaluation of phi at tau, and the Newton step from it; the carry keeps
+            # the point evaluated last and phi there, so that the value at the final
+            # tau* comes from the same (single) propagation the search traces.
+            tau = carry[0]
             t = t_c + tau
             y = _rk4_propagate(field, problem_c, t_c, state_c, tau)
-            slope, bend = jax.jvp(rate, (t, y), (jnp.ones_like(t), field(t, y, problem_c)))
+            (phi, slope), (_, bend) = jax.jvp(rate, (t, y), (jnp.ones_like(t), field(t, y, problem_c)))
             concave = bend < 0.0
-            return jnp.where(concave, jnp.clip(tau - slope / jnp.where(concave, bend, -1.0), -dt, dt), tau)
+            step = jnp.where(concave, jnp.clip(tau - slope / jnp.where(concave, bend, -1.0), -dt, dt), tau)
+            return step, tau, phi
 
         tau0 = jax.lax.stop_gradient(jnp.clip(-0.5 * dt * (y2 - y0) / safe_curvature, -dt, dt))
-        tau = jax.lax.fori_loop(0, 3, newton_step, tau0)
+        # Three Newton steps from tau0, and phi at the third's result (the fourth pass's
+        # step is not taken).
+        _, tau, phi = jax.lax.fori_loop(0, 4, newton_step, (tau0, tau0, jnp.zeros_like(y1)))
         tau = jax.lax.stop_gradient(jnp.where(interior, tau, 0.0))
         j = jnp.where(tau >= 0.0, kp, km)
-        refined = _value_at_offset(t_k, state_k, ts[j], ys[j], tau, problem, i,
+        refined = _value_at_offset(t_k, state_k, ts[j], ys[j], tau, jnp.where(interior, phi, y1), problem, i,
                                    quantities=quantities, field=field, dt=dt)
         moved = interior & (refined > y1)
         peak = jnp.where(moved, refined, y1)
