@@ -13,10 +13,12 @@ dicts by :class:`Config` and validated by their own modules of this package.
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, Optional
 
+import numpy as np
 from pydantic import Field, model_validator
 
 from ..names import PLANET_PRESETS, TABLE_INTERPOLATIONS
@@ -504,9 +506,19 @@ def build_initial_state(cfg: Config, planet=None):
     if planet.oblate and i.coordinates == "geodetic":
         h, lat, gamma, psi = _geocentric_start(planet, h, lat, gamma, psi)
     if i.frame == "inertial":
-        v, gamma, psi = (float(x) for x in inertial_to_relative(v, gamma, psi, planet.radius_m + h, lat, planet.omega_rad_s))
+        # One compiled program rather than a dozen eager operations, each compiled alone.
+        v, gamma, psi = (float(x) for x in _jitted(inertial_to_relative)(v, gamma, psi, float(planet.radius_m) + float(h),
+                                                                           lat, planet.omega_rad_s))
     mass = i.mass_kg if i.mass_kg is not None else cfg.vehicle.mass_kg
-    return jnp.array([h, math.radians(i.longitude_deg), lat, v, gamma, psi, mass])
+    state = [h, math.radians(i.longitude_deg), lat, v, gamma, psi, mass]
+    return jnp.asarray(np.array([float(x) for x in state], dtype=float))
+
+
+@functools.cache
+def _jitted(function):
+    import jax
+
+    return jax.jit(function)
 
 
 def build_wind(cfg: Config) -> WindProfile | None:

@@ -13,16 +13,31 @@ import dataclasses
 import math
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
+import numpy as np
+
+
+def _concrete(x) -> bool:
+    """Whether ``x`` holds no tracer (a number, a list, a NumPy or concrete JAX array)."""
+    return not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(x))
 
 
 def as_float_array(x):
-    """``jnp.asarray(x, dtype=float)``: float64 with x64 on, float32 otherwise."""
+    """``jnp.asarray(x, dtype=float)``: float64 with x64 on, float32 otherwise. A concrete
+    value is converted by NumPy and placed as it is: on JAX arrays the conversion would
+    compile a small program of its own for each new shape and dtype, and a config's
+    models are built from hundreds of such values."""
+    if _concrete(x) and not isinstance(x, jax.Array):
+        return jnp.asarray(np.asarray(x, dtype=float), dtype=float)
     return jnp.asarray(x, dtype=float)
 
 
 def as_float_vector(x):
-    """A 1-D float array (a scalar becomes one element)."""
+    """A 1-D float array (a scalar becomes one element); concrete values as in
+    :func:`as_float_array`."""
+    if _concrete(x) and not isinstance(x, jax.Array):
+        return jnp.asarray(np.atleast_1d(np.asarray(x, dtype=float)), dtype=float)
     return jnp.atleast_1d(jnp.asarray(x, dtype=float))
 
 

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 from jax import Array
 from jax.typing import ArrayLike
 
-from ._fields import real_field
+from ._fields import as_float_array, real_field
 from .aero import AbstractAero
 from .constants import G0_STANDARD_MPS2
 from .heating import AbstractHeating
@@ -63,8 +63,8 @@ class Vehicle(eqx.Module):
         heating: AbstractHeating,
         propulsion: Propulsion | None = None,
     ):
-        self.mass_kg = jnp.asarray(mass_kg, dtype=float)
-        self.reference_area_m2 = jnp.asarray(reference_area_m2, dtype=float)
+        self.mass_kg = as_float_array(mass_kg)
+        self.reference_area_m2 = as_float_array(reference_area_m2)
         self.aero = aero
         self.heating = heating
         self.propulsion = Propulsion() if propulsion is None else propulsion

@@ -30,6 +30,7 @@ from typing import Callable
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from ..dynamics import LAT, STATE_SIZE, H, V
@@ -351,7 +352,8 @@ def _simulate(problem: EntryProblem, throw: bool, guidance):
     settings = problem.settings
     max_time = problem.termination.max_time_s
     n_saved = settings.num_saved(max_time)
-    grid = jnp.arange(n_saved, dtype=float) * settings.save_dt_s
+    # NumPy: a constant, not a chain of small programs run while tracing.
+    grid = jnp.asarray(np.arange(n_saved, dtype=float) * settings.save_dt_s)
     y0 = jnp.concatenate([problem.initial_state, jnp.zeros(1)])
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(vector_field),

@@ -26,6 +26,7 @@ from jax.typing import ArrayLike
 
 from ..dynamics import H, V
 from ..models import Planet
+from ..models._fields import as_float_array, as_float_vector
 
 INDEPENDENT_VARIABLES = ("time", "energy", "speed")
 INTERPOLATIONS = ("linear", "cubic")
@@ -91,11 +92,11 @@ class Schedule(eqx.Module):
         independent: str = "time",
         interpolation: str = "linear",
     ):
-        self.values_rad = jnp.atleast_1d(jnp.asarray(values_rad, dtype=float))
-        self.start = jnp.asarray(start, dtype=float)
-        self.end = jnp.asarray(end, dtype=float)
-        self.lower_rad = jnp.asarray(lower_rad, dtype=float)
-        self.upper_rad = jnp.asarray(upper_rad, dtype=float)
+        self.values_rad = as_float_vector(values_rad)
+        self.start = as_float_array(start)
+        self.end = as_float_array(end)
+        self.lower_rad = as_float_array(lower_rad)
+        self.upper_rad = as_float_array(upper_rad)
         self.independent = independent
         self.interpolation = interpolation
 
