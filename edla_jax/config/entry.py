@@ -13,12 +13,10 @@ dicts by :class:`Config` and validated by their own modules of this package.
 
 from __future__ import annotations
 
-import functools
 import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, Optional
 
-import numpy as np
 from pydantic import Field, model_validator
 
 from ..names import PLANET_PRESETS, TABLE_INTERPOLATIONS
@@ -497,28 +495,19 @@ def build_initial_state(cfg: Config, planet=None):
     import jax.numpy as jnp
 
     from ..dynamics import inertial_to_relative
+    from ..simulation.jit_entry import jitted
 
     planet = build_planet(cfg) if planet is None else planet
     i = cfg.initial
-    h = initial_altitude_m(cfg)
-    lat = math.radians(i.latitude_deg)
+    h, lat = initial_altitude_m(cfg), math.radians(i.latitude_deg)
     v, gamma, psi = i.speed_mps, math.radians(i.flight_path_deg), math.radians(i.heading_deg)
     if planet.oblate and i.coordinates == "geodetic":
         h, lat, gamma, psi = _geocentric_start(planet, h, lat, gamma, psi)
-    if i.frame == "inertial":
-        # One compiled program rather than a dozen eager operations, each compiled alone.
-        v, gamma, psi = (float(x) for x in _jitted(inertial_to_relative)(v, gamma, psi, float(planet.radius_m) + float(h),
-                                                                           lat, planet.omega_rad_s))
+    if i.frame == "inertial":  # one compiled program, not each operation compiled on its own
+        v, gamma, psi = map(float, jitted(inertial_to_relative)(v, gamma, psi, float(planet.radius_m) + h, lat,
+                                                                 planet.omega_rad_s))
     mass = i.mass_kg if i.mass_kg is not None else cfg.vehicle.mass_kg
-    state = [h, math.radians(i.longitude_deg), lat, v, gamma, psi, mass]
-    return jnp.asarray(np.array([float(x) for x in state], dtype=float))
-
-
-@functools.cache
-def _jitted(function):
-    import jax
-
-    return jax.jit(function)
+    return jnp.array([float(x) for x in (h, math.radians(i.longitude_deg), lat, v, gamma, psi, mass)])
 
 
 def build_wind(cfg: Config) -> WindProfile | None:

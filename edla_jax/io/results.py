@@ -13,7 +13,6 @@ On the host side of the jit boundary (plain NumPy and Python objects):
 
 from __future__ import annotations
 
-import functools
 import json
 import math
 import os
@@ -347,7 +346,9 @@ def outcome_summary(
         from ..simulation import STATUS_NAMES
 
         status_names = STATUS_NAMES
+    from ..models import great_circle_angle_rad
     from ..simulation import PEAK_QUANTITIES
+    from ..simulation.jit_entry import jitted
 
     code = int(np.asarray(outcome.status))
     status = status_names[code] if 0 <= code < len(status_names) else f"unknown_{code}"
@@ -359,8 +360,7 @@ def outcome_summary(
         status = "non_finite"
         code = list(status_names).index(status)
     lat, lon = np.asarray(arrays["lat_rad"], dtype=float), np.asarray(arrays["lon_rad"], dtype=float)
-    # jitted: one small program rather than each operation compiled alone.
-    angle = float(_jitted_great_circle()(float(lat[0]), float(lon[0]), float(lat[-1]), float(lon[-1])))
+    angle = float(jitted(great_circle_angle_rad)(float(lat[0]), float(lon[0]), float(lat[-1]), float(lon[-1])))
     summary: dict[str, Any] = {
         "status": status,
         "status_code": code,
@@ -389,15 +389,6 @@ def _json_key(key: Any) -> str:
     if key is None or isinstance(key, (bool, int)) or (isinstance(key, float) and math.isfinite(key)):
         return json.dumps(key)
     return str(key)
-
-
-@functools.cache
-def _jitted_great_circle():
-    import jax
-
-    from ..models import great_circle_angle_rad
-
-    return jax.jit(great_circle_angle_rad)
 
 
 def to_jsonable(obj: Any) -> Any:

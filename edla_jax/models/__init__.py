@@ -8,6 +8,8 @@ bottom layer: it imports nothing of the project (only JAX, equinox, NumPy).
 """
 
 from . import constants as constants
+from ._fields import as_float_array as as_float_array
+from ._fields import as_float_vector as as_float_vector
 from ._fields import check_number as check_number
 from ._fields import real_field as real_field
 from .aero import AbstractAero as AbstractAero

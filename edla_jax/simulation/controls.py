@@ -25,8 +25,7 @@ from jax import Array
 from jax.typing import ArrayLike
 
 from ..dynamics import H, V
-from ..models import Planet
-from ..models._fields import as_float_array, as_float_vector
+from ..models import Planet, as_float_array, as_float_vector
 
 INDEPENDENT_VARIABLES = ("time", "energy", "speed")
 INTERPOLATIONS = ("linear", "cubic")

@@ -47,3 +47,11 @@ def jit_when_concrete(function: F) -> F:
         return compiled(*args, **kwargs)
 
     return call  # type: ignore[return-value]
+
+
+@functools.cache
+def jitted(function: F) -> F:
+    """``jax.jit(function)``, made once per function: for a small function of concrete
+    values called outside any flight (a config's start state, a summary's distance),
+    which run eagerly would compile each of its operations as a program of its own."""
+    return jax.jit(function)

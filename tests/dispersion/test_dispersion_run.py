@@ -45,7 +45,8 @@ from edla_jax.dispersion import (
     outcomes_for_inputs,
     summarise,
 )
-from edla_jax.jobs import run_dispersion
+from edla_jax.jobs import nominal_landing_deg, run_dispersion
+from edla_jax.models import EARTH, great_circle_angle_rad
 from edla_jax.jobs.dispersion import samples_and_summary
 from edla_jax.simulation import TrajectoryStatus, simulate
 
@@ -345,6 +346,15 @@ def test_cli_writes_samples_summary_and_plots(tmp_path, capsys):
     assert centre["geometry"]["coordinates"] == pytest.approx(
         [summary["footprint"]["centre_lon_deg"], summary["footprint"]["centre_lat_deg"]], abs=0.05)
     assert (out / "footprint.kml").read_text().startswith("<?xml")
+    # The nominal landing the footprint figure marks (the undispersed adaptive flight,
+    # traced once already by the command) lies inside the samples' 3-sigma ellipse's
+    # circumscribed circle: the dispersions are centred on the nominal inputs, so a
+    # nominal flown with other controls, units or frame would land hundreds of km away.
+    lat, lon = nominal_landing_deg(parse_config(read_toml(config), source=str(config)))
+    fp = summary["footprint"]
+    angle = great_circle_angle_rad(*np.radians([lat, lon, fp["centre_lat_deg"], fp["centre_lon_deg"]]))
+    offset_m = float(angle) * float(EARTH.radius_m)
+    assert offset_m <= fp["semi_major_m"], (offset_m, fp["semi_major_m"])
     for key in ("statistics", "exceedance", "footprint", "failures", "status_codes", "samples_per_second", "config"):
         assert key in summary
     for name in OUTCOME_NAMES:  # the summary gives the angles in degrees
