@@ -40,8 +40,10 @@ from .forces import FlightCondition, flight_condition
 from .jit_entry import jit_when_concrete
 from .outcome import AbstractOutcome, peak_fields
 from .problem import HEAT_LOAD, EntryProblem, check_initial_state, vector_field
-from .rk4 import rk4_step
+from .rk4 import stage_coefficients
 from .status import TrajectoryStatus
+
+_STAGES = stage_coefficients()
 
 diffrax = lazy_import("diffrax")  # imported when a flight is first traced
 optx = lazy_import("optimistix")  # imported when a flight is first traced
@@ -157,13 +159,23 @@ def _rk4_propagate(field, args, t0: Array, y0: Array, tau: Array, substeps: int 
     """State at ``t0 + tau`` by ``substeps`` classical RK4 steps of ``field(t, y, args)``
     from ``(t0, y0)``; ``tau`` may be negative. Used over at most one save interval, where
     its error (~(tau/substeps)^4 of the dynamics' time scale) is far below the solver
-    tolerance."""
+    tolerance. The loop takes one stage per pass (:func:`~edla_jax.simulation.rk4.stage_coefficients`),
+    so the program holds one copy of the vector field rather than four."""
     h = tau / substeps
+    fractions = jnp.asarray(_STAGES.input_fraction)
+    weights = jnp.asarray(_STAGES.weight_numerator)
 
-    def step(i, y):
-        return rk4_step(lambda t, y: field(t, y, args), t0 + i * h, y, h)
+    def stage(i, carry):
+        y, acc, k = carry
+        s = i % 4
+        t_step = t0 + (i // 4) * h
+        k = field(t_step + fractions[s] * h, y + (fractions[s] * h) * k, args)
+        acc = acc + weights[s] * k
+        last = s == 3
+        return jnp.where(last, y + (h / _STAGES.weight_denominator) * acc, y), jnp.where(last, 0.0, acc), k
 
-    return jax.lax.fori_loop(0, substeps, step, y0)
+    zero = jnp.zeros_like(y0)
+    return jax.lax.fori_loop(0, 4 * substeps, stage, (y0, zero, zero))[0]
 
 
 @eqx.filter_custom_jvp
