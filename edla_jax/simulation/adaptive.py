@@ -223,8 +223,9 @@ def _refined_peaks(quantities, problem, ts, ys, values, valid, final_values, t_e
     located between the save points.
 
     Each quantity's largest grid value is refined by Newton's method on ``phi(tau)``, the
-    quantity ``tau`` seconds from that grid point (the state propagated there by RK4),
-    started from the vertex of the parabola through the grid point and its neighbours.
+    quantity ``tau`` seconds from that grid point (the state propagated there by RK4), its
+    derivatives by central differences, started from the vertex of the parabola through
+    the grid point and its neighbours.
     The value returned is ``phi(stop_gradient(tau*))``: at a maximum ``dphi/dtau = 0``, so
     its derivative with respect to any parameter is the partial one at fixed time (the
     envelope theorem), and it does not jump when the largest grid point moves to a
@@ -255,34 +256,35 @@ def _refined_peaks(quantities, problem, ts, ys, values, valid, final_values, t_e
         t_k, state_k = ts[k], ys[k]
 
         # The Newton iterations only locate tau*: run them on gradient-stopped inputs so
-        # no derivative of them is ever traced. d phi/d tau is the rate of change of the
-        # quantity along the trajectory, (d/dt + f . grad) q, taken by a JVP with tangent
-        # (1, f), and d2 phi/d tau2 by a second JVP of that.
+        # no derivative of them is ever traced. d phi/d tau and d2 phi/d tau2 are central
+        # differences over delta = dt/16 (phi at the three points in one vmapped pass:
+        # one copy of the propagation and the quantity in the program, where forward-mode
+        # derivatives would trace the quantity's second derivative). Their error
+        # O(delta^2 phi''') moves tau* by ~ delta^2 phi''' / (6 phi''), 1e-4 s for a peak
+        # of time scale 10 s, and the value at a maximum by the square of that: 1e-12 of
+        # it, where a JVP-based Newton agrees (measured on apollo10 and shuttle_entry).
         t_c, state_c, problem_c = jax.lax.stop_gradient((t_k, state_k, problem))
+        delta = dt / 16.0
 
-        def rate(t, y):
-            # (the quantity, its rate along the trajectory)
-            return jax.jvp(lambda t, y: quantity(t, y, problem_c), (t, y), (jnp.ones_like(t), field(t, y, problem_c)))
+        def phi(tau):
+            return quantity(t_c + tau, _rk4_propagate(field, problem_c, t_c, state_c, tau), problem_c)
 
         def newton_step(_, carry):
-            # One evaluation of phi at tau, and the Newton step from it; the carry keeps
-            # the point evaluated last and phi there, so that the value at the final
-            # tau* comes from the same (single) propagation the search traces.
             tau = carry[0]
-            t = t_c + tau
-            y = _rk4_propagate(field, problem_c, t_c, state_c, tau)
-            (phi, slope), (_, bend) = jax.jvp(rate, (t, y), (jnp.ones_like(t), field(t, y, problem_c)))
+            below, at, above = jax.vmap(phi)(tau + jnp.asarray([-delta, 0.0, delta]))
+            slope = (above - below) / (2.0 * delta)
+            bend = (above - 2.0 * at + below) / delta**2
             concave = bend < 0.0
             step = jnp.where(concave, jnp.clip(tau - slope / jnp.where(concave, bend, -1.0), -dt, dt), tau)
-            return step, tau, phi
+            return step, tau, at
 
         tau0 = jax.lax.stop_gradient(jnp.clip(-0.5 * dt * (y2 - y0) / safe_curvature, -dt, dt))
         # Three Newton steps from tau0, and phi at the third's result (the fourth pass's
         # step is not taken).
-        _, tau, phi = jax.lax.fori_loop(0, 4, newton_step, (tau0, tau0, jnp.zeros_like(y1)))
+        _, tau, phi_tau = jax.lax.fori_loop(0, 4, newton_step, (tau0, tau0, jnp.zeros_like(y1)))
         tau = jax.lax.stop_gradient(jnp.where(interior, tau, 0.0))
         j = jnp.where(tau >= 0.0, kp, km)
-        refined = _value_at_offset(t_k, state_k, ts[j], ys[j], tau, jnp.where(interior, phi, y1), problem, i,
+        refined = _value_at_offset(t_k, state_k, ts[j], ys[j], tau, jnp.where(interior, phi_tau, y1), problem, i,
                                    quantities=quantities, field=field, dt=dt)
         moved = interior & (refined > y1)
         peak = jnp.where(moved, refined, y1)
