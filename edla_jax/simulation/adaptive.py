@@ -261,8 +261,8 @@ def _refined_peaks(quantities, problem, ts, ys, values, valid, final_values, t_e
         # one copy of the propagation and the quantity in the program, where forward-mode
         # derivatives would trace the quantity's second derivative). Their error
         # O(delta^2 phi''') moves tau* by ~ delta^2 phi''' / (6 phi''), 1e-4 s for a peak
-        # of time scale 10 s, and the value at a maximum by the square of that: 1e-12 of
-        # it, where a JVP-based Newton agrees (measured on apollo10 and shuttle_entry).
+        # of time scale 10 s, and the value at a maximum by the square of that: ~1e-12 of
+        # it.
         t_c, state_c, problem_c = jax.lax.stop_gradient((t_k, state_k, problem))
         delta = dt / 16.0
 
