@@ -79,57 +79,59 @@ def small_problem():
 
 def test_statistic_gradients_through_dispersed_flights(small_problem):
     """d(statistic)/d(bank nodes, reference area) through 24 dispersed Apollo 10 flights
-    (each ending on its own altitude event, whose time sensitivity is included) equals
-    central differences with the same samples (common random numbers)."""
+    (each ending on its own altitude event, whose time sensitivity is included), along two
+    random directions of all eleven parameters at once, equals central differences with
+    the same samples (common random numbers). A wrong term in any parameter's derivative
+    shows in a random direction's (it would cancel only for a direction of measure zero),
+    and one forward-mode program gives the values, the outcomes that set the bandwidths
+    and every difference."""
     prob = small_problem
     area0 = float(prob.base.vehicle.reference_area_m2)
     nodes0 = prob.base.controls.bank.values_rad
     outcomes = ("miss_distance_m", "peak_load_factor_g", "peak_heat_rate_W_m2")
 
-    def flown(theta):
+    def flown_and_stats(theta, taus, thresholds):
         p = eqx.tree_at(lambda q: (q.controls.bank.values_rad, q.vehicle.reference_area_m2), prob.base,
                         (theta[:-1], area0 * theta[-1]))
         out, _ = sample_outcomes(p, prob.model, prob.inputs, prob.dt_s, prob.target_rad, prob.state_form)
-        return {k: getattr(out, k) for k in outcomes}
-
-    def stats_of(x, taus, thresholds):
+        x = {k: getattr(out, k) for k in outcomes}
         rows = []
         for k in outcomes:
             rows += [rs.mean(x[k]), rs.std(x[k]), rs.smooth_quantile(x[k], 0.95, taus[k]), rs.cvar(x[k], 0.9),
                      rs.smooth_exceedance(x[k], thresholds[k], taus[k])]
-        return jnp.stack(rows)
+        return x, jnp.stack(rows)
 
-    # One compiled forward program gives the outcomes that set the bandwidths and
-    # thresholds, and the statistics of every difference (they are its arguments).
     @jax.jit
-    def forward(theta, taus, thresholds):
-        x = flown(theta)
-        return x, stats_of(x, taus, thresholds)
+    def along(theta, direction, taus, thresholds):
+        """((outcomes, statistics), their derivatives along ``direction``)."""
+        return jax.jvp(lambda th: flown_and_stats(th, taus, thresholds), (theta,), (direction,))
 
     theta0 = jnp.concatenate([nodes0, jnp.ones(1)])
     ones = {k: 1.0 for k in outcomes}
-    out0, _ = forward(theta0, ones, ones)
-    taus = {k: rs.default_bandwidth(np.asarray(out0[k])) for k in outcomes}
+    (out0, _), _ = along(theta0, jnp.zeros_like(theta0), ones, ones)
+    # Python floats, as ``ones``: the program is traced once for all the calls.
+    taus = {k: float(rs.default_bandwidth(np.asarray(out0[k]))) for k in outcomes}
     thresholds = {k: float(np.median(np.asarray(out0[k]))) for k in outcomes}
 
-    def stats(theta):
-        return stats_of(flown(theta), taus, thresholds)
-
-    jac = np.asarray(jax.jit(jax.jacfwd(stats))(theta0))
-
-    def f(theta):
-        return forward(theta, taus, thresholds)[1]
-
-    h = 1e-6  # rad on a node, a relative 1e-6 on the area
-    fd = central_difference_jacobian(f, np.asarray(theta0), h)
-    # Per statistic (row), against the row's largest derivative: central differences of
-    # the fixed-step flights carry truncation O(h^2) ~ 1e-12 and round-off ~ eps |s| / h
-    # ~ 1e-10 relative; the event location (Newton on the step's Hermite interpolant)
-    # and the parabolic peak refinement converge to ~1e-14. 1e-5 leaves room for the
-    # largest of these over 24 samples without hiding a wrong term, which would be O(1).
-    scale = np.max(np.abs(jac), axis=1, keepdims=True)
+    h = 1e-6  # along a direction of O(1) components: rad on a node, a relative 1e-6 on the area
+    directions = np.random.default_rng(7).normal(size=(2, theta0.shape[0]))
+    derivatives, differences = [], []
+    for v in directions:
+        (_, _), (_, d_stats) = along(theta0, jnp.asarray(v), taus, thresholds)
+        (_, plus), _ = along(theta0 + h * jnp.asarray(v), jnp.asarray(v), taus, thresholds)
+        (_, minus), _ = along(theta0 - h * jnp.asarray(v), jnp.asarray(v), taus, thresholds)
+        derivatives.append(np.asarray(d_stats))
+        differences.append((np.asarray(plus) - np.asarray(minus)) / (2.0 * h))
+    jv, fd = np.stack(derivatives, axis=1), np.stack(differences, axis=1)  # (statistics, directions)
+    # Per statistic (row), against the row's larger directional derivative: central
+    # differences of the fixed-step flights carry truncation O(h^2) ~ 1e-12 and round-off
+    # ~ eps |s| / h ~ 1e-10 relative; the event location (Newton on the step's Hermite
+    # interpolant) and the parabolic peak refinement converge to ~1e-14. 1e-5 leaves room
+    # for the largest of these over 24 samples without hiding a wrong term, which would be
+    # O(1).
+    scale = np.max(np.abs(jv), axis=1, keepdims=True)
     assert np.all(scale > 0)
-    err = np.abs(jac - fd) / scale
+    err = np.abs(jv - fd) / scale
     assert err.max() < 1e-5, err.max(axis=1)
 
 
