@@ -202,7 +202,7 @@ def _choose(problem, model, landing_tolerance_m, peak_tolerance, samples, start_
     wrapped = nominal_problem(problem, model)
     radius = float(problem.planet.radius_m)
     levels = np.zeros(2)
-    inputs = jax.vmap(model.sample)(np.arange(samples))
+    inputs = model.sample_batch(np.arange(samples))
     ref = _outcomes(model, wrapped, levels, inputs, "diffrax", 1.0)
     max_time = float(problem.termination.max_time_s)
     steps, dt = [], float(start_dt_s)
