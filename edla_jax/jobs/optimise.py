@@ -32,7 +32,7 @@ from ..dynamics import GAMMA, LAT, LON, PSI, STATE_SIZE, H, V
 from ..io import trajectory_arrays, trajectory_summary, wrap_deg
 from ..models import great_circle_angle_rad
 from ..optimise import PATH_LIMITS, History, build_optimisation, run_optimisation
-from ..simulation import (STATUS_NAMES, Trajectory, flight_condition, rk4_step, simulate, simulate_fixed_step,
+from ..simulation import (STATUS_NAMES, Trajectory, flight_condition, rk4_steps, simulate, simulate_fixed_step,
                           vector_field)
 from ..simulation.executable_cache import call_cached
 from .common import check_iterations_override, fingerprint, load_solver_checkpoint, progress_bar, save_solver_checkpoint
@@ -64,7 +64,7 @@ def rk4_trajectory(problem, dt_s: float) -> Trajectory:
     The end (event, status, final state, heat load and peaks) is
     :func:`~edla_jax.simulation.simulate_fixed_step`'s, which ends on the same events as
     the adaptive solve; the time history on the save grid is an RK4 integration of the
-    same vector field (:func:`~edla_jax.simulation.rk4_step`) with substeps of at most
+    same vector field (:func:`~edla_jax.simulation.rk4_steps`) with substeps of at most
     ``dt_s``, masked after the end.
 
     Args:
@@ -73,19 +73,17 @@ def rk4_trajectory(problem, dt_s: float) -> Trajectory:
     """
     end = simulate_fixed_step(problem, dt_s)
     settings = problem.settings
-    n_saved = settings.num_saved(problem.termination.max_time_s)
     save_dt = settings.save_dt_s
     substeps = max(1, math.ceil(save_dt / dt_s - 1e-9))
     h = save_dt / substeps
-    grid = jnp.arange(n_saved, dtype=float) * save_dt
+    grid = settings.save_grid_s(problem.termination.max_time_s)
     y0 = jnp.concatenate([problem.initial_state, jnp.zeros(1)])
 
     def field(t, y):
         return vector_field(t, y, problem)
 
     def interval(y, t0):
-        step = lambda i, y: rk4_step(field, t0 + i * h, y, h)  # noqa: E731
-        return jax.lax.fori_loop(0, substeps, step, y), y
+        return rk4_steps(field, t0, y, h, substeps), y
 
     _, ys = jax.lax.scan(interval, y0, grid)
     valid = (grid <= end.t_final_s) & jnp.all(jnp.isfinite(ys), axis=1)

@@ -11,6 +11,7 @@ from . import constants as constants
 from ._fields import as_float_array as as_float_array
 from ._fields import as_float_vector as as_float_vector
 from ._fields import check_number as check_number
+from ._fields import is_traced as is_traced
 from ._fields import real_field as real_field
 from .aero import AbstractAero as AbstractAero
 from .aero import ConstantAero as ConstantAero

@@ -18,9 +18,9 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def _concrete(x) -> bool:
-    """Whether ``x`` holds no tracer (a number, a list, a NumPy or concrete JAX array)."""
-    return not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(x))
+def is_traced(tree) -> bool:
+    """Whether any leaf of ``tree`` is a tracer (under ``jit``, ``vmap``, ``grad``, ...)."""
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(tree))
 
 
 def as_float_array(x):
@@ -28,7 +28,7 @@ def as_float_array(x):
     value is converted by NumPy and placed as it is: on JAX arrays the conversion would
     compile a small program of its own for each new shape and dtype, and a config's
     models are built from hundreds of such values."""
-    if _concrete(x) and not isinstance(x, jax.Array):
+    if not (isinstance(x, jax.Array) or is_traced(x)):
         return jnp.asarray(np.asarray(x, dtype=float), dtype=float)
     return jnp.asarray(x, dtype=float)
 
@@ -36,7 +36,7 @@ def as_float_array(x):
 def as_float_vector(x):
     """A 1-D float array (a scalar becomes one element); concrete values as in
     :func:`as_float_array`."""
-    if _concrete(x) and not isinstance(x, jax.Array):
+    if not (isinstance(x, jax.Array) or is_traced(x)):
         return jnp.asarray(np.atleast_1d(np.asarray(x, dtype=float)), dtype=float)
     return jnp.atleast_1d(jnp.asarray(x, dtype=float))
 

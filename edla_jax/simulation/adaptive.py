@@ -30,7 +30,6 @@ from typing import Callable
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax import Array
 
 from ..dynamics import LAT, STATE_SIZE, H, V
@@ -40,10 +39,9 @@ from .forces import FlightCondition, flight_condition
 from .jit_entry import jit_when_concrete
 from .outcome import AbstractOutcome, peak_fields
 from .problem import HEAT_LOAD, EntryProblem, check_initial_state, vector_field
-from .rk4 import stage_coefficients
+from .rk4 import rk4_steps
 from .status import TrajectoryStatus
 
-_STAGES = stage_coefficients()
 
 diffrax = lazy_import("diffrax")  # imported when a flight is first traced
 optx = lazy_import("optimistix")  # imported when a flight is first traced
@@ -159,23 +157,8 @@ def _rk4_propagate(field, args, t0: Array, y0: Array, tau: Array, substeps: int 
     """State at ``t0 + tau`` by ``substeps`` classical RK4 steps of ``field(t, y, args)``
     from ``(t0, y0)``; ``tau`` may be negative. Used over at most one save interval, where
     its error (~(tau/substeps)^4 of the dynamics' time scale) is far below the solver
-    tolerance. The loop takes one stage per pass (:func:`~edla_jax.simulation.rk4.stage_coefficients`),
-    so the program holds one copy of the vector field rather than four."""
-    h = tau / substeps
-    fractions = jnp.asarray(_STAGES.input_fraction)
-    weights = jnp.asarray(_STAGES.weight_numerator)
-
-    def stage(i, carry):
-        y, acc, k = carry
-        s = i % 4
-        t_step = t0 + (i // 4) * h
-        k = field(t_step + fractions[s] * h, y + (fractions[s] * h) * k, args)
-        acc = acc + weights[s] * k
-        last = s == 3
-        return jnp.where(last, y + (h / _STAGES.weight_denominator) * acc, y), jnp.where(last, 0.0, acc), k
-
-    zero = jnp.zeros_like(y0)
-    return jax.lax.fori_loop(0, 4 * substeps, stage, (y0, zero, zero))[0]
+    tolerance."""
+    return rk4_steps(lambda t, y: field(t, y, args), t0, y0, tau / substeps, substeps)
 
 
 @eqx.filter_custom_jvp
@@ -365,9 +348,7 @@ def _simulate(problem: EntryProblem, throw: bool, guidance):
         return TrajectoryStatus.error_if(flight, flight.status) if throw else flight
     settings = problem.settings
     max_time = problem.termination.max_time_s
-    n_saved = settings.num_saved(max_time)
-    # NumPy: a constant, not a chain of small programs run while tracing.
-    grid = jnp.asarray(np.arange(n_saved, dtype=float) * settings.save_dt_s)
+    grid = settings.save_grid_s(max_time)
     y0 = jnp.concatenate([problem.initial_state, jnp.zeros(1)])
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(vector_field),

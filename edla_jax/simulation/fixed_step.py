@@ -60,8 +60,9 @@ from ..dynamics import (
     pseudo_spherical,
     to_spherical,
 )
+from ..models import is_traced
 from .forces import flight_condition
-from .jit_entry import is_traced, jit_when_concrete
+from .jit_entry import jit_when_concrete
 from .outcome import FlightOutcome, peak_fields
 from .problem import EntryProblem, check_initial_state, require_simple_environment
 from .rk4 import rk4_step

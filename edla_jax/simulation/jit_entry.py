@@ -22,12 +22,9 @@ from typing import Callable, TypeVar
 import equinox as eqx
 import jax
 
+from ..models import is_traced
+
 F = TypeVar("F", bound=Callable)
-
-
-def is_traced(tree) -> bool:
-    """Whether any leaf of ``tree`` is a tracer (under ``jit``, ``vmap``, ``grad``, ...)."""
-    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(tree))
 
 
 def jit_when_concrete(function: F) -> F:

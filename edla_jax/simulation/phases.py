@@ -435,7 +435,7 @@ def _simulate_phases(problem: PhasedProblem, throw: bool) -> PhasedTrajectory:
     entry = problem.entry
     settings = entry.settings
     max_time = entry.termination.max_time_s
-    grid = jnp.arange(settings.num_saved(max_time), dtype=float) * settings.save_dt_s
+    grid = settings.save_grid_s(max_time)
     n = grid.shape[0]
     count = len(problem.phases) + 1
     legs = 2 * count - 1

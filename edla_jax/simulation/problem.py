@@ -109,6 +109,11 @@ class SolverSettings(eqx.Module):
         """Number of points of the uniform save grid over [0, max_time_s]."""
         return int(math.floor(max_time_s / self.save_dt_s + 1e-9)) + 1
 
+    def save_grid_s(self, max_time_s: float) -> Array:
+        """The uniform save grid over [0, max_time_s], s: a constant built by NumPy, so
+        that tracing a flight runs no eager operation (each its own program) for it."""
+        return jnp.asarray(np.arange(self.num_saved(max_time_s), dtype=float) * self.save_dt_s)
+
 
 class EntryProblem(eqx.Module):
     """Everything that defines one trajectory: a pytree, so every array in it

@@ -20,9 +20,10 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["RK4", "ButcherTableau", "rk4_step", "stage_coefficients"]
+__all__ = ["RK4", "ButcherTableau", "rk4_step", "rk4_steps", "stage_coefficients"]
 
 Fraction = tuple[int, int]
 
@@ -123,3 +124,29 @@ def stage_coefficients(tableau: ButcherTableau = RK4) -> StageCoefficients:
     denominator = int(np.lcm.reduce([den for _, den in tableau.b]))
     numerators = np.asarray([num * denominator // den for num, den in tableau.b], dtype=float)
     return StageCoefficients(np.asarray(fractions, dtype=float), numerators, float(denominator))
+
+
+def rk4_steps(vector_field: Callable[[Any, Any], Any], t0, y0, dt, steps: int):
+    """The state after ``steps`` classical RK4 steps of ``dy/dt = vector_field(t, y)`` from
+    ``(t0, y0)`` (``y0`` an array; ``dt`` may be negative or traced), as a loop taking one
+    stage per pass (:func:`stage_coefficients`): the program holds one copy of the vector
+    field, where :func:`rk4_step` in a loop holds four. The same steps as
+    :func:`rk4_step`'s, to rounding (the stage weights are summed before they are scaled
+    by ``dt / 6``). For short propagations inside a larger program (a peak's neighbourhood,
+    a save interval), where the program's size matters more than the loop's overhead."""
+    stages = stage_coefficients()
+    fractions = jnp.asarray(stages.input_fraction)
+    weights = jnp.asarray(stages.weight_numerator)
+    count = len(stages.input_fraction)
+
+    def stage(i, carry):
+        y, acc, k = carry
+        s = i % count
+        c = fractions[s] * dt
+        k = vector_field(t0 + (i // count) * dt + c, y + c * k)
+        acc = acc + weights[s] * k
+        last = s == count - 1
+        return jnp.where(last, y + (dt / stages.weight_denominator) * acc, y), jnp.where(last, 0.0, acc), k
+
+    zero = jnp.zeros_like(y0)
+    return jax.lax.fori_loop(0, count * steps, stage, (y0, zero, zero))[0]

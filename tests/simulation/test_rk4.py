@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from edla_jax.simulation import RK4, rk4_step, stage_coefficients
+from edla_jax.simulation import RK4, rk4_step, rk4_steps, stage_coefficients
 
 
 def kepler(t, y):
@@ -78,3 +78,15 @@ def test_the_tableau_is_consistent():
     assert sum(n / d for n, d in RK4.b) == pytest.approx(1.0, abs=1e-15)
     for ci, row in zip(RK4.c, RK4.a):
         assert ci[0] / ci[1] == pytest.approx(sum(n / d for n, d in row), abs=1e-15)
+
+
+def test_stagewise_steps_are_rk4_steps_to_rounding():
+    """rk4_steps (one stage per loop pass) takes the same steps as rk4_step in a loop,
+    forward and backward in time: the two differ only in the order the stage weights are
+    summed, a few ulps of the state over 40 steps of an eccentric orbit."""
+    e = 0.5
+    y0 = jnp.asarray([1.0 - e, 0.0, 0.0, np.sqrt((1.0 + e) / (1.0 - e))])
+    for t1 in (2.0, -2.0):
+        stepped = jax.jit(_integrate, static_argnums=(0, 3))(kepler, y0, t1, 40)
+        stagewise = jax.jit(rk4_steps, static_argnums=(0, 4))(kepler, 0.0, y0, t1 / 40, 40)
+        np.testing.assert_allclose(np.asarray(stagewise), np.asarray(stepped), rtol=1e-13, atol=1e-13)
