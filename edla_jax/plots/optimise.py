@@ -13,6 +13,7 @@ Besides the trajectory figures of ``simulate`` (:func:`edla_jax.plots.plot_traje
 
 from __future__ import annotations
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -59,14 +60,23 @@ def _limit_fields(result, v_grid, h_grid):
     controls = constant_controls(alpha, 0.0)
     H, Vv = np.meshgrid(h_grid, v_grid, indexing="ij")
     base = np.asarray(traj.final_state[:7])
+    q, n, p = _limit_mesh(problem, controls, jnp.asarray(base), jnp.asarray(H), jnp.asarray(Vv))
+    return H, Vv, np.asarray(q), np.asarray(n), np.asarray(p)
+
+
+@eqx.filter_jit
+def _limit_mesh(problem, controls, base_state, h_m, v_mps):
+    """Heat rate (W/m²), load factor (g) and dynamic pressure (Pa) of ``base_state`` moved to
+    every altitude ``h_m`` and speed ``v_mps`` of a mesh: one compiled program (mesh, models
+    and controls as its arguments, so a repeated command reads it back from the persistent
+    cache) rather than every operation of the models dispatched on its own."""
 
     def one(h, v):
-        state = jnp.asarray(base).at[0].set(h).at[3].set(v)
+        state = base_state.at[0].set(h).at[3].set(v)
         _, c = flight_condition(0.0, state, problem.vehicle, controls, problem.atmosphere, problem.planet)
         return c.heat_rate_W_m2, c.load_factor_g, c.dynamic_pressure_Pa
 
-    q, n, p = jax.vmap(jax.vmap(one))(jnp.asarray(H), jnp.asarray(Vv))
-    return H, Vv, np.asarray(q), np.asarray(n), np.asarray(p)
+    return jax.vmap(jax.vmap(one))(h_m, v_mps)
 
 
 def plot_altitude_speed_limits(result, path) -> None:

@@ -151,9 +151,24 @@ def new_figure(width_in: float, height_in: float) -> Figure:
     return fig
 
 
+#: zlib level of the PNGs: level 3 encodes in about a third of the default level 6's time,
+#: for files some 15 % larger.
+PNG_COMPRESS_LEVEL = 3
+
+
 def save_figure(fig: Figure, path: str | os.PathLike[str]) -> None:
-    """Write ``fig`` as a PNG at the project's DPI."""
-    fig.savefig(path, format="png", dpi=DPI)
+    """Write ``fig`` as a PNG at the project's DPI.
+
+    The figure is drawn once, its constrained layout with it, and the canvas's pixels are
+    written. ``Figure.savefig`` would draw it twice: a first pass (rendering disabled) to
+    settle a layout engine's positions, then the drawing itself, which runs the layout
+    again; with the figure's own DPI the second layout lands where the first did, so the
+    pixels are the same and the first pass is wasted time."""
+    from matplotlib.image import imsave
+
+    fig.canvas.draw()
+    imsave(path, fig.canvas.buffer_rgba(), format="png", origin="upper", dpi=DPI,
+           pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
 
 
 def label_miss_distribution(ax_exceedance, ax_histogram) -> None:

@@ -58,6 +58,7 @@ from .problem import vector_field as vector_field
 from .rk4 import RK4 as RK4
 from .rk4 import ButcherTableau as ButcherTableau
 from .rk4 import rk4_step as rk4_step
+from .rk4 import rk4_step_with_rate as rk4_step_with_rate
 from .rk4 import rk4_steps as rk4_steps
 from .rk4 import stage_coefficients as stage_coefficients
 from .status import STATUS_CODES as STATUS_CODES

@@ -65,7 +65,7 @@ from .forces import flight_condition
 from .jit_entry import jit_when_concrete
 from .outcome import FlightOutcome, peak_fields
 from .problem import EntryProblem, check_initial_state, require_simple_environment
-from .rk4 import rk4_step
+from .rk4 import rk4_step_with_rate
 from .status import TrajectoryStatus
 
 __all__ = ["STATE_FORMS", "simulate_fixed_step", "simulate_fixed_step_lanes"]
@@ -167,8 +167,9 @@ def _step(problem: EntryProblem, dt: float, levels: Array, form: str, k, y, f, p
     place of a second pass over the carry).
     """
     t = k.astype(float) * dt
-    y_new = rk4_step(lambda t_, y_: _rhs(t_, y_, problem, form)[0], t, y, dt, k1=f)
-    f_new, loads_new = _rhs(t + dt, y_new, problem, form)
+    # One copy of the vector field in the loop's program: the stages and the new step
+    # point's rate are passes of an inner loop. ``peak[3]`` holds the loads at ``y``.
+    y_new, (f_new, loads_new) = rk4_step_with_rate(lambda t_, y_: _rhs(t_, y_, problem, form), t, y, dt, (f, peak[3]))
     finite = jnp.all(jnp.isfinite(jnp.stack(y_new))) & jnp.all(jnp.isfinite(jnp.stack(f_new)))
     g_old, g_new = _event_values(y, problem, form), _event_values(y_new, problem, form)
     crossed = (g_new <= 0.0) & (g_old > 0.0)
@@ -381,7 +382,9 @@ def simulate_fixed_step_lanes(
         return _flying(c[0], c[4], n_steps)
 
     def take(tree, idx):
-        return jax.tree_util.tree_map(lambda a: a[idx], tree)
+        # Every index is in range by construction; "clip" spares each leaf's gather the
+        # wrapping of negative indices and the out-of-range fill.
+        return jax.tree_util.tree_map(lambda a: jnp.take(a, idx, axis=0, mode="clip"), tree)
 
     starts = jax.vmap(start)(inputs)  # every sample's loop state at t = 0, (B, ...)
     lane_ids = jnp.arange(lanes)

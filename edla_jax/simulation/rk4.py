@@ -10,8 +10,9 @@ diffrax is one Butcher tableau on one base class. The coefficients are kept as f
 :func:`rk4_step` works on any pytree state (an array, or a tuple of scalars: the batch
 integrator carries its state as scalars so that a vmapped batch vectorises per
 component). :func:`stage_coefficients` gives the same tableau as per-stage arrays for
-loops that take one stage per pass (the optimiser's transcription, whose loop body then
-holds one copy of the equations of motion).
+loops that take one stage per pass (the optimiser's transcription, the batch integrator's
+step and the peak propagation, whose loop bodies then hold one copy of the equations of
+motion).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["RK4", "ButcherTableau", "rk4_step", "rk4_steps", "stage_coefficients"]
+__all__ = ["RK4", "ButcherTableau", "rk4_step", "rk4_step_with_rate", "rk4_steps", "stage_coefficients"]
 
 Fraction = tuple[int, int]
 
@@ -150,3 +151,46 @@ def rk4_steps(vector_field: Callable[[Any, Any], Any], t0, y0, dt, steps: int):
 
     zero = jnp.zeros_like(y0)
     return jax.lax.fori_loop(0, count * steps, stage, (y0, zero, zero))[0]
+
+
+def rk4_step_with_rate(vector_field: Callable[[Any, Any], tuple[Any, Any]], t, y, dt, at_start: tuple[Any, Any]):
+    """One classical RK4 step from ``(t, y)`` over ``dt`` and the vector field at its end,
+    as a loop of four passes with one evaluation of ``vector_field`` each: stages 2 to 4,
+    then the end point (the next step's first stage, first same as last). The program
+    holds one copy of the vector field, where :func:`rk4_step` followed by the end point's
+    evaluation holds four. The step is :func:`rk4_step`'s to rounding (the stage weights
+    are summed before they are scaled by ``dt / 6``).
+
+    Args:
+        vector_field: ``f(t, y) -> (dy/dt, aux)``: the rate, with the pytree structure of
+            ``y`` (any pytree of arrays), and any pytree of quantities computed with it.
+        t, y, dt: the step's start and length (``dt`` may be negative).
+        at_start: ``vector_field(t, y)``, which the caller has from the previous step.
+            Only its rate enters the step; its ``aux`` sets the structure the loop
+            carries.
+
+    Returns:
+        ``(y_next, vector_field(t + dt, y_next))``.
+    """
+    stages = stage_coefficients()
+    count = len(stages.input_fraction)
+    # Pass p evaluates stage p + 2 (p < count - 1) from y + c dt k_prev, then the end
+    # point, y + dt / denominator * sum_i weight_i k_i.
+    fractions = jnp.asarray(np.append(stages.input_fraction[1:], 1.0))
+    weights = jnp.asarray(np.append(stages.weight_numerator[1:], 0.0))
+    scale = dt / stages.weight_denominator
+    k1, aux1 = at_start
+    leaves = jax.tree.map
+
+    def one_pass(p, carry):
+        k, acc, _ = carry
+        c = fractions[p] * dt
+        end = p == count - 1
+        y_p = leaves(lambda y_, k_, a_: jnp.where(end, y_ + scale * a_, y_ + c * k_), y, k, acc)
+        k, aux = vector_field(t + c, y_p)
+        acc = leaves(lambda a_, k_: a_ + weights[p] * k_, acc, k)
+        return k, acc, (y_p, aux)
+
+    acc1 = leaves(lambda k_: stages.weight_numerator[0] * k_, k1)
+    k_end, _, (y_end, aux_end) = jax.lax.fori_loop(0, count, one_pass, (k1, acc1, (y, aux1)))
+    return y_end, (k_end, aux_end)

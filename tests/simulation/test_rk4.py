@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from edla_jax.simulation import RK4, rk4_step, rk4_steps, stage_coefficients
+from edla_jax.simulation import RK4, rk4_step, rk4_step_with_rate, rk4_steps, stage_coefficients
 
 
 def kepler(t, y):
@@ -90,3 +90,30 @@ def test_stagewise_steps_are_rk4_steps_to_rounding():
         stepped = jax.jit(_integrate, static_argnums=(0, 3))(kepler, y0, t1, 40)
         stagewise = jax.jit(rk4_steps, static_argnums=(0, 4))(kepler, 0.0, y0, t1 / 40, 40)
         np.testing.assert_allclose(np.asarray(stagewise), np.asarray(stepped), rtol=1e-13, atol=1e-13)
+
+
+def test_step_with_rate_is_the_step_and_the_rate_at_its_end():
+    """rk4_step_with_rate (stages 2-4 and the end point's rate as four passes of one loop,
+    as the batch integrator steps) gives rk4_step's step, to the rounding of the summed
+    stage weights, and the vector field's rate and other outputs at the new point; the
+    start's rate is the one given (first same as last), on a tuple-of-scalars state, forward
+    and backward in time."""
+    y = (0.5, 0.1, 0.2, 1.5)
+    y = tuple(jnp.asarray(v) for v in y)
+
+    def field(t, y):
+        rate = tuple(kepler(t, jnp.stack(y)))
+        return rate, jnp.stack([t, jnp.hypot(y[0], y[1])])
+
+    for h in (0.05, -0.05):
+        y_next, (rate, aux) = jax.jit(rk4_step_with_rate, static_argnums=0)(field, 0.3, y, h, field(0.3, y))
+        expected = rk4_step(lambda t, y_: field(t, y_)[0], 0.3, y, h)
+        np.testing.assert_allclose(np.asarray(jnp.stack(y_next)), np.asarray(jnp.stack(expected)), rtol=1e-15, atol=1e-16)
+        rate_end, aux_end = field(0.3 + h, y_next)
+        np.testing.assert_allclose(np.asarray(jnp.stack(rate)), np.asarray(jnp.stack(rate_end)), rtol=1e-15, atol=1e-16)
+        np.testing.assert_allclose(np.asarray(aux), np.asarray(aux_end), rtol=1e-15, atol=0.0)
+    # The given start rate is the first stage: a wrong one moves the step.
+    wrong = (tuple(2.0 * k for k in field(0.3, y)[0]), field(0.3, y)[1])
+    moved, _ = rk4_step_with_rate(field, 0.3, y, 0.05, wrong)
+    right = rk4_step(lambda t, y_: field(t, y_)[0], 0.3, y, 0.05)
+    assert float(jnp.max(jnp.abs(jnp.stack(moved) - jnp.stack(right)))) > 1e-6
