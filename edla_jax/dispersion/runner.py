@@ -150,12 +150,14 @@ def _batch(model: DispersionModel, problem: EntryProblem, levels_m, indices, int
     return jax.vmap(one)(indices)
 
 
-@functools.partial(jax.jit, static_argnames=("integrator", "rk4_dt_s"))
+@functools.partial(jax.jit, static_argnames=("integrator",))
 def outcomes_for_inputs(model: DispersionModel, problem: EntryProblem, levels_m, inputs: DispersionInputs,
                         integrator: str, rk4_dt_s: float) -> FlightOutcome:
     """The batched path for given inputs (a leading batch axis on ``inputs``) instead of
     drawn ones: what :func:`run_samples` computes after sampling (to plant samples, or to
-    differentiate through them)."""
+    differentiate through them). The fixed step ``rk4_dt_s`` (s) is an argument of the
+    program, not a constant of it: one compilation serves every step (the step
+    selection's candidates)."""
     return jax.vmap(lambda x: sample_outcome(model.apply(problem, x), integrator, rk4_dt_s, levels_m))(inputs)
 
 

@@ -129,8 +129,15 @@ def _event_values(y, p: EntryProblem, form: str):
 
 def _setup(problem: EntryProblem, dt_s: float, envelope_speeds_mps):
     max_time = problem.termination.max_time_s
-    n_steps = max(math.ceil(max_time / dt_s - 1e-9), 1)
-    dt = max_time / n_steps
+    if is_traced(dt_s):
+        # A step traced as an argument (one program for every step: the step selection's
+        # candidates): the same arithmetic, done in the program.
+        n_steps = jnp.maximum(jnp.ceil(max_time / dt_s - 1e-9), 1.0)
+        dt = max_time / n_steps
+        n_steps = n_steps.astype(int)
+    else:
+        n_steps = max(math.ceil(max_time / dt_s - 1e-9), 1)
+        dt = max_time / n_steps
     levels = jnp.zeros((0,), dtype=float) if envelope_speeds_mps is None else jnp.asarray(envelope_speeds_mps, dtype=float)
     return n_steps, dt, levels
 
@@ -292,7 +299,10 @@ def simulate_fixed_step(
     Args:
         problem: the trajectory (its ``settings.dynamics`` selects the equations of motion;
             rtol/atol/save grid are not used).
-        dt_s: step, s (static); reduced so that a whole number of steps spans max_time_s.
+        dt_s: step, s; reduced so that a whole number of steps spans max_time_s. A number
+            is static (one program per step, the step's arithmetic folded into it); a
+            traced step (under the caller's ``jit`` or ``vmap``) is an argument of one
+            program for every step.
         envelope_speeds_mps: (L,) speed levels for ``envelope_altitude_m``, m/s.
         state_form: the integrated state (static): ``"auto"`` (Cartesian for the models of
             :data:`edla_jax.dynamics.CARTESIAN_MODELS`, spherical otherwise),

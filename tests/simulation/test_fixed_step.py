@@ -113,6 +113,29 @@ def test_both_state_forms_land_where_a_tight_simulate_does(apollo_nominal, form)
         assert abs(float(getattr(r, name) / getattr(ref, name)) - 1.0) < 1e-4, name
 
 
+def test_a_traced_step_flies_what_a_static_step_flies(apollo_nominal):
+    """The step as an argument of the program (vmapped here over two steps, as the step
+    selection's one program serves every candidate) flies what the step as a constant
+    does: the same step count and end time, and the same landing and peaks to rounding.
+    The two programs are compiled apart (XLA may fold and contract the step's arithmetic
+    differently: ulps per operation, grown over the 130 steps of the flight to ~1e-13
+    relative); a wrong step or step count would be off by the integrator's own error at
+    4 s, tens of metres."""
+    problem, _ = apollo_nominal
+    static = eqx.filter_jit(lambda q: simulate_fixed_step(q, 4.0))(problem)
+    traced = eqx.filter_jit(lambda q, dts: jax.vmap(lambda dt: simulate_fixed_step(q, dt))(dts))(
+        problem, jnp.asarray([2.0, 4.0]))
+    assert int(traced.status[1]) == int(static.status)
+    assert float(traced.t_final_s[1]) == pytest.approx(float(static.t_final_s), rel=1e-12)
+    np.testing.assert_allclose(np.asarray(traced.final_state)[1], np.asarray(static.final_state), rtol=1e-11, atol=0.0)
+    for name in ("peak_heat_rate_W_m2", "peak_load_factor_g", "peak_dynamic_pressure_Pa", "heat_load_J_m2"):
+        assert float(getattr(traced, name)[1]) == pytest.approx(float(getattr(static, name)), rel=1e-11), name
+    # The other step is another flight: its landing differs by the integrators' errors.
+    radius = float(problem.planet.radius_m)
+    a, b = np.asarray(traced.final_state)
+    assert 1e-3 < radius * np.hypot((a[1] - b[1]) * np.cos(b[2]), a[2] - b[2]) < 1e4
+
+
 @pytest.mark.slow  # the lanes' layout; the dispersion tests fly the default lanes
 def test_lane_streamed_batch_is_bit_identical_to_the_vmapped_one():
     cfg = load_config(SMALL)
