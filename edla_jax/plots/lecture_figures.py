@@ -99,23 +99,32 @@ def _simulate_batch(stacked):
     return call_cached(jax.vmap(simulate), nm.simulate_batch, stacked, name="figures-overlay")
 
 
-def _glide_histories(lift_to_drag: tuple[float, ...], save_dt_s: float = 4.0) -> dict[float, dict[str, np.ndarray]]:
-    problems = []
+def _entry_histories(lift_to_drag: tuple[float, ...], gammas_deg: tuple[float, ...],
+                     save_dt_s: float = 0.25) -> tuple[dict[float, dict[str, np.ndarray]], dict[float, dict[str, np.ndarray]]]:
+    """The equilibrium glides (one per L/D) and the ballistic entries (one per entry angle)
+    as one vmapped batch: both are constant-coefficient vehicles over the theory planet
+    and atmosphere, so with one save grid (the ballistic entries' fine one), one tolerance
+    (1e-10) and one longest time (the glides' 12 000 s) they are one program, traced and
+    compiled once. The glides keep their 800 m/s end and no skip-out; the ballistic
+    entries end at 3 % of their entry speed."""
+    glides = []
     for e in lift_to_drag:
         h, v, gam = nm.equilibrium_glide_state(0.95, e, 300.0)
-        problems.append(nm.glide_problem(e, h, v, gam, final_speed_mps=800.0, max_time_s=12000.0, save_dt_s=save_dt_s))
-    traj = _simulate_batch(nm.stack_problems(problems))
-    return {e: nm.nondimensional_history(nm.unstack(traj, i), p) for i, (e, p) in enumerate(zip(lift_to_drag, problems))}
-
-
-def _ballistic_histories(gammas_deg: tuple[float, ...], save_dt_s: float = 0.25) -> dict[float, dict[str, np.ndarray]]:
-    problems = [
+        glides.append(nm.glide_problem(e, h, v, gam, final_speed_mps=800.0, max_time_s=12000.0, save_dt_s=save_dt_s,
+                                       rtol=1e-10, atol=1e-10))
+    entries = [
         nm.ballistic_problem(BALLISTIC_SPEED_MPS, np.deg2rad(g), BALLISTIC_COEFFICIENT_KG_M2,
-                             final_speed_mps=0.03 * BALLISTIC_SPEED_MPS, max_time_s=2500.0, save_dt_s=save_dt_s)
+                             final_speed_mps=0.03 * BALLISTIC_SPEED_MPS, max_time_s=12000.0, save_dt_s=save_dt_s,
+                             rtol=1e-10, atol=1e-10)
         for g in gammas_deg
     ]
-    traj = _simulate_batch(nm.stack_problems(problems))
-    return {g: nm.nondimensional_history(nm.unstack(traj, i), p) for i, (g, p) in enumerate(zip(gammas_deg, problems))}
+    problems = glides + entries
+    # Read back once: the histories are cut from NumPy arrays, not by an eager gather per
+    # leaf and flight.
+    traj = jax.device_get(_simulate_batch(nm.stack_problems(problems)))
+    histories = [nm.nondimensional_history(nm.unstack(traj, i), p) for i, p in enumerate(problems)]
+    n = len(glides)
+    return dict(zip(lift_to_drag, histories[:n])), dict(zip(gammas_deg, histories[n:]))
 
 
 def _rocket_burns(structural_ratios: tuple[float, ...], payload_ratios: np.ndarray) -> dict[float, tuple[np.ndarray, np.ndarray]]:
@@ -165,7 +174,7 @@ def _eom_terms(altitude_m: float, speed_ratio: np.ndarray) -> dict[str, np.ndarr
         state = jnp.stack([jnp.asarray(altitude_m), zero, zero, v, zero, jnp.asarray(0.5 * np.pi), jnp.asarray(1.0)])
         return v * rotating(state, force, EARTH)[4], v * nonrotating(state, force, EARTH)[4]
 
-    rot, non = jax.vmap(v_gamma_dot)(jnp.asarray(speed_ratio * v_orb))
+    rot, non = jax.jit(jax.vmap(v_gamma_dot))(jnp.asarray(speed_ratio * v_orb))
     transport = float(EARTH.omega_rad_s) ** 2 * r
     return {
         "speed_ratio": speed_ratio,
@@ -175,14 +184,16 @@ def _eom_terms(altitude_m: float, speed_ratio: np.ndarray) -> dict[str, np.ndarr
 
 
 def compute_overlays(quick: bool = False) -> NumericalOverlays:
-    """Simulate every overlay (three vmapped batches: glides, ballistic entries, burns).
+    """Simulate every overlay (two vmapped batches: the glides with the ballistic entries, and
+    the burns).
     ``quick`` flies fewer cases on coarser save grids (same compiles, smaller programs)."""
     glide_e = (1.0, 3.0, 5.0) if quick else GLIDE_LIFT_TO_DRAG
     gammas = (-5.0, -20.0, -89.0) if quick else BALLISTIC_GAMMAS_DEG
     lambdas = np.linspace(0.0, 0.2, 3 if quick else 6)
+    glides, ballistic = _entry_histories(glide_e, gammas, 1.0 if quick else 0.25)
     return NumericalOverlays(
-        glides=_glide_histories(glide_e, 20.0 if quick else 4.0),
-        ballistic=_ballistic_histories(gammas, 1.0 if quick else 0.25),
+        glides=glides,
+        ballistic=ballistic,
         rockets=_rocket_burns((0.1, 0.3, 0.5) if quick else ROCKET_STRUCTURAL_RATIOS, lambdas),
         terms=_eom_terms(FIGURE_ALTITUDE_M, np.linspace(0.05, 1.0, 8 if quick else 20)),
     )
