@@ -106,10 +106,10 @@ def equilibrium_glide_state(
     planet = theory_planet()
     r0, mu = float(planet.radius_m), float(planet.mu_m3_s2)
     rh = r0 / scale_height_m
+    z = float(glide_altitude_variable(u_entry, rh, lift_to_drag))  # fixed by u, r/H and E alone
     h = 60e3
     for _ in range(50):
         r = r0 + h
-        z = float(glide_altitude_variable(u_entry, rh, lift_to_drag))
         rho = float(density_from_altitude_variable(z, wing_loading_kg_m2, 1.0, 1.0, r, scale_height_m))
         h = scale_height_m * np.log(rho0_kg_m3 / rho)
     r = r0 + h
