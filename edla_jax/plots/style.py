@@ -163,9 +163,13 @@ def save_figure(fig: Figure, path: str | os.PathLike[str]) -> None:
     written. ``Figure.savefig`` would draw it twice: a first pass (rendering disabled) to
     settle a layout engine's positions, then the drawing itself, which runs the layout
     again; with the figure's own DPI the second layout lands where the first did, so the
-    pixels are the same and the first pass is wasted time."""
+    pixels are the same and the first pass is wasted time. A figure of another DPI, or on
+    a canvas without an RGBA buffer (not Agg), goes through ``savefig``."""
     from matplotlib.image import imsave
 
+    if fig.dpi != DPI or not hasattr(fig.canvas, "buffer_rgba"):
+        fig.savefig(path, format="png", dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+        return
     fig.canvas.draw()
     imsave(path, fig.canvas.buffer_rgba(), format="png", origin="upper", dpi=DPI,
            pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})

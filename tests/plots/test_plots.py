@@ -109,3 +109,39 @@ def test_long_trajectories_give_every_figure(tmp_path):
     plot_trajectory(synthetic_arrays(n=5000), lambda name: tmp_path / name, limits=LIMITS)
     for name in FIGURES:
         assert (tmp_path / name).read_bytes().startswith(PNG_SIGNATURE), name
+
+
+def test_save_figure_writes_the_pixels_savefig_would(tmp_path):
+    """``save_figure`` draws once and writes the canvas (``savefig`` would draw twice, the
+    first pass only to settle the constrained layout): the same pixels, on a figure with a
+    colorbar, a legend, a suptitle and shared axes, where the layout has most to do. A
+    figure of another DPI goes through ``savefig`` at the project's DPI."""
+    import pickle
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.image import imread
+
+    from edla_jax.plots.style import DPI, new_figure, save_figure
+
+    fig = new_figure(6.0, 4.0)
+    axes = fig.subplots(2, 1, sharex=True)
+    x = np.linspace(0.0, 10.0, 200)
+    axes[0].plot(x, np.sin(x), label="sin")
+    axes[0].legend(loc="best")
+    image = axes[1].scatter(x, np.cos(x), c=x)
+    fig.colorbar(image, ax=axes[1], label="x (s)")
+    axes[1].set_xlabel("time (s)")
+    fig.suptitle("a title")
+    twin = pickle.loads(pickle.dumps(fig))
+    FigureCanvasAgg(twin)
+    twin.savefig(tmp_path / "savefig.png", format="png", dpi=DPI)
+    save_figure(fig, tmp_path / "once.png")
+    a, b = imread(tmp_path / "savefig.png"), imread(tmp_path / "once.png")
+    assert a.shape == b.shape == (4 * DPI, 6 * DPI, 4)
+    np.testing.assert_array_equal(a, b)
+    other = Figure(figsize=(2.0, 1.0), dpi=50)
+    FigureCanvasAgg(other)
+    other.subplots().plot([0, 1])
+    save_figure(other, tmp_path / "other.png")
+    assert imread(tmp_path / "other.png").shape == (DPI, 2 * DPI, 4)
