@@ -145,3 +145,30 @@ def test_save_figure_writes_the_pixels_savefig_would(tmp_path):
     other.subplots().plot([0, 1])
     save_figure(other, tmp_path / "other.png")
     assert imread(tmp_path / "other.png").shape == (DPI, 2 * DPI, 4)
+
+
+def test_the_limit_contours_mesh_is_the_models_at_each_point():
+    """The altitude-speed-limits figure's fields (heat rate, load factor, dynamic pressure on
+    an (h, v) mesh, one compiled program) are the vehicle's own models evaluated at each
+    mesh point on its own: the mesh program only batches them (to rounding of the fused
+    program, 1e-12)."""
+    import jax.numpy as jnp
+    from pathlib import Path
+
+    from edla_jax.config import build_problem, load_config
+    from edla_jax.plots.optimise import _limit_mesh
+    from edla_jax.simulation import constant_controls, flight_condition
+
+    problem = build_problem(load_config(Path(__file__).resolve().parents[2] / "configs" / "shuttle_crossrange_heat.toml"))
+    controls = constant_controls(np.radians(40.0), 0.0)
+    base = jnp.asarray(problem.initial_state)
+    h, v = np.meshgrid([30e3, 55e3, 80e3], [2e3, 6.5e3], indexing="ij")
+    q, n, p = (np.asarray(a) for a in _limit_mesh(problem, controls, base, jnp.asarray(h), jnp.asarray(v)))
+    assert q.shape == n.shape == p.shape == (3, 2)
+    for i, j in np.ndindex(3, 2):
+        state = base.at[0].set(h[i, j]).at[3].set(v[i, j])
+        _, c = flight_condition(0.0, state, problem.vehicle, controls, problem.atmosphere, problem.planet)
+        for mesh, one in ((q, c.heat_rate_W_m2), (n, c.load_factor_g), (p, c.dynamic_pressure_Pa)):
+            assert mesh[i, j] == pytest.approx(float(one), rel=1e-12)
+    # Denser air at the same speed: more of all three.
+    assert np.all(np.diff(q[::-1, 1]) > 0) and np.all(np.diff(p[::-1, 1]) > 0)
