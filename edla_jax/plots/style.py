@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.image import imsave
 
 __all__ = [
     "DPI",
@@ -165,8 +166,6 @@ def save_figure(fig: Figure, path: str | os.PathLike[str]) -> None:
     again; with the figure's own DPI the second layout lands where the first did, so the
     pixels are the same and the first pass is wasted time. A figure of another DPI, or on
     a canvas without an RGBA buffer (not Agg), goes through ``savefig``."""
-    from matplotlib.image import imsave
-
     if fig.dpi != DPI or not hasattr(fig.canvas, "buffer_rgba"):
         fig.savefig(path, format="png", dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
         return

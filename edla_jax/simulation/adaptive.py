@@ -42,7 +42,6 @@ from .problem import HEAT_LOAD, EntryProblem, check_initial_state, vector_field
 from .rk4 import rk4_steps
 from .status import TrajectoryStatus
 
-
 diffrax = lazy_import("diffrax")  # imported when a flight is first traced
 optx = lazy_import("optimistix")  # imported when a flight is first traced
 
