@@ -70,4 +70,5 @@ from .statistics import exceedance as exceedance
 from .statistics import footprint_ellipse as footprint_ellipse
 from .statistics import lonlat_of_downrange_crossrange as lonlat_of_downrange_crossrange
 from .statistics import percentile_interval as percentile_interval
+from .statistics import percentile_intervals as percentile_intervals
 from .statistics import percentile_stop_rule as percentile_stop_rule

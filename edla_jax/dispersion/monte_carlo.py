@@ -195,11 +195,8 @@ def summarise(problem: EntryProblem, model: DispersionModel, record: RunRecord, 
     statistics = {}
     for name in cols:
         entry = ds.describe(good[name])
-        intervals = {}
-        for p in ds.PERCENTILES:
-            _, lo, hi = ds.percentile_interval(good[name], p, confidence)
-            intervals[f"{p:g}"] = [lo, hi]
-        entry["percentile_intervals"] = intervals
+        entry["percentile_intervals"] = {f"{p:g}": [lo, hi] for p, (_, lo, hi) in
+                                         zip(ds.PERCENTILES, ds.percentile_intervals(good[name], ds.PERCENTILES, confidence))}
         statistics[name] = entry
     exceed = {k: {"outcome": OUTCOME_LIMITS[k], **ds.exceedance(good[OUTCOME_LIMITS[k]], v, confidence)}
               for k, v in limits.items()}

@@ -19,6 +19,7 @@ failures are counted, never averaged in).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -32,6 +33,7 @@ __all__ = [
     "footprint_ellipse",
     "lonlat_of_downrange_crossrange",
     "percentile_interval",
+    "percentile_intervals",
     "percentile_stop_rule",
 ]
 
@@ -55,6 +57,9 @@ def describe(x: np.ndarray, percentiles=PERCENTILES) -> dict:
     }
 
 
+# A dispersion's columns share their sample count, so every column's intervals need the
+# same few quantiles: each bisection is done once.
+@functools.lru_cache(maxsize=256)
 def binomial_quantile(q: float, n: int, p: float) -> int:
     """The smallest k in 0..n with P(K <= k) >= q for K ~ Binomial(n, p) (``scipy.stats.binom.ppf``).
 
@@ -80,20 +85,28 @@ def percentile_interval(x: np.ndarray, percentile: float, confidence: float = 0.
     """(estimate, lower, upper) of the ``percentile`` (0-100) of ``x``: the sample
     quantile and a distribution-free ``confidence`` interval from order statistics.
     The bounds are NaN where n is too small for an interval at that confidence."""
+    return percentile_intervals(x, (percentile,), confidence)[0]
+
+
+def percentile_intervals(x: np.ndarray, percentiles, confidence: float = 0.95) -> list[tuple[float, float, float]]:
+    """:func:`percentile_interval` of each of ``percentiles``, with ``x`` sorted once."""
     x = np.sort(np.asarray(x, dtype=float))
     n = x.size
     if n == 0:
-        return math.nan, math.nan, math.nan
-    p = percentile / 100.0
+        return [(math.nan, math.nan, math.nan) for _ in percentiles]
     alpha = 1.0 - confidence
-    est = float(np.percentile(x, percentile))
-    # P(x_(l) <= q_p <= x_(u)) >= confidence with l = B^-1(alpha/2), u = B^-1(1 - alpha/2) + 1
-    # (1-based order statistics; B the Binomial(n, p) cdf).
-    lo = binomial_quantile(alpha / 2.0, n, p)
-    hi = binomial_quantile(1.0 - alpha / 2.0, n, p) + 1
-    lower = float(x[lo - 1]) if lo >= 1 else math.nan
-    upper = float(x[hi - 1]) if hi <= n else math.nan
-    return est, lower, upper
+    out = []
+    for percentile in percentiles:
+        p = percentile / 100.0
+        est = float(np.percentile(x, percentile))
+        # P(x_(l) <= q_p <= x_(u)) >= confidence with l = B^-1(alpha/2), u = B^-1(1 - alpha/2) + 1
+        # (1-based order statistics; B the Binomial(n, p) cdf).
+        lo = binomial_quantile(alpha / 2.0, n, p)
+        hi = binomial_quantile(1.0 - alpha / 2.0, n, p) + 1
+        lower = float(x[lo - 1]) if lo >= 1 else math.nan
+        upper = float(x[hi - 1]) if hi <= n else math.nan
+        out.append((est, lower, upper))
+    return out
 
 
 def exceedance(x: np.ndarray, limit: float, confidence: float = 0.95) -> dict:

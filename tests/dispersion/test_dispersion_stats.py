@@ -114,3 +114,24 @@ def test_binomial_quantile_is_scipy_stats_binom_ppf():
         p = float(rng.choice([0.0013, 0.01, 0.5, 0.99, 0.9987, rng.uniform()]))
         q = float(rng.choice([0.025, 0.975, 0.0005, 0.9995, rng.uniform()]))
         assert binomial_quantile(q, n, p) == int(stats.binom.ppf(q, n, p)), (q, n, p)
+
+
+
+def test_percentile_intervals_are_the_order_statistics_of_scipys_binomial_quantiles():
+    """Several percentiles from one sort (the binomial quantiles shared between columns
+    of one sample count): each interval is the pair of order statistics x_(l), x_(u) with
+    l, u from scipy.stats.binom.ppf, exactly."""
+    from edla_jax.dispersion import percentile_intervals
+    from edla_jax.dispersion.statistics import PERCENTILES
+
+    for seed, n in ((3, 4001), (4, 4001), (5, 250)):  # a repeated n reads the cached quantiles
+        x = np.random.default_rng(seed).normal(size=n)
+        xs = np.sort(x)
+        for p, (est, lo, hi) in zip(PERCENTILES, percentile_intervals(x, PERCENTILES, 0.95)):
+            assert est == np.percentile(x, p)
+            l = int(stats.binom.ppf(0.025, n, p / 100.0))
+            u = int(stats.binom.ppf(0.975, n, p / 100.0)) + 1
+            assert (lo == xs[l - 1]) if l >= 1 else math.isnan(lo), (n, p)
+            assert (hi == xs[u - 1]) if u <= n else math.isnan(hi), (n, p)
+            np.testing.assert_array_equal((est, lo, hi), percentile_interval(x, p, 0.95))  # NaN equals NaN here
+    assert all(math.isnan(v) for row in percentile_intervals(np.array([]), (50.0, 99.0)) for v in row)

@@ -131,7 +131,11 @@ def case(request):
     angles = {"gamma0", "psi0", "bank_node_0", "bank_node_1"}
     sizes = {name: abs(float(_value(problem, name))) for name in PARAMETERS}
     steps = np.array([1e-5 if name in angles else 1e-5 * (sizes[name] or 1e3) for name in PARAMETERS])
-    jac = jax.jit(jax.jacrev(_outputs))(theta0, problem)
+    # The Jacobian row by row: one compiled reverse pass, its cotangent an argument, is
+    # cheaper to trace and compile than jacrev's pass vmapped over the cotangents.
+    row = jax.jit(lambda theta, prob, cotangent: jax.vjp(lambda t: _outputs(t, prob), theta)[1](cotangent)[0])
+    eye_out = np.eye(len(OUTPUT_NAMES))
+    jac = np.stack([row(theta0, problem, jnp.asarray(eye_out[i])) for i in range(len(OUTPUT_NAMES))])
     eye = np.eye(len(PARAMETERS))
     plus = np.stack([forward(jnp.asarray(steps[k] * eye[k]), problem)[0] for k in range(len(steps))])
     minus = np.stack([forward(jnp.asarray(-steps[k] * eye[k]), problem)[0] for k in range(len(steps))])
