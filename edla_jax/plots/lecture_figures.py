@@ -39,7 +39,7 @@ import numpy as np
 from ..dynamics import SpecificForce, nonrotating, rotating
 from ..models import EARTH, ConstantAero, NoHeating, Planet, Propulsion, Vacuum, Vehicle
 from ..models.constants import G0_STANDARD_MPS2
-from ..simulation import EntryProblem, SolverSettings, Termination, constant_controls, simulate
+from ..simulation import EntryProblem, SolverSettings, Termination, constant_controls, simulate, simulate_fixed_step
 from ..theory import entry_theory as et
 from ..theory import ideal_velocity_increment_mps
 from ..theory.entry_theory import numeric as nm
@@ -127,11 +127,28 @@ def _entry_histories(lift_to_drag: tuple[float, ...], gammas_deg: tuple[float, .
     return dict(zip(lift_to_drag, histories[:n])), dict(zip(gammas_deg, histories[n:]))
 
 
+#: The burns' RK4 step, s: the error of dv / (g0 Isp) is below 1e-9 (it grows as the step
+#: to the fourth: 1.4e-7 at 1 s, where the last tenth of the mass burns in 10 s).
+BURN_STEP_S = 0.25
+
+
+def _fly_burns(stacked):
+    return jax.vmap(lambda p: simulate_fixed_step(p, BURN_STEP_S))(stacked)
+
+
+_fly_burns_jit = jax.jit(_fly_burns)
+
+
 def _rocket_burns(structural_ratios: tuple[float, ...], payload_ratios: np.ndarray) -> dict[float, tuple[np.ndarray, np.ndarray]]:
     """Constant-thrust burns in force-free vacuum (mu = 0, no atmosphere) with the project's
     equations of motion: the propellant m_f = (1 - eps)(1 - lambda) m0 burns in t_b = 100 s
     (thrust chosen so; then every case has the same static end time and one compile
-    serves all), and the speed gained is compared with -g0 Isp log(eps(1-lambda)+lambda)."""
+    serves all), and the speed gained is compared with -g0 Isp log(eps(1-lambda)+lambda).
+
+    The burns are flown by the fixed-step RK4 integrator (:func:`simulate_fixed_step`, the
+    same vector field as the adaptive solver) at :data:`BURN_STEP_S`: smooth and without
+    events, they need no step control, and the fixed-step program traces and compiles in
+    a fraction of the adaptive solver's time."""
 
     isp, m0, t_burn, v0 = 300.0, 1000.0, 100.0, 1.0
     cases, problems = [], []
@@ -150,8 +167,11 @@ def _rocket_burns(structural_ratios: tuple[float, ...], payload_ratios: np.ndarr
                 settings=SolverSettings(dynamics="flat", rtol=1e-10, atol=1e-10, save_dt_s=10.0),
             ))
             cases.append((eps, lam))
-    traj = _simulate_batch(nm.stack_problems(problems))
-    dv = (np.asarray(traj.final_state)[:, 3] - v0) / (G0_STANDARD_MPS2 * isp)
+    from ..simulation.executable_cache import call_cached
+
+    end = call_cached(_fly_burns, _fly_burns_jit, nm.stack_problems(problems), name="figures-burns",
+                      extra=f"dt={BURN_STEP_S!r}")
+    dv = (np.asarray(end.final_state)[:, 3] - v0) / (G0_STANDARD_MPS2 * isp)
     out: dict[float, tuple[np.ndarray, np.ndarray]] = {}
     for eps in structural_ratios:
         idx = [i for i, c in enumerate(cases) if c[0] == eps]
@@ -184,8 +204,8 @@ def _eom_terms(altitude_m: float, speed_ratio: np.ndarray) -> dict[str, np.ndarr
 
 
 def compute_overlays(quick: bool = False) -> NumericalOverlays:
-    """Simulate every overlay (two vmapped batches: the glides with the ballistic entries, and
-    the burns).
+    """Simulate every overlay (two vmapped batches: the glides with the ballistic entries by
+    the adaptive solver, and the burns by fixed RK4 steps).
     ``quick`` flies fewer cases on coarser save grids (same compiles, smaller programs)."""
     glide_e = (1.0, 3.0, 5.0) if quick else GLIDE_LIFT_TO_DRAG
     gammas = (-5.0, -20.0, -89.0) if quick else BALLISTIC_GAMMAS_DEG

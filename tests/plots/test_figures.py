@@ -19,15 +19,16 @@ def overlays():
 @pytest.mark.slow
 def test_vacuum_burns_give_the_ideal_velocity_increment(overlays):
     """The full EOM in force-free vacuum reproduce Tsiolkovsky, -log(eps(1-lambda)+lambda)
-    (the integration tolerance is 1e-10; 1e-7 allows for the start speed of 1 m/s being
-    subtracted exactly and the rest)."""
+    (flown by RK4 at 0.25 s, whose error is below 1e-9 of dv / (g0 Isp); 1e-7 allows for
+    the start speed of 1 m/s being subtracted exactly and the rest, and a wrong mass flow
+    or thrust is off by percents)."""
     from edla_jax.theory.rocket import ideal_velocity_increment_mps
 
     for eps, (lam, dv) in overlays.rockets.items():
         np.testing.assert_allclose(dv, np.asarray(ideal_velocity_increment_mps(eps, lam, 300.0)) / (9.80665 * 300.0), rtol=1e-7)
 
 
-@pytest.mark.slow  # the overlays' three vmapped batches take a minute to compile; the figures without them run by default
+@pytest.mark.slow  # the overlays' two vmapped batches take most of a minute to compile; the figures without them run by default
 def test_overlay_glides_and_entries_are_near_the_theory(overlays):
     """Sanity of the overlays: glides started on the equilibrium stay within 5% of Zbar(u) for
     u in (0.2, 0.9) (the study finds at most 2.4% for E >= 1); the -89 deg entry's peak
@@ -41,7 +42,7 @@ def test_overlay_glides_and_entries_are_near_the_theory(overlays):
     assert abs(peak / float(et.ballistic_max_deceleration_mps2(h["v_mps"][0], 6371e3 / 900, np.deg2rad(-89.0))) - 1) < 0.05
 
 
-@pytest.mark.slow  # the overlays' three vmapped batches take a minute to compile; the figures without them run by default
+@pytest.mark.slow  # the overlays' two vmapped batches take most of a minute to compile; the figures without them run by default
 def test_run_figures_writes_every_png(tmp_path, overlays, monkeypatch):
     from edla_jax.plots import lecture_figures as figures
 
