@@ -128,10 +128,11 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
     compiled = None
     if path.exists():
         try:
-            payload, in_tree, out_tree, kept_structure, uses_lapack = _loads(path.read_bytes())
+            payload, in_tree, out_tree, kept_structure, uses_lapack, device_ids = _loads(path.read_bytes())
             if uses_lapack:
                 _initialise_lapack()
-            compiled = serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
+            compiled = serialize_executable.deserialize_and_load(payload, in_tree, out_tree,
+                                                                 execution_devices=_devices_of(device_ids))
             if out_treedef is None:
                 out_treedef = kept_structure
         except Exception:  # stale or truncated: rebuild below
@@ -149,12 +150,13 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
                 # A host callback is a Python object of this process: such a program
                 # cannot be kept (one loaded back crashed the process).
                 raise ValueError("a program with host callbacks is not kept")
-            payload = (*serialize_executable.serialize(fallback), out_treedef, "lapack_" in text)
+            device_ids = tuple(d.id for d in fallback.runtime_executable().local_devices())
+            payload = (*serialize_executable.serialize(fallback), out_treedef, "lapack_" in text, device_ids)
             # Run the batch with the executable as a later process will load it (an
             # executable that JAX itself loaded from its persistent cache serialises into
             # one that cannot run on XLA CPU, jaxlib 0.10: "Function ... not found"); it
             # is kept only once it has run.
-            compiled = serialize_executable.deserialize_and_load(*payload[:3])
+            compiled = serialize_executable.deserialize_and_load(*payload[:3], execution_devices=_devices_of(device_ids))
         except Exception:
             payload = None
     state = {"compiled": compiled, "checked": False}
@@ -207,6 +209,15 @@ def _sentinels() -> dict[str, object]:
     except ImportError:  # another Equinox: its modules' structures are learnt by tracing
         return {}
     return {"equinox.MISSING": MISSING}
+
+
+def _devices_of(device_ids: tuple[int, ...]) -> list:
+    """The devices, in the executable's order, that a kept program was compiled for.
+    Loaded without them, an executable is placed on every device of the process: a
+    one-device program (a single flight, in a dispersion's process of one CPU device per
+    core) then asks for a shard of each argument on each device and does not run."""
+    by_id = {d.id: d for d in jax.devices()}
+    return [by_id[i] for i in device_ids]  # an id this process lacks: stale, rebuilt
 
 
 def _dumps(payload) -> bytes:

@@ -137,20 +137,42 @@ a = jnp.arange(9.0).reshape(3, 3) + jnp.eye(3)
 out = ec.compile_cached(factor, (a,), name="qr")(a)
 np.testing.assert_allclose(np.asarray(out.q @ out.r), np.asarray(a), rtol=0, atol=1e-12)
 print(len(traces), type(out).__name__, out.label)
+if jax.device_count() > 1:
+    # A program over every device, the mesh in reverse device order (as a dispersion's
+    # batch is sharded), beside the one-device program above.
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    mesh = Mesh(np.array(jax.devices()[::-1]), ("samples",))
+    x = jax.device_put(jnp.arange(4.0 * jax.device_count()), NamedSharding(mesh, PartitionSpec("samples")))
+
+    def double(v):
+        traces.append(1)
+        return 2.0 * v
+
+    y = ec.compile_cached(double, (x,), name="double")(x)
+    np.testing.assert_array_equal(np.asarray(y), 2.0 * np.asarray(x))
+    assert y.sharding.is_equivalent_to(x.sharding, 1)
+    print(len(traces))
 '''
 
 
-def test_a_later_process_loads_the_program_and_its_result_structure_without_tracing(tmp_path):
+@pytest.mark.parametrize("devices", [1, 2])
+def test_a_later_process_loads_the_program_and_its_result_structure_without_tracing(tmp_path, devices):
     """What the command line relies on: a second process runs the kept executable without
     tracing the function, rebuilds the result's structure (an equinox module, whose tree
     definition holds Equinox's absent-field marker) from the file, and runs a program
     calling LAPACK, whose kernels a process sets up only when it lowers such a program
-    (without that set-up the second process crashes)."""
+    (without that set-up the second process crashes). With two CPU devices (a dispersion's
+    process has one per core) a one-device program loads onto its own device, not onto
+    every device (where it would not run and was never kept), and a program sharded over
+    both devices loads onto them in its mesh's order."""
     script = tmp_path / "fresh.py"
     script.write_text(_FRESH_PROCESS)
     cache = tmp_path / "cache"
 
     env = {k: v for k, v in os.environ.items() if k != "EDLA_JAX_KEEP_EXECUTABLES"}
+    if devices > 1:
+        env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={devices}".strip()
 
     def run() -> str:
         done = subprocess.run([sys.executable, str(script), str(cache)], capture_output=True, text=True, timeout=300,
@@ -158,9 +180,12 @@ def test_a_later_process_loads_the_program_and_its_result_structure_without_trac
         assert done.returncode == 0, done.stderr[-2000:]
         return done.stdout.split()
 
-    assert run() == ["1", "Factors", "qr"]  # traced once, compiled and kept
+    first, second = (["1", "Factors", "qr", "2"], ["0", "Factors", "qr", "0"]) if devices > 1 else (
+        ["1", "Factors", "qr"], ["0", "Factors", "qr"])
+    assert run() == first  # traced once, compiled and kept
     assert len(list((cache / "edla_executables").glob("qr-*.bin"))) == 1
-    assert run() == ["0", "Factors", "qr"]  # loaded: no trace
+    assert len(list((cache / "edla_executables").glob("double-*.bin"))) == (devices > 1)
+    assert run() == second  # loaded: no trace
 
 
 ROOT = Path(__file__).resolve().parents[2]
