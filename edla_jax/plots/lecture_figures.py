@@ -164,7 +164,7 @@ def _rocket_burns(structural_ratios: tuple[float, ...], payload_ratios: np.ndarr
                 controls=constant_controls(0.0, 0.0),
                 initial_state=jnp.array([1000.0, 0.0, 0.0, v0, 0.0, 0.5 * np.pi, m0]),
                 termination=Termination(altitude_m=0.0, speed_mps=0.0, max_time_s=t_burn),
-                settings=SolverSettings(dynamics="flat", rtol=1e-10, atol=1e-10, save_dt_s=10.0),
+                settings=SolverSettings(dynamics="flat"),  # the fixed-step flight reads the dynamics only
             ))
             cases.append((eps, lam))
     from ..simulation.executable_cache import call_cached

@@ -180,17 +180,16 @@ def rk4_step_with_rate(vector_field: Callable[[Any, Any], tuple[Any, Any]], t, y
     weights = jnp.asarray(np.append(stages.weight_numerator[1:], 0.0))
     scale = dt / stages.weight_denominator
     k1, aux1 = at_start
-    leaves = jax.tree.map
 
     def one_pass(p, carry):
         k, acc, _ = carry
         c = fractions[p] * dt
         end = p == count - 1
-        y_p = leaves(lambda y_, k_, a_: jnp.where(end, y_ + scale * a_, y_ + c * k_), y, k, acc)
+        y_p = jax.tree.map(lambda y_, k_, a_: jnp.where(end, y_ + scale * a_, y_ + c * k_), y, k, acc)
         k, aux = vector_field(t + c, y_p)
-        acc = leaves(lambda a_, k_: a_ + weights[p] * k_, acc, k)
+        acc = jax.tree.map(lambda a_, k_: a_ + weights[p] * k_, acc, k)
         return k, acc, (y_p, aux)
 
-    acc1 = leaves(lambda k_: stages.weight_numerator[0] * k_, k1)
+    acc1 = jax.tree.map(lambda k_: stages.weight_numerator[0] * k_, k1)
     k_end, _, (y_end, aux_end) = jax.lax.fori_loop(0, count, one_pass, (k1, acc1, (y, aux1)))
     return y_end, (k_end, aux_end)
