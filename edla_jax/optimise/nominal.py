@@ -389,7 +389,12 @@ def build_optimisation(
     t_guess = float(controls.bank.end) if free.final_time else None
     if transcription.final_time_guess_s is not None:
         t_guess = transcription.final_time_guess_s
-    needs_guess = any(t.kind == "min_heat_load" or t.kind in PEAK_KINDS for t in terms if t.scale is None)
+    limits = {"min_heat_load": constraints.max_heat_load_J_m2, "min_peak_heat_rate": constraints.max_heat_rate_W_m2,
+              "min_peak_load_factor": constraints.max_load_factor_g,
+              "min_peak_dynamic_pressure": constraints.max_dynamic_pressure_Pa}
+    # A heat or peak term without a scale of its own is scaled by its constraint's limit,
+    # or, without one, by its value on the guess's flight.
+    needs_guess = any(t.scale is None and t.kind in limits and not limits[t.kind] for t in terms)
     guess = None
     if needs_guess or (t_guess is None and fixed_step):
         guess = _guess_trajectory(problem)
@@ -398,9 +403,6 @@ def build_optimisation(
     if t_guess is None:
         t_guess = problem.termination.max_time_s
 
-    limits = {"min_heat_load": constraints.max_heat_load_J_m2, "min_peak_heat_rate": constraints.max_heat_rate_W_m2,
-              "min_peak_load_factor": constraints.max_load_factor_g,
-              "min_peak_dynamic_pressure": constraints.max_dynamic_pressure_Pa}
     guessed = {"min_heat_load": "heat_load_J_m2", "min_peak_heat_rate": "peak_heat_rate_W_m2",
                "min_peak_load_factor": "peak_load_factor_g", "min_peak_dynamic_pressure": "peak_dynamic_pressure_Pa"}
     scales = []

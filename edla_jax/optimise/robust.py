@@ -417,7 +417,7 @@ def build_robust(
     inputs, invalid = _valid_samples(model, samples)
     prob = RobustOptimisation(
         base=base, model=model, inputs=inputs, target_rad=jnp.asarray(target_rad, dtype=float),
-        objective_scale=jnp.asarray(1.0), limits=jnp.asarray([k.limit for k in constraints], dtype=float),
+        objective_scale=jnp.asarray(1.0, dtype=float), limits=jnp.asarray([k.limit for k in constraints], dtype=float),
         taus=jnp.ones(len(stats)),
         thresholds=jnp.asarray([s.threshold if s.threshold is not None else 0.0 for s in stats], dtype=float),
         success_codes=tuple(int(c) for c in success_codes),

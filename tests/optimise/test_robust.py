@@ -198,6 +198,7 @@ def test_validation_path_equals_the_optimisation_path():
     cfg = load_config(SMALL)
     spec = read_robust_spec(cfg)
     prob = build_robust_problem(cfg, spec, samples=8)
+    # Building the problem flew its samples (to set the kernel bandwidths) by this program.
     out, status = eqx.filter_jit(prob.outcomes)(prob.base)
     # The validation path with the optimisation's seed: the same samples.
     val = validation_outcomes(build_problem(cfg), model_with_seed(cfg, spec.seed), prob.base.controls, samples=8,
