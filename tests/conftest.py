@@ -18,8 +18,15 @@ import shutil
 import tempfile
 from pathlib import Path
 
-import jax
-import pytest
+from xla_settings import set_suite_flag
+
+# Before JAX's backend starts (JAX reads XLA_FLAGS then), in every process of the run: the
+# xdist workers import this file too, and the command-line tests' child processes inherit
+# the environment.
+set_suite_flag()
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")

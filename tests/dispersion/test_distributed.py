@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from xla_settings import xla_flags_with_devices
 
 from edla_jax import distributed
 from edla_jax.cli.main import build_parser
@@ -36,7 +37,7 @@ _TIMINGS = {"wall_time_s", "samples_per_second", "first_batch_s", "samples_per_s
 def _environment(devices: int) -> dict:
     env = {k: v for k, v in os.environ.items() if not k.startswith(_FOREIGN)}
     env.update(PYTHONPATH=str(ROOT), JAX_PLATFORMS="cpu", EDLA_JAX_CACHE_DIR="off",
-               XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}")
+               XLA_FLAGS=xla_flags_with_devices(devices))
     return env
 
 

@@ -1,0 +1,33 @@
+"""The XLA settings of the test run, free of JAX (tests/conftest.py sets them before JAX's
+backend starts; a test that starts a child process passes them on)."""
+
+from __future__ import annotations
+
+import os
+
+#: The suite's one compiler setting: XLA's CPU compiler emits each fusion by its elemental
+#: LLVM emitters instead of its MLIR fusion emitters. A test's cost is compiling, and that
+#: path compiles faster (a flight program and the small eager operations alike). The
+#: programs compute the same numbers to rounding, which tests/test_suite_compiler.py checks
+#: against XLA's default; the last bits of a vectorised elementary function can differ, so
+#: results compared bit for bit come from programs compiled under the same setting (a
+#: child process is given the run's XLA_FLAGS). The commands keep XLA's default, whose
+#: vectorised loops run the batched RK4 faster. A setting of this flag in XLA_FLAGS is left
+#: alone (``--xla_cpu_use_fusion_emitters=true`` runs the suite with XLA's default).
+SUITE_XLA_FLAG = "--xla_cpu_use_fusion_emitters=false"
+
+
+def with_suite_flag(flags: str) -> str:
+    """``flags`` (an XLA_FLAGS value) with the suite's setting, unless it sets that flag."""
+    if "xla_cpu_use_fusion_emitters" in flags:
+        return flags
+    return f"{flags} {SUITE_XLA_FLAG}".strip()
+
+
+def xla_flags_with_devices(devices: int) -> str:
+    """The run's XLA_FLAGS for a child process of ``devices`` forced CPU devices."""
+    return with_suite_flag(f"--xla_force_host_platform_device_count={devices}")
+
+
+def set_suite_flag() -> None:
+    os.environ["XLA_FLAGS"] = with_suite_flag(os.environ.get("XLA_FLAGS", ""))
