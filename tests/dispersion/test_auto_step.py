@@ -65,7 +65,9 @@ def test_choice_meets_its_tolerances_on_other_samples(small, default_choice):
     assert c.worst_peak_relative_difference <= c.peak_tolerance
     wrapped = nominal_problem(problem, model)
     levels = np.zeros(2)
-    inputs = jax.vmap(model.sample)(np.arange(8, 16))
+    # Drawn as the choice draws its samples (the same compiled program and shapes), so
+    # both flights reuse the choice's compilations.
+    inputs = model.sample_batch(np.arange(8, 16))
     ref = jax.device_get(outcomes_for_inputs(model, wrapped, levels, inputs, "diffrax", 1.0))
     fix = jax.device_get(outcomes_for_inputs(model, wrapped, levels, inputs, "rk4", c.rk4_dt_s))
     np.testing.assert_array_equal(fix.status, ref.status)

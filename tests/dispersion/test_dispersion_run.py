@@ -1,5 +1,6 @@
 """The batched dispersion run: agreement with plain `simulate`, independence of batch size,
-device count and resume, failure classification, statistics over the successes, CLI."""
+device count and resume, failure classification, statistics over the successes. (What the
+command line writes: test_sample_files.py.)"""
 
 from __future__ import annotations
 
@@ -15,8 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from xla_settings import xla_flags_with_devices
 
-from edla_jax import cli
 from edla_jax.config import (
     ConfigError,
     build_problem,
@@ -45,8 +46,7 @@ from edla_jax.dispersion import (
     outcomes_for_inputs,
     summarise,
 )
-from edla_jax.jobs import nominal_landing_deg, run_dispersion
-from edla_jax.models import EARTH, great_circle_angle_rad
+from edla_jax.jobs import run_dispersion
 from edla_jax.jobs.dispersion import samples_and_summary
 from edla_jax.simulation import TrajectoryStatus, simulate
 
@@ -105,14 +105,15 @@ def diffrax_case():
 # The execution tests use 4 s RK4 steps: what they check (identical outcomes) does not
 # depend on the step, and it halves their cost.
 RK4 = {"integrator": "rk4", "rk4_dt_s": 4.0}
+# The in-process runs share one compiled program: the same distribution kinds (static in
+# the model), the same step and batches of this size (its shape).
+BATCH = 1000
 
 
 @pytest.fixture(scope="module")
 def rk4_runs():
     cfg = _config(**RK4)
-    small = run_dispersion(cfg, samples=7000, batch_size=1000)
-    large = run_dispersion(cfg, samples=7000, batch_size=7000)
-    return cfg, small, large
+    return cfg, run_dispersion(cfg, samples=7000, batch_size=BATCH)
 
 
 def _fields(traj):
@@ -205,7 +206,7 @@ def test_rk4_batched_path_agrees_with_simulate_to_its_stated_accuracy(diffrax_ca
         np.testing.assert_allclose(np.asarray(getattr(fixed, name))[ok], np.asarray(getattr(batched, name))[ok], rtol=1e-3, err_msg=name)
     # The drawn samples evaluated here are samples 0..3 of the full run (`run_dispersion`:
     # sampling inside the sharded batch): the same numbers, bit for bit.
-    _, small, _ = rk4_runs
+    _, small = rk4_runs
     n = inputs.values.shape[0] - len(PLANTS)
     for k, name in enumerate(("final_h_m", "final_lon_rad", "final_lat_rad", "final_v_mps")):
         np.testing.assert_array_equal(np.asarray(fixed.final_state)[:n, k], small.samples[name][:n], err_msg=name)
@@ -241,14 +242,16 @@ def test_memory_estimate_counts_the_saved_grid_of_adaptive_batches_and_refuses_p
 
 
 def test_samples_drawn_outside_the_physical_range_are_failures_of_their_own():
-    """A normal mass with a 40 % standard deviation draws a mass at or below zero in
-    about 0.6 % of the samples (z < -2.5), and a normal drag coefficient with 45 % one in
-    about 1.3 %: such samples are flown but classed invalid_input, never successes, so
-    no statistic sees a negative load or a non-positive mass."""
+    """A uniform mass of relative half-width 1.0125 draws a mass at or below zero in
+    0.0125 / 2.025 = 0.6 % of the samples, and a normal drag coefficient with a 45 %
+    standard deviation one in about 1.3 % (z < -2.22): such samples are flown but classed
+    invalid_input, never successes, so no statistic sees a negative load or a
+    non-positive mass. (Each input keeps the small config's distribution kind, so the
+    run takes the compiled program of the other runs here.)"""
     vary = {**read_toml(SMALL)["dispersion"]["vary"],
-            "vehicle.mass_kg": {"distribution": "normal", "relative_std": 0.4},
+            "vehicle.mass_kg": {"distribution": "uniform", "relative_half_width": 1.0125},
             "vehicle.aero.drag_coefficient": {"distribution": "normal", "relative_std": 0.45}}
-    result = run_dispersion(_config(vary=vary, **RK4), samples=2048, batch_size=1024)
+    result = run_dispersion(_config(vary=vary, **RK4), samples=2048, batch_size=BATCH)
     mass, cd = result.samples["vehicle.mass_kg"], result.samples["vehicle.aero.drag_coefficient"]
     invalid = (mass <= 0.0) | (cd <= 0.0)
     assert 10 <= int(invalid.sum()) <= 80  # ~1.9 % of 2,048 expected: 39
@@ -260,15 +263,17 @@ def test_samples_drawn_outside_the_physical_range_are_failures_of_their_own():
     assert result.summary["statistics"]["peak_load_factor_g"]["min"] > 0.0
 
 
+@pytest.mark.slow  # a program compiled for one batch of 7000; test_four_forced_host_devices... checks one 7000-sample batch (over four devices) against the batches of 1000
 def test_batch_size_does_not_change_any_outcome(rk4_runs):
-    _, small, large = rk4_runs
+    cfg, small = rk4_runs
+    large = run_dispersion(cfg, samples=7000, batch_size=7000)
     assert small.record.batches == 7 and large.record.batches == 1
     _same(small.samples, large.samples)
     assert small.summary["status_counts"] == large.summary["status_counts"]
 
 
 def test_interrupted_then_resumed_run_is_identical(rk4_runs, tmp_path):
-    cfg, small, _ = rk4_runs
+    cfg, small = rk4_runs
     checkpoints = tmp_path / "checkpoints"
 
     def interrupt(done, total):
@@ -276,9 +281,9 @@ def test_interrupted_then_resumed_run_is_identical(rk4_runs, tmp_path):
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        run_dispersion(cfg, samples=4000, batch_size=1000, checkpoint_dir=checkpoints, on_batch=interrupt)
+        run_dispersion(cfg, samples=4000, batch_size=BATCH, checkpoint_dir=checkpoints, on_batch=interrupt)
     assert len(list(checkpoints.glob("samples_*.ckpt"))) == 2
-    resumed = run_dispersion(cfg, samples=4000, batch_size=1000, checkpoint_dir=checkpoints, resume=True)
+    resumed = run_dispersion(cfg, samples=4000, batch_size=BATCH, checkpoint_dir=checkpoints, resume=True)
     assert resumed.record.resumed_samples == 2000 and resumed.record.batches == 2
     _same(resumed.samples, small.samples, n=4000)
     # A different dispersion is not resumed from these checkpoints.
@@ -286,13 +291,16 @@ def test_interrupted_then_resumed_run_is_identical(rk4_runs, tmp_path):
     from edla_jax.config import ConfigError
 
     with pytest.raises(ConfigError, match="different config"):
-        run_dispersion(other, samples=4000, batch_size=1000, checkpoint_dir=checkpoints, resume=True)
+        run_dispersion(other, samples=4000, batch_size=BATCH, checkpoint_dir=checkpoints, resume=True)
 
 
 def test_four_forced_host_devices_give_identical_outcomes(rk4_runs, tmp_path):
-    _, small, _ = rk4_runs
-    out = tmp_path / "four.npz"
+    """The 7000 samples as one batch over four devices against seven batches of 1000 on
+    one: neither the batch size nor the device count changes any outcome."""
+    _, small = rk4_runs
+    out, counts = tmp_path / "four.npz", tmp_path / "status_counts.json"
     script = textwrap.dedent(f"""
+        import json
         import jax, numpy as np
         import edla_jax
         from edla_jax.config import parse_config, read_toml
@@ -301,23 +309,26 @@ def test_four_forced_host_devices_give_identical_outcomes(rk4_runs, tmp_path):
         data = read_toml({str(SMALL)!r})
         data["dispersion"] = {{**data["dispersion"], "integrator": "rk4", "rk4_dt_s": 4.0}}
         cfg = parse_config(data, source={str(SMALL)!r})
-        r = run_dispersion(cfg, samples=1000, batch_size=1000)
-        assert r.summary["devices"] == 4
+        r = run_dispersion(cfg, samples=7000, batch_size=7000)
+        assert r.summary["devices"] == 4 and r.record.batches == 1
         np.savez({str(out)!r}, **r.samples)
+        open({str(counts)!r}, "w").write(json.dumps(r.summary["status_counts"]))
     """)
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu",
+    env = {**os.environ, "XLA_FLAGS": xla_flags_with_devices(4), "JAX_PLATFORMS": "cpu",
            "PYTHONPATH": str(ROOT)}
     proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300, check=False)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    assert small.record.batches == 7
     with np.load(out) as four:
-        _same({k: four[k] for k in four.files}, small.samples, n=1000)
+        _same({k: four[k] for k in four.files}, small.samples)
+    assert json.loads(counts.read_text()) == small.summary["status_counts"]
 
 
 def test_adaptive_stopping_stops_when_the_percentile_interval_is_narrow(rk4_runs):
-    _cfg, small, _ = rk4_runs
+    _cfg, small = rk4_runs
     loose = _config(**RK4,
                     stop={"outcome": "peak_load_factor_g", "percentile": 99.0, "relative_tolerance": 0.05, "min_samples": 2000})
-    r = run_dispersion(loose, samples=7000, batch_size=1000)
+    r = run_dispersion(loose, samples=7000, batch_size=BATCH)
     assert r.summary["stopped_early"] and r.summary["samples"] < 7000
     last = r.summary["adaptive_stop"][-1]
     assert last["width"] <= last["allowed"] and last["samples"] == r.summary["samples"]
@@ -326,55 +337,12 @@ def test_adaptive_stopping_stops_when_the_percentile_interval_is_narrow(rk4_runs
     _same(r.samples, small.samples, n=r.summary["samples"])
 
 
-def test_cli_writes_samples_summary_and_plots(tmp_path, capsys):
-    data = SMALL.read_text().replace('integrator = "diffrax"', 'integrator = "rk4"\nrk4_dt_s = 4.0')
-    config = tmp_path / "small.toml"
-    config.write_text(data)
-    out = tmp_path / "out"
-    assert cli.main(["dispersion", str(config), "--samples", "300", "--batch-size", "1000", "--out", str(out)]) == 0
-    assert "300 samples" in capsys.readouterr().out
-    names = sorted(p.name for p in out.iterdir())
-    assert names == ["convergence.png", "envelope.png", "footprint.geojson", "footprint.kml", "footprint.png", "inputs.png",
-                     "load_histograms.png", "samples.csv", "samples.npz", "summary.json"]
-    summary = json.loads((out / "summary.json").read_text())
-    # The footprint for map tools: every successful landing, the ellipse and its centre.
-    landings, ellipse, centre = json.loads((out / "footprint.geojson").read_text())["features"]
-    assert landings["geometry"]["type"] == "MultiPoint" and landings["properties"]["count"] == summary["successful"]
-    ring = np.asarray(ellipse["geometry"]["coordinates"][0])
-    assert ellipse["geometry"]["type"] == "Polygon" and np.array_equal(ring[0], ring[-1])
-    assert ellipse["properties"]["semi_major_m"] == pytest.approx(summary["footprint"]["semi_major_m"])
-    assert centre["geometry"]["coordinates"] == pytest.approx(
-        [summary["footprint"]["centre_lon_deg"], summary["footprint"]["centre_lat_deg"]], abs=0.05)
-    assert (out / "footprint.kml").read_text().startswith("<?xml")
-    # The nominal landing the footprint figure marks (the undispersed adaptive flight,
-    # traced once already by the command) lies inside the samples' 3-sigma ellipse's
-    # circumscribed circle: the dispersions are centred on the nominal inputs, so a
-    # nominal flown with other controls, units or frame would land hundreds of km away.
-    lat, lon = nominal_landing_deg(parse_config(read_toml(config), source=str(config)))
-    fp = summary["footprint"]
-    angle = great_circle_angle_rad(*np.radians([lat, lon, fp["centre_lat_deg"], fp["centre_lon_deg"]]))
-    offset_m = float(angle) * float(EARTH.radius_m)
-    assert offset_m <= fp["semi_major_m"], (offset_m, fp["semi_major_m"])
-    for key in ("statistics", "exceedance", "footprint", "failures", "status_codes", "samples_per_second", "config"):
-        assert key in summary
-    for name in OUTCOME_NAMES:  # the summary gives the angles in degrees
-        name = name[: -len("_rad")] + "_deg" if name.endswith("_rad") else name
-        assert set(summary["statistics"][name]["percentiles"]) == {"0.13", "1", "50", "99", "99.87"}
-    with np.load(out / "samples.npz") as s:
-        for key in ("initial.flight_path_deg", "vehicle.mass_kg", "final_h_m", "final_lon_rad", "final_lat_rad",
-                    "final_v_mps", "final_gamma_rad", "final_psi_rad", "peak_heat_rate_W_m2", "heat_load_J_m2",
-                    "peak_load_factor_g", "peak_dynamic_pressure_Pa", "t_final_s", "status", "downrange_m", "crossrange_m"):
-            assert s[key].shape[0] == 300, key
-        assert s["status"].dtype == np.int32
-        assert s["atmosphere.log_density_nodes"].shape[0] == 300
-
-
 def test_statistics_reproduce_the_results_before_the_library_redesign(rk4_runs):
     """The same 7000 samples (same seed, same RK4 step) give the statistics the code gave
     before the layers were reorganised (tests/data/baseline_results.json), to 1e-9: the
     RK4 step is the same arithmetic and the samples the same random numbers."""
     want = json.loads((ROOT / "tests" / "data" / "baseline_results.json").read_text())["dispersion_small_rk4"]
-    _, small, _ = rk4_runs
+    _, small = rk4_runs
     stats = small.result.statistics  # radians, as the baseline (the summary's are degrees)
     # (The baseline predates the invalid_input class, which none of these samples is.)
     assert small.summary["status_counts"] == {**want.pop("status_counts"), "invalid_input": 0}

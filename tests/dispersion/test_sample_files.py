@@ -1,11 +1,13 @@
-"""A dispersion's samples and a trajectory in every file format read back as written
-(values, units, row counts), and a sample taken from ``samples`` re-flies to its landing
-point."""
+"""What ``edla-jax dispersion`` writes (samples, summary, footprint, figures), a dispersion's
+samples and a trajectory in every file format read back as written (values, units, row
+counts), and a sample taken from ``samples`` re-flies to its landing point."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import importlib.util
+import io
 import json
 from pathlib import Path
 
@@ -13,25 +15,34 @@ import numpy as np
 import pytest
 
 from edla_jax import cli
-from edla_jax.config import load_config
+from edla_jax.config import load_config, parse_config, read_toml
+from edla_jax.dispersion import OUTCOME_NAMES
 from edla_jax.io import read_netcdf, read_parquet, trajectory_table, unit_of
-from edla_jax.jobs import refly_sample, sample_problem
+from edla_jax.jobs import nominal_landing_deg, refly_sample, sample_problem
 from edla_jax.jobs.samples import EXACT_OUTCOMES, PROFILE_AXES
+from edla_jax.models import EARTH, great_circle_angle_rad
 
 ROOT = Path(__file__).resolve().parents[2]
 SMALL = ROOT / "tests" / "data" / "dispersion_small.toml"
-SAMPLES = 40
+SAMPLES = 300
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
+    """One dispersion command, with its figures and every table format, that the tests of
+    its files share: the nominal flight it marks on the footprint figure is the flight of
+    ``edla-jax simulate`` on the same problem, so the trajectory test below takes it compiled.
+    The batch of 1000 (one padded batch) is that of tests/dispersion/test_dispersion_run.py's
+    runs: the same compiled program."""
     folder = tmp_path_factory.mktemp("samples")
     config = folder / "small.toml"
     config.write_text(SMALL.read_text().replace('integrator = "diffrax"', 'integrator = "rk4"\nrk4_dt_s = 4.0'))
     out = folder / "out"
-    assert cli.main(["dispersion", str(config), "--samples", str(SAMPLES), "--no-plots",
-                     "--format", "parquet", "--format", "netcdf", "--out", str(out)]) == 0
-    return config, out, json.loads((out / "summary.json").read_text())
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert cli.main(["dispersion", str(config), "--samples", str(SAMPLES), "--batch-size", "1000",
+                         "--format", "parquet", "--format", "netcdf", "--out", str(out)]) == 0
+    return config, out, json.loads((out / "summary.json").read_text()), printed.getvalue()
 
 
 def _csv_columns(path):
@@ -40,8 +51,46 @@ def _csv_columns(path):
     return rows[0], dict(zip(rows[0], (np.asarray(c) for c in zip(*rows[1:])))), len(rows) - 1
 
 
+def test_cli_writes_samples_summary_and_plots(run):
+    config, out, summary, printed = run
+    assert f"{SAMPLES} samples" in printed
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["convergence.png", "envelope.png", "footprint.geojson", "footprint.kml", "footprint.png", "inputs.png",
+                     "load_histograms.png", "samples.csv", "samples.nc", "samples.npz", "samples.parquet", "summary.json"]
+    # The footprint for map tools: every successful landing, the ellipse and its centre.
+    landings, ellipse, centre = json.loads((out / "footprint.geojson").read_text())["features"]
+    assert landings["geometry"]["type"] == "MultiPoint" and landings["properties"]["count"] == summary["successful"]
+    ring = np.asarray(ellipse["geometry"]["coordinates"][0])
+    assert ellipse["geometry"]["type"] == "Polygon" and np.array_equal(ring[0], ring[-1])
+    assert ellipse["properties"]["semi_major_m"] == pytest.approx(summary["footprint"]["semi_major_m"])
+    assert centre["geometry"]["coordinates"] == pytest.approx(
+        [summary["footprint"]["centre_lon_deg"], summary["footprint"]["centre_lat_deg"]], abs=0.05)
+    assert (out / "footprint.kml").read_text().startswith("<?xml")
+    # The nominal landing the footprint figure marks (the undispersed adaptive flight,
+    # traced once already by the command) lies inside the samples' 3-sigma ellipse's
+    # circumscribed circle: the dispersions are centred on the nominal inputs, so a
+    # nominal flown with other controls, units or frame would land hundreds of km away.
+    lat, lon = nominal_landing_deg(parse_config(read_toml(config), source=str(config)))
+    fp = summary["footprint"]
+    angle = great_circle_angle_rad(*np.radians([lat, lon, fp["centre_lat_deg"], fp["centre_lon_deg"]]))
+    offset_m = float(angle) * float(EARTH.radius_m)
+    assert offset_m <= fp["semi_major_m"], (offset_m, fp["semi_major_m"])
+    for key in ("statistics", "exceedance", "footprint", "failures", "status_codes", "samples_per_second", "config"):
+        assert key in summary
+    for name in OUTCOME_NAMES:  # the summary gives the angles in degrees
+        name = name[: -len("_rad")] + "_deg" if name.endswith("_rad") else name
+        assert set(summary["statistics"][name]["percentiles"]) == {"0.13", "1", "50", "99", "99.87"}
+    with np.load(out / "samples.npz") as s:
+        for key in ("initial.flight_path_deg", "vehicle.mass_kg", "final_h_m", "final_lon_rad", "final_lat_rad",
+                    "final_v_mps", "final_gamma_rad", "final_psi_rad", "peak_heat_rate_W_m2", "heat_load_J_m2",
+                    "peak_load_factor_g", "peak_dynamic_pressure_Pa", "t_final_s", "status", "downrange_m", "crossrange_m"):
+            assert s[key].shape[0] == SAMPLES, key
+        assert s["status"].dtype == np.int32
+        assert s["atmosphere.log_density_nodes"].shape[0] == SAMPLES
+
+
 def test_samples_npz_is_compact_one_row_per_sample(run):
-    _, out, summary = run
+    _, out, summary, _ = run
     with np.load(out / "samples.npz") as s:
         arrays = {k: s[k] for k in s.files}
     assert all(v.shape[0] == SAMPLES for v in arrays.values())  # no axis arrays among the rows
@@ -63,7 +112,7 @@ def test_samples_npz_is_compact_one_row_per_sample(run):
 
 
 def test_samples_csv_parquet_and_netcdf_hold_the_npz_values(run):
-    _, out, summary = run
+    _, out, summary, _ = run
     with np.load(out / "samples.npz") as s:
         npz = {k: s[k] for k in s.files}
     scalar = [k for k, v in npz.items() if v.ndim == 1]
@@ -98,7 +147,7 @@ def test_samples_csv_parquet_and_netcdf_hold_the_npz_values(run):
 
 
 def test_a_sample_from_samples_reflies_to_its_landing_point(run):
-    config_path, out, _ = run
+    config_path, out, _, _ = run
     config = load_config(config_path)
     with np.load(out / "samples.npz") as s:
         row = {k: s[k][11] for k in s.files}

@@ -52,6 +52,16 @@ def test_sampled_wind_profiles_have_the_stated_statistics():
     np.testing.assert_array_equal(np.asarray(wrapped.wind(np.array([0.0, 5e3]))[0]), [8.0, 8.0])
 
 
+def test_fixed_step_carries_the_body_with_the_wind():
+    """The fixed-step batch integrator in a wind: the landing point moves downwind by
+    about 8 m/s times the descent time, as the adaptive solver's does (the comparison of
+    the two: the slow test below)."""
+    fixed = eqx.filter_jit(lambda p: simulate_fixed_step(p, 0.5))(_descent())
+    drift = float(fixed.final_state[1]) * EARTH.radius_m * math.cos(0.5)
+    assert drift == pytest.approx(8.0 * float(fixed.t_final_s), rel=0.02)
+
+
+@pytest.mark.slow  # the adaptive solver compiled beside the fixed-step integrator; test_fixed_step_carries_the_body_with_the_wind flies the fixed step in the wind
 def test_fixed_step_flies_a_wind_as_the_adaptive_solver_does():
     """RK4 at 0.5 s against Tsit5 at 1e-9: the landing points agree to 1 m (the RK4
     truncation error over a 600 s descent of time scale v_t/g ~ 2 s is ~1e-3 m)."""
