@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+import pytest
+
 from edla_jax.io import UNIT_SUFFIXES, to_jsonable, unit_stem
 
 #: Keys of plain numbers without a unit (counts, ratios, codes, indices, flags), as
@@ -99,3 +102,24 @@ def check_summary(summary: dict) -> None:
             if key.startswith("peak_") and _has_unit(key) and not key.endswith(("_time_s", "_altitude_m")):
                 stem = unit_stem(key)
                 assert f"{stem}_time_s" in tree and f"{stem}_altitude_m" in tree, ("peak without its time", path, key)
+
+
+def check_final(summary: dict) -> None:
+    """The final state's block, and the wrapped longitude and heading beside it."""
+    final = summary["final"]
+    for key in ("t_s", "altitude_m", "longitude_deg", "latitude_deg", "speed_mps", "flight_path_deg", "heading_deg",
+                "mass_kg"):
+        assert key in final, key
+    assert summary["final_lon_deg"] == final["longitude_deg"]
+    assert summary["final_heading_deg"] == final["heading_deg"]
+
+
+def check_peaks_in_flight(summary: dict, arrays: dict) -> None:
+    """The peak times lie in the flight, and their altitude is the trajectory's there."""
+    t, h = np.asarray(arrays["t_s"]), np.asarray(arrays["h_m"])
+    for stem in ("peak_heat_rate", "peak_load_factor", "peak_dynamic_pressure"):
+        if f"{stem}_time_s" not in summary:
+            continue
+        ts = summary[f"{stem}_time_s"]
+        assert t[0] <= ts <= t[-1], stem
+        assert summary[f"{stem}_altitude_m"] == pytest.approx(float(np.interp(ts, t, h)), rel=1e-12), stem

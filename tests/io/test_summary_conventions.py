@@ -7,8 +7,9 @@ and the resolved config.
 Each summary comes from the command's job function (what the command writes, less the
 disk), on the smallest run that still exercises it: short optimisations, a handful of
 samples. The robust optimisation's summary is checked on the run its own tests make
-(tests/optimise/test_robust.py), the flights to the ground on every shipped config's
-(tests/cli/test_cli.py), with the same :func:`summary_conventions.check_summary`.
+(tests/optimise/test_robust.py), the optimisation's in the default suite on the glide
+run of tests/optimise/test_optimise.py, the flights to the ground on every shipped
+config's (tests/cli/test_cli.py), with the same :func:`summary_conventions.check_summary`.
 """
 
 from __future__ import annotations
@@ -29,29 +30,12 @@ from edla_jax.jobs import (
     run_staging,
 )
 
+from summary_conventions import check_final as _check_final
+from summary_conventions import check_peaks_in_flight as _with_peaks_in_flight
 from summary_conventions import check_summary
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS, DATA = ROOT / "configs", ROOT / "tests" / "data"
-
-def _check_final(summary: dict) -> None:
-    final = summary["final"]
-    for key in ("t_s", "altitude_m", "longitude_deg", "latitude_deg", "speed_mps", "flight_path_deg", "heading_deg",
-                "mass_kg"):
-        assert key in final, key
-    assert summary["final_lon_deg"] == final["longitude_deg"]
-    assert summary["final_heading_deg"] == final["heading_deg"]
-
-
-def _with_peaks_in_flight(summary: dict, arrays: dict) -> None:
-    """The peak times lie in the flight, and their altitude is the trajectory's there."""
-    t, h = np.asarray(arrays["t_s"]), np.asarray(arrays["h_m"])
-    for stem in ("peak_heat_rate", "peak_load_factor", "peak_dynamic_pressure"):
-        if f"{stem}_time_s" not in summary:
-            continue
-        ts = summary[f"{stem}_time_s"]
-        assert t[0] <= ts <= t[-1], stem
-        assert summary[f"{stem}_altitude_m"] == pytest.approx(float(np.interp(ts, t, h)), rel=1e-12), stem
 
 
 @pytest.fixture(scope="module")
@@ -75,6 +59,7 @@ def test_simulate(simulate_summary):
     assert abs(summary["peak_load_factor_time_s"] - arrays["t_s"][k]) <= 2.0 * float(np.max(np.diff(arrays["t_s"])))
 
 
+@pytest.mark.slow  # a guided flight of its own program; tests/cli/test_cli.py::test_every_shipped_config_runs[shuttle_guided] checks a guided flight's summary by default
 def test_guided_simulate():
     run = run_simulate(load_config(CONFIGS / "msl_guided.toml"))
     check_summary(run.summary)
@@ -82,6 +67,7 @@ def test_guided_simulate():
     _with_peaks_in_flight(run.summary, run.arrays)
 
 
+@pytest.mark.slow  # an optimisation of its own; tests/optimise/test_optimise.py::test_the_optimise_summary_follows_the_conventions checks the same checks on the glide's optimisation by default
 def test_optimise():
     result = run_optimise(load_config(DATA / "glide_max_range.toml"), iterations=2)
     check_summary(result.summary)

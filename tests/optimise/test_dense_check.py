@@ -13,7 +13,7 @@ from edla_jax.config import ConfigError, build_problem, load_config, parse_confi
 from edla_jax.dynamics import GAMMA, LAT, LON, H, V
 from edla_jax.jobs import run_optimise
 from edla_jax.jobs.optimise import default_check_step_s, rk4_trajectory
-from edla_jax.simulation import simulate
+from edla_jax.simulation import simulate, simulate_fixed_step
 
 ROOT = Path(__file__).resolve().parents[2]
 GLIDE = ROOT / "tests" / "data" / "glide_max_range.toml"
@@ -23,13 +23,14 @@ SLOTS = (H, V, GAMMA, LAT, LON)
 @pytest.fixture(scope="module")
 def flights():
     """The glide of the test config (its own bank schedule, to the altitude event) by the
-    adaptive solver, and by the RK4 check at the default step for the optimiser's 200
-    steps and at half that step."""
+    adaptive solver, by the RK4 check at the default step for the optimiser's 200 steps,
+    and the end of the RK4 check at half that step (the check's end is
+    :func:`simulate_fixed_step`'s, so the half step needs no saved history)."""
     problem = build_problem(load_config(GLIDE))
     adaptive = jax.jit(simulate)(problem)
     dt_s = default_check_step_s(float(adaptive.t_final_s), 200)
-    rk4 = eqx.filter_jit(rk4_trajectory)
-    return problem, adaptive, dt_s, rk4(problem, dt_s), rk4(problem, dt_s / 2)
+    coarse = eqx.filter_jit(rk4_trajectory)(problem, dt_s)
+    return problem, adaptive, dt_s, coarse, eqx.filter_jit(simulate_fixed_step)(problem, dt_s / 2)
 
 
 def test_default_step_is_an_eighth_of_the_optimisers_rounded_down():

@@ -27,6 +27,7 @@ from edla_jax.jobs import run_optimise
 from edla_jax.optimise import OptimiserStatus
 from edla_jax.optimise.solvers import driver
 from edla_jax.simulation import simulate
+from summary_conventions import check_final, check_peaks_in_flight, check_summary
 
 ROOT = Path(__file__).resolve().parents[2]
 GLIDE = ROOT / "tests" / "data" / "glide_max_range.toml"
@@ -129,6 +130,14 @@ def test_the_glide_optimum_does_not_follow_a_rounding_level_change_of_the_inputs
     assert_rounding_robust(run, GLIDE_CHANGES, _glide_quantities, tol, reference=glide_result, check=check)
 
 
+def test_the_optimise_summary_follows_the_conventions(glide_result):
+    """The checks of tests/io/test_summary_conventions.py on the command's summary, on the
+    glide run the tests above share."""
+    check_summary(glide_result.summary)
+    check_final(glide_result.summary)
+    check_peaks_in_flight(glide_result.summary, glide_result.arrays)
+
+
 def test_terminal_condition_met_by_the_dense_resimulation(glide_result):
     check = glide_result.summary["optimisation"]["dense_check"]
     # The default check is the RK4 flight at an eighth of the optimiser's step
@@ -189,7 +198,13 @@ def test_the_lbfgs_answer_does_not_follow_a_rounding_level_change_of_the_inputs(
                            reference=reference, check=lambda r: _check_lbfgs(r, expected_m))
 
 
-@pytest.mark.parametrize("method", ["sqp", "lbfgs"])
+@pytest.mark.parametrize("method", [
+    "sqp",
+    # The L-BFGS step of the glide compiles a program of its own;
+    # tests/optimise/test_solvers.py::test_a_non_finite_step_of_the_lbfgs_augmented_lagrangian_stops_with_the_best_iterate
+    # checks the same stop through the driver's step by default.
+    pytest.param("lbfgs", marks=pytest.mark.slow),
+])
 def test_a_non_finite_step_stops_with_the_best_iterate(glide_config, method):
     data = read_toml(GLIDE)
     data["optimiser"]["method"] = method

@@ -204,8 +204,14 @@ def test_resume_from_a_checkpoint_gives_the_same_result(tmp_path, steps_result):
     assert len(full.history) == len(steps_result.history)
 
 
+#: Two members that converge at the same iteration (20), so that the compacted steps keep
+#: one batch size: the command compiles one batched step (the members of GAMMA and SPEED
+#: finish two iterations apart, which compiles a second one, of one member).
+CLI_VALUES = {"initial.flight_path_deg": [-1.0, -1.5], "initial.speed_mps": [4900.0, 4800.0]}
+
+
 def test_cli_writes_the_files_and_summary_keys(tmp_path, capsys):
-    path = _write(tmp_path, _batch_table())
+    path = _write(tmp_path, _batch_table(values=CLI_VALUES))
     out = tmp_path / "out"
     assert main(["optimise", str(path), "--out", str(out)]) == 0
     s = json.loads((out / "summary.json").read_text())

@@ -14,8 +14,10 @@ coordinate) and log t_f — against central finite differences in float64.
   ~1e-7 (see tests/simulation/test_gradients.py for the measurement); tolerance rel 1e-5.
 """
 
+import dataclasses
 from pathlib import Path
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -23,8 +25,8 @@ import pytest
 
 from helpers import central_difference_jacobian
 
-from edla_jax.config import optimisation_of, parse_config, read_toml
-from edla_jax.optimise import AugmentedLagrangian, fixed_step_jacobian
+from edla_jax.config import build_problem, optimisation_of, optimisation_spec, parse_config, read_toml
+from edla_jax.optimise import AugmentedLagrangian, build_optimisation, fixed_step_jacobian
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -68,20 +70,43 @@ def _compare(jac, fd, rtol, label):
     assert err.max() < rtol, (label, worst, jac[worst], fd[worst])
 
 
+def _fixed_step_optimisation(cfg):
+    """:func:`optimisation_of` the config, with the heat-load and peak-load terms' scales
+    given as the limits ``build_optimisation`` takes them from (max_heat_load_J_m2,
+    max_load_factor_g): the same problem, without the adaptive flight of the guess that
+    it simulates when a term has no scale of its own."""
+    spec = optimisation_spec(cfg)
+    c = spec.constraints
+    limits = {"min_heat_load": c.max_heat_load_J_m2, "min_peak_load_factor": c.max_load_factor_g}
+    terms = tuple(dataclasses.replace(t, scale=limits[t.kind]) if t.kind in limits else t for t in spec.objective)
+    return build_optimisation(build_problem(cfg), terms, c, spec.free, spec.transcription), spec.options
+
+
+class Compiled:
+    """A problem's evaluation and the forward-mode Jacobian of its rows, each compiled
+    once for the tests that share the problem."""
+
+    def __init__(self, prob):
+        self.evaluate = eqx.filter_jit(lambda z: prob.evaluate(z))
+        self.jacfwd = jax.jit(jax.jacfwd(lambda z: _rows(prob, z)))
+
+    def rows(self, z):
+        return self.evaluate(z).rows()
+
+
 @pytest.fixture(scope="module")
 def fixed():
     cfg = parse_config(shuttle_data("fixed_step"), "shuttle_grad.toml")
-    prob, options = optimisation_of(cfg)
+    prob, options = _fixed_step_optimisation(cfg)
     z = prob.initial_z()
     z = z + 0.05 * jnp.sin(jnp.arange(z.shape[0], dtype=float))  # away from symmetric guesses
-    return prob, options, z
+    return prob, options, z, Compiled(prob)
 
 
 def test_fixed_step_every_row_matches_central_differences(fixed):
-    prob, _, z = fixed
-    flat = jax.jit(lambda z: _rows(prob, z))
-    jac = np.asarray(jax.jit(jax.jacfwd(lambda z: _rows(prob, z)))(z))
-    fd = central_difference_jacobian(flat, z, 1e-6)
+    prob, _, z, compiled = fixed
+    jac = np.asarray(compiled.jacfwd(z))
+    fd = central_difference_jacobian(compiled.rows, z, 1e-6)
     assert np.all(np.isfinite(fd)) and jac.shape[0] == fd.shape[0] > 800  # f, 4 terminal, 4 x 201 path, load, rates
     # Only rows that vary: constant rows (e.g. path points at t = 0) are exactly zero.
     live = np.abs(fd).max(axis=1) > 1e-12
@@ -91,20 +116,27 @@ def test_fixed_step_every_row_matches_central_differences(fixed):
     assert np.abs(jac[:, prob.n_alpha + prob.n_bank]).max() > 1e-3
 
 
-def test_structured_sqp_jacobian_matches_forward_mode(fixed):
+@pytest.mark.parametrize("bounds", [
+    "squash",
+    # The clip coordinate of the Shuttle configs compiles flights of its own; the squash
+    # case checks the same structured Jacobian on the module's compiled flights by default.
+    pytest.param("clip", marks=pytest.mark.slow),
+])
+def test_structured_sqp_jacobian_matches_forward_mode(fixed, bounds):
     """The SQP's Jacobian (discrete forward sensitivities, :func:`fixed_step_jacobian`)
     is the derivative of the same RK4 recursion that forward-mode AD differentiates
     (itself checked against central differences above): equal to rounding, every row
     type included (the node coordinate, squashed or clipped, enters through the same
-    jacfwd of the stage controls, so one of them is checked: the Shuttle configs' clip)."""
-    import dataclasses
-
-    prob, _, z = fixed
-    prob = dataclasses.replace(prob, bounds="clip")
+    jacfwd of the stage controls, so the squash case checks that code path, and the clip
+    of the Shuttle configs is the second variant)."""
+    prob, _, z, compiled = fixed
+    if bounds != prob.bounds:
+        prob = dataclasses.replace(prob, bounds=bounds)
+        compiled = Compiled(prob)
     z = prob.initial_z() + 0.02 * jnp.cos(jnp.arange(z.shape[0], dtype=float))
     F, jac, _ = jax.jit(lambda z: fixed_step_jacobian(prob, z))(z)
-    F0 = np.asarray(jax.jit(lambda z: _rows(prob, z))(z))
-    jac0 = np.asarray(jax.jit(jax.jacfwd(lambda z: _rows(prob, z)))(z))
+    F0 = np.asarray(compiled.rows(z))
+    jac0 = np.asarray(compiled.jacfwd(z))
     np.testing.assert_allclose(np.asarray(F), F0, rtol=1e-12, atol=1e-12)
     live = np.abs(jac0).max(axis=1) > 1e-12
     _compare(np.asarray(jac)[live], jac0[live], 1e-10, "structured vs jacfwd")
@@ -112,8 +144,8 @@ def test_structured_sqp_jacobian_matches_forward_mode(fixed):
 
 
 def test_fixed_step_augmented_lagrangian_gradient_matches_central_differences(fixed):
-    prob, _, z = fixed
-    F = _rows(prob, z)
+    prob, _, z, compiled = fixed
+    F = compiled.rows(z)
     me = sum(prob.final_active)
     n_ineq = F.shape[0] - 1 - me
     rng = np.random.default_rng(0)
@@ -125,7 +157,9 @@ def test_fixed_step_augmented_lagrangian_gradient_matches_central_differences(fi
         return AugmentedLagrangian.lagrangian(prob.evaluate(z), lam, nu, mu)
 
     grad = np.asarray(jax.jit(jax.grad(value))(z))
-    fd = central_difference_jacobian(lambda z: jnp.atleast_1d(jax.jit(value)(z)), z, 1e-6)[0]
+    # The differences evaluate L on the module's compiled evaluation.
+    fd = central_difference_jacobian(
+        lambda z: jnp.atleast_1d(AugmentedLagrangian.lagrangian(compiled.evaluate(z), lam, nu, mu)), z, 1e-6)[0]
     np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-6 * np.abs(fd).max())
 
 

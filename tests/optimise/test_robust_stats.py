@@ -1,7 +1,9 @@
 """Differentiable dispersion statistics (edla_jax.optimise.robust_stats) and their
 gradients through the dispersed flights, with common random numbers (the robust problem)."""
 
+import math
 from pathlib import Path
+from types import SimpleNamespace
 
 import equinox as eqx
 import jax
@@ -11,7 +13,17 @@ import pytest
 
 from helpers import central_difference_jacobian
 
-from edla_jax.config import build_robust_problem, parse_config, read_toml
+from edla_jax.config import (
+    build_problem,
+    build_robust_problem,
+    model_with_seed,
+    parse_config,
+    read_robust_spec,
+    read_toml,
+    robust_dt_s,
+    target_deg,
+)
+from edla_jax.dispersion import nominal_problem
 from edla_jax.optimise import robust_stats as rs
 from edla_jax.optimise import sample_outcomes
 
@@ -66,18 +78,42 @@ def test_statistic_gradients_match_central_differences(kind):
 
 # ------------------------------------------------------------ through the flights
 
-@pytest.fixture(scope="module")
-def small_problem():
+def _small_config():
     # At the hand-tuned open-loop schedule of apollo10.toml, where these checks' bounds
     # were sized (SMALL starts at the nominal optimum, where the flights' worst relative
     # error reaches 1.03e-5 against the 1e-5 bound below).
     table = read_toml(SMALL)
     table["controls"]["span"] = [0.0, 480.0]
     table["controls"]["bank_deg"]["values"] = [55.0, 60.7, 67.1, 75.6, 38.6, -46.7, -70.0, -70.0, -70.0, -70.0]
-    return build_robust_problem(parse_config(table, source=str(SMALL)), samples=24)
+    return parse_config(table, source=str(SMALL))
 
 
-def test_statistic_gradients_through_dispersed_flights(small_problem):
+@pytest.fixture(scope="module")
+def small_problem():
+    return build_robust_problem(_small_config(), samples=24)
+
+
+@pytest.fixture(scope="module")
+def small_samples():
+    """What the flight test below takes of that robust problem (its nominal problem,
+    dispersion model, 24 samples, RK4 step, target and state form), put together from the
+    config as build_robust_problem puts them together, without the flight of the samples
+    by which it freezes the kernel scales of its statistics (the test sets its own).
+    Every sample is valid, so the problem keeps them all, in order
+    (tests/optimise/test_robust.py checks which it keeps; the slow test below, that these
+    are the problem's)."""
+    cfg = _small_config()
+    spec = read_robust_spec(cfg)
+    model = model_with_seed(cfg, spec.seed)
+    inputs = model.sample_batch(jnp.arange(24))
+    assert not np.any(model.out_of_range(np.asarray(inputs.values)))
+    target = tuple(math.radians(x) for x in target_deg(cfg, spec))
+    return SimpleNamespace(base=nominal_problem(build_problem(cfg), model), model=model, inputs=inputs,
+                           dt_s=robust_dt_s(cfg, spec), target_rad=jnp.asarray(target, dtype=float),
+                           state_form=spec.state_form)
+
+
+def test_statistic_gradients_through_dispersed_flights(small_samples):
     """d(statistic)/d(bank nodes, reference area) through 24 dispersed Apollo 10 flights
     (each ending on its own altitude event, whose time sensitivity is included), along two
     random directions of all eleven parameters at once, equals central differences with
@@ -85,7 +121,7 @@ def test_statistic_gradients_through_dispersed_flights(small_problem):
     shows in a random direction's (it would cancel only for a direction of measure zero),
     and one forward-mode program gives the values, the outcomes that set the bandwidths
     and every difference."""
-    prob = small_problem
+    prob = small_samples
     area0 = float(prob.base.vehicle.reference_area_m2)
     nodes0 = prob.base.controls.bank.values_rad
     outcomes = ("miss_distance_m", "peak_load_factor_g", "peak_heat_rate_W_m2")
@@ -136,10 +172,18 @@ def test_statistic_gradients_through_dispersed_flights(small_problem):
 
 
 @pytest.mark.slow
-def test_rows_and_jacobian_equal_central_differences(small_problem):
+def test_rows_and_jacobian_equal_central_differences(small_problem, small_samples):
     """The robust problem's SQP rows (objective and constraint statistics) and their
-    per-sample-forward, reverse-through-the-statistics Jacobian."""
+    per-sample-forward, reverse-through-the-statistics Jacobian; and the problem's parts
+    are those the flight test above puts together."""
     prob = small_problem
+    assert prob.invalid_input_samples == 0 and prob.dt_s == small_samples.dt_s
+    assert prob.state_form == small_samples.state_form
+    for ours, theirs in ((prob.base, small_samples.base), (prob.model, small_samples.model),
+                         (prob.inputs, small_samples.inputs), (prob.target_rad, small_samples.target_rad)):
+        assert jax.tree.structure(ours) == jax.tree.structure(theirs)
+        for a, b in zip(jax.tree.leaves(ours), jax.tree.leaves(theirs)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     z = prob.initial_z()
     F, J, evaluation = eqx.filter_jit(prob.rows_and_jacobian)(z)
     ev = eqx.filter_jit(prob.evaluate)

@@ -63,18 +63,6 @@ SOLVERS = {
 }
 
 
-@pytest.mark.parametrize("name", sorted(SOLVERS))
-def test_solvers_reach_the_constrained_minimum(name, reference):
-    problem = Rosenbrock(shift=jnp.asarray(0.0))
-    state = jax.jit(lambda p: solve_optimisation(p, BestSoFar(SOLVERS[name]), 2000))(problem)
-    assert state.status == OptimiserStatus.converged, int(state.status)
-    # The constrained optimum is a regular KKT point: every solver reaches it to its
-    # tolerances (1e-10 scaled violation), 1e-6 in z being far above that and far below
-    # the distance to any other point satisfying the constraints.
-    z = state.best.z if name != "levenberg_marquardt" else state.inner.z
-    np.testing.assert_allclose(np.asarray(z), reference, atol=1e-6)
-
-
 class StartedRosenbrock(Rosenbrock):
     """The same problem from a given initial guess."""
 
@@ -84,13 +72,32 @@ class StartedRosenbrock(Rosenbrock):
         return self.start
 
 
+#: Each solver's whole run, compiled once for the tests below (the guess is an argument).
+SOLVES = {name: jax.jit(lambda p, name=name: solve_optimisation(p, BestSoFar(SOLVERS[name]), 2000))
+          for name in SOLVERS}
+GUESS = np.asarray([-0.5, 0.8])
+
+
+@pytest.mark.parametrize("name", sorted(SOLVERS))
+def test_solvers_reach_the_constrained_minimum(name, reference):
+    problem = StartedRosenbrock(shift=jnp.asarray(0.0), start=jnp.asarray(GUESS))
+    np.testing.assert_array_equal(np.asarray(problem.initial_z()), np.asarray(Rosenbrock(shift=0.0).initial_z()))
+    state = SOLVES[name](problem)
+    assert state.status == OptimiserStatus.converged, int(state.status)
+    # The constrained optimum is a regular KKT point: every solver reaches it to its
+    # tolerances (1e-10 scaled violation), 1e-6 in z being far above that and far below
+    # the distance to any other point satisfying the constraints.
+    z = state.best.z if name != "levenberg_marquardt" else state.inner.z
+    np.testing.assert_allclose(np.asarray(z), reference, atol=1e-6)
+
+
 @pytest.mark.parametrize("name", sorted(SOLVERS))
 def test_the_minimum_does_not_follow_a_rounding_level_change_of_the_guess(name, reference):
     # Another CPU's rounding, as a relative 1e-12 on the guess (each component in turn,
     # both signs): each solver still converges, to within the 1e-6 asserted above of the
     # unperturbed answer (a converged answer moves by about the solver's tolerance).
-    solve = jax.jit(lambda p: solve_optimisation(p, BestSoFar(SOLVERS[name]), 2000))
-    z0 = np.asarray([-0.5, 0.8])
+    solve = SOLVES[name]
+    z0 = GUESS
 
     def run(change):
         start = z0.copy()
@@ -131,6 +138,30 @@ def test_a_solver_sees_only_the_interface():
     # A second step with new numbers in the problem and the state does not recompile.
     state, _ = step(eqx.tree_at(lambda p: p.shift, problem, jnp.asarray(1e-3)), solver, state)
     assert len(calls) == traced
+
+
+def test_a_non_finite_step_of_the_lbfgs_augmented_lagrangian_stops_with_the_best_iterate():
+    """A NaN iterate (a failed flight) under the driver's compiled step, as
+    tests/optimise/test_optimise.py checks it on the glide: the L-BFGS augmented
+    Lagrangian stops with status non_finite, keeps its last finite best iterate, and stays
+    stopped."""
+    from edla_jax.optimise.solvers import driver
+
+    problem = Rosenbrock(shift=jnp.asarray(0.0))
+    solver = BestSoFar(SOLVERS["lbfgs"])
+    step = driver._step_jit
+    state = solver.init(problem)
+    for _ in range(3):
+        state, _ = step(problem, solver, state)
+    assert state.status == OptimiserStatus.running
+    finite_best = np.asarray(state.best.z)
+    state = eqx.tree_at(lambda s: s.inner.z, state, jnp.full_like(state.z, jnp.nan))
+    state, _ = step(problem, solver, state)
+    assert state.status == OptimiserStatus.non_finite
+    assert np.all(np.isfinite(np.asarray(state.best.z)))
+    np.testing.assert_array_equal(np.asarray(state.best.z), finite_best)
+    again, _ = step(problem, solver, state)
+    assert int(again.iteration) == int(state.iteration)
 
 
 def test_best_so_far_returns_the_best_iterate_after_a_failure():
