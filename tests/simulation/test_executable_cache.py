@@ -191,17 +191,17 @@ def test_a_later_process_loads_the_program_and_its_result_structure_without_trac
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def test_a_repeated_simulate_command_loads_its_flight_and_writes_the_same_files(tmp_path):
-    """The command line end to end: the first ``edla-jax simulate`` keeps its compiled
-    flight, the second loads it (the file is read, not rewritten) and writes the same
-    trajectory and summary (its wall time aside). The second never imports diffrax (it
-    traces nothing), and neither imports the guidance or dispersion layers (the config
-    flies open loop); the modules imported are read from ``-X importtime``."""
+@pytest.fixture(scope="module")
+def repeated_simulate(tmp_path_factory):
+    """``edla-jax simulate`` of the shipped Apollo 10 config run twice in fresh processes
+    with the executables kept: the folder, each run's summary and the modules each
+    imported (read from ``-X importtime``), and the kept file's modification time after
+    the first run and after the second."""
     import json
     import re
 
+    tmp_path = tmp_path_factory.mktemp("repeated_simulate")
     imported: list[set[str]] = []
-
     env = {k: v for k, v in os.environ.items() if k != "EDLA_JAX_KEEP_EXECUTABLES"}
     env.update(EDLA_JAX_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=str(ROOT))
 
@@ -212,15 +212,28 @@ def test_a_repeated_simulate_command_loads_its_flight_and_writes_the_same_files(
                               timeout=600, env=env, cwd=tmp_path)
         assert done.returncode == 0, done.stderr[-2000:]
         imported.append(set(re.findall(r"^import time:.*\|\s*(\S+)$", done.stderr, flags=re.MULTILINE)))
-        summary = json.loads((tmp_path / out / "summary.json").read_text())
-        summary.pop("wall_time_s")
-        return summary
+        return json.loads((tmp_path / out / "summary.json").read_text())
 
     first = simulate("first")
-    (kept,) = (tmp_path / "cache" / "edla_executables").glob("simulate-*.bin")
-    stamp = kept.stat().st_mtime_ns
+    kept = list((tmp_path / "cache" / "edla_executables").glob("simulate-*.bin"))
+    stamps = [kept[0].stat().st_mtime_ns] if len(kept) == 1 else []
     second = simulate("second")
-    assert kept.stat().st_mtime_ns == stamp
+    if len(kept) == 1:
+        stamps.append(kept[0].stat().st_mtime_ns)
+    return tmp_path, (first, second), imported, kept, stamps
+
+
+def test_a_repeated_simulate_command_loads_its_flight_and_writes_the_same_files(repeated_simulate):
+    """The command line end to end: the first ``edla-jax simulate`` keeps its compiled
+    flight, the second loads it (the file is read, not rewritten) and writes the same
+    trajectory and summary (its wall time aside). The second never imports diffrax (it
+    traces nothing), and neither imports the guidance or dispersion layers (the config
+    flies open loop); the modules imported are read from ``-X importtime``."""
+    tmp_path, summaries, imported, kept, stamps = repeated_simulate
+    assert len(kept) == 1
+    assert stamps[1] == stamps[0]
+    assert all("wall_time_s" in summary for summary in summaries)
+    first, second = ({k: v for k, v in summary.items() if k != "wall_time_s"} for summary in summaries)
     assert second == first
     assert (tmp_path / "second" / "trajectory.csv").read_bytes() == (tmp_path / "first" / "trajectory.csv").read_bytes()
     # diffrax's own import runs inside the lazy module's first attribute access, where
@@ -230,3 +243,23 @@ def test_a_repeated_simulate_command_loads_its_flight_and_writes_the_same_files(
     assert "edla_jax.simulation.adaptive" in imported[1]
     for modules in imported:
         assert not {"edla_jax.guidance", "edla_jax.dispersion", "edla_jax.optimise"} & modules
+
+
+def test_apollo10_reproduces_the_results_before_the_library_redesign(repeated_simulate):
+    """The shipped Apollo 10 config gives the numbers the code gave before the layers
+    were reorganised (tests/data/baseline_results.json): to 1e-9 relative (the adaptive
+    solver's path is the same; only the order of a few floating-point operations in the
+    peak refinement changed). Checked on the command line's first flight above (the
+    command writes what :func:`edla_jax.jobs.run_simulate` returns: the summary, and the
+    arrays in ``trajectory.npz``), which spares a flight of its own."""
+    import json
+
+    tmp_path, (got, _), _, _, _ = repeated_simulate
+    want = json.loads((ROOT / "tests" / "data" / "baseline_results.json").read_text())["simulate_apollo10"]
+    arrays = np.load(tmp_path / "first" / "trajectory.npz")
+    assert got["status"] == want["status"]
+    for key in ("t_final_s", "peak_heat_rate_W_m2", "heat_load_J_m2", "peak_load_factor_g", "peak_dynamic_pressure_Pa",
+                "downrange_m"):
+        assert got[key] == pytest.approx(want[key], rel=1e-9), key
+    for key, value in want["final"].items():  # the state under the trajectory.npz names
+        assert arrays[key][-1] == pytest.approx(value, rel=1e-9, abs=1e-9), key

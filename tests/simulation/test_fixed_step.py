@@ -97,10 +97,15 @@ def apollo_nominal():
     return problem, ref
 
 
+# The module's fixed-step flights with a constant step: one program per step and state
+# form (both static), so the Cartesian 1 s flight serves two tests.
+_fixed_step = eqx.filter_jit(simulate_fixed_step)
+
+
 @pytest.mark.parametrize("form", ["cartesian", "spherical"])
 def test_both_state_forms_land_where_a_tight_simulate_does(apollo_nominal, form):
     problem, ref = apollo_nominal
-    r = eqx.filter_jit(lambda q: simulate_fixed_step(q, 1.0, state_form=form))(problem)
+    r = _fixed_step(problem, 1.0, state_form=form)
     assert int(r.status) == int(ref.status)
     a, b = np.asarray(r.final_state), np.asarray(ref.final_state)
     radius = float(problem.planet.radius_m)
@@ -118,13 +123,15 @@ def test_a_traced_step_flies_what_a_static_step_flies(apollo_nominal):
     selection's one program serves every candidate) flies what the step as a constant
     does: the same step count and end time, and the same landing and peaks to rounding.
     The two programs are compiled apart (XLA may fold and contract the step's arithmetic
-    differently: ulps per operation, grown over the 130 steps of the flight to ~1e-13
-    relative); a wrong step or step count would be off by the integrator's own error at
-    4 s, tens of metres."""
+    differently: ulps per operation, which the 510 steps of the flight could grow to
+    ~1e-12 relative); a wrong step or step count would be off by the difference of the
+    integrator's errors at the two steps, a tenth of a metre in the landing (near 1e-8 of the
+    longitude, hundreds of times the bound). The constant step is the 1 s of the Cartesian flight
+    above, whose program this test shares."""
     problem, _ = apollo_nominal
-    static = eqx.filter_jit(lambda q: simulate_fixed_step(q, 4.0))(problem)
-    traced = eqx.filter_jit(lambda q, dts: jax.vmap(lambda dt: simulate_fixed_step(q, dt))(dts))(
-        problem, jnp.asarray([2.0, 4.0]))
+    static = _fixed_step(problem, 1.0, state_form="cartesian")
+    traced = eqx.filter_jit(lambda q, dts: jax.vmap(lambda dt: simulate_fixed_step(q, dt, state_form="cartesian"))(dts))(
+        problem, jnp.asarray([2.0, 1.0]))
     assert int(traced.status[1]) == int(static.status)
     assert float(traced.t_final_s[1]) == pytest.approx(float(static.t_final_s), rel=1e-12)
     np.testing.assert_allclose(np.asarray(traced.final_state)[1], np.asarray(static.final_state), rtol=1e-11, atol=0.0)

@@ -109,10 +109,6 @@ def _outputs_and_status(theta, problem):
     return outputs, traj.status
 
 
-def _outputs(theta, problem):
-    return _outputs_and_status(theta, problem)[0]
-
-
 # The speed-ended case differentiates the same event machinery through another event
 # function; its reverse-mode program alone takes a minute to trace and compile on two
 # cores, so it runs under -m slow.
@@ -120,9 +116,20 @@ def _outputs(theta, problem):
 def case(request):
     problem = capsule(request.param)
     theta0 = jnp.zeros(len(PARAMETERS))
-    # One compiled forward flight gives the status, the values and the differences.
-    forward = jax.jit(_outputs_and_status)
-    values, status = forward(theta0, problem)
+    # One compiled program, the forward flight and its reverse pass (the cotangent an
+    # argument), gives the status, the values, the Jacobian row by row and the
+    # differences: a second program for the forward flight alone would cost a trace and
+    # compile of its own, where running the reverse pass beside each difference's flight
+    # costs milliseconds. Row by row is cheaper to trace and compile than jacrev's pass
+    # vmapped over the cotangents.
+    def flight_and_row(theta, prob, cotangent):
+        values, pullback, status = jax.vjp(lambda t: _outputs_and_status(t, prob), theta, has_aux=True)
+        return values, status, pullback(cotangent)[0]
+
+    program = jax.jit(flight_and_row)
+    eye_out = np.eye(len(OUTPUT_NAMES))
+    no_cotangent = jnp.zeros(len(OUTPUT_NAMES))
+    values, status, _ = program(theta0, problem, no_cotangent)
     status = int(status)
     # Steps: 1e-5 rad for angles, 1e-5 of the value for the others. Smaller steps let
     # the adaptive solver's noise (~rtol / step) dominate; larger ones the O(step^2)
@@ -131,14 +138,10 @@ def case(request):
     angles = {"gamma0", "psi0", "bank_node_0", "bank_node_1"}
     sizes = {name: abs(float(_value(problem, name))) for name in PARAMETERS}
     steps = np.array([1e-5 if name in angles else 1e-5 * (sizes[name] or 1e3) for name in PARAMETERS])
-    # The Jacobian row by row: one compiled reverse pass, its cotangent an argument, is
-    # cheaper to trace and compile than jacrev's pass vmapped over the cotangents.
-    row = jax.jit(lambda theta, prob, cotangent: jax.vjp(lambda t: _outputs(t, prob), theta)[1](cotangent)[0])
-    eye_out = np.eye(len(OUTPUT_NAMES))
-    jac = np.stack([row(theta0, problem, jnp.asarray(eye_out[i])) for i in range(len(OUTPUT_NAMES))])
+    jac = np.stack([program(theta0, problem, jnp.asarray(eye_out[i]))[2] for i in range(len(OUTPUT_NAMES))])
     eye = np.eye(len(PARAMETERS))
-    plus = np.stack([forward(jnp.asarray(steps[k] * eye[k]), problem)[0] for k in range(len(steps))])
-    minus = np.stack([forward(jnp.asarray(-steps[k] * eye[k]), problem)[0] for k in range(len(steps))])
+    plus = np.stack([program(jnp.asarray(steps[k] * eye[k]), problem, no_cotangent)[0] for k in range(len(steps))])
+    minus = np.stack([program(jnp.asarray(-steps[k] * eye[k]), problem, no_cotangent)[0] for k in range(len(steps))])
     fd = ((plus - minus) / (2.0 * steps[:, None])).T  # (outputs, parameters)
     return request.param, status, np.asarray(jac), np.asarray(fd), np.asarray(values)
 

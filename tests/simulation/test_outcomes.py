@@ -25,6 +25,11 @@ DEG = math.pi / 180.0
 V_ENTRY = 7500.0
 
 
+# One program for the module's adaptive flights without ``throw``: the ballistic flight and
+# the traced non-finite one of the throw test have the same structure, so they share it.
+_jitted_simulate = jax.jit(simulate)
+
+
 @pytest.fixture(scope="module")
 def ballistic():
     """Allen–Eggers' exact limit (flat planet, no gravity, no lift, exponential air):
@@ -32,7 +37,7 @@ def ballistic():
     v_E e^(-1/6), whatever the flight-path angle."""
     problem = nm.ballistic_problem(V_ENTRY, -30.0 * DEG, 100.0, altitude_entry_m=200e3, dynamics="flat", gravity=False,
                                    final_speed_mps=500.0, save_dt_s=0.5, max_time_s=600.0)
-    return problem, simulate(problem)  # compiled by simulate itself, and kept for the tests below
+    return problem, _jitted_simulate(problem)
 
 
 def _speed_at(traj: Trajectory, t: float) -> float:
@@ -93,6 +98,6 @@ def test_throw_raises_on_a_failed_flight_and_only_then(ballistic):
     # A concrete NaN mass is refused before tracing; a traced one is a status, or raises.
     with pytest.raises(ValueError, match="not finite"):
         simulate(broken)
-    assert jax.jit(simulate)(broken).status == TrajectoryStatus.non_finite
+    assert _jitted_simulate(broken).status == TrajectoryStatus.non_finite
     with pytest.raises(Exception, match="non_finite"):
         jax.block_until_ready(thrown(broken))

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from edla_jax.models import ConstantAero, Exponential, NoHeating, SuttonGraves, Vehicle, planet_preset
+from edla_jax.models import ConstantAero, Exponential, SuttonGraves, Vehicle, planet_preset
 from edla_jax.simulation import (
     DeployWindow,
     EntryProblem,
@@ -38,6 +38,10 @@ AIR = Exponential(rho0_kg_m3=1.225, scale_height_m=7200.0, temperature_K=250.0)
 GROUND_M = 1300.0
 H0_M = 40_000.0
 JETTISON_KG = 6.0
+# Long enough for the slowest descent of the module's phased flights, the parachute's
+# from 12 km (about 1,600 s): every phased flight of the default tests has one structure
+# (this limit sizes the save grid), so they share one compiled program.
+MAX_TIME_S = 2000.0
 
 
 def _capsule(mass_kg=46.0, cd=1.0):
@@ -65,7 +69,7 @@ def _flight(deploy_mach=1.4, gamma_deg=-25.0, rtol=1e-10, main_altitude_m=3000.0
         Parachute(0.30, opens=1, released=2, inflation_time_s=0.5, window=DeployWindow(1.1, 1.6), name="drogue"),
         Parachute(42.0, opens=2, inflation_time_s=3.0, name="main"),
     )
-    return PhasedProblem(_entry(gamma_deg, rtol), phases, chutes)
+    return PhasedProblem(_entry(gamma_deg, rtol, max_time_s=MAX_TIME_S), phases, chutes)
 
 
 @pytest.fixture(scope="module")
@@ -114,20 +118,48 @@ def test_first_phase_ends_where_a_single_phase_flight_stops_on_the_same_event(fl
     assert float(flight.phase_start_s[1]) == pytest.approx(float(alone.t_final_s), abs=1e-6)
 
 
-@pytest.mark.parametrize("altitude_m", [9000.0, 6000.0, 3000.0])
-def test_parachute_descends_at_terminal_velocity(altitude_m):
-    """Under a parachute the sink speed is sqrt(2 m g / (rho C_D S)). The quasi-steady
-    lag behind it, v_t^2 / (4 g H) = 4e-4 at 11 m/s, is far inside the 0.5 %."""
+def _terminal_problem() -> PhasedProblem:
+    """A 50 kg body with no drag of its own, from 12 km at 60 m/s and 80 deg down to 1 km,
+    under a 40 m^2 parachute that opens at once and inflates in 2 s. It is flown in the
+    structure of :func:`_flight`, so the module's program serves it: its first phase's
+    trigger (below Mach 10, from Mach 0.2) is already past at the start, that phase's
+    parachute stays to the ground, and the second phase's trigger altitude lies below
+    the ground, so that phase never begins."""
     state = jnp.array([12_000.0, 0.0, 0.0, 60.0, math.radians(-80.0), math.radians(90.0), 50.0])
+    body = Vehicle(50.0, 1.0, ConstantAero(0.0, 0.0), SuttonGraves(k=1.7415e-4, nose_radius_m=0.23))
     entry = EntryProblem(
-        planet=EARTH, atmosphere=AIR, vehicle=Vehicle(50.0, 1.0, ConstantAero(0.0, 0.0), NoHeating()),
-        controls=constant_controls(), initial_state=state, termination=Termination(altitude_m=1000.0, max_time_s=2000.0),
-        settings=SolverSettings(dynamics="nonrotating", rtol=1e-9, atol=1e-9, save_dt_s=1.0),
+        planet=EARTH, atmosphere=AIR, vehicle=body, controls=constant_controls(0.0, 0.0), initial_state=state,
+        termination=Termination(altitude_m=1000.0, max_time_s=MAX_TIME_S),
+        settings=SolverSettings(dynamics="nonrotating", rtol=1e-10, atol=1e-10, save_dt_s=2.0),
     )
+    phases = (
+        Phase(Trigger("mach", 10.0), body, name="drogue"),
+        Phase(Trigger("altitude", 500.0, delay_s=2.0), body, jettison_kg=JETTISON_KG, name="main"),
+    )
+    chutes = (
+        Parachute(40.0, opens=1, released=2, inflation_time_s=2.0, name="drogue"),
+        Parachute(42.0, opens=2, inflation_time_s=3.0, name="main"),
+    )
+    return PhasedProblem(entry, phases, chutes)
+
+
+@pytest.fixture(scope="module")
+def terminal_flight(fly):
+    # The three altitudes share one flight.
+    flight = fly(_terminal_problem())
+    assert int(flight.status) == TrajectoryStatus.altitude_reached and int(flight.final_phase) == 1
+    assert float(flight.phase_start_s[1]) == 0.0
+    return flight
+
+
+@pytest.mark.parametrize("altitude_m", [9000.0, 6000.0, 3000.0])
+def test_parachute_descends_at_terminal_velocity(terminal_flight, altitude_m):
+    """Under a parachute the sink speed is sqrt(2 m g / (rho C_D S)). The quasi-steady
+    lag behind it, v_t^2 / (4 g H) = 4e-4 at 11 m/s, is far inside the 0.5 %. (The 2 s
+    save grid spaces the points 10-20 m apart in altitude, where the speed changes by
+    about 0.1 %: the linear interpolation between them is off by less than 1e-6.)"""
+    flight = terminal_flight
     drag_area = 40.0
-    problem = PhasedProblem(entry, (Phase(Trigger("time", 0.0), entry.vehicle, name="chute"),),
-                            (Parachute(drag_area, opens=1, inflation_time_s=2.0),))
-    flight = _terminal_flight(problem)
     valid = np.asarray(flight.valid)
     h = np.asarray(flight.state[valid, 0])
     v = np.asarray(flight.state[valid, 3])
@@ -135,16 +167,6 @@ def test_parachute_descends_at_terminal_velocity(altitude_m):
     rho = float(AIR(altitude_m).density_kg_m3)
     g = float(EARTH.gravity_mps2(EARTH.radius_m + altitude_m))
     assert speed == pytest.approx(math.sqrt(2.0 * 50.0 * g / (rho * drag_area)), rel=5e-3)
-
-
-_terminal = {}
-
-
-def _terminal_flight(problem):
-    # The three altitudes share one flight.
-    if "flight" not in _terminal:
-        _terminal["flight"] = eqx.filter_jit(simulate_phases)(problem)
-    return _terminal["flight"]
 
 
 def _landing_downrange_m(problem: PhasedProblem) -> jax.Array:
@@ -189,6 +211,18 @@ def test_a_trigger_already_past_fires_at_once_and_an_early_landing_ends_the_flig
     assert int(low.status) == TrajectoryStatus.altitude_reached
     assert int(low.final_phase) == 1 and math.isnan(float(low.phase_start_s[2]))
     assert float(low.final_state[6]) == 46.0  # nothing jettisoned
+
+
+def test_a_time_trigger_counts_from_the_start_of_the_phase_before_it():
+    """A time trigger, which the module's flights (on Mach and altitude triggers) do not
+    fly: its event function is positive before ``value`` seconds into the phase it is
+    watched in, zero at them and negative past them (a rising quantity)."""
+    trigger = Trigger("time", 5.0)
+    assert trigger.rising
+    problem = _entry()
+    margins = [float(trigger.margin(jnp.asarray(t), problem.initial_state, jnp.asarray(100.0), problem))
+               for t in (103.0, 105.0, 108.0)]
+    assert margins == [2.0, 0.0, -3.0]
 
 
 def test_parachute_and_trigger_arguments_are_checked():

@@ -476,21 +476,6 @@ def test_skip_altitude_default_and_powered_flight():
     np.testing.assert_allclose(float(build_problem(_with(initial=initial)).initial_state[0]), 100e3, rtol=1e-15)
 
 
-def test_apollo10_reproduces_the_results_before_the_library_redesign():
-    """The shipped Apollo 10 config gives the numbers the code gave before the layers
-    were reorganised (tests/data/baseline_results.json): to 1e-9 relative (the adaptive
-    solver's path is the same; only the order of a few floating-point operations in the
-    peak refinement changed)."""
-    import json
-
-    want = json.loads((CONFIGS.parent / "tests" / "data" / "baseline_results.json").read_text())["simulate_apollo10"]
-    from edla_jax.jobs import run_simulate
-
-    run = run_simulate(load_config(CONFIGS / "apollo10.toml"))
-    got = run.summary
-    assert got["status"] == want["status"]
-    for key in ("t_final_s", "peak_heat_rate_W_m2", "heat_load_J_m2", "peak_load_factor_g", "peak_dynamic_pressure_Pa",
-                "downrange_m"):
-        assert got[key] == pytest.approx(want[key], rel=1e-9), key
-    for key, value in want["final"].items():  # the state under the trajectory.npz names
-        assert run.arrays[key][-1] == pytest.approx(value, rel=1e-9, abs=1e-9), key
+# The shipped Apollo 10 config's reproduction of the numbers before the library redesign
+# (tests/data/baseline_results.json) is checked in test_executable_cache.py, on the flight
+# of the command line that test runs anyway.
