@@ -35,23 +35,35 @@ def _distance_m(a, b, radius_m):
     return float(radius_m * great_circle_angle_rad(a[LAT], a[LON], b[LAT], b[LON]))
 
 
+#: The adaptive reference flights, compiled once: the tests give it problems of one
+#: structure (an energy bank schedule of two nodes, the same settings).
+simulate_adaptive = jax.jit(simulate)
+
+
+def _energy_schedule(problem, target, start_rad, end_rad):
+    """A bank linear in specific energy from the entry to the target's energy."""
+    e0, ef = specific_energy_J_kg(problem.initial_state, problem.planet), target.energy_J_kg(problem.planet)
+    return Schedule([start_rad, end_rad], start=e0, end=ef, lower_rad=-math.pi, upper_rad=math.pi, independent="energy")
+
+
 def test_the_predictor_lands_where_the_adaptive_solver_does(apollo, apollo_target):
     """The energy-linear bank profile flown by the predictor (RK4, 2 s and 8 s) and by
     :func:`simulate` (the same profile as an energy schedule, rtol 1e-10)."""
     model = G.onboard_model(apollo)
     state = apollo.initial_state
-    e0, ef = specific_energy_J_kg(state, apollo.planet), apollo_target.energy_J_kg(apollo.planet)
     s0, sf = math.radians(60.0), math.radians(40.0)
-    bank = Schedule([s0, sf], start=e0, end=ef, lower_rad=-math.pi, upper_rad=math.pi, independent="energy")
+    bank = _energy_schedule(apollo, apollo_target, s0, sf)
     reference = eqx.tree_at(lambda p: (p.controls, p.termination, p.settings), apollo,
                             (ControlSchedules(apollo.controls.alpha, bank),
                              Termination(apollo_target.altitude_m, apollo_target.speed_mps, max_time_s=2000.0),
                              SolverSettings(rtol=1e-10, atol=1e-10)))
-    exact = jax.jit(simulate)(reference).final_state
-    profile = G.EnergyBankProfile(model.alpha, s0, sf, e0, ef, jnp.asarray(1.0))
+    exact = simulate_adaptive(reference).final_state
+    profile = G.EnergyBankProfile(model.alpha, s0, sf, bank.start, bank.end, jnp.asarray(1.0))
+    # The step is an argument of the one compiled prediction (it enters only as a number).
+    predict = jax.jit(lambda dt: G.predict_final_state(model, 0.0, state, profile, apollo_target, dt, 2000))
     errors = []
     for dt in (8.0, 2.0):
-        final, reached = G.predict_final_state(model, 0.0, state, profile, apollo_target, dt, 2000)
+        final, reached = predict(jnp.asarray(dt))
         assert bool(reached)
         errors.append(_distance_m(final, exact, apollo.planet.radius_m))
     # RK4's O(dt^4) error is far below the end interpolation's, O(dt^2) (linear in the
@@ -63,9 +75,12 @@ def test_the_predictor_lands_where_the_adaptive_solver_does(apollo, apollo_targe
 def test_a_constant_command_flies_the_open_loop_flight(apollo, apollo_target):
     bank = math.radians(60.0)
     limits = G.BankLimits(max_rate_rad_s=1e3, max_acceleration_rad_s2=1e6)
+    # A constant bank as an energy schedule of two equal nodes: the adaptive program of
+    # the predictor's test.
     open_loop = eqx.tree_at(lambda p: (p.controls, p.settings), apollo,
-                            (ControlSchedules(apollo.controls.alpha, Schedule(bank)), SolverSettings(rtol=1e-10, atol=1e-10)))
-    exact = jax.jit(simulate)(open_loop)
+                            (ControlSchedules(apollo.controls.alpha, _energy_schedule(apollo, apollo_target, bank, bank)),
+                             SolverSettings(rtol=1e-10, atol=1e-10)))
+    exact = simulate_adaptive(open_loop)
     law = ConstantLaw(apollo_target, jnp.asarray(bank))
     flight = jax.jit(lambda p, l: G.simulate_guided(p, l, limits=limits, history=True))(open_loop, law)
     assert int(flight.status) == int(exact.status)

@@ -43,6 +43,50 @@ def central_difference(f, x, step):
     return (f(x + step) - f(x - step)) / (2 * step)
 
 
+# The tables are evaluated through compiled programs shared by the tests, with the query
+# points padded to a multiple of BATCH: one program per table shape and interpolation.
+# Called eagerly, every operation of the interpolation (interpax's PCHIP above all)
+# compiles again for each new query shape, and that compiling is what such a test costs.
+BATCH = 256
+
+
+@eqx.filter_jit
+def _coefficients(model, alpha_rad, mach):
+    return jnp.stack(model(alpha_rad, mach), axis=-1)
+
+
+@eqx.filter_jit
+def _slopes(model, alpha_rad, mach):
+    # Reverse mode, as jax.grad: d(CL, CD)/d(alpha_rad, Mach), shape (q, 2, 2).
+    jacobian = jax.jacrev(lambda a, m: jnp.stack(model(a, m)), argnums=(0, 1))
+    return jnp.stack(jax.vmap(jacobian)(alpha_rad, mach), axis=-1)
+
+
+def _batched(program, model, alpha_rad, mach):
+    alpha_rad, mach = np.broadcast_arrays(np.asarray(alpha_rad, dtype=float), np.asarray(mach, dtype=float))
+    shape, a, m = alpha_rad.shape, alpha_rad.ravel(), mach.ravel()
+    size = -(-a.size // BATCH) * BATCH
+    out = program(model, *(jnp.asarray(np.concatenate([x, np.full(size - x.size, x[0])])) for x in (a, m)))
+    return np.asarray(out)[: a.size].reshape(shape + out.shape[1:])
+
+
+def coefficients(model, alpha_rad, mach):
+    """``model(alpha_rad, mach)`` as NumPy arrays (CL, CD), by the shared program."""
+    both = _batched(_coefficients, model, alpha_rad, mach)
+    return both[..., 0], both[..., 1]
+
+
+def slopes(model, alpha_rad, mach):
+    """``[..., k, j]``: d(CL, CD)[k] / d(alpha_rad, Mach)[j], by the shared program."""
+    return _batched(_slopes, model, alpha_rad, mach)
+
+
+@eqx.filter_jit
+def data_gradient(model, alpha_rad, mach, weights):
+    """The gradient with respect to the model's arrays of ``weights @ (CL, CD)`` at a point."""
+    return eqx.filter_grad(lambda m: jnp.dot(weights, jnp.stack(m(alpha_rad, mach))))(model)
+
+
 # ---------------------------------------------------------------- constant / polynomial
 
 
@@ -78,7 +122,7 @@ def test_polynomial_reproduces_shuttle():
 def test_table_reproduces_nodes():
     aero = random_table()
     a, m = np.meshgrid(ALPHA_NODES, MACH_NODES, indexing="ij")
-    cl, cd = aero(a * DEG, m)
+    cl, cd = coefficients(aero, a * DEG, m)
     np.testing.assert_allclose(cl, aero.lift, rtol=0, atol=1e-13)
     np.testing.assert_allclose(cd, aero.drag, rtol=0, atol=1e-13)
 
@@ -86,7 +130,7 @@ def test_table_reproduces_nodes():
 def test_stardust_1d_reproduces_nodes_and_ignores_alpha():
     aero = stardust()
     for alpha in (0.0, 0.3, -1.0):
-        cl, cd = aero(alpha, STARDUST_MACH)
+        cl, cd = coefficients(aero, alpha, STARDUST_MACH)
         np.testing.assert_allclose(cd, STARDUST_CD, rtol=0, atol=1e-14)
         np.testing.assert_array_equal(cl, 0.0)
 
@@ -104,7 +148,7 @@ def test_table_exact_for_biquadratic():
     rng = np.random.default_rng(1)
     aq = rng.uniform(ALPHA_NODES[0], ALPHA_NODES[-1], 200)
     mq = rng.uniform(MACH_NODES[0], MACH_NODES[-1], 200)
-    cl, cd = aero(aq * DEG, mq)
+    cl, cd = coefficients(aero, aq * DEG, mq)
     np.testing.assert_allclose(cl, f(aq, mq), rtol=0, atol=1e-11)
     np.testing.assert_allclose(cd, 2 * f(aq, mq), rtol=0, atol=1e-11)
 
@@ -122,14 +166,14 @@ def test_table_cubic_in_mach_within_bound():
     e[0] = h[0] * (h[0] + h[1])
     e[-1] = h[-1] * (h[-1] + h[-2])
     aero = TableAero([0.0], x, x[None, :] ** 3, x[None, :] ** 3, interpolation="hermite")
+    mq = np.stack([np.linspace(x[i], x[i + 1], 41) for i in range(x.size - 1)])
+    _, cd = coefficients(aero, 0.0, mq)
     for i in range(x.size - 1):
-        mq = np.linspace(x[i], x[i + 1], 41)
         bound = 4.0 / 27.0 * h[i] * (e[i] + e[i + 1])
-        _, cd = aero(0.0, mq)
-        err = np.abs(np.asarray(cd) - mq**3)
+        err = np.abs(cd[i] - mq[i] ** 3)
         assert np.all(err <= bound * (1 + 1e-12) + 1e-9), (i, err.max(), bound)
     # And the error is not zero (the test would be vacuous otherwise).
-    _, cd = aero(0.0, 0.5 * (x[3] + x[4]))
+    _, cd = coefficients(aero, 0.0, 0.5 * (x[3] + x[4]))
     assert abs(float(cd) - (0.5 * (x[3] + x[4])) ** 3) > 1e-6
 
 
@@ -137,20 +181,19 @@ def test_table_holds_edge_values_outside():
     aero = random_table()
     lo_a, hi_a = ALPHA_NODES[0] - 10, ALPHA_NODES[-1] + 10
     lo_m, hi_m = MACH_NODES[0] - 0.4, MACH_NODES[-1] + 30
-    cl, cd = aero(jnp.array([lo_a, hi_a, lo_a, hi_a]) * DEG, jnp.array([lo_m, lo_m, hi_m, hi_m]))
+    cl, cd = coefficients(aero, np.array([lo_a, hi_a, lo_a, hi_a]) * DEG, np.array([lo_m, lo_m, hi_m, hi_m]))
     np.testing.assert_allclose(cl, aero.lift[[0, -1, 0, -1], [0, 0, -1, -1]], atol=1e-14)
     np.testing.assert_allclose(cd, aero.drag[[0, -1, 0, -1], [0, 0, -1, -1]], atol=1e-14)
     # Held in one variable, interpolated in the other.
     m_mid = 4.2
-    cl_out, _ = aero(hi_a * DEG, m_mid)
-    cl_edge, _ = aero(ALPHA_NODES[-1] * DEG, m_mid)
+    (cl_out, cl_edge), _ = coefficients(aero, np.array([hi_a, ALPHA_NODES[-1]]) * DEG, m_mid)
     np.testing.assert_allclose(cl_out, cl_edge, atol=1e-14)
     # Stardust outside its Mach range.
-    _, cd = stardust()(0.0, jnp.array([1.0, 5.0, 50.0, 80.0]))
+    _, cd = coefficients(stardust(), 0.0, np.array([1.0, 5.0, 50.0, 80.0]))
     np.testing.assert_allclose(cd, [1.515, 1.515, 1.464, 1.464], atol=1e-14)
     # Zero slope outside.
-    g = jax.grad(lambda m: stardust()(0.0, m)[1])
-    assert float(g(50.0)) == 0.0 and float(g(5.0)) == 0.0
+    dcd_dm = slopes(stardust(), 0.0, np.array([50.0, 5.0]))[:, 1, 1]
+    assert dcd_dm[0] == 0.0 and dcd_dm[1] == 0.0
 
 
 # ---------------------------------------------------------------- table: smoothness
@@ -161,23 +204,23 @@ def test_table_is_c1_across_breakpoints():
     # interpolant is only piecewise cubic (the slope changes at rate f'' ~ O(1), so
     # over 2e-8 it moves by ~1e-8: tolerance 1e-6 of the slope scale).
     aero = stardust()
-    dcd = jax.grad(lambda m: aero(0.0, m)[1])
-    eps = 1e-8
+    eps, d = 1e-8, 1e-5
     scale = np.max(np.abs(np.diff(STARDUST_CD) / np.diff(STARDUST_MACH)))
-    for xi in STARDUST_MACH[1:-1]:
-        left, right = float(dcd(xi - eps)), float(dcd(xi + eps))
+    interior = STARDUST_MACH[1:-1]
+    dcd = slopes(aero, 0.0, np.stack([interior - eps, interior + eps]))[..., 1, 1]
+    # The same from one-sided finite differences of values alone.
+    _, f = coefficients(aero, 0.0, np.stack([interior - d, interior, interior + d]))
+    for i, xi in enumerate(interior):
+        left, right = dcd[0, i], dcd[1, i]
         assert abs(left - right) <= 1e-6 * scale, (xi, left, right)
-        # The same from one-sided finite differences of values alone.
-        d = 1e-5
-        f = lambda m: float(aero(0.0, m)[1])  # noqa: E731
-        fd_left = (f(xi) - f(xi - d)) / d
-        fd_right = (f(xi + d) - f(xi)) / d
+        fd_left = (f[1, i] - f[0, i]) / d
+        fd_right = (f[2, i] - f[1, i]) / d
         assert abs(fd_left - fd_right) <= 1e-3 * scale, (xi, fd_left, fd_right)
-    # 2-D: across alpha nodes too.
-    aero2 = random_table()
-    dcl_da = jax.grad(lambda a: aero2(a * DEG, 4.2)[0])
-    for ai in ALPHA_NODES[1:-1]:
-        left, right = float(dcl_da(ai - eps)), float(dcl_da(ai + eps))
+    # 2-D: across alpha nodes too (slopes per degree).
+    interior = ALPHA_NODES[1:-1]
+    dcl_da = DEG * slopes(random_table(), np.stack([interior - eps, interior + eps]) * DEG, 4.2)[..., 0, 0]
+    for i, ai in enumerate(interior):
+        left, right = dcl_da[0, i], dcl_da[1, i]
         assert abs(left - right) <= 1e-6 * max(1.0, abs(left)), (ai, left, right)
 
 
@@ -198,14 +241,13 @@ def test_table_is_c1_across_breakpoints():
 )
 def test_table_grad_inputs_match_finite_differences(alpha_deg, mach, step, interpolation):
     aero = random_table(interpolation=interpolation)
+    a = alpha_deg * DEG
+    exact = slopes(aero, a, mach)
     for k in (0, 1):
-        f_a = lambda a: aero(a, mach)[k]  # noqa: E731
-        f_m = lambda m: aero(alpha_deg * DEG, m)[k]  # noqa: E731
-        a = alpha_deg * DEG
-        np.testing.assert_allclose(jax.grad(f_a)(a), central_difference(f_a, a, step), rtol=1e-6, atol=1e-9)
-        np.testing.assert_allclose(
-            jax.grad(f_m)(mach), central_difference(f_m, mach, 10 * step), rtol=1e-6, atol=1e-9
-        )
+        f_a = lambda a: coefficients(aero, a, mach)[k]  # noqa: E731
+        f_m = lambda m: coefficients(aero, a, m)[k]  # noqa: E731
+        np.testing.assert_allclose(exact[k, 0], central_difference(f_a, a, step), rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(exact[k, 1], central_difference(f_m, mach, 10 * step), rtol=1e-6, atol=1e-9)
 
 
 def test_table_grad_data_matches_finite_differences():
@@ -213,11 +255,10 @@ def test_table_grad_data_matches_finite_differences():
     alpha, mach = 17.0 * DEG, 5.1
 
     def objective(model):
-        cl, cd = model(alpha, mach)
+        cl, cd = coefficients(model, alpha, mach)
         return cl + 3.0 * cd
 
-    objective = eqx.filter_jit(objective)
-    grads = eqx.filter_grad(objective)(aero)
+    grads = data_gradient(aero, jnp.asarray(alpha), jnp.asarray(mach), jnp.array([1.0, 3.0]))
     for name, step in (("lift", 1e-6), ("drag", 1e-6), ("alpha_deg", 1e-6), ("mach", 1e-6)):
         table = np.asarray(getattr(aero, name))
         fd = np.zeros_like(table)
@@ -236,19 +277,20 @@ def test_table_grad_data_matches_finite_differences():
 def test_stardust_grad_data_and_mach():
     aero = stardust()
     mach = 20.0
-    grads = eqx.filter_grad(lambda model: model(0.0, mach)[1])(aero)
+    grads = data_gradient(aero, jnp.asarray(0.0), jnp.asarray(mach), jnp.array([0.0, 1.0]))
     # A constant added to the table is added to the value (both interpolants reproduce
     # constants, PCHIP's tangents depend on differences only): the weights sum to one.
     np.testing.assert_allclose(np.sum(grads.drag), 1.0, rtol=1e-12)
-    f = lambda m: aero(0.0, m)[1]  # noqa: E731
-    np.testing.assert_allclose(jax.grad(f)(mach), central_difference(f, mach, 1e-6), rtol=1e-6)
+    f = lambda m: coefficients(aero, 0.0, m)[1]  # noqa: E731
+    np.testing.assert_allclose(slopes(aero, 0.0, mach)[1, 1], central_difference(f, mach, 1e-6), rtol=1e-6)
 
 
 def test_table_vmap_and_jit():
     aero = random_table()
     alphas = jnp.linspace(-5.0, 50.0, 17) * DEG
     machs = jnp.linspace(0.1, 30.0, 17)
-    cl_v, cd_v = jax.vmap(aero)(alphas, machs)
+    # vmap under jit: the batching rules are the same as eagerly, compiled once.
+    cl_v, cd_v = jax.jit(jax.vmap(aero))(alphas, machs)
     cl_b, cd_b = eqx.filter_jit(aero)(alphas, machs)
     scalar = eqx.filter_jit(lambda a, m: aero(a, m))
     for i in range(alphas.size):
@@ -258,7 +300,7 @@ def test_table_vmap_and_jit():
     np.testing.assert_allclose(cl_v, cl_b, rtol=1e-14, atol=1e-15)
     # vmap over a batch of models (e.g. dispersed tables).
     tables = jax.vmap(lambda s: eqx.tree_at(lambda m: m.drag, aero, aero.drag * s))(jnp.array([1.0, 1.1]))
-    _, cd = jax.vmap(lambda m: m(0.2, 3.0))(tables)
+    _, cd = jax.jit(jax.vmap(lambda m: m(0.2, 3.0)))(tables)
     np.testing.assert_allclose(cd[1], 1.1 * cd[0], rtol=1e-13)
 
 

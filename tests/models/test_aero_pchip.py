@@ -4,6 +4,7 @@ breakpoints a coefficient never leaves the range of the data around it."""
 
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -28,11 +29,32 @@ def drag_table(mach, cd, interpolation="pchip"):
     return TableAero([0.0], mach, np.zeros((1, len(mach))), np.asarray(cd)[None, :], interpolation=interpolation)
 
 
+# The tables are evaluated by one compiled program per table shape and interpolation,
+# with the query points padded to BATCH: called eagerly, every operation of the
+# interpolation compiles again for each new query shape.
+BATCH = 512
+
+
+@eqx.filter_jit
+def _coefficients(model, alpha_rad, mach):
+    return jnp.stack(model(alpha_rad, mach))
+
+
+def coefficients(model, alpha_rad, mach):
+    """``model(alpha_rad, mach)`` as NumPy arrays (CL, CD), by the shared program."""
+    alpha_rad, mach = np.broadcast_arrays(np.asarray(alpha_rad, dtype=float), np.asarray(mach, dtype=float))
+    shape, a, m = alpha_rad.shape, alpha_rad.ravel(), mach.ravel()
+    assert a.size <= BATCH
+    cl, cd = np.asarray(_coefficients(model, *(jnp.asarray(np.concatenate([x, np.full(BATCH - x.size, x[0])]))
+                                                for x in (a, m))))
+    return cl[: a.size].reshape(shape), cd[: a.size].reshape(shape)
+
+
 def test_a_one_dimensional_table_is_scipys_pchip():
     # Two implementations of the same interpolant (Fritsch-Butland tangents, SciPy's end
     # slopes): they agree to round-off.
     q = np.linspace(SATURN_MACH[0], SATURN_MACH[-1], 501)
-    _, cd = drag_table(SATURN_MACH, SATURN_CD)(0.0, q)
+    _, cd = coefficients(drag_table(SATURN_MACH, SATURN_CD), 0.0, q)
     np.testing.assert_allclose(cd, PchipInterpolator(SATURN_MACH, SATURN_CD)(q), rtol=0, atol=1e-13)
 
 
@@ -43,7 +65,7 @@ def test_a_two_dimensional_table_is_pchip_along_mach_then_alpha():
     lift, drag = rng.uniform(-1, 1, (5, 6)), rng.uniform(0.1, 2, (5, 6))
     aero = TableAero(alpha, mach, lift, drag)
     aq, mq = rng.uniform(0.0, 30.0, 50), rng.uniform(0.3, 9.0, 50)
-    cl, cd = aero(aq * DEG, mq)
+    cl, cd = coefficients(aero, aq * DEG, mq)
     for values, got in ((lift, cl), (drag, cd)):
         rows = PchipInterpolator(mach, values, axis=1)(mq)  # (n_alpha, q)
         expected = [PchipInterpolator(alpha, rows[:, k])(aq[k]) for k in range(aq.size)]
@@ -54,11 +76,11 @@ def test_the_saturn_v_drag_no_longer_dips_below_its_subsonic_values():
     # The finite-difference Hermite tangent at Mach 0.8 sees the transonic rise and the
     # cubic dips to 0.175 at Mach 0.4, below both neighbours (0.30, 0.35); PCHIP stays
     # between them and rises monotonically.
-    _, hermite = drag_table(SATURN_MACH, SATURN_CD, "hermite")(0.0, 0.4)
-    _, shape_preserving = drag_table(SATURN_MACH, SATURN_CD)(0.0, 0.4)
+    _, hermite = coefficients(drag_table(SATURN_MACH, SATURN_CD, "hermite"), 0.0, 0.4)
+    _, shape_preserving = coefficients(drag_table(SATURN_MACH, SATURN_CD), 0.0, 0.4)
     assert float(hermite) == pytest.approx(0.175, abs=1e-9)
     assert 0.30 < float(shape_preserving) < 0.35
-    _, subsonic = drag_table(SATURN_MACH, SATURN_CD)(0.0, np.linspace(0.0, 0.8, 81))
+    _, subsonic = coefficients(drag_table(SATURN_MACH, SATURN_CD), 0.0, np.linspace(0.0, 0.8, 81))
     assert np.all(np.diff(np.asarray(subsonic)) >= 0.0)
 
 
@@ -94,14 +116,16 @@ def test_pchip_is_c1_and_its_table_derivatives_are_finite_on_flat_data():
     # across every node.
     x = jnp.asarray([0.0, 1.0, 2.0, 3.0, 4.0])
     y = jnp.asarray([1.0, 1.0, 1.0, 2.0, 2.0])
-    slope = jax.grad(lambda q: pchip(x, y, q[None])[0])
-    for node in (1.0, 2.0, 3.0):
-        left, right = float(slope(node - 1e-9)), float(slope(node + 1e-9))
-        assert abs(left - right) < 1e-6
-    for q in (0.5, 1.0, 2.5, 3.0, 3.5):
-        grads = jax.grad(lambda v, q=q: pchip(x, v, jnp.asarray([q]))[0])(y)
-        assert np.all(np.isfinite(np.asarray(grads))), (q, grads)
-        np.testing.assert_allclose(float(jnp.sum(grads)), 1.0, rtol=1e-12)
+    # Each compiled once, over all its points.
+    slope = jax.jit(jax.vmap(jax.grad(lambda q: pchip(x, y, q[None])[0])))
+    data = jax.jit(jax.vmap(jax.grad(lambda v, q: pchip(x, v, q[None])[0]), in_axes=(None, 0)))
+    nodes = np.array([1.0, 2.0, 3.0])
+    left, right = np.asarray(slope(jnp.asarray(nodes - 1e-9))), np.asarray(slope(jnp.asarray(nodes + 1e-9)))
+    assert np.all(np.abs(left - right) < 1e-6), (left, right)
+    points = np.array([0.5, 1.0, 2.5, 3.0, 3.5])
+    for q, grads in zip(points, np.asarray(data(y, jnp.asarray(points)))):
+        assert np.all(np.isfinite(grads)), (q, grads)
+        np.testing.assert_allclose(np.sum(grads), 1.0, rtol=1e-12)
 
 
 def test_the_config_names_the_interpolation_and_refuses_an_unknown_one():
