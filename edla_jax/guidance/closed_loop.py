@@ -49,6 +49,7 @@ from ..simulation import (
     require_simple_environment,
     rk4_step,
 )
+from ..simulation.jit_entry import jit_when_concrete
 from .attitude import BankLimits, bank_after_rad, roll_acceleration_rad_s2
 from .lateral import bearing_rad
 from .law import AbstractGuidanceLaw, GuidanceState, SensedAcceleration
@@ -168,6 +169,16 @@ def simulate_guided(
     """
     check_initial_state(problem.initial_state, "simulate_guided: problem.initial_state")
     require_simple_environment(problem, "simulate_guided")
+    return _simulate_guided(problem, law, period_s, dt_s, limits, navigation_error, envelope_speeds_mps, history)
+
+
+# Compiled once per problem structure when called on concrete values: the loop's functions
+# are made afresh on each call, so an uncompiled call would trace and compile the loop
+# again every time.
+@jit_when_concrete
+def _simulate_guided(problem: EntryProblem, law: AbstractGuidanceLaw, period_s: float, dt_s: float,
+                     limits: BankLimits, navigation_error: Array | None, envelope_speeds_mps: Array | None,
+                     history: bool) -> GuidedFlight:
     steps_per_cycle = max(1, round(period_s / dt_s))
     dt = period_s / steps_per_cycle
     max_time = problem.termination.max_time_s
