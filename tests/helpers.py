@@ -82,3 +82,28 @@ def assert_rounding_robust(run, perturbations, quantities, tol, reference=None, 
             assert change <= limit, (f"{name} moved by {change:.3g} (> {limit:.3g}) under the input change {p!r}: "
                                      "the answer follows the rounding")
     return moved
+
+
+def assert_a_nan_iterate_stops_with_the_best(problem, solver) -> None:
+    """Three steps of ``solver`` on ``problem`` by the optimisation driver's compiled step,
+    then a NaN iterate (a failed flight makes one, as a NaN gradient step would): the run
+    stops with status non_finite, keeps its last finite best iterate, and stays stopped."""
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    from edla_jax.optimise import OptimiserStatus
+    from edla_jax.optimise.solvers import driver
+
+    step = driver._step_jit  # the driver's compiled step (shared compile)
+    state = solver.init(problem)
+    for _ in range(3):
+        state, _ = step(problem, solver, state)
+    assert state.status == OptimiserStatus.running
+    finite_best = np.asarray(state.best.z)
+    state = eqx.tree_at(lambda s: s.inner.z, state, jnp.full_like(state.z, jnp.nan))
+    state, _ = step(problem, solver, state)
+    assert state.status == OptimiserStatus.non_finite
+    assert np.all(np.isfinite(np.asarray(state.best.z)))
+    np.testing.assert_array_equal(np.asarray(state.best.z), finite_best)
+    again, _ = step(problem, solver, state)
+    assert int(again.iteration) == int(state.iteration)

@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import ROUNDING, assert_rounding_robust, perturbed
+from helpers import ROUNDING, assert_a_nan_iterate_stops_with_the_best, assert_rounding_robust, perturbed
 
 from edla_jax.cli import main
 from edla_jax.config import (
@@ -24,7 +24,6 @@ from edla_jax.config import (
     read_toml,
 )
 from edla_jax.jobs import run_optimise
-from edla_jax.optimise import OptimiserStatus
 from edla_jax.optimise.solvers import driver
 from edla_jax.simulation import simulate
 from summary_conventions import check_final, check_peaks_in_flight, check_summary
@@ -210,22 +209,7 @@ def test_a_non_finite_step_stops_with_the_best_iterate(glide_config, method):
     data["optimiser"]["method"] = method
     cfg = parse_config(data, str(GLIDE))
     prob, options = optimisation_of(cfg)
-    solver = options.solver()
-    stepj = driver._step_jit  # the driver's compiled step (shared compile)
-    state = solver.init(prob)
-    for _ in range(3):
-        state, _ = stepj(prob, solver, state)
-    assert state.status == OptimiserStatus.running
-    finite_best = np.asarray(state.best.z)
-    # A failed flight: the iterate becomes NaN (as a NaN gradient step would make it).
-    state = eqx.tree_at(lambda s: s.inner.z, state, jnp.full_like(state.z, jnp.nan))
-    state, _ = stepj(prob, solver, state)
-    assert state.status == OptimiserStatus.non_finite
-    assert np.all(np.isfinite(np.asarray(state.best.z)))
-    np.testing.assert_array_equal(np.asarray(state.best.z), finite_best)
-    # And it stays stopped.
-    again, _ = stepj(prob, solver, state)
-    assert int(again.iteration) == int(state.iteration)
+    assert_a_nan_iterate_stops_with_the_best(prob, options.solver())
 
 
 def test_driver_reports_a_failed_flight_and_returns_the_best_iterate(glide_config, monkeypatch):

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from helpers import ROUNDING, assert_rounding_robust, perturbed
+from helpers import ROUNDING, assert_a_nan_iterate_stops_with_the_best, assert_rounding_robust, perturbed
 
 from edla_jax.optimise import (
     SQP,
@@ -145,23 +145,7 @@ def test_a_non_finite_step_of_the_lbfgs_augmented_lagrangian_stops_with_the_best
     tests/optimise/test_optimise.py checks it on the glide: the L-BFGS augmented
     Lagrangian stops with status non_finite, keeps its last finite best iterate, and stays
     stopped."""
-    from edla_jax.optimise.solvers import driver
-
-    problem = Rosenbrock(shift=jnp.asarray(0.0))
-    solver = BestSoFar(SOLVERS["lbfgs"])
-    step = driver._step_jit
-    state = solver.init(problem)
-    for _ in range(3):
-        state, _ = step(problem, solver, state)
-    assert state.status == OptimiserStatus.running
-    finite_best = np.asarray(state.best.z)
-    state = eqx.tree_at(lambda s: s.inner.z, state, jnp.full_like(state.z, jnp.nan))
-    state, _ = step(problem, solver, state)
-    assert state.status == OptimiserStatus.non_finite
-    assert np.all(np.isfinite(np.asarray(state.best.z)))
-    np.testing.assert_array_equal(np.asarray(state.best.z), finite_best)
-    again, _ = step(problem, solver, state)
-    assert int(again.iteration) == int(state.iteration)
+    assert_a_nan_iterate_stops_with_the_best(Rosenbrock(shift=jnp.asarray(0.0)), BestSoFar(SOLVERS["lbfgs"]))
 
 
 def test_best_so_far_returns_the_best_iterate_after_a_failure():
