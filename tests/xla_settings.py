@@ -11,9 +11,10 @@ import os
 #: programs compute the same numbers to rounding, which tests/test_suite_compiler.py checks
 #: against XLA's default; the last bits of a vectorised elementary function can differ, so
 #: results compared bit for bit come from programs compiled under the same setting (a
-#: child process is given the run's XLA_FLAGS). The commands keep XLA's default, whose
-#: vectorised loops run the batched RK4 faster. A setting of this flag in XLA_FLAGS is left
-#: alone (``--xla_cpu_use_fusion_emitters=true`` runs the suite with XLA's default).
+#: child process is given the run's XLA_FLAGS). Of the commands, simulate and figures take
+#: the same setting; optimise, dispersion and tune keep XLA's default, whose vectorised
+#: loops run the batched RK4 faster. A setting of this flag in XLA_FLAGS is left alone
+#: (``--xla_cpu_use_fusion_emitters=true`` runs the suite with XLA's default).
 SUITE_XLA_FLAG = "--xla_cpu_use_fusion_emitters=false"
 
 

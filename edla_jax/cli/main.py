@@ -34,6 +34,26 @@ def _one_cpu_device_per_core() -> None:
     os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores}".strip()
 
 
+#: The commands that compile their flights and run each about once: compiling is what
+#: they cost. The others (optimise, dispersion, tune) run their programs many times, the
+#: optimiser's iterations and the dispersion's batched RK4, and keep XLA's default.
+COMPILE_BOUND_COMMANDS = ("simulate", "figures")
+
+
+def _elemental_emitters() -> None:
+    """XLA's CPU compiler by its elemental LLVM emitters instead of its MLIR fusion emitters
+    (``--xla_cpu_use_fusion_emitters=false``): a flight program compiles faster, and runs
+    slower where it loops over vectors (a batch of flights), so only the commands of
+    :data:`COMPILE_BOUND_COMMANDS` take it. The two paths compute the same numbers to
+    rounding (the last bits of a vectorised elementary function can differ; an adaptive
+    flight's are the same). Set before JAX's backend starts; a setting of this flag the
+    user made (``XLA_FLAGS``) is left alone."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_use_fusion_emitters" in flags:
+        return
+    os.environ["XLA_FLAGS"] = f"{flags} --xla_cpu_use_fusion_emitters=false".strip()
+
+
 #: JAX's options of its persistent cache, read from these environment variables when JAX
 #: is imported: the folder, and the smallest compile time and entry size kept. Cache
 #: even the quickest compiles: a command runs dozens of small eager operations (config
@@ -284,6 +304,8 @@ def main(argv: list[str] | None = None) -> int:
         _error_checks_without_callbacks()
         if args.command in ("dispersion", "tune"):
             _one_cpu_device_per_core()
+        if args.command in COMPILE_BOUND_COMMANDS:
+            _elemental_emitters()
     # Several processes: their runtime starts before any other JAX use. The processes other
     # than 0 compile what process 0 compiles: process 0 alone says so.
     secondary = args.command == "dispersion" and distributed.start_for_command(args, console=argv is None)

@@ -9,7 +9,7 @@ integration takes on an accelerator. Here the *compiled executable* itself is se
 the program, and a later process loads it without tracing.
 
 The key: the package's source (every ``.py`` file of ``edla_jax``), the JAX and jaxlib
-versions, the argument structure (tree definition, shapes, dtypes, shardings), the
+versions, the compiler's settings (``XLA_FLAGS``), the argument structure (tree definition, shapes, dtypes, shardings), the
 devices and what the caller adds (its static settings). Anything unreadable, stale or
 not runnable is ignored and rebuilt: the cache can only cost a compilation, never change
 a result. Programs with host callbacks (a progress bar, ``io_callback``) are never kept:
@@ -80,7 +80,10 @@ def host_cpu_hash() -> str:
 def _key(name: str, leaves: list, treedef, extra: str) -> str:
     import jaxlib
 
-    parts = [name, extra, source_hash(), jax.__version__, jaxlib.__version__, str(treedef)]
+    # XLA_FLAGS too: the compiler's settings (which emitters, fast math) can change a program's
+    # numbers, so a program is loaded only under the settings it was compiled with.
+    parts = [name, extra, source_hash(), jax.__version__, jaxlib.__version__, os.environ.get("XLA_FLAGS", ""),
+             str(treedef)]
     for leaf in leaves:
         sharding = getattr(leaf, "sharding", None)
         parts.append(f"{getattr(leaf, 'shape', ())}:{getattr(leaf, 'dtype', type(leaf))}:{sharding}")

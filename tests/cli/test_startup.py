@@ -12,7 +12,12 @@ from pathlib import Path
 
 import pytest
 
-from edla_jax.cli.main import _CompileNotice, _error_checks_without_callbacks
+from edla_jax.cli.main import (
+    COMPILE_BOUND_COMMANDS,
+    _CompileNotice,
+    _elemental_emitters,
+    _error_checks_without_callbacks,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -82,6 +87,34 @@ def test_the_error_check_setting_leaves_a_users_choice(monkeypatch):
     monkeypatch.delenv("EQX_ON_ERROR")
     _error_checks_without_callbacks()
     assert os.environ["EQX_ON_ERROR"] == "nan"
+
+
+def test_the_compile_bound_commands_take_the_elemental_emitters_and_leave_a_users_choice(monkeypatch):
+    """simulate and figures compile with XLA's elemental emitters (set before JAX's backend
+    starts, so in the environment); optimise, dispersion and tune, which run their programs
+    many times, keep XLA's default; a setting of the flag in XLA_FLAGS is the user's."""
+    assert set(COMPILE_BOUND_COMMANDS) == {"simulate", "figures"}
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+    _elemental_emitters()
+    assert os.environ["XLA_FLAGS"] == "--xla_force_host_platform_device_count=2 --xla_cpu_use_fusion_emitters=false"
+    monkeypatch.delenv("XLA_FLAGS")
+    _elemental_emitters()
+    assert os.environ["XLA_FLAGS"] == "--xla_cpu_use_fusion_emitters=false"
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=true")
+    _elemental_emitters()
+    assert os.environ["XLA_FLAGS"] == "--xla_cpu_use_fusion_emitters=true"
+
+
+@pytest.mark.parametrize("command, elemental", [("simulate", True), ("optimise", False), ("dispersion", False)])
+def test_a_console_run_sets_the_emitters_by_its_command(command, elemental):
+    """The console entry point makes the setting (by COMPILE_BOUND_COMMANDS) before anything
+    else: a config error answers without JAX, and the setting is in the environment by
+    then."""
+    code = _RUN_CLI.format(argv=[command, "missing.toml", "--out", "nowhere"]) + (
+        "import os; print('FLAGS', os.environ.get('XLA_FLAGS', ''))")
+    lines = _python(code, XLA_FLAGS="").strip().splitlines()
+    assert lines[-2].startswith("EXIT 2 JAX False")
+    assert ("--xla_cpu_use_fusion_emitters=false" in lines[-1]) == elemental, lines[-1]
 
 
 def test_a_long_compile_is_announced_and_a_quick_one_is_not():
