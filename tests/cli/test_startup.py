@@ -80,29 +80,27 @@ print("CALLBACK", "callback" in eqx.filter_jit(simulate).lower(problem).lowered.
     assert _python(code).split()[-2:] == ["CALLBACK", "False"]
 
 
-def test_the_error_check_setting_leaves_a_users_choice(monkeypatch):
-    monkeypatch.setenv("EQX_ON_ERROR", "raise")
-    _error_checks_without_callbacks()
-    assert os.environ["EQX_ON_ERROR"] == "raise"
-    monkeypatch.delenv("EQX_ON_ERROR")
-    _error_checks_without_callbacks()
-    assert os.environ["EQX_ON_ERROR"] == "nan"
+@pytest.mark.parametrize("setting, variable, users, ours", [
+    (_error_checks_without_callbacks, "EQX_ON_ERROR", "raise", "nan"),
+    (_elemental_emitters, "XLA_FLAGS", "--xla_cpu_use_fusion_emitters=true", "--xla_cpu_use_fusion_emitters=false"),
+], ids=["error checks", "emitters"])
+def test_a_start_up_setting_leaves_a_users_choice(monkeypatch, setting, variable, users, ours):
+    monkeypatch.setenv(variable, users)
+    setting()
+    assert os.environ[variable] == users
+    monkeypatch.delenv(variable)
+    setting()
+    assert os.environ[variable] == ours
 
 
-def test_the_compile_bound_commands_take_the_elemental_emitters_and_leave_a_users_choice(monkeypatch):
+def test_the_compile_bound_commands_add_the_elemental_emitters_to_the_users_flags(monkeypatch):
     """simulate and figures compile with XLA's elemental emitters (set before JAX's backend
     starts, so in the environment); optimise, dispersion and tune, which run their programs
-    many times, keep XLA's default; a setting of the flag in XLA_FLAGS is the user's."""
+    many times, keep XLA's default."""
     assert set(COMPILE_BOUND_COMMANDS) == {"simulate", "figures"}
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
     _elemental_emitters()
     assert os.environ["XLA_FLAGS"] == "--xla_force_host_platform_device_count=2 --xla_cpu_use_fusion_emitters=false"
-    monkeypatch.delenv("XLA_FLAGS")
-    _elemental_emitters()
-    assert os.environ["XLA_FLAGS"] == "--xla_cpu_use_fusion_emitters=false"
-    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=true")
-    _elemental_emitters()
-    assert os.environ["XLA_FLAGS"] == "--xla_cpu_use_fusion_emitters=true"
 
 
 @pytest.mark.parametrize("command, elemental", [("simulate", True), ("optimise", False), ("dispersion", False)])
