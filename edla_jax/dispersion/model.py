@@ -140,7 +140,8 @@ class DispersionModel(eqx.Module):
     mvn_roots: tuple[Array, ...]
     density: DensityProfileModel | None
     wind: DensityProfileModel | None
-    seed: int = eqx.field(static=True)
+    # An array, not a static field: a model of another seed runs the same compiled programs.
+    seed: Array = eqx.field(converter=lambda seed: jnp.asarray(seed, dtype=int))
     # Nominal initial conditions (config units) for rebuilding the initial state.
     initial_nominal: tuple[float, ...] = eqx.field(static=True)
     initial_uses_radius: bool = eqx.field(static=True)

@@ -180,6 +180,25 @@ def test_sample_depends_only_on_its_index():
     np.testing.assert_array_equal(draw(model2, jnp.arange(100)).values[:, 0], batch.values[:, 0])
 
 
+def test_a_model_of_another_seed_runs_the_program_compiled_for_the_first():
+    """The seed is an array of the model, not a static field: a model of another seed (a
+    validation set, a second study) draws other samples with the same compiled program, and
+    the draws are those of the model called eagerly."""
+    traces = []
+
+    def draw(model, index):
+        traces.append(None)
+        return model.sample_batch(index)
+
+    compiled = eqx.filter_jit(draw)
+    vary = {"initial.flight_path_deg": {"distribution": "normal", "std": 0.1}}
+    (_, model), (_, other) = (parse_dispersion(_config(seed=seed, vary=vary)) for seed in (3, 4))
+    first, second = compiled(model, jnp.arange(16)), compiled(other, jnp.arange(16))
+    assert len(traces) == 1
+    assert not np.any(np.asarray(first.values) == np.asarray(second.values))
+    np.testing.assert_array_equal(second.values, other.sample_batch(jnp.arange(16)).values)
+
+
 # Applying a sample must give exactly the problem the config would give with that value
 # written into it (an independent path: the config builder, in Python floats).
 APPLY_CASES = {
