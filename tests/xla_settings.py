@@ -1,9 +1,12 @@
-"""The XLA settings of the test run, free of JAX (tests/conftest.py sets them before JAX's
-backend starts; a test that starts a child process passes them on)."""
+"""The XLA settings of the test run, made without importing JAX (tests/conftest.py sets them
+before JAX's backend starts; a test that starts a child process passes them on). The
+setting is the command line's own for simulate and figures (``edla_jax.cli.main``)."""
 
 from __future__ import annotations
 
 import os
+
+from edla_jax.cli.main import ELEMENTAL_EMITTERS_FLAG, with_elemental_emitters
 
 #: The suite's one compiler setting: XLA's CPU compiler emits each fusion by its elemental
 #: LLVM emitters instead of its MLIR fusion emitters. A test's cost is compiling, and that
@@ -15,20 +18,13 @@ import os
 #: the same setting; optimise, dispersion and tune keep XLA's default, whose vectorised
 #: loops run the batched RK4 faster. A setting of this flag in XLA_FLAGS is left alone
 #: (``--xla_cpu_use_fusion_emitters=true`` runs the suite with XLA's default).
-SUITE_XLA_FLAG = "--xla_cpu_use_fusion_emitters=false"
-
-
-def with_suite_flag(flags: str) -> str:
-    """``flags`` (an XLA_FLAGS value) with the suite's setting, unless it sets that flag."""
-    if "xla_cpu_use_fusion_emitters" in flags:
-        return flags
-    return f"{flags} {SUITE_XLA_FLAG}".strip()
+SUITE_XLA_FLAG = ELEMENTAL_EMITTERS_FLAG
 
 
 def xla_flags_with_devices(devices: int) -> str:
     """The run's XLA_FLAGS for a child process of ``devices`` forced CPU devices."""
-    return with_suite_flag(f"--xla_force_host_platform_device_count={devices}")
+    return with_elemental_emitters(f"--xla_force_host_platform_device_count={devices}")
 
 
 def set_suite_flag() -> None:
-    os.environ["XLA_FLAGS"] = with_suite_flag(os.environ.get("XLA_FLAGS", ""))
+    os.environ["XLA_FLAGS"] = with_elemental_emitters(os.environ.get("XLA_FLAGS", ""))

@@ -40,18 +40,25 @@ def _one_cpu_device_per_core() -> None:
 COMPILE_BOUND_COMMANDS = ("simulate", "figures")
 
 
-def _elemental_emitters() -> None:
-    """XLA's CPU compiler by its elemental LLVM emitters instead of its MLIR fusion emitters
-    (``--xla_cpu_use_fusion_emitters=false``): a flight program compiles faster, and runs
-    slower where it loops over vectors (a batch of flights), so only the commands of
-    :data:`COMPILE_BOUND_COMMANDS` take it. The two paths compute the same numbers to
-    rounding (the last bits of a vectorised elementary function can differ; an adaptive
-    flight's are the same). Set before JAX's backend starts; a setting of this flag the
-    user made (``XLA_FLAGS``) is left alone."""
-    flags = os.environ.get("XLA_FLAGS", "")
+#: XLA's CPU compiler by its elemental LLVM emitters instead of its MLIR fusion emitters.
+ELEMENTAL_EMITTERS_FLAG = "--xla_cpu_use_fusion_emitters=false"
+
+
+def with_elemental_emitters(flags: str) -> str:
+    """``flags`` (an ``XLA_FLAGS`` value) with :data:`ELEMENTAL_EMITTERS_FLAG`, unless it
+    sets the emitters itself (the user's choice)."""
     if "xla_cpu_use_fusion_emitters" in flags:
-        return
-    os.environ["XLA_FLAGS"] = f"{flags} --xla_cpu_use_fusion_emitters=false".strip()
+        return flags
+    return f"{flags} {ELEMENTAL_EMITTERS_FLAG}".strip()
+
+
+def _elemental_emitters() -> None:
+    """:data:`ELEMENTAL_EMITTERS_FLAG` in ``XLA_FLAGS``: a flight program compiles faster,
+    and runs slower where it loops over vectors (a batch of flights), so only the commands
+    of :data:`COMPILE_BOUND_COMMANDS` take it. The two paths compute the same numbers to
+    rounding (the last bits of a vectorised elementary function can differ; an adaptive
+    flight's are the same). Set before JAX's backend starts."""
+    os.environ["XLA_FLAGS"] = with_elemental_emitters(os.environ.get("XLA_FLAGS", ""))
 
 
 #: JAX's options of its persistent cache, read from these environment variables when JAX

@@ -9,8 +9,9 @@ integration takes on an accelerator. Here the *compiled executable* itself is se
 the program, and a later process loads it without tracing.
 
 The key: the package's source (every ``.py`` file of ``edla_jax``), the JAX and jaxlib
-versions, the compiler's settings (``XLA_FLAGS``), the argument structure (tree definition, shapes, dtypes, shardings), the
-devices and what the caller adds (its static settings). Anything unreadable, stale or
+versions, the compiler's settings (``XLA_FLAGS``), the argument structure (tree
+definition, shapes, dtypes, shardings), the devices and what the caller adds (its static
+settings). Anything unreadable, stale or
 not runnable is ignored and rebuilt: the cache can only cost a compilation, never change
 a result. Programs with host callbacks (a progress bar, ``io_callback``) are never kept:
 their callbacks live in the process that compiled them. An executable is kept only after

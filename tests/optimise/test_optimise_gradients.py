@@ -25,8 +25,8 @@ import pytest
 
 from helpers import central_difference_jacobian
 
-from edla_jax.config import build_problem, optimisation_of, optimisation_spec, parse_config, read_toml
-from edla_jax.optimise import AugmentedLagrangian, build_optimisation, fixed_step_jacobian
+from edla_jax.config import optimisation_of, parse_config, read_toml
+from edla_jax.optimise import AugmentedLagrangian, fixed_step_jacobian
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -70,18 +70,6 @@ def _compare(jac, fd, rtol, label):
     assert err.max() < rtol, (label, worst, jac[worst], fd[worst])
 
 
-def _fixed_step_optimisation(cfg):
-    """:func:`optimisation_of` the config, with the heat-load and peak-load terms' scales
-    given as the limits ``build_optimisation`` takes them from (max_heat_load_J_m2,
-    max_load_factor_g): the same problem, without the adaptive flight of the guess that
-    it simulates when a term has no scale of its own."""
-    spec = optimisation_spec(cfg)
-    c = spec.constraints
-    limits = {"min_heat_load": c.max_heat_load_J_m2, "min_peak_load_factor": c.max_load_factor_g}
-    terms = tuple(dataclasses.replace(t, scale=limits[t.kind]) if t.kind in limits else t for t in spec.objective)
-    return build_optimisation(build_problem(cfg), terms, c, spec.free, spec.transcription), spec.options
-
-
 class Compiled:
     """A problem's evaluation and the forward-mode Jacobian of its rows, each compiled
     once for the tests that share the problem."""
@@ -97,7 +85,7 @@ class Compiled:
 @pytest.fixture(scope="module")
 def fixed():
     cfg = parse_config(shuttle_data("fixed_step"), "shuttle_grad.toml")
-    prob, options = _fixed_step_optimisation(cfg)
+    prob, options = optimisation_of(cfg)
     z = prob.initial_z()
     z = z + 0.05 * jnp.sin(jnp.arange(z.shape[0], dtype=float))  # away from symmetric guesses
     return prob, options, z, Compiled(prob)
