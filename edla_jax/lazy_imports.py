@@ -46,13 +46,17 @@ def lazy_import(name: str) -> ModuleType:
     return module
 
 
-def lazy_attributes(package: str, modules: Mapping[str, str]) -> tuple[Callable[[str], object], Callable[[], list[str]]]:
+def lazy_attributes(package: str, modules: Mapping[str, str], submodules: tuple[str, ...] = ()
+                    ) -> tuple[Callable[[str], object], Callable[[], list[str]]]:
     """The module ``__getattr__`` and ``__dir__`` (PEP 562) of ``package``, whose public
     names are those of ``modules`` (name -> its submodule, relative to the package): a
     name is imported from its submodule on first use and then bound in the package, so
-    that later uses are plain attribute reads."""
+    that later uses are plain attribute reads. The names of ``submodules`` are those
+    submodules themselves, imported on first use as well."""
 
     def __getattr__(name: str) -> object:
+        if name in submodules:
+            return importlib.import_module(f".{name}", package)  # binds itself in the package
         module = modules.get(name)
         if module is None:
             raise AttributeError(f"module {package!r} has no attribute {name!r}")
@@ -61,6 +65,6 @@ def lazy_attributes(package: str, modules: Mapping[str, str]) -> tuple[Callable[
         return value
 
     def __dir__() -> list[str]:
-        return sorted(set(vars(sys.modules[package])) | set(modules))
+        return sorted(set(vars(sys.modules[package])) | set(modules) | set(submodules))
 
     return __getattr__, __dir__

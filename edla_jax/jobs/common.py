@@ -16,10 +16,10 @@ import jax
 import numpy as np
 
 from ..config import MAX_ITERATIONS, Config, ConfigError
-from ..dispersion import Batch
 from ..io import CheckpointError, read_checkpoint, read_checkpoint_header, to_jsonable, write_checkpoint
 
 if TYPE_CHECKING:
+    from ..dispersion import Batch
     from ..optimise import History
 
 __all__ = [
@@ -91,6 +91,8 @@ def load_dispersion_batches(folder: Path, run_fingerprint: str) -> list[Batch]:
     another run in the same folder are left out one by one; so are a damaged file and one
     whose name is not that of the batch it holds (their samples are run again). Raises
     :class:`ConfigError` when the folder holds another run's checkpoints only."""
+    from ..dispersion import Batch  # here: the other commands' jobs do not import the dispersion layer
+
     batches, foreign = [], False
     for file in sorted(folder.glob("samples_*_*.ckpt")):
         try:

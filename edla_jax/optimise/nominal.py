@@ -504,7 +504,23 @@ def result_of(optimisation: AbstractConstrainedProblem, run, what: str = "optimi
                    + (" (none was finite: the initial guess)" if never_finite else ""))
     elif status == OptimiserStatus.max_iterations:
         message = f"{what} stopped after {int(state.iteration)} iterations without meeting the convergence tests"
-    return z, status, message, eqx.filter_jit(optimisation.evaluate)(z)
+    return z, status, message, evaluate_at(optimisation, z)
+
+
+def _evaluate(optimisation: AbstractConstrainedProblem, z: Array) -> Evaluation:
+    return optimisation.evaluate(z)
+
+
+_evaluate_jit = eqx.filter_jit(_evaluate)
+
+
+def evaluate_at(optimisation: AbstractConstrainedProblem, z: Array) -> Evaluation:
+    """``optimisation.evaluate(z)``, jitted once per problem structure (and kept where the
+    command line keeps executables: a repeated command loads it instead of tracing the
+    flight again)."""
+    from ..simulation.executable_cache import call_cached
+
+    return call_cached(_evaluate, _evaluate_jit, optimisation, jnp.asarray(z, dtype=float), name="optimiser-evaluate")
 
 
 def run_optimisation(

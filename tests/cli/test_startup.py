@@ -55,6 +55,29 @@ def test_help_version_and_usage_errors_do_not_import_jax(argv):
     assert last == f"EXIT {expected_exit} JAX False NUMPY False", last
 
 
+def test_an_sqp_optimisation_job_does_not_import_the_other_solvers_or_layers():
+    # A warm optimise spends most of its time importing: the job loads the SQP solver
+    # and the nominal problem, not the augmented Lagrangian's optax and optimistix, nor
+    # the dispersion layer of the batched and robust problems (optimise's names are read
+    # lazily); asking for the augmented Lagrangian imports them.
+    # (A module registered for a later first use, as diffrax's optimistix is, counts as
+    # not imported until its code has run.)
+    code = """
+import sys
+def imported(name):
+    return name in sys.modules and type(sys.modules[name]).__name__ != "_LazyModule"
+import edla_jax.jobs.optimise
+from edla_jax.optimise import SolverOptions, build_optimisation, run_optimisation
+SolverOptions(method="sqp").solver()
+print(sorted(m for m in ("optax", "optimistix", "edla_jax.dispersion", "edla_jax.optimise.batch") if imported(m)))
+SolverOptions(method="lbfgs").solver()
+print(imported("optax"), imported("optimistix"))
+"""
+    first, second = _python(code).splitlines()[-2:]
+    assert first == "[]"
+    assert second == "True True"
+
+
 def test_importing_the_package_turns_on_float64_for_a_later_jax_import():
     code = "import edla_jax, jax.numpy as jnp; print(jnp.asarray(1.0).dtype)"
     assert _python(code).split() == ["float64"]

@@ -5,36 +5,48 @@ A solver sees only the :class:`AbstractConstrainedProblem` interface (objective,
 rows, their Jacobian, bounds); it holds no reference to what the problem is. This
 subpackage may import :mod:`edla_jax.simulation` (for the status enumeration base) and
 nothing above it.
+
+Each name is imported from its module on first use, so that a run of SQP does not import
+the augmented Lagrangian's optax and optimistix.
 """
 
-from .augmented_lagrangian import INNER_METHODS as INNER_METHODS
-from .augmented_lagrangian import ALState as ALState
-from .augmented_lagrangian import AugmentedLagrangian as AugmentedLagrangian
-from .base import AbstractConstrainedProblem as AbstractConstrainedProblem
-from .base import AbstractSolver as AbstractSolver
-from .base import BestIterate as BestIterate
-from .base import BestSoFar as BestSoFar
-from .base import BestSoFarState as BestSoFarState
-from .base import Evaluation as Evaluation
-from .base import OptimiserStatus as OptimiserStatus
-from .base import StepReport as StepReport
-from .base import strongly_typed as strongly_typed
-from .base import update_best as update_best
-from .base import worst_violation as worst_violation
-from .driver import History as History
-from .driver import StepRun as StepRun
-from .driver import finish as finish
-from .driver import init_optimisation_state as init_optimisation_state
-from .driver import optimisation_step as optimisation_step
-from .driver import restart as restart
-from .driver import run_steps as run_steps
-from .driver import scan_steps as scan_steps
-from .driver import solve_optimisation as solve_optimisation
-from .driver import with_status as with_status
-from .qp import interior_point_qp as interior_point_qp
-from .qp import qp_residual as qp_residual
-from .qp import relaxed_qp as relaxed_qp
-from .sqp import SQP as SQP
-from .sqp import SQPState as SQPState
-from .options import METHODS as METHODS
-from .options import SolverOptions as SolverOptions
+from ...lazy_imports import lazy_attributes
+
+_MODULES = {
+    "INNER_METHODS": "augmented_lagrangian",
+    "ALState": "augmented_lagrangian",
+    "AugmentedLagrangian": "augmented_lagrangian",
+    "AbstractConstrainedProblem": "base",
+    "AbstractSolver": "base",
+    "BestIterate": "base",
+    "BestSoFar": "base",
+    "BestSoFarState": "base",
+    "Evaluation": "base",
+    "OptimiserStatus": "base",
+    "StepReport": "base",
+    "strongly_typed": "base",
+    "update_best": "base",
+    "worst_violation": "base",
+    "History": "driver",
+    "StepRun": "driver",
+    "finish": "driver",
+    "init_optimisation_state": "driver",
+    "optimisation_step": "driver",
+    "restart": "driver",
+    "run_steps": "driver",
+    "scan_steps": "driver",
+    "solve_optimisation": "driver",
+    "with_status": "driver",
+    "interior_point_qp": "qp",
+    "qp_residual": "qp",
+    "relaxed_qp": "qp",
+    "SQP": "sqp",
+    "SQPState": "sqp",
+    "METHODS": "options",
+    "SolverOptions": "options",
+}
+
+__all__ = sorted(_MODULES)
+
+
+__getattr__, __dir__ = lazy_attributes(__name__, _MODULES)

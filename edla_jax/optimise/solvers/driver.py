@@ -98,6 +98,7 @@ class History:
 
 
 _step_jit = eqx.filter_jit(optimisation_step)
+_init_jit = eqx.filter_jit(init_optimisation_state)
 
 
 def _step_program(problem, solver, state) -> Callable:
@@ -106,6 +107,14 @@ def _step_program(problem, solver, state) -> Callable:
     from ...simulation.executable_cache import cached_program
 
     return cached_program(optimisation_step, _step_jit, (problem, solver, state), name="optimiser-step")
+
+
+def _initial_state(problem, solver):
+    """``solver.init(problem)``, jitted (and kept where the command line keeps executables):
+    the start evaluates the problem and its derivatives, a flight's program of its own."""
+    from ...simulation.executable_cache import call_cached
+
+    return call_cached(init_optimisation_state, _init_jit, problem, solver, name="optimiser-init")
 
 
 @dataclass
@@ -132,7 +141,7 @@ def run_steps(problem: AbstractConstrainedProblem, solver: AbstractSolver, max_i
     Returns:
         The :class:`StepRun`, its state ``finish``-ed.
     """
-    state = solver.init(problem) if state is None else restart(state)
+    state = _initial_state(problem, solver) if state is None else restart(state)
     history = History(columns=[*solver.history_columns(problem), "wall_time_s"]) if history is None else history
     wall0 = history.wall_time_s
     first_step_s = None

@@ -6,7 +6,6 @@ import math
 
 import equinox as eqx
 
-from .augmented_lagrangian import AugmentedLagrangian
 from .base import BestSoFar
 from .sqp import SQP
 
@@ -68,6 +67,8 @@ class SolverOptions(eqx.Module):
             return BestSoFar(SQP(constraint_tolerance=self.constraint_tolerance, gradient_tolerance=self.gradient_tolerance,
                                  objective_tolerance=self.objective_tolerance, trust_radius=self.trust_radius,
                                  relaxation_weight=self.qp_relaxation_weight))
+        from .augmented_lagrangian import AugmentedLagrangian  # here: an SQP run does not import optax
+
         return BestSoFar(AugmentedLagrangian(
             method=self.method, inner_iterations=self.inner_iterations, constraint_tolerance=self.constraint_tolerance,
             gradient_tolerance=self.gradient_tolerance, objective_tolerance=self.objective_tolerance,
