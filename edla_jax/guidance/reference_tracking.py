@@ -182,6 +182,29 @@ def _node_sensitivities(model: OnboardModel, target: Target, energies, vertical,
     return f2, f3, dr[2], d, h_dot
 
 
+@eqx.filter_jit
+def _energy_drag_lift_drag(model: OnboardModel, states: Array) -> tuple[Array, Array, Array]:
+    """Specific energy (J/kg), drag (m/s^2) and L/D of the onboard model at each of the
+    (N, 7) states: one program per model structure and flight length."""
+
+    def one(x):
+        lift, drag = model.lift_drag_mps2(x)
+        return specific_energy_J_kg(x, model.planet), drag, lift / drag
+
+    return jax.vmap(one)(states)
+
+
+@eqx.filter_jit
+def _sensitivities_at_nodes(model: OnboardModel, target: Target, energies: Array, vertical: Array, lift_drag: Array,
+                            node_states: Array, dt_s: float, max_steps: int):
+    """:func:`_node_sensitivities` of every (M, 7) node state: one program per model
+    structure, node count and predictor settings (``dt_s`` and ``max_steps`` are
+    static), so that building the law again (another gain, a tuning) does not trace the
+    predictor's Jacobians again."""
+    return jax.vmap(lambda x: _node_sensitivities(model, target, energies, vertical, lift_drag, x, dt_s, max_steps))(
+        node_states)
+
+
 def reference_tracking(
     problem: EntryProblem,
     target: Target,
@@ -227,9 +250,7 @@ def reference_tracking(
     states = np.stack([np.asarray(getattr(hist, name))[flown] for name in
                        ("altitude_m", "longitude_rad", "latitude_rad", "speed_mps", "flight_path_rad", "heading_rad")]
                       + [np.full(int(flown.sum()), mass)], axis=1)
-    energy = np.asarray(jax.vmap(lambda x: specific_energy_J_kg(x, model.planet))(jnp.asarray(states)))
-    drag = np.asarray(jax.vmap(lambda x: model.lift_drag_mps2(x)[1])(jnp.asarray(states)))
-    lift_drag_nominal = np.asarray(jax.vmap(lambda x: jnp.divide(*model.lift_drag_mps2(x)))(jnp.asarray(states)))
+    energy, drag, lift_drag_nominal = (np.asarray(a) for a in _energy_drag_lift_drag(model, jnp.asarray(states)))
     sensing = np.nonzero(drag > 0.05 * 9.80665)[0]
     if sensing.size == 0:
         raise ValueError("the reference flight never senses 0.05 g of drag")
@@ -245,8 +266,8 @@ def reference_tracking(
     bank = np.asarray(hist.command_rad)[flown][first:last + 1][order]
     ld = float(np.median(lift_drag_nominal[first:last + 1]))
     vertical = ld * np.cos(np.interp(node_e, e_sorted, np.abs(bank)))
-    sens = jax.jit(jax.vmap(lambda x: _node_sensitivities(model, target, jnp.asarray(node_e), jnp.asarray(vertical), ld, x,
-                                                          predictor_dt_s, max_predictor_steps)))(jnp.asarray(node_states))
+    sens = _sensitivities_at_nodes(model, target, jnp.asarray(node_e), jnp.asarray(vertical), jnp.asarray(ld),
+                                   jnp.asarray(node_states), float(predictor_dt_s), int(max_predictor_steps))
     f2, f3, f1, d, h_dot = (np.asarray(a) for a in sens)
     # The reference range is the reference flight's own distance to the target (not the
     # prediction's), so that the nominal flight is tracked with zero correction.

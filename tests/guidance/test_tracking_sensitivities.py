@@ -13,6 +13,7 @@ difference in the vertical-L/D offset of the rest of the flight.
 
 from __future__ import annotations
 
+import importlib
 import math
 
 import jax
@@ -110,3 +111,21 @@ def test_the_law_s_tables_are_finite_and_signed_as_the_physics_says(tracking_law
     # More drag at the same energy: less range; more lift (vertical L/D): more range.
     assert np.median(np.asarray(law.range_per_drag_s2)) < 0
     assert np.all(np.asarray(law.range_per_vertical_lift_drag_m)[:-1] > 0)
+
+
+def test_building_the_law_again_reuses_the_compiled_programs(apollo, apollo_target, tracking_law, monkeypatch):
+    # The fixture's build compiled the reference flight, its tabulation and the node
+    # sensitivities (the predictor's Jacobians at 200 nodes). Building the law again, with
+    # another gain, runs those programs: it traces none of them again, and it gives the
+    # same tables.
+    module = importlib.import_module("edla_jax.guidance.reference_tracking")  # the package's name is the function
+
+    traced = []
+    sensitivities = module._node_sensitivities
+    monkeypatch.setattr(module, "_node_sensitivities", lambda *args: traced.append(1) or sensitivities(*args))
+    again = G.reference_tracking(apollo, apollo_target, gain=3.0)
+    assert traced == []
+    assert float(again.gain) == 3.0
+    for name in ("energy_J_kg", "range_m", "range_per_drag_s2", "range_per_altitude_rate_s",
+                 "range_per_vertical_lift_drag_m", "vertical_lift_drag"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(tracking_law, name), err_msg=name)
