@@ -177,7 +177,7 @@ def _final_errors(final_state: np.ndarray, constraints) -> dict[str, float]:
 
 def _node_positions(schedule) -> np.ndarray:
     n = schedule.values_rad.shape[0]
-    return np.asarray(schedule.start + (schedule.end - schedule.start) * jnp.linspace(0.0, 1.0, n))
+    return float(schedule.start) + (float(schedule.end) - float(schedule.start)) * np.linspace(0.0, 1.0, n)
 
 
 def planned_optimisation(config: Config, setup: OptimiseSetup, iterations: int | None = None):

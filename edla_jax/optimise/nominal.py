@@ -490,9 +490,11 @@ class OptimisationResult:
     loop_s: float
 
 
-def result_of(optimisation: AbstractConstrainedProblem, run, what: str = "optimisation") -> tuple[Array, OptimiserStatus, str, Evaluation]:
+def result_of(optimisation: AbstractConstrainedProblem, run, what: str = "optimisation"
+              ) -> tuple[Array, OptimiserStatus, str, tuple[Evaluation, Array, EntryProblem]]:
     """The best decision vector of a finished run (the initial guess if none was finite),
-    its status, a message, and the evaluation there."""
+    its status, a message, and :func:`evaluate_at` there (the evaluation, the violations,
+    the problem)."""
     state = run.state
     status = OptimiserStatus(int(state.status))
     never_finite = not np.isfinite(float(state.best.objective))
@@ -507,17 +509,19 @@ def result_of(optimisation: AbstractConstrainedProblem, run, what: str = "optimi
     return z, status, message, evaluate_at(optimisation, z)
 
 
-def _evaluate(optimisation: AbstractConstrainedProblem, z: Array) -> Evaluation:
-    return optimisation.evaluate(z)
+def _evaluate(optimisation: AbstractConstrainedProblem, z: Array) -> tuple[Evaluation, Array, EntryProblem]:
+    evaluation = optimisation.evaluate(z)
+    return evaluation, optimisation.violations(evaluation), optimisation.optimum(z)
 
 
 _evaluate_jit = eqx.filter_jit(_evaluate)
 
 
-def evaluate_at(optimisation: AbstractConstrainedProblem, z: Array) -> Evaluation:
-    """``optimisation.evaluate(z)``, jitted once per problem structure (and kept where the
-    command line keeps executables: a repeated command loads it instead of tracing the
-    flight again)."""
+def evaluate_at(optimisation: AbstractConstrainedProblem, z: Array) -> tuple[Evaluation, Array, EntryProblem]:
+    """``optimisation.evaluate(z)``, the violations of that evaluation and the problem of
+    ``z`` (``optimum``), as one program per problem structure (kept where the command line
+    keeps executables: a repeated command loads it instead of tracing the flight again,
+    and the violations and the schedules are not a dozen small programs of their own)."""
     from ..simulation.executable_cache import call_cached
 
     return call_cached(_evaluate, _evaluate_jit, optimisation, jnp.asarray(z, dtype=float), name="optimiser-evaluate")
@@ -539,10 +543,10 @@ def run_optimisation(
     history)`` after every iteration (a progress bar, a checkpoint).
     """
     run = run_steps(optimisation, options.solver(), iterations, state=state, history=history, on_step=on_step)
-    z, status, message, evaluation = result_of(optimisation, run, what)
-    violations = np.asarray(optimisation.violations(evaluation))
+    z, status, message, (evaluation, violations, problem) = result_of(optimisation, run, what)
+    violations = np.asarray(violations)
     return OptimisationResult(
-        problem=optimisation.optimum(z), optimisation=optimisation, z=z, status=status,
+        problem=problem, optimisation=optimisation, z=z, status=status,
         iterations=int(run.state.iteration), evaluation=evaluation,
         violations=dict(zip(optimisation.constraint_names(), violations.tolist())),
         worst_violation=float(violations.max()) if violations.size else 0.0,

@@ -99,6 +99,7 @@ class History:
 
 _step_jit = eqx.filter_jit(optimisation_step)
 _init_jit = eqx.filter_jit(init_optimisation_state)
+_finish_jit = eqx.filter_jit(finish)  # one program rather than its operations one by one
 
 
 def _step_program(problem, solver, state) -> Callable:
@@ -157,7 +158,7 @@ def run_steps(problem: AbstractConstrainedProblem, solver: AbstractSolver, max_i
         history.rows.append([*record.tolist(), wall0 + now - loop_start])
         if on_step is not None:
             on_step(state, report, history)
-    return StepRun(finish(state, max_iterations), history, first_step_s, time.perf_counter() - loop_start)
+    return StepRun(_finish_jit(state, max_iterations), history, first_step_s, time.perf_counter() - loop_start)
 
 
 def scan_steps(problem: AbstractConstrainedProblem, solver: AbstractSolver, steps: int, z0: Array | None = None):
