@@ -48,7 +48,7 @@ from ..models import (
     WindProfile,
 )
 from ..simulation import EntryProblem, Termination, TrajectoryStatus
-from ..simulation.jit_entry import jit_when_concrete
+from ..simulation.jit_entry import jit_when_concrete, jitted
 from .density_profile import DensityProfileModel
 from .distributions import Dispersion, DistributionKind
 
@@ -287,7 +287,8 @@ def nominal_inputs(problem: EntryProblem, keys, *, entry_frame: str = "relative"
     radius = float(planet.radius_m)
     h, lon, lat, v, gamma, psi, mass = state
     if entry_frame == "inertial":
-        v, gamma, psi = (float(x) for x in relative_to_inertial(v, gamma, psi, radius + h, lat, float(planet.omega_rad_s)))
+        v, gamma, psi = (float(x) for x in jitted(relative_to_inertial)(v, gamma, psi, radius + h, lat,
+                                                                         float(planet.omega_rad_s)))
     initial = {"altitude_m": h, "radius_m": radius + h, "longitude_deg": math.degrees(lon),
                "latitude_deg": math.degrees(lat), "speed_mps": v, "flight_path_deg": math.degrees(gamma),
                "heading_deg": math.degrees(psi), "mass_kg": mass}
@@ -390,22 +391,22 @@ def build_dispersion_model(
     for group in dispersion.multivariate:
         w, vecs = np.linalg.eigh(group.covariance_matrix())
         groups.append(tuple(keys.index(k) for k in group.keys))
-        means.append(jnp.asarray([values[k] for k in group.keys], dtype=float))
+        means.append(jnp.asarray(np.asarray([values[k] for k in group.keys], dtype=float)))
         roots.append(jnp.asarray(vecs * np.sqrt(np.clip(w, 0.0, None))[None, :], dtype=float))
-    entry_altitude_m = float(problem.initial_state[H])
+    entry_altitude_m = float(np.asarray(problem.initial_state)[H])
     density = None if dispersion.density is None else _profile_model(
         "density", dispersion.density, dispersion.density.sigma, entry_altitude_m)
     wind = None if dispersion.wind is None else _profile_model(
         "wind", dispersion.wind, dispersion.wind.sigma_mps, entry_altitude_m)
     if initial_mass_follows_vehicle is None:
-        initial_mass_follows_vehicle = bool(float(problem.initial_state[MASS]) == float(problem.vehicle.mass_kg))
+        initial_mass_follows_vehicle = bool(float(np.asarray(problem.initial_state)[MASS]) == float(problem.vehicle.mass_kg))
     return DispersionModel(
         keys=keys,
         kinds=tuple(kinds),
-        loc=jnp.asarray(loc, dtype=float),
-        scale=jnp.asarray(scale, dtype=float),
-        lo=jnp.asarray(lo, dtype=float),
-        hi=jnp.asarray(hi, dtype=float),
+        loc=jnp.asarray(np.asarray(loc, dtype=float)),
+        scale=jnp.asarray(np.asarray(scale, dtype=float)),
+        lo=jnp.asarray(np.asarray(lo, dtype=float)),
+        hi=jnp.asarray(np.asarray(hi, dtype=float)),
         mvn_groups=tuple(groups),
         mvn_means=tuple(means),
         mvn_roots=tuple(roots),
