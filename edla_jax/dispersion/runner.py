@@ -128,9 +128,11 @@ def guided_outcome(model: DispersionModel, problem: EntryProblem, guidance: Guid
                             history=history)
 
 
-@jax.jit
 def _guided_batch(model: DispersionModel, problem: EntryProblem, guidance: GuidedSimulation, levels_m, indices):
     return jax.vmap(lambda i: guided_outcome(model, problem, guidance, levels_m, i))(indices)
+
+
+_guided_batch_jit = jax.jit(_guided_batch)
 
 
 def _mesh(devices=None) -> Mesh:
@@ -243,7 +245,7 @@ def make_batch_function(
     model_r, problem_r, levels_r = jax.device_put((model, problem, jnp.asarray(levels_m, dtype=float)), replicated)
     if guidance is not None:
         guidance_r = jax.device_put(guidance, replicated)
-        program = functools.partial(_guided_batch, model_r, problem_r, guidance_r)
+        program = _guided_batch_jit
         integrator = "guided"
     elif integrator == "rk4":
         lanes = default_lanes(mesh.devices.flat) if lanes is None else int(lanes)
@@ -257,7 +259,12 @@ def make_batch_function(
         indices = np.asarray(indices, dtype=np.int64)
         global_indices = jax.make_array_from_callback(indices.shape, sharded, lambda idx: indices[idx])
         if integrator == "guided":
-            return program(levels_r, global_indices)
+            args = (model_r, problem_r, guidance_r, levels_r, global_indices)
+            if indices.shape not in compiled:
+                # Kept as the rk4 batch is: tracing the closed loop of every sample (the
+                # law, its predictor and the predictor's derivative) takes seconds.
+                compiled[indices.shape] = compile_cached(_guided_batch, args, name="dispersion-guided")
+            return compiled[indices.shape](*args)
         args = (model_r, problem_r, levels_r, global_indices)
         if integrator == "rk4" and indices.shape not in compiled:
             # Kept on disk when the persistent cache is on (the CLI): a repeated run

@@ -32,6 +32,7 @@ from ..models.constants import G0_STANDARD_MPS2
 from ..optimise import gradient_staging, optimise_ascent
 from ..simulation import AscentStatus, ascent_forces, delta_v_budget, inertial_speed_mps, simulate_ascent
 from ..simulation.ascent import DRAG, GRAVITY, ROTATION, STEERING, THRUST
+from ..simulation.executable_cache import call_cached
 
 __all__ = ["ASCENT_TABLE_COLUMNS", "AscentResult", "StagingResult", "ascent_table", "run_ascent", "run_staging"]
 
@@ -253,7 +254,8 @@ def _orbit(problem, y) -> dict[str, float]:
 
 
 def _arrays(problem, traj) -> dict[str, np.ndarray]:
-    thrust, eps, drag, q, mach, v_in = (np.asarray(x, float) for x in _derived_jit(problem, traj))
+    thrust, eps, drag, q, mach, v_in = (np.asarray(x, float) for x in call_cached(_derived, _derived_jit, problem, traj,
+                                                                                  name="ascent-derived"))
     ts = np.asarray(traj.t_s, float)
     ys = np.asarray(traj.state, float)
     starts, ends = np.asarray(traj.segment_start_s), np.asarray(traj.segment_end_s)
@@ -353,7 +355,9 @@ def run_ascent(config: AscentFileConfig) -> AscentResult:
             "residual_history": np.asarray(result.residuals).tolist(),
             "residual_scales": {"altitude_m": 1e4, "flight_path_deg": 1.0, "speed_deficit_mps": 100.0},
         }
-    traj, budget = jax.block_until_ready(_fly_jit(problem))
+    # The flight and its derived quantities are kept where the command line keeps
+    # executables: a repeated command loads them instead of tracing the staged flight.
+    traj, budget = jax.block_until_ready(call_cached(_fly, _fly_jit, problem, name="ascent-flight"))
     wall = time.perf_counter() - start
     arrays = _arrays(problem, traj)
     y = np.asarray(traj.final_state, float)

@@ -29,6 +29,7 @@ from ..dispersion import MonteCarloResult, describe, exceedance, guided_outcome
 from ..guidance import GuidedFlight, GuidedSimulation
 from ..io import TRAJECTORY_ARRAY_NAMES, outcome_summary, wrap_deg
 from ..simulation import STATUS_NAMES, ControlSchedules, EntryProblem, Schedule, flight_condition
+from ..simulation.executable_cache import call_cached
 
 __all__ = [
     "HISTORY_SAMPLES",
@@ -133,9 +134,11 @@ def _flight_block(config: Config, spec: GuidanceConfig) -> dict:
     return {"law": spec.law, "target": target, "period_s": spec.period_s, "dt_s": spec.dt_s}
 
 
-@eqx.filter_jit
 def _fly_with_history(gs: GuidedSimulation, problem: EntryProblem) -> GuidedFlight:
     return gs(problem, history=True)
+
+
+_fly_with_history_jit = eqx.filter_jit(_fly_with_history)
 
 
 @dataclass(frozen=True)
@@ -157,7 +160,10 @@ def run_guided_flight(config: Config, spec: GuidanceConfig | None = None) -> Gui
     problem = build_problem(config)
     gs = guidance_of(config, problem, spec)
     start = time.perf_counter()
-    flight = jax.block_until_ready(_fly_with_history(gs, problem))
+    # Kept where the command line keeps executables: tracing the closed loop (the law, its
+    # predictor and the predictor's derivative) costs several times its run.
+    flight = jax.block_until_ready(call_cached(_fly_with_history, _fly_with_history_jit, gs, problem,
+                                               name="guided-flight"))
     wall = time.perf_counter() - start
     history = history_columns(flight)
     arrays = guided_arrays(flight, problem, history)

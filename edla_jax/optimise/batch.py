@@ -230,9 +230,22 @@ class _Compiled:
                     "evaluate": lambda d, v, z: evaluate_members(self._batch(d), v, z),
                 }[name]
             t0 = time.perf_counter()
-            self._fns[name] = jax.jit(fn).lower(self.dyn, *args).compile()
+            self._fns[name] = self._compile(name, fn, args)
             self.compile_s[name] = time.perf_counter() - t0
         return self._fns[name]
+
+    def _compile(self, name: str, fn, args):
+        # Kept where the command line keeps executables (a repeated command loads the
+        # batched steps instead of tracing them); the key holds what the arguments do not
+        # show: the solver, the iteration limit and the batch's non-array leaves.
+        from ..simulation.executable_cache import cache_directory, compile_cached
+
+        if cache_directory() is None:
+            return jax.jit(fn).lower(self.dyn, *args).compile()
+        extra = (f"{name} iterations={self.iterations} solver={self.solver!r} "
+                 f"static={jax.tree_util.tree_leaves(self.static)!r}")
+        call = compile_cached(fn, (self.dyn, *args), name="optimise-batch", extra=extra)
+        return call
 
     def __call__(self, name: str, *args):
         return self.get(name, *args)(self.dyn, *args)

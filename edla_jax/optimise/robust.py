@@ -425,16 +425,28 @@ def build_robust(
         dt_s=float(rk4_dt_s), state_form=state_form, free_alpha=free_alpha, free_bank=free_bank,
         invalid_input_samples=invalid,
     )
-    out, _ = eqx.filter_jit(prob.outcomes)(prob.base)
+    from ..simulation.executable_cache import call_cached
+
+    # Kept where the command line keeps executables: a repeated command loads the
+    # starting schedules' sample flights instead of tracing them.
+    out, _ = call_cached(_start_outcomes, _start_outcomes_jit, prob, name="robust-start-outcomes")
     taus = [s.bandwidth if s.bandwidth is not None
             else default_bandwidth(np.asarray(getattr(out, s.outcome)), bandwidth_factor) for s in stats]
     prob = eqx.tree_at(lambda p: p.taus, prob, jnp.asarray(taus, dtype=float))
     if objective.scale is not None:
         scale = objective.scale
     else:
-        start = float(eqx.filter_jit(prob.statistics)(out)[0])
+        start = float(_statistics_jit(prob, out)[0])
         scale = abs(start) if math.isfinite(start) and start != 0.0 else 1.0
     return eqx.tree_at(lambda p: p.objective_scale, prob, jnp.asarray(scale, dtype=float))
+
+
+def _start_outcomes(prob: RobustOptimisation) -> tuple[SampleOutcomes, Array]:
+    return prob.outcomes(prob.base)
+
+
+_start_outcomes_jit = eqx.filter_jit(_start_outcomes)
+_statistics_jit = eqx.filter_jit(lambda prob, out: prob.statistics(out))
 
 
 def _valid_samples(model: DispersionModel, samples: int) -> tuple[DispersionInputs, int]:

@@ -15,6 +15,8 @@ masses) are the inequality rows of the same augmented Lagrangian.
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -108,8 +110,19 @@ def gradient_staging(
     return staging_solution(problem.mass_ratios(state.z), beta, isp, state.lam[0] / dv, g0_mps2)
 
 
-@eqx.filter_jit
-def _solve(problem: StagingProblem, solver: AugmentedLagrangian, steps: int):
+def _scan_solve(problem: StagingProblem, solver: AugmentedLagrangian, steps: int):
     # optax's L-BFGS mixes int32 and int64 indices: standard promotion for its trace.
     with jax.numpy_dtype_promotion("standard"):
         return scan_steps(problem, solver, steps)[0]
+
+
+_scan_solve_jit = eqx.filter_jit(_scan_solve)
+
+
+def _solve(problem: StagingProblem, solver: AugmentedLagrangian, steps: int):
+    """The solver's ``steps`` iterations as one program, kept where the command line keeps
+    executables (a repeated ``edla-jax staging`` loads it instead of tracing the solver)."""
+    from ..simulation.executable_cache import call_cached
+
+    return call_cached(functools.partial(_scan_solve, steps=steps), lambda p, s: _scan_solve_jit(p, s, steps),
+                       problem, solver, name="staging-solve", extra=f"steps={int(steps)}")
