@@ -48,7 +48,7 @@ from ..simulation import (
     simulate_fixed_step,
     simulate_fixed_step_lanes,
 )
-from ..simulation.executable_cache import compile_cached
+from ..simulation.executable_cache import cached_program, compile_cached
 from .batches import Batch
 from .distributed import from_first
 from .model import DispersionInputs, DispersionModel
@@ -263,7 +263,7 @@ def make_batch_function(
             if indices.shape not in compiled:
                 # Kept as the rk4 batch is: tracing the closed loop of every sample (the
                 # law, its predictor and the predictor's derivative) takes seconds.
-                compiled[indices.shape] = compile_cached(_guided_batch, args, name="dispersion-guided")
+                compiled[indices.shape] = cached_program(_guided_batch, _guided_batch_jit, args, name="dispersion-guided")
             return compiled[indices.shape](*args)
         args = (model_r, problem_r, levels_r, global_indices)
         if integrator == "rk4" and indices.shape not in compiled:
