@@ -39,6 +39,7 @@ from ..names import DISPERSION_NODE_KEY
 from ..dynamics import LAT, LON, MASS, PSI, H, V, inertial_to_relative, relative_to_inertial
 from ..models import (
     USSA1976,
+    as_float_array,
     ConstantAero,
     PerturbedAtmosphere,
     PerturbedWind,
@@ -391,22 +392,23 @@ def build_dispersion_model(
     for group in dispersion.multivariate:
         w, vecs = np.linalg.eigh(group.covariance_matrix())
         groups.append(tuple(keys.index(k) for k in group.keys))
-        means.append(jnp.asarray(np.asarray([values[k] for k in group.keys], dtype=float)))
+        means.append(as_float_array([values[k] for k in group.keys]))
         roots.append(jnp.asarray(vecs * np.sqrt(np.clip(w, 0.0, None))[None, :], dtype=float))
-    entry_altitude_m = float(np.asarray(problem.initial_state)[H])
+    initial_state = np.asarray(problem.initial_state)
+    entry_altitude_m = float(initial_state[H])
     density = None if dispersion.density is None else _profile_model(
         "density", dispersion.density, dispersion.density.sigma, entry_altitude_m)
     wind = None if dispersion.wind is None else _profile_model(
         "wind", dispersion.wind, dispersion.wind.sigma_mps, entry_altitude_m)
     if initial_mass_follows_vehicle is None:
-        initial_mass_follows_vehicle = bool(float(np.asarray(problem.initial_state)[MASS]) == float(problem.vehicle.mass_kg))
+        initial_mass_follows_vehicle = bool(float(initial_state[MASS]) == float(problem.vehicle.mass_kg))
     return DispersionModel(
         keys=keys,
         kinds=tuple(kinds),
-        loc=jnp.asarray(np.asarray(loc, dtype=float)),
-        scale=jnp.asarray(np.asarray(scale, dtype=float)),
-        lo=jnp.asarray(np.asarray(lo, dtype=float)),
-        hi=jnp.asarray(np.asarray(hi, dtype=float)),
+        loc=as_float_array(loc),
+        scale=as_float_array(scale),
+        lo=as_float_array(lo),
+        hi=as_float_array(hi),
         mvn_groups=tuple(groups),
         mvn_means=tuple(means),
         mvn_roots=tuple(roots),

@@ -244,8 +244,7 @@ class _Compiled:
             return jax.jit(fn).lower(self.dyn, *args).compile()
         extra = (f"{name} iterations={self.iterations} solver={self.solver!r} "
                  f"static={jax.tree_util.tree_leaves(self.static)!r}")
-        call = compile_cached(fn, (self.dyn, *args), name="optimise-batch", extra=extra)
-        return call
+        return compile_cached(fn, (self.dyn, *args), name="optimise-batch", extra=extra)
 
     def __call__(self, name: str, *args):
         return self.get(name, *args)(self.dyn, *args)

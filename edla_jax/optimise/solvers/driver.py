@@ -53,6 +53,7 @@ def with_status(state, status: Array):
     return eqx.tree_at(lambda s: s.status, state, jnp.asarray(status, dtype=state.status.dtype))
 
 
+@eqx.filter_jit  # one program, not its operations one by one on a concrete state
 def finish(state, max_iterations: int):
     """Mark a state that is still running at the iteration limit as ``max_iterations``."""
     status = jnp.where((state.status == OptimiserStatus.running) & (state.iteration >= max_iterations),
@@ -99,7 +100,6 @@ class History:
 
 _step_jit = eqx.filter_jit(optimisation_step)
 _init_jit = eqx.filter_jit(init_optimisation_state)
-_finish_jit = eqx.filter_jit(finish)  # one program rather than its operations one by one
 
 
 def _step_program(problem, solver, state) -> Callable:
@@ -158,7 +158,7 @@ def run_steps(problem: AbstractConstrainedProblem, solver: AbstractSolver, max_i
         history.rows.append([*record.tolist(), wall0 + now - loop_start])
         if on_step is not None:
             on_step(state, report, history)
-    return StepRun(_finish_jit(state, max_iterations), history, first_step_s, time.perf_counter() - loop_start)
+    return StepRun(finish(state, max_iterations), history, first_step_s, time.perf_counter() - loop_start)
 
 
 def scan_steps(problem: AbstractConstrainedProblem, solver: AbstractSolver, steps: int, z0: Array | None = None):
