@@ -37,6 +37,7 @@ from jax import Array
 
 from ..models import Planet
 from .frames import lvlh_components
+from .sincos import sin_cos
 from .state import MASS, STATE_SIZE, SpecificForce
 
 __all__ = [
@@ -149,7 +150,10 @@ def cartesian_vector_field(y: Array, h: Array, v: Array, force: SpecificForce, p
     sin_gamma = (x * wx + yy * wy + z * wz) * inv_rv
     cos_gamma = jnp.sqrt(cx * cx + cy * cy + cz * cz)
     fn = force.normal_mps2 / jnp.where(cos_gamma > 0.0, cos_gamma, 1.0)
-    f_vertical, f_side = fn * jnp.cos(force.bank_rad), fn * jnp.sin(force.bank_rad)
+    # sin_cos rather than jnp.sin/jnp.cos: XLA's CPU code calls the C library per element
+    # for a float64 sine, where sin_cos's arithmetic vectorises.
+    sin_bank, cos_bank = sin_cos(force.bank_rad)
+    f_vertical, f_side = fn * cos_bank, fn * sin_bank
     if force.lateral_mps2 is not None:
         f_side = f_side + force.lateral_mps2 / jnp.where(cos_gamma > 0.0, cos_gamma, 1.0)
     # a = k_r r + k_w w + f_side c + apparent forces:

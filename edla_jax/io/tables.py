@@ -4,9 +4,11 @@ A *table* is a mapping ``{column name: 1-D array}``, every column the same lengt
 row per trajectory point or per dispersion sample); the unit of each column is the suffix
 of its name (:func:`unit_of`). It is written as
 
-* CSV (always; no dependency): a header row, then one row per entry; float32 columns with
-  nine significant digits (enough to read the same float32 back), float64 with the
-  shortest text that reads back the same double;
+* CSV (always): a header row, then one row per entry; every float as the shortest text
+  that reads back the same value in its own dtype (float32 or float64), booleans as 0/1,
+  NaN as ``nan``, infinities as ``inf``/``-inf``. The rows are formatted by pyarrow's CSV
+  writer (C++), which a dispersion's millions of cells need: Python's own float
+  formatting takes seconds for 10^5 samples;
 * Parquet (the ``parquet`` extra, pyarrow): the columns in their own dtypes, zstd
   compressed, each field's ``unit`` and ``long_name`` in its metadata;
 * netCDF-4 (the ``netcdf`` extra, h5netcdf): a :class:`Dataset`, whose variables carry
@@ -196,27 +198,34 @@ def _check_table(columns: Mapping[str, Any]) -> dict[str, np.ndarray]:
     return data
 
 
-def _text_column(values: np.ndarray) -> Iterable[str]:
+def _csv_column(values: np.ndarray) -> np.ndarray:
+    """A column in the dtype its CSV text is written from: booleans as 0/1, integers and
+    float32 as they are, any other number as float64."""
     if values.dtype == bool:
-        return map(str, values.astype(np.int8).tolist())
-    if np.issubdtype(values.dtype, np.integer):
-        return map(str, values.tolist())
-    if values.dtype == np.float32:
-        # Nine significant digits always read back as the same float32.
-        return map("{:.9g}".format, values.tolist())
-    return map(repr, values.astype(float).tolist())
+        return values.astype(np.int8)
+    if np.issubdtype(values.dtype, np.integer) or values.dtype == np.float32:
+        return values
+    return values.astype(float)
 
 
 def table_csv(columns: Mapping[str, Any]) -> str:
     """The CSV text of a table: a header row of the column names, then one row per entry
-    (booleans as 0/1, NaN as ``nan``)."""
+    (booleans as 0/1, NaN as ``nan``, each float the shortest text that reads back the same
+    value in its dtype)."""
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+
     data = _check_table(columns)
     buf = io.StringIO()
     csv.writer(buf, lineterminator="\n").writerow(list(data))  # names quoted where they need it
-    # Numbers never need quoting, so the rows are joined directly rather than through
-    # csv.writer's per-field checks (a dispersion writes millions of cells).
-    rows = "\n".join(map(",".join, zip(*(_text_column(v) for v in data.values()))))
-    return buf.getvalue() + rows + ("\n" if rows else "")
+    if not data or next(iter(data.values())).shape[0] == 0:
+        return buf.getvalue()
+    # Column names of the body are positional: the header above quotes them as csv does.
+    body = pa.table([pa.array(_csv_column(v)) for v in data.values()], names=[str(i) for i in range(len(data))])
+    out = pa.BufferOutputStream()
+    # Numbers never need quoting ("none" refuses a cell that would).
+    pa_csv.write_csv(body, out, pa_csv.WriteOptions(include_header=False, quoting_style="none", batch_size=1 << 14))
+    return buf.getvalue() + out.getvalue().to_pybytes().decode("ascii")
 
 
 def write_parquet(path: str | Path, columns: Mapping[str, Any], metadata: Mapping[str, str] | None = None) -> None:

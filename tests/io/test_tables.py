@@ -67,7 +67,7 @@ def test_csv_reads_back_every_value_exactly():
         if values.dtype == bool:
             _same(text.astype(int).astype(bool), values)
         else:
-            # float32 columns as nine digits, float64 as the shortest repr: both exact.
+            # each float the shortest text of its dtype: exact.
             _same(text.astype(values.dtype), values)
 
 
