@@ -1,7 +1,8 @@
 """Equations of motion of a point mass over a spherical, rotating planet (lecture notes
 §1.3–1.4): the state vector and the specific force that drives it, the general spherical
-model and its particular cases, the same motion in planet-fixed Cartesian vectors, and the
-conversions between inertial and planet-relative velocity.
+model and its particular cases, the same motion in planet-fixed Cartesian vectors, the
+conversions between inertial and planet-relative velocity, and the vectorised sine and
+cosine the equations use.
 
 Every model is a pure ``f(state, force, planet) -> d(state)/dt`` for one trajectory. This
 layer may import :mod:`edla_jax.models` only.
@@ -19,6 +20,7 @@ from .cartesian import to_spherical as to_spherical
 from .frames import inertial_to_relative as inertial_to_relative
 from .frames import lvlh_components as lvlh_components
 from .frames import relative_to_inertial as relative_to_inertial
+from .sincos import sin_cos as sin_cos
 from .spherical import DYNAMICS_MODELS as DYNAMICS_MODELS
 from .spherical import equatorial as equatorial
 from .spherical import flat as flat

@@ -19,6 +19,10 @@ implement ``m dv/dt = f``; the mass equation is just ``dm/dt = force.mass_rate_k
 Bank sign (§1.3.3): the normal force ``f_n`` lies in the vehicle's symmetry plane, rotated
 by ``sigma`` from the vertical plane containing r and v; ``v dpsi/dt`` contains
 ``-f_n sin(sigma) / cos(gamma)``, so ``sigma > 0`` turns the heading towards smaller psi.
+
+The angles' sines and cosines are :func:`edla_jax.dynamics.sincos.sin_cos`'s (to 1.2e-16
+of the C library's), which XLA vectorises on a CPU where it calls the C library once per
+element for ``jnp.sin``.
 """
 
 from __future__ import annotations
@@ -27,7 +31,14 @@ import jax.numpy as jnp
 from jax import Array
 
 from ..models import Planet
+from .sincos import sin_cos
 from .state import STATE_SIZE, EquationsOfMotion, SpecificForce
+
+
+def _side(force: SpecificForce, sin_bank: Array) -> Array:
+    """:attr:`SpecificForce.side_mps2` from the bank's sine the caller has."""
+    side = force.normal_mps2 * sin_bank
+    return side if force.lateral_mps2 is None else side + force.lateral_mps2
 
 def rotating(state: Array, force: SpecificForce, planet: Planet) -> Array:
     """General model: spherical rotating planet, thrust, bank, variable mass (§1.3.4).
@@ -63,15 +74,16 @@ def rotating(state: Array, force: SpecificForce, planet: Planet) -> Array:
     w = planet.omega_rad_s
     r = planet.radius_m + h
     g, g_north = planet.gravity_components_mps2(r, lat)
-    sg, cg = jnp.sin(gamma), jnp.cos(gamma)
-    sp, cp = jnp.sin(psi), jnp.cos(psi)
-    sl, cl = jnp.sin(lat), jnp.cos(lat)
-    fn, sigma = force.normal_mps2, force.bank_rad
-    side = force.side_mps2 if planet.j2 == 0.0 else force.side_mps2 + g_north * sp
+    sg, cg = sin_cos(gamma)
+    sp, cp = sin_cos(psi)
+    sl, cl = sin_cos(lat)
+    fn = force.normal_mps2
+    s_bank, c_bank = sin_cos(force.bank_rad)
+    side = _side(force, s_bank) if planet.j2 == 0.0 else _side(force, s_bank) + g_north * sp
 
     v_dot = force.tangential_mps2 - g * sg + w**2 * r * cl * (cl * sg - cg * cp * sl)
     gamma_dot = (
-        fn * jnp.cos(sigma)
+        fn * c_bank
         - (g - v**2 / r) * cg
         + 2.0 * w * v * cl * sp
         + w**2 * r * cl * (cg * cl + cp * sg * sl)
@@ -122,22 +134,24 @@ def nonrotating(state: Array, force: SpecificForce, planet: Planet) -> Array:
     h, _, lat, v, gamma, psi, _ = (state[i] for i in range(STATE_SIZE))
     r = planet.radius_m + h
     g, g_north = planet.gravity_components_mps2(r, lat)
-    sg, cg = jnp.sin(gamma), jnp.cos(gamma)
-    sp, cp = jnp.sin(psi), jnp.cos(psi)
-    fn, sigma = force.normal_mps2, force.bank_rad
+    sg, cg = sin_cos(gamma)
+    sp, cp = sin_cos(psi)
+    sl, cl = sin_cos(lat)
+    fn = force.normal_mps2
+    s_bank, c_bank = sin_cos(force.bank_rad)
     v_dot = force.tangential_mps2 - g * sg
-    v_gamma_dot = fn * jnp.cos(sigma) - (g - v**2 / r) * cg
-    side = force.side_mps2
+    v_gamma_dot = fn * c_bank - (g - v**2 / r) * cg
+    side = _side(force, s_bank)
     if planet.j2 != 0.0:
         v_dot, v_gamma_dot, side = v_dot + g_north * cg * cp, v_gamma_dot - g_north * sg * cp, side + g_north * sp
     return jnp.stack(
         [
             v * sg,
-            v * cg * sp / (r * jnp.cos(lat)),
+            v * cg * sp / (r * cl),
             v * cg * cp / r,
             v_dot,
             v_gamma_dot / v,
-            (-side / cg + v**2 / r * cg * sp * jnp.tan(lat)) / v,
+            (-side / cg + v**2 / r * cg * sp * sl / cl) / v,
             force.mass_rate_kg_s,
         ]
     )
@@ -158,7 +172,7 @@ def equatorial(state: Array, force: SpecificForce, planet: Planet) -> Array:
     w = planet.omega_rad_s
     r = planet.radius_m + h
     g = planet.gravity_components_mps2(r, jnp.zeros_like(r))[0]
-    sg, cg = jnp.sin(gamma), jnp.cos(gamma)
+    sg, cg = sin_cos(gamma)
     zero = jnp.zeros_like(h)
     return jnp.stack(
         [
@@ -166,7 +180,7 @@ def equatorial(state: Array, force: SpecificForce, planet: Planet) -> Array:
             v * cg / r,
             zero,
             force.tangential_mps2 - g * sg + w**2 * r * sg,
-            (force.normal_mps2 * jnp.cos(force.bank_rad) - (g - v**2 / r) * cg + 2.0 * w * v + w**2 * r * cg) / v,
+            (force.normal_mps2 * sin_cos(force.bank_rad)[1] - (g - v**2 / r) * cg + 2.0 * w * v + w**2 * r * cg) / v,
             zero,
             force.mass_rate_kg_s,
         ]
@@ -189,16 +203,18 @@ def flat(state: Array, force: SpecificForce, planet: Planet) -> Array:
     h, _, _, v, gamma, psi, _ = (state[i] for i in range(STATE_SIZE))
     r0 = planet.radius_m
     g = planet.gravity_mps2(r0 + h)
-    sg, cg = jnp.sin(gamma), jnp.cos(gamma)
-    fn, sigma = force.normal_mps2, force.bank_rad
+    sg, cg = sin_cos(gamma)
+    sp, cp = sin_cos(psi)
+    fn = force.normal_mps2
+    s_bank, c_bank = sin_cos(force.bank_rad)
     return jnp.stack(
         [
             v * sg,
-            v * cg * jnp.sin(psi) / r0,
-            v * cg * jnp.cos(psi) / r0,
+            v * cg * sp / r0,
+            v * cg * cp / r0,
             force.tangential_mps2 - g * sg,
-            (fn * jnp.cos(sigma) - g * cg) / v,
-            -force.side_mps2 / (cg * v),
+            (fn * c_bank - g * cg) / v,
+            -_side(force, s_bank) / (cg * v),
             force.mass_rate_kg_s,
         ]
     )

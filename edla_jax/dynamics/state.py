@@ -15,6 +15,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ..models import Planet
+from .sincos import sin_cos
 
 __all__ = ["GAMMA", "H", "LAT", "LON", "MASS", "PSI", "STATE_NAMES", "STATE_SIZE", "V", "EquationsOfMotion", "SpecificForce"]
 
@@ -51,7 +52,7 @@ class SpecificForce(eqx.Module):
     def side_mps2(self) -> Array:
         """The horizontal part of the force normal to the velocity, ``f_n sin(sigma)``
         plus ``lateral_mps2`` where there is one, m/s^2."""
-        side = self.normal_mps2 * jnp.sin(self.bank_rad)
+        side = self.normal_mps2 * sin_cos(self.bank_rad)[0]
         return side if self.lateral_mps2 is None else side + self.lateral_mps2
 
 

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 from jax import Array
 from jax.typing import ArrayLike
 
-from ..dynamics import GAMMA, LAT, MASS, PSI, H, SpecificForce, V
+from ..dynamics import GAMMA, LAT, MASS, PSI, H, SpecificForce, V, sin_cos
 from ..models import AbstractAtmosphere, AbstractWind, Planet, Vehicle, dynamic_pressure_Pa, load_factor_g, mach_number
 from ..models.heating import safe_sqrt
 from .controls import ControlSchedules
@@ -119,7 +119,7 @@ def _velocity_axes(gamma: Array, psi: Array) -> tuple[Array, Array, Array]:
     """The unit vectors (East, North, Up) along a velocity of flight-path angle ``gamma``
     and heading ``psi``, normal to it in its vertical plane (up), and horizontal normal to
     it (positive where a positive bank turns the heading: towards smaller psi)."""
-    sg, cg, sp, cp = jnp.sin(gamma), jnp.cos(gamma), jnp.sin(psi), jnp.cos(psi)
+    (sg, cg), (sp, cp) = sin_cos(gamma), sin_cos(psi)
     along = jnp.stack([cg * sp, cg * cp, sg])
     up = jnp.stack([-sg * sp, -sg * cp, cg])
     side = jnp.stack([-cp, sp, jnp.zeros_like(sp)])
@@ -136,14 +136,16 @@ def _force_in_wind(axes, v_air, airspeed, psi, axial_mps2, normal_mps2, sigma, m
     # heading stands in (the lift's direction is then a convention, as the bank's is).
     has_heading = horizontal > 1e-9 * jnp.maximum(airspeed, 1.0)
     safe_h = jnp.where(has_heading, horizontal, 1.0)
-    sin_psi = jnp.where(has_heading, v_air[0] / safe_h, jnp.sin(psi))
-    cos_psi = jnp.where(has_heading, v_air[1] / safe_h, jnp.cos(psi))
+    sin_state_psi, cos_state_psi = sin_cos(psi)
+    sin_psi = jnp.where(has_heading, v_air[0] / safe_h, sin_state_psi)
+    cos_psi = jnp.where(has_heading, v_air[1] / safe_h, cos_state_psi)
     safe_v = jnp.where(airspeed > 0.0, airspeed, 1.0)
     sin_gamma, cos_gamma = v_air[2] / safe_v, horizontal / safe_v
     unit = jnp.where(airspeed > 0.0, v_air / safe_v, along)
     up_air = jnp.stack([-sin_gamma * sin_psi, -sin_gamma * cos_psi, cos_gamma])
     side_air = jnp.stack([-cos_psi, sin_psi, jnp.zeros_like(sin_psi)])
-    f = axial_mps2 * unit + normal_mps2 * (jnp.cos(sigma) * up_air + jnp.sin(sigma) * side_air)
+    sin_sigma, cos_sigma = sin_cos(sigma)
+    f = axial_mps2 * unit + normal_mps2 * (cos_sigma * up_air + sin_sigma * side_air)
     return SpecificForce(
         tangential_mps2=jnp.dot(f, along), normal_mps2=jnp.dot(f, up), bank_rad=jnp.zeros_like(sigma),
         mass_rate_kg_s=mass_rate_kg_s, lateral_mps2=jnp.dot(f, side),
