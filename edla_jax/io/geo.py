@@ -156,7 +156,8 @@ def footprint_geojson(landing_lon_deg: np.ndarray, landing_lat_deg: np.ndarray,
     """
     lon = wrap_deg(np.asarray(landing_lon_deg, dtype=float), -180.0)
     lat = np.asarray(landing_lat_deg, dtype=float)
-    points = [[round(float(x), 7), round(float(y), 7)] for x, y in zip(lon, lat)]
+    # 1e-7 deg is 1 cm; rounded in NumPy, one operation for every point of a dispersion.
+    points = np.round(np.column_stack([lon, lat]), 7).tolist()
     features = [{"type": "Feature", "geometry": {"type": "MultiPoint", "coordinates": points},
                  "properties": {"name": "landings", "count": len(points)}}]
     if outline_lonlat_deg is not None and centre_lonlat_deg is not None:
