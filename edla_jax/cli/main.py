@@ -233,7 +233,7 @@ def build_parser() -> argparse.ArgumentParser:
     def tables(p, stem: str):
         p.add_argument("--format", dest="formats", type=_format_list, action="extend", default=None,
                        metavar="FORMAT[,FORMAT]",
-                       help=f"also write {stem}.parquet (parquet: needs pyarrow) and/or {stem}.nc (netcdf: needs "
+                       help=f"also write {stem}.parquet (parquet) and/or {stem}.nc (netcdf: needs the netcdf extra, "
                             f"h5netcdf); {stem}.csv is always written")
 
     sim = command("simulate", "simulate one trajectory with the config's controls", _handler("command_simulate"),
