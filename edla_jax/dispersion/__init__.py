@@ -51,6 +51,7 @@ from .runner import ACCELERATOR_LANES as ACCELERATOR_LANES
 from .runner import CPU_LANES as CPU_LANES
 from .batches import Batch as Batch
 from .runner import RunRecord as RunRecord
+from .runner import SharedFixedStepBatches as SharedFixedStepBatches
 from .runner import default_lanes as default_lanes
 from .runner import first_crossing as first_crossing
 from .runner import make_batch_function as make_batch_function

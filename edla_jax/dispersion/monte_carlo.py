@@ -14,6 +14,7 @@ import dataclasses
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
+import jax
 import numpy as np
 
 from ..dynamics import LAT, LON, PSI, V
@@ -22,7 +23,7 @@ from ..simulation import EntryProblem, FlightOutcome, TrajectoryStatus
 from . import statistics as ds
 from .distributions import Dispersion
 from .model import DispersionModel, build_dispersion_model, nominal_problem, success_statuses
-from .runner import Batch, RunRecord, run_samples
+from .runner import Batch, RunRecord, SharedFixedStepBatches, run_samples
 from .step_selection import StepChoice, choose_rk4_step
 
 __all__ = [
@@ -235,6 +236,7 @@ def monte_carlo(
     lanes: int | None = None,
     guidance: GuidedSimulation | None = None,
     auto_tolerances: Mapping[str, float] | None = None,
+    shared: SharedFixedStepBatches | None = None,
 ) -> MonteCarloResult:
     """Fly ``samples`` dispersed copies of ``problem`` and summarise them.
 
@@ -266,6 +268,11 @@ def monte_carlo(
         guidance: fly every sample with this guidance in the loop (the true state is the
             dispersed problem, the law keeps its own nominal onboard model; ``integrator``
             is then not used); the columns gain :data:`GUIDED_OUTCOMES`.
+        shared: the rk4 path: the batch program of the step check that chose
+            ``rk4_dt_s`` (:class:`~edla_jax.dispersion.SharedFixedStepBatches`, built for
+            this ``problem``, model, ``samples``, ``batch_size``, ``envelope_levels``,
+            ``devices`` and ``lanes``): the run reuses its program and its first batch.
+            ``"auto"`` builds its own.
     """
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
         raise ValueError(f"samples: expected an integer >= 1, got {samples!r}")
@@ -274,13 +281,17 @@ def monte_carlo(
     if integrator not in ("auto", "diffrax", "rk4"):
         raise ValueError(f"integrator: expected 'auto', 'diffrax' or 'rk4', got {integrator!r}")
     model = dispersion if isinstance(dispersion, DispersionModel) else build_dispersion_model(problem, dispersion)
+    levels = envelope_levels_mps(problem, envelope_levels)
     choice = None
     if integrator == "auto" and guidance is None:
-        choice = choose_rk4_step(problem, model, **dict(auto_tolerances or {}))
+        if shared is None and jax.process_count() == 1:
+            shared = SharedFixedStepBatches(model, problem, samples, batch_size, levels, devices, lanes)
+        choice = choose_rk4_step(problem, model, **dict(auto_tolerances or {}), shared=shared)
         integrator, rk4_dt_s = choice.integrator, (choice.rk4_dt_s if choice.rk4_dt_s is not None else rk4_dt_s)
-    wrapped = nominal_problem(problem, model)
+    if shared is not None and shared.nominal is not problem:
+        raise ValueError("shared: built for another problem")
+    wrapped = shared.problem if shared is not None else nominal_problem(problem, model)
     success_codes = success_statuses(problem.termination, None if success is None else tuple(success))
-    levels = envelope_levels_mps(problem, envelope_levels)
     radius = float(problem.planet.radius_m)
     entry = np.asarray(problem.initial_state)
     rule = None
@@ -290,6 +301,7 @@ def monte_carlo(
             lambda outs: outcome_columns(outs, entry, radius, success_codes),
         )
     record = run_samples(model, wrapped, samples, batch_size, integrator=integrator, rk4_dt_s=rk4_dt_s, levels_m=levels,
-                         devices=devices, done=done, on_batch=on_batch, stop_rule=rule, lanes=lanes, guidance=guidance)
+                         devices=devices, done=done, on_batch=on_batch, stop_rule=rule, lanes=lanes, guidance=guidance,
+                         shared=shared)
     return dataclasses.replace(summarise(wrapped, model, record, success_codes, levels, limits, confidence),
                                step_choice=choice)

@@ -29,6 +29,7 @@ interrupted.
 from __future__ import annotations
 
 import functools
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -51,13 +52,15 @@ from ..simulation import (
 from ..simulation.executable_cache import cached_program, compile_cached
 from .batches import Batch
 from .distributed import from_first
-from .model import DispersionInputs, DispersionModel
+from .model import DispersionInputs, DispersionModel, nominal_problem
 
 __all__ = [
     "ACCELERATOR_LANES",
     "CPU_LANES",
     "Batch",
     "RunRecord",
+    "SharedFixedStepBatches",
+    "batch_rows",
     "default_lanes",
     "first_crossing",
     "guided_outcome",
@@ -65,6 +68,7 @@ __all__ = [
     "make_batch_function",
     "outcome_of_trajectory",
     "outcomes_for_inputs",
+    "padded_indices",
     "run_samples",
     "sample_outcome",
 ]
@@ -163,26 +167,28 @@ def outcomes_for_inputs(model: DispersionModel, problem: EntryProblem, levels_m,
     return jax.vmap(lambda x: sample_outcome(model.apply(problem, x), integrator, rk4_dt_s, levels_m))(inputs)
 
 
-def _lanes_batch(model: DispersionModel, problem: EntryProblem, levels_m, indices, rk4_dt_s: float, lanes: int,
+def _lanes_batch(model: DispersionModel, problem: EntryProblem, levels_m, rk4_dt_s, indices, lanes: int,
                  state_form: str = "auto"):
     # One device's share of a batch on the rk4 path: the samples stream through `lanes`
     # trajectories at a time (simulate_fixed_step_lanes), so no lane waits for the
-    # longest flight of the batch; the outcomes equal sample_outcome's.
+    # longest flight of the batch; the outcomes equal sample_outcome's. The step is an
+    # argument (a traced scalar, s): one compilation serves every step, the step
+    # selection's candidates and the run alike.
     inputs = jax.vmap(model.sample)(indices)
     return inputs, simulate_fixed_step_lanes(lambda x: model.apply(problem, x), inputs, rk4_dt_s, levels_m,
                                              state_form=state_form, lanes=lanes)
 
 
 @functools.lru_cache(maxsize=16)
-def _sharded_lanes_batch(mesh: Mesh, rk4_dt_s: float, lanes: int, state_form: str = "auto"):
-    # Cached per (mesh, step, lanes, state form), so that later runs of the same process (another
+def _sharded_lanes_batch(mesh: Mesh, lanes: int, state_form: str = "auto"):
+    # Cached per (mesh, lanes, state form), so that later runs of the same process (another
     # dispersion, a resume, a test) reuse the traced and compiled program, as _batch's
     # module-level jit does for the vmapped path.
     return jax.jit(
         jax.shard_map(
-            functools.partial(_lanes_batch, rk4_dt_s=rk4_dt_s, lanes=lanes, state_form=state_form),
+            functools.partial(_lanes_batch, lanes=lanes, state_form=state_form),
             mesh=mesh,
-            in_specs=(PartitionSpec(), PartitionSpec(), PartitionSpec(), PartitionSpec("samples")),
+            in_specs=(PartitionSpec(), PartitionSpec(), PartitionSpec(), PartitionSpec(), PartitionSpec("samples")),
             out_specs=PartitionSpec("samples"),
             # The per-device loop carries values that differ per device; nothing in it
             # communicates across devices.
@@ -235,6 +241,11 @@ def make_batch_function(
     integrating ``state_form`` (:func:`edla_jax.simulation.simulate_fixed_step`). With
     ``guidance``, every sample is flown in closed loop instead
     (:func:`guided_outcome`; ``integrator`` is not used).
+
+    The function has three attributes: ``launch(indices, dt_s=None)`` dispatches a batch
+    (the rk4 path's step is an argument of its program: ``dt_s`` overrides ``rk4_dt_s``
+    without a new compilation), ``fetch(out)`` waits for it and brings it to the host,
+    and ``prepare(B)`` builds the program for batches of B samples ahead of the first.
     """
     if guidance is None and integrator not in ("diffrax", "rk4"):
         raise ValueError(f"integrator: expected 'diffrax' or 'rk4' (choose an 'auto' step with "
@@ -249,30 +260,50 @@ def make_batch_function(
         integrator = "guided"
     elif integrator == "rk4":
         lanes = default_lanes(mesh.devices.flat) if lanes is None else int(lanes)
-        program = _sharded_lanes_batch(mesh, float(rk4_dt_s), lanes, state_form)
+        program = _sharded_lanes_batch(mesh, lanes, state_form)
     else:
         program = functools.partial(_batch, integrator=integrator, rk4_dt_s=float(rk4_dt_s))
     compiled: dict[tuple, Callable] = {}
+    # A background thread may build a shape's program (prepare) while this one launches.
+    building = threading.Lock()
 
-    def launch(indices: np.ndarray):
-        """Dispatch the batch (JAX runs it asynchronously); :func:`fetch` waits for it."""
-        indices = np.asarray(indices, dtype=np.int64)
+    def arguments(indices: np.ndarray, dt_s: float | None) -> tuple:
         global_indices = jax.make_array_from_callback(indices.shape, sharded, lambda idx: indices[idx])
         if integrator == "guided":
-            args = (model_r, problem_r, guidance_r, levels_r, global_indices)
-            if indices.shape not in compiled:
+            return (model_r, problem_r, guidance_r, levels_r, global_indices)
+        if integrator == "rk4":
+            step = jax.device_put(jnp.asarray(float(rk4_dt_s if dt_s is None else dt_s), dtype=float), replicated)
+            return (model_r, problem_r, levels_r, step, global_indices)
+        return (model_r, problem_r, levels_r, global_indices)
+
+    def build(shape: tuple, args: tuple) -> None:
+        with building:
+            if shape in compiled:
+                return
+            if integrator == "guided":
                 # Kept as the rk4 batch is: tracing the closed loop of every sample (the
                 # law, its predictor and the predictor's derivative) takes seconds.
-                compiled[indices.shape] = cached_program(_guided_batch, _guided_batch_jit, args, name="dispersion-guided")
-            return compiled[indices.shape](*args)
-        args = (model_r, problem_r, levels_r, global_indices)
-        if integrator == "rk4" and indices.shape not in compiled:
-            # Kept on disk when the persistent cache is on (the CLI): a repeated run
-            # loads the executable instead of tracing the program again.
-            compiled[indices.shape] = compile_cached(
-                program, args, _OUTPUT_STRUCTURE, name="dispersion-rk4", extra=f"dt={float(rk4_dt_s)!r} lanes={lanes} form={state_form}"
-            )
+                compiled[shape] = cached_program(_guided_batch, _guided_batch_jit, args, name="dispersion-guided")
+            elif integrator == "rk4":
+                # Kept on disk when the persistent cache is on (the CLI): a repeated run
+                # loads the executable instead of tracing the program again.
+                compiled[shape] = compile_cached(program, args, _OUTPUT_STRUCTURE, name="dispersion-rk4",
+                                                 extra=f"lanes={lanes} form={state_form}")
+
+    def launch(indices: np.ndarray, dt_s: float | None = None):
+        """Dispatch the batch (JAX runs it asynchronously); :func:`fetch` waits for it.
+        ``dt_s``: the rk4 path's step for this batch (default: ``rk4_dt_s``), s."""
+        indices = np.asarray(indices, dtype=np.int64)
+        args = arguments(indices, dt_s)
+        if indices.shape not in compiled:
+            build(indices.shape, args)
         return compiled.get(indices.shape, program)(*args)
+
+    def prepare(batch: int) -> None:
+        """Build (compile, or load where kept) the program for batches of ``batch``
+        samples without running it: a caller may do this on another thread while it does
+        other work (XLA compiles without holding Python's lock)."""
+        build((batch,), arguments(np.zeros(batch, dtype=np.int64), None))
 
     # Several processes: one program copies every output to every device (all-gathers),
     # and each process reads its own copy; one collective per batch, not one per leaf.
@@ -286,9 +317,89 @@ def make_batch_function(
     def run(indices: np.ndarray):
         return fetch(launch(indices))
 
-    run.launch, run.fetch = launch, fetch
+    run.launch, run.fetch, run.prepare = launch, fetch, prepare
     return run, mesh.devices.size
 
+
+
+class SharedFixedStepBatches:
+    """The rk4 batch program of one run, shared by its step check and the run itself.
+
+    ``integrator = "auto"`` chooses the step (:func:`~edla_jax.dispersion.choose_rk4_step`)
+    by flying a few samples with the adaptive solver and then with the fixed-step
+    integrator. Built by this class, the fixed-step flights of the check are the run's
+    own first batch, through the run's own program: :meth:`start` builds that program
+    (compiles it, or loads it where it is kept) on a background thread while the check
+    flies its adaptive reference; :meth:`__call__` flies the first batch at a candidate
+    step (one program for every step: the step is its argument) and keeps it, and
+    :meth:`first_output` hands it to :func:`run_samples` when that step is the one
+    chosen, so the run does not fly it again. The first batch's samples are the run's
+    samples ``0 .. min(batch, samples) - 1``, padded as the run pads them.
+
+    Args:
+        model: the run's model.
+        problem: the run's nominal problem; the flights are of ``problem`` wrapped by
+            :func:`~edla_jax.dispersion.nominal_problem` (the attribute ``problem``).
+        num_samples, batch_size: the run's sample count and batch size.
+        levels_m, devices, lanes, state_form: as :func:`run_samples`.
+    """
+
+    def __init__(self, model: DispersionModel, problem: EntryProblem, num_samples: int, batch_size: int,
+                 levels_m: np.ndarray, devices=None, lanes: int | None = None, state_form: str = "auto"):
+        self.model, self.nominal, self.num_samples = model, problem, int(num_samples)
+        self.problem = nominal_problem(problem, model)
+        self.levels_m = np.asarray(levels_m, dtype=float)
+        self.run, self.devices = make_batch_function(model, self.problem, "rk4", 1.0, self.levels_m, devices, lanes,
+                                                     state_form)
+        self.batch = batch_rows(batch_size, self.devices)
+        self.first_indices = padded_indices(0, self.batch, self.num_samples)
+        self._thread: threading.Thread | None = None
+        self._kept: tuple[float, object] | None = None
+
+    def start(self) -> None:
+        """Build the batch program on a background thread (idempotent)."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._prepare, name="edla-batch-compile", daemon=True)
+            self._thread.start()
+
+    def _prepare(self) -> None:
+        try:
+            self.run.prepare(self.batch)
+        except Exception:  # launching builds it again in the caller, where an error is seen
+            pass
+
+    def __call__(self, dt_s: float, samples: int) -> dict[str, np.ndarray] | None:
+        """The outcomes (name -> array, leading axis the sample) of samples
+        ``0 .. samples - 1`` flown at step ``dt_s`` (s) in the run's first batch, or None
+        when the first batch holds fewer samples."""
+        if samples > min(self.batch, self.num_samples):
+            return None
+        if self._thread is not None:
+            self._thread.join()
+        self._kept = None  # a rejected step's batch is not kept
+        out = self.run.launch(self.first_indices, float(dt_s))
+        _, outcome = self.run.fetch(out)
+        self._kept = (float(dt_s), out)
+        return {name: value[:samples] for name, value in _leaves(outcome).items()}
+
+    def first_output(self, dt_s: float):
+        """The first batch flown at ``dt_s`` (as :func:`make_batch_function`'s ``launch``
+        returns it; None if it was not the last flown), handed over once."""
+        kept, self._kept = self._kept, None
+        return kept[1] if kept is not None and kept[0] == float(dt_s) else None
+
+
+def batch_rows(batch_size: int, n_devices: int) -> int:
+    """The samples of one compiled call: ``batch_size`` rounded up to a multiple of the
+    device count."""
+    return max(n_devices, -(-batch_size // n_devices) * n_devices)
+
+
+def padded_indices(first: int, batch: int, num_samples: int) -> np.ndarray:
+    """The indices of the batch that starts at sample ``first``: ``batch`` of them, the
+    padding past the last sample repeating it (its outcomes are discarded)."""
+    last = min(first + batch, num_samples) - 1
+    return np.minimum(np.arange(first, first + batch), last)
 
 
 @dataclass
@@ -335,6 +446,7 @@ def run_samples(
     lanes: int | None = None,
     state_form: str = "auto",
     guidance: GuidedSimulation | None = None,
+    shared: SharedFixedStepBatches | None = None,
 ) -> RunRecord:
     """Run samples ``0 .. num_samples-1`` in batches; see the module docstring.
 
@@ -349,10 +461,26 @@ def run_samples(
             it changes the speed, not the results.
         guidance: fly every sample with this guidance in the loop (see
             :func:`make_batch_function`).
+        shared: the rk4 path: the program (and the first batch, where it was flown at
+            ``rk4_dt_s``) of the step check that chose ``rk4_dt_s``; it must have been
+            built for this run's model, problem, sample count, batch size and levels.
     """
     levels = np.zeros(2) if levels_m is None else np.asarray(levels_m, dtype=float)
-    run, n_dev = make_batch_function(model, problem, integrator, rk4_dt_s, levels, devices, lanes, state_form, guidance)
-    batch = max(n_dev, -(-batch_size // n_dev) * n_dev)
+    pending = None
+    if shared is not None and integrator == "rk4" and guidance is None:
+        if (shared.model is not model or shared.problem is not problem or shared.num_samples != num_samples
+                or not np.array_equal(shared.levels_m, levels)):
+            raise ValueError("shared: built for another run (model, problem, sample count or levels)")
+        if shared.batch != batch_rows(batch_size, shared.devices):
+            raise ValueError(f"shared: built for batches of {shared.batch} samples, not {batch_size}")
+        run, n_dev, batch = shared.run, shared.devices, shared.batch
+        pending = shared.first_output(rk4_dt_s)
+        launch = functools.partial(run.launch, dt_s=float(rk4_dt_s))
+    else:
+        run, n_dev = make_batch_function(model, problem, integrator, rk4_dt_s, levels, devices, lanes, state_form,
+                                         guidance)
+        batch = batch_rows(batch_size, n_dev)
+        launch = run.launch
     done_inputs: list[dict] = []
     done_outcomes: list[dict] = []
     next_start = 0
@@ -364,6 +492,8 @@ def run_samples(
         done_outcomes.append({k: v[:keep] for k, v in b.outcomes.items()})
         next_start = b.start + keep
     resumed = next_start
+    if resumed:
+        pending = None  # the check's first batch is among the finished ones
     start_time = time.perf_counter()
     first_batch_s = float("nan")
     batches = 0
@@ -371,18 +501,16 @@ def run_samples(
     stopped = False
 
     def padded(first: int) -> np.ndarray:
-        last = min(first + batch, num_samples) - 1
-        return np.minimum(np.arange(first, first + batch), last)  # padding repeats the last index: discarded
+        return padded_indices(first, batch, num_samples)
 
-    pending = None
     while next_start < num_samples:
         stop = min(next_start + batch, num_samples)
         t0 = time.perf_counter()
-        out = pending if pending is not None else run.launch(padded(next_start))
+        out = pending if pending is not None else launch(padded(next_start))
         # The next batch is dispatched before this one is fetched, so that the devices
         # integrate it while the host converts, checkpoints and reports this one (a
         # batch dispatched when the stopping rule then halts is discarded).
-        pending = run.launch(padded(stop)) if stop < num_samples else None
+        pending = launch(padded(stop)) if stop < num_samples else None
         inputs, outcome = run.fetch(out)
         n = stop - next_start
         finished = Batch(next_start, stop, {k: v[:n] for k, v in _leaves(inputs).items()},

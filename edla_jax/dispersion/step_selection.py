@@ -34,7 +34,7 @@ from ..models import haversine
 from ..simulation import EntryProblem
 from ..simulation.executable_cache import host_cpu_hash, source_hash, cache_directory
 from .model import DispersionModel, nominal_problem
-from .runner import outcomes_for_inputs
+from .runner import SharedFixedStepBatches, outcomes_for_inputs
 
 __all__ = ["PEAK_FIELDS", "StepChoice", "choose_rk4_step", "landing_distance_m"]
 
@@ -164,6 +164,7 @@ def choose_rk4_step(
     start_dt_s: float = 8.0,
     min_dt_s: float = 0.125,
     max_steps: int | None = None,
+    shared: SharedFixedStepBatches | None = None,
 ) -> StepChoice:
     """The largest step of ``start_dt_s, start_dt_s / 2, ... >= min_dt_s`` at which the
     fixed-step integrator meets the tolerances against the adaptive solver on samples
@@ -179,7 +180,15 @@ def choose_rk4_step(
         start_dt_s, min_dt_s: the first and the smallest step tried, s.
         max_steps: skip steps that need more RK4 steps than this over
             ``termination.max_time_s``.
+        shared: the run's batch program (built for ``model`` and ``problem``): the
+            fixed-step flights are then the run's first batch through it, its
+            compilation overlapping the reference flight, and the run reuses the batch
+            of the chosen step (:class:`~edla_jax.dispersion.SharedFixedStepBatches`).
+            The choice is the same either way, up to the rounding of a differently
+            compiled program.
     """
+    if shared is not None and (shared.model is not model or shared.nominal is not problem):
+        raise ValueError("shared: built for another model or problem")
     for name, value in (("landing_tolerance_m", landing_tolerance_m), ("peak_tolerance", peak_tolerance),
                         ("start_dt_s", start_dt_s), ("min_dt_s", min_dt_s)):
         if not (math.isfinite(value) and value > 0):
@@ -193,28 +202,34 @@ def choose_rk4_step(
     cached = _load(file)
     if cached is not None:
         return cached
-    choice = _choose(problem, model, landing_tolerance_m, peak_tolerance, samples, start_dt_s, min_dt_s, max_steps)
+    choice = _choose(problem, model, landing_tolerance_m, peak_tolerance, samples, start_dt_s, min_dt_s, max_steps,
+                     shared)
     _store(file, choice)
     return choice
 
 
-def _choose(problem, model, landing_tolerance_m, peak_tolerance, samples, start_dt_s, min_dt_s, max_steps):
+def _choose(problem, model, landing_tolerance_m, peak_tolerance, samples, start_dt_s, min_dt_s, max_steps, shared):
     wrapped = nominal_problem(problem, model)
     radius = float(problem.planet.radius_m)
     levels = np.zeros(2)
-    inputs = model.sample_batch(np.arange(samples))
-    ref = _outcomes(model, wrapped, levels, inputs, "diffrax", 1.0)
     max_time = float(problem.termination.max_time_s)
     steps, dt = [], float(start_dt_s)
     while dt >= min_dt_s * (1 - 1e-12):
         if max_steps is None or max_time / dt <= max_steps:
             steps.append(dt)
         dt /= 2
+    if shared is not None and steps:
+        shared.start()  # its compilation overlaps the reference's
+    inputs = model.sample_batch(np.arange(samples))
+    ref = _outcomes(model, wrapped, levels, inputs, "diffrax", 1.0)
     tried: list[float] = []
     land = rel = math.inf
     for dt in steps:
         tried.append(dt)
-        land_s, rel_s = _differences(ref, _outcomes(model, wrapped, levels, inputs, "rk4", dt), radius)
+        test = shared(dt, samples) if shared is not None else None
+        if test is None:
+            test = _outcomes(model, wrapped, levels, inputs, "rk4", dt)
+        land_s, rel_s = _differences(ref, test, radius)
         land, rel = float(np.max(land_s)), float(np.max(rel_s))
         if land <= landing_tolerance_m and rel <= peak_tolerance:
             return StepChoice("rk4", dt, samples, land, rel, float(landing_tolerance_m), float(peak_tolerance),

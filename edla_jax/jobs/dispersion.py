@@ -41,10 +41,12 @@ from ..dispersion import (
     Batch,
     MonteCarloResult,
     RunRecord,
+    SharedFixedStepBatches,
     StepChoice,
     choose_rk4_step,
     describe,
     ellipse_outline_m,
+    envelope_levels_mps,
     lonlat_of_downrange_crossrange,
     monte_carlo,
 )
@@ -194,13 +196,15 @@ def samples_and_summary(cfg: Config, spec: DispersionSpec, mc: MonteCarloResult,
     return samples, summary
 
 
-def choose_integrator(config: Config, spec: DispersionSpec, model, problem) -> tuple[str, float, StepChoice]:
+def choose_integrator(config: Config, spec: DispersionSpec, model, problem,
+                      shared: SharedFixedStepBatches | None = None) -> tuple[str, float, StepChoice]:
     """``integrator = "auto"``: the integrator and step of
-    :func:`~edla_jax.dispersion.choose_rk4_step` at the table's tolerances, with one line
+    :func:`~edla_jax.dispersion.choose_rk4_step` at the table's tolerances (its
+    fixed-step flights through ``shared``, the run's program, where given), with one line
     on stderr saying what was chosen; a fallback to the adaptive solver checks that its
     batches fit in memory."""
     choice = choose_rk4_step(problem, model, landing_tolerance_m=spec.auto_landing_tolerance_m,
-                             peak_tolerance=spec.auto_peak_tolerance, max_steps=MAX_RK4_STEPS)
+                             peak_tolerance=spec.auto_peak_tolerance, max_steps=MAX_RK4_STEPS, shared=shared)
     land, peak = choice.worst_landing_difference_m, choice.worst_peak_relative_difference
     if choice.integrator == "rk4":
         print(f"dispersion: integrator auto: rk4 step {choice.rk4_dt_s:g} s (on {choice.checked_samples} samples "
@@ -278,10 +282,16 @@ def run_dispersion(
     # On CPUs the first collective sets up Gloo's channels, which waits only 30 s for the
     # last process to come; later collectives wait as long as it takes.
     wait_for_all()
-    integrator, rk4_dt_s, choice = spec.integrator, spec.rk4_dt_s, None
+    integrator, rk4_dt_s, choice, shared = spec.integrator, spec.rk4_dt_s, None, None
     start = time.perf_counter()
     if guided is None and spec.integrator == "auto":
-        integrator, rk4_dt_s, choice = choose_integrator(config, spec, model, problem)
+        if jax.process_count() == 1:
+            # The check flies the run's first batch through the run's program (compiled
+            # while the adaptive reference flies); several processes choose on each
+            # process alone, where a program of every process's devices would not run.
+            shared = SharedFixedStepBatches(model, problem, spec.samples, spec.batch_size,
+                                            envelope_levels_mps(problem, spec.envelope_levels), devices)
+        integrator, rk4_dt_s, choice = choose_integrator(config, spec, model, problem, shared)
         if jax.process_count() > 1:  # every process flies process 0's choice
             rk4, dt = from_first((np.int32(integrator == "rk4"), np.float64(np.nan if rk4_dt_s is None else rk4_dt_s)))
             # the fallback to diffrax carries the spec's step, None when it names none
@@ -324,7 +334,7 @@ def run_dispersion(
             problem, model, spec.samples, batch_size=spec.batch_size, integrator=integrator, rk4_dt_s=rk4_dt_s,
             envelope_levels=spec.envelope_levels, success=None if spec.success is None else tuple(spec.success),
             limits=limits, confidence=spec.confidence, stop=stop, devices=devices, done=done,
-            on_batch=after_batch, guidance=guided,
+            on_batch=after_batch, guidance=guided, shared=shared,
         )
     finally:
         if bar is not None:

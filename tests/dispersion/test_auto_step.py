@@ -226,3 +226,48 @@ def test_choice_is_kept_on_disk_under_its_inputs(small, tmp_path, monkeypatch):
 
     choose_rk4_step(problem, dataclasses.replace(model, seed=model.seed + 1), landing_tolerance_m=50.0)
     assert calls == [50.0, 60.0, 50.0, 50.0]
+
+
+def test_shared_batches_check_the_run_s_own_program(small, default_choice):
+    """The check through the run's batch program (SharedFixedStepBatches) chooses the step
+    the vmapped check chooses, with the same achieved accuracy to the rounding of a
+    differently compiled program (the lane-streamed batch against the vmap: well under a
+    millimetre of landing, 1e-9 of a peak); the run then takes the check's first batch
+    instead of flying it again, and its samples equal a run built without the check's
+    program bit for bit (the same program, the step an argument of both)."""
+    from edla_jax.dispersion import SharedFixedStepBatches, envelope_levels_mps, monte_carlo
+
+    _, spec, model, problem = small
+    dt = default_choice.rk4_dt_s
+    levels = envelope_levels_mps(problem, spec.envelope_levels)
+    shared = SharedFixedStepBatches(model, problem, 16, 16, levels)
+    c = choose_rk4_step(problem, model, start_dt_s=dt, min_dt_s=dt, shared=shared)
+    assert (c.integrator, c.rk4_dt_s, c.steps_tried_s) == ("rk4", dt, (dt,))
+    assert c.worst_landing_difference_m == pytest.approx(default_choice.worst_landing_difference_m, abs=1e-3)
+    assert c.worst_peak_relative_difference == pytest.approx(default_choice.worst_peak_relative_difference, abs=1e-9)
+
+    launched = []
+    launch = shared.run.launch
+
+    def counting(indices, dt_s=None):
+        launched.append(dt_s)
+        return launch(indices, dt_s)
+
+    shared.run.launch = counting
+    with_check = monte_carlo(problem, model, 16, batch_size=16, integrator="rk4", rk4_dt_s=dt,
+                             envelope_levels=spec.envelope_levels, shared=shared)
+    assert launched == []  # the one batch is the check's
+    alone = monte_carlo(problem, model, 16, batch_size=16, integrator="rk4", rk4_dt_s=dt,
+                        envelope_levels=spec.envelope_levels)
+    for name in ("status", "final_state", "peak_heat_rate_W_m2", "peak_load_factor_g"):
+        np.testing.assert_array_equal(with_check.record.outcomes[name], alone.record.outcomes[name])
+    # A second run through it flies every batch (the first was handed over once), at the
+    # step asked for.
+    again = monte_carlo(problem, model, 16, batch_size=16, integrator="rk4", rk4_dt_s=dt,
+                        envelope_levels=spec.envelope_levels, shared=shared)
+    assert launched == [dt]
+    np.testing.assert_array_equal(again.record.outcomes["final_state"], alone.record.outcomes["final_state"])
+    with pytest.raises(ValueError, match="shared"):
+        monte_carlo(problem, model, 32, batch_size=16, integrator="rk4", rk4_dt_s=dt, shared=shared)
+    with pytest.raises(ValueError, match="shared"):
+        choose_rk4_step(build_problem(_config()), model, shared=shared)
