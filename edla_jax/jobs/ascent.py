@@ -170,8 +170,17 @@ def run_staging(config: AscentFileConfig) -> StagingResult:
         methods["gradient"] = dict(gradient(), run_for="design: no listed method gave a feasible one")
         candidates = {"gradient": methods["gradient"]} if methods["gradient"]["feasible"] else {}
     if candidates:
-        best = min(v["total_to_payload"] for v in candidates.values())
-        chosen = next(k for k in _PREFERENCE if k in candidates and candidates[k]["total_to_payload"] <= best * (1 + 1e-9))
+        # Compared at the required delta-v: a design that falls short of it by d (within
+        # its solver's tolerance) is lighter by about |lambda| d relative, lambda the
+        # optimum's multiplier d ln(total)/d(delta-v), s/m; uncorrected, a shortfall of a
+        # few micrometres per second outweighs the tie tolerance and passes for an optimum.
+        slope = abs(float(exact.lagrange_multiplier_s_m))
+
+        def at_required(v):
+            return v["total_to_payload"] * math.exp(slope * max(dv - v["delta_v_mps"], 0.0))
+
+        best = min(at_required(v) for v in candidates.values())
+        chosen = next(k for k in _PREFERENCE if k in candidates and at_required(candidates[k]) <= best * (1 + 1e-9))
     else:  # nothing feasible: the bounded optimum is the nearest to a design
         chosen = "gradient"
     design = dict(methods[chosen], method=chosen)
