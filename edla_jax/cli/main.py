@@ -305,7 +305,34 @@ def _version() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command; ``argv`` defaults to the process's arguments (a console run, where
-    the process is the command's own: only then are process-wide settings made)."""
+    the process is the command's own: only then are process-wide settings made, and a run
+    that started JAX ends by :func:`_end_console_run`)."""
+    code = _run(argv)
+    if argv is None and "jax" in sys.modules:
+        _end_console_run(code)
+    return code
+
+
+def _end_console_run(code: int) -> None:
+    """End the process with ``code`` once every file is written, without the interpreter's
+    teardown. Tearing down the modules of JAX, XLA's client, Equinox, diffrax and
+    matplotlib takes about half a second after every command, longer than many a warm
+    command's work; the operating system reclaims the same memory at once. The exit
+    handlers (JAX's distributed shutdown, logging's flush, the progress bar's) still run,
+    and the standard streams are flushed; the command's files are closed by then (each is
+    written whole and renamed into place)."""
+    import atexit
+
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe or stream: nothing more can reach it
+            pass
+    os._exit(0 if code is None else int(code))
+
+
+def _run(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     if argv is None:
         _error_checks_without_callbacks()

@@ -291,3 +291,25 @@ print("NOTICE", _CompileNotice.EVENT in seen, "X64", jax.config.jax_enable_x64)
     out = _python(code.replace('jax.config.jax_compilation_cache_dir == os.environ["EDLA_JAX_CACHE_DIR"]',
                                'jax.config.jax_compilation_cache_dir'), EDLA_JAX_CACHE_DIR="off").split()
     assert out[:6] == ["CACHED", "False", "JAX", "False", "DIR", "None"], out
+
+
+def test_a_console_run_ends_with_its_code_its_exit_handlers_run_and_its_output_flushed():
+    """A console run that started JAX ends without the interpreter's teardown
+    (cli.main._end_console_run): the exit status is the command's, the exit handlers run
+    (JAX's distributed shutdown, logging's flush are such handlers) and what the command
+    printed, unterminated lines included, reaches the pipes."""
+    code = """
+import atexit, sys
+import jax
+atexit.register(lambda: print("handler ran"))
+from edla_jax.cli.main import _end_console_run
+print("partial line", end="")
+sys.stderr.write("error text")
+_end_console_run(3)
+print("never")
+"""
+    environ = dict(os.environ, PYTHONPATH=str(ROOT), EDLA_JAX_CACHE_DIR="off")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=environ, cwd=ROOT,
+                          timeout=300)
+    assert done.returncode == 3, done.stderr
+    assert done.stdout == "partial linehandler ran\n" and done.stderr.endswith("error text")
