@@ -354,7 +354,7 @@ class SharedFixedStepBatches:
         self.batch = batch_rows(batch_size, self.devices)
         self.first_indices = padded_indices(0, self.batch, self.num_samples)
         self._thread: threading.Thread | None = None
-        self._kept: tuple[float, object] | None = None
+        self._kept: tuple[float, object, float] | None = None
 
     def start(self) -> None:
         """Build the batch program on a background thread (idempotent)."""
@@ -377,16 +377,18 @@ class SharedFixedStepBatches:
         if self._thread is not None:
             self._thread.join()
         self._kept = None  # a rejected step's batch is not kept
+        start = time.perf_counter()
         out = self.run.launch(self.first_indices, float(dt_s))
         _, outcome = self.run.fetch(out)
-        self._kept = (float(dt_s), out)
+        self._kept = (float(dt_s), out, time.perf_counter() - start)
         return {name: value[:samples] for name, value in _leaves(outcome).items()}
 
-    def first_output(self, dt_s: float):
+    def first_output(self, dt_s: float) -> tuple[object, float] | None:
         """The first batch flown at ``dt_s`` (as :func:`make_batch_function`'s ``launch``
-        returns it; None if it was not the last flown), handed over once."""
+        returns it) and the seconds its flight took, or None if it was not the last
+        flown; handed over once."""
         kept, self._kept = self._kept, None
-        return kept[1] if kept is not None and kept[0] == float(dt_s) else None
+        return kept[1:] if kept is not None and kept[0] == float(dt_s) else None
 
 
 def batch_rows(batch_size: int, n_devices: int) -> int:
@@ -466,7 +468,7 @@ def run_samples(
             built for this run's model, problem, sample count, batch size and levels.
     """
     levels = np.zeros(2) if levels_m is None else np.asarray(levels_m, dtype=float)
-    pending = None
+    taken = None
     if shared is not None and integrator == "rk4" and guidance is None:
         if (shared.model is not model or shared.problem is not problem or shared.num_samples != num_samples
                 or not np.array_equal(shared.levels_m, levels)):
@@ -474,7 +476,7 @@ def run_samples(
         if shared.batch != batch_rows(batch_size, shared.devices):
             raise ValueError(f"shared: built for batches of {shared.batch} samples, not {batch_size}")
         run, n_dev, batch = shared.run, shared.devices, shared.batch
-        pending = shared.first_output(rk4_dt_s)
+        taken = shared.first_output(rk4_dt_s)
         launch = functools.partial(run.launch, dt_s=float(rk4_dt_s))
     else:
         run, n_dev = make_batch_function(model, problem, integrator, rk4_dt_s, levels, devices, lanes, state_form,
@@ -492,8 +494,9 @@ def run_samples(
         done_outcomes.append({k: v[:keep] for k, v in b.outcomes.items()})
         next_start = b.start + keep
     resumed = next_start
-    if resumed:
-        pending = None  # the check's first batch is among the finished ones
+    # The check's first batch, unless it is among the finished ones; its flight's time
+    # counts as this run's (the rates in the summary are of every sample flown).
+    pending, carried_s = taken if taken is not None and not resumed else (None, 0.0)
     start_time = time.perf_counter()
     first_batch_s = float("nan")
     batches = 0
@@ -519,7 +522,7 @@ def run_samples(
                                                np.int32(TrajectoryStatus.invalid_input),
                                                finished.outcomes["status"]).astype(np.int32)
         if batches == 0:
-            first_batch_s = time.perf_counter() - t0
+            first_batch_s = time.perf_counter() - t0 + carried_s
         batches += 1
         done_inputs.append(finished.inputs)
         done_outcomes.append(finished.outcomes)
@@ -537,7 +540,7 @@ def run_samples(
         inputs=_concat(done_inputs),
         outcomes=_concat(done_outcomes),
         num_samples=next_start,
-        wall_time_s=time.perf_counter() - start_time,
+        wall_time_s=time.perf_counter() - start_time + carried_s,
         first_batch_s=first_batch_s,
         batches=batches,
         resumed_samples=resumed,

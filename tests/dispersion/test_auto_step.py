@@ -257,6 +257,8 @@ def test_shared_batches_check_the_run_s_own_program(small, default_choice):
     with_check = monte_carlo(problem, model, 16, batch_size=16, integrator="rk4", rk4_dt_s=dt,
                              envelope_levels=spec.envelope_levels, shared=shared)
     assert launched == []  # the one batch is the check's
+    # its flight counts as the run's: the rates are of every sample flown
+    assert with_check.record.wall_time_s >= with_check.record.first_batch_s > 0
     alone = monte_carlo(problem, model, 16, batch_size=16, integrator="rk4", rk4_dt_s=dt,
                         envelope_levels=spec.envelope_levels)
     for name in ("status", "final_state", "peak_heat_rate_W_m2", "peak_load_factor_g"):
