@@ -14,7 +14,6 @@ import dataclasses
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
-import jax
 import numpy as np
 
 from ..dynamics import LAT, LON, PSI, V
@@ -284,12 +283,12 @@ def monte_carlo(
     levels = envelope_levels_mps(problem, envelope_levels)
     choice = None
     if integrator == "auto" and guidance is None:
-        if shared is None and jax.process_count() == 1:
+        if shared is None:
             shared = SharedFixedStepBatches(model, problem, samples, batch_size, levels, devices, lanes)
         choice = choose_rk4_step(problem, model, **dict(auto_tolerances or {}), shared=shared)
         integrator, rk4_dt_s = choice.integrator, (choice.rk4_dt_s if choice.rk4_dt_s is not None else rk4_dt_s)
-    if shared is not None and shared.nominal is not problem:
-        raise ValueError("shared: built for another problem")
+    if shared is not None:
+        shared.require(model, nominal=problem)
     wrapped = shared.problem if shared is not None else nominal_problem(problem, model)
     success_codes = success_statuses(problem.termination, None if success is None else tuple(success))
     radius = float(problem.planet.radius_m)

@@ -321,7 +321,6 @@ def make_batch_function(
     return run, mesh.devices.size
 
 
-
 class SharedFixedStepBatches:
     """The rk4 batch program of one run, shared by its step check and the run itself.
 
@@ -335,6 +334,11 @@ class SharedFixedStepBatches:
     :meth:`first_output` hands it to :func:`run_samples` when that step is the one
     chosen, so the run does not fly it again. The first batch's samples are the run's
     samples ``0 .. min(batch, samples) - 1``, padded as the run pads them.
+
+    In several processes (:mod:`edla_jax.distributed`) the check flies no batch (the
+    program spans every process's devices, and a process that reads its choice from the
+    cache would not join a check another flies): :meth:`__call__` answers None and the
+    check takes its vmapped path; the run still uses the program.
 
     Args:
         model: the run's model.
@@ -356,9 +360,27 @@ class SharedFixedStepBatches:
         self._thread: threading.Thread | None = None
         self._kept: tuple[float, object, float] | None = None
 
+    def require(self, model: DispersionModel, *, nominal: EntryProblem | None = None,
+                problem: EntryProblem | None = None, num_samples: int | None = None, batch_size: int | None = None,
+                levels_m: np.ndarray | None = None) -> None:
+        """Raise ValueError unless this was built for the given model and for each of the
+        other arguments given (the nominal problem, the wrapped one, the sample count, the
+        batch size, the envelope levels)."""
+        wrong = [name for name, ok in (
+            ("model", self.model is model),
+            ("problem", nominal is None or self.nominal is nominal),
+            ("problem", problem is None or self.problem is problem),
+            ("sample count", num_samples is None or self.num_samples == num_samples),
+            ("batch size", batch_size is None or self.batch == batch_rows(batch_size, self.devices)),
+            ("levels", levels_m is None or np.array_equal(self.levels_m, levels_m)),
+        ) if not ok]
+        if wrong:
+            raise ValueError(f"shared: built for another {', '.join(dict.fromkeys(wrong))}")
+
     def start(self) -> None:
-        """Build the batch program on a background thread (idempotent)."""
-        if self._thread is None:
+        """Build the batch program on a background thread (idempotent; nothing in several
+        processes, where the check flies no batch)."""
+        if self._thread is None and jax.process_count() == 1:
             self._thread = threading.Thread(target=self._prepare, name="edla-batch-compile", daemon=True)
             self._thread.start()
 
@@ -371,8 +393,8 @@ class SharedFixedStepBatches:
     def __call__(self, dt_s: float, samples: int) -> dict[str, np.ndarray] | None:
         """The outcomes (name -> array, leading axis the sample) of samples
         ``0 .. samples - 1`` flown at step ``dt_s`` (s) in the run's first batch, or None
-        when the first batch holds fewer samples."""
-        if samples > min(self.batch, self.num_samples):
+        when the first batch holds fewer samples or several processes run."""
+        if samples > min(self.batch, self.num_samples) or jax.process_count() > 1:
             return None
         if self._thread is not None:
             self._thread.join()
@@ -470,11 +492,7 @@ def run_samples(
     levels = np.zeros(2) if levels_m is None else np.asarray(levels_m, dtype=float)
     taken = None
     if shared is not None and integrator == "rk4" and guidance is None:
-        if (shared.model is not model or shared.problem is not problem or shared.num_samples != num_samples
-                or not np.array_equal(shared.levels_m, levels)):
-            raise ValueError("shared: built for another run (model, problem, sample count or levels)")
-        if shared.batch != batch_rows(batch_size, shared.devices):
-            raise ValueError(f"shared: built for batches of {shared.batch} samples, not {batch_size}")
+        shared.require(model, problem=problem, num_samples=num_samples, batch_size=batch_size, levels_m=levels)
         run, n_dev, batch = shared.run, shared.devices, shared.batch
         taken = shared.first_output(rk4_dt_s)
         launch = functools.partial(run.launch, dt_s=float(rk4_dt_s))

@@ -8,7 +8,10 @@ halving down to a floor, and keeps the first (largest) step at which every check
 sample ends with the reference's status, lands within ``landing_tolerance_m`` of the
 reference's landing point and has every peak (heat rate, load factor, dynamic pressure)
 within ``peak_tolerance`` (relative) of the reference's. When no step down to the floor
-meets it, the choice is the adaptive integrator.
+meets it, the choice is the adaptive integrator. Given the run's
+:class:`~edla_jax.dispersion.SharedFixedStepBatches`, the fixed-step flights are the run's
+own first batch through the run's own program (compiled while the reference flies),
+which the run then takes over.
 
 The choice is a function of the problem, the model (its seed included) and the
 arguments only, so a resumed run chooses the same step. With JAX's persistent cache on
@@ -187,8 +190,8 @@ def choose_rk4_step(
             The choice is the same either way, up to the rounding of a differently
             compiled program.
     """
-    if shared is not None and (shared.model is not model or shared.nominal is not problem):
-        raise ValueError("shared: built for another model or problem")
+    if shared is not None:
+        shared.require(model, nominal=problem)
     for name, value in (("landing_tolerance_m", landing_tolerance_m), ("peak_tolerance", peak_tolerance),
                         ("start_dt_s", start_dt_s), ("min_dt_s", min_dt_s)):
         if not (math.isfinite(value) and value > 0):

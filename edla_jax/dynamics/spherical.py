@@ -35,11 +35,6 @@ from .sincos import sin_cos
 from .state import STATE_SIZE, EquationsOfMotion, SpecificForce
 
 
-def _side(force: SpecificForce, sin_bank: Array) -> Array:
-    """:attr:`SpecificForce.side_mps2` from the bank's sine the caller has."""
-    side = force.normal_mps2 * sin_bank
-    return side if force.lateral_mps2 is None else side + force.lateral_mps2
-
 def rotating(state: Array, force: SpecificForce, planet: Planet) -> Array:
     """General model: spherical rotating planet, thrust, bank, variable mass (§1.3.4).
 
@@ -79,7 +74,9 @@ def rotating(state: Array, force: SpecificForce, planet: Planet) -> Array:
     sl, cl = sin_cos(lat)
     fn = force.normal_mps2
     s_bank, c_bank = sin_cos(force.bank_rad)
-    side = _side(force, s_bank) if planet.j2 == 0.0 else _side(force, s_bank) + g_north * sp
+    side = force.side_given(s_bank)
+    if planet.j2 != 0.0:
+        side = side + g_north * sp
 
     v_dot = force.tangential_mps2 - g * sg + w**2 * r * cl * (cl * sg - cg * cp * sl)
     gamma_dot = (
@@ -141,7 +138,7 @@ def nonrotating(state: Array, force: SpecificForce, planet: Planet) -> Array:
     s_bank, c_bank = sin_cos(force.bank_rad)
     v_dot = force.tangential_mps2 - g * sg
     v_gamma_dot = fn * c_bank - (g - v**2 / r) * cg
-    side = _side(force, s_bank)
+    side = force.side_given(s_bank)
     if planet.j2 != 0.0:
         v_dot, v_gamma_dot, side = v_dot + g_north * cg * cp, v_gamma_dot - g_north * sg * cp, side + g_north * sp
     return jnp.stack(
@@ -214,7 +211,7 @@ def flat(state: Array, force: SpecificForce, planet: Planet) -> Array:
             v * cg * cp / r0,
             force.tangential_mps2 - g * sg,
             (fn * c_bank - g * cg) / v,
-            -_side(force, s_bank) / (cg * v),
+            -force.side_given(s_bank) / (cg * v),
             force.mass_rate_kg_s,
         ]
     )

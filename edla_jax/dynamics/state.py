@@ -52,7 +52,12 @@ class SpecificForce(eqx.Module):
     def side_mps2(self) -> Array:
         """The horizontal part of the force normal to the velocity, ``f_n sin(sigma)``
         plus ``lateral_mps2`` where there is one, m/s^2."""
-        side = self.normal_mps2 * sin_cos(self.bank_rad)[0]
+        return self.side_given(sin_cos(self.bank_rad)[0])
+
+    def side_given(self, sin_bank: Array) -> Array:
+        """:attr:`side_mps2` from ``sin(bank_rad)``, for equations of motion that have the
+        bank's sine already, m/s^2."""
+        side = self.normal_mps2 * sin_bank
         return side if self.lateral_mps2 is None else side + self.lateral_mps2
 
 

@@ -171,16 +171,15 @@ def run_staging(config: AscentFileConfig) -> StagingResult:
         candidates = {"gradient": methods["gradient"]} if methods["gradient"]["feasible"] else {}
     if candidates:
         # Compared at the required delta-v: a design that falls short of it by d (within
-        # its solver's tolerance) is lighter by about |lambda| d relative, lambda the
-        # optimum's multiplier d ln(total)/d(delta-v), s/m; uncorrected, a shortfall of a
-        # few micrometres per second outweighs the tie tolerance and passes for an optimum.
-        slope = abs(float(exact.lagrange_multiplier_s_m))
-
-        def at_required(v):
-            return v["total_to_payload"] * math.exp(slope * max(dv - v["delta_v_mps"], 0.0))
-
-        best = min(at_required(v) for v in candidates.values())
-        chosen = next(k for k in _PREFERENCE if k in candidates and at_required(candidates[k]) <= best * (1 + 1e-9))
+        # its solver's tolerance) is lighter by about -lambda d relative, where
+        # d ln(total)/d(delta-v) = -lambda at the optimum (the envelope theorem; lambda < 0,
+        # s/m). Uncorrected, a shortfall of a few micrometres per second outweighs the
+        # tie tolerance and passes for an optimum.
+        slope = -float(exact.lagrange_multiplier_s_m)
+        at_required = {k: v["total_to_payload"] * math.exp(slope * max(dv - v["delta_v_mps"], 0.0))
+                       for k, v in candidates.items()}
+        best = min(at_required.values())
+        chosen = next(k for k in _PREFERENCE if k in candidates and at_required[k] <= best * (1 + 1e-9))
     else:  # nothing feasible: the bounded optimum is the nearest to a design
         chosen = "gradient"
     design = dict(methods[chosen], method=chosen)

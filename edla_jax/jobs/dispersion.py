@@ -285,12 +285,10 @@ def run_dispersion(
     integrator, rk4_dt_s, choice, shared = spec.integrator, spec.rk4_dt_s, None, None
     start = time.perf_counter()
     if guided is None and spec.integrator == "auto":
-        if jax.process_count() == 1:
-            # The check flies the run's first batch through the run's program (compiled
-            # while the adaptive reference flies); several processes choose on each
-            # process alone, where a program of every process's devices would not run.
-            shared = SharedFixedStepBatches(model, problem, spec.samples, spec.batch_size,
-                                            envelope_levels_mps(problem, spec.envelope_levels), devices)
+        # The check flies the run's first batch through the run's program, compiled while
+        # the adaptive reference flies (one process; several check on each alone).
+        shared = SharedFixedStepBatches(model, problem, spec.samples, spec.batch_size,
+                                        envelope_levels_mps(problem, spec.envelope_levels), devices)
         integrator, rk4_dt_s, choice = choose_integrator(config, spec, model, problem, shared)
         if jax.process_count() > 1:  # every process flies process 0's choice
             rk4, dt = from_first((np.int32(integrator == "rk4"), np.float64(np.nan if rk4_dt_s is None else rk4_dt_s)))

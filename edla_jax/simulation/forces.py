@@ -96,8 +96,7 @@ def flight_condition(
             tangential_mps2=axial / m, normal_mps2=normal / m, bank_rad=sigma, mass_rate_kg_s=engine.mass_rate_kg_s(),
         )
     else:
-        force = _force_in_wind(axes, v_air, airspeed, state[PSI], axial / m, normal / m, sigma,
-                               engine.mass_rate_kg_s())
+        force = _force_in_wind(axes, v_air, airspeed, axial / m, normal / m, sigma, engine.mass_rate_kg_s())
     radius = planet.radius_m + h
     heat_rate = vehicle.heating(air.density_kg_m3, airspeed, alpha, planet.circular_speed_mps(radius))
     condition = FlightCondition(
@@ -126,19 +125,19 @@ def _velocity_axes(gamma: Array, psi: Array) -> tuple[Array, Array, Array]:
     return along, up, side
 
 
-def _force_in_wind(axes, v_air, airspeed, psi, axial_mps2, normal_mps2, sigma, mass_rate_kg_s) -> SpecificForce:
+def _force_in_wind(axes, v_air, airspeed, axial_mps2, normal_mps2, sigma, mass_rate_kg_s) -> SpecificForce:
     """The specific force of an axial part (along ``v_air``) and a normal part (rotated by
     ``sigma`` about ``v_air`` from its vertical plane), resolved on the state's velocity
-    ``axes`` (:func:`_velocity_axes` of the state, heading ``psi``)."""
+    ``axes`` (:func:`_velocity_axes` of the state)."""
     along, up, side = axes
     horizontal = safe_sqrt(v_air[0] ** 2 + v_air[1] ** 2)
     # The air-relative heading; undefined for a vertical v_air, where the state's own
     # heading stands in (the lift's direction is then a convention, as the bank's is).
     has_heading = horizontal > 1e-9 * jnp.maximum(airspeed, 1.0)
     safe_h = jnp.where(has_heading, horizontal, 1.0)
-    sin_state_psi, cos_state_psi = sin_cos(psi)
-    sin_psi = jnp.where(has_heading, v_air[0] / safe_h, sin_state_psi)
-    cos_psi = jnp.where(has_heading, v_air[1] / safe_h, cos_state_psi)
+    # The state's heading's sine and cosine are in its side axis, (-cos psi, sin psi, 0).
+    sin_psi = jnp.where(has_heading, v_air[0] / safe_h, side[1])
+    cos_psi = jnp.where(has_heading, v_air[1] / safe_h, -side[0])
     safe_v = jnp.where(airspeed > 0.0, airspeed, 1.0)
     sin_gamma, cos_gamma = v_air[2] / safe_v, horizontal / safe_v
     unit = jnp.where(airspeed > 0.0, v_air / safe_v, along)

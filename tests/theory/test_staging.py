@@ -125,3 +125,14 @@ def test_limit_rows_gradients_match_central_differences():
                                    max_thrust_to_weight=[5.0, 2.0, 2.0], min_stage_mass_kg=[1e5, 1e5, 1e4],
                                    max_stage_mass_kg=[3e6, 1e6, 2e5])
     check_grads(lambda mu: limits.rows(mu, beta), (jnp.array([1.2, 3.5, 2.6]),), order=1, modes=["fwd", "rev"])
+
+
+def test_the_multiplier_is_the_log_weight_s_sensitivity_to_the_delta_v(general):
+    """d ln(w_tot)/d(Dv) = -lambda at the optimum (the envelope theorem for J* = J + lambda phi),
+    which the staging command uses to compare designs at the required Dv: against central
+    differences of the exact optimum at +-1 m/s. Their truncation error is h^2/6 of the third
+    derivative, about (h/c)^2 ~ 1e-7 relative for c = g0 Isp ~ 3 km/s; 1e-6 bounds it."""
+    h = 1.0
+    up, down = st.lagrange_staging(DV + h, ISP, BETA), st.lagrange_staging(DV - h, ISP, BETA)
+    slope = (math.log(float(up.total_to_payload)) - math.log(float(down.total_to_payload))) / (2 * h)
+    assert slope == pytest.approx(-float(general.lagrange_multiplier_s_m), rel=1e-6)
