@@ -332,7 +332,9 @@ def command_dispersion(args) -> int:
         target = (t.latitude_deg, t.longitude_deg)
     import numpy as np
 
-    from ..io import footprint_geojson, footprint_kml
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ..io import footprint_geojson, footprint_kml, table_csv
     from ..jobs import run_dispersion, sample_table
     from ..dispersion.distributed import wait_for_all
     if args.out is None:  # a process other than 0 of a multi-process run: it flies its share, writes nothing
@@ -352,14 +354,18 @@ def command_dispersion(args) -> int:
     ellipse = {k: result.summary["footprint"].get(k) for k in ("n_sigma", "semi_major_m", "semi_minor_m",
                                                                 "orientation_deg", "inside_fraction")}
     table = sample_table(result.samples, result.summary)
-    with ResultWriter(out) as w:
+    # pyarrow formats the samples' CSV text (the longest write) without Python's lock, so
+    # it is made on a thread of its own while the other files are written.
+    with ThreadPoolExecutor(1, thread_name_prefix="edla-csv") as pool, ResultWriter(out) as w:
+        csv_text = pool.submit(table_csv, table.columns)
         # Not compressed: the samples are floats of full entropy, which deflate shrinks by
         # an eighth at forty times the cost of the write (seconds for 10^5 samples).
         w.write_npz("samples.npz", table.npz_arrays())
-        w.write_table("samples", table.columns, _formats(args), table.attrs, dataset=table.dataset())
         w.write_json("summary.json", result.summary)
         w.write_json("footprint.geojson", footprint_geojson(*landings, outline, centre, ellipse, target), compact=True)
         w.write_text("footprint.kml", footprint_kml(*landings, outline, centre, name=str(args.config), target=target))
+        w.write_table("samples", table.columns, _formats(args), table.attrs, dataset=table.dataset(),
+                      csv_text=csv_text.result())
         if result.histories:
             w.write_npz("guidance_histories.npz", result.histories)
         if not args.no_plots:

@@ -302,18 +302,21 @@ class ResultWriter:
         metadata: Mapping[str, Any] | None = None,
         dataset: Dataset | None = None,
         dim: str = "point",
+        csv_text: str | None = None,
     ) -> list[Path]:
         """Write a tidy table (``{name: 1-D array}``, one row per entry) as ``stem.csv``
         always, and as ``stem.parquet`` / ``stem.nc`` where ``formats`` asks for
         ``"parquet"`` / ``"netcdf"`` (:mod:`edla_jax.io.tables`). The netCDF file is
         ``dataset`` where given (a table with further, multi-dimensional variables),
         else the table over the dimension ``dim``; ``metadata`` goes into both.
+        ``csv_text``: the CSV text of ``columns`` (:func:`~edla_jax.io.table_csv`) where the
+        caller has made it already, e.g. on another thread while it wrote other files.
 
         Raises:
             FormatError: a format unknown, or its package not installed.
         """
         formats = require_formats(formats)
-        self.write_text(f"{stem}.csv", table_csv(columns))
+        self.write_text(f"{stem}.csv", table_csv(columns) if csv_text is None else csv_text)
         paths = [self.final_path(f"{stem}.csv")]
         if "parquet" in formats:
             write_parquet(self.path(f"{stem}.parquet"), columns, {k: str(v) for k, v in (metadata or {}).items()})

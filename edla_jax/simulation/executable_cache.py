@@ -27,6 +27,8 @@ from __future__ import annotations
 import hashlib
 import os
 import pickle
+import threading
+from collections import OrderedDict
 from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
@@ -94,6 +96,49 @@ def _key(name: str, leaves: list, treedef, extra: str) -> str:
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
 
 
+#: The executables this process has loaded or kept, by file: a program built again in the
+#: same process (a second command run from Python, another batch of a tuning, a test)
+#: takes the loaded one instead of reading and deserialising its file again. The newest
+#: are held; the key in the file's name is the program's whole key, and a file changed
+#: since (replaced, damaged) is read again as a new process would read it.
+_LOADED: OrderedDict[Path, tuple[tuple, Callable, Any]] = OrderedDict()
+_LOADED_MAX = 32
+_LOADED_LOCK = threading.Lock()
+
+
+def _file_signature(path: Path) -> tuple | None:
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return st.st_ino, st.st_size, st.st_mtime_ns
+
+
+def _remember(path: Path, compiled: Callable, out_treedef) -> None:
+    signature = _file_signature(path)
+    if signature is None:
+        return
+    with _LOADED_LOCK:
+        _LOADED[path] = (signature, compiled, out_treedef)
+        _LOADED.move_to_end(path)
+        while len(_LOADED) > _LOADED_MAX:
+            _LOADED.popitem(last=False)
+
+
+def _recalled(path: Path) -> tuple[Callable, Any] | None:
+    """The executable and result structure loaded from ``path`` in this process, while
+    the file is the one it was loaded from."""
+    with _LOADED_LOCK:
+        kept = _LOADED.get(path)
+        if kept is None:
+            return None
+        if kept[0] != _file_signature(path):
+            del _LOADED[path]
+            return None
+        _LOADED.move_to_end(path)
+        return kept[1:]
+
+
 def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, extra: str = "") -> Callable:
     """``fn`` compiled for ``args`` (a tuple of pytrees of arrays, shardings as they will be
     called with), as a callable of arguments of the same structure.
@@ -129,6 +174,15 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
     # that cannot run (see the module's docstring), one compiled afresh into one that does.
     flat.__name__ = f"{name.replace('-', '_')}_{key[:12]}"
     path = folder / f"{name}-{key}.bin"
+    recalled = _recalled(path)
+    if recalled is not None:  # loaded (and run) in this process already
+        compiled, kept_structure = recalled
+
+        def call_loaded(*call_args: Any):
+            out = compiled(*jax.tree_util.tree_leaves(call_args))
+            return jax.tree_util.tree_unflatten(kept_structure if out_treedef is None else out_treedef, out)
+
+        return call_loaded
     compiled = None
     if path.exists():
         try:
@@ -174,6 +228,8 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
                 out = jax.block_until_ready(state["compiled"](*flat_args))
                 if fallback is not None and payload is not None:
                     _write(path, payload)
+                if fallback is None or payload is not None:  # the file holds this executable
+                    _remember(path, state["compiled"], out_treedef)
             except Exception:
                 path.unlink(missing_ok=True)
                 state["compiled"] = fallback if fallback is not None else jax.jit(flat).lower(*leaves).compile()

@@ -65,6 +65,33 @@ def test_compiled_program_is_kept_loaded_and_rebuilt_when_damaged(tmp_path, monk
     assert path.read_bytes() != b"not an executable"
 
 
+def test_a_program_built_again_in_the_same_process_is_not_read_again(tmp_path, monkeypatch,
+                                                                     without_jax_persistent_cache):
+    # The loaded executable is reused while its file is the one it came from; a file
+    # written since (another process's, of the same key) is read again.
+    from jax.experimental import serialize_executable
+
+    monkeypatch.setattr(ec, "cache_directory", lambda: tmp_path)
+    args = ({"a": jnp.asarray(0.5), "b": jnp.arange(4.0)}, jnp.linspace(0.0, 2.0, 4))
+    out_treedef = jax.tree_util.tree_structure({"y": 0.0, "n": 0.0})
+    ec.compile_cached(_fn, args, out_treedef, name="again")(*args)  # compiled, kept, remembered
+    loads = []
+    real = serialize_executable.deserialize_and_load
+    monkeypatch.setattr(serialize_executable, "deserialize_and_load",
+                        lambda *a, **k: loads.append(1) or real(*a, **k))
+    other = ({"a": jnp.asarray(3.0), "b": jnp.ones(4)}, jnp.linspace(1.0, 2.0, 4))
+    for _ in range(2):
+        got = ec.compile_cached(_fn, args, None, name="again")(*other)  # its result structure kept too
+        np.testing.assert_array_equal(got["y"], _fn(*other)["y"])
+    assert loads == []
+    (path,) = tmp_path.glob("again-*.bin")
+    path.write_bytes(path.read_bytes())  # the same bytes, a new file
+    os.utime(path, ns=(1, 1))
+    np.testing.assert_array_equal(ec.compile_cached(_fn, args, out_treedef, name="again")(*other)["n"],
+                                  _fn(*other)["n"])
+    assert loads == [1]
+
+
 def test_without_a_cache_directory_it_is_plain_jit(monkeypatch):
     monkeypatch.setattr(ec, "cache_directory", lambda: None)
     args = ({"a": jnp.asarray(2.0), "b": jnp.arange(3.0)}, jnp.linspace(0.0, 1.0, 3))
