@@ -139,6 +139,22 @@ def _recalled(path: Path) -> tuple[Callable, Any] | None:
         return kept[1:]
 
 
+def _load_file(path: Path) -> tuple[Callable, Any] | None:
+    """The executable kept in ``path`` and its result's tree structure, loaded onto the
+    devices it was compiled for; None where the file is unreadable or stale."""
+    from jax.experimental import serialize_executable
+
+    try:
+        payload, in_tree, out_tree, kept_structure, uses_lapack, device_ids = _loads(path.read_bytes())
+        if uses_lapack:
+            _initialise_lapack()
+        compiled = serialize_executable.deserialize_and_load(payload, in_tree, out_tree,
+                                                             execution_devices=_devices_of(device_ids))
+    except Exception:  # stale or truncated: rebuilt by the caller
+        return None
+    return compiled, kept_structure
+
+
 def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, extra: str = "") -> Callable:
     """``fn`` compiled for ``args`` (a tuple of pytrees of arrays, shardings as they will be
     called with), as a callable of arguments of the same structure.
@@ -183,18 +199,12 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
             return jax.tree_util.tree_unflatten(kept_structure if out_treedef is None else out_treedef, out)
 
         return call_loaded
+    loaded = _load_file(path) if path.exists() else None
     compiled = None
-    if path.exists():
-        try:
-            payload, in_tree, out_tree, kept_structure, uses_lapack, device_ids = _loads(path.read_bytes())
-            if uses_lapack:
-                _initialise_lapack()
-            compiled = serialize_executable.deserialize_and_load(payload, in_tree, out_tree,
-                                                                 execution_devices=_devices_of(device_ids))
-            if out_treedef is None:
-                out_treedef = kept_structure
-        except Exception:  # stale or truncated: rebuild below
-            compiled = None
+    if loaded is not None:
+        compiled, kept_structure = loaded
+        if out_treedef is None:
+            out_treedef = kept_structure
     fallback = None
     if compiled is None:
         lowered = jax.jit(flat).lower(*leaves)
