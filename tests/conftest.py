@@ -57,13 +57,18 @@ def pytest_configure(config):
     writes into the user's ``~/.cache/edla_jax`` nor depends on what an earlier run left.
     The executables the command line keeps (:mod:`edla_jax.simulation.executable_cache`)
     are off (``EDLA_JAX_KEEP_EXECUTABLES=off``) except in the tests that turn them on, so
-    every test traces what it runs. A cache folder the user names is used, and kept."""
+    every test traces what it runs, and so is a resident server (``EDLA_JAX_SERVER=off``).
+    A cache folder the user names is used, and kept."""
     if not hasattr(config, "workerinput"):
         if "EDLA_JAX_CACHE_DIR" not in os.environ:
             folder = tempfile.mkdtemp(prefix="edla_jax_test_cache_")
             os.environ["EDLA_JAX_CACHE_DIR"] = folder
             config._edla_jax_cache_dir = folder
         os.environ.setdefault("EDLA_JAX_KEEP_EXECUTABLES", "off")
+        # The command-line tests run their commands themselves: a resident server the
+        # user started (edla-jax serve) answers none of them (tests/cli/test_server.py
+        # starts its own).
+        os.environ["EDLA_JAX_SERVER"] = "off"
     where = os.environ.get("EDLA_JAX_CACHE_DIR", "")
     if where.lower() not in ("", "off", "none", "0"):
         jax.config.update("jax_compilation_cache_dir", where)

@@ -119,7 +119,7 @@ class _CompileNotice:
     def __init__(self, cached: bool, after_s: float = 1.0, stream=None):
         self.cached = cached
         self.after_s = after_s
-        self.stream = stream if stream is not None else sys.stderr
+        self.stream = stream  # None: the stderr of the moment (a server's is its client's)
         self.timers: dict[str, object] = {}
         self.announced: set[str] = set()
         import threading
@@ -160,10 +160,11 @@ class _CompileNotice:
 
     def _say(self, line: str) -> None:
         tqdm = sys.modules.get("tqdm")
-        if tqdm is not None and self.stream is sys.stderr:
-            tqdm.tqdm.write(line, file=self.stream)  # above a progress bar, which is redrawn
+        stream = sys.stderr if self.stream is None else self.stream
+        if tqdm is not None and stream is sys.stderr:
+            tqdm.tqdm.write(line, file=stream)  # above a progress bar, which is redrawn
         else:
-            print(line, file=self.stream, flush=True)
+            print(line, file=stream, flush=True)
 
     def finished(self, event: str, duration_s: float, **kwargs) -> None:
         if event != self.EVENT:
@@ -289,7 +290,58 @@ def build_parser() -> argparse.ArgumentParser:
                          description="validate a config for the commands that read it, running nothing")
     chk.add_argument("config", help="TOML config file")
     chk.set_defaults(func=_handler("command_check"), out=None)
+
+    srv_help = ("keep resident processes that answer the commands of later shells without starting Python, JAX "
+                "and their programs again (see docs/performance.md); EDLA_JAX_SERVER=off bypasses them")
+    srv = sub.add_parser("serve", help=srv_help, description=srv_help)
+    srv.add_argument("--commands", type=_command_list, default=None, metavar="COMMAND[,COMMAND]",
+                     help="serve these commands only (default: every command that runs JAX)")
+    srv.add_argument("--idle-timeout", type=_positive_seconds, default=1800.0, metavar="S",
+                     help="exit after S seconds without a command (default: 1800)")
+    srv.add_argument("--flavour", choices=("default", "devices", "elemental"), default=None, help=argparse.SUPPRESS)
+    srv.set_defaults(func=_command_serve, out=None)
     return parser
+
+
+#: The commands a server answers (the others run no JAX, or run as several processes).
+SERVED_COMMANDS = ("simulate", "optimise", "dispersion", "tune", "staging", "ascent", "figures")
+
+
+def _command_list(text: str) -> tuple[str, ...]:
+    names = tuple(dict.fromkeys(name.strip() for name in text.split(",") if name.strip()))
+    bad = [name for name in names if name not in SERVED_COMMANDS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"expected a comma-separated list of {', '.join(SERVED_COMMANDS)}, "
+                                         f"got {text!r}")
+    return names
+
+
+def _positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a number of seconds > 0, got {text!r}")
+    return value
+
+
+def _set_up_flavour(flavour: str) -> None:
+    """A server process's set-up before JAX starts, as a console run of its commands has."""
+    if flavour == "devices":
+        _one_cpu_device_per_core()
+    elif flavour == "elemental":
+        _elemental_emitters()
+
+
+def _command_serve(args) -> int:
+    from .server import flavour_of, serve
+
+    if args.flavour is not None:
+        flavours = [args.flavour]
+    else:
+        flavours = list(dict.fromkeys(flavour_of(c) for c in (args.commands or SERVED_COMMANDS)))
+    return serve(flavours, args.idle_timeout, _set_up_flavour)
 
 
 def _version() -> str:
@@ -307,6 +359,12 @@ def main(argv: list[str] | None = None) -> int:
     """Run one command; ``argv`` defaults to the process's arguments (a console run, where
     the process is the command's own: only then are process-wide settings made, and a run
     that started JAX ends by :func:`_end_console_run`)."""
+    if argv is None:
+        from .server import forward
+
+        served = forward(sys.argv[1:])  # a running server of this environment answers, if any
+        if served is not None:
+            return served
     code = _run(argv)
     if argv is None and "jax" in sys.modules:
         _end_console_run(code)

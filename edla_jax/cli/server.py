@@ -1,0 +1,414 @@
+"""A resident ``edla-jax`` process that answers commands without starting again.
+
+A command run in a fresh process spends most of a warm run's time before and around its
+work: Python's start and the imports (JAX, Equinox, pydantic, matplotlib), reading and
+deserialising its kept executables, the first figure's font and text set-up. ``edla-jax
+serve`` keeps processes with all of that done: a later ``edla-jax COMMAND ...`` in a
+shell finds the server, hands it its arguments, working folder and whether its stderr is
+a terminal, and relays what the command prints and its exit status. Its files are those
+of the same command run on its own (the same programs, compiled under the same
+settings); only the timings differ.
+
+A command's process is set up before JAX starts (:mod:`edla_jax.cli.main`): one CPU
+device per core for the dispersion and the tuning, XLA's elemental emitters for the
+compile-bound commands (:data:`~edla_jax.cli.main.COMPILE_BOUND_COMMANDS`), the defaults
+for the others. Each of these *flavours* has its own server process; ``edla-jax serve``
+starts one per flavour asked for (``--commands``) and waits for them.
+
+A client is served only by a server of its own environment: the socket's name holds a
+digest of the cache folder, the flavour and every ``EDLA_JAX_*``, ``JAX_*``, ``XLA_*``,
+``EQX_*`` variable, so a shell with another setting runs its commands itself. So does a
+command when no server is running, when ``EDLA_JAX_SERVER=off``, for ``check`` and
+``serve``, and for a dispersion of several processes. A server whose package source has
+changed since it started answers "stale": the client runs the command itself and the
+server exits. An interrupt (Ctrl-C) of the client interrupts the command in the server,
+which cleans up as an interrupted run does (exit status 130); a client that goes away
+interrupts it too. Requests are served one at a time, in order. A server exits after
+``--idle-timeout`` seconds without a request.
+
+Frames on the socket (after the client's one JSON line of request): a tag byte, a 4-byte
+little-endian length and the payload; ``o``/``e`` carry stdout/stderr text (UTF-8), ``x``
+the exit status (a decimal), ``s`` says stale. The client sends the byte ``i`` to
+interrupt.
+"""
+
+from __future__ import annotations
+
+import gc
+import hashlib
+import json
+import os
+import socket
+import struct
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+__all__ = ["FLAVOURS", "flavour_of", "forward", "serve", "socket_path"]
+
+#: The flavours of command process, by the set-up each needs before JAX starts.
+FLAVOURS = ("default", "devices", "elemental")
+_DEVICES_COMMANDS = ("dispersion", "tune")
+#: Environment variables that change what a command computes or where it keeps things.
+_ENV_PREFIXES = ("EDLA_JAX_", "JAX_", "XLA_", "EQX_")
+_SWITCH = "EDLA_JAX_SERVER"
+_REQUEST_LIMIT = 1 << 20
+#: The environment as the user set it: the command line sets variables of its own before
+#: JAX starts (the cache's, EQX_ON_ERROR, XLA_FLAGS), and a server's identity must be
+#: that of the shells it serves. Taken when the command line first imports this module,
+#: before any of those.
+_USER_ENVIRONMENT = dict(os.environ)
+
+
+def flavour_of(command: str) -> str:
+    """The flavour of process ``command`` runs in (see the module docstring)."""
+    from .main import COMPILE_BOUND_COMMANDS
+
+    if command in _DEVICES_COMMANDS:
+        return "devices"
+    return "elemental" if command in COMPILE_BOUND_COMMANDS else "default"
+
+
+def _cache_folder(environ) -> str | None:
+    where = environ.get("EDLA_JAX_CACHE_DIR", str(Path.home() / ".cache" / "edla_jax" / "xla"))
+    return None if where.lower() in ("off", "none", "0", "") else str(Path(where).expanduser().resolve())
+
+
+def socket_path(flavour: str, environ=None) -> Path | None:
+    """Where the server of ``flavour`` for the environment ``environ`` (default: this
+    process's, as the user set it) listens; None when the compilation cache is off (a
+    server is worth its memory only with its programs kept)."""
+    environ = _USER_ENVIRONMENT if environ is None else environ
+    cache = _cache_folder(environ)
+    if cache is None:
+        return None
+    settings = sorted((k, v) for k, v in environ.items() if k.startswith(_ENV_PREFIXES) and k != _SWITCH)
+    digest = hashlib.sha256(json.dumps([cache, flavour, settings]).encode()).hexdigest()[:24]
+    # A folder of the user's own (socket paths are limited to about 100 characters, so
+    # not under the cache folder, which may be deep).
+    base = Path(environ.get("XDG_RUNTIME_DIR") or tempfile.gettempdir()) / f"edla-jax-{os.getuid()}"
+    return base / f"{flavour}-{digest}.sock"
+
+
+# -- frames --------------------------------------------------------------------------
+
+def _send(conn: socket.socket, tag: bytes, payload: bytes) -> None:
+    conn.sendall(tag + struct.pack("<I", len(payload)) + payload)
+
+
+def _receive_exactly(conn: socket.socket, n: int) -> bytes | None:
+    data = b""
+    while len(data) < n:
+        chunk = conn.recv(n - len(data))
+        if not chunk:
+            return None
+        data += chunk
+    return data
+
+
+class _Relay:
+    """A text stream whose writes go to the client as frames of one tag."""
+
+    encoding = "utf-8"
+    errors = "replace"
+
+    def __init__(self, conn: socket.socket, tag: bytes, tty: bool):
+        self._conn, self._tag, self._tty = conn, tag, tty
+        self.closed = False
+
+    def write(self, text: str) -> int:
+        if text:
+            try:
+                _send(self._conn, self._tag, text.encode("utf-8", "replace"))
+            except OSError:  # the client has gone: its watcher interrupts the command
+                pass
+        return len(text)
+
+    def flush(self) -> None:
+        pass
+
+    def isatty(self) -> bool:
+        return self._tty
+
+    def writable(self) -> bool:
+        return True
+
+
+# -- the client ----------------------------------------------------------------------
+
+def forward(argv: list[str], environ=None) -> int | None:
+    """Run the command ``argv`` in a running server of its flavour and return its exit
+    status, relaying its output; None when it is not to be served or no server answers
+    (the caller runs it itself). Usage errors never get here: the caller parses first."""
+    environ = _USER_ENVIRONMENT if environ is None else environ
+    if environ.get(_SWITCH, "").lower() in ("off", "0", "no", "false") or not argv:
+        return None
+    from .main import SERVED_COMMANDS, build_parser
+
+    args = build_parser().parse_args(argv)
+    if args.command not in SERVED_COMMANDS:
+        return None
+    from .. import distributed
+
+    if distributed.requested(getattr(args, "coordinator", None), getattr(args, "processes", None),
+                             getattr(args, "process_id", None)):
+        return None
+    path = socket_path(flavour_of(args.command), environ)
+    if path is None or not hasattr(socket, "AF_UNIX") or not path.exists():
+        return None
+    conn = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        conn.settimeout(2.0)
+        conn.connect(str(path))
+    except OSError:  # a server that has gone (killed) leaves its socket behind
+        conn.close()
+        return None
+    conn.settimeout(None)
+    with conn:
+        request = {"argv": list(argv), "cwd": os.getcwd(), "tty": bool(sys.stderr.isatty())}
+        try:
+            conn.sendall(json.dumps(request).encode() + b"\n")
+        except OSError:
+            return None
+        return _relay_answer(conn)
+
+
+def _relay_answer(conn: socket.socket) -> int | None:
+    streams = {b"o": sys.stdout, b"e": sys.stderr}
+    interrupted = False
+    while True:
+        try:
+            head = _receive_exactly(conn, 5)
+            if head is None:
+                print("edla-jax: error: the server ended without an answer (its log says why); run with "
+                      "EDLA_JAX_SERVER=off to run the command here", file=sys.stderr)
+                return 1
+            tag, size = head[:1], struct.unpack("<I", head[1:])[0]
+            payload = _receive_exactly(conn, size) if size else b""
+            if payload is None:
+                continue
+            if tag == b"x":
+                return int(payload.decode())
+            if tag == b"s":  # stale: nothing was run
+                return None
+            stream = streams.get(tag)
+            if stream is not None:
+                stream.write(payload.decode("utf-8", "replace"))
+                stream.flush()
+        except KeyboardInterrupt:
+            if not interrupted:  # the command cleans up and answers 130
+                interrupted = True
+                try:
+                    conn.sendall(b"i")
+                except OSError:
+                    return 130
+
+
+# -- the server ----------------------------------------------------------------------
+
+def _source_digest() -> str:
+    """The package's source as it is on disk now (not cached: a server notices an edit)."""
+    digest = hashlib.sha256()
+    root = Path(__file__).resolve().parents[1]
+    for path in sorted(root.rglob("*.py")):
+        digest.update(str(path.relative_to(root)).encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def _warm_up() -> None:
+    """What every command of the flavour would start by: JAX and its devices, the jobs,
+    the plots (matplotlib and its fonts)."""
+    import jax
+
+    jax.devices()
+    import edla_jax.cli.commands  # noqa: F401
+    import edla_jax.jobs  # noqa: F401
+    import edla_jax.plots  # noqa: F401
+
+
+def _listener(path: Path) -> socket.socket:
+    path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+    if path.exists():
+        probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            probe.connect(str(path))
+        except OSError:
+            path.unlink(missing_ok=True)  # left by a server that was killed
+        else:
+            probe.close()
+            raise RuntimeError(f"a server already listens at {path}")
+    listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    listener.bind(str(path))
+    os.chmod(path, 0o600)
+    listener.listen(16)
+    return listener
+
+
+class _Watch:
+    """Interrupts the running command when the client asks (``i``) or goes away, until
+    the command has ended; ``fired`` tells an interrupt of the client's from the server's
+    own (a Ctrl-C where it runs, which stops it)."""
+
+    def __init__(self, conn: socket.socket):
+        self.conn, self.lock, self.ended, self.fired = conn, threading.Lock(), False, False
+        self.thread = threading.Thread(target=self._run, daemon=True, name="edla-serve-watch")
+
+    def _run(self) -> None:
+        import _thread
+
+        try:
+            data = self.conn.recv(1)
+        except OSError:
+            data = b""
+        with self.lock:
+            if not self.ended and data in (b"i", b""):
+                self.fired = True
+                _thread.interrupt_main()
+
+    def end(self) -> None:
+        with self.lock:
+            self.ended = True
+
+
+def _answer(conn: socket.socket, request: dict) -> int:
+    """Run the request's command here with its output relayed; returns its exit status."""
+    from .main import _run
+
+    watch = _Watch(conn)
+    saved = sys.stdout, sys.stderr, os.getcwd()
+    tty = bool(request.get("tty"))
+    code = 1
+    try:
+        try:
+            os.chdir(request["cwd"])
+            sys.stdout, sys.stderr = _Relay(conn, b"o", tty), _Relay(conn, b"e", tty)
+            watch.thread.start()
+            code = _run(list(request["argv"]))
+        except KeyboardInterrupt:
+            if not watch.fired:
+                raise
+            print("edla-jax: interrupted; no partial results were kept", file=sys.stderr)
+            code = 130
+        except SystemExit as exc:  # argparse, a refused setting
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+        except Exception:  # a failure of the command: its traceback, as a console run shows it
+            import traceback
+
+            traceback.print_exc()
+            code = 1
+        finally:
+            watch.end()
+    except KeyboardInterrupt:  # the client's interrupt, arriving as the command ended
+        if not watch.fired:
+            raise
+    finally:
+        sys.stdout, sys.stderr = saved[0], saved[1]
+        os.chdir(saved[2])
+    try:
+        _send(conn, b"x", str(int(code or 0)).encode())
+    except OSError:
+        pass
+    return int(code or 0)
+
+
+def _serve_one(flavour: str, idle_timeout_s: float, log) -> int:
+    """The server of one flavour, in this process (set up for that flavour already)."""
+    started_source = _source_digest()
+    path = socket_path(flavour)
+    if not hasattr(socket, "AF_UNIX"):
+        print("edla-jax: error: serve: this system has no Unix sockets", file=log)
+        return 2
+    if path is None:
+        print("edla-jax: error: serve: the compilation cache is off (EDLA_JAX_CACHE_DIR); a server keeps "
+              "nothing without it", file=log)
+        return 2
+    _warm_up()
+    try:
+        listener = _listener(path)
+    except RuntimeError as err:
+        print(f"edla-jax: error: serve: {err}", file=log)
+        return 2
+    print(f"edla-jax serve: {flavour} commands at {path} (pid {os.getpid()}; idle timeout {idle_timeout_s:g} s)",
+          file=log, flush=True)
+    import signal
+
+    def terminate(signum, frame):
+        raise SystemExit(0)
+
+    signal.signal(signal.SIGTERM, terminate)  # the socket is removed on the way out
+    try:
+        listener.settimeout(idle_timeout_s)
+        while True:
+            try:
+                conn, _ = listener.accept()
+            except socket.timeout:
+                print(f"edla-jax serve: {flavour}: idle for {idle_timeout_s:g} s, exiting", file=log, flush=True)
+                return 0
+            except KeyboardInterrupt:  # a Ctrl-C where the server runs
+                print(f"edla-jax serve: {flavour}: stopped", file=log, flush=True)
+                return 0
+            with conn:
+                request = _read_request(conn)
+                if request is None:
+                    continue
+                if _source_digest() != started_source:
+                    _send(conn, b"s", b"")
+                    print(f"edla-jax serve: {flavour}: the package has changed since this server started; "
+                          "exiting", file=log, flush=True)
+                    return 0
+                t0 = time.perf_counter()
+                code = _answer(conn, request)
+                print(f"edla-jax serve: {' '.join(request['argv'])} -> exit {code} in "
+                      f"{time.perf_counter() - t0:.2f} s", file=log, flush=True)
+            gc.collect()  # the command's arrays, before the process waits again
+    finally:
+        listener.close()
+        path.unlink(missing_ok=True)
+
+
+def _read_request(conn: socket.socket) -> dict | None:
+    conn.settimeout(10.0)
+    data = b""
+    try:
+        while not data.endswith(b"\n") and len(data) < _REQUEST_LIMIT:
+            chunk = conn.recv(65536)
+            if not chunk:
+                return None
+            data += chunk
+        request = json.loads(data)
+    except (OSError, ValueError):
+        return None
+    finally:
+        conn.settimeout(None)
+    ok = (isinstance(request, dict) and isinstance(request.get("argv"), list)
+          and all(isinstance(a, str) for a in request["argv"]) and isinstance(request.get("cwd"), str))
+    return request if ok else None
+
+
+def serve(flavours: list[str], idle_timeout_s: float, set_up, log=None) -> int:
+    """Serve the commands of ``flavours`` until each server has been idle for
+    ``idle_timeout_s`` s: one flavour in this process (``set_up(flavour)`` prepares the
+    process before JAX starts), several as child processes of this one."""
+    log = sys.stderr if log is None else log
+    if len(flavours) == 1:
+        set_up(flavours[0])
+        return _serve_one(flavours[0], idle_timeout_s, log)
+    import signal
+    import subprocess
+
+    # Each child sets itself up from the environment the user gave this process.
+    children = [subprocess.Popen([sys.executable, "-m", "edla_jax", "serve", "--flavour", f,
+                                  "--idle-timeout", str(idle_timeout_s)], env=dict(_USER_ENVIRONMENT))
+                for f in flavours]
+
+    def stop(signum, frame):
+        for child in children:
+            child.send_signal(signum)
+
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, stop)
+    codes = [child.wait() for child in children]
+    return max(codes)

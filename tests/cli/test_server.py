@@ -1,0 +1,131 @@
+"""``edla-jax serve``: a command answered by a resident server writes what the command
+writes run on its own, says the same on its streams and exits the same; a config error
+is answered in one line; a shell of another environment is not served; an interrupted
+client interrupts the command there (exit 130, no results) and the server goes on; a
+stopped server removes its socket. The suite's other tests run with
+``EDLA_JAX_SERVER=off`` (tests/conftest.py); these start a server of their own on a
+cache folder of their own."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from edla_jax.cli.server import socket_path
+
+ROOT = Path(__file__).resolve().parents[2]
+STAGING = str(ROOT / "configs" / "staging_saturn_v.toml")
+
+
+def _environment(tmp: Path) -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in ("EDLA_JAX_SERVER", "EDLA_JAX_KEEP_EXECUTABLES")}
+    env.update(EDLA_JAX_CACHE_DIR=str(tmp / "cache"), PYTHONPATH=str(ROOT))
+    return env
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    """A server of the default flavour (staging, optimise), its environment and its log."""
+    tmp = tmp_path_factory.mktemp("served")
+    env = _environment(tmp)
+    log = tmp / "server.log"
+    with open(log, "w") as f:
+        proc = subprocess.Popen([sys.executable, "-m", "edla_jax", "serve", "--commands", "staging,optimise",
+                                 "--idle-timeout", "300"], env=env, stdout=f, stderr=subprocess.STDOUT, cwd=tmp)
+    path = socket_path("default", env)
+    deadline = time.monotonic() + 120
+    while not path.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert path.exists(), log.read_text()[-2000:]
+    yield {"proc": proc, "env": env, "log": log, "tmp": tmp, "socket": path}
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=60)
+
+
+def _run(argv, env, cwd, timeout=600):
+    return subprocess.run([sys.executable, "-m", "edla_jax", *argv], capture_output=True, text=True, env=env,
+                          cwd=cwd, timeout=timeout)
+
+
+def _requests(log: Path) -> list[str]:
+    return [ln for ln in log.read_text().splitlines() if " -> exit " in ln]
+
+
+def _without_wall_times(summary):
+    if isinstance(summary, dict):
+        return {k: _without_wall_times(v) for k, v in summary.items() if k != "wall_time_s"}
+    if isinstance(summary, list):
+        return [_without_wall_times(v) for v in summary]
+    return summary
+
+
+def test_a_served_command_writes_and_says_what_it_does_on_its_own(server):
+    tmp, env = server["tmp"], server["env"]
+    before = len(_requests(server["log"]))
+    served = _run(["staging", STAGING, "--no-plots", "--out", "served"], env, tmp)
+    assert served.returncode == 0, served.stderr[-2000:]
+    assert len(_requests(server["log"])) == before + 1  # it went to the server
+    alone = _run(["staging", STAGING, "--no-plots", "--out", "alone"], dict(env, EDLA_JAX_SERVER="off"), tmp)
+    assert alone.returncode == 0, alone.stderr[-2000:]
+    assert len(_requests(server["log"])) == before + 1  # this one did not
+    read = [json.loads((tmp / out / "summary.json").read_text()) for out in ("served", "alone")]
+    assert _without_wall_times(read[0]) == _without_wall_times(read[1])
+    # Relative paths are the client's: the report names the same folder.
+    folder = {out: str((tmp / out).resolve()) for out in ("served", "alone")}
+    assert served.stdout.replace(folder["served"], "X") == alone.stdout.replace(folder["alone"], "X")
+
+
+def test_a_config_error_is_answered_in_one_line_with_exit_2(server):
+    tmp, env = server["tmp"], server["env"]
+    before = len(_requests(server["log"]))
+    served = _run(["staging", "missing.toml", "--out", "bad"], env, tmp)
+    alone = _run(["staging", "missing.toml", "--out", "bad"], dict(env, EDLA_JAX_SERVER="off"), tmp)
+    assert len(_requests(server["log"])) == before + 1
+    assert served.returncode == alone.returncode == 2
+    assert served.stderr == alone.stderr and len(served.stderr.strip().splitlines()) == 1, served.stderr
+    assert not (tmp / "bad").exists()
+
+
+def test_a_shell_of_another_environment_runs_its_command_itself(server):
+    tmp, env = server["tmp"], server["env"]
+    before = len(_requests(server["log"]))
+    done = _run(["staging", STAGING, "--no-plots", "--out", "other"], dict(env, EQX_ON_ERROR="raise"), tmp)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert len(_requests(server["log"])) == before  # another environment: another server's
+    assert socket_path("default", dict(env, EQX_ON_ERROR="raise")) != server["socket"]
+
+
+def test_an_interrupted_client_interrupts_the_command_and_the_server_goes_on(server):
+    tmp, env = server["tmp"], server["env"]
+    # The Shuttle optimisation compiles for several seconds on a fresh cache: the
+    # interrupt arrives while it runs.
+    client = subprocess.Popen([sys.executable, "-m", "edla_jax", "optimise", str(ROOT / "configs" /
+                               "shuttle_crossrange.toml"), "--no-plots", "--out", "cut"], env=env, cwd=tmp,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(3.0)
+    client.send_signal(signal.SIGINT)
+    out, err = client.communicate(timeout=300)
+    assert client.returncode == 130, err[-2000:]
+    assert "interrupted" in err.strip().splitlines()[-1]
+    assert not (tmp / "cut" / "summary.json").exists()
+    assert " -> exit 130 in " in _requests(server["log"])[-1]
+    again = _run(["staging", STAGING, "--no-plots", "--out", "after"], env, tmp)
+    assert again.returncode == 0 and (tmp / "after" / "summary.json").exists(), again.stderr[-2000:]
+
+
+def test_a_stopped_server_removes_its_socket(tmp_path):
+    env = _environment(tmp_path)
+    proc = subprocess.Popen([sys.executable, "-m", "edla_jax", "serve", "--commands", "staging", "--idle-timeout",
+                             "2"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    out, _ = proc.communicate(timeout=180)
+    assert proc.returncode == 0, out[-2000:]
+    assert "idle for 2 s, exiting" in out
+    assert not socket_path("default", env).exists()
