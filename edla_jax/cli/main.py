@@ -38,6 +38,17 @@ def _one_cpu_device_per_core() -> None:
 #: they cost. The others (optimise, dispersion, tune) run their programs many times, the
 #: optimiser's iterations and the dispersion's batched RK4, and keep XLA's default.
 COMPILE_BOUND_COMMANDS = ("simulate", "figures")
+#: The commands that shard their batches over one CPU device per core.
+DEVICE_PER_CORE_COMMANDS = ("dispersion", "tune")
+
+
+def flavour_of(command: str) -> str:
+    """How ``command``'s process is set up before JAX starts: ``"devices"`` (one CPU
+    device per core), ``"elemental"`` (XLA's elemental emitters) or ``"default"``. A
+    resident server (``edla-jax serve``) serves the commands of one flavour."""
+    if command in DEVICE_PER_CORE_COMMANDS:
+        return "devices"
+    return "elemental" if command in COMPILE_BOUND_COMMANDS else "default"
 
 
 #: XLA's CPU compiler by its elemental LLVM emitters instead of its MLIR fusion emitters.
@@ -335,13 +346,13 @@ def _set_up_flavour(flavour: str) -> None:
 
 
 def _command_serve(args) -> int:
-    from .server import flavour_of, serve
+    from .server import serve
 
     if args.flavour is not None:
         flavours = [args.flavour]
     else:
         flavours = list(dict.fromkeys(flavour_of(c) for c in (args.commands or SERVED_COMMANDS)))
-    return serve(flavours, args.idle_timeout, _set_up_flavour)
+    return serve(flavours, args.idle_timeout, _set_up_flavour, _run)
 
 
 def _version() -> str:
@@ -362,7 +373,8 @@ def main(argv: list[str] | None = None) -> int:
     if argv is None:
         from .server import forward
 
-        served = forward(sys.argv[1:])  # a running server of this environment answers, if any
+        # A running server of this environment answers, if there is one.
+        served = forward(sys.argv[1:], build_parser(), flavour_of, SERVED_COMMANDS)
         if served is not None:
             return served
     code = _run(argv)
@@ -394,10 +406,7 @@ def _run(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     if argv is None:
         _error_checks_without_callbacks()
-        if args.command in ("dispersion", "tune"):
-            _one_cpu_device_per_core()
-        if args.command in COMPILE_BOUND_COMMANDS:
-            _elemental_emitters()
+        _set_up_flavour(flavour_of(args.command))
     # Several processes: their runtime starts before any other JAX use. The processes other
     # than 0 compile what process 0 compiles: process 0 alone says so.
     secondary = args.command == "dispersion" and distributed.start_for_command(args, console=argv is None)

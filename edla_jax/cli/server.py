@@ -12,8 +12,10 @@ settings); only the timings differ.
 A command's process is set up before JAX starts (:mod:`edla_jax.cli.main`): one CPU
 device per core for the dispersion and the tuning, XLA's elemental emitters for the
 compile-bound commands (:data:`~edla_jax.cli.main.COMPILE_BOUND_COMMANDS`), the defaults
-for the others. Each of these *flavours* has its own server process; ``edla-jax serve``
-starts one per flavour asked for (``--commands``) and waits for them.
+for the others (:func:`edla_jax.cli.main.flavour_of`). Each of these *flavours* has its own
+server process; ``edla-jax serve`` starts one per flavour asked for (``--commands``) and
+waits for them. The command line hands this module what it needs of its own: its
+parser, its flavours and its runner of one command.
 
 A client is served only by a server of its own environment: the socket's name holds a
 digest of the cache folder, the flavour and every ``EDLA_JAX_*``, ``JAX_*``, ``XLA_*``,
@@ -46,11 +48,7 @@ import threading
 import time
 from pathlib import Path
 
-__all__ = ["FLAVOURS", "flavour_of", "forward", "serve", "socket_path"]
-
-#: The flavours of command process, by the set-up each needs before JAX starts.
-FLAVOURS = ("default", "devices", "elemental")
-_DEVICES_COMMANDS = ("dispersion", "tune")
+__all__ = ["forward", "serve", "socket_path"]
 #: Environment variables that change what a command computes or where it keeps things.
 _ENV_PREFIXES = ("EDLA_JAX_", "JAX_", "XLA_", "EQX_")
 _SWITCH = "EDLA_JAX_SERVER"
@@ -60,15 +58,6 @@ _REQUEST_LIMIT = 1 << 20
 #: that of the shells it serves. Taken when the command line first imports this module,
 #: before any of those.
 _USER_ENVIRONMENT = dict(os.environ)
-
-
-def flavour_of(command: str) -> str:
-    """The flavour of process ``command`` runs in (see the module docstring)."""
-    from .main import COMPILE_BOUND_COMMANDS
-
-    if command in _DEVICES_COMMANDS:
-        return "devices"
-    return "elemental" if command in COMPILE_BOUND_COMMANDS else "default"
 
 
 def _cache_folder(environ) -> str | None:
@@ -138,17 +127,17 @@ class _Relay:
 
 # -- the client ----------------------------------------------------------------------
 
-def forward(argv: list[str], environ=None) -> int | None:
+def forward(argv: list[str], parser, flavour_of, served_commands, environ=None) -> int | None:
     """Run the command ``argv`` in a running server of its flavour and return its exit
     status, relaying its output; None when it is not to be served or no server answers
-    (the caller runs it itself). Usage errors never get here: the caller parses first."""
+    (the caller runs it itself). ``argv`` is parsed here first (``parser``: a usage error
+    or ``--help`` is answered here, as argparse answers it); ``flavour_of(command)``
+    names a command's flavour; ``served_commands`` are the commands a server runs."""
     environ = _USER_ENVIRONMENT if environ is None else environ
     if environ.get(_SWITCH, "").lower() in ("off", "0", "no", "false") or not argv:
         return None
-    from .main import SERVED_COMMANDS, build_parser
-
-    args = build_parser().parse_args(argv)
-    if args.command not in SERVED_COMMANDS:
+    args = parser.parse_args(argv)
+    if args.command not in served_commands:
         return None
     from .. import distributed
 
@@ -273,10 +262,9 @@ class _Watch:
             self.ended = True
 
 
-def _answer(conn: socket.socket, request: dict) -> int:
-    """Run the request's command here with its output relayed; returns its exit status."""
-    from .main import _run
-
+def _answer(conn: socket.socket, request: dict, run) -> int:
+    """Run the request's command here (``run(argv)``) with its output relayed; returns its
+    exit status."""
     watch = _Watch(conn)
     saved = sys.stdout, sys.stderr, os.getcwd()
     tty = bool(request.get("tty"))
@@ -286,7 +274,7 @@ def _answer(conn: socket.socket, request: dict) -> int:
             os.chdir(request["cwd"])
             sys.stdout, sys.stderr = _Relay(conn, b"o", tty), _Relay(conn, b"e", tty)
             watch.thread.start()
-            code = _run(list(request["argv"]))
+            code = run(list(request["argv"]))
         except KeyboardInterrupt:
             if not watch.fired:
                 raise
@@ -314,7 +302,7 @@ def _answer(conn: socket.socket, request: dict) -> int:
     return int(code or 0)
 
 
-def _serve_one(flavour: str, idle_timeout_s: float, log) -> int:
+def _serve_one(flavour: str, idle_timeout_s: float, run, log) -> int:
     """The server of one flavour, in this process (set up for that flavour already)."""
     started_source = _source_digest()
     path = socket_path(flavour)
@@ -360,7 +348,7 @@ def _serve_one(flavour: str, idle_timeout_s: float, log) -> int:
                           "exiting", file=log, flush=True)
                     return 0
                 t0 = time.perf_counter()
-                code = _answer(conn, request)
+                code = _answer(conn, request, run)
                 print(f"edla-jax serve: {' '.join(request['argv'])} -> exit {code} in "
                       f"{time.perf_counter() - t0:.2f} s", file=log, flush=True)
             gc.collect()  # the command's arrays, before the process waits again
@@ -388,14 +376,15 @@ def _read_request(conn: socket.socket) -> dict | None:
     return request if ok else None
 
 
-def serve(flavours: list[str], idle_timeout_s: float, set_up, log=None) -> int:
+def serve(flavours: list[str], idle_timeout_s: float, set_up, run, log=None) -> int:
     """Serve the commands of ``flavours`` until each server has been idle for
     ``idle_timeout_s`` s: one flavour in this process (``set_up(flavour)`` prepares the
-    process before JAX starts), several as child processes of this one."""
+    process before JAX starts; ``run(argv)`` runs one command and returns its exit
+    status), several as child processes of this one."""
     log = sys.stderr if log is None else log
     if len(flavours) == 1:
         set_up(flavours[0])
-        return _serve_one(flavours[0], idle_timeout_s, log)
+        return _serve_one(flavours[0], idle_timeout_s, run, log)
     import signal
     import subprocess
 
