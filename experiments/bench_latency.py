@@ -18,6 +18,10 @@ compilation cache in a fresh folder:
   ``rk4_dt_s`` removed), ``--samples`` samples, cold cache and warm, against a NumPy RK4
   of the same dynamics at its largest step landing within 100 m of the adaptive
   reference (:func:`dispersion_section`); target >= 3x warm, >= 2x cold.
+* with ``--served``: the same warm commands answered by a resident server (``edla-jax
+  serve``, started on the same cache folder once the other parts have run), each still a
+  fresh client process, with the same ratios (the optimisation beside the peer, the
+  dispersion beside NumPy, where those parts ran).
 * with ``--distributed``: the small test dispersion (tests/data/dispersion_small.toml on
   the fixed-step integrator, ``--no-plots``) as two processes of one CPU device each
   (``--coordinator``, Gloo on this machine) beside one process of two devices, compiles
@@ -38,6 +42,7 @@ Otherwise the line says it was skipped and prints the peer's figures recorded in
     python experiments/bench_latency.py --tree ../other # another checkout's code (before/after)
     python experiments/bench_latency.py --only dispersion --samples 10000   # the dispersion section alone
     python experiments/bench_latency.py --only help --distributed   # the two-process section
+    python experiments/bench_latency.py --only simulate,optimise --served   # and through a server
     python experiments/bench_latency.py --only optimise --peer experiments/peer_casadi_shuttle.py \
         --peer-python /path/to/casadi-venv/bin/python
 """
@@ -96,6 +101,8 @@ def main() -> None:
     parser.add_argument("--tree", default=str(ROOT), help="the checkout whose code and configs run (default: this one)")
     parser.add_argument("--dispersion", action="store_true", help="add the dispersion section (also: --only dispersion)")
     parser.add_argument("--samples", type=int, default=100_000, help="dispersion section: samples of the command")
+    parser.add_argument("--served", action="store_true",
+                        help="also time the warm commands answered by a resident server (edla-jax serve)")
     parser.add_argument("--distributed", action="store_true",
                         help="also time a small dispersion as two processes against one process")
     args = parser.parse_args()
@@ -123,6 +130,7 @@ def main() -> None:
         times = [_run(argv + ["--out", out()], env, tree)[:2] for _ in range(max(1, args.repeats))]
         return statistics.median(t[0] for t in times), statistics.median(t[1] for t in times)
 
+    measured: dict = {}  # what the served section compares against
     print(f"machine: {os.cpu_count()} cores; {_load()}")
     print(f"code: {tree}; python: {sys.executable}; cache: {env['EDLA_JAX_CACHE_DIR']} (fresh)")
     try:
@@ -153,7 +161,9 @@ def main() -> None:
                           f"iteration {t['first_iteration_s']:.2f} s, the rest {t['iterations_s']:.2f} s, "
                           f"re-simulation {t['resimulation_s']:.2f} s; job {t['command_s']:.2f} s", flush=True)
             peer = _peer(args.peer, args.peer_python, scratch, args.repeats)
+            measured["optimise"] = hot
             if peer is not None:
+                measured["peer"] = peer
                 for label, ours, target in (("cold", cold, 2.0), ("warm", hot, 1.0)):
                     print(f"  edla-jax / peer, {label}: wall {ours[0] / peer[0]:5.2f}x   cpu {ours[1] / peer[1]:5.2f}x"
                           f"   target wall <= {target:g}x", flush=True)
@@ -162,7 +172,9 @@ def main() -> None:
             _line("figures, cold cache", wall, cpu, "<= 20 s")
             _line("figures, warm cache", *warm(["figures"]), "<= 20 s")
         if "dispersion" in parts:
-            dispersion_section(args.samples, scratch, env, tree)
+            measured["dispersion"] = dispersion_section(args.samples, scratch, env, tree)
+        if args.served:
+            served_section(parts, args.samples, args.repeats, scratch, env, tree, measured)
         if args.distributed:
             _distributed(env, tree, scratch)
     finally:
@@ -279,7 +291,7 @@ def dispersion_section(samples: int, scratch: Path, env: dict, tree: Path = ROOT
         if best is None or rate > best[1]:
             best = (form, rate, cpu_s)
     if best is None:
-        return
+        return {"config": config, "numpy_s": None}
     numpy_s = samples / best[1]
     for label, target in (("warm", 3.0), ("cold", 2.0)):
         ratio = numpy_s / runs[label][0]
@@ -288,6 +300,70 @@ def dispersion_section(samples: int, scratch: Path, env: dict, tree: Path = ROOT
               flush=True)
     print(f"  dispersion command's own rate (warm, in-process): {summary.get('samples_per_second', float('nan')):.0f}"
           f" samples/s = {summary.get('samples_per_second', float('nan')) / best[1]:.2f}x NumPy", flush=True)
+    return {"config": config, "numpy_s": numpy_s, "warm": runs["warm"][:2]}
+
+
+def served_section(parts: list[str], samples: int, repeats: int, scratch: Path, env: dict, tree: Path,
+                   measured: dict) -> None:
+    """The warm commands of ``parts`` through a resident server (``edla-jax serve`` on the
+    bench's cache folder, all flavours), each from a fresh client process: the median of
+    ``repeats`` runs after one that loads the server's programs."""
+    sys.path.insert(0, str(tree))
+    try:
+        from edla_jax.cli.server import socket_path
+    except ImportError:
+        print("  served: skipped (this tree has no edla-jax serve)", flush=True)
+        return
+    log = scratch / "server.log"
+    with open(log, "w") as f:
+        server = subprocess.Popen([sys.executable, "-m", "edla_jax", "serve", "--idle-timeout", "900"], env=env,
+                                  cwd=tree, stdout=f, stderr=subprocess.STDOUT)
+    try:
+        sockets = [socket_path(flavour, env) for flavour in ("default", "devices", "elemental")]
+        deadline = time.monotonic() + 300
+        while not all(p.exists() for p in sockets) and server.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        if not all(p.exists() for p in sockets):
+            print(f"  served: the server did not start:\n{log.read_text()[-2000:]}", flush=True)
+            return
+        commands = []
+        if "simulate" in parts:
+            commands += [("simulate-bare", "simulate apollo10 --no-plots, served",
+                          ["simulate", "configs/apollo10.toml", "--no-plots"]),
+                         ("simulate", "simulate apollo10 with figures, served", ["simulate", "configs/apollo10.toml"])]
+        if "optimise" in parts:
+            commands.append(("optimise", "optimise shuttle_crossrange, served",
+                             ["optimise", "configs/shuttle_crossrange.toml"]))
+        if "figures" in parts:
+            commands.append(("figures", "figures, served", ["figures"]))
+        if "dispersion" in parts and measured.get("dispersion"):
+            commands.append(("dispersion", f"dispersion {samples} samples, served",
+                             ["dispersion", str(measured["dispersion"]["config"]), "--samples", str(samples),
+                              "--no-plots"]))
+        times = {}
+        for key, label, argv in commands:
+            out = str(scratch / f"served_{key}")
+            _run(argv + ["--out", out], env, tree)  # loads the programs into the server
+            runs = [_run(argv + ["--out", out], env, tree)[:2] for _ in range(max(1, repeats))]
+            times[key] = (statistics.median(t[0] for t in runs), statistics.median(t[1] for t in runs))
+            _line(label, *times[key])
+        answered = sum(1 for ln in log.read_text().splitlines() if " -> exit 0 " in ln)
+        print(f"    (the server answered {answered} of the {len(commands) * (1 + max(1, repeats))} runs; the cpu column "
+              f"is the client's alone)", flush=True)
+        if "optimise" in times and measured.get("peer"):
+            print(f"  served optimise / peer, warm: wall {times['optimise'][0] / measured['peer'][0]:5.2f}x   "
+                  f"target wall <= 1x", flush=True)
+        numpy_s = (measured.get("dispersion") or {}).get("numpy_s")
+        if "dispersion" in times and numpy_s:
+            ratio = numpy_s / times["dispersion"][0]
+            print(f"  served dispersion vs NumPy RK4, warm: {ratio:.2f}x wall   target >= 3x "
+                  f"({'met' if ratio >= 3 else 'NOT met'})", flush=True)
+    finally:
+        server.terminate()
+        try:
+            server.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            server.kill()
 
 
 def _distributed(env: dict, tree: Path, scratch: Path) -> None:
