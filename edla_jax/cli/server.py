@@ -49,6 +49,7 @@ import time
 from pathlib import Path
 
 __all__ = ["forward", "serve", "socket_path"]
+
 #: Environment variables that change what a command computes or where it keeps things.
 _ENV_PREFIXES = ("EDLA_JAX_", "JAX_", "XLA_", "EQX_")
 _SWITCH = "EDLA_JAX_SERVER"
@@ -77,7 +78,8 @@ def socket_path(flavour: str, environ=None) -> Path | None:
     digest = hashlib.sha256(json.dumps([cache, flavour, settings]).encode()).hexdigest()[:24]
     # A folder of the user's own (socket paths are limited to about 100 characters, so
     # not under the cache folder, which may be deep).
-    base = Path(environ.get("XDG_RUNTIME_DIR") or tempfile.gettempdir()) / f"edla-jax-{os.getuid()}"
+    user = os.getuid() if hasattr(os, "getuid") else os.environ.get("USERNAME", "user")
+    base = Path(environ.get("XDG_RUNTIME_DIR") or tempfile.gettempdir()) / f"edla-jax-{user}"
     return base / f"{flavour}-{digest}.sock"
 
 
@@ -85,16 +87,6 @@ def socket_path(flavour: str, environ=None) -> Path | None:
 
 def _send(conn: socket.socket, tag: bytes, payload: bytes) -> None:
     conn.sendall(tag + struct.pack("<I", len(payload)) + payload)
-
-
-def _receive_exactly(conn: socket.socket, n: int) -> bytes | None:
-    data = b""
-    while len(data) < n:
-        chunk = conn.recv(n - len(data))
-        if not chunk:
-            return None
-        data += chunk
-    return data
 
 
 class _Relay:
@@ -137,7 +129,7 @@ def forward(argv: list[str], parser, flavour_of, served_commands, environ=None) 
     if environ.get(_SWITCH, "").lower() in ("off", "0", "no", "false") or not argv:
         return None
     args = parser.parse_args(argv)
-    if args.command not in served_commands:
+    if args.command not in served_commands or not hasattr(socket, "AF_UNIX"):
         return None
     from .. import distributed
 
@@ -145,7 +137,7 @@ def forward(argv: list[str], parser, flavour_of, served_commands, environ=None) 
                              getattr(args, "process_id", None)):
         return None
     path = socket_path(flavour_of(args.command), environ)
-    if path is None or not hasattr(socket, "AF_UNIX") or not path.exists():
+    if path is None or not path.exists():
         return None
     conn = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     try:
@@ -154,6 +146,9 @@ def forward(argv: list[str], parser, flavour_of, served_commands, environ=None) 
     except OSError:  # a server that has gone (killed) leaves its socket behind
         conn.close()
         return None
+    except KeyboardInterrupt:  # before anything ran
+        conn.close()
+        return 130
     conn.settimeout(None)
     with conn:
         request = {"argv": list(argv), "cwd": os.getcwd(), "tty": bool(sys.stderr.isatty())}
@@ -165,19 +160,16 @@ def forward(argv: list[str], parser, flavour_of, served_commands, environ=None) 
 
 
 def _relay_answer(conn: socket.socket) -> int | None:
+    """Write the server's frames to this process's streams until its exit status (or its
+    "stale"); an interrupt here is passed on once, and the frames read on."""
     streams = {b"o": sys.stdout, b"e": sys.stderr}
+    buffer = bytearray()
     interrupted = False
     while True:
-        try:
-            head = _receive_exactly(conn, 5)
-            if head is None:
-                print("edla-jax: error: the server ended without an answer (its log says why); run with "
-                      "EDLA_JAX_SERVER=off to run the command here", file=sys.stderr)
-                return 1
-            tag, size = head[:1], struct.unpack("<I", head[1:])[0]
-            payload = _receive_exactly(conn, size) if size else b""
-            if payload is None:
-                continue
+        while len(buffer) >= 5 and len(buffer) >= 5 + struct.unpack("<I", buffer[1:5])[0]:
+            size = struct.unpack("<I", buffer[1:5])[0]
+            tag, payload = bytes(buffer[:1]), bytes(buffer[5:5 + size])
+            del buffer[:5 + size]
             if tag == b"x":
                 return int(payload.decode())
             if tag == b"s":  # stale: nothing was run
@@ -186,6 +178,8 @@ def _relay_answer(conn: socket.socket) -> int | None:
             if stream is not None:
                 stream.write(payload.decode("utf-8", "replace"))
                 stream.flush()
+        try:
+            chunk = conn.recv(1 << 16)
         except KeyboardInterrupt:
             if not interrupted:  # the command cleans up and answers 130
                 interrupted = True
@@ -193,6 +187,14 @@ def _relay_answer(conn: socket.socket) -> int | None:
                     conn.sendall(b"i")
                 except OSError:
                     return 130
+            continue
+        except OSError:
+            chunk = b""
+        if not chunk:
+            print("edla-jax: error: the server ended without an answer (its log says why); run with "
+                  "EDLA_JAX_SERVER=off to run the command here", file=sys.stderr)
+            return 130 if interrupted else 1
+        buffer += chunk
 
 
 # -- the server ----------------------------------------------------------------------
@@ -271,9 +273,9 @@ def _answer(conn: socket.socket, request: dict, run) -> int:
     code = 1
     try:
         try:
-            os.chdir(request["cwd"])
             sys.stdout, sys.stderr = _Relay(conn, b"o", tty), _Relay(conn, b"e", tty)
             watch.thread.start()
+            os.chdir(request["cwd"])
             code = run(list(request["argv"]))
         except KeyboardInterrupt:
             if not watch.fired:
