@@ -1,4 +1,5 @@
-"""What the tests share: the repository's folders, and one central-difference helper.
+"""What the tests share: the repository's folders, one central-difference helper, and a
+summary without its wall times (to compare two runs of one command).
 
 Central differences ``(f(x + h) - f(x - h)) / 2h`` in float64 have a truncation error
 O(h^2 f''') and a rounding error O(eps f / h); each test chooses ``h`` for its function's
@@ -15,6 +16,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
 DATA = ROOT / "tests" / "data"
+
+
+def without_wall_times(summary):
+    """``summary`` (a ``summary.json``'s content) less every ``wall_time_s`` entry, at any
+    depth: what two runs of one command must agree on."""
+    if isinstance(summary, dict):
+        return {k: without_wall_times(v) for k, v in summary.items() if k != "wall_time_s"}
+    if isinstance(summary, list):
+        return [without_wall_times(v) for v in summary]
+    return summary
 
 
 def central_difference(f, x, step):

@@ -14,16 +14,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers import without_wall_times
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def _without_wall_times(summary):
-    if isinstance(summary, dict):
-        return {k: _without_wall_times(v) for k, v in summary.items() if k != "wall_time_s"}
-    if isinstance(summary, list):
-        return [_without_wall_times(v) for v in summary]
-    return summary
 
 
 @pytest.mark.parametrize("command, config, kept", [
@@ -50,4 +43,4 @@ def test_a_repeated_command_loads_the_programs_its_first_run_kept(tmp_path, comm
     stamps = {name: paths[0].stat().st_mtime_ns for name, paths in files.items()}
     second = run("second")
     assert {name: paths[0].stat().st_mtime_ns for name, paths in files.items()} == stamps  # read back, not rewritten
-    assert _without_wall_times(second) == _without_wall_times(first)
+    assert without_wall_times(second) == without_wall_times(first)

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import without_wall_times
 
 from edla_jax.cli.server import socket_path
 
@@ -59,14 +60,6 @@ def _requests(log: Path) -> list[str]:
     return [ln for ln in log.read_text().splitlines() if " -> exit " in ln]
 
 
-def _without_wall_times(summary):
-    if isinstance(summary, dict):
-        return {k: _without_wall_times(v) for k, v in summary.items() if k != "wall_time_s"}
-    if isinstance(summary, list):
-        return [_without_wall_times(v) for v in summary]
-    return summary
-
-
 def test_a_served_command_writes_and_says_what_it_does_on_its_own(server):
     tmp, env = server["tmp"], server["env"]
     before = len(_requests(server["log"]))
@@ -77,7 +70,7 @@ def test_a_served_command_writes_and_says_what_it_does_on_its_own(server):
     assert alone.returncode == 0, alone.stderr[-2000:]
     assert len(_requests(server["log"])) == before + 1  # this one did not
     read = [json.loads((tmp / out / "summary.json").read_text()) for out in ("served", "alone")]
-    assert _without_wall_times(read[0]) == _without_wall_times(read[1])
+    assert without_wall_times(read[0]) == without_wall_times(read[1])
     # Relative paths are the client's: the report names the same folder.
     folder = {out: str((tmp / out).resolve()) for out in ("served", "alone")}
     assert served.stdout.replace(folder["served"], "X") == alone.stdout.replace(folder["alone"], "X")
