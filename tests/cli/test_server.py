@@ -88,12 +88,19 @@ def test_a_config_error_is_answered_in_one_line_with_exit_2(server):
 
 
 def test_a_shell_of_another_environment_runs_its_command_itself(server):
-    tmp, env = server["tmp"], server["env"]
+    # Another setting (here EQX_ON_ERROR) names another server, which is not running:
+    # the client answers None and runs the command itself, the server sees nothing.
+    from edla_jax.cli.main import SERVED_COMMANDS, build_parser, flavour_of
+    from edla_jax.cli.server import forward
+
     before = len(_requests(server["log"]))
-    done = _run(["staging", STAGING, "--no-plots", "--out", "other"], dict(env, EQX_ON_ERROR="raise"), tmp)
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert len(_requests(server["log"])) == before  # another environment: another server's
-    assert socket_path("default", dict(env, EQX_ON_ERROR="raise")) != server["socket"]
+    other = dict(server["env"], EQX_ON_ERROR="raise")
+    assert socket_path("default", other) != server["socket"]
+    argv = ["staging", STAGING, "--no-plots", "--out", str(server["tmp"] / "other")]
+    assert forward(argv, build_parser(), flavour_of, SERVED_COMMANDS, environ=other) is None
+    assert forward(argv, build_parser(), flavour_of, SERVED_COMMANDS, environ=dict(server["env"],
+                                                                                   EDLA_JAX_SERVER="off")) is None
+    assert len(_requests(server["log"])) == before and not (server["tmp"] / "other").exists()
 
 
 def test_an_interrupted_client_interrupts_the_command_and_the_server_goes_on(server):
