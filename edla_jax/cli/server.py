@@ -238,6 +238,10 @@ def _listener(path: Path) -> socket.socket:
     return listener
 
 
+class _Terminated(BaseException):
+    """SIGTERM: not an exit status of the command that may be running."""
+
+
 class _Watch:
     """Interrupts the running command when the client asks (``i``) or goes away, until
     the command has ended; ``fired`` tells an interrupt of the client's from the server's
@@ -326,7 +330,7 @@ def _serve_one(flavour: str, idle_timeout_s: float, run, log) -> int:
     import signal
 
     def terminate(signum, frame):
-        raise SystemExit(0)
+        raise _Terminated
 
     signal.signal(signal.SIGTERM, terminate)  # the socket is removed on the way out
     try:
@@ -354,6 +358,9 @@ def _serve_one(flavour: str, idle_timeout_s: float, run, log) -> int:
                 print(f"edla-jax serve: {' '.join(request['argv'])} -> exit {code} in "
                       f"{time.perf_counter() - t0:.2f} s", file=log, flush=True)
             gc.collect()  # the command's arrays, before the process waits again
+    except _Terminated:  # a command running then is cut short, as a console run's is
+        print(f"edla-jax serve: {flavour}: terminated", file=log, flush=True)
+        return 143
     finally:
         listener.close()
         path.unlink(missing_ok=True)

@@ -2,7 +2,7 @@
 writes run on its own, says the same on its streams and exits the same; a config error
 is answered in one line; a shell of another environment is not served; an interrupted
 client interrupts the command there (exit 130, no results) and the server goes on; a
-stopped server removes its socket. The suite's other tests run with
+server stopped (idle, or by SIGTERM) removes its socket. The suite's other tests run with
 ``EDLA_JAX_SERVER=off`` (tests/conftest.py); these start a server of their own on a
 cache folder of their own."""
 
@@ -48,7 +48,8 @@ def server(tmp_path_factory):
     yield {"proc": proc, "env": env, "log": log, "tmp": tmp, "socket": path}
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
-        proc.wait(timeout=60)
+        assert proc.wait(timeout=60) == 143  # as a console run ends on SIGTERM
+        assert not path.exists()
 
 
 def _run(argv, env, cwd, timeout=600):
