@@ -25,11 +25,14 @@ command when no server is running, when ``EDLA_JAX_SERVER=off``, for ``check`` a
 changed since it started answers "stale": the client runs the command itself and the
 server exits. An interrupt (Ctrl-C) of the client interrupts the command in the server,
 which cleans up as an interrupted run does (exit status 130); a client that goes away
-interrupts it too. Requests are served one at a time, in order. A server exits after
+interrupts it too. A server runs one command at a time: a shell whose server is busy runs
+its command itself. A server exits after
 ``--idle-timeout`` seconds without a request.
 
-Frames on the socket (after the client's one JSON line of request): a tag byte, a 4-byte
-little-endian length and the payload; ``o``/``e`` carry stdout/stderr text (UTF-8), ``x``
+Frames on the socket: a tag byte, a 4-byte little-endian length and the payload. The
+server greets a connection it takes with ``r``; a client not greeted within half a second
+(the server is running another shell's command) runs its command itself. The client then
+sends one JSON line of request; ``o``/``e`` frames carry stdout/stderr text (UTF-8), ``x``
 the exit status (a decimal), ``s`` says stale. The client sends the byte ``i`` to
 interrupt.
 """
@@ -54,6 +57,9 @@ __all__ = ["forward", "serve", "socket_path"]
 _ENV_PREFIXES = ("EDLA_JAX_", "JAX_", "XLA_", "EQX_")
 _SWITCH = "EDLA_JAX_SERVER"
 _REQUEST_LIMIT = 1 << 20
+#: The frame a server sends on taking a connection, and how long a client waits for it.
+_READY = b"r" + struct.pack("<I", 0)
+_BUSY_WAIT_S = 0.5
 #: The environment as the user set it: the command line sets variables of its own before
 #: JAX starts (the cache's, EQX_ON_ERROR, XLA_FLAGS), and a server's identity must be
 #: that of the shells it serves. Taken when the command line first imports this module,
@@ -149,8 +155,23 @@ def forward(argv: list[str], parser, flavour_of, served_commands, environ=None) 
     except KeyboardInterrupt:  # before anything ran
         conn.close()
         return 130
-    conn.settimeout(None)
     with conn:
+        # A server greets each connection it takes; one that is running another shell's
+        # command takes none until that has ended, so the command runs here instead.
+        try:
+            conn.settimeout(_BUSY_WAIT_S)
+            greeted = conn.recv(5) == _READY
+        except socket.timeout:
+            greeted = False
+        except OSError:
+            return None
+        except KeyboardInterrupt:
+            return 130
+        if not greeted:
+            print(f"edla-jax: the server at {path} is running another command; running this one here",
+                  file=sys.stderr)
+            return None
+        conn.settimeout(None)
         request = {"argv": list(argv), "cwd": os.getcwd(), "tty": bool(sys.stderr.isatty())}
         try:
             conn.sendall(json.dumps(request).encode() + b"\n")
@@ -345,6 +366,10 @@ def _serve_one(flavour: str, idle_timeout_s: float, run, log) -> int:
                 print(f"edla-jax serve: {flavour}: stopped", file=log, flush=True)
                 return 0
             with conn:
+                try:
+                    conn.sendall(_READY)
+                except OSError:  # a client that stopped waiting (this server was busy)
+                    continue
                 request = _read_request(conn)
                 if request is None:
                     continue

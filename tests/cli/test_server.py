@@ -1,7 +1,7 @@
 """``edla-jax serve``: a command answered by a resident server writes what the command
 writes run on its own, says the same on its streams and exits the same; a config error
-is answered in one line; a shell of another environment is not served; an interrupted
-client interrupts the command there (exit 130, no results) and the server goes on; a
+is answered in one line; a shell of another environment is not served, nor one whose
+server is busy; an interrupted client interrupts the command there (exit 130, no results) and the server goes on; a
 server stopped (idle, or by SIGTERM) removes its socket. The suite's other tests run with
 ``EDLA_JAX_SERVER=off`` (tests/conftest.py); these start a server of their own on a
 cache folder of their own."""
@@ -112,12 +112,19 @@ def test_an_interrupted_client_interrupts_the_command_and_the_server_goes_on(ser
                                "shuttle_crossrange.toml"), "--no-plots", "--out", "cut"], env=env, cwd=tmp,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(3.0)
+    # Meanwhile another shell's command is not kept waiting: it runs itself.
+    before = len(_requests(server["log"]))
+    meanwhile = _run(["staging", STAGING, "--no-plots", "--out", "meanwhile"], env, tmp)
+    assert meanwhile.returncode == 0 and (tmp / "meanwhile" / "summary.json").exists(), meanwhile.stderr[-2000:]
+    assert "running another command; running this one here" in meanwhile.stderr
+    assert client.poll() is None, "the optimisation ended before it could be interrupted"
     client.send_signal(signal.SIGINT)
     out, err = client.communicate(timeout=300)
     assert client.returncode == 130, err[-2000:]
     assert "interrupted" in err.strip().splitlines()[-1]
     assert not (tmp / "cut" / "summary.json").exists()
     assert " -> exit 130 in " in _requests(server["log"])[-1]
+    assert len(_requests(server["log"])) == before + 1  # the optimisation's only
     again = _run(["staging", STAGING, "--no-plots", "--out", "after"], env, tmp)
     assert again.returncode == 0 and (tmp / "after" / "summary.json").exists(), again.stderr[-2000:]
 
