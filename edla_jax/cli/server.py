@@ -350,13 +350,20 @@ def _serve_one(flavour: str, idle_timeout_s: float, run, log) -> int:
           file=log, flush=True)
     import signal
 
+    stopping: list[int] = []
+
     def terminate(signum, frame):
+        # The exception cuts a running command short; raised where Python ignores
+        # exceptions (a garbage-collector callback), the closed listener and the flag
+        # still end the loop.
+        stopping.append(signum)
+        listener.close()
         raise _Terminated
 
     signal.signal(signal.SIGTERM, terminate)  # the socket is removed on the way out
     try:
         listener.settimeout(idle_timeout_s)
-        while True:
+        while not stopping:
             try:
                 conn, _ = listener.accept()
             except socket.timeout:
@@ -365,6 +372,10 @@ def _serve_one(flavour: str, idle_timeout_s: float, run, log) -> int:
             except KeyboardInterrupt:  # a Ctrl-C where the server runs
                 print(f"edla-jax serve: {flavour}: stopped", file=log, flush=True)
                 return 0
+            except OSError:
+                if stopping:  # the listener closed by SIGTERM
+                    break
+                raise
             with conn:
                 try:
                     conn.sendall(_READY)
@@ -383,6 +394,7 @@ def _serve_one(flavour: str, idle_timeout_s: float, run, log) -> int:
                 print(f"edla-jax serve: {' '.join(request['argv'])} -> exit {code} in "
                       f"{time.perf_counter() - t0:.2f} s", file=log, flush=True)
             gc.collect()  # the command's arrays, before the process waits again
+        raise _Terminated
     except _Terminated:  # a command running then is cut short, as a console run's is
         print(f"edla-jax serve: {flavour}: terminated", file=log, flush=True)
         return 143
