@@ -182,7 +182,7 @@ def forward(argv: list[str], parser, flavour_of, served_commands, environ=None) 
 
 def _relay_answer(conn: socket.socket) -> int | None:
     """Write the server's frames to this process's streams until its exit status (or its
-    "stale"); an interrupt here is passed on once, and the frames read on."""
+    "stale"); each interrupt here is passed on, and the frames read on."""
     streams = {b"o": sys.stdout, b"e": sys.stderr}
     buffer = bytearray()
     interrupted = False
@@ -201,13 +201,12 @@ def _relay_answer(conn: socket.socket) -> int | None:
                 stream.flush()
         try:
             chunk = conn.recv(1 << 16)
-        except KeyboardInterrupt:
-            if not interrupted:  # the command cleans up and answers 130
-                interrupted = True
-                try:
-                    conn.sendall(b"i")
-                except OSError:
-                    return 130
+        except KeyboardInterrupt:  # the command cleans up and answers 130
+            interrupted = True
+            try:
+                conn.sendall(b"i")
+            except OSError:
+                return 130
             continue
         except OSError:
             chunk = b""
@@ -275,14 +274,19 @@ class _Watch:
     def _run(self) -> None:
         import _thread
 
-        try:
-            data = self.conn.recv(1)
-        except OSError:
-            data = b""
-        with self.lock:
-            if not self.ended and data in (b"i", b""):
-                self.fired = True
-                _thread.interrupt_main()
+        while True:  # each ``i`` interrupts again (one may land where Python ignores it)
+            try:
+                data = self.conn.recv(1)
+            except OSError:
+                data = b""
+            with self.lock:
+                if self.ended:
+                    return
+                if data in (b"i", b""):
+                    self.fired = True
+                    _thread.interrupt_main()
+            if not data:
+                return
 
     def end(self) -> None:
         with self.lock:
