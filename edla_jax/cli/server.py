@@ -17,9 +17,11 @@ server process; ``edla-jax serve`` starts one per flavour asked for (``--command
 waits for them. The command line hands this module what it needs of its own: its
 parser, its flavours and its runner of one command.
 
-A client is served only by a server of its own environment: the socket's name holds a
-digest of the cache folder, the flavour and every ``EDLA_JAX_*``, ``JAX_*``, ``XLA_*``,
-``EQX_*`` variable, so a shell with another setting runs its commands itself. So does a
+A client is served only by a server of its own installation and environment: the
+socket's name holds a digest of the Python environment's prefix, the package's folder,
+the cache folder, the flavour and every ``EDLA_JAX_*``, ``JAX_*``, ``XLA_*``, ``EQX_*``
+variable (and the accelerators' ``CUDA_*``, ``HIP_*``, ``ROCR_*``, ``TPU_*``), so a
+shell with another checkout, virtual environment or setting runs its commands itself. So does a
 command when no server is running, when ``EDLA_JAX_SERVER=off``, for ``check`` and
 ``serve``, and for a dispersion of several processes. A server whose package source has
 changed since it started answers "stale": the client runs the command itself and the
@@ -53,8 +55,13 @@ from pathlib import Path
 
 __all__ = ["forward", "serve", "socket_path"]
 
-#: Environment variables that change what a command computes or where it keeps things.
-_ENV_PREFIXES = ("EDLA_JAX_", "JAX_", "XLA_", "EQX_")
+#: Environment variables that change what a command computes, on which devices, or where
+#: it keeps things.
+_ENV_PREFIXES = ("EDLA_JAX_", "JAX_", "XLA_", "EQX_", "CUDA_", "HIP_", "ROCR_", "TPU_")
+#: Which installation a process runs: its environment's prefix (the packages it imports,
+#: JAX's version among them) and this package's folder (another checkout is another
+#: source).
+_INSTALLATION = (sys.prefix, str(Path(__file__).resolve().parents[1]))
 _SWITCH = "EDLA_JAX_SERVER"
 _REQUEST_LIMIT = 1 << 20
 #: The frame a server sends on taking a connection, and how long a client waits for it.
@@ -81,7 +88,7 @@ def socket_path(flavour: str, environ=None) -> Path | None:
     if cache is None:
         return None
     settings = sorted((k, v) for k, v in environ.items() if k.startswith(_ENV_PREFIXES) and k != _SWITCH)
-    digest = hashlib.sha256(json.dumps([cache, flavour, settings]).encode()).hexdigest()[:24]
+    digest = hashlib.sha256(json.dumps([cache, flavour, settings, _INSTALLATION]).encode()).hexdigest()[:24]
     # A folder of the user's own (socket paths are limited to about 100 characters, so
     # not under the cache folder, which may be deep).
     user = os.getuid() if hasattr(os, "getuid") else os.environ.get("USERNAME", "user")

@@ -104,6 +104,24 @@ def test_a_shell_of_another_environment_runs_its_command_itself(server):
     assert len(_requests(server["log"])) == before and not (server["tmp"] / "other").exists()
 
 
+def test_another_checkout_or_environment_names_another_server(monkeypatch):
+    # A client importing another copy of the package, or running in another virtual
+    # environment (other packages, another JAX), must not be served by this one.
+    from edla_jax.cli import server as srv
+
+    env = {"EDLA_JAX_CACHE_DIR": "/tmp/x"}
+    here = srv.socket_path("default", env)
+    monkeypatch.setattr(srv, "_INSTALLATION", (srv._INSTALLATION[0], "/elsewhere/edla_jax"))
+    assert srv.socket_path("default", env) != here
+    monkeypatch.setattr(srv, "_INSTALLATION", ("/other/venv", srv._INSTALLATION[1]))
+    assert srv.socket_path("default", env) != here
+    monkeypatch.undo()
+    assert srv.socket_path("default", env) == here
+    assert srv.socket_path("default", dict(env, CUDA_VISIBLE_DEVICES="1")) != here
+    assert srv.socket_path("elemental", env) != here
+    assert srv.socket_path("default", {**env, "EDLA_JAX_CACHE_DIR": "off"}) is None  # no cache, no server
+
+
 def test_an_interrupted_client_interrupts_the_command_and_the_server_goes_on(server):
     tmp, env = server["tmp"], server["env"]
     # The Shuttle optimisation compiles for several seconds on a fresh cache: the
