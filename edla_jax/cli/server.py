@@ -20,15 +20,15 @@ parser, its flavours and its runner of one command.
 A client is served only by a server of its own installation and environment: the
 socket's name holds a digest of the Python environment's prefix, the package's folder,
 the cache folder, the flavour and every ``EDLA_JAX_*``, ``JAX_*``, ``XLA_*``, ``EQX_*``
-variable (and the accelerators' ``CUDA_*``, ``HIP_*``, ``ROCR_*``, ``TPU_*``), so a
-shell with another checkout, virtual environment or setting runs its commands itself. So does a
+variable (and the accelerators' ``CUDA_*``, ``HIP_*``, ``ROCR_*``, ``TPU_*``), so a shell
+with another checkout, virtual environment or setting runs its commands itself. So does a
 command when no server is running, when ``EDLA_JAX_SERVER=off``, for ``check`` and
-``serve``, and for a dispersion of several processes. A server whose package source has
-changed since it started answers "stale": the client runs the command itself and the
-server exits. An interrupt (Ctrl-C) of the client interrupts the command in the server,
-which cleans up as an interrupted run does (exit status 130); a client that goes away
-interrupts it too. A server runs one command at a time: a shell whose server is busy runs
-its command itself. A server exits after
+``serve``, and for a dispersion of several processes. A server whose package source or
+installed dependencies (JAX, Equinox, ...) have changed since it started answers "stale":
+the client runs the command itself and the server exits. An interrupt (Ctrl-C) of the
+client interrupts the command in the server, which cleans up as an interrupted run does
+(exit status 130); a client that goes away interrupts it too. A server runs one command
+at a time: a shell whose server is busy runs its command itself. A server exits after
 ``--idle-timeout`` seconds without a request.
 
 Frames on the socket: a tag byte, a 4-byte little-endian length and the payload. The
@@ -226,13 +226,26 @@ def _relay_answer(conn: socket.socket) -> int | None:
 
 # -- the server ----------------------------------------------------------------------
 
+#: The installed packages whose upgrade makes a running server stale (their versions are
+#: read from the installation, not from the imported modules).
+_DEPENDENCIES = ("jax", "jaxlib", "equinox", "diffrax", "optax", "optimistix", "numpy", "matplotlib", "pyarrow")
+
+
 def _source_digest() -> str:
-    """The package's source as it is on disk now (not cached: a server notices an edit)."""
+    """The package's source and its dependencies' installed versions as they are on disk
+    now (not cached: a server notices an edit or an upgrade)."""
+    from importlib.metadata import PackageNotFoundError, version
+
     digest = hashlib.sha256()
     root = Path(__file__).resolve().parents[1]
     for path in sorted(root.rglob("*.py")):
         digest.update(str(path.relative_to(root)).encode())
         digest.update(path.read_bytes())
+    for name in _DEPENDENCIES:
+        try:
+            digest.update(f"{name}={version(name)}".encode())
+        except PackageNotFoundError:
+            digest.update(f"{name} absent".encode())
     return digest.hexdigest()
 
 
@@ -397,8 +410,8 @@ def _serve_one(flavour: str, idle_timeout_s: float, run, log) -> int:
                     continue
                 if _source_digest() != started_source:
                     _send(conn, b"s", b"")
-                    print(f"edla-jax serve: {flavour}: the package has changed since this server started; "
-                          "exiting", file=log, flush=True)
+                    print(f"edla-jax serve: {flavour}: the package or its dependencies changed since this "
+                          "server started; exiting", file=log, flush=True)
                     return 0
                 t0 = time.perf_counter()
                 code = _answer(conn, request, run)

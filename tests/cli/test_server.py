@@ -122,6 +122,19 @@ def test_another_checkout_or_environment_names_another_server(monkeypatch):
     assert srv.socket_path("default", {**env, "EDLA_JAX_CACHE_DIR": "off"}) is None  # no cache, no server
 
 
+def test_an_upgraded_dependency_makes_a_server_stale(monkeypatch):
+    # The digest a server compares before each command reads the installed versions.
+    import importlib.metadata
+
+    from edla_jax.cli import server as srv
+
+    before = srv._source_digest()
+    assert srv._source_digest() == before
+    real = importlib.metadata.version
+    monkeypatch.setattr(importlib.metadata, "version", lambda name: "99.0" if name == "jax" else real(name))
+    assert srv._source_digest() != before
+
+
 def test_an_interrupted_client_interrupts_the_command_and_the_server_goes_on(server):
     tmp, env = server["tmp"], server["env"]
     # The Shuttle optimisation compiles for several seconds on a fresh cache: the
