@@ -12,9 +12,9 @@ import argparse
 import importlib
 import os
 import sys
-from pathlib import Path
 
 from .. import distributed  # the standard library only, until a multi-process run starts
+from .cache_location import cache_folder
 
 __all__ = ["build_parser", "main"]
 
@@ -40,6 +40,8 @@ def _one_cpu_device_per_core() -> None:
 COMPILE_BOUND_COMMANDS = ("simulate", "figures")
 #: The commands that shard their batches over one CPU device per core.
 DEVICE_PER_CORE_COMMANDS = ("dispersion", "tune")
+#: The set-ups of a command's process (:func:`flavour_of`).
+FLAVOURS = ("default", "devices", "elemental")
 
 
 def flavour_of(command: str) -> str:
@@ -91,8 +93,8 @@ def _enable_compilation_cache() -> bool:
     when it is imported (a command that stops at a config error never starts JAX); an
     option the user set there is left alone. A JAX imported already is configured
     directly."""
-    where = os.environ.get("EDLA_JAX_CACHE_DIR", str(Path.home() / ".cache" / "edla_jax" / "xla"))
-    if where.lower() in ("off", "none", "0", ""):
+    where = cache_folder()
+    if where is None:
         return False
     values = {name: where if value is None else value for name, value in _CACHE_OPTIONS.items()}
     jax = sys.modules.get("jax")
@@ -309,7 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="serve these commands only (default: every command that runs JAX)")
     srv.add_argument("--idle-timeout", type=_positive_seconds, default=1800.0, metavar="S",
                      help="exit after S seconds without a command (default: 1800)")
-    srv.add_argument("--flavour", choices=("default", "devices", "elemental"), default=None, help=argparse.SUPPRESS)
+    srv.add_argument("--flavour", choices=FLAVOURS, default=None, help=argparse.SUPPRESS)
     srv.set_defaults(func=_command_serve, out=None)
     return parser
 
@@ -370,14 +372,15 @@ def main(argv: list[str] | None = None) -> int:
     """Run one command; ``argv`` defaults to the process's arguments (a console run, where
     the process is the command's own: only then are process-wide settings made, and a run
     that started JAX ends by :func:`_end_console_run`)."""
+    args = build_parser().parse_args(argv)
     if argv is None:
         from .server import forward
 
         # A running server of this environment answers, if there is one.
-        served = forward(sys.argv[1:], build_parser(), flavour_of, SERVED_COMMANDS)
+        served = forward(args, sys.argv[1:], flavour_of, SERVED_COMMANDS)
         if served is not None:
             return served
-    code = _run(argv)
+    code = _run(argv, args)
     if argv is None and "jax" in sys.modules:
         _end_console_run(code)
     return code
@@ -402,8 +405,11 @@ def _end_console_run(code: int) -> None:
     os._exit(0 if code is None else int(code))
 
 
-def _run(argv: list[str] | None) -> int:
-    args = build_parser().parse_args(argv)
+def _run(argv: list[str] | None, args=None) -> int:
+    """Run the command ``argv`` (None: the process's, a console run), parsed already as
+    ``args`` where given."""
+    if args is None:
+        args = build_parser().parse_args(argv)
     if argv is None:
         _error_checks_without_callbacks()
         _set_up_flavour(flavour_of(args.command))

@@ -53,6 +53,8 @@ import threading
 import time
 from pathlib import Path
 
+from .cache_location import cache_folder
+
 __all__ = ["forward", "serve", "socket_path"]
 
 #: Environment variables that change what a command computes, on which devices, or where
@@ -74,19 +76,15 @@ _BUSY_WAIT_S = 0.5
 _USER_ENVIRONMENT = dict(os.environ)
 
 
-def _cache_folder(environ) -> str | None:
-    where = environ.get("EDLA_JAX_CACHE_DIR", str(Path.home() / ".cache" / "edla_jax" / "xla"))
-    return None if where.lower() in ("off", "none", "0", "") else str(Path(where).expanduser().resolve())
-
-
 def socket_path(flavour: str, environ=None) -> Path | None:
     """Where the server of ``flavour`` for the environment ``environ`` (default: this
     process's, as the user set it) listens; None when the compilation cache is off (a
     server is worth its memory only with its programs kept)."""
     environ = _USER_ENVIRONMENT if environ is None else environ
-    cache = _cache_folder(environ)
+    cache = cache_folder(environ)
     if cache is None:
         return None
+    cache = str(Path(cache).expanduser().resolve())  # one folder, however it is spelt
     settings = sorted((k, v) for k, v in environ.items() if k.startswith(_ENV_PREFIXES) and k != _SWITCH)
     digest = hashlib.sha256(json.dumps([cache, flavour, settings, _INSTALLATION]).encode()).hexdigest()[:24]
     # A folder of the user's own (socket paths are limited to about 100 characters, so
@@ -132,16 +130,15 @@ class _Relay:
 
 # -- the client ----------------------------------------------------------------------
 
-def forward(argv: list[str], parser, flavour_of, served_commands, environ=None) -> int | None:
-    """Run the command ``argv`` in a running server of its flavour and return its exit
-    status, relaying its output; None when it is not to be served or no server answers
-    (the caller runs it itself). ``argv`` is parsed here first (``parser``: a usage error
-    or ``--help`` is answered here, as argparse answers it); ``flavour_of(command)``
-    names a command's flavour; ``served_commands`` are the commands a server runs."""
+def forward(args, argv: list[str], flavour_of, served_commands, environ=None) -> int | None:
+    """Run the command ``argv`` (parsed: ``args``, so usage errors and ``--help`` never
+    get here) in a running server of its flavour and return its exit status, relaying its
+    output; None when it is not to be served or no server answers (the caller runs it
+    itself). ``flavour_of(command)`` names a command's flavour; ``served_commands`` are
+    the commands a server runs."""
     environ = _USER_ENVIRONMENT if environ is None else environ
-    if environ.get(_SWITCH, "").lower() in ("off", "0", "no", "false") or not argv:
+    if environ.get(_SWITCH, "").lower() in ("off", "0", "no", "false"):
         return None
-    args = parser.parse_args(argv)
     if args.command not in served_commands or not hasattr(socket, "AF_UNIX"):
         return None
     from .. import distributed
@@ -236,11 +233,9 @@ def _source_digest() -> str:
     now (not cached: a server notices an edit or an upgrade)."""
     from importlib.metadata import PackageNotFoundError, version
 
-    digest = hashlib.sha256()
-    root = Path(__file__).resolve().parents[1]
-    for path in sorted(root.rglob("*.py")):
-        digest.update(str(path.relative_to(root)).encode())
-        digest.update(path.read_bytes())
+    from ..simulation.executable_cache import source_digest_now
+
+    digest = hashlib.sha256(source_digest_now().encode())
     for name in _DEPENDENCIES:
         try:
             digest.update(f"{name}={version(name)}".encode())

@@ -36,7 +36,8 @@ from typing import Any
 
 import jax
 
-__all__ = ["cache_directory", "cached_program", "call_cached", "compile_cached", "host_cpu_hash", "source_hash"]
+__all__ = ["cache_directory", "cached_program", "call_cached", "compile_cached", "host_cpu_hash", "source_digest_now",
+           "source_hash"]
 
 
 def cache_directory() -> Path | None:
@@ -49,16 +50,21 @@ def cache_directory() -> Path | None:
     return None if not where else Path(where) / "edla_executables"
 
 
-@lru_cache(maxsize=1)
-def source_hash() -> str:
-    """A digest of the package's source (every ``.py`` file): a kept program or choice is
-    stale after any edit."""
+def source_digest_now() -> str:
+    """A digest of the package's source (every ``.py`` file) as it is on disk now."""
     digest = hashlib.sha256()
     root = Path(__file__).resolve().parents[1]  # the whole package
     for path in sorted(root.rglob("*.py")):
         digest.update(path.relative_to(root).as_posix().encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()
+
+
+@lru_cache(maxsize=1)
+def source_hash() -> str:
+    """:func:`source_digest_now` once per process: a kept program or choice is stale after
+    any edit."""
+    return source_digest_now()
 
 
 @lru_cache(maxsize=1)

@@ -98,9 +98,10 @@ def test_a_shell_of_another_environment_runs_its_command_itself(server):
     other = dict(server["env"], EQX_ON_ERROR="raise")
     assert socket_path("default", other) != server["socket"]
     argv = ["staging", STAGING, "--no-plots", "--out", str(server["tmp"] / "other")]
-    assert forward(argv, build_parser(), flavour_of, SERVED_COMMANDS, environ=other) is None
-    assert forward(argv, build_parser(), flavour_of, SERVED_COMMANDS, environ=dict(server["env"],
-                                                                                   EDLA_JAX_SERVER="off")) is None
+    args = build_parser().parse_args(argv)
+    assert forward(args, argv, flavour_of, SERVED_COMMANDS, environ=other) is None
+    off = dict(server["env"], EDLA_JAX_SERVER="off")
+    assert forward(args, argv, flavour_of, SERVED_COMMANDS, environ=off) is None
     assert len(_requests(server["log"])) == before and not (server["tmp"] / "other").exists()
 
 
