@@ -196,16 +196,10 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
     # that cannot run (see the module's docstring), one compiled afresh into one that does.
     flat.__name__ = f"{name.replace('-', '_')}_{key[:12]}"
     path = folder / f"{name}-{key}.bin"
-    recalled = _recalled(path)
-    if recalled is not None:  # loaded (and run) in this process already
-        compiled, kept_structure = recalled
-
-        def call_loaded(*call_args: Any):
-            out = compiled(*jax.tree_util.tree_leaves(call_args))
-            return jax.tree_util.tree_unflatten(kept_structure if out_treedef is None else out_treedef, out)
-
-        return call_loaded
-    loaded = _load_file(path) if path.exists() else None
+    # Loaded and run in this process already (checked), else loaded from the file.
+    loaded = recalled = _recalled(path)
+    if loaded is None and path.exists():
+        loaded = _load_file(path)
     compiled = None
     if loaded is not None:
         compiled, kept_structure = loaded
@@ -233,7 +227,7 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
             compiled = serialize_executable.deserialize_and_load(*payload[:3], execution_devices=_devices_of(device_ids))
         except Exception:
             payload = None
-    state = {"compiled": compiled, "checked": False}
+    state = {"compiled": compiled, "checked": recalled is not None}
 
     def call(*call_args: Any):
         flat_args = jax.tree_util.tree_leaves(call_args)
