@@ -212,7 +212,7 @@ def choose_rk4_step(
 
 
 def _choose(problem, model, landing_tolerance_m, peak_tolerance, samples, start_dt_s, min_dt_s, max_steps, shared):
-    wrapped = nominal_problem(problem, model)
+    wrapped = shared.problem if shared is not None else nominal_problem(problem, model)
     radius = float(problem.planet.radius_m)
     levels = np.zeros(2)
     max_time = float(problem.termination.max_time_s)
