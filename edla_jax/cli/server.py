@@ -177,19 +177,67 @@ def forward(args, argv: list[str], flavour_of, served_commands, environ=None) ->
             return None
         conn.settimeout(None)
         request = {"argv": list(argv), "cwd": os.getcwd(), "tty": bool(sys.stderr.isatty())}
+        with _InterruptsPassedOn(conn) as interrupts:
+            try:
+                conn.sendall(json.dumps(request).encode() + b"\n")
+            except OSError:
+                return None
+            interrupts.request_sent()
+            return _relay_answer(conn, interrupts)
+
+
+class _InterruptsPassedOn:
+    """While a request is served, Ctrl-C does not raise in the client: each one is sent to
+    the server as ``i`` (the command there cleans up and answers 130), and the client reads
+    on. A raised ``KeyboardInterrupt`` could land anywhere in the relay loop (between two
+    frames, inside a write), where catching it would be a matter of luck; a handler that
+    only sends a byte cannot."""
+
+    def __init__(self, conn: socket.socket):
+        self._conn = conn
+        self._sent = False
+        self._pending = 0
+        self.interrupted = False
+        self._previous = None
+
+    def __enter__(self) -> "_InterruptsPassedOn":
+        import signal
+
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._on_interrupt)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        import signal
+
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+
+    def _on_interrupt(self, signum, frame) -> None:
+        self.interrupted = True
+        if self._sent:
+            self._pass_on()
+        else:  # sent with the request, so it never splits the request's line
+            self._pending += 1
+
+    def request_sent(self) -> None:
+        self._sent = True
+        while self._pending:
+            self._pending -= 1
+            self._pass_on()
+
+    def _pass_on(self) -> None:
         try:
-            conn.sendall(json.dumps(request).encode() + b"\n")
-        except OSError:
-            return None
-        return _relay_answer(conn)
+            self._conn.sendall(b"i")
+        except OSError:  # the server has gone: the relay sees the closed socket
+            pass
 
 
-def _relay_answer(conn: socket.socket) -> int | None:
+def _relay_answer(conn: socket.socket, interrupts: _InterruptsPassedOn) -> int | None:
     """Write the server's frames to this process's streams until its exit status (or its
-    "stale"); each interrupt here is passed on, and the frames read on."""
+    "stale")."""
     streams = {b"o": sys.stdout, b"e": sys.stderr}
     buffer = bytearray()
-    interrupted = False
     while True:
         while len(buffer) >= 5 and len(buffer) >= 5 + struct.unpack("<I", buffer[1:5])[0]:
             size = struct.unpack("<I", buffer[1:5])[0]
@@ -205,19 +253,12 @@ def _relay_answer(conn: socket.socket) -> int | None:
                 stream.flush()
         try:
             chunk = conn.recv(1 << 16)
-        except KeyboardInterrupt:  # the command cleans up and answers 130
-            interrupted = True
-            try:
-                conn.sendall(b"i")
-            except OSError:
-                return 130
-            continue
         except OSError:
             chunk = b""
         if not chunk:
             print("edla-jax: error: the server ended without an answer (its log says why); run with "
                   "EDLA_JAX_SERVER=off to run the command here", file=sys.stderr)
-            return 130 if interrupted else 1
+            return 130 if interrupts.interrupted else 1
         buffer += chunk
 
 

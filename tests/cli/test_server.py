@@ -161,6 +161,54 @@ def test_an_interrupted_client_interrupts_the_command_and_the_server_goes_on(ser
     assert again.returncode == 0 and (tmp / "after" / "summary.json").exists(), again.stderr[-2000:]
 
 
+_INTERRUPTED_RELAY = r"""
+import os, signal, socket, struct, sys, threading, time
+from edla_jax.cli import server
+
+client, fake = socket.socketpair()
+sys.stderr = open(os.devnull, "w")  # the relay writes the flood here
+received = []
+
+def fake_server():
+    frame = b"e" + struct.pack("<I", 64) + b"x" * 64
+    fake.setblocking(False)
+    while len(received) < COUNT:
+        try:
+            received.extend(fake.recv(16))
+        except BlockingIOError:
+            pass
+        try:
+            fake.send(frame * 16)
+        except BlockingIOError:
+            time.sleep(0.0005)
+    fake.setblocking(True)
+    fake.sendall(b"x" + struct.pack("<I", 3) + b"130")
+
+def interrupter():
+    for _ in range(COUNT):
+        time.sleep(0.01)
+        os.kill(os.getpid(), signal.SIGINT)
+
+threading.Thread(target=fake_server, daemon=True).start()
+threading.Thread(target=interrupter, daemon=True).start()
+with server._InterruptsPassedOn(client) as interrupts:
+    interrupts.request_sent()
+    code = server._relay_answer(client, interrupts)
+print(code, bytes(received).count(b"i"))
+"""
+
+
+def test_every_interrupt_of_a_relaying_client_is_passed_on_wherever_it_lands():
+    # Ctrl-C pressed while the client is busy writing a flood of frames (not waiting in
+    # recv) lands between frames or inside a write: each one must still reach the server
+    # as "i", and the client must go on to the server's exit status.
+    count = 40
+    proc = subprocess.run([sys.executable, "-c", _INTERRUPTED_RELAY.replace("COUNT", str(count))],
+                          capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split() == ["130", str(count)]
+
+
 def test_a_stopped_server_removes_its_socket(tmp_path):
     env = _environment(tmp_path)
     proc = subprocess.Popen([sys.executable, "-m", "edla_jax", "serve", "--commands", "staging", "--idle-timeout",
