@@ -311,6 +311,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="serve these commands only (default: every command that runs JAX)")
     srv.add_argument("--idle-timeout", type=_positive_seconds, default=1800.0, metavar="S",
                      help="exit after S seconds without a command (default: 1800)")
+    control = srv.add_mutually_exclusive_group()
+    control.add_argument("--status", action="store_true",
+                         help="say which servers run for this environment, and exit")
+    control.add_argument("--stop", action="store_true",
+                         help="stop the servers of this environment (a command one is running is cut short)")
     srv.add_argument("--flavour", choices=FLAVOURS, default=None, help=argparse.SUPPRESS)
     srv.set_defaults(func=_command_serve, out=None)
     return parser
@@ -347,14 +352,23 @@ def _set_up_flavour(flavour: str) -> None:
         _elemental_emitters()
 
 
+def _serve_flavours(args) -> list[str]:
+    if args.flavour is not None:
+        return [args.flavour]
+    return list(dict.fromkeys(flavour_of(c) for c in (args.commands or SERVED_COMMANDS)))
+
+
 def _command_serve(args) -> int:
     from .server import serve
 
-    if args.flavour is not None:
-        flavours = [args.flavour]
-    else:
-        flavours = list(dict.fromkeys(flavour_of(c) for c in (args.commands or SERVED_COMMANDS)))
-    return serve(flavours, args.idle_timeout, _set_up_flavour, _run)
+    return serve(_serve_flavours(args), args.idle_timeout, _set_up_flavour, _run)
+
+
+def _control_servers(args) -> int:
+    """``serve --status`` / ``--stop``, answered without starting JAX."""
+    from .server_control import report_servers, stop_servers
+
+    return (stop_servers if args.stop else report_servers)(_serve_flavours(args))
 
 
 def _version() -> str:
@@ -373,6 +387,8 @@ def main(argv: list[str] | None = None) -> int:
     the process is the command's own: only then are process-wide settings made, and a run
     that started JAX ends by :func:`_end_console_run`)."""
     args = build_parser().parse_args(argv)
+    if args.command == "serve" and (args.status or args.stop):
+        return _control_servers(args)
     if argv is None:
         from .server import forward
 

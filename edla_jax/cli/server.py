@@ -55,7 +55,7 @@ from pathlib import Path
 
 from .cache_location import cache_folder
 
-__all__ = ["forward", "serve", "socket_path"]
+__all__ = ["forward", "pid_file", "serve", "socket_path"]
 
 #: Environment variables that change what a command computes, on which devices, or where
 #: it keeps things.
@@ -92,6 +92,12 @@ def socket_path(flavour: str, environ=None) -> Path | None:
     user = os.getuid() if hasattr(os, "getuid") else os.environ.get("USERNAME", "user")
     base = Path(environ.get("XDG_RUNTIME_DIR") or tempfile.gettempdir()) / f"edla-jax-{user}"
     return base / f"{flavour}-{digest}.sock"
+
+
+def pid_file(path: Path) -> Path:
+    """The file beside a server's socket ``path`` that holds its process id (what
+    ``edla-jax serve --stop`` signals)."""
+    return path.with_suffix(".pid")
 
 
 # -- frames --------------------------------------------------------------------------
@@ -406,6 +412,8 @@ def _serve_one(flavour: str, idle_timeout_s: float, run, log) -> int:
     except RuntimeError as err:
         print(f"edla-jax: error: serve: {err}", file=log)
         return 2
+    pid = pid_file(path)
+    pid.write_text(f"{os.getpid()}\n")
     print(f"edla-jax serve: {flavour} commands at {path} (pid {os.getpid()}; idle timeout {idle_timeout_s:g} s)",
           file=log, flush=True)
     import signal
@@ -461,6 +469,7 @@ def _serve_one(flavour: str, idle_timeout_s: float, run, log) -> int:
     finally:
         listener.close()
         path.unlink(missing_ok=True)
+        pid.unlink(missing_ok=True)
 
 
 def _read_request(conn: socket.socket) -> dict | None:

@@ -217,3 +217,42 @@ def test_a_stopped_server_removes_its_socket(tmp_path):
     assert proc.returncode == 0, out[-2000:]
     assert "idle for 2 s, exiting" in out
     assert not socket_path("default", env).exists()
+
+
+def test_serve_status_names_the_running_server_and_stop_ends_it(tmp_path):
+    env = _environment(tmp_path)
+    path = socket_path("default", env)
+    status = _run(["serve", "--status"], env, tmp_path, timeout=60)
+    assert status.returncode == 0 and "no server runs for this environment" in status.stdout
+    proc = subprocess.Popen([sys.executable, "-m", "edla_jax", "serve", "--commands", "staging", "--idle-timeout",
+                             "300"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    deadline = time.monotonic() + 120
+    while not path.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert path.exists(), proc.communicate(timeout=60)[0][-2000:]
+    status = _run(["serve", "--status"], env, tmp_path, timeout=60)
+    assert status.returncode == 0
+    assert f"default server running at {path} (pid {proc.pid})" in status.stdout
+    stop = _run(["serve", "--stop"], env, tmp_path, timeout=120)
+    assert stop.returncode == 0, stop.stderr
+    assert f"stopped the default server (pid {proc.pid})" in stop.stdout
+    assert proc.wait(timeout=60) == 143
+    assert not path.exists() and not path.with_suffix(".pid").exists()
+
+
+def test_serve_stop_leaves_a_killed_servers_process_id_alone(tmp_path):
+    # A killed server leaves its socket and process id behind; the id may since name
+    # another process. --stop must not signal it: nothing listens at the socket.
+    env = _environment(tmp_path)
+    path = socket_path("default", env)
+    path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+    bystander = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        path.write_text("")  # a plain file where the socket was: no connection is taken
+        path.with_suffix(".pid").write_text(f"{bystander.pid}\n")
+        stop = _run(["serve", "--stop"], env, tmp_path, timeout=60)
+        assert stop.returncode == 0 and "no server runs for this environment" in stop.stdout
+        assert bystander.poll() is None
+        assert not path.exists() and not path.with_suffix(".pid").exists()
+    finally:
+        bystander.kill()
