@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -136,19 +137,33 @@ def test_an_upgraded_dependency_makes_a_server_stale(monkeypatch):
     assert srv._source_digest() != before
 
 
+def test_a_shell_whose_server_is_busy_runs_its_command_itself(server):
+    tmp, env = server["tmp"], server["env"]
+    # A connection that was greeted and sends no request keeps the server busy (it waits
+    # for the request line): another shell's command must not wait behind it.
+    holder = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        holder.settimeout(30.0)
+        holder.connect(str(server["socket"]))
+        assert holder.recv(5) == b"r" + bytes(4)  # the greeting
+        before = len(_requests(server["log"]))
+        meanwhile = _run(["staging", STAGING, "--no-plots", "--out", "meanwhile"], env, tmp)
+    finally:
+        holder.close()
+    assert meanwhile.returncode == 0 and (tmp / "meanwhile" / "summary.json").exists(), meanwhile.stderr[-2000:]
+    assert "running another command; running this one here" in meanwhile.stderr
+    assert len(_requests(server["log"])) == before  # not served
+
+
 def test_an_interrupted_client_interrupts_the_command_and_the_server_goes_on(server):
     tmp, env = server["tmp"], server["env"]
-    # The Shuttle optimisation compiles for several seconds on a fresh cache: the
-    # interrupt arrives while it runs.
+    # The Shuttle optimisation compiles for several seconds on the server's fresh cache
+    # (no test here runs it to its end): the interrupt arrives while it runs.
     client = subprocess.Popen([sys.executable, "-m", "edla_jax", "optimise", str(ROOT / "configs" /
                                "shuttle_crossrange.toml"), "--no-plots", "--out", "cut"], env=env, cwd=tmp,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(3.0)
-    # Meanwhile another shell's command is not kept waiting: it runs itself.
     before = len(_requests(server["log"]))
-    meanwhile = _run(["staging", STAGING, "--no-plots", "--out", "meanwhile"], env, tmp)
-    assert meanwhile.returncode == 0 and (tmp / "meanwhile" / "summary.json").exists(), meanwhile.stderr[-2000:]
-    assert "running another command; running this one here" in meanwhile.stderr
+    time.sleep(2.0)
     assert client.poll() is None, "the optimisation ended before it could be interrupted"
     client.send_signal(signal.SIGINT)
     out, err = client.communicate(timeout=300)
@@ -159,6 +174,7 @@ def test_an_interrupted_client_interrupts_the_command_and_the_server_goes_on(ser
     assert len(_requests(server["log"])) == before + 1  # the optimisation's only
     again = _run(["staging", STAGING, "--no-plots", "--out", "after"], env, tmp)
     assert again.returncode == 0 and (tmp / "after" / "summary.json").exists(), again.stderr[-2000:]
+    assert len(_requests(server["log"])) == before + 2  # served
 
 
 _INTERRUPTED_RELAY = r"""
