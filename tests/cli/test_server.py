@@ -184,11 +184,12 @@ from edla_jax.cli import server
 client, fake = socket.socketpair()
 sys.stderr = open(os.devnull, "w")  # the relay writes the flood here
 received = []
+deadline = time.monotonic() + 60.0
 
 def fake_server():
     frame = b"e" + struct.pack("<I", 64) + b"x" * 64
     fake.setblocking(False)
-    while len(received) < COUNT:
+    while len(received) < COUNT and time.monotonic() < deadline:
         try:
             received.extend(fake.recv(16))
         except BlockingIOError:
@@ -198,17 +199,22 @@ def fake_server():
         except BlockingIOError:
             time.sleep(0.0005)
     fake.setblocking(True)
-    fake.sendall(b"x" + struct.pack("<I", 3) + b"130")
+    code = b"130" if len(received) >= COUNT else b"1"
+    fake.sendall(b"x" + struct.pack("<I", len(code)) + code)
 
 def interrupter():
-    for _ in range(COUNT):
-        time.sleep(0.01)
+    # One signal at a time: two sent before the handler runs would be one (signals are
+    # not queued), so each waits until the last one's "i" has arrived.
+    for k in range(COUNT):
         os.kill(os.getpid(), signal.SIGINT)
+        while len(received) <= k and time.monotonic() < deadline:
+            time.sleep(0.001)
+        time.sleep(0.002)
 
 threading.Thread(target=fake_server, daemon=True).start()
-threading.Thread(target=interrupter, daemon=True).start()
 with server._InterruptsPassedOn(client) as interrupts:
     interrupts.request_sent()
+    threading.Thread(target=interrupter, daemon=True).start()
     code = server._relay_answer(client, interrupts)
 print(code, bytes(received).count(b"i"))
 """
