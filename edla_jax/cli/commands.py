@@ -50,6 +50,16 @@ def _formats(args) -> tuple[str, ...]:
     return tuple(getattr(args, "formats", None) or ())
 
 
+def _figures_collected():
+    """The block in which a command's figures are drawn on worker processes where a
+    console run or a server started them (:func:`edla_jax.plots.workers.drawn_in_parallel`):
+    on leaving it every figure is on disk, so a writer's folder is complete when the
+    writer commits it."""
+    from ..plots.workers import drawn_in_parallel  # the plots layer, imported where used
+
+    return drawn_in_parallel()
+
+
 def _write_trajectory(out: ResultWriter, arrays, summary, config_path, target=None, formats=()) -> None:
     """``trajectory.npz`` and the same flight as a tidy ``trajectory.csv`` (and
     ``trajectory.parquet`` / ``trajectory.nc`` where ``formats`` asks) and as
@@ -179,7 +189,7 @@ def command_simulate(args) -> int:
     target = None
     if guidance is not None:
         target = (s["guidance"]["target"]["latitude_deg"], s["guidance"]["target"]["longitude_deg"])
-    with ResultWriter(args.out) as out:
+    with ResultWriter(args.out) as out, _figures_collected():
         _write_trajectory(out, result.arrays, result.summary, args.config, target, _formats(args))
         out.write_json("summary.json", result.summary)
         if result.history is not None:
@@ -234,7 +244,7 @@ def command_optimise(args) -> int:
     out = Path(args.out)
     result = run_optimise(config, iterations=args.iterations, checkpoint=out / CHECKPOINT, resume=args.resume,
                           progress=True)
-    with ResultWriter(out) as w:
+    with ResultWriter(out) as w, _figures_collected():
         _write_trajectory(w, result.arrays, result.summary, args.config, formats=_formats(args))
         w.write_json("summary.json", result.summary)
         w.write_npz("controls.npz", result.controls)
@@ -268,7 +278,7 @@ def _optimise_batch(args, config) -> int:
     out = Path(args.out)
     result = run_optimise_batch(config, iterations=args.iterations, checkpoint=out / CHECKPOINT, resume=args.resume,
                                 progress=True)
-    with ResultWriter(out) as w:
+    with ResultWriter(out) as w, _figures_collected():
         w.write_json("summary.json", result.summary)
         w.write_csv("members.csv", result.members_header, result.members_rows)
         w.write_npz("controls.npz", result.controls)
@@ -299,7 +309,7 @@ def _optimise_robust(args, config) -> int:
 
     out = Path(args.out)
     result = run_robust(config, iterations=args.iterations, out_dir=out, resume=args.resume, progress=True)
-    with ResultWriter(out) as w:
+    with ResultWriter(out) as w, _figures_collected():
         w.write_json("summary.json", result.summary)
         w.write_npz("controls.npz", result.controls)
         w.write_csv("history.csv", result.history_header, result.history)
@@ -356,7 +366,7 @@ def command_dispersion(args) -> int:
     table = sample_table(result.samples, result.summary)
     # pyarrow formats the samples' CSV text (the longest write) without Python's lock, so
     # it is made on a thread of its own while the other files are written.
-    with ThreadPoolExecutor(1, thread_name_prefix="edla-csv") as pool, ResultWriter(out) as w:
+    with ThreadPoolExecutor(1, thread_name_prefix="edla-csv") as pool, ResultWriter(out) as w, _figures_collected():
         csv_text = pool.submit(table_csv, table.columns)
         # Not compressed: the samples are floats of full entropy, which deflate shrinks by
         # an eighth at forty times the cost of the write (seconds for 10^5 samples).
@@ -446,7 +456,7 @@ def command_tune(args) -> int:
                + "\n".join(f"  {p['guidance_key']}: {p['config_before']:.6g} -> {p['config_after']:.6g} {p['config_unit']}"
                            for p in s["parameters"].values())
                + "\nPaste it over the config's [guidance] table.")
-    with ResultWriter(out) as w:
+    with ResultWriter(out) as w, _figures_collected():
         w.write_json("summary.json", s)
         w.write_csv("history.csv", result.history_header, result.history)
         w.write_text("tuned_guidance.toml", toml_text("guidance", result.guidance_table, comment))
@@ -490,7 +500,7 @@ def command_staging(args) -> int:
         from ..plots import plot_staging
 
     result = run_staging(config)
-    with ResultWriter(args.out) as out:
+    with ResultWriter(args.out) as out, _figures_collected():
         out.write_json("summary.json", result.summary)
         if not args.no_plots:
             plot_staging(result.summary, out.path)
@@ -521,7 +531,7 @@ def command_ascent(args) -> int:
         from ..plots import plot_ascent
 
     result = run_ascent(config)
-    with ResultWriter(args.out) as out:
+    with ResultWriter(args.out) as out, _figures_collected():
         out.write_npz("trajectory.npz", result.arrays)
         s = result.summary
         metadata = {"title": "edla-jax ascent trajectory", "Conventions": "CF-1.8", "config": str(args.config),
@@ -560,7 +570,7 @@ def command_figures(args) -> int:
             bar.update()
             return writer.path(name)
 
-        with ResultWriter(args.out) as writer:
+        with ResultWriter(args.out) as writer, _figures_collected():
             paths = lecture_figures.write_figures(path_for, overlays)
     finally:
         bar.close()

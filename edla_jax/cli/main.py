@@ -344,6 +344,25 @@ def _positive_seconds(text: str) -> float:
     return value
 
 
+#: The commands whose console runs draw their figures on worker processes
+#: (:mod:`edla_jax.plots.workers`): their jobs outlast a worker's start, which overlaps
+#: them. A shorter command (simulate, staging, ascent) would wait for its workers' imports,
+#: or share the cores with them, longer than drawing its figures takes (a resident server's
+#: workers are up already, and draw every command's).
+FIGURE_WORKER_COMMANDS = ("optimise", "dispersion", "tune")
+
+
+def _draws_figures(args) -> bool:
+    """Whether this console run starts figure workers: the commands above, or, with
+    ``EDLA_JAX_FIGURE_WORKERS`` set, every command that draws (0: none)."""
+    if getattr(args, "no_plots", False):
+        return False
+    from ..plots.workers import ENV_WORKERS
+
+    chosen = os.environ.get(ENV_WORKERS, "").strip() != ""
+    return args.command in (SERVED_COMMANDS if chosen else FIGURE_WORKER_COMMANDS)
+
+
 def _set_up_flavour(flavour: str) -> None:
     """A server process's set-up before JAX starts, as a console run of its commands has."""
     if flavour == "devices":
@@ -432,6 +451,16 @@ def _run(argv: list[str] | None, args=None) -> int:
     # Several processes: their runtime starts before any other JAX use. The processes other
     # than 0 compile what process 0 compiles: process 0 alone says so.
     secondary = args.command == "dispersion" and distributed.start_for_command(args, console=argv is None)
+    if argv is None and not secondary and _draws_figures(args):
+        from ..plots import workers
+
+        # Spawned now, the figure workers import matplotlib while this process imports
+        # JAX and runs the job; stopped by the exit handlers before the process ends.
+        try:
+            workers.start()
+        except ValueError as err:
+            print(f"edla-jax: error: {err}", file=sys.stderr)
+            return 2
     cached = _enable_compilation_cache()
     if argv is None and args.command != "check" and not secondary:
         try:

@@ -41,6 +41,7 @@ interrupt.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import hashlib
 import json
@@ -69,6 +70,12 @@ _REQUEST_LIMIT = 1 << 20
 #: The frame a server sends on taking a connection, and how long a client waits for it.
 _READY = b"r" + struct.pack("<I", 0)
 _BUSY_WAIT_S = 0.5
+#: How long a server that has answered a command waits for the next client before it
+#: collects the command's garbage (a few tenths of a second in a process holding JAX).
+_COLLECT_AFTER_S = 0.05
+#: How long an interrupted command has to answer its interrupt before it is delivered
+#: again (an interrupted run cleans up in well under this).
+_REFIRE_S = 2.0
 #: The environment as the user set it: the command line sets variables of its own before
 #: JAX starts (the cache's, EQX_ON_ERROR, XLA_FLAGS), and a server's identity must be
 #: that of the shells it serves. Taken when the command line first imports this module,
@@ -129,6 +136,9 @@ class _Relay:
 
     def isatty(self) -> bool:
         return self._tty
+
+    def close(self) -> None:  # a logging handler that kept this stream closes it at exit
+        self.closed = True
 
     def writable(self) -> bool:
         return True
@@ -300,6 +310,9 @@ def _warm_up() -> None:
     import edla_jax.cli.commands  # noqa: F401
     import edla_jax.jobs  # noqa: F401
     import edla_jax.plots  # noqa: F401
+    from edla_jax.plots import workers
+
+    workers.start()  # the figures' workers, warm for every command (stopped on exit)
 
 
 def _listener(path: Path) -> socket.socket:
@@ -327,16 +340,37 @@ class _Terminated(BaseException):
 class _Watch:
     """Interrupts the running command when the client asks (``i``) or goes away, until
     the command has ended; ``fired`` tells an interrupt of the client's from the server's
-    own (a Ctrl-C where it runs, which stops it)."""
+    own (a Ctrl-C where it runs, which stops it).
+
+    An interrupt can land where Python ignores it (a garbage-collector callback, a
+    callback of the compiler's): one that the command has not answered within
+    :data:`_REFIRE_S` is delivered again, as a user at a console would press Ctrl-C again."""
 
     def __init__(self, conn: socket.socket):
         self.conn, self.lock, self.ended, self.fired = conn, threading.Lock(), False, False
+        self._done = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True, name="edla-serve-watch")
 
-    def _run(self) -> None:
+    def _fire(self) -> None:
         import _thread
 
-        while True:  # each ``i`` interrupts again (one may land where Python ignores it)
+        first = not self.fired
+        self.fired = True
+        _thread.interrupt_main()
+        if first:
+            threading.Thread(target=self._fire_again, daemon=True, name="edla-serve-refire").start()
+
+    def _fire_again(self) -> None:
+        import _thread
+
+        while not self._done.wait(_REFIRE_S):
+            with self.lock:
+                if self.ended:
+                    return
+                _thread.interrupt_main()
+
+    def _run(self) -> None:
+        while True:  # each ``i`` interrupts again
             try:
                 data = self.conn.recv(1)
             except OSError:
@@ -345,19 +379,29 @@ class _Watch:
                 if self.ended:
                     return
                 if data in (b"i", b""):
-                    self.fired = True
-                    _thread.interrupt_main()
+                    self._fire()
             if not data:
                 return
 
     def end(self) -> None:
         with self.lock:
             self.ended = True
+        self._done.set()
 
 
-def _answer(conn: socket.socket, request: dict, run) -> int:
-    """Run the request's command here (``run(argv)``) with its output relayed; returns its
-    exit status."""
+def _answer(conn: socket.socket, request: dict, run, log, interrupted: bool = False) -> int:
+    """Run the request's command here (``run(argv)``) with its output relayed, log it and
+    answer its exit status (logged first: once answered, the client may read the log);
+    returns the status. ``interrupted``: the client was interrupted before the command
+    started, which then does not run (130)."""
+    t0 = time.perf_counter()
+    if interrupted:
+        print(f"edla-jax serve: {' '.join(request['argv'])} -> exit 130 in 0.00 s (interrupted before it ran)",
+              file=log, flush=True)
+        with contextlib.suppress(OSError):
+            _send(conn, b"e", b"edla-jax: interrupted; no partial results were kept\n")
+            _send(conn, b"x", b"130")
+        return 130
     watch = _Watch(conn)
     saved = sys.stdout, sys.stderr, os.getcwd()
     tty = bool(request.get("tty"))
@@ -388,6 +432,8 @@ def _answer(conn: socket.socket, request: dict, run) -> int:
     finally:
         sys.stdout, sys.stderr = saved[0], saved[1]
         os.chdir(saved[2])
+    print(f"edla-jax serve: {' '.join(request['argv'])} -> exit {int(code or 0)} in "
+          f"{time.perf_counter() - t0:.2f} s", file=log, flush=True)
     try:
         _send(conn, b"x", str(int(code or 0)).encode())
     except OSError:
@@ -406,7 +452,11 @@ def _serve_one(flavour: str, idle_timeout_s: float, run, log) -> int:
         print("edla-jax: error: serve: the compilation cache is off (EDLA_JAX_CACHE_DIR); a server keeps "
               "nothing without it", file=log)
         return 2
-    _warm_up()
+    try:
+        _warm_up()
+    except ValueError as err:  # a setting of the figures' workers
+        print(f"edla-jax: error: serve: {err}", file=log)
+        return 2
     try:
         listener = _listener(path)
     except RuntimeError as err:
@@ -430,11 +480,18 @@ def _serve_one(flavour: str, idle_timeout_s: float, run, log) -> int:
 
     signal.signal(signal.SIGTERM, terminate)  # the socket is removed on the way out
     try:
-        listener.settimeout(idle_timeout_s)
+        collect = False  # the last command's garbage: collected once no client is waiting
         while not stopping:
             try:
+                listener.settimeout(_COLLECT_AFTER_S if collect else idle_timeout_s)
                 conn, _ = listener.accept()
             except socket.timeout:
+                if collect:
+                    # Not before: a client arriving meanwhile would wait for the collection
+                    # and might take the server for busy.
+                    gc.collect()
+                    collect = False
+                    continue
                 print(f"edla-jax serve: {flavour}: idle for {idle_timeout_s:g} s, exiting", file=log, flush=True)
                 return 0
             except KeyboardInterrupt:  # a Ctrl-C where the server runs
@@ -449,7 +506,7 @@ def _serve_one(flavour: str, idle_timeout_s: float, run, log) -> int:
                     conn.sendall(_READY)
                 except OSError:  # a client that stopped waiting (this server was busy)
                     continue
-                request = _read_request(conn)
+                request, early = _read_request(conn)
                 if request is None:
                     continue
                 if _source_digest() != started_source:
@@ -457,11 +514,8 @@ def _serve_one(flavour: str, idle_timeout_s: float, run, log) -> int:
                     print(f"edla-jax serve: {flavour}: the package or its dependencies changed since this "
                           "server started; exiting", file=log, flush=True)
                     return 0
-                t0 = time.perf_counter()
-                code = _answer(conn, request, run)
-                print(f"edla-jax serve: {' '.join(request['argv'])} -> exit {code} in "
-                      f"{time.perf_counter() - t0:.2f} s", file=log, flush=True)
-            gc.collect()  # the command's arrays, before the process waits again
+                _answer(conn, request, run, log, interrupted=b"i" in early)
+                collect = True
         raise _Terminated
     except _Terminated:  # a command running then is cut short, as a console run's is
         print(f"edla-jax serve: {flavour}: terminated", file=log, flush=True)
@@ -472,23 +526,27 @@ def _serve_one(flavour: str, idle_timeout_s: float, run, log) -> int:
         pid.unlink(missing_ok=True)
 
 
-def _read_request(conn: socket.socket) -> dict | None:
+def _read_request(conn: socket.socket) -> tuple[dict | None, bytes]:
+    """The request line, and what the client sent after it: an ``i`` there is an interrupt
+    that came before the command started (read with the line, it is not in the socket any
+    more for the watch to see)."""
     conn.settimeout(10.0)
     data = b""
     try:
-        while not data.endswith(b"\n") and len(data) < _REQUEST_LIMIT:
+        while b"\n" not in data and len(data) < _REQUEST_LIMIT:
             chunk = conn.recv(65536)
             if not chunk:
-                return None
+                return None, b""
             data += chunk
-        request = json.loads(data)
+        line, _, rest = data.partition(b"\n")
+        request = json.loads(line)
     except (OSError, ValueError):
-        return None
+        return None, b""
     finally:
         conn.settimeout(None)
     ok = (isinstance(request, dict) and isinstance(request.get("argv"), list)
           and all(isinstance(a, str) for a in request["argv"]) and isinstance(request.get("cwd"), str))
-    return request if ok else None
+    return (request if ok else None), rest
 
 
 def serve(flavours: list[str], idle_timeout_s: float, set_up, run, log=None) -> int:

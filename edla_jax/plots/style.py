@@ -157,6 +157,17 @@ def new_figure(width_in: float, height_in: float) -> Figure:
 PNG_COMPRESS_LEVEL = 3
 
 
+#: What :func:`save_figure` hands a figure to before drawing it; it returns True when it
+#: took the figure (:mod:`edla_jax.plots.workers` sets it while a block is open).
+_figure_sink: Callable[[Figure, str | os.PathLike[str]], bool] | None = None
+
+
+def set_figure_sink(sink: Callable[[Figure, str | os.PathLike[str]], bool] | None) -> None:
+    """Route :func:`save_figure`'s figures through ``sink`` (None: draw them here)."""
+    global _figure_sink
+    _figure_sink = sink
+
+
 def save_figure(fig: Figure, path: str | os.PathLike[str]) -> None:
     """Write ``fig`` as a PNG at the project's DPI.
 
@@ -168,6 +179,8 @@ def save_figure(fig: Figure, path: str | os.PathLike[str]) -> None:
     a canvas without an RGBA buffer (not Agg), goes through ``savefig``."""
     if fig.dpi != DPI or not hasattr(fig.canvas, "buffer_rgba"):
         fig.savefig(path, format="png", dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+        return
+    if _figure_sink is not None and _figure_sink(fig, path):  # taken to be drawn elsewhere
         return
     fig.canvas.draw()
     imsave(path, fig.canvas.buffer_rgba(), format="png", origin="upper", dpi=DPI,

@@ -67,7 +67,7 @@ def test_a_served_command_writes_and_says_what_it_does_on_its_own(server):
     before = len(_requests(server["log"]))
     served = _run(["staging", STAGING, "--no-plots", "--out", "served"], env, tmp)
     assert served.returncode == 0, served.stderr[-2000:]
-    assert len(_requests(server["log"])) == before + 1  # it went to the server
+    assert len(_requests(server["log"])) == before + 1, served.stderr[-3000:]  # it went to the server
     alone = _run(["staging", STAGING, "--no-plots", "--out", "alone"], dict(env, EDLA_JAX_SERVER="off"), tmp)
     assert alone.returncode == 0, alone.stderr[-2000:]
     assert len(_requests(server["log"])) == before + 1  # this one did not
@@ -172,9 +172,11 @@ def test_an_interrupted_client_interrupts_the_command_and_the_server_goes_on(ser
     assert not (tmp / "cut" / "summary.json").exists()
     assert " -> exit 130 in " in _requests(server["log"])[-1]
     assert len(_requests(server["log"])) == before + 1  # the optimisation's only
+    assert server["proc"].poll() is None  # the server goes on, and serves the next command
     again = _run(["staging", STAGING, "--no-plots", "--out", "after"], env, tmp)
     assert again.returncode == 0 and (tmp / "after" / "summary.json").exists(), again.stderr[-2000:]
-    assert len(_requests(server["log"])) == before + 2  # served
+    assert "running this one here" not in again.stderr
+    assert len(_requests(server["log"])) == before + 2
 
 
 _INTERRUPTED_RELAY = r"""
@@ -278,3 +280,26 @@ def test_serve_stop_leaves_a_killed_servers_process_id_alone(tmp_path):
         assert not path.exists() and not path.with_suffix(".pid").exists()
     finally:
         bystander.kill()
+
+
+def test_an_interrupt_read_with_the_request_line_stops_the_command_before_it_runs():
+    # The client passes on a Ctrl-C that came before its request was sent right after the
+    # request: a server slow to read gets both in one read, and must see the interrupt.
+    from io import StringIO
+
+    from edla_jax.cli import server as srv
+
+    client, there = socket.socketpair()
+    with client, there:
+        client.sendall(json.dumps({"argv": ["staging", "x.toml"], "cwd": "/"}).encode() + b"\ni")
+        time.sleep(0.05)
+        request, early = srv._read_request(there)
+        assert request == {"argv": ["staging", "x.toml"], "cwd": "/"} and early == b"i"
+        ran = []
+        log = StringIO()
+        assert srv._answer(there, request, ran.append, log, interrupted=b"i" in early) == 130
+        assert ran == []  # the command never ran
+        frames = client.recv(1 << 16)
+        assert frames.endswith(b"x" + (3).to_bytes(4, "little") + b"130")
+        assert b"interrupted; no partial results were kept" in frames
+        assert "-> exit 130" in log.getvalue()
