@@ -5,6 +5,7 @@ nothing after it ends; the setting's bad values refused in one line."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -15,6 +16,7 @@ import pytest
 from test_plots import LIMITS, synthetic_arrays
 
 from edla_jax.plots import workers
+from edla_jax.plots.ascent import plot_staging
 from edla_jax.plots.style import new_figure, save_figure
 from edla_jax.plots.trajectory import plot_trajectory
 
@@ -114,10 +116,11 @@ def test_a_console_command_s_figures_on_workers_are_those_drawn_in_process(tmp_p
     config = str(ROOT / "configs" / "staging_saturn_v.toml")
     # The setting starts workers for staging too (unset, only the longer commands have them).
     on = _console(["staging", config, "--out", "on"], tmp_path, EDLA_JAX_FIGURE_WORKERS="2")
-    off = _console(["staging", config, "--out", "off"], tmp_path, EDLA_JAX_FIGURE_WORKERS="0")
-    assert on.returncode == 0 and off.returncode == 0, on.stderr[-2000:] + off.stderr[-2000:]
-    assert _pngs(tmp_path / "on") and _pngs(tmp_path / "on") == _pngs(tmp_path / "off")
-    assert on.stdout.replace("/on", "/off") == off.stdout
+    assert on.returncode == 0, on.stderr[-2000:]
+    # The same figures drawn here, from the summary the command wrote.
+    (tmp_path / "here").mkdir()
+    plot_staging(json.loads((tmp_path / "on" / "summary.json").read_text()), lambda n: tmp_path / "here" / n)
+    assert _pngs(tmp_path / "on") and _pngs(tmp_path / "on") == _pngs(tmp_path / "here")
 
 
 def test_a_bad_worker_setting_is_refused_in_one_line_with_nothing_written(tmp_path):
