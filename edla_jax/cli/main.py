@@ -344,23 +344,17 @@ def _positive_seconds(text: str) -> float:
     return value
 
 
-#: The commands whose console runs draw their figures on worker processes
-#: (:mod:`edla_jax.plots.workers`): their jobs outlast a worker's start, which overlaps
-#: them. A shorter command (simulate, staging, ascent) would wait for its workers' imports,
-#: or share the cores with them, longer than drawing its figures takes (a resident server's
-#: workers are up already, and draw every command's).
-FIGURE_WORKER_COMMANDS = ("optimise", "dispersion", "tune")
-
-
 def _draws_figures(args) -> bool:
-    """Whether this console run starts figure workers: the commands above, or, with
-    ``EDLA_JAX_FIGURE_WORKERS`` set, every command that draws (0: none)."""
-    if getattr(args, "no_plots", False):
+    """Whether this console run starts figure workers (:mod:`edla_jax.plots.workers`):
+    only where ``EDLA_JAX_FIGURE_WORKERS`` asks for them. Spawned for one command, the
+    workers' own start (Python, matplotlib) takes about the CPU time that they save the
+    figures on a machine of two cores; a resident server (``edla-jax serve``) starts
+    them once, and every command it answers draws on them."""
+    if getattr(args, "no_plots", False) or args.command not in SERVED_COMMANDS:
         return False
     from ..plots.workers import ENV_WORKERS
 
-    chosen = os.environ.get(ENV_WORKERS, "").strip() != ""
-    return args.command in (SERVED_COMMANDS if chosen else FIGURE_WORKER_COMMANDS)
+    return os.environ.get(ENV_WORKERS, "").strip() != ""
 
 
 def _set_up_flavour(flavour: str) -> None:

@@ -2,17 +2,18 @@
 
 Drawing a figure (its constrained layout, the text and tick extents, the Agg rendering
 and the PNG) is about three quarters of a figure's cost, all of it Python on one core;
-building its artists is the rest. A console command, or a resident server
-(``edla-jax serve``), starts a few worker processes before its work begins (they import
-matplotlib while the command imports JAX and runs), and inside :func:`drawn_in_parallel`
-:func:`~edla_jax.plots.style.save_figure` hands each built figure, pickled, to a worker
-and returns at once; the block ends when every figure is on disk, so a command's output
-folder is complete before it is committed. The PNGs are those drawn in process, byte for
-byte (the figure is the same artists, on an Agg canvas of the same DPI).
+building its artists is the rest. A resident server (``edla-jax serve``) starts worker
+processes when it starts, and a console run does where ``EDLA_JAX_FIGURE_WORKERS`` asks
+for them (before its job, so that their imports overlap it). Inside
+:func:`drawn_in_parallel`, :func:`~edla_jax.plots.style.save_figure` hands each built
+figure, pickled, to a worker and returns at once; the block ends when every figure is on
+disk, so a command's output folder is complete before it is committed. The PNGs are those
+drawn in process, byte for byte (the figure is the same artists, on an Agg canvas of the
+same DPI).
 
-Without started workers (library calls, ``EDLA_JAX_FIGURE_WORKERS=0``, one core), or for
-a figure that does not pickle, a figure is drawn where it was built. A worker that dies
-(killed, out of memory) loses nothing: the figures it held are drawn in process.
+Without started workers (library calls, a console run without the variable, ``0``), or
+for a figure that does not pickle, a figure is drawn where it was built. A worker that
+dies (killed, out of memory) loses nothing: the figures it held are drawn in process.
 
 The workers import matplotlib and never JAX: a figure's arrays are NumPy's.
 """

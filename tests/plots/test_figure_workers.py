@@ -114,7 +114,7 @@ def _console(argv, tmp: Path, **env):
 
 def test_a_console_command_s_figures_on_workers_are_those_drawn_in_process(tmp_path):
     config = str(ROOT / "configs" / "staging_saturn_v.toml")
-    # The setting starts workers for staging too (unset, only the longer commands have them).
+    # The setting starts a console run's workers (unset, a console run draws in process).
     on = _console(["staging", config, "--out", "on"], tmp_path, EDLA_JAX_FIGURE_WORKERS="2")
     assert on.returncode == 0, on.stderr[-2000:]
     # The same figures drawn here, from the summary the command wrote.
