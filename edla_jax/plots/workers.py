@@ -143,6 +143,7 @@ def submit(fig, path) -> bool:
     """Hand ``fig`` to a worker to be drawn to ``path`` inside an open
     :func:`drawn_in_parallel` block; False (the caller draws it) when there is no such
     block, no worker or none done with its imports yet, or the figure does not pickle."""
+    global _broken
     if _pending is None or _pool is None:
         return False
     if not _patient and not all(future.done() for future in _warming):
@@ -151,13 +152,15 @@ def submit(fig, path) -> bool:
         blob = pickle.dumps(fig, protocol=pickle.HIGHEST_PROTOCOL)
     except Exception:  # an artist that does not pickle: drawn here
         return False
-    global _broken
+    # Absolute: a worker stays in the folder it started in, and a server moves to each
+    # client's.
+    path = os.path.abspath(path)
     try:
-        future = _pool.submit(_draw_pickled, blob, str(path))
+        future = _pool.submit(_draw_pickled, blob, path)
     except RuntimeError:  # a pool broken by a dead worker
         _broken = True
         return False
-    _pending.append((future, blob, str(path)))
+    _pending.append((future, blob, path))
     return True
 
 

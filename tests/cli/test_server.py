@@ -303,3 +303,21 @@ def test_an_interrupt_read_with_the_request_line_stops_the_command_before_it_run
         assert frames.endswith(b"x" + (3).to_bytes(4, "little") + b"130")
         assert b"interrupted; no partial results were kept" in frames
         assert "-> exit 130" in log.getvalue()
+
+
+def test_a_served_command_s_figures_are_drawn_by_the_server_s_workers_into_the_client_s_folder(server):
+    # The client's folder is not the server's (nor its workers'): relative paths are the client's.
+    tmp, env = server["tmp"], server["env"]
+    elsewhere = tmp / "elsewhere"
+    elsewhere.mkdir()
+    before = len(_requests(server["log"]))
+    served = _run(["staging", STAGING, "--out", "figures"], env, elsewhere)
+    assert served.returncode == 0, served.stderr[-2000:]
+    assert len(_requests(server["log"])) == before + 1
+    from edla_jax.plots.ascent import plot_staging
+
+    (tmp / "here").mkdir()
+    plot_staging(json.loads((elsewhere / "figures" / "summary.json").read_text()), lambda n: tmp / "here" / n)
+    pngs = {p.name: p.read_bytes() for p in (elsewhere / "figures").glob("*.png")}
+    assert pngs and pngs == {p.name: p.read_bytes() for p in (tmp / "here").glob("*.png")}
+    assert not list(tmp.glob("*.png")) and not (tmp / "figures").exists()

@@ -51,6 +51,16 @@ def test_figures_drawn_on_workers_are_the_figures_drawn_in_process(pool, tmp_pat
     assert workers._pool.submit(workers._imports_jax).result() is False
 
 
+def test_a_relative_path_is_the_command_s_folder_not_the_worker_s(pool, tmp_path, monkeypatch):
+    # A server moves to each client's folder; its workers stay where they started.
+    monkeypatch.chdir(tmp_path)
+    fig = new_figure(4, 3)
+    fig.add_subplot().plot([0, 1], [1, 0])
+    with workers.drawn_in_parallel():
+        save_figure(fig, "relative.png")
+    assert (tmp_path / "relative.png").exists()
+
+
 def test_a_worker_s_error_is_raised_where_the_figures_are_collected(pool, tmp_path):
     fig = new_figure(4, 3)
     fig.add_subplot().plot([0, 1], [1, 0])
