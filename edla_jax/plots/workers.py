@@ -65,12 +65,29 @@ def _warm() -> None:
     """A worker's first task: it runs once the worker's imports are done."""
 
 
+#: How often a worker checks that the process that started it is still there.
+_PARENT_CHECK_S = 1.0
+
+
+def _exit_with_parent(parent: int) -> None:
+    """A worker's thread: end the worker when the process that started it has gone. A
+    killed command or server (SIGKILL, out of memory) cannot stop its workers, which
+    would otherwise wait on their queue for ever."""
+    import time
+
+    while os.getppid() == parent:
+        time.sleep(_PARENT_CHECK_S)
+    os._exit(0)
+
+
 def _worker_init() -> None:
     import signal
 
     # Ctrl-C reaches the whole process group: the command answers it and ends the block,
     # and a worker's traceback would only clutter the terminal.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True,
+                     name="edla-figures-parent").start()
     from . import style  # noqa: F401  (matplotlib, its Agg backend, the project's style)
 
 

@@ -141,3 +141,47 @@ def test_a_bad_worker_setting_is_refused_in_one_line_with_nothing_written(tmp_pa
         "edla-jax: error: EDLA_JAX_FIGURE_WORKERS='many': expected a whole number of processes >= 0 (0 draws the "
         "figures in the command's own process)"]
     assert not (tmp_path / "out").exists()
+
+
+_KILLED_PARENT = r"""
+import os, sys, time
+from edla_jax.plots import workers
+if __name__ == "__main__":
+    workers.start(2)
+    for future in workers._warming:
+        future.result()
+    print(" ".join(str(p.pid) for p in workers._pool._processes.values()), flush=True)
+    time.sleep(600)
+"""
+
+
+def test_the_workers_of_a_killed_process_end_with_it(tmp_path):
+    # A command or server killed outright (SIGKILL) cannot stop its workers: they notice.
+    script = tmp_path / "parent.py"
+    script.write_text(_KILLED_PARENT)
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True,
+                              env={**os.environ, "PYTHONPATH": str(ROOT)})
+    try:
+        pids = [int(p) for p in parent.stdout.readline().split()]
+        assert len(pids) == 2
+    finally:
+        parent.kill()
+        parent.wait(timeout=60)
+    deadline = time.monotonic() + 30.0
+    alive = pids
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.2)
+        alive = [pid for pid in alive if _running(pid)]
+    assert not alive, f"workers {alive} outlived their killed parent"
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie (ended, not yet reaped by its new parent) has ended too.
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return True
