@@ -255,8 +255,7 @@ def _relay_answer(conn: socket.socket, interrupts: _InterruptsPassedOn) -> int |
     streams = {b"o": sys.stdout, b"e": sys.stderr}
     buffer = bytearray()
     while True:
-        while len(buffer) >= 5 and len(buffer) >= 5 + struct.unpack("<I", buffer[1:5])[0]:
-            size = struct.unpack("<I", buffer[1:5])[0]
+        while len(buffer) >= 5 and len(buffer) >= 5 + (size := struct.unpack("<I", buffer[1:5])[0]):
             tag, payload = bytes(buffer[:1]), bytes(buffer[5:5 + size])
             del buffer[:5 + size]
             if tag == b"x":

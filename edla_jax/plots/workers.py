@@ -31,8 +31,7 @@ ENV_WORKERS = "EDLA_JAX_FIGURE_WORKERS"
 
 _lock = threading.Lock()
 _pool = None  # concurrent.futures.ProcessPoolExecutor, once started
-_count = 0  # its processes
-_wanted = 0  # the processes start() was asked for: a pool broken by a dead worker is started again
+_wanted = 0  # the pool's processes: a pool broken by a dead worker is started again with as many
 _broken = False  # a dead worker broke the pool: stopped when the open block ends
 _warming: list = []  # the workers' first tasks: done once their imports are
 _patient = False  # the worker count was asked for: figures wait for the workers' imports
@@ -99,13 +98,19 @@ def start(processes: int | None = None) -> int:
     ``processes`` (default: :func:`worker_count`): with a count asked for (here or by
     ``EDLA_JAX_FIGURE_WORKERS``) every figure goes to the workers; by default a figure
     made while they are still importing is drawn in process instead."""
-    global _pool, _count, _wanted, _patient
+    patient = processes is not None or os.environ.get(ENV_WORKERS, "").strip() != ""
+    return _start(worker_count() if processes is None else processes, patient)
+
+
+_exit_handler_registered = False
+
+
+def _start(n: int, patient: bool) -> int:
+    global _pool, _wanted, _patient, _exit_handler_registered
     with _lock:
         if _pool is not None:
-            return _count
-        _patient = processes is not None or os.environ.get(ENV_WORKERS, "").strip() != ""
-        n = worker_count() if processes is None else processes
-        _wanted = n
+            return _wanted
+        _wanted, _patient = n, patient
         if n <= 0:
             return 0
         import multiprocessing
@@ -113,14 +118,15 @@ def start(processes: int | None = None) -> int:
 
         _pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
                                     initializer=_worker_init)
-        import atexit
+        if not _exit_handler_registered:
+            import atexit
 
-        # A console run ends by the exit handlers and os._exit: without this, the workers
-        # would be left reading a closed queue.
-        atexit.register(shutdown)
+            # A console run ends by the exit handlers and os._exit: without this, the
+            # workers would be left reading a closed queue.
+            atexit.register(shutdown)
+            _exit_handler_registered = True
         # Spawn them all now, so that their imports overlap the command's.
         _warming[:] = [_pool.submit(_warm) for _ in range(n)]
-        _count = n
         return n
 
 
@@ -203,8 +209,8 @@ def drawn_in_parallel():
     if _pending is not None or (_pool is None and _wanted <= 0):  # nested, or no workers
         yield
         return
-    if _pool is None:  # stopped after a dead worker: fresh ones
-        start(_wanted)
+    if _pool is None:  # stopped after a dead worker: fresh ones, as patient as those
+        _start(_wanted, _patient)
     from . import style
 
     _pending = []
