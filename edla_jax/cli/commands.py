@@ -379,7 +379,7 @@ def command_dispersion(args) -> int:
         if result.histories:
             w.write_npz("guidance_histories.npz", result.histories)
         if not args.no_plots:
-            nominal = _nominal_landing(config) if target is None else None
+            nominal = _nominal_landing(config, parsed) if target is None else None
             plot_dispersion(result.samples, result.summary, w.path, target=target, nominal=nominal,
                             ellipse_outline_deg=outline)
             if "guidance" in result.summary:
@@ -421,13 +421,13 @@ def command_dispersion(args) -> int:
     return 0
 
 
-def _nominal_landing(config) -> tuple[float, float] | None:
+def _nominal_landing(config, parsed) -> tuple[float, float] | None:
     """:func:`edla_jax.jobs.nominal_landing_deg`, to mark on the footprint; None (and a
     note) where the nominal cannot be flown."""
     from ..jobs import nominal_landing_deg
 
     try:
-        return nominal_landing_deg(config)
+        return nominal_landing_deg(config, parsed)
     except Exception as exc:  # a figure's marker is not worth failing the command for
         print(f"{config.source}: nominal landing not marked on the footprint ({exc})", file=sys.stderr)
         return None

@@ -61,6 +61,9 @@ from .runner import run_samples as run_samples
 from .runner import guided_outcome as guided_outcome
 from .runner import navigation_error as navigation_error
 from .runner import sample_outcome as sample_outcome
+from .reference import nominal_outcome as nominal_outcome
+from .reference import reference_outcome as reference_outcome
+from .reference import reference_outcomes as reference_outcomes
 from .step_selection import StepChoice as StepChoice
 from .step_selection import choose_rk4_step as choose_rk4_step
 from .statistics import PERCENTILES as PERCENTILES

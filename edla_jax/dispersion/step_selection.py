@@ -2,7 +2,8 @@
 
 :func:`choose_rk4_step` flies a few of the run's own samples (samples ``0 .. k-1`` of the
 model's seed) with the adaptive solver (:func:`edla_jax.simulation.simulate`, the
-reference) and with the fixed-step RK4 integrator
+reference, one sample at a time through the program that also flies the footprint's
+nominal: :mod:`edla_jax.dispersion.reference`) and with the fixed-step RK4 integrator
 (:func:`edla_jax.simulation.simulate_fixed_step`) at a candidate step, from a coarse step
 halving down to a floor, and keeps the first (largest) step at which every checked
 sample ends with the reference's status, lands within ``landing_tolerance_m`` of the
@@ -37,6 +38,7 @@ from ..models import haversine
 from ..simulation import EntryProblem
 from ..simulation.executable_cache import host_cpu_hash, source_hash, cache_directory
 from .model import DispersionModel, nominal_problem
+from .reference import reference_outcomes
 from .runner import SharedFixedStepBatches, outcomes_for_inputs
 
 __all__ = ["PEAK_FIELDS", "StepChoice", "choose_rk4_step", "landing_distance_m"]
@@ -110,9 +112,12 @@ def _differences(ref: dict, test: dict, radius_m: float) -> tuple[np.ndarray, np
     return np.where(same_status, land, np.inf), np.where(same_status, rel, np.inf)
 
 
-def _outcomes(model, problem, levels, inputs, integrator: str, dt_s: float) -> dict:
-    out = jax.device_get(outcomes_for_inputs(model, problem, levels, inputs, integrator, float(dt_s)))
+def _fields(out) -> dict:
     return {name: np.asarray(getattr(out, name)) for name in ("status", "final_state", *PEAK_FIELDS)}
+
+
+def _outcomes(model, problem, levels, inputs, integrator: str, dt_s: float) -> dict:
+    return _fields(jax.device_get(outcomes_for_inputs(model, problem, levels, inputs, integrator, float(dt_s))))
 
 
 def _cache_file(problem, model, arguments: dict) -> Path | None:
@@ -224,7 +229,7 @@ def _choose(problem, model, landing_tolerance_m, peak_tolerance, samples, start_
     if shared is not None and steps:
         shared.start()  # its compilation overlaps the reference's
     inputs = model.sample_batch(np.arange(samples))
-    ref = _outcomes(model, wrapped, levels, inputs, "diffrax", 1.0)
+    ref = _fields(reference_outcomes(model, wrapped, levels, inputs))
     tried: list[float] = []
     land = rel = math.inf
     for dt in steps:

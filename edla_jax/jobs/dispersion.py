@@ -51,7 +51,7 @@ from ..dispersion import (
     monte_carlo,
 )
 from ..dispersion.distributed import from_first, is_main_process, share_batches, wait_for_all
-from ..io import statistics_in_degrees
+from ..io import statistics_in_degrees, wrap_deg
 from ..dynamics import LAT, LON, PSI
 from ..simulation import STATUS_NAMES, TrajectoryStatus
 from .common import fingerprint, load_dispersion_batches, progress_bar, save_dispersion_batch
@@ -99,14 +99,24 @@ def footprint_outline_deg(mc: MonteCarloResult | None, points: int = 73) -> tupl
     return lonlat[:-1], lonlat[-1]
 
 
-def nominal_landing_deg(config: Config) -> tuple[float, float]:
-    """Where the config's undispersed flight lands, (latitude, longitude) deg: its
-    ``edla-jax simulate`` flight (the adaptive solver, with the config's controls), which
-    the footprint figures mark beside the samples' landings."""
-    from .simulate import run_simulate
+def nominal_landing_deg(config: Config, parsed: tuple | None = None) -> tuple[float, float]:
+    """Where the config's undispersed flight lands, (latitude, longitude) deg, which the
+    footprint figures mark beside the samples' landings: its ``edla-jax simulate`` flight
+    (the adaptive solver, with the config's controls). For a dispersion without guidance,
+    it is flown through the program of the automatic step's reference samples
+    (:func:`~edla_jax.dispersion.nominal_outcome`: the same solver and physics), which the
+    run has compiled or loaded already; ``parsed`` is ``parse_dispersion(config)`` where
+    the caller has it."""
+    if config.guidance is not None or config.phases or config.dispersion is None:
+        from .simulate import run_simulate
 
-    final = run_simulate(config).summary["final"]
-    return float(final["latitude_deg"]), float(final["longitude_deg"])
+        final = run_simulate(config).summary["final"]
+        return float(final["latitude_deg"]), float(final["longitude_deg"])
+    from ..dispersion import nominal_outcome
+
+    _, model = parse_dispersion(config) if parsed is None else parsed
+    final = np.asarray(nominal_outcome(model, build_problem(config), np.zeros(2)).final_state)
+    return float(np.degrees(final[LAT])), wrap_deg(float(np.degrees(final[LON])), -180.0)  # as simulate's summary
 
 
 def run_fingerprint(cfg: Config, spec: DispersionSpec, choice: StepChoice | None = None) -> str:

@@ -13,7 +13,7 @@ import pytest
 
 from edla_jax.config import ConfigError, build_problem, parse_config, parse_dispersion, read_toml
 from edla_jax.config.dispersion import dispersion_memory_bytes
-from edla_jax.dispersion import choose_rk4_step, nominal_problem, outcomes_for_inputs
+from edla_jax.dispersion import choose_rk4_step, nominal_outcome, nominal_problem, outcomes_for_inputs, reference_outcomes
 from edla_jax.dispersion.step_selection import PEAK_FIELDS, StepChoice, landing_distance_m
 from edla_jax.dynamics import LAT, LON
 from edla_jax.jobs import refly_sample, run_dispersion
@@ -65,10 +65,10 @@ def test_choice_meets_its_tolerances_on_other_samples(small, default_choice):
     assert c.worst_peak_relative_difference <= c.peak_tolerance
     wrapped = nominal_problem(problem, model)
     levels = np.zeros(2)
-    # Drawn as the choice draws its samples (the same compiled program and shapes), so
-    # both flights reuse the choice's compilations.
+    # Drawn and flown as the choice draws and flies its samples (the same compiled
+    # programs and shapes), so both flights reuse the choice's compilations.
     inputs = model.sample_batch(np.arange(8, 16))
-    ref = jax.device_get(outcomes_for_inputs(model, wrapped, levels, inputs, "diffrax", 1.0))
+    ref = reference_outcomes(model, wrapped, levels, inputs)
     fix = jax.device_get(outcomes_for_inputs(model, wrapped, levels, inputs, "rk4", c.rk4_dt_s))
     np.testing.assert_array_equal(fix.status, ref.status)
     land = landing_distance_m(ref.final_state[:, LON], ref.final_state[:, LAT], fix.final_state[:, LON],
@@ -77,6 +77,36 @@ def test_choice_meets_its_tolerances_on_other_samples(small, default_choice):
     for name in PEAK_FIELDS:
         a, b = getattr(ref, name), getattr(fix, name)
         assert np.all(np.abs(b - a) <= 3 * c.peak_tolerance * np.abs(a)), name
+
+
+def test_reference_samples_and_the_nominal_share_one_flight_program(small, default_choice):
+    """The check's reference samples are flown one by one through the program that flies
+    the footprint's nominal, and the nominal is the config's ``simulate`` flight to the
+    bit (the wrapping's factors 1 and zero perturbations change no arithmetic). Each
+    sample's problem, built in one vmapped program and read back, is the one
+    ``model.apply`` builds for that sample alone, leaf for leaf."""
+    from edla_jax.dispersion.reference import _dispersed_problems, _on_host
+    from edla_jax.jobs import run_simulate
+    from edla_jax.jobs.dispersion import nominal_landing_deg
+
+    cfg, spec, model, problem = small
+    levels = np.zeros(2)
+    final = run_simulate(cfg).summary["final"]
+    assert nominal_landing_deg(cfg, (spec, model)) == (final["latitude_deg"], final["longitude_deg"])
+    nominal = nominal_outcome(model, problem, levels)
+    assert np.degrees(nominal.final_state[LAT]) == final["latitude_deg"]
+
+    wrapped = nominal_problem(problem, model)
+    inputs = model.sample_batch(np.arange(3))
+    batched = _on_host(_dispersed_problems(model, wrapped, inputs))
+    apply = jax.jit(lambda m, p, x: m.apply(p, x))
+    for i in range(3):
+        alone = jax.device_get(apply(model, wrapped, jax.tree.map(lambda a: a[i], inputs)))
+        for a, b in zip(jax.tree.leaves(batched), jax.tree.leaves(alone), strict=True):
+            np.testing.assert_array_equal(a[i], b)
+    ref = reference_outcomes(model, wrapped, levels, inputs)
+    assert ref.final_state.shape == (3, nominal.final_state.shape[0])
+    assert len({tuple(x) for x in ref.final_state}) == 3  # three samples, three flights
 
 
 @pytest.mark.slow
