@@ -14,10 +14,10 @@ how well it meets each constraint, beside the transcription's own violations.
 
 from __future__ import annotations
 
-import functools
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -69,13 +69,16 @@ def rk4_trajectory(problem, dt_s: float) -> Trajectory:
 
     Args:
         problem: the trajectory (an :class:`~edla_jax.simulation.EntryProblem`).
-        dt_s: RK4 step, s (static).
+        dt_s: RK4 step, s: a number (static) or an array (traced: one program for every
+            step, which the command builds while the optimiser runs, before the step is
+            known).
     """
     end = simulate_fixed_step(problem, dt_s)
     settings = problem.settings
     save_dt = settings.save_dt_s
-    substeps = max(1, math.ceil(save_dt / dt_s - 1e-9))
+    substeps = jnp.maximum(1.0, jnp.ceil(save_dt / dt_s - 1e-9))
     h = save_dt / substeps
+    substeps = substeps.astype(int)
     grid = settings.save_grid_s(problem.termination.max_time_s)
     y0 = jnp.concatenate([problem.initial_state, jnp.zeros(1)])
 
@@ -105,6 +108,47 @@ def rk4_trajectory(problem, dt_s: float) -> Trajectory:
 
 
 _rk4_trajectory_jit = eqx.filter_jit(rk4_trajectory)
+
+
+def _dense_check_rk4(problem, dt_s) -> Trajectory:
+    """:func:`rk4_trajectory` through its kept program (the step an argument of it)."""
+    dt = np.asarray(float(dt_s))
+    return call_cached(rk4_trajectory, _rk4_trajectory_jit, problem, dt, name="dense-check")
+
+
+def _after_the_solve_ahead(optimisation, dense_check: str, check_dt_s: float | None, steps: int) -> Callable[[], None]:
+    """Compile the programs that run after the solve (the evaluation of the answer and the
+    RK4 dense check) on a thread of their own while the solver iterates, and run each
+    once at the starting point: they depend on the problem's structure only, so the
+    answer's calls then take the programs this thread compiled (the executable cache
+    keeps what a process has run), and on two cores the compilation overlaps the
+    iterations, which use one. Where they are kept already (a repeated command), nothing
+    is done ahead: loading them takes a fraction of a second, which on a thread of its
+    own would slow the iterations' Python loop by as much. Returns what to call before
+    those calls (it waits for the thread); an error there leaves the work to the calls
+    themselves."""
+    import threading
+
+    from ..optimise.nominal import evaluate_at, evaluation_is_kept
+
+    z0 = optimisation.initial_z()
+    if evaluation_is_kept(optimisation, z0):
+        return lambda: None
+
+    def build():
+        try:
+            evaluation0, _, problem0 = evaluate_at(optimisation, z0)
+            if dense_check == "rk4":
+                # Any step serves (it is an argument); the start's is as good as another.
+                dt = check_dt_s if check_dt_s is not None else default_check_step_s(
+                    optimisation.final_time_s(z0, evaluation0), steps)
+                jax.block_until_ready(_dense_check_rk4(problem0, dt))
+        except Exception:  # the calls after the solve build what this could not
+            pass
+
+    thread = threading.Thread(target=build, name="edla-after-solve", daemon=True)
+    thread.start()
+    return thread.join
 #: The optimiser's checkpoint file in an output folder.
 CHECKPOINT = "checkpoint.ckpt"
 
@@ -220,7 +264,10 @@ def run_optimise(
         optimisation, solver, ckpt, run_fingerprint, config.source, resume, spec.checkpoint_every, progress,
         "optimise", max_iterations,
     )
-    result = run_optimisation(optimisation, spec.options, max_iterations, state=state, history=history, on_step=on_step)
+    ahead = _after_the_solve_ahead(optimisation, setup.optimiser.dense_check, setup.optimiser.dense_check_dt_s,
+                                   spec.transcription.steps)
+    result = run_optimisation(optimisation, spec.options, max_iterations, state=state, history=history, on_step=on_step,
+                              before_evaluation=ahead)
     close(result.state, result.history)
 
     ev = result.evaluation
@@ -234,9 +281,7 @@ def run_optimise(
         if dt_s is None:
             dt_s = default_check_step_s(result.t_final_s, spec.transcription.steps)
         check["dt_s"] = float(dt_s)
-        traj = jax.block_until_ready(call_cached(functools.partial(rk4_trajectory, dt_s=float(dt_s)),
-                                                 lambda p: _rk4_trajectory_jit(p, float(dt_s)), problem_opt,
-                                                 name="dense-check", extra=f"dt_s={float(dt_s)!r}"))
+        traj = jax.block_until_ready(_dense_check_rk4(problem_opt, dt_s))
     resim_s = time.perf_counter() - t_sim
 
     arrays = trajectory_arrays(traj)

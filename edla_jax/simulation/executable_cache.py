@@ -36,8 +36,8 @@ from typing import Any
 
 import jax
 
-__all__ = ["cache_directory", "cached_program", "call_cached", "compile_cached", "host_cpu_hash", "source_digest_now",
-           "source_hash"]
+__all__ = ["cache_directory", "cached_program", "call_cached", "compile_cached", "host_cpu_hash", "is_kept",
+           "source_digest_now", "source_hash"]
 
 
 def cache_directory() -> Path | None:
@@ -248,6 +248,18 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
         return jax.tree_util.tree_unflatten(out_treedef, out)
 
     return call
+
+
+def is_kept(args: tuple, *, name: str, extra: str = "") -> bool:
+    """Whether the program ``name`` for arguments shaped as ``args`` is kept: loaded in
+    this process already, or on disk (so that building it reads a file instead of
+    compiling). False where the cache is off."""
+    folder = cache_directory()
+    if folder is None or jax.process_count() > 1:
+        return False
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    path = folder / f"{name}-{_key(name, leaves, treedef, extra)}.bin"
+    return _recalled(path) is not None or path.exists()
 
 
 def cached_program(fn: Callable, jitted: Callable, args: tuple, *, name: str, extra: str = "") -> Callable:
