@@ -116,27 +116,27 @@ def _dense_check_rk4(problem, dt_s) -> Trajectory:
     return call_cached(rk4_trajectory, _rk4_trajectory_jit, problem, dt, name="dense-check")
 
 
-def _after_the_solve_ahead(optimisation, dense_check: str, check_dt_s: float | None, steps: int) -> Callable[[], None]:
-    """Compile the programs that run after the solve (the evaluation of the answer and the
-    RK4 dense check) on a thread of their own while the solver iterates, and run each
-    once at the starting point: they depend on the problem's structure only, so the
-    answer's calls then take the programs this thread compiled (the executable cache
-    keeps what a process has run), and on two cores the compilation overlaps the
-    iterations, which use one. Where they are kept already (a repeated command), nothing
-    is done ahead: loading them takes a fraction of a second, which on a thread of its
-    own would slow the iterations' Python loop by as much. Returns what to call before
-    those calls (it waits for the thread); an error there leaves the work to the calls
-    themselves."""
+def _after_the_solve_ahead(optimisation, dense_check: str, check_dt_s: float | None,
+                           steps: int) -> tuple[Callable[[], None], Callable[[], None]]:
+    """``(start, wait)``: ``start()`` compiles the programs that run after the solve (the
+    evaluation of the answer and the RK4 dense check) on a thread of their own, running
+    each once at the starting point; ``wait()`` waits for that thread, if started.
+
+    They depend on the problem's structure only, so the answer's calls then take the
+    programs this thread compiled (the executable cache keeps what a process has run).
+    The command starts it as the solver's step program compiles (a first run of this
+    shape): on two cores these compilations overlap that one and the iterations, and
+    this thread's tracing comes after the step's, not taking turns with it at Python's
+    lock. A repeated command loads the step instead, so nothing starts, and the answer's
+    calls load their programs as before. An error on the thread leaves the work to those
+    calls."""
     import threading
 
-    from ..optimise.nominal import evaluate_at, evaluation_is_kept
-
-    z0 = optimisation.initial_z()
-    if evaluation_is_kept(optimisation, z0):
-        return lambda: None
+    from ..optimise.nominal import evaluate_at
 
     def build():
         try:
+            z0 = optimisation.initial_z()
             evaluation0, _, problem0 = evaluate_at(optimisation, z0)
             if dense_check == "rk4":
                 # Any step serves (it is an argument); the start's is as good as another.
@@ -146,9 +146,20 @@ def _after_the_solve_ahead(optimisation, dense_check: str, check_dt_s: float | N
         except Exception:  # the calls after the solve build what this could not
             pass
 
-    thread = threading.Thread(target=build, name="edla-after-solve", daemon=True)
-    thread.start()
-    return thread.join
+    threads: list[threading.Thread] = []
+
+    def start():
+        thread = threading.Thread(target=build, name="edla-after-solve", daemon=True)
+        thread.start()
+        threads.append(thread)
+
+    def wait():
+        for thread in threads:
+            thread.join()
+
+    return start, wait
+
+
 #: The optimiser's checkpoint file in an output folder.
 CHECKPOINT = "checkpoint.ckpt"
 
@@ -264,10 +275,10 @@ def run_optimise(
         optimisation, solver, ckpt, run_fingerprint, config.source, resume, spec.checkpoint_every, progress,
         "optimise", max_iterations,
     )
-    ahead = _after_the_solve_ahead(optimisation, setup.optimiser.dense_check, setup.optimiser.dense_check_dt_s,
-                                   spec.transcription.steps)
+    ahead, wait = _after_the_solve_ahead(optimisation, setup.optimiser.dense_check, setup.optimiser.dense_check_dt_s,
+                                         spec.transcription.steps)
     result = run_optimisation(optimisation, spec.options, max_iterations, state=state, history=history, on_step=on_step,
-                              before_evaluation=ahead)
+                              while_compiling=ahead, before_evaluation=wait)
     close(result.state, result.history)
 
     ev = result.evaluation

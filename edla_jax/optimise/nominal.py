@@ -517,14 +517,6 @@ def _evaluate(optimisation: AbstractConstrainedProblem, z: Array) -> tuple[Evalu
 _evaluate_jit = eqx.filter_jit(_evaluate)
 
 
-def evaluation_is_kept(optimisation: AbstractConstrainedProblem, z: Array) -> bool:
-    """Whether :func:`evaluate_at`'s program for this problem's structure is kept (loaded
-    or on disk: see :func:`~edla_jax.simulation.executable_cache.is_kept`)."""
-    from ..simulation.executable_cache import is_kept
-
-    return is_kept((optimisation, jnp.asarray(z, dtype=float)), name="optimiser-evaluate")
-
-
 def evaluate_at(optimisation: AbstractConstrainedProblem, z: Array) -> tuple[Evaluation, Array, EntryProblem]:
     """``optimisation.evaluate(z)``, the violations of that evaluation and the problem of
     ``z`` (``optimum``), as one program per problem structure (kept where the command line
@@ -543,17 +535,20 @@ def run_optimisation(
     history: History | None = None,
     on_step: Callable[[object, StepReport, History], None] | None = None,
     what: str = "optimisation",
+    while_compiling: Callable[[], None] | None = None,
     before_evaluation: Callable[[], None] | None = None,
 ) -> OptimisationResult:
     """Solve a built problem (:class:`TrajectoryOptimisation`, :class:`RobustOptimisation`)
     with ``options.solver()`` for at most ``iterations`` iterations.
 
     ``state``, ``history``: continue a run (a checkpoint); ``on_step(state, report,
-    history)`` after every iteration (a progress bar, a checkpoint);
+    history)`` after every iteration (a progress bar, a checkpoint); ``while_compiling()``
+    as the solver's step program is compiled (see :func:`run_steps`);
     ``before_evaluation()`` after the last iteration, before the answer is evaluated (a
     caller building that program on another thread waits for it there).
     """
-    run = run_steps(optimisation, options.solver(), iterations, state=state, history=history, on_step=on_step)
+    run = run_steps(optimisation, options.solver(), iterations, state=state, history=history, on_step=on_step,
+                    while_compiling=while_compiling)
     if before_evaluation is not None:
         before_evaluation()
     z, status, message, (evaluation, violations, problem) = result_of(optimisation, run, what)

@@ -36,8 +36,8 @@ from typing import Any
 
 import jax
 
-__all__ = ["cache_directory", "cached_program", "call_cached", "compile_cached", "host_cpu_hash", "is_kept",
-           "source_digest_now", "source_hash"]
+__all__ = ["cache_directory", "cached_program", "call_cached", "compile_cached", "host_cpu_hash", "source_digest_now",
+           "source_hash"]
 
 
 def cache_directory() -> Path | None:
@@ -161,7 +161,8 @@ def _load_file(path: Path) -> tuple[Callable, Any] | None:
     return compiled, kept_structure
 
 
-def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, extra: str = "") -> Callable:
+def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, extra: str = "",
+                   before_compile: Callable[[], None] | None = None) -> Callable:
     """``fn`` compiled for ``args`` (a tuple of pytrees of arrays, shardings as they will be
     called with), as a callable of arguments of the same structure.
 
@@ -170,7 +171,10 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
     from the one trace that compiles the program and kept on disk with it. Without a
     cache directory, and in a multi-process run, this is ``jax.jit(fn)``. ``extra`` names
     static settings that the arguments do not show (static fields of equinox modules are
-    part of the tree definition, which is in the key).
+    part of the tree definition, which is in the key). ``before_compile()`` is called
+    when the program is compiled (not loaded), once it is traced and lowered, as XLA's
+    compilation begins: where a caller starts other work that would otherwise take turns
+    with the trace at Python's lock.
     """
     folder = cache_directory()
     if folder is None or jax.process_count() > 1:
@@ -208,6 +212,8 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
     fallback = None
     if compiled is None:
         lowered = jax.jit(flat).lower(*leaves)
+        if before_compile is not None:
+            before_compile()
         fallback = lowered.compile()
         compiled = fallback
         if out_treedef is None:
@@ -250,19 +256,8 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
     return call
 
 
-def is_kept(args: tuple, *, name: str, extra: str = "") -> bool:
-    """Whether the program ``name`` for arguments shaped as ``args`` is kept: loaded in
-    this process already, or on disk (so that building it reads a file instead of
-    compiling). False where the cache is off."""
-    folder = cache_directory()
-    if folder is None or jax.process_count() > 1:
-        return False
-    leaves, treedef = jax.tree_util.tree_flatten(args)
-    path = folder / f"{name}-{_key(name, leaves, treedef, extra)}.bin"
-    return _recalled(path) is not None or path.exists()
-
-
-def cached_program(fn: Callable, jitted: Callable, args: tuple, *, name: str, extra: str = "") -> Callable:
+def cached_program(fn: Callable, jitted: Callable, args: tuple, *, name: str, extra: str = "",
+                   before_compile: Callable[[], None] | None = None) -> Callable:
     """A callable of arguments shaped as ``args``: the kept executable of ``fn`` where the
     cache is on (a repeated command loads the compiled program instead of tracing it;
     building it reads the file, so build it once per process and call it as often as
@@ -274,7 +269,7 @@ def cached_program(fn: Callable, jitted: Callable, args: tuple, *, name: str, ex
 
     if cache_directory() is None or not all(eqx.is_array(leaf) for leaf in jax.tree_util.tree_leaves(args)):
         return jitted
-    return compile_cached(fn, args, name=name, extra=extra)
+    return compile_cached(fn, args, name=name, extra=extra, before_compile=before_compile)
 
 
 def call_cached(fn: Callable, jitted: Callable, *args, name: str, extra: str = ""):
