@@ -146,18 +146,13 @@ def _after_the_solve_ahead(optimisation, dense_check: str, check_dt_s: float | N
         except Exception:  # the calls after the solve build what this could not
             pass
 
-    threads: list[threading.Thread] = []
-
-    def start():
-        thread = threading.Thread(target=build, name="edla-after-solve", daemon=True)
-        thread.start()
-        threads.append(thread)
+    thread = threading.Thread(target=build, name="edla-after-solve", daemon=True)
 
     def wait():
-        for thread in threads:
+        if thread.ident is not None:  # started
             thread.join()
 
-    return start, wait
+    return thread.start, wait
 
 
 #: The optimiser's checkpoint file in an output folder.

@@ -24,6 +24,7 @@ import contextlib
 import os
 import pickle
 import threading
+
 __all__ = ["drawn_in_parallel", "start", "shutdown", "submit", "worker_count"]
 
 #: Worker processes to start (0: none, figures are drawn where they are built).
