@@ -1,6 +1,7 @@
 """The XLA settings of the test run, made without importing JAX (tests/conftest.py sets them
 before JAX's backend starts; a test that starts a child process passes them on). The
-setting is the command line's own for simulate and figures (``edla_jax.cli.main``)."""
+setting is the command line's own for every command but dispersion and tune
+(``edla_jax.cli.main``)."""
 
 from __future__ import annotations
 
@@ -14,9 +15,9 @@ from edla_jax.cli.main import ELEMENTAL_EMITTERS_FLAG, with_elemental_emitters
 #: programs compute the same numbers to rounding, which tests/test_suite_compiler.py checks
 #: against XLA's default; the last bits of a vectorised elementary function can differ, so
 #: results compared bit for bit come from programs compiled under the same setting (a
-#: child process is given the run's XLA_FLAGS). Of the commands, simulate and figures take
-#: the same setting; optimise, dispersion and tune keep XLA's default, whose vectorised
-#: loops run the batched RK4 faster. A setting of this flag in XLA_FLAGS is left alone
+#: child process is given the run's XLA_FLAGS). Of the commands, all but dispersion and
+#: tune take the same setting; those two keep XLA's default, whose vectorised loops run
+#: the batched RK4 faster (as do the batched optimisation's kept programs). A setting of this flag in XLA_FLAGS is left alone
 #: (``--xla_cpu_use_fusion_emitters=true`` runs the suite with XLA's default).
 SUITE_XLA_FLAG = ELEMENTAL_EMITTERS_FLAG
 

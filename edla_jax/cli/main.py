@@ -34,10 +34,12 @@ def _one_cpu_device_per_core() -> None:
     os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores}".strip()
 
 
-#: The commands that compile their flights and run each about once: compiling is what
-#: they cost. The others (optimise, dispersion, tune) run their programs many times, the
-#: optimiser's iterations and the dispersion's batched RK4, and keep XLA's default.
-COMPILE_BOUND_COMMANDS = ("simulate", "figures")
+#: The commands whose programs compile faster by XLA's elemental emitters and run no
+#: slower: single flights, the optimiser's SQP step of one problem (a robust one's too),
+#: the staging solver. The dispersion and the tuning keep XLA's default: their batched
+#: RK4 lanes run slower on the elemental path. So do the batched optimisation's programs,
+#: by their own compiler options (``executable_cache.fusion_emitters``).
+ELEMENTAL_COMMANDS = ("simulate", "figures", "optimise", "staging", "ascent")
 #: The commands that shard their batches over one CPU device per core.
 DEVICE_PER_CORE_COMMANDS = ("dispersion", "tune")
 #: The set-ups of a command's process (:func:`flavour_of`).
@@ -50,7 +52,7 @@ def flavour_of(command: str) -> str:
     resident server (``edla-jax serve``) serves the commands of one flavour."""
     if command in DEVICE_PER_CORE_COMMANDS:
         return "devices"
-    return "elemental" if command in COMPILE_BOUND_COMMANDS else "default"
+    return "elemental" if command in ELEMENTAL_COMMANDS else "default"
 
 
 #: XLA's CPU compiler by its elemental LLVM emitters instead of its MLIR fusion emitters.
@@ -68,7 +70,7 @@ def with_elemental_emitters(flags: str) -> str:
 def _elemental_emitters() -> None:
     """:data:`ELEMENTAL_EMITTERS_FLAG` in ``XLA_FLAGS``: a flight program compiles faster,
     and runs slower where it loops over vectors (a batch of flights), so only the commands
-    of :data:`COMPILE_BOUND_COMMANDS` take it. The two paths compute the same numbers to
+    of :data:`ELEMENTAL_COMMANDS` take it. The two paths compute the same numbers to
     rounding (the last bits of a vectorised elementary function can differ; an adaptive
     flight's are the same). Set before JAX's backend starts."""
     os.environ["XLA_FLAGS"] = with_elemental_emitters(os.environ.get("XLA_FLAGS", ""))

@@ -11,11 +11,10 @@ settings); only the timings differ.
 
 A command's process is set up before JAX starts (:mod:`edla_jax.cli.main`): one CPU
 device per core for the dispersion and the tuning, XLA's elemental emitters for the
-compile-bound commands (:data:`~edla_jax.cli.main.COMPILE_BOUND_COMMANDS`), the defaults
-for the others (:func:`edla_jax.cli.main.flavour_of`). Each of these *flavours* has its own
-server process; ``edla-jax serve`` starts one per flavour asked for (``--commands``) and
-waits for them. The command line hands this module what it needs of its own: its
-parser, its flavours and its runner of one command.
+others (:data:`~edla_jax.cli.main.ELEMENTAL_COMMANDS`, :func:`edla_jax.cli.main.flavour_of`).
+Each of these *flavours* has its own server process; ``edla-jax serve`` starts one per
+flavour asked for (``--commands``) and waits for them. The command line hands this module
+what it needs of its own: its parser, its flavours and its runner of one command.
 
 A client is served only by a server of its own installation and environment: the
 socket's name holds a digest of the Python environment's prefix, the package's folder,

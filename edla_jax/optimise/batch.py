@@ -237,14 +237,17 @@ class _Compiled:
     def _compile(self, name: str, fn, args):
         # Kept where the command line keeps executables (a repeated command loads the
         # batched steps instead of tracing them); the key holds what the arguments do not
-        # show: the solver, the iteration limit and the batch's non-array leaves.
-        from ..simulation.executable_cache import cache_directory, compile_cached
+        # show: the solver, the iteration limit and the batch's non-array leaves. Loops over
+        # the members' vectors run faster by XLA:CPU's fusion emitters than by the
+        # elemental ones that the optimise command's process takes for its other programs.
+        from ..simulation.executable_cache import cache_directory, compile_cached, fusion_emitters
 
         if cache_directory() is None:
             return jax.jit(fn).lower(self.dyn, *args).compile()
         extra = (f"{name} iterations={self.iterations} solver={self.solver!r} "
                  f"static={jax.tree_util.tree_leaves(self.static)!r}")
-        return compile_cached(fn, (self.dyn, *args), name="optimise-batch", extra=extra)
+        return compile_cached(fn, (self.dyn, *args), name="optimise-batch", extra=extra,
+                              compiler_options=fusion_emitters())
 
     def __call__(self, name: str, *args):
         return self.get(name, *args)(self.dyn, *args)

@@ -36,8 +36,17 @@ from typing import Any
 
 import jax
 
-__all__ = ["cache_directory", "cached_program", "call_cached", "compile_cached", "host_cpu_hash", "source_digest_now",
-           "source_hash"]
+__all__ = ["cache_directory", "cached_program", "call_cached", "compile_cached", "fusion_emitters", "host_cpu_hash",
+           "source_digest_now", "source_hash"]
+
+
+def fusion_emitters() -> dict[str, bool] | None:
+    """Compiler options (for :func:`compile_cached`) that compile one program by XLA:CPU's
+    MLIR fusion emitters whatever the process's ``XLA_FLAGS`` say (the command line's
+    elemental flavour takes the older elemental emitters for every program): for a program
+    that loops over vectors, which the fusion emitters vectorise better. None where JAX's
+    backend is not a CPU (the option is XLA:CPU's)."""
+    return {"xla_cpu_use_fusion_emitters": True} if jax.default_backend() == "cpu" else None
 
 
 def cache_directory() -> Path | None:
@@ -162,7 +171,8 @@ def _load_file(path: Path) -> tuple[Callable, Any] | None:
 
 
 def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, extra: str = "",
-                   before_compile: Callable[[], None] | None = None) -> Callable:
+                   before_compile: Callable[[], None] | None = None,
+                   compiler_options: dict[str, Any] | None = None) -> Callable:
     """``fn`` compiled for ``args`` (a tuple of pytrees of arrays, shardings as they will be
     called with), as a callable of arguments of the same structure.
 
@@ -174,7 +184,10 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
     part of the tree definition, which is in the key). ``before_compile()`` is called
     when the program is compiled (not loaded), once it is traced and lowered, as XLA's
     compilation begins: where a caller starts other work that would otherwise take turns
-    with the trace at Python's lock.
+    with the trace at Python's lock. ``compiler_options``: XLA's options for this program's
+    compilation (``Lowered.compile``; e.g. :func:`fusion_emitters`), on top of
+    ``XLA_FLAGS``, and part of the key; the plain ``jax.jit(fn)`` takes ``XLA_FLAGS``
+    alone (library use has no flavour for them to undo).
     """
     folder = cache_directory()
     if folder is None or jax.process_count() > 1:
@@ -194,6 +207,8 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
         traced_structure.append(structure)
         return out_leaves
 
+    if compiler_options:
+        extra = f"{extra} options={sorted(compiler_options.items())!r}"
     key = _key(name, leaves, treedef, extra)
     # The program is named by its key, so that JAX's persistent cache holds it only when
     # this cache has held it: an executable JAX serves from its cache serialises into one
@@ -214,7 +229,7 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
         lowered = jax.jit(flat).lower(*leaves)
         if before_compile is not None:
             before_compile()
-        fallback = lowered.compile()
+        fallback = lowered.compile(compiler_options)
         compiled = fallback
         if out_treedef is None:
             out_treedef = traced_structure[-1]
@@ -248,7 +263,8 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
                     _remember(path, state["compiled"], out_treedef)
             except Exception:
                 path.unlink(missing_ok=True)
-                state["compiled"] = fallback if fallback is not None else jax.jit(flat).lower(*leaves).compile()
+                state["compiled"] = (fallback if fallback is not None
+                                     else jax.jit(flat).lower(*leaves).compile(compiler_options))
                 out = state["compiled"](*flat_args)
             state["checked"] = True
         return jax.tree_util.tree_unflatten(out_treedef, out)

@@ -20,10 +20,12 @@ from pathlib import Path
 import pytest
 from helpers import without_wall_times
 
+from edla_jax.cli.main import flavour_of
 from edla_jax.cli.server import socket_path
 
 ROOT = Path(__file__).resolve().parents[2]
 STAGING = str(ROOT / "configs" / "staging_saturn_v.toml")
+STAGING_FLAVOUR = flavour_of("staging")  # optimise's too
 
 
 def _environment(tmp: Path) -> dict:
@@ -34,14 +36,14 @@ def _environment(tmp: Path) -> dict:
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    """A server of the default flavour (staging, optimise), its environment and its log."""
+    """A server of the flavour of staging and optimise, its environment and its log."""
     tmp = tmp_path_factory.mktemp("served")
     env = _environment(tmp)
     log = tmp / "server.log"
     with open(log, "w") as f:
         proc = subprocess.Popen([sys.executable, "-m", "edla_jax", "serve", "--commands", "staging,optimise",
                                  "--idle-timeout", "300"], env=env, stdout=f, stderr=subprocess.STDOUT, cwd=tmp)
-    path = socket_path("default", env)
+    path = socket_path(STAGING_FLAVOUR, env)
     deadline = time.monotonic() + 120
     while not path.exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.1)
@@ -97,7 +99,7 @@ def test_a_shell_of_another_environment_runs_its_command_itself(server):
 
     before = len(_requests(server["log"]))
     other = dict(server["env"], EQX_ON_ERROR="raise")
-    assert socket_path("default", other) != server["socket"]
+    assert socket_path(STAGING_FLAVOUR, other) != server["socket"]
     argv = ["staging", STAGING, "--no-plots", "--out", str(server["tmp"] / "other")]
     args = build_parser().parse_args(argv)
     assert forward(args, argv, flavour_of, SERVED_COMMANDS, environ=other) is None
@@ -240,12 +242,12 @@ def test_a_stopped_server_removes_its_socket(tmp_path):
     out, _ = proc.communicate(timeout=180)
     assert proc.returncode == 0, out[-2000:]
     assert "idle for 2 s, exiting" in out
-    assert not socket_path("default", env).exists()
+    assert not socket_path(STAGING_FLAVOUR, env).exists()
 
 
 def test_serve_status_names_the_running_server_and_stop_ends_it(tmp_path):
     env = _environment(tmp_path)
-    path = socket_path("default", env)
+    path = socket_path(STAGING_FLAVOUR, env)
     status = _run(["serve", "--status"], env, tmp_path, timeout=60)
     assert status.returncode == 0 and "no server runs for this environment" in status.stdout
     proc = subprocess.Popen([sys.executable, "-m", "edla_jax", "serve", "--commands", "staging", "--idle-timeout",
@@ -256,10 +258,10 @@ def test_serve_status_names_the_running_server_and_stop_ends_it(tmp_path):
     assert path.exists(), proc.communicate(timeout=60)[0][-2000:]
     status = _run(["serve", "--status"], env, tmp_path, timeout=60)
     assert status.returncode == 0
-    assert f"default server running at {path} (pid {proc.pid})" in status.stdout
+    assert f"{STAGING_FLAVOUR} server running at {path} (pid {proc.pid})" in status.stdout
     stop = _run(["serve", "--stop"], env, tmp_path, timeout=120)
     assert stop.returncode == 0, stop.stderr
-    assert f"stopped the default server (pid {proc.pid})" in stop.stdout
+    assert f"stopped the {STAGING_FLAVOUR} server (pid {proc.pid})" in stop.stdout
     assert proc.wait(timeout=60) == 143
     assert not path.exists() and not path.with_suffix(".pid").exists()
 
@@ -268,7 +270,7 @@ def test_serve_stop_leaves_a_killed_servers_process_id_alone(tmp_path):
     # A killed server leaves its socket and process id behind; the id may since name
     # another process. --stop must not signal it: nothing listens at the socket.
     env = _environment(tmp_path)
-    path = socket_path("default", env)
+    path = socket_path(STAGING_FLAVOUR, env)
     path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
     bystander = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     try:

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from edla_jax.cli.main import (
-    COMPILE_BOUND_COMMANDS,
+    ELEMENTAL_COMMANDS,
     _CompileNotice,
     _elemental_emitters,
     _error_checks_without_callbacks,
@@ -116,19 +116,20 @@ def test_a_start_up_setting_leaves_a_users_choice(monkeypatch, setting, variable
     assert os.environ[variable] == ours
 
 
-def test_the_compile_bound_commands_add_the_elemental_emitters_to_the_users_flags(monkeypatch):
-    """simulate and figures compile with XLA's elemental emitters (set before JAX's backend
-    starts, so in the environment); optimise, dispersion and tune, which run their programs
-    many times, keep XLA's default."""
-    assert set(COMPILE_BOUND_COMMANDS) == {"simulate", "figures"}
+def test_the_elemental_commands_add_the_elemental_emitters_to_the_users_flags(monkeypatch):
+    """simulate, figures, optimise, staging and ascent compile with XLA's elemental
+    emitters (set before JAX's backend starts, so in the environment); dispersion and
+    tune, whose batched lanes run slower there, keep XLA's default."""
+    assert set(ELEMENTAL_COMMANDS) == {"simulate", "figures", "optimise", "staging", "ascent"}
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
     _elemental_emitters()
     assert os.environ["XLA_FLAGS"] == "--xla_force_host_platform_device_count=2 --xla_cpu_use_fusion_emitters=false"
 
 
-@pytest.mark.parametrize("command, elemental", [("simulate", True), ("optimise", False), ("dispersion", False)])
+@pytest.mark.parametrize("command, elemental", [("simulate", True), ("optimise", True), ("dispersion", False),
+                                                ("tune", False)])
 def test_a_console_run_sets_the_emitters_by_its_command(command, elemental):
-    """The console entry point makes the setting (by COMPILE_BOUND_COMMANDS) before anything
+    """The console entry point makes the setting (by ELEMENTAL_COMMANDS) before anything
     else: a config error answers without JAX, and the setting is in the environment by
     then."""
     code = _RUN_CLI.format(argv=[command, "missing.toml", "--out", "nowhere"]) + (

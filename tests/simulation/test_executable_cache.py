@@ -114,6 +114,21 @@ def test_before_compile_is_called_when_the_program_compiles_and_not_when_it_load
     assert loads == [1] and calls == ["compiled"]
 
 
+def test_compiler_options_reach_xla_and_key_a_program_of_their_own(tmp_path, monkeypatch,
+                                                                   without_jax_persistent_cache):
+    # The batched optimisation compiles with the fusion emitters in a process of the
+    # elemental ones: the option must reach XLA (a bad value is refused by it), and the
+    # program so compiled is another file than the one under the process's settings.
+    monkeypatch.setattr(ec, "cache_directory", lambda: tmp_path)
+    args = ({"a": jnp.asarray(0.5), "b": jnp.arange(4.0)}, jnp.linspace(0.0, 1.0, 4))
+    with pytest.raises(Exception, match="xla_cpu_use_fusion_emitters"):
+        ec.compile_cached(_fn, args, name="options", compiler_options={"xla_cpu_use_fusion_emitters": "maybe"})
+    plain = ec.compile_cached(_fn, args, name="options")(*args)
+    fused = ec.compile_cached(_fn, args, name="options", compiler_options=ec.fusion_emitters())(*args)
+    np.testing.assert_allclose(fused["y"], plain["y"], rtol=1e-15)
+    assert len(list(tmp_path.glob("options-*.bin"))) == 2
+
+
 def test_without_a_cache_directory_it_is_plain_jit(monkeypatch):
     monkeypatch.setattr(ec, "cache_directory", lambda: None)
     args = ({"a": jnp.asarray(2.0), "b": jnp.arange(3.0)}, jnp.linspace(0.0, 1.0, 3))
