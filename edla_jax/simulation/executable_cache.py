@@ -15,8 +15,9 @@ settings). Anything unreadable, stale or
 not runnable is ignored and rebuilt: the cache can only cost a compilation, never change
 a result. Programs with host callbacks (a progress bar, ``io_callback``) are never kept:
 their callbacks live in the process that compiled them. An executable is kept only after
-it has run as a later process will load it
-(deserialised). One that JAX itself served from its persistent cache serialises, on XLA
+it has run as a later process will load it (deserialised); that check runs on a thread of
+its own while the caller goes on with the compiled executable, and the process's exit
+waits for it (:func:`wait_for_kept`). One that JAX itself served from its persistent cache serialises, on XLA
 CPU with jaxlib 0.10, into one that cannot run ("Function ... not found"), so a program
 is named by its key here: JAX's cache holds it only where this one has held it, and
 when it still does (a kept file removed by hand) the run falls back to JAX's cache.
@@ -24,6 +25,7 @@ when it still does (a kept file removed by hand) the run falls back to JAX's cac
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import os
 import pickle
@@ -37,7 +39,7 @@ from typing import Any
 import jax
 
 __all__ = ["cache_directory", "cached_program", "call_cached", "compile_cached", "fusion_emitters", "host_cpu_hash",
-           "source_digest_now", "source_hash"]
+           "source_digest_now", "source_hash", "wait_for_kept"]
 
 
 def fusion_emitters() -> dict[str, bool] | None:
@@ -118,7 +120,9 @@ def _key(name: str, leaves: list, treedef, extra: str) -> str:
 #: since (replaced, damaged) is read again as a new process would read it.
 _LOADED: OrderedDict[Path, tuple[tuple, Callable, Any]] = OrderedDict()
 _LOADED_MAX = 32
-_LOADED_LOCK = threading.Lock()
+_LOADED_LOCK = threading.RLock()
+#: The signature of an executable compiled in this process whose file is being written.
+_PENDING = ("pending",)
 
 
 def _file_signature(path: Path) -> tuple | None:
@@ -129,8 +133,11 @@ def _file_signature(path: Path) -> tuple | None:
     return st.st_ino, st.st_size, st.st_mtime_ns
 
 
-def _remember(path: Path, compiled: Callable, out_treedef) -> None:
-    signature = _file_signature(path)
+def _remember(path: Path, compiled: Callable, out_treedef, pending: bool = False) -> None:
+    """Remember the executable of ``path`` for a program built again in this process:
+    loaded from the file as it is now, or (``pending``) compiled here and not yet written,
+    which serves until the file is written."""
+    signature = _PENDING if pending else _file_signature(path)
     if signature is None:
         return
     with _LOADED_LOCK:
@@ -147,7 +154,7 @@ def _recalled(path: Path) -> tuple[Callable, Any] | None:
         kept = _LOADED.get(path)
         if kept is None:
             return None
-        if kept[0] != _file_signature(path):
+        if kept[0] is not _PENDING and kept[0] != _file_signature(path):
             del _LOADED[path]
             return None
         _LOADED.move_to_end(path)
@@ -196,8 +203,6 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
         # file), and a failed load, recompiled on one process only, would leave the
         # others in another program; JAX's own persistent cache serves them instead.
         return jax.jit(fn)
-    from jax.experimental import serialize_executable
-
     leaves, treedef = jax.tree_util.tree_flatten(args)
     traced_structure = []
 
@@ -224,52 +229,102 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
         compiled, kept_structure = loaded
         if out_treedef is None:
             out_treedef = kept_structure
-    fallback = None
+    fallback = keep = None
     if compiled is None:
         lowered = jax.jit(flat).lower(*leaves)
         if before_compile is not None:
             before_compile()
-        fallback = lowered.compile(compiler_options)
-        compiled = fallback
+        fallback = compiled = lowered.compile(compiler_options)
         if out_treedef is None:
             out_treedef = traced_structure[-1]
         try:
             text = lowered.as_text()
-            if "callback" in text:
-                # A host callback is a Python object of this process: such a program
-                # cannot be kept (one loaded back crashed the process).
-                raise ValueError("a program with host callbacks is not kept")
-            device_ids = tuple(d.id for d in fallback.runtime_executable().local_devices())
-            payload = (*serialize_executable.serialize(fallback), out_treedef, "lapack_" in text, device_ids)
-            # Run the batch with the executable as a later process will load it (an
-            # executable that JAX itself loaded from its persistent cache serialises into
-            # one that cannot run on XLA CPU, jaxlib 0.10: "Function ... not found"); it
-            # is kept only once it has run.
-            compiled = serialize_executable.deserialize_and_load(*payload[:3], execution_devices=_devices_of(device_ids))
-        except Exception:
-            payload = None
+        except Exception:  # not printable: not kept
+            text = "callback"
+        # A host callback is a Python object of this process: such a program cannot be
+        # kept (one loaded back crashed the process).
+        if "callback" not in text:
+            try:
+                keep = _Keeper(path, fallback, out_treedef, "lapack_" in text)
+            except Exception:  # not serialisable: not kept
+                keep = None
     state = {"compiled": compiled, "checked": recalled is not None}
 
     def call(*call_args: Any):
         flat_args = jax.tree_util.tree_leaves(call_args)
         if state["checked"]:
             out = state["compiled"](*flat_args)
+        elif fallback is not None:
+            # Compiled here: it runs as compiled, and is kept on a thread of its own.
+            out = fallback(*flat_args)
+            if keep is not None:
+                keep.start(flat_args)
+            state["checked"] = True
         else:
-            try:
+            try:  # loaded from its file: kept only if it runs
                 out = jax.block_until_ready(state["compiled"](*flat_args))
-                if fallback is not None and payload is not None:
-                    _write(path, payload)
-                if fallback is None or payload is not None:  # the file holds this executable
-                    _remember(path, state["compiled"], out_treedef)
+                _remember(path, state["compiled"], out_treedef)
             except Exception:
                 path.unlink(missing_ok=True)
-                state["compiled"] = (fallback if fallback is not None
-                                     else jax.jit(flat).lower(*leaves).compile(compiler_options))
+                state["compiled"] = jax.jit(flat).lower(*leaves).compile(compiler_options)
                 out = state["compiled"](*flat_args)
             state["checked"] = True
         return jax.tree_util.tree_unflatten(out_treedef, out)
 
     return call
+
+
+#: The threads writing executables compiled in this process (:class:`_Keeper`).
+_KEEPERS: list[threading.Thread] = []
+
+
+def wait_for_kept() -> None:
+    """Wait until every executable this process is keeping is on disk (or dropped). The
+    process's exit handlers wait too, so a command's programs are kept before it ends."""
+    with _LOADED_LOCK:
+        threads = list(_KEEPERS)
+    for thread in threads:
+        thread.join()
+    with _LOADED_LOCK:
+        _KEEPERS[:] = [t for t in _KEEPERS if t.is_alive()]
+
+
+class _Keeper:
+    """Keeps an executable compiled in this process. It is serialised at once (an
+    executable that has run may hold parts that do not serialise), then, off the caller's
+    thread, loaded back as a later process will (onto the devices it was compiled for) and
+    run on the first call's arguments; the file is written only if it ran (an executable
+    that JAX itself loaded from its persistent cache serialises, on XLA:CPU with jaxlib
+    0.10, into one that cannot run: "Function ... not found"). Until the file is written, a
+    program built again in this process takes the compiled one."""
+
+    def __init__(self, path: Path, compiled: Callable, out_treedef, uses_lapack: bool):
+        from jax.experimental import serialize_executable
+
+        device_ids = tuple(d.id for d in compiled.runtime_executable().local_devices())
+        self.payload = (*serialize_executable.serialize(compiled), out_treedef, uses_lapack, device_ids)
+        self.path, self.compiled, self.out_treedef = path, compiled, out_treedef
+
+    def start(self, flat_args: list) -> None:
+        _remember(self.path, self.compiled, self.out_treedef, pending=True)
+        thread = threading.Thread(target=self._keep, args=(flat_args,), name="edla-keep-executable", daemon=True)
+        with _LOADED_LOCK:
+            if not _KEEPERS:
+                atexit.register(wait_for_kept)
+            _KEEPERS.append(thread)
+        thread.start()
+
+    def _keep(self, flat_args: list) -> None:
+        from jax.experimental import serialize_executable
+
+        try:
+            loaded = serialize_executable.deserialize_and_load(*self.payload[:3],
+                                                               execution_devices=_devices_of(self.payload[-1]))
+            jax.block_until_ready(loaded(*flat_args))
+        except Exception:  # not runnable as loaded: this process goes on with the compiled one
+            return
+        _write(self.path, self.payload)
+        _remember(self.path, loaded, self.out_treedef)
 
 
 def cached_program(fn: Callable, jitted: Callable, args: tuple, *, name: str, extra: str = "",

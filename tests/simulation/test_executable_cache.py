@@ -45,6 +45,7 @@ def test_compiled_program_is_kept_loaded_and_rebuilt_when_damaged(tmp_path, monk
 
     first = ec.compile_cached(_fn, args, out_treedef, name="t")
     np.testing.assert_array_equal(first(*args)["y"], want["y"])
+    ec.wait_for_kept()
     (path,) = tmp_path.glob("t-*.bin")  # kept once it has run
 
     stamp = path.stat().st_mtime_ns
@@ -57,11 +58,13 @@ def test_compiled_program_is_kept_loaded_and_rebuilt_when_damaged(tmp_path, monk
 
     # A different static setting is a different program.
     ec.compile_cached(_fn, args, out_treedef, name="t", extra="lanes=8")(*args)
+    ec.wait_for_kept()
     assert len(list(tmp_path.glob("t-*.bin"))) == 2
 
     path.write_bytes(b"not an executable")
     third = ec.compile_cached(_fn, args, out_treedef, name="t")
     np.testing.assert_array_equal(third(*args)["y"], want["y"])
+    ec.wait_for_kept()
     assert path.read_bytes() != b"not an executable"
 
 
@@ -75,6 +78,7 @@ def test_a_program_built_again_in_the_same_process_is_not_read_again(tmp_path, m
     args = ({"a": jnp.asarray(0.5), "b": jnp.arange(4.0)}, jnp.linspace(0.0, 2.0, 4))
     out_treedef = jax.tree_util.tree_structure({"y": 0.0, "n": 0.0})
     ec.compile_cached(_fn, args, out_treedef, name="again")(*args)  # compiled, kept, remembered
+    ec.wait_for_kept()
     loads = []
     real = serialize_executable.deserialize_and_load
     monkeypatch.setattr(serialize_executable, "deserialize_and_load",
@@ -102,6 +106,7 @@ def test_before_compile_is_called_when_the_program_compiles_and_not_when_it_load
     args = ({"a": jnp.asarray(1.5), "b": jnp.arange(2.0)}, jnp.linspace(0.0, 1.0, 2))
     calls = []
     ec.compile_cached(_fn, args, name="hook", before_compile=lambda: calls.append("compiled"))(*args)
+    ec.wait_for_kept()
     assert calls == ["compiled"]
     ec.compile_cached(_fn, args, name="hook", before_compile=lambda: calls.append("recalled"))(*args)
     ec._LOADED.clear()  # as a later process, which reads the file
@@ -126,6 +131,7 @@ def test_compiler_options_reach_xla_and_key_a_program_of_their_own(tmp_path, mon
     plain = ec.compile_cached(_fn, args, name="options")(*args)
     fused = ec.compile_cached(_fn, args, name="options", compiler_options=ec.fusion_emitters())(*args)
     np.testing.assert_allclose(fused["y"], plain["y"], rtol=1e-15)
+    ec.wait_for_kept()
     assert len(list(tmp_path.glob("options-*.bin"))) == 2
 
 
@@ -154,6 +160,7 @@ def test_an_executable_that_does_not_run_is_dropped_and_not_kept(tmp_path, monke
     out_treedef = jax.tree_util.tree_structure({"y": 0.0, "n": 0.0})
     f = ec.compile_cached(_fn, args, out_treedef, name="t")
     np.testing.assert_array_equal(f(*args)["y"], _fn(*args)["y"])
+    ec.wait_for_kept()
     assert not list(tmp_path.glob("t-*.bin"))
 
 
