@@ -310,6 +310,7 @@ def served_section(parts: list[str], samples: int, repeats: int, scratch: Path, 
     ``repeats`` runs after one that loads the server's programs."""
     sys.path.insert(0, str(tree))
     try:
+        from edla_jax.cli.main import SERVED_COMMANDS, flavour_of
         from edla_jax.cli.server import socket_path
     except ImportError:
         print("  served: skipped (this tree has no edla-jax serve)", flush=True)
@@ -319,7 +320,9 @@ def served_section(parts: list[str], samples: int, repeats: int, scratch: Path, 
         server = subprocess.Popen([sys.executable, "-m", "edla_jax", "serve", "--idle-timeout", "900"], env=env,
                                   cwd=tree, stdout=f, stderr=subprocess.STDOUT)
     try:
-        sockets = [socket_path(flavour, env) for flavour in ("default", "devices", "elemental")]
+        # One server process per flavour of the commands it serves (a flavour no command
+        # has is not started).
+        sockets = [socket_path(flavour, env) for flavour in sorted({flavour_of(c) for c in SERVED_COMMANDS})]
         deadline = time.monotonic() + 300
         while not all(p.exists() for p in sockets) and server.poll() is None and time.monotonic() < deadline:
             time.sleep(0.2)

@@ -119,6 +119,42 @@ def test_before_compile_is_called_when_the_program_compiles_and_not_when_it_load
     assert loads == [1] and calls == ["compiled"]
 
 
+def test_a_program_built_again_while_it_is_being_kept_takes_the_compiled_one(tmp_path, monkeypatch,
+                                                                              without_jax_persistent_cache):
+    # The first call runs the compiled executable and leaves the keeping (load back, run,
+    # write) to a thread: until that thread has written the file, building the program
+    # again in this process neither traces nor compiles it, and the file appears only
+    # once the loaded executable has run.
+    import threading
+
+    from jax.experimental import serialize_executable
+
+    monkeypatch.setattr(ec, "cache_directory", lambda: tmp_path)
+    release = threading.Event()
+    real = serialize_executable.deserialize_and_load
+
+    def held(*a, **k):
+        release.wait(timeout=60)
+        return real(*a, **k)
+
+    monkeypatch.setattr(serialize_executable, "deserialize_and_load", held)
+    traces = []
+
+    def fn(params, x):
+        traces.append(1)
+        return _fn(params, x)
+
+    args = ({"a": jnp.asarray(1.25), "b": jnp.arange(3.0)}, jnp.linspace(0.0, 1.0, 3))
+    first = ec.compile_cached(fn, args, name="pending")(*args)
+    assert traces == [1] and not list(tmp_path.glob("pending-*.bin"))
+    again = ec.compile_cached(fn, args, name="pending")(*args)
+    assert traces == [1]
+    np.testing.assert_array_equal(again["y"], first["y"])
+    release.set()
+    ec.wait_for_kept()
+    assert len(list(tmp_path.glob("pending-*.bin"))) == 1
+
+
 def test_compiler_options_reach_xla_and_key_a_program_of_their_own(tmp_path, monkeypatch,
                                                                    without_jax_persistent_cache):
     # The batched optimisation compiles with the fusion emitters in a process of the
