@@ -17,10 +17,11 @@ a result. Programs with host callbacks (a progress bar, ``io_callback``) are nev
 their callbacks live in the process that compiled them. An executable is kept only after
 it has run as a later process will load it (deserialised); that check runs on a thread of
 its own while the caller goes on with the compiled executable, and the process's exit
-waits for it (:func:`wait_for_kept`). One that JAX itself served from its persistent cache serialises, on XLA
-CPU with jaxlib 0.10, into one that cannot run ("Function ... not found"), so a program
-is named by its key here: JAX's cache holds it only where this one has held it, and
-when it still does (a kept file removed by hand) the run falls back to JAX's cache.
+waits for it (:func:`wait_for_kept`). One that JAX itself served from its persistent
+cache serialises, on XLA CPU with jaxlib 0.10, into one that cannot run ("Function ...
+not found"), so a program is named by its key here: JAX's cache holds it only where this
+one has held it, and when it still does (a kept file removed by hand) the run falls back
+to JAX's cache.
 """
 
 from __future__ import annotations
@@ -120,7 +121,7 @@ def _key(name: str, leaves: list, treedef, extra: str) -> str:
 #: since (replaced, damaged) is read again as a new process would read it.
 _LOADED: OrderedDict[Path, tuple[tuple, Callable, Any]] = OrderedDict()
 _LOADED_MAX = 32
-_LOADED_LOCK = threading.RLock()
+_LOADED_LOCK = threading.Lock()
 #: The signature of an executable compiled in this process whose file is being written.
 _PENDING = ("pending",)
 
@@ -239,15 +240,11 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
             out_treedef = traced_structure[-1]
         try:
             text = lowered.as_text()
-        except Exception:  # not printable: not kept
-            text = "callback"
-        # A host callback is a Python object of this process: such a program cannot be
-        # kept (one loaded back crashed the process).
-        if "callback" not in text:
-            try:
-                keep = _Keeper(path, fallback, out_treedef, "lapack_" in text)
-            except Exception:  # not serialisable: not kept
-                keep = None
+            # A host callback is a Python object of this process: such a program cannot
+            # be kept (one loaded back crashed the process).
+            keep = None if "callback" in text else _Keeper(path, fallback, out_treedef, "lapack_" in text)
+        except Exception:  # not printable or not serialisable: not kept
+            keep = None
     state = {"compiled": compiled, "checked": recalled is not None}
 
     def call(*call_args: Any):
@@ -274,8 +271,11 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
     return call
 
 
-#: The threads writing executables compiled in this process (:class:`_Keeper`).
+#: The threads writing executables compiled in this process (:class:`_Keeper`), and
+#: whether the exit handler that waits for them is registered (at the first, so that it
+#: runs before the handlers JAX registered as its backend started).
 _KEEPERS: list[threading.Thread] = []
+_EXIT_WAIT_REGISTERED = False
 
 
 def wait_for_kept() -> None:
@@ -306,11 +306,13 @@ class _Keeper:
         self.path, self.compiled, self.out_treedef = path, compiled, out_treedef
 
     def start(self, flat_args: list) -> None:
+        global _EXIT_WAIT_REGISTERED
         _remember(self.path, self.compiled, self.out_treedef, pending=True)
         thread = threading.Thread(target=self._keep, args=(flat_args,), name="edla-keep-executable", daemon=True)
         with _LOADED_LOCK:
-            if not _KEEPERS:
+            if not _EXIT_WAIT_REGISTERED:
                 atexit.register(wait_for_kept)
+                _EXIT_WAIT_REGISTERED = True
             _KEEPERS.append(thread)
         thread.start()
 
