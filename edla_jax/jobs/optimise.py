@@ -123,13 +123,13 @@ def _after_the_solve_ahead(optimisation, dense_check: str, check_dt_s: float | N
     each once at the starting point; ``wait()`` waits for that thread, if started.
 
     They depend on the problem's structure only, so the answer's calls then take the
-    programs this thread compiled (the executable cache keeps what a process has run).
+    programs this thread built (the executable cache keeps what a process has run).
     The command starts it as the solver's step program compiles (a first run of this
     shape): on two cores these compilations overlap that one and the iterations, and
     this thread's tracing comes after the step's, not taking turns with it at Python's
-    lock. A repeated command loads the step instead, so nothing starts, and the answer's
-    calls load their programs as before. An error on the thread leaves the work to those
-    calls."""
+    lock. A repeated command starts it once the step is loaded: this thread then reads
+    the two programs from their files while the iterations run, rather than after them.
+    An error on the thread leaves the work to those calls."""
     import threading
 
     from ..optimise.nominal import evaluate_at
@@ -273,7 +273,7 @@ def run_optimise(
     ahead, wait = _after_the_solve_ahead(optimisation, setup.optimiser.dense_check, setup.optimiser.dense_check_dt_s,
                                          spec.transcription.steps)
     result = run_optimisation(optimisation, spec.options, max_iterations, state=state, history=history, on_step=on_step,
-                              while_compiling=ahead, before_evaluation=wait)
+                              alongside=ahead, before_evaluation=wait)
     close(result.state, result.history)
 
     ev = result.evaluation

@@ -535,20 +535,21 @@ def run_optimisation(
     history: History | None = None,
     on_step: Callable[[object, StepReport, History], None] | None = None,
     what: str = "optimisation",
-    while_compiling: Callable[[], None] | None = None,
+    alongside: Callable[[], None] | None = None,
     before_evaluation: Callable[[], None] | None = None,
 ) -> OptimisationResult:
     """Solve a built problem (:class:`TrajectoryOptimisation`, :class:`RobustOptimisation`)
     with ``options.solver()`` for at most ``iterations`` iterations.
 
     ``state``, ``history``: continue a run (a checkpoint); ``on_step(state, report,
-    history)`` after every iteration (a progress bar, a checkpoint); ``while_compiling()``
-    as the solver's step program is compiled (see :func:`run_steps`);
+    history)`` after every iteration (a progress bar, a checkpoint); ``alongside()``
+    once the solver's step program is being compiled or has been loaded (see
+    :func:`run_steps`);
     ``before_evaluation()`` after the last iteration, before the answer is evaluated (a
     caller building that program on another thread waits for it there).
     """
     run = run_steps(optimisation, options.solver(), iterations, state=state, history=history, on_step=on_step,
-                    while_compiling=while_compiling)
+                    alongside=alongside)
     if before_evaluation is not None:
         before_evaluation()
     z, status, message, (evaluation, violations, problem) = result_of(optimisation, run, what)

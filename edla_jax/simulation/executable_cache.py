@@ -180,6 +180,7 @@ def _load_file(path: Path) -> tuple[Callable, Any] | None:
 
 def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, extra: str = "",
                    before_compile: Callable[[], None] | None = None,
+                   after_load: Callable[[], None] | None = None,
                    compiler_options: dict[str, Any] | None = None) -> Callable:
     """``fn`` compiled for ``args`` (a tuple of pytrees of arrays, shardings as they will be
     called with), as a callable of arguments of the same structure.
@@ -192,7 +193,9 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
     part of the tree definition, which is in the key). ``before_compile()`` is called
     when the program is compiled (not loaded), once it is traced and lowered, as XLA's
     compilation begins: where a caller starts other work that would otherwise take turns
-    with the trace at Python's lock. ``compiler_options``: XLA's options for this program's
+    with the trace at Python's lock. ``after_load()`` is called when the program is read
+    from its file instead (not when this process holds it already): where a caller starts
+    work that runs beside this program's calls. ``compiler_options``: XLA's options for this program's
     compilation (``Lowered.compile``; e.g. :func:`fusion_emitters`), on top of
     ``XLA_FLAGS``, and part of the key; the plain ``jax.jit(fn)`` takes ``XLA_FLAGS``
     alone (library use has no flavour for them to undo).
@@ -225,6 +228,8 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
     loaded = recalled = _recalled(path)
     if loaded is None and path.exists():
         loaded = _load_file(path)
+        if loaded is not None and after_load is not None:
+            after_load()
     compiled = None
     if loaded is not None:
         compiled, kept_structure = loaded
@@ -330,19 +335,20 @@ class _Keeper:
 
 
 def cached_program(fn: Callable, jitted: Callable, args: tuple, *, name: str, extra: str = "",
-                   before_compile: Callable[[], None] | None = None) -> Callable:
+                   before_compile: Callable[[], None] | None = None,
+                   after_load: Callable[[], None] | None = None) -> Callable:
     """A callable of arguments shaped as ``args``: the kept executable of ``fn`` where the
     cache is on (a repeated command loads the compiled program instead of tracing it;
     building it reads the file, so build it once per process and call it as often as
     needed), else ``jitted`` (``fn`` jitted at the caller's module, so that repeated calls
     reuse its trace). Arguments with a non-array leaf (which ``eqx.filter_jit`` would
     treat as static) take the plain path: the cache's key knows arrays and static fields
-    only. ``extra`` as for :func:`compile_cached`."""
+    only. ``extra``, ``before_compile`` and ``after_load`` as for :func:`compile_cached`."""
     import equinox as eqx
 
     if cache_directory() is None or not all(eqx.is_array(leaf) for leaf in jax.tree_util.tree_leaves(args)):
         return jitted
-    return compile_cached(fn, args, name=name, extra=extra, before_compile=before_compile)
+    return compile_cached(fn, args, name=name, extra=extra, before_compile=before_compile, after_load=after_load)
 
 
 def call_cached(fn: Callable, jitted: Callable, *args, name: str, extra: str = ""):

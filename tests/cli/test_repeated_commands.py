@@ -24,6 +24,10 @@ ROOT = Path(__file__).resolve().parents[2]
     # Slow: each compiles a flight of seconds (the checks are the same).
     pytest.param("ascent", "saturn_v.toml", ("ascent-flight", "ascent-derived"), marks=pytest.mark.slow),
     pytest.param("simulate", "apollo10_guided.toml", ("guided-flight",), marks=pytest.mark.slow),
+    # The repeated run reads the evaluation and the dense check on a thread beside the
+    # iterations: the same answer as the first run's.
+    pytest.param("optimise", "shuttle_crossrange.toml",
+                 ("optimiser-init", "optimiser-step", "optimiser-evaluate", "dense-check"), marks=pytest.mark.slow),
 ])
 def test_a_repeated_command_loads_the_programs_its_first_run_kept(tmp_path, command, config, kept):
     env = {k: v for k, v in os.environ.items() if k != "EDLA_JAX_KEEP_EXECUTABLES"}
@@ -43,4 +47,15 @@ def test_a_repeated_command_loads_the_programs_its_first_run_kept(tmp_path, comm
     stamps = {name: paths[0].stat().st_mtime_ns for name, paths in files.items()}
     second = run("second")
     assert {name: paths[0].stat().st_mtime_ns for name, paths in files.items()} == stamps  # read back, not rewritten
-    assert without_wall_times(second) == without_wall_times(first)
+    assert _without_timings(second) == _without_timings(first)
+
+
+#: The optimiser's timings of its stages (s), in its summary beside the wall time.
+STAGE_TIMES = ("setup_s", "first_iteration_s", "iterations_s", "resimulation_s")
+
+
+def _without_timings(summary: dict) -> dict:
+    summary = without_wall_times(summary)
+    if "optimisation" in summary:
+        summary["optimisation"] = {k: v for k, v in summary["optimisation"].items() if k not in STAGE_TIMES}
+    return summary

@@ -96,27 +96,33 @@ def test_a_program_built_again_in_the_same_process_is_not_read_again(tmp_path, m
     assert loads == [1]
 
 
-def test_before_compile_is_called_when_the_program_compiles_and_not_when_it_loads(tmp_path, monkeypatch,
-                                                                                    without_jax_persistent_cache):
-    # What the optimise command starts its other compilations on: a first run's
-    # compilation (after the trace), never a repeated run's load or an in-process recall.
+def test_the_hooks_name_a_compilation_and_a_load_from_the_file_and_nothing_else(tmp_path, monkeypatch,
+                                                                                 without_jax_persistent_cache):
+    # What the optimise command starts its other programs on: a first run's compilation
+    # (after the trace) or a repeated run's load from the file, never an in-process recall.
     from jax.experimental import serialize_executable
 
     monkeypatch.setattr(ec, "cache_directory", lambda: tmp_path)
     args = ({"a": jnp.asarray(1.5), "b": jnp.arange(2.0)}, jnp.linspace(0.0, 1.0, 2))
     calls = []
-    ec.compile_cached(_fn, args, name="hook", before_compile=lambda: calls.append("compiled"))(*args)
+
+    def hooks(when):
+        return dict(before_compile=lambda: calls.append(f"compiled ({when})"),
+                    after_load=lambda: calls.append(f"loaded ({when})"))
+
+    ec.compile_cached(_fn, args, name="hook", **hooks("first"))(*args)
     ec.wait_for_kept()
-    assert calls == ["compiled"]
-    ec.compile_cached(_fn, args, name="hook", before_compile=lambda: calls.append("recalled"))(*args)
+    assert calls == ["compiled (first)"]
+    ec.compile_cached(_fn, args, name="hook", **hooks("recalled"))(*args)
+    assert calls == ["compiled (first)"]
     ec._LOADED.clear()  # as a later process, which reads the file
     loads = []
     real = serialize_executable.deserialize_and_load
     monkeypatch.setattr(serialize_executable, "deserialize_and_load",
                         lambda *a, **k: loads.append(1) or real(*a, **k))
-    got = ec.compile_cached(_fn, args, name="hook", before_compile=lambda: calls.append("loaded"))(*args)
+    got = ec.compile_cached(_fn, args, name="hook", **hooks("later process"))(*args)
     np.testing.assert_array_equal(got["y"], _fn(*args)["y"])
-    assert loads == [1] and calls == ["compiled"]
+    assert loads == [1] and calls == ["compiled (first)", "loaded (later process)"]
 
 
 def test_a_program_built_again_while_it_is_being_kept_takes_the_compiled_one(tmp_path, monkeypatch,

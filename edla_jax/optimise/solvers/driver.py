@@ -102,13 +102,13 @@ _step_jit = eqx.filter_jit(optimisation_step)
 _init_jit = eqx.filter_jit(init_optimisation_state)
 
 
-def _step_program(problem, solver, state, before_compile: Callable[[], None] | None = None) -> Callable:
+def _step_program(problem, solver, state, alongside: Callable[[], None] | None = None) -> Callable:
     """The jitted step; where the command line keeps executables, the kept one (a repeated
     command loads it instead of tracing the solver, the flight and its Jacobian again)."""
     from ...simulation.executable_cache import cached_program
 
     return cached_program(optimisation_step, _step_jit, (problem, solver, state), name="optimiser-step",
-                          before_compile=before_compile)
+                          before_compile=alongside, after_load=alongside)
 
 
 def _initial_state(problem, solver):
@@ -131,7 +131,7 @@ class StepRun:
 
 def run_steps(problem: AbstractConstrainedProblem, solver: AbstractSolver, max_iterations: int, state=None,
               history: History | None = None, on_step: Callable[[Any, StepReport, History], None] | None = None,
-              while_compiling: Callable[[], None] | None = None) -> StepRun:
+              alongside: Callable[[], None] | None = None) -> StepRun:
     """Step ``solver`` on ``problem`` from Python until it stops or reaches ``max_iterations``.
 
     Args:
@@ -139,9 +139,10 @@ def run_steps(problem: AbstractConstrainedProblem, solver: AbstractSolver, max_i
             runs on); default ``solver.init(problem)``.
         history: the history of the run so far (continued; its wall time goes on).
         on_step: ``on_step(state, report, history)`` after every iteration.
-        while_compiling: called where the command line keeps executables and the step's
-            is compiled rather than loaded, once it is traced, as XLA compiles it (a
-            caller starts the work it overlaps with the compilation there).
+        alongside: called once where the command line keeps executables, as soon as the
+            step's program can run beside other work: once it is traced, as XLA compiles
+            it, or once it is read from its file (a caller starts there the work that
+            overlaps the compilation or the iterations).
 
     Returns:
         The :class:`StepRun`, its state ``finish``-ed.
@@ -151,7 +152,7 @@ def run_steps(problem: AbstractConstrainedProblem, solver: AbstractSolver, max_i
     wall0 = history.wall_time_s
     first_step_s = None
     loop_start = time.perf_counter()
-    step = _step_program(problem, solver, state, while_compiling)
+    step = _step_program(problem, solver, state, alongside)
     while int(state.status) == OptimiserStatus.running and int(state.iteration) < max_iterations:
         t_step = time.perf_counter()
         state, report = step(problem, solver, state)
