@@ -11,7 +11,8 @@ compilation cache in a fresh folder:
 * the figures' extra time: the warm ``simulate`` with figures minus without (target <= 1.5 s);
 * the quick-start ``optimise configs/shuttle_crossrange.toml``, cold and warm, beside the
   CasADi/IPOPT peer's whole script on the same problem, also a fresh process; target
-  edla-jax / peer wall time warm <= 1x, cold <= 2x;
+  edla-jax / peer wall time warm <= 1x, cold <= 2x; and a fresh process that only
+  imports JAX and starts its backend, the floor of any command that computes;
 * ``figures`` (the lecture notes' figures), cold and warm; target <= 20 s;
 * ``--dispersion``: the whole ``edla-jax dispersion`` command on a config without an
   ``integrator`` key (``configs/apollo10_dispersion.toml`` with its ``integrator`` and
@@ -21,7 +22,8 @@ compilation cache in a fresh folder:
 * with ``--served``: the same warm commands answered by a resident server (``edla-jax
   serve``, started on the same cache folder once the other parts have run), each still a
   fresh client process, with the same ratios (the optimisation beside the peer, the
-  dispersion beside NumPy, where those parts ran).
+  dispersion beside NumPy, where those parts ran), and ``optimise --no-plots`` served
+  too: the peer's script writes no figures.
 * with ``--distributed``: the small test dispersion (tests/data/dispersion_small.toml on
   the fixed-step integrator, ``--no-plots``) as two processes of one CPU device each
   (``--coordinator``, Gloo on this machine) beside one process of two devices, compiles
@@ -84,6 +86,22 @@ def _run(argv: list[str], env: dict, tree: Path = ROOT) -> tuple[float, float, s
     if done.returncode not in (0, 1):  # optimise exits 1 on a non-converged run: still a timing
         raise SystemExit(f"edla-jax {' '.join(argv)} failed ({done.returncode}):\n{done.stderr[-2000:]}")
     return wall, cpu, done.stderr
+
+
+def _jax_start(env: dict, repeats: int = 3) -> tuple[float, float]:
+    """The median wall and CPU seconds of a fresh process that imports JAX and starts its
+    CPU backend, and does nothing else: the least any ``edla-jax`` command that computes
+    can take in a fresh process."""
+    code = "import jax, jax.numpy as jnp; jnp.zeros(1).block_until_ready()"
+    runs = []
+    for _ in range(repeats):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-c", code], check=True, env=env, capture_output=True)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        runs.append((time.perf_counter() - start,
+                     (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)))
+    return statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
 
 
 def _line(label: str, wall: float, cpu: float, target: str = "") -> None:
@@ -162,11 +180,14 @@ def main() -> None:
                           f"re-simulation {t['resimulation_s']:.2f} s; job {t['command_s']:.2f} s", flush=True)
             peer = _peer(args.peer, args.peer_python, scratch, args.repeats)
             measured["optimise"] = hot
+            floor = _jax_start(env)
+            _line("import jax and start its backend, alone", *floor)
             if peer is not None:
                 measured["peer"] = peer
                 for label, ours, target in (("cold", cold, 2.0), ("warm", hot, 1.0)):
                     print(f"  edla-jax / peer, {label}: wall {ours[0] / peer[0]:5.2f}x   cpu {ours[1] / peer[1]:5.2f}x"
                           f"   target wall <= {target:g}x", flush=True)
+                print(f"  JAX's start alone / peer: wall {floor[0] / peer[0]:5.2f}x", flush=True)
         if "figures" in parts:
             wall, cpu, _ = _run(["figures", "--out", out()], env, tree)
             _line("figures, cold cache", wall, cpu, "<= 20 s")
@@ -335,8 +356,11 @@ def served_section(parts: list[str], samples: int, repeats: int, scratch: Path, 
                           ["simulate", "configs/apollo10.toml", "--no-plots"]),
                          ("simulate", "simulate apollo10 with figures, served", ["simulate", "configs/apollo10.toml"])]
         if "optimise" in parts:
-            commands.append(("optimise", "optimise shuttle_crossrange, served",
-                             ["optimise", "configs/shuttle_crossrange.toml"]))
+            # The peer's script writes no figures: --no-plots is the like-for-like command.
+            commands += [("optimise-bare", "optimise shuttle_crossrange --no-plots, served",
+                          ["optimise", "configs/shuttle_crossrange.toml", "--no-plots"]),
+                         ("optimise", "optimise shuttle_crossrange, served",
+                          ["optimise", "configs/shuttle_crossrange.toml"])]
         if "figures" in parts:
             commands.append(("figures", "figures, served", ["figures"]))
         if "dispersion" in parts and measured.get("dispersion"):
@@ -356,6 +380,8 @@ def served_section(parts: list[str], samples: int, repeats: int, scratch: Path, 
         if "optimise" in times and measured.get("peer"):
             print(f"  served optimise / peer, warm: wall {times['optimise'][0] / measured['peer'][0]:5.2f}x   "
                   f"target wall <= 1x", flush=True)
+            print(f"  served optimise --no-plots / peer, warm: wall "
+                  f"{times['optimise-bare'][0] / measured['peer'][0]:5.2f}x", flush=True)
         numpy_s = (measured.get("dispersion") or {}).get("numpy_s")
         if "dispersion" in times and numpy_s:
             ratio = numpy_s / times["dispersion"][0]
