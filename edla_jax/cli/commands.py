@@ -50,14 +50,25 @@ def _formats(args) -> tuple[str, ...]:
     return tuple(getattr(args, "formats", None) or ())
 
 
-def _figures_collected():
-    """The block in which a command's figures are drawn on worker processes where a
-    console run or a server started them (:func:`edla_jax.plots.workers.drawn_in_parallel`):
-    on leaving it every figure is on disk, so a writer's folder is complete when the
-    writer commits it."""
-    from ..plots.workers import drawn_in_parallel  # the plots layer, imported where used
+def _figures_collected(writer):
+    """The block of a command's figures (:func:`edla_jax.plots.helper.figures_drawn`): it
+    yields their :class:`~edla_jax.plots.helper.FigureCalls`, which a console run's
+    helper process draws where the command hands them to it; on leaving it every figure
+    is on disk (drawn by the helper, by a server's figure workers, or in process), so a
+    writer's folder is complete when the writer commits it."""
+    from ..plots.helper import figures_drawn  # the plots layer; matplotlib only where figures are drawn
 
-    return drawn_in_parallel()
+    return figures_drawn(writer)
+
+
+def _fork_figure_helper(args) -> None:
+    """Fork the figure helper of a console run (:mod:`edla_jax.plots.helper`) once the
+    config has been read, before JAX is imported: its import of matplotlib then overlaps
+    the command's of JAX and its job."""
+    if not args.no_plots:
+        from ..plots import helper
+
+        helper.start()
 
 
 def _write_trajectory(out: ResultWriter, arrays, summary, config_path, target=None, formats=()) -> None:
@@ -177,31 +188,30 @@ def command_simulate(args) -> int:
     from ..config import build_phased_problem, parse_guidance
 
     config = load_config(args.config)
+    _fork_figure_helper(args)
     guidance = parse_guidance(config) if config.guidance is not None else None  # bad input ends here
     if config.phases or config.parachutes:
         build_phased_problem(config)
     from ..jobs import run_simulate
-    if not args.no_plots:  # matplotlib's import, only where figures are drawn
-        from ..plots import plot_bank_command, plot_descent, plot_trajectory
 
     result = run_simulate(config)
     s = result.summary
     target = None
     if guidance is not None:
         target = (s["guidance"]["target"]["latitude_deg"], s["guidance"]["target"]["longitude_deg"])
-    with ResultWriter(args.out) as out, _figures_collected():
+    with ResultWriter(args.out) as out, _figures_collected(out) as figures:
+        if not args.no_plots:  # handed to the helper first: it draws while the files are written
+            figures.draw("plot_trajectory", result.arrays, figures.paths, limits=_limits(config, guidance),
+                         target=target, config=s.get("config"), guided=guidance is not None)
+            if result.history is not None:
+                figures.draw("plot_bank_command", result.history, figures.paths("bank_command.png"), summary=s)
+            if "landing" in s:
+                figures.draw("plot_descent", result.arrays, s, figures.paths("descent.png"))
         _write_trajectory(out, result.arrays, result.summary, args.config, target, _formats(args))
         out.write_json("summary.json", result.summary)
         if result.history is not None:
             names = list(result.history)
             out.write_csv("guidance_history.csv", names, zip(*(result.history[n] for n in names)))
-        if not args.no_plots:
-            plot_trajectory(result.arrays, out.path, limits=_limits(config, guidance), target=target,
-                            config=s.get("config"), guided=guidance is not None)
-            if result.history is not None:
-                plot_bank_command(result.history, out.path("bank_command.png"), summary=s)
-            if "landing" in s:
-                plot_descent(result.arrays, s, out.path("descent.png"))
     print(
         f"{args.config}: {_status_text(s['status'])} at t = {s['t_final_s']:.2f} s; "
         f"peak load {s['peak_load_factor_g']:.3f} g, peak heat rate {s['peak_heat_rate_W_m2'] / 1e3:.1f} kW/m^2, "
@@ -244,7 +254,7 @@ def command_optimise(args) -> int:
     out = Path(args.out)
     result = run_optimise(config, iterations=args.iterations, checkpoint=out / CHECKPOINT, resume=args.resume,
                           progress=True)
-    with ResultWriter(out) as w, _figures_collected():
+    with ResultWriter(out) as w, _figures_collected(w):
         _write_trajectory(w, result.arrays, result.summary, args.config, formats=_formats(args))
         w.write_json("summary.json", result.summary)
         w.write_npz("controls.npz", result.controls)
@@ -278,7 +288,7 @@ def _optimise_batch(args, config) -> int:
     out = Path(args.out)
     result = run_optimise_batch(config, iterations=args.iterations, checkpoint=out / CHECKPOINT, resume=args.resume,
                                 progress=True)
-    with ResultWriter(out) as w, _figures_collected():
+    with ResultWriter(out) as w, _figures_collected(w):
         w.write_json("summary.json", result.summary)
         w.write_csv("members.csv", result.members_header, result.members_rows)
         w.write_npz("controls.npz", result.controls)
@@ -309,7 +319,7 @@ def _optimise_robust(args, config) -> int:
 
     out = Path(args.out)
     result = run_robust(config, iterations=args.iterations, out_dir=out, resume=args.resume, progress=True)
-    with ResultWriter(out) as w, _figures_collected():
+    with ResultWriter(out) as w, _figures_collected(w):
         w.write_json("summary.json", result.summary)
         w.write_npz("controls.npz", result.controls)
         w.write_csv("history.csv", result.history_header, result.history)
@@ -335,6 +345,8 @@ def command_dispersion(args) -> int:
     from ..config import parse_dispersion, parse_guidance
 
     config = load_config(args.config)
+    if args.out is not None:  # a process other than 0 of a multi-process run draws nothing
+        _fork_figure_helper(args)
     parsed = parse_dispersion(config)  # bad input ends here, before anything is written
     target = None
     if config.guidance is not None:
@@ -351,9 +363,6 @@ def command_dispersion(args) -> int:
         run_dispersion(config, samples=args.samples, batch_size=args.batch_size, resume=args.resume, parsed=parsed)
         wait_for_all()  # until process 0 has written the results
         return 0
-    if not args.no_plots:  # matplotlib's import, only where figures are drawn
-        from ..plots import plot_dispersion, plot_guided_dispersion
-
     out = Path(args.out)
     checkpoints = out / "checkpoints"
     result = run_dispersion(config, samples=args.samples, batch_size=args.batch_size, checkpoint_dir=checkpoints,
@@ -366,8 +375,16 @@ def command_dispersion(args) -> int:
     table = sample_table(result.samples, result.summary)
     # pyarrow formats the samples' CSV text (the longest write) without Python's lock, so
     # it is made on a thread of its own while the other files are written.
-    with ThreadPoolExecutor(1, thread_name_prefix="edla-csv") as pool, ResultWriter(out) as w, _figures_collected():
+    with ThreadPoolExecutor(1, thread_name_prefix="edla-csv") as pool, ResultWriter(out) as w, \
+            _figures_collected(w) as figures:
         csv_text = pool.submit(table_csv, table.columns)
+        if not args.no_plots:  # handed to the helper first: it draws while the files are written
+            nominal = _nominal_landing(config, parsed) if target is None else None
+            figures.draw("plot_dispersion", result.samples, result.summary, figures.paths, target=target,
+                         nominal=nominal, ellipse_outline_deg=outline)
+            if "guidance" in result.summary:
+                figures.draw("plot_guided_dispersion", result.samples, result.summary, result.histories,
+                             figures.paths)
         # Not compressed: the samples are floats of full entropy, which deflate shrinks by
         # an eighth at forty times the cost of the write (seconds for 10^5 samples).
         w.write_npz("samples.npz", table.npz_arrays())
@@ -378,12 +395,6 @@ def command_dispersion(args) -> int:
                       csv_text=csv_text.result())
         if result.histories:
             w.write_npz("guidance_histories.npz", result.histories)
-        if not args.no_plots:
-            nominal = _nominal_landing(config, parsed) if target is None else None
-            plot_dispersion(result.samples, result.summary, w.path, target=target, nominal=nominal,
-                            ellipse_outline_deg=outline)
-            if "guidance" in result.summary:
-                plot_guided_dispersion(result.samples, result.summary, result.histories, w.path)
     shutil.rmtree(checkpoints, ignore_errors=True)
     wait_for_all()  # several processes: the others wait for the files
     s = result.summary
@@ -456,7 +467,7 @@ def command_tune(args) -> int:
                + "\n".join(f"  {p['guidance_key']}: {p['config_before']:.6g} -> {p['config_after']:.6g} {p['config_unit']}"
                            for p in s["parameters"].values())
                + "\nPaste it over the config's [guidance] table.")
-    with ResultWriter(out) as w, _figures_collected():
+    with ResultWriter(out) as w, _figures_collected(w):
         w.write_json("summary.json", s)
         w.write_csv("history.csv", result.history_header, result.history)
         w.write_text("tuned_guidance.toml", toml_text("guidance", result.guidance_table, comment))
@@ -500,7 +511,7 @@ def command_staging(args) -> int:
         from ..plots import plot_staging
 
     result = run_staging(config)
-    with ResultWriter(args.out) as out, _figures_collected():
+    with ResultWriter(args.out) as out, _figures_collected(out):
         out.write_json("summary.json", result.summary)
         if not args.no_plots:
             plot_staging(result.summary, out.path)
@@ -531,7 +542,7 @@ def command_ascent(args) -> int:
         from ..plots import plot_ascent
 
     result = run_ascent(config)
-    with ResultWriter(args.out) as out, _figures_collected():
+    with ResultWriter(args.out) as out, _figures_collected(out):
         out.write_npz("trajectory.npz", result.arrays)
         s = result.summary
         metadata = {"title": "edla-jax ascent trajectory", "Conventions": "CF-1.8", "config": str(args.config),
@@ -570,7 +581,7 @@ def command_figures(args) -> int:
             bar.update()
             return writer.path(name)
 
-        with ResultWriter(args.out) as writer, _figures_collected():
+        with ResultWriter(args.out) as writer, _figures_collected(writer):
             paths = lecture_figures.write_figures(path_for, overlays)
     finally:
         bar.close()

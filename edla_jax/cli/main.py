@@ -457,6 +457,12 @@ def _run(argv: list[str] | None, args=None) -> int:
         except ValueError as err:
             print(f"edla-jax: error: {err}", file=sys.stderr)
             return 2
+    elif argv is None and not secondary and not getattr(args, "no_plots", True):
+        from ..plots import helper
+
+        # A command that can hand its figures to a process of their own forks it once
+        # its config is read (edla_jax.plots.helper).
+        helper.allow()
     cached = _enable_compilation_cache()
     if argv is None and args.command != "check" and not secondary:
         try:

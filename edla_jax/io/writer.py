@@ -244,6 +244,15 @@ class ResultWriter:
         """Names written so far, in order."""
         return list(self._written)
 
+    @property
+    def temporary_folder(self) -> Path:
+        """The folder the open writer writes into (its files move to ``out_dir`` on a
+        successful exit): for another process that writes a file there, whose name is
+        then given to :meth:`path`."""
+        if self._tmp is None:
+            raise RuntimeError("ResultWriter is not open: use it in a `with` block")
+        return self._tmp
+
     def path(self, name: str) -> Path:
         """Temporary path for ``name`` (for writers such as ``Figure.savefig``); the file
         found there on a successful exit is moved to ``out_dir / name``."""

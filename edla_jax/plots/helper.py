@@ -1,0 +1,234 @@
+"""A console command's figures built and drawn by a process forked at its start.
+
+A figure costs a command the import of matplotlib and then the building and drawing of
+its artists, all of it Python on one core, after the job that it shows. A console run of
+``simulate`` or ``dispersion`` forks one *helper* process once its config has been read,
+before anything numeric is imported (no thread runs yet, so the fork is safe): the helper
+imports matplotlib on the other core while the command imports JAX and runs its job. The
+command then hands it the figure functions by name, with their NumPy arguments
+(:meth:`FigureCalls.draw`), and writes its other files while the helper draws; the block
+of :func:`figures_drawn` ends once every figure is on disk, so the output folder is
+complete when its writer commits it. The command itself never imports matplotlib.
+
+Anything that goes wrong on the helper's side draws the figure in the command's own
+process, as if there were no helper: an argument that does not pickle, a helper that
+died or was never forked, a figure that raised (drawn again in process, it raises there,
+where the command reports it). A block left by an exception (an interrupt) stops the
+helper first, so that nothing writes into a folder that is being removed.
+
+The helper runs where the command line asks for it (:func:`allow`: a console run that
+draws figures and starts no figure workers), on a machine of two cores or more, and not
+where ``EDLA_JAX_FIGURE_HELPER`` is ``0``. Library calls draw in process.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pickle
+import sys
+import threading
+from pathlib import Path
+
+__all__ = ["ENV_HELPER", "FigureCalls", "FolderPaths", "allow", "figures_drawn", "start", "stop"]
+
+#: ``0`` (or ``off``): no helper process; the figures are drawn in the command's process.
+ENV_HELPER = "EDLA_JAX_FIGURE_HELPER"
+
+_allowed = False
+_conn = None  # the command's end of the pipe to its helper, while one runs
+_pid: int | None = None
+
+
+def allow() -> None:
+    """Let :func:`start` fork a helper in this process (the command line, for a console run)."""
+    global _allowed
+    _allowed = True
+
+
+def _wanted() -> bool:
+    text = os.environ.get(ENV_HELPER, "").strip().lower()
+    return text not in ("0", "off", "no", "false") and (os.cpu_count() or 1) >= 2
+
+
+def start() -> bool:
+    """Fork the helper, once per process; True where one runs. None is forked where
+    :func:`allow` was not called, on one core, where ``EDLA_JAX_FIGURE_HELPER`` says no,
+    or where a fork would not be safe: JAX imported, or a thread running besides this one."""
+    global _conn, _pid
+    if _conn is not None:
+        return True
+    if not (_allowed and _wanted() and hasattr(os, "fork")) or "jax" in sys.modules or threading.active_count() > 1:
+        return False
+    from multiprocessing.connection import Pipe
+
+    ours, theirs = Pipe()
+    pid = os.fork()
+    if pid == 0:  # the helper: never returns
+        ours.close()
+        _serve(theirs)
+    theirs.close()
+    _conn, _pid = ours, pid
+    return True
+
+
+def stop() -> None:
+    """End the helper now (an interrupted block) and reap it."""
+    global _conn, _pid
+    conn, pid, _conn, _pid = _conn, _pid, None, None
+    if conn is not None:
+        conn.close()
+    if pid is not None:
+        import signal
+
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+        with contextlib.suppress(OSError):
+            os.waitpid(pid, 0)
+
+
+def _serve(conn) -> None:
+    """The helper's life: matplotlib's import, then one job after another until the
+    command closes its end of the pipe (it ended, or died)."""
+    try:
+        import signal
+
+        # Ctrl-C reaches the whole process group: the command answers it (and stops this).
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        # The command's files stay the command's: an inherited descriptor (its output
+        # folder's lock) would outlive it here.
+        fd = conn.fileno()
+        os.closerange(3, fd)
+        os.closerange(fd + 1, 1 << 16)
+        from . import style  # noqa: F401  (matplotlib, its Agg canvas, the project's style)
+
+        while True:
+            try:
+                job = conn.recv_bytes()
+            except (EOFError, OSError):
+                break
+            conn.send(_run_job(job))
+    finally:
+        os._exit(0)
+
+
+#: The names a :class:`FolderPaths` was asked for in the helper's current job.
+_asked: list[str] = []
+
+
+def _run_job(blob: bytes) -> tuple:
+    """``("done", names)``, the file names the figures asked for, or ``("failed", text)``."""
+    import importlib
+    import traceback
+
+    _asked.clear()
+    try:
+        module, name, args, kwargs = pickle.loads(blob)
+        getattr(importlib.import_module(module), name)(*args, **kwargs)
+        return ("done", list(_asked))
+    except BaseException:  # drawn again in the command's process, where it is reported
+        return ("failed", traceback.format_exc())
+
+
+class FolderPaths:
+    """The path function of a result writer's figures (``name -> path``): in the
+    command's process each name is the writer's (:meth:`edla_jax.io.ResultWriter.path`);
+    pickled for the helper, it is a path in the writer's temporary folder, and the names
+    asked for there are the writer's once the helper has drawn them."""
+
+    def __init__(self, writer):
+        self._writer = writer
+
+    def __call__(self, name: str) -> Path:
+        return self._writer.path(name)
+
+    def __reduce__(self):
+        return (_HelperPaths, (str(self._writer.temporary_folder),))
+
+
+class _HelperPaths:
+    """:class:`FolderPaths` in the helper: paths in the writer's temporary folder."""
+
+    def __init__(self, folder: str):
+        self._folder = Path(folder)
+
+    def __call__(self, name: str) -> Path:
+        _asked.append(name)
+        path = self._folder / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return path
+
+
+class FigureCalls:
+    """The figures of one writer's block (:func:`figures_drawn`)."""
+
+    def __init__(self, writer):
+        self.paths = FolderPaths(writer)
+        self._writer = writer
+        self._sent: list[tuple[str, str, tuple, dict]] = []
+
+    def draw(self, function: str, *args, **kwargs) -> None:
+        """``edla_jax.plots.<function>(*args, **kwargs)``: on the helper where one runs
+        (its path argument :attr:`paths`, or paths of it), else here at once."""
+        from . import _MODULES
+
+        module = f"{__package__}.{_MODULES[function]}"
+        if _conn is not None:
+            try:
+                blob = pickle.dumps((module, function, args, kwargs), protocol=pickle.HIGHEST_PROTOCOL)
+            except Exception:  # an argument that does not pickle: drawn here
+                blob = None
+            if blob is not None:
+                try:
+                    _conn.send_bytes(blob)
+                    self._sent.append((module, function, args, kwargs))
+                    return
+                except OSError:  # the helper died
+                    stop()
+        _call(module, function, args, kwargs)
+
+    def wait(self) -> None:
+        """Until every figure sent is on disk; a figure the helper did not draw is drawn here."""
+        while self._sent:
+            reply = None
+            if _conn is not None:
+                try:
+                    reply = _conn.recv()
+                except (EOFError, OSError):  # the helper died: the rest is drawn here
+                    stop()
+            module, function, args, kwargs = self._sent.pop(0)
+            if reply is not None and reply[0] == "done":
+                for name in reply[1]:
+                    self._writer.path(name)  # the writer's file now
+            else:
+                _call(module, function, args, kwargs)
+
+    def abandon(self) -> None:
+        """Drop the figures not yet drawn (the block ends by an exception, an interrupt
+        among them): the helper, which may be drawing one, is stopped."""
+        if self._sent:
+            self._sent = []
+            stop()
+
+
+def _call(module: str, function: str, args: tuple, kwargs: dict) -> None:
+    import importlib
+
+    getattr(importlib.import_module(module), function)(*args, **kwargs)
+
+
+@contextlib.contextmanager
+def figures_drawn(writer):
+    """The block of a writer's figures: yields its :class:`FigureCalls`; on leaving it
+    every figure is on disk (drawn by the helper, by the figure workers of
+    :mod:`edla_jax.plots.workers` where a server started them, or here)."""
+    from .workers import drawn_in_parallel
+
+    with drawn_in_parallel():
+        calls = FigureCalls(writer)
+        try:
+            yield calls
+            calls.wait()
+        except BaseException:
+            calls.abandon()
+            raise

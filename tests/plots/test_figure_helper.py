@@ -1,0 +1,133 @@
+"""The figure helper of a console run (:mod:`edla_jax.plots.helper`): a process forked
+before JAX is imported draws the figures handed to it, the same PNGs byte for byte as
+those drawn in process, into the writer's folder and under the writer's names; a figure
+that fails there, or the figures of a helper that died, are drawn in the command's own
+process (an error is raised there); the helper keeps none of the command's descriptors;
+an interrupted block stops it; and none is forked where a fork would not be safe.
+
+The helper's side runs in a child Python process that imports no JAX, as a console run
+has not by the time it forks (this test process has imported JAX, so it forks nothing)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_plots import LIMITS, synthetic_arrays
+
+from edla_jax.plots import helper
+from edla_jax.plots.trajectory import plot_trajectory
+
+ROOT = Path(__file__).resolve().parents[2]
+
+#: The child's script: the arrays from ``arrays.npz``, the helper forked, then the
+#: figures of ``plot_trajectory`` drawn in a writer's block; ``before``, ``after`` and
+#: ``end`` are statements run after the fork, after the figures were handed over, and
+#: after the block.
+SCRIPT = """
+import json, os, sys
+import numpy as np
+from edla_jax.plots import helper
+from edla_jax.io import ResultWriter
+arrays = dict(np.load(sys.argv[1]))
+limits = json.loads(sys.argv[3])
+held = os.open(sys.argv[1], os.O_RDONLY)  # a descriptor of the command's, as its output lock
+helper.allow()
+forked = helper.start()
+{before}
+with ResultWriter(sys.argv[2]) as w, helper.figures_drawn(w) as figures:
+    figures.draw("plot_trajectory", {arrays}, figures.paths, limits=limits)
+    {after}
+{end}
+print(json.dumps({{"forked": forked, "written": w.written, "jax": "jax" in sys.modules}}))
+"""
+
+
+def _child(tmp_path: Path, before: str = "", after: str = "pass", end: str = "",
+           arrays: str = "arrays") -> subprocess.CompletedProcess:
+    np.savez(tmp_path / "arrays.npz", **synthetic_arrays())
+    script = SCRIPT.format(before=before, after=after, end=end, arrays=arrays)
+    return subprocess.run([sys.executable, "-c", script, str(tmp_path / "arrays.npz"), str(tmp_path / "out"),
+                           json.dumps(LIMITS)], capture_output=True, text=True, timeout=300, cwd=ROOT,
+                          env={**_environment(), "EDLA_JAX_FIGURE_HELPER": "1"})
+
+
+def _environment() -> dict:
+    return {**os.environ, "PYTHONPATH": str(ROOT)}
+
+
+def _pngs(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.glob("*.png"))}
+
+
+@pytest.fixture(scope="module")
+def drawn_here(tmp_path_factory) -> dict[str, bytes]:
+    folder = tmp_path_factory.mktemp("here")
+    plot_trajectory(synthetic_arrays(), lambda n: folder / n, limits=LIMITS)
+    return _pngs(folder)
+
+
+#: Run after the block: the helper, which runs on, holds none of the command's files (an
+#: output folder's lock would outlive the command there).
+NO_DESCRIPTOR_OF_THE_COMMAND = (
+    "fds = {os.readlink(f'/proc/{helper._pid}/fd/' + n) for n in os.listdir(f'/proc/{helper._pid}/fd')}; "
+    "assert os.readlink(f'/proc/self/fd/{held}') == sys.argv[1]; assert sys.argv[1] not in fds, fds")
+
+
+def test_the_helper_draws_the_figures_drawn_in_process_into_the_writer_s_folder(tmp_path, drawn_here):
+    # The helper has drawn the figures, not the command: the command's process never
+    # imported matplotlib's figure module (checked after the block, before it exits).
+    done = _child(tmp_path, after="assert 'matplotlib.figure' not in sys.modules", end=NO_DESCRIPTOR_OF_THE_COMMAND)
+    assert done.returncode == 0, done.stderr[-3000:]
+    report = json.loads(done.stdout.splitlines()[-1])
+    assert report["forked"] and not report["jax"]
+    assert sorted(report["written"]) == sorted(drawn_here)  # the writer's names, committed
+    assert _pngs(tmp_path / "out") == drawn_here
+
+
+def test_a_figure_that_fails_on_the_helper_is_drawn_in_process_and_raises_there(tmp_path):
+    # Arrays without the altitude: the helper's figure fails; drawn again in the
+    # command's process, it raises there, and the writer commits nothing.
+    done = _child(tmp_path, arrays="{k: v for k, v in arrays.items() if k != 'h_m'}")
+    assert done.returncode == 1
+    assert done.stderr.rstrip().splitlines()[-1] == "KeyError: 'h_m'"
+    assert "edla_jax/plots/helper.py" in done.stderr  # raised by the in-process draw
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_figures_of_a_helper_that_died_are_drawn_in_process(tmp_path, drawn_here):
+    kill = "import signal; os.kill(helper._pid, signal.SIGKILL)"
+    for when in ("before", "after"):  # dead before the figures are handed over, or while it draws them
+        out = tmp_path / when
+        out.mkdir()
+        done = _child(out, **{when: kill})
+        assert done.returncode == 0, done.stderr[-3000:]
+        assert json.loads(done.stdout.splitlines()[-1])["forked"]
+        assert _pngs(out / "out") == drawn_here
+
+
+def test_no_helper_is_forked_where_jax_runs_or_it_is_not_asked_for(monkeypatch):
+    monkeypatch.setattr(helper, "_allowed", False)
+    assert helper.start() is False  # not asked for (a library call)
+    helper.allow()
+    assert "jax" in sys.modules
+    assert helper.start() is False and helper._conn is None  # this process has JAX's threads
+    monkeypatch.setenv(helper.ENV_HELPER, "0")
+    assert helper._wanted() is False
+    monkeypatch.setenv(helper.ENV_HELPER, "")
+    assert helper._wanted() is ((os.cpu_count() or 1) >= 2)
+
+
+def test_an_interrupted_block_stops_the_helper_and_leaves_nothing_behind(tmp_path):
+    # Ctrl-C while the helper draws: the block stops the helper before the writer
+    # removes its folder, so no figure lands there (or re-creates it) afterwards.
+    done = _child(tmp_path, after="raise KeyboardInterrupt")
+    assert done.returncode != 0 and done.stderr.rstrip().endswith("KeyboardInterrupt")
+    time.sleep(1.0)  # longer than the helper takes to draw the four figures
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["arrays.npz"]
