@@ -64,7 +64,8 @@ def _figures_collected(writer):
 def _fork_figure_helper(args) -> None:
     """Fork the figure helper of a console run (:mod:`edla_jax.plots.helper`) once the
     config has been read, before JAX is imported: its import of matplotlib then overlaps
-    the command's of JAX and its job."""
+    the command's of JAX and its job. The commands whose figures' modules import no JAX
+    fork it: simulate, dispersion, the nominal optimisation."""
     if not args.no_plots:
         from ..plots import helper
 
@@ -246,21 +247,22 @@ def command_optimise(args) -> int:
         return _optimise_batch(args, config)
     if config.robust is not None:
         return _optimise_robust(args, config)
+    _fork_figure_helper(args)
     read_optimise_tables(config)  # bad tables: ConfigError before anything runs or is written
     from ..jobs import CHECKPOINT, run_optimise
-    if not args.no_plots:  # matplotlib's import, only where figures are drawn
-        from ..plots import plot_optimisation
 
     out = Path(args.out)
     result = run_optimise(config, iterations=args.iterations, checkpoint=out / CHECKPOINT, resume=args.resume,
                           progress=True)
-    with ResultWriter(out) as w, _figures_collected(w):
+    with ResultWriter(out) as w, _figures_collected(w) as figures:
+        if not args.no_plots:  # handed to the helper first: it draws while the files are written
+            from ..plots.optimise_data import figure_data  # the limit mesh, with JAX; no matplotlib
+
+            figures.draw("plot_optimisation", figure_data(result), figures.paths)
         _write_trajectory(w, result.arrays, result.summary, args.config, formats=_formats(args))
         w.write_json("summary.json", result.summary)
         w.write_npz("controls.npz", result.controls)
         w.write_csv("history.csv", result.history_header, result.history)
-        if not args.no_plots:
-            plot_optimisation(result, w.path)
     o = result.summary["optimisation"]
     if result.message:
         print(f"{args.config}: {result.message}", file=sys.stderr)

@@ -351,7 +351,9 @@ def _draws_figures(args) -> bool:
     only where ``EDLA_JAX_FIGURE_WORKERS`` asks for them. Spawned for one command, the
     workers' own start (Python, matplotlib) takes about the CPU time that they save the
     figures on a machine of two cores; a resident server (``edla-jax serve``) starts
-    them once, and every command it answers draws on them."""
+    them once, and every command it answers draws on them. A console run without them
+    hands its figures to a forked helper instead, where its command can
+    (:mod:`edla_jax.plots.helper`)."""
     if getattr(args, "no_plots", False) or args.command not in SERVED_COMMANDS:
         return False
     from ..plots.workers import ENV_WORKERS

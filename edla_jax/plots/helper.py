@@ -2,13 +2,16 @@
 
 A figure costs a command the import of matplotlib and then the building and drawing of
 its artists, all of it Python on one core, after the job that it shows. A console run of
-``simulate`` or ``dispersion`` forks one *helper* process once its config has been read,
-before anything numeric is imported (no thread runs yet, so the fork is safe): the helper
-imports matplotlib on the other core while the command imports JAX and runs its job. The
-command then hands it the figure functions by name, with their NumPy arguments
-(:meth:`FigureCalls.draw`), and writes its other files while the helper draws; the block
-of :func:`figures_drawn` ends once every figure is on disk, so the output folder is
-complete when its writer commits it. The command itself never imports matplotlib.
+``simulate``, ``dispersion`` or the nominal ``optimise`` (whose figures' modules import no
+JAX: the optimisation's limit mesh is computed before, by
+:func:`~edla_jax.plots.optimise_data.figure_data`) forks one *helper* process once its
+config has been read, before anything numeric is imported (no thread runs yet, so the
+fork is safe): the helper imports matplotlib on the other core while the command imports
+JAX and runs its job. The command then hands it the figure functions by name, with their
+NumPy arguments (:meth:`FigureCalls.draw`), and writes its other files while the helper
+draws; the block of :func:`figures_drawn` ends once every figure is on disk, so the
+output folder is complete when its writer commits it. The command itself never imports
+matplotlib.
 
 Anything that goes wrong on the helper's side draws the figure in the command's own
 process, as if there were no helper: an argument that does not pickle, a helper that

@@ -9,16 +9,17 @@ Besides the trajectory figures of ``simulate`` (:func:`edla_jax.plots.plot_traje
   at the mean flown angle of attack) and the terminal target;
 * ``path_constraints.png``: heat rate and load factor against time with their limits;
 * ``convergence.png``: objective, worst scaled violation and gradient norm per iteration.
+
+They draw an :class:`~edla_jax.plots.optimise_data.OptimisationFigureData` (NumPy only:
+this module imports no JAX, so that a console run's figure helper draws them); given an
+optimisation's result, :func:`plot_optimisation` computes that first.
 """
 
 from __future__ import annotations
 
-import equinox as eqx
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from ..simulation import constant_controls, flight_condition
+from .optimise_data import OptimisationFigureData, figure_data
 from .style import LABELS, LIMIT_STYLE, MARKERS, QUANTITIES, limit_label, new_figure, save_figure
 from .trajectory import CONSTANT_TOLERANCE_DEG, plot_trajectory
 
@@ -51,48 +52,18 @@ def plot_optimal_controls(result, path) -> None:
     save_figure(fig, path)
 
 
-def _limit_fields(result, v_grid, h_grid):
-    """Heat rate, load factor and dynamic pressure on a (h, v) mesh at the mean flown
-    alpha and zero bank, from the problem's own vehicle and atmosphere models."""
-    traj = result.trajectory
-    problem = result.problem
-    alpha = float(np.mean(result.arrays["alpha_rad"]))
-    controls = constant_controls(alpha, 0.0)
-    H, Vv = np.meshgrid(h_grid, v_grid, indexing="ij")
-    base = np.asarray(traj.final_state[:7])
-    q, n, p = _limit_mesh(problem, controls, jnp.asarray(base), jnp.asarray(H), jnp.asarray(Vv))
-    return H, Vv, np.asarray(q), np.asarray(n), np.asarray(p)
-
-
-@eqx.filter_jit
-def _limit_mesh(problem, controls, base_state, h_m, v_mps):
-    """Heat rate (W/m²), load factor (g) and dynamic pressure (Pa) of ``base_state`` moved to
-    every altitude ``h_m`` and speed ``v_mps`` of a mesh: one compiled program (mesh, models
-    and controls as its arguments, so a repeated command reads it back from the persistent
-    cache) rather than every operation of the models dispatched on its own."""
-
-    def one(h, v):
-        state = base_state.at[0].set(h).at[3].set(v)
-        _, c = flight_condition(0.0, state, problem.vehicle, controls, problem.atmosphere, problem.planet)
-        return c.heat_rate_W_m2, c.load_factor_g, c.dynamic_pressure_Pa
-
-    return jax.vmap(jax.vmap(one))(h_m, v_mps)
-
-
 def plot_altitude_speed_limits(result, path) -> None:
     a = result.arrays
     fig = new_figure(8.0, 6.0)
     ax = fig.add_subplot(1, 1, 1)
     v, h = a["v_mps"], a["h_m"]
     ax.plot(v / 1e3, h / 1e3, label="optimal trajectory", lw=1.5)
-    limits = result.limits
-    if limits and getattr(result, "problem", None) is not None:
-        v_grid = np.linspace(max(1.0, 0.5 * float(v.min())), 1.05 * float(v.max()), 120)
-        h_grid = np.linspace(max(0.0, 0.8 * float(h.min())), 1.05 * float(h.max()), 120)
-        Hm, Vm, q, n, p = _limit_fields(result, v_grid, h_grid)
-        styles = {"max_heat_rate_W_m2": (q, "tab:red", "heat-rate limit"),
-                  "max_load_factor_g": (n, "tab:purple", "load-factor limit"),
-                  "max_dynamic_pressure_Pa": (p, "tab:green", "dynamic-pressure limit")}
+    limits, mesh = result.limits, result.limit_mesh
+    if limits and mesh is not None:
+        Hm, Vm = mesh["h_m"], mesh["v_mps"]
+        styles = {"max_heat_rate_W_m2": (mesh["heat_rate_W_m2"], "tab:red", "heat-rate limit"),
+                  "max_load_factor_g": (mesh["load_factor_g"], "tab:purple", "load-factor limit"),
+                  "max_dynamic_pressure_Pa": (mesh["dynamic_pressure_Pa"], "tab:green", "dynamic-pressure limit")}
         for key, limit in limits.items():
             field, colour, label = styles[key]
             if np.nanmin(field) < limit < np.nanmax(field):
@@ -156,7 +127,11 @@ def plot_convergence(result, path) -> None:
 
 
 def plot_optimisation(result, out_path_fn) -> list[str]:
-    """Write every optimise figure (and the trajectory figures); returns the names."""
+    """Write every optimise figure (and the trajectory figures) of ``result`` (an
+    :class:`~edla_jax.jobs.OptimiseResult`, or its
+    :class:`~edla_jax.plots.optimise_data.OptimisationFigureData`); returns the names."""
+    if not isinstance(result, OptimisationFigureData):
+        result = figure_data(result)
     c = result.controls
     nodes = {}
     if str(c["independent"]) == "time":

@@ -131,3 +131,32 @@ def test_an_interrupted_block_stops_the_helper_and_leaves_nothing_behind(tmp_pat
     assert done.returncode != 0 and done.stderr.rstrip().endswith("KeyboardInterrupt")
     time.sleep(1.0)  # longer than the helper takes to draw the four figures
     assert sorted(p.name for p in tmp_path.iterdir()) == ["arrays.npz"]
+
+
+def test_the_optimise_figures_data_draws_without_jax_the_figures_of_the_result(tmp_path):
+    # What the optimise command hands its helper: the figures' data, limit mesh included,
+    # unpickled and drawn in a process that never imports JAX, are the figures that
+    # plot_optimisation draws from the optimisation's result in process.
+    import pickle
+
+    from edla_jax.config import load_config
+    from edla_jax.jobs import run_optimise
+    from edla_jax.plots.optimise import plot_optimisation
+    from edla_jax.plots.optimise_data import figure_data
+
+    text = (ROOT / "tests" / "data" / "glide_max_range.toml").read_text()
+    config = tmp_path / "glide.toml"
+    config.write_text(text.replace("[constraints.final]", "[constraints]\nmax_load_factor_g = 2.5\n[constraints.final]"))
+    result = run_optimise(load_config(config), iterations=3)
+    data = figure_data(result)
+    assert data.limit_mesh is not None and data.limits == {"max_load_factor_g": 2.5}
+    (tmp_path / "data.pkl").write_bytes(pickle.dumps(data))
+    (tmp_path / "here").mkdir()
+    names = plot_optimisation(result, lambda n: tmp_path / "here" / n)
+    script = ("import pickle, sys; from pathlib import Path; from edla_jax.plots.optimise import plot_optimisation; "
+              "data = pickle.loads(Path(sys.argv[1]).read_bytes()); out = Path(sys.argv[2]); out.mkdir(); "
+              "plot_optimisation(data, lambda n: out / n); assert 'jax' not in sys.modules")
+    done = subprocess.run([sys.executable, "-c", script, str(tmp_path / "data.pkl"), str(tmp_path / "there")],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT, env=_environment())
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert len(names) == 8 and _pngs(tmp_path / "there") == _pngs(tmp_path / "here")

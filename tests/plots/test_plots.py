@@ -156,14 +156,14 @@ def test_the_limit_contours_mesh_is_the_models_at_each_point():
     from pathlib import Path
 
     from edla_jax.config import build_problem, load_config
-    from edla_jax.plots.optimise import _limit_mesh
+    from edla_jax.plots.optimise_data import limit_mesh
     from edla_jax.simulation import constant_controls, flight_condition
 
     problem = build_problem(load_config(Path(__file__).resolve().parents[2] / "configs" / "shuttle_crossrange_heat.toml"))
     controls = constant_controls(np.radians(40.0), 0.0)
     base = jnp.asarray(problem.initial_state)
     h, v = np.meshgrid([30e3, 55e3, 80e3], [2e3, 6.5e3], indexing="ij")
-    q, n, p = (np.asarray(a) for a in _limit_mesh(problem, controls, base, jnp.asarray(h), jnp.asarray(v)))
+    q, n, p = (np.asarray(a) for a in limit_mesh(problem, controls, base, jnp.asarray(h), jnp.asarray(v)))
     assert q.shape == n.shape == p.shape == (3, 2)
     for i, j in np.ndindex(3, 2):
         state = base.at[0].set(h[i, j]).at[3].set(v[i, j])
