@@ -72,11 +72,16 @@ def start() -> bool:
         _serve(theirs)
     theirs.close()
     _conn, _pid = ours, pid
+    import atexit
+
+    # Every block has waited for its figures by the time the command ends: the helper is
+    # stopped then, and reaped, rather than left to end on its own.
+    atexit.register(stop)
     return True
 
 
 def stop() -> None:
-    """End the helper now (an interrupted block) and reap it."""
+    """End the helper now (an interrupted block, the command's end) and reap it."""
     global _conn, _pid
     conn, pid, _conn, _pid = _conn, _pid, None, None
     if conn is not None:
