@@ -129,6 +129,15 @@ def test_the_glide_optimum_does_not_follow_a_rounding_level_change_of_the_inputs
     assert_rounding_robust(run, GLIDE_CHANGES, _glide_quantities, tol, reference=glide_result, check=check)
 
 
+def test_the_figures_data_of_a_result_holds_no_jax_array(glide_result):
+    # What a console run hands its figure helper, which never imports JAX: NumPy and
+    # Python values only (tests/plots/test_figure_helper.py draws it in such a process).
+    from edla_jax.plots.optimise_data import figure_data
+
+    leaves = jax.tree_util.tree_leaves(figure_data(glide_result))
+    assert leaves and not any(isinstance(leaf, jax.Array) for leaf in leaves)
+
+
 def test_the_optimise_summary_follows_the_conventions(glide_result):
     """The checks of tests/io/test_summary_conventions.py on the command's summary, on the
     glide run the tests above share."""

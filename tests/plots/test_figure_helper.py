@@ -133,6 +133,7 @@ def test_an_interrupted_block_stops_the_helper_and_leaves_nothing_behind(tmp_pat
     assert sorted(p.name for p in tmp_path.iterdir()) == ["arrays.npz"]
 
 
+@pytest.mark.slow  # an optimisation of its own (tests/optimise/test_optimise.py checks the data's leaves)
 def test_the_optimise_figures_data_draws_without_jax_the_figures_of_the_result(tmp_path):
     # What the optimise command hands its helper: the figures' data, limit mesh included,
     # unpickled and drawn in a process that never imports JAX, are the figures that
