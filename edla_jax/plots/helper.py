@@ -20,8 +20,9 @@ where the command reports it). A block left by an exception (an interrupt) stops
 helper first, so that nothing writes into a folder that is being removed.
 
 The helper runs where the command line asks for it (:func:`allow`: a console run that
-draws figures and starts no figure workers), on a machine of two cores or more, and not
-where ``EDLA_JAX_FIGURE_HELPER`` is ``0``. Library calls draw in process.
+draws figures and starts no figure workers), on Linux, for a process that may use two
+cores or more, and not where ``EDLA_JAX_FIGURE_HELPER`` is ``0``. Library calls draw in
+process.
 """
 
 from __future__ import annotations
@@ -49,19 +50,31 @@ def allow() -> None:
     _allowed = True
 
 
+def _cores() -> int:
+    """The cores this process may run on (its affinity, where the system tells it)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
 def _wanted() -> bool:
     text = os.environ.get(ENV_HELPER, "").strip().lower()
-    return text not in ("0", "off", "no", "false") and (os.cpu_count() or 1) >= 2
+    return text not in ("0", "off", "no", "false") and _cores() >= 2
 
 
 def start() -> bool:
     """Fork the helper, once per process; True where one runs. None is forked where
-    :func:`allow` was not called, on one core, where ``EDLA_JAX_FIGURE_HELPER`` says no,
-    or where a fork would not be safe: JAX imported, or a thread running besides this one."""
+    :func:`allow` was not called, where this process may use one core only, where
+    ``EDLA_JAX_FIGURE_HELPER`` says no, off Linux, or where a fork would not be safe: JAX
+    imported, or a thread running besides this one."""
     global _conn, _pid
     if _conn is not None:
         return True
-    if not (_allowed and _wanted() and hasattr(os, "fork")) or "jax" in sys.modules or threading.active_count() > 1:
+    # Linux alone: a fork without an exec is what its runtime supports for a process
+    # that then imports matplotlib; macOS's does not promise it.
+    if not (_allowed and _wanted() and sys.platform.startswith("linux")) or "jax" in sys.modules \
+            or threading.active_count() > 1:
         return False
     from multiprocessing.connection import Pipe
 

@@ -121,7 +121,9 @@ def test_no_helper_is_forked_where_jax_runs_or_it_is_not_asked_for(monkeypatch):
     monkeypatch.setenv(helper.ENV_HELPER, "0")
     assert helper._wanted() is False
     monkeypatch.setenv(helper.ENV_HELPER, "")
-    assert helper._wanted() is ((os.cpu_count() or 1) >= 2)
+    assert helper._wanted() is (len(os.sched_getaffinity(0)) >= 2)
+    monkeypatch.setattr(helper, "_cores", lambda: 1)
+    assert helper._wanted() is False  # one core to share with the command: no helper
 
 
 def test_an_interrupted_block_stops_the_helper_and_leaves_nothing_behind(tmp_path):
