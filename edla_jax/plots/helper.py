@@ -14,7 +14,8 @@ output folder is complete when its writer commits it. The command itself never i
 matplotlib.
 
 Anything that goes wrong on the helper's side draws the figure in the command's own
-process, as if there were no helper: an argument that does not pickle, a helper that
+process, as if there were no helper: an argument that does not pickle or holds an object
+of JAX's (which would import JAX in the helper), a helper that
 died or was never forked, a figure that raised (drawn again in process, it raises there,
 where the command reports it). A block left by an exception (an interrupt) stops the
 helper first, so that nothing writes into a folder that is being removed.
@@ -196,8 +197,8 @@ class FigureCalls:
         module = f"{__package__}.{_MODULES[function]}"
         if _conn is not None:
             try:
-                blob = pickle.dumps((module, function, args, kwargs), protocol=pickle.HIGHEST_PROTOCOL)
-            except Exception:  # an argument that does not pickle: drawn here
+                blob = _dumps_without_jax((module, function, args, kwargs))
+            except Exception:  # an argument that does not pickle, or holds JAX: drawn here
                 blob = None
             if blob is not None:
                 try:
@@ -230,6 +231,27 @@ class FigureCalls:
         if self._sent:
             self._sent = []
             stop()
+
+
+#: The packages whose objects a job must not hold: unpickled in the helper, they would
+#: import JAX there (seconds of start-up, and the threads a fork must not meet).
+_JAX_PACKAGES = ("jax", "jaxlib", "equinox")
+
+
+class _WithoutJax(pickle.Pickler):
+    def reducer_override(self, obj):
+        if type(obj).__module__.partition(".")[0] in _JAX_PACKAGES:
+            raise TypeError(f"a {type(obj).__module__}.{type(obj).__name__} is not for the figure helper")
+        return NotImplemented
+
+
+def _dumps_without_jax(job) -> bytes:
+    """``job`` pickled, refusing any object of JAX's (a JAX array among the arguments)."""
+    import io
+
+    buffer = io.BytesIO()
+    _WithoutJax(buffer, protocol=pickle.HIGHEST_PROTOCOL).dump(job)
+    return buffer.getvalue()
 
 
 def _call(module: str, function: str, args: tuple, kwargs: dict) -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import subprocess
 import sys
 import time
@@ -140,8 +141,6 @@ def test_the_optimise_figures_data_draws_without_jax_the_figures_of_the_result(t
     # What the optimise command hands its helper: the figures' data, limit mesh included,
     # unpickled and drawn in a process that never imports JAX, are the figures that
     # plot_optimisation draws from the optimisation's result in process.
-    import pickle
-
     from edla_jax.config import load_config
     from edla_jax.jobs import run_optimise
     from edla_jax.plots.optimise import plot_optimisation
@@ -163,3 +162,14 @@ def test_the_optimise_figures_data_draws_without_jax_the_figures_of_the_result(t
                           capture_output=True, text=True, timeout=300, cwd=ROOT, env=_environment())
     assert done.returncode == 0, done.stderr[-3000:]
     assert len(names) == 8 and _pngs(tmp_path / "there") == _pngs(tmp_path / "here")
+
+
+def test_a_job_holding_an_object_of_jax_s_is_refused_for_the_helper():
+    # Unpickled there, it would import JAX in the helper: such a figure is drawn in the
+    # command's process instead (FigureCalls.draw falls back on any pickling error).
+    import jax.numpy as jnp
+
+    arrays = synthetic_arrays()
+    assert pickle.loads(helper._dumps_without_jax(("m", "f", (arrays,), {})))[2][0].keys() == arrays.keys()
+    with pytest.raises(TypeError, match="jaxlib|jax"):
+        helper._dumps_without_jax(("m", "f", ({**arrays, "h_m": jnp.asarray(arrays["h_m"])},), {}))
