@@ -65,7 +65,7 @@ def _fork_figure_helper(args) -> None:
     """Fork the figure helper of a console run (:mod:`edla_jax.plots.helper`) once the
     config has been read, before JAX is imported: its import of matplotlib then overlaps
     the command's of JAX and its job. The commands whose figures' modules import no JAX
-    fork it: simulate, dispersion, the nominal optimisation."""
+    fork it: simulate, dispersion, the nominal optimisation, staging and ascent."""
     if not args.no_plots:
         from ..plots import helper
 
@@ -508,15 +508,16 @@ def command_staging(args) -> int:
 
     config = load_ascent_config(args.config)
     require_staging(config)
+    _fork_figure_helper(args)
     from ..jobs import run_staging
-    if not args.no_plots:  # matplotlib's import, only where figures are drawn
-        from ..plots import plot_staging
 
     result = run_staging(config)
-    with ResultWriter(args.out) as out, _figures_collected(out):
+    with ResultWriter(args.out) as out, _figures_collected(out) as figures:
+        if not args.no_plots:  # handed to the helper first: it draws while the summary is written
+            from ..plots.ascent_data import staging_curves  # the theory's curves, with JAX; no matplotlib
+
+            figures.draw("plot_staging", result.summary, figures.paths, curves=staging_curves(result.summary))
         out.write_json("summary.json", result.summary)
-        if not args.no_plots:
-            plot_staging(result.summary, out.path)
     s = result.summary
     d, ref = s["design"], s["lagrange"]
     line = ", ".join(f"{m:.4f}" for m in d["mass_ratios"])
@@ -537,22 +538,22 @@ def command_ascent(args) -> int:
     from ..config import build_ascent_problem, load_ascent_config
 
     config = load_ascent_config(args.config)
+    _fork_figure_helper(args)
     build_ascent_problem(config)  # every check of the config before any work or file
     from ..jobs import run_ascent
     from ..jobs.ascent import ascent_table
-    if not args.no_plots:  # matplotlib's import, only where figures are drawn
-        from ..plots import plot_ascent
 
     result = run_ascent(config)
-    with ResultWriter(args.out) as out, _figures_collected(out):
+    with ResultWriter(args.out) as out, _figures_collected(out) as figures:
+        if not args.no_plots:  # handed to the helper first: it draws while the files are written
+            figures.draw("plot_ascent", result.arrays, result.summary, figures.paths,
+                         planet_radius_m=float(result.problem.planet.radius_m))
         out.write_npz("trajectory.npz", result.arrays)
         s = result.summary
         metadata = {"title": "edla-jax ascent trajectory", "Conventions": "CF-1.8", "config": str(args.config),
                     "status": str(s.get("status")), "t_final_s": str(s.get("t_final_s"))}
         out.write_table("trajectory", ascent_table(result.arrays), _formats(args), metadata, dim="point")
         out.write_json("summary.json", result.summary)
-        if not args.no_plots:
-            plot_ascent(result.arrays, result.summary, out.path)
     s, b = result.summary, result.summary["delta_v_budget"]
     print(
         f"{args.config}: {s['status']} at t = {s['t_final_s']:.1f} s, h = {s['final_altitude_m'] / 1e3:.1f} km, "

@@ -16,8 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..models import planet_preset
-from ..theory import bounded_lagrange_staging, lagrange_staging
+from .ascent_data import radius_m, staging_curves
 from .style import LABELS, LIMIT_STYLE, PathFn, limit_label, new_figure, save_figure
 
 __all__ = ["plot_ascent", "plot_staging", "staging_figures"]
@@ -28,8 +27,11 @@ def _stage_changes(t: np.ndarray, stage: np.ndarray) -> list[float]:
     return [float(t[i + 1]) for i in idx]
 
 
-def plot_ascent(arrays: Mapping[str, Any], summary: Mapping[str, Any], path: PathFn) -> list[str]:
-    """Write the ascent figures; ``path(name)`` gives where each PNG goes. Returns the names."""
+def plot_ascent(arrays: Mapping[str, Any], summary: Mapping[str, Any], path: PathFn,
+                planet_radius_m: float | None = None) -> list[str]:
+    """Write the ascent figures; ``path(name)`` gives where each PNG goes. Returns the names.
+    ``planet_radius_m``: the radius of the downrange distance (default: the config's, or
+    its planet preset's, :func:`~edla_jax.plots.ascent_data.radius_m`)."""
     a = {k: np.asarray(v, float) for k, v in arrays.items()}
     t = a["t_s"]
     changes = _stage_changes(t, a["stage"])
@@ -66,7 +68,7 @@ def plot_ascent(arrays: Mapping[str, Any], summary: Mapping[str, Any], path: Pat
     dlat, dlon = a["lat_rad"] - lat0, a["lon_rad"] - lon0
     hav = np.sin(dlat / 2) ** 2 + np.cos(lat0) * np.cos(a["lat_rad"]) * np.sin(dlon / 2) ** 2
     angle = 2 * np.arcsin(np.sqrt(np.clip(hav, 0.0, 1.0)))
-    r0 = radius if radius else _radius_from(summary)
+    r0 = radius or planet_radius_m or radius_m(summary)
     ax.plot(angle * r0 / 1e3, a["h_m"] / 1e3)
     ax.set_xlabel(LABELS["downrange"])
     ax.set_ylabel(LABELS["altitude"])
@@ -109,18 +111,16 @@ def plot_ascent(arrays: Mapping[str, Any], summary: Mapping[str, Any], path: Pat
     return names
 
 
-def _radius_from(summary: Mapping[str, Any]) -> float:
-    return float(planet_preset(summary["config"]["planet"]["preset"]).radius_m)
-
-
 def _drawable(entry: Mapping[str, Any], key: str) -> bool:
     # A stage of negative mass cannot be drawn as a mass: such a solution is named in
     # the figure's note instead of as a bar below zero.
     return key in entry and bool(np.all(np.asarray(entry[key], float) >= 0.0))
 
 
-def staging_figures(summary: Mapping[str, Any]) -> dict[str, Any]:
-    """The staging figures as :class:`matplotlib.figure.Figure` objects, by file name.
+def staging_figures(summary: Mapping[str, Any], curves: Mapping[str, np.ndarray] | None = None) -> dict[str, Any]:
+    """The staging figures as :class:`matplotlib.figure.Figure` objects, by file name
+    (``curves``: :func:`~edla_jax.plots.ascent_data.staging_curves` of ``summary``, computed
+    here where not given).
 
     ``staging_stage_masses.png``: the gross mass of each stage (t; w_i without a payload
     mass) of the chosen design and of every other method whose stages all have
@@ -181,20 +181,11 @@ def staging_figures(summary: Mapping[str, Any]) -> dict[str, Any]:
     ax.grid(True, axis="y", alpha=0.3)
     figures["staging_stage_masses.png"] = fig
 
-    isp, beta = summary["isp_s"], summary["structural_ratio"]
-    dv_max = summary["max_delta_v_mps"]
+    isp = summary["isp_s"]
     dv_req = summary["required_delta_v_mps"]
-    # Up to twice the required delta-v: beyond it w_tot,1 grows by orders of magnitude and
-    # would flatten the region of the design.
-    lo = min(0.2 * dv_max, 0.5 * dv_req)
-    dvs = np.linspace(lo, max(min(0.97 * dv_max, 2.0 * dv_req), 1.5 * lo), 60)
-    totals, feasible = [], []
-    for dv in dvs:
-        sol = lagrange_staging(float(dv), isp, beta)
-        totals.append(float(sol.total_to_payload))
-        feasible.append(bool(sol.feasible))
-    totals, feasible = np.asarray(totals), np.asarray(feasible)
-    bounded = np.asarray([float(bounded_lagrange_staging(float(dv), isp, beta).total_to_payload) for dv in dvs])
+    curves = staging_curves(summary) if curves is None else curves
+    dvs, totals = curves["delta_v_mps"], curves["lagrange_total_to_payload"]
+    feasible, bounded = curves["lagrange_feasible"], curves["bounded_total_to_payload"]
     fig = new_figure(8.0, 4.5)
     ax = fig.subplots()
     ax.semilogy(dvs / 1e3, bounded, color="tab:green", linewidth=3.0, alpha=0.5,
@@ -222,9 +213,9 @@ def staging_figures(summary: Mapping[str, Any]) -> dict[str, Any]:
     return figures
 
 
-def plot_staging(summary: Mapping[str, Any], path: PathFn) -> list[str]:
+def plot_staging(summary: Mapping[str, Any], path: PathFn, curves: Mapping[str, np.ndarray] | None = None) -> list[str]:
     """Write the staging figures (:func:`staging_figures`); returns their names."""
-    figures = staging_figures(summary)
+    figures = staging_figures(summary, curves)
     for name, fig in figures.items():
         save_figure(fig, path(name))
     return list(figures)

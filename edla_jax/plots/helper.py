@@ -2,10 +2,12 @@
 
 A figure costs a command the import of matplotlib and then the building and drawing of
 its artists, all of it Python on one core, after the job that it shows. A console run of
-``simulate``, ``dispersion`` or the nominal ``optimise`` (whose figures' modules import no
-JAX: the optimisation's limit mesh is computed before, by
-:func:`~edla_jax.plots.optimise_data.figure_data`) forks one *helper* process once its
-config has been read, before anything numeric is imported (no thread runs yet, so the
+``simulate``, ``dispersion``, the nominal ``optimise``, ``staging`` or ``ascent`` (whose
+figures' modules import no JAX: what they need of JAX's, the optimisation's limit mesh and
+the staging theory's curves, is computed before, by
+:func:`~edla_jax.plots.optimise_data.figure_data` and
+:mod:`edla_jax.plots.ascent_data`) forks one *helper* process once its config has been
+read, before anything numeric is imported (no thread runs yet, so the
 fork is safe): the helper imports matplotlib on the other core while the command imports
 JAX and runs its job. The command then hands it the figure functions by name, with their
 NumPy arguments (:meth:`FigureCalls.draw`), and writes its other files while the helper

@@ -67,3 +67,22 @@ def test_without_a_payload_mass_the_bars_are_weight_ratios(tmp_path):
     assert min(bar.get_height() for bar in _bars(ax)) > 0
     assert plot_staging(summary, lambda name: tmp_path / name) == list(figs)
     assert all((tmp_path / name).stat().st_size > 1000 for name in figs)
+
+
+def test_the_staging_figures_data_is_for_the_helper_and_draws_the_same_figures(figures, tmp_path):
+    # What the staging command hands its figure helper: the summary and the theory's
+    # curves, computed beforehand, with no object of JAX's (the helper imports none); the
+    # figures drawn from them are those drawn from the summary alone.
+    from edla_jax.plots import helper
+    from edla_jax.plots.ascent_data import staging_curves
+
+    summary, _ = figures
+    curves = staging_curves(summary)
+    helper._dumps_without_jax(("edla_jax.plots.ascent", "plot_staging", (summary,), {"curves": curves}))
+    for name, given in (("alone", None), ("given", curves)):
+        (tmp_path / name).mkdir()
+        plot_staging(summary, lambda n, d=tmp_path / name: d / n, curves=given)
+    assert sorted(p.name for p in (tmp_path / "alone").iterdir()) == ["staging_stage_masses.png",
+                                                                       "staging_total_vs_delta_v.png"]
+    for png in (tmp_path / "alone").iterdir():
+        assert png.read_bytes() == (tmp_path / "given" / png.name).read_bytes()
