@@ -16,8 +16,9 @@ output folder is complete when its writer commits it. The command itself never i
 matplotlib.
 
 Anything that goes wrong on the helper's side draws the figure in the command's own
-process, as if there were no helper: an argument that does not pickle or holds an object
-of JAX's (which would import JAX in the helper), a helper that
+process, as if there were no helper: an argument that does not pickle or holds anything
+but Python's, NumPy's and the figure modules' own objects (which could import JAX in the
+helper), a helper that
 died or was never forked, a figure that raised (drawn again in process, it raises there,
 where the command reports it). A block left by an exception (an interrupt) stops the
 helper first, so that nothing writes into a folder that is being removed.
@@ -235,24 +236,27 @@ class FigureCalls:
             stop()
 
 
-#: The packages whose objects a job must not hold: unpickled in the helper, they would
-#: import JAX there (seconds of start-up, and the threads a fork must not meet).
-_JAX_PACKAGES = ("jax", "jaxlib", "equinox")
+#: The modules whose objects a job may hold: unpickled in the helper, an object of any
+#: other module imports that module there, and one of JAX's (or of a module that imports
+#: JAX) would cost it seconds of start-up and start the threads a fork must not meet.
+_PLAIN_MODULES = ("builtins", "collections", "datetime", "numpy", "pathlib", "types")
 
 
-class _WithoutJax(pickle.Pickler):
+class _PlainOnly(pickle.Pickler):
     def reducer_override(self, obj):
-        if type(obj).__module__.partition(".")[0] in _JAX_PACKAGES:
-            raise TypeError(f"a {type(obj).__module__}.{type(obj).__name__} is not for the figure helper")
+        module = type(obj).__module__
+        if module.partition(".")[0] not in _PLAIN_MODULES and not module.startswith(f"{__package__}."):
+            raise TypeError(f"a {module}.{type(obj).__name__} is not for the figure helper")
         return NotImplemented
 
 
 def _dumps_without_jax(job) -> bytes:
-    """``job`` pickled, refusing any object of JAX's (a JAX array among the arguments)."""
+    """``job`` pickled, refusing any object but Python's, NumPy's and the figure modules'
+    own (a JAX array, an Equinox module, a job's result among the arguments)."""
     import io
 
     buffer = io.BytesIO()
-    _WithoutJax(buffer, protocol=pickle.HIGHEST_PROTOCOL).dump(job)
+    _PlainOnly(buffer, protocol=pickle.HIGHEST_PROTOCOL).dump(job)
     return buffer.getvalue()
 
 

@@ -164,12 +164,20 @@ def test_the_optimise_figures_data_draws_without_jax_the_figures_of_the_result(t
     assert len(names) == 8 and _pngs(tmp_path / "there") == _pngs(tmp_path / "here")
 
 
-def test_a_job_holding_an_object_of_jax_s_is_refused_for_the_helper():
-    # Unpickled there, it would import JAX in the helper: such a figure is drawn in the
-    # command's process instead (FigureCalls.draw falls back on any pickling error).
+def test_a_job_holding_anything_but_plain_objects_is_refused_for_the_helper():
+    # Unpickled there, an object of another module imports that module in the helper (JAX,
+    # for a JAX array or a job's result): such a figure is drawn in the command's process
+    # instead (FigureCalls.draw falls back on any pickling error).
     import jax.numpy as jnp
 
+    from edla_jax.config import load_config
+    from edla_jax.plots.optimise_data import OptimisationFigureData
+
     arrays = synthetic_arrays()
-    assert pickle.loads(helper._dumps_without_jax(("m", "f", (arrays,), {})))[2][0].keys() == arrays.keys()
-    with pytest.raises(TypeError, match="jaxlib|jax"):
+    plain = {"arrays": arrays, "where": Path("x.png"), "n": np.float64(2.0), "names": ("a", "b")}
+    assert pickle.loads(helper._dumps_without_jax(("m", "f", (plain,), {})))[2][0].keys() == plain.keys()
+    helper._dumps_without_jax(OptimisationFigureData(arrays, {}, {}, [], [], {}, None))  # the figures' own
+    with pytest.raises(TypeError, match="jaxlib"):
         helper._dumps_without_jax(("m", "f", ({**arrays, "h_m": jnp.asarray(arrays["h_m"])},), {}))
+    with pytest.raises(TypeError, match="edla_jax.config"):
+        helper._dumps_without_jax(("m", "f", (load_config(ROOT / "configs" / "apollo10.toml"),), {}))
