@@ -61,15 +61,15 @@ def _figures_collected(writer):
     return figures_drawn(writer)
 
 
-def _fork_figure_helper(args) -> None:
-    """Fork the figure helper of a console run (:mod:`edla_jax.plots.helper`) once the
-    config has been read, before JAX is imported: its import of matplotlib then overlaps
-    the command's of JAX and its job. The commands whose figures' modules import no JAX
-    fork it: simulate, dispersion, the nominal optimisation, staging and ascent."""
-    if not args.no_plots:
-        from ..plots import helper
+def _fork_figure_helper() -> None:
+    """Fork the figure helper of a console run that draws figures (the command line
+    allows it, :mod:`edla_jax.plots.helper`) once the config has been read, before JAX is
+    imported: its import of matplotlib then overlaps the command's of JAX and its job. The
+    commands whose figures' modules import no JAX fork it: simulate, dispersion, the
+    nominal optimisation, staging and ascent."""
+    from ..plots import helper
 
-        helper.start()
+    helper.start()
 
 
 def _write_trajectory(out: ResultWriter, arrays, summary, config_path, target=None, formats=()) -> None:
@@ -189,7 +189,7 @@ def command_simulate(args) -> int:
     from ..config import build_phased_problem, parse_guidance
 
     config = load_config(args.config)
-    _fork_figure_helper(args)
+    _fork_figure_helper()
     guidance = parse_guidance(config) if config.guidance is not None else None  # bad input ends here
     if config.phases or config.parachutes:
         build_phased_problem(config)
@@ -247,7 +247,7 @@ def command_optimise(args) -> int:
         return _optimise_batch(args, config)
     if config.robust is not None:
         return _optimise_robust(args, config)
-    _fork_figure_helper(args)
+    _fork_figure_helper()
     read_optimise_tables(config)  # bad tables: ConfigError before anything runs or is written
     from ..jobs import CHECKPOINT, run_optimise
 
@@ -347,8 +347,7 @@ def command_dispersion(args) -> int:
     from ..config import parse_dispersion, parse_guidance
 
     config = load_config(args.config)
-    if args.out is not None:  # a process other than 0 of a multi-process run draws nothing
-        _fork_figure_helper(args)
+    _fork_figure_helper()
     parsed = parse_dispersion(config)  # bad input ends here, before anything is written
     target = None
     if config.guidance is not None:
@@ -508,7 +507,7 @@ def command_staging(args) -> int:
 
     config = load_ascent_config(args.config)
     require_staging(config)
-    _fork_figure_helper(args)
+    _fork_figure_helper()
     from ..jobs import run_staging
 
     result = run_staging(config)
@@ -538,7 +537,7 @@ def command_ascent(args) -> int:
     from ..config import build_ascent_problem, load_ascent_config
 
     config = load_ascent_config(args.config)
-    _fork_figure_helper(args)
+    _fork_figure_helper()
     build_ascent_problem(config)  # every check of the config before any work or file
     from ..jobs import run_ascent
     from ..jobs.ascent import ascent_table

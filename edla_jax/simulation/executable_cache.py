@@ -195,9 +195,9 @@ def compile_cached(fn: Callable, args: tuple, out_treedef=None, *, name: str, ex
     compilation begins: where a caller starts other work that would otherwise take turns
     with the trace at Python's lock. ``after_load()`` is called when the program is read
     from its file instead (not when this process holds it already): where a caller starts
-    work that runs beside this program's calls. ``compiler_options``: XLA's options for this program's
-    compilation (``Lowered.compile``; e.g. :func:`fusion_emitters`), on top of
-    ``XLA_FLAGS``, and part of the key; the plain ``jax.jit(fn)`` takes ``XLA_FLAGS``
+    work that runs beside this program's calls. ``compiler_options``: XLA's options for
+    this program's compilation (``Lowered.compile``; e.g. :func:`fusion_emitters`), on top
+    of ``XLA_FLAGS``, and part of the key; the plain ``jax.jit(fn)`` takes ``XLA_FLAGS``
     alone (library use has no flavour for them to undo).
     """
     folder = cache_directory()
