@@ -21,10 +21,11 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import sys
+import threading
 from collections.abc import Callable, Mapping
 from types import ModuleType
 
-__all__ = ["lazy_attributes", "lazy_import"]
+__all__ = ["import_in_background", "lazy_attributes", "lazy_import"]
 
 
 def lazy_import(name: str) -> ModuleType:
@@ -44,6 +45,26 @@ def lazy_import(name: str) -> ModuleType:
     sys.modules[name] = module
     loader.exec_module(module)
     return module
+
+
+def import_in_background(*names: str) -> threading.Thread:
+    """Import the modules ``names`` on a daemon thread (started, and returned) while the
+    caller goes on: for a module needed later whose import costs a fraction of a second,
+    where the caller will spend that time waiting outside Python's lock (for compiled
+    programs to run). A later ``import`` of one of them waits for this one to finish
+    (Python's per-module import lock) and gets the same module; a module that fails to
+    import here is left for that later import to raise."""
+
+    def load() -> None:
+        for name in names:
+            try:
+                importlib.import_module(name)
+            except Exception:  # the caller's own import raises it where it is seen
+                pass
+
+    thread = threading.Thread(target=load, name="edla-import", daemon=True)
+    thread.start()
+    return thread
 
 
 def lazy_attributes(package: str, modules: Mapping[str, str], submodules: tuple[str, ...] = ()

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from edla_jax.lazy_imports import lazy_import
+from edla_jax.lazy_imports import import_in_background, lazy_import
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -43,3 +43,30 @@ def test_a_module_imported_already_is_returned_as_it_is():
 def test_a_missing_module_fails_at_once():
     with pytest.raises(ModuleNotFoundError, match="no_such_module_here"):
         lazy_import("no_such_module_here")
+
+
+def test_a_module_imported_in_the_background_is_the_one_a_later_import_gets(tmp_path):
+    # A module that takes a while to import, and says on which thread it ran: an import
+    # made while the background one runs waits for it (Python's module lock) and gets its
+    # module; a missing module is left for a later import to raise.
+    (tmp_path / "slow_to_import.py").write_text(
+        "import threading, time\ntime.sleep(0.3)\nTHREAD = threading.current_thread().name\n")
+    script = (
+        "import sys, time\n"
+        "from edla_jax.lazy_imports import import_in_background\n"
+        "thread = import_in_background('slow_to_import', 'no_such_module_here')\n"
+        "while 'slow_to_import' not in sys.modules:\n"
+        "    time.sleep(0.001)\n"
+        "import slow_to_import\n"
+        "print(slow_to_import.THREAD, sys.modules['slow_to_import'] is slow_to_import)\n"
+        "thread.join()\n"
+        "try:\n"
+        "    import no_such_module_here\n"
+        "except ModuleNotFoundError:\n"
+        "    print('missing')\n"
+    )
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), str(ROOT)]))
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, env=env)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["edla-import", "True", "missing"]
+    assert import_in_background().name == "edla-import"

@@ -180,7 +180,9 @@ def footprint_kml(landing_lon_deg: np.ndarray, landing_lat_deg: np.ndarray,
     Points, the ellipse as a Polygon, its centre and a target as Placemarks."""
     lon = wrap_deg(np.asarray(landing_lon_deg, dtype=float), -180.0)
     lat = np.asarray(landing_lat_deg, dtype=float)
-    landings = "".join(f"<Point><coordinates>{x:.7f},{y:.7f}</coordinates></Point>" for x, y in zip(lon, lat))
+    # One formatting call for every landing: a dispersion has 10^5 of them.
+    landings = ("<Point><coordinates>%.7f,%.7f</coordinates></Point>" * lon.size) % tuple(
+        np.column_stack([lon, lat]).ravel().tolist())
     parts = [f"<Placemark><name>landings</name><MultiGeometry>{landings}</MultiGeometry></Placemark>"]
     marks = []
     if outline_lonlat_deg is not None and centre_lonlat_deg is not None:

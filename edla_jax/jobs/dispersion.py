@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,6 +53,7 @@ from ..dispersion import (
 )
 from ..dispersion.distributed import from_first, is_main_process, share_batches, wait_for_all
 from ..io import statistics_in_degrees, wrap_deg
+from ..lazy_imports import import_in_background
 from ..dynamics import LAT, LON, PSI
 from ..simulation import STATUS_NAMES, TrajectoryStatus
 from .common import fingerprint, load_dispersion_batches, progress_bar, save_dispersion_batch
@@ -261,7 +263,8 @@ def run_dispersion(
             calls this alike; process 0 alone reads and writes the checkpoints, hands the
             batches it resumes to the others, and shows the progress bar.
         devices: the devices to shard over (default: all of ``jax.devices()``).
-        on_batch: ``f(done, total)`` after each batch (after its checkpoint is written).
+        on_batch: ``f(done, total)`` after each batch (its checkpoint is written on a
+            thread of its own, and on disk when the run returns or raises).
         parsed: ``parse_dispersion(config)`` if the caller has it already (building the
             model runs its conversions eagerly: not worth doing twice).
         history_samples: guided: samples flown again with their bank histories
@@ -329,14 +332,34 @@ def run_dispersion(
     progress = progress and main
     bar = progress_bar(spec.samples, "dispersion", unit="samples", initial=min(resumed, spec.samples)) if progress else None
 
+    # The checkpoints are written on a thread of their own (in order), while the devices
+    # fly the next batch: serialising, writing and syncing a batch's file is host work
+    # the run need not wait for. Every batch handed over is on disk before the run
+    # returns or raises. A failed write fails the run (at the next batch, or at the end)
+    # and no later batch is written, so the files on disk are the batches before it.
+    writes = ThreadPoolExecutor(1, thread_name_prefix="edla-checkpoint") if folder is not None else None
+    write_errors: list[BaseException] = []
+
+    def write(batch: Batch) -> None:
+        if not write_errors:
+            try:
+                save_dispersion_batch(folder, batch, run_fp)
+            except BaseException as err:
+                write_errors.append(err)
+
     def after_batch(batch: Batch, total: int) -> None:
-        if folder is not None:
-            save_dispersion_batch(folder, batch, run_fp)
+        if writes is not None:
+            if write_errors:
+                raise write_errors[0]
+            writes.submit(write, batch)
         if bar is not None:
             bar.update(batch.stop - batch.start)
         if on_batch is not None:
             on_batch(batch.stop, total)
 
+    # The statistics import scipy.special, which takes a fraction of a second: imported
+    # while the batches fly, when this thread is mostly waiting for the devices.
+    import_in_background("scipy.special")
     try:
         mc = monte_carlo(
             problem, model, spec.samples, batch_size=spec.batch_size, integrator=integrator, rk4_dt_s=rk4_dt_s,
@@ -345,8 +368,12 @@ def run_dispersion(
             on_batch=after_batch, guidance=guided, shared=shared,
         )
     finally:
+        if writes is not None:
+            writes.shutdown(wait=True)
         if bar is not None:
             bar.close()
+    if write_errors:
+        raise write_errors[0]
     arrays, summary = samples_and_summary(config, spec, mc, spec.samples)
     summary["integrator"] = integrator
     summary["rk4_dt_s"] = rk4_dt_s if integrator == "rk4" else None

@@ -294,6 +294,27 @@ def test_interrupted_then_resumed_run_is_identical(rk4_runs, tmp_path):
         run_dispersion(other, samples=4000, batch_size=BATCH, checkpoint_dir=checkpoints, resume=True)
 
 
+def test_a_checkpoint_that_cannot_be_written_fails_the_run_and_the_others_are_written(rk4_runs, tmp_path, monkeypatch):
+    # The checkpoints are written on a thread of their own: a failed write still fails the
+    # run, no later batch is written (so a resume takes the batches before it), and the
+    # batch before it is on disk when the run raises.
+    import edla_jax.jobs.dispersion as job
+
+    cfg, _ = rk4_runs
+    save = job.save_dispersion_batch
+
+    def failing_second(folder, batch, fingerprint):
+        if batch.start == BATCH:
+            raise OSError(28, "No space left on device")
+        save(folder, batch, fingerprint)
+
+    monkeypatch.setattr(job, "save_dispersion_batch", failing_second)
+    checkpoints = tmp_path / "checkpoints"
+    with pytest.raises(OSError, match="No space left"):
+        run_dispersion(cfg, samples=3000, batch_size=BATCH, checkpoint_dir=checkpoints)
+    assert [f.name for f in checkpoints.glob("samples_*.ckpt")] == ["samples_0000000000_0000001000.ckpt"]
+
+
 def test_four_forced_host_devices_give_identical_outcomes(rk4_runs, tmp_path):
     """The 7000 samples as one batch over four devices against seven batches of 1000 on
     one: neither the batch size nor the device count changes any outcome."""
