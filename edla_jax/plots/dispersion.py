@@ -28,6 +28,7 @@ from .style import (
     PathFn,
     limit_label,
     new_figure,
+    of_part,
     save_figure,
 )
 
@@ -393,11 +394,12 @@ def plot_inputs(samples: Mapping[str, Any], summary: Mapping[str, Any], path) ->
 
 def plot_dispersion(samples: Mapping[str, Any], summary: Mapping[str, Any], out_path_fn: PathFn, *,
                     target: tuple[float, float] | None = None, nominal: tuple[float, float] | None = None,
-                    ellipse_outline_deg: np.ndarray | None = None) -> list[str]:
+                    ellipse_outline_deg: np.ndarray | None = None, part: tuple[int, int] | None = None) -> list[str]:
     """Every dispersion figure; ``out_path_fn(name)`` gives where to write each
     (e.g. :meth:`edla_jax.io.ResultWriter.path`). ``target`` and ``nominal``
     (``(latitude_deg, longitude_deg)``) and the footprint ellipse's outline go to
-    :func:`footprint_figure`. Returns the names written."""
+    :func:`footprint_figure`. ``part``: ``(k, n)``, only the figures of that part
+    (:func:`~edla_jax.plots.style.of_part`). Returns the names written."""
     footprint = dict(target=target, nominal=nominal, ellipse_outline_deg=ellipse_outline_deg)
     figures = (
         ("footprint.png", lambda p: plot_footprint(samples, summary, p, **footprint)),
@@ -406,6 +408,7 @@ def plot_dispersion(samples: Mapping[str, Any], summary: Mapping[str, Any], out_
         ("convergence.png", lambda p: plot_convergence(samples, p)),
         ("inputs.png", lambda p: plot_inputs(samples, summary, p)),
     )
+    figures = of_part(figures, part)
     for name, fn in figures:
         fn(out_path_fn(name))
     return [name for name, _ in figures]

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from .dispersion import scatter_landing_points
-from .style import LABELS, MARKERS, PathFn, label, new_figure, save_figure
+from .style import LABELS, MARKERS, PathFn, label, new_figure, of_part, save_figure
 
 __all__ = [
     "MISS_CIRCLES",
@@ -142,15 +142,18 @@ def plot_miss_histogram(samples: Mapping[str, Any], summary: Mapping[str, Any], 
 
 
 def plot_guided_dispersion(samples: Mapping[str, Any], summary: Mapping[str, Any],
-                           histories: Mapping[str, Any] | None, out_path_fn: PathFn) -> list[str]:
+                           histories: Mapping[str, Any] | None, out_path_fn: PathFn,
+                           part: tuple[int, int] | None = None) -> list[str]:
     """The guided dispersion's figures (``guided_footprint.png``, ``miss_histogram.png``
-    and, with histories, ``bank_histories.png``); returns the names written."""
+    and, with histories, ``bank_histories.png``); returns the names written. ``part``:
+    ``(k, n)``, only the figures of that part (:func:`~edla_jax.plots.style.of_part`)."""
     figures = [
         ("guided_footprint.png", lambda p: plot_guided_footprint(samples, summary, p)),
         ("miss_histogram.png", lambda p: plot_miss_histogram(samples, summary, p)),
     ]
     if histories:
         figures.append(("bank_histories.png", lambda p: plot_bank_histories(histories, p)))
+    figures = of_part(figures, part)
     for name, fn in figures:
         fn(out_path_fn(name))
     return [name for name, _ in figures]

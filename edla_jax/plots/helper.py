@@ -15,6 +15,14 @@ draws; the block of :func:`figures_drawn` ends once every figure is on disk, so 
 output folder is complete when its writer commits it. The command itself never imports
 matplotlib.
 
+The command waits while its figures are drawn, so the helper draws on every core it may
+use: it forks a drawing process per job (matplotlib imported and the job's arrays
+unpickled once, in the helper, and shared), as many at once as there are cores (four at
+most), and splits the calls that draw several figures (``plot_trajectory``,
+``plot_optimisation``, ``plot_dispersion``, ``plot_guided_dispersion``) into that many
+parts (their ``part=(k, n)``), each drawn by a process of its own. The helper and its
+drawing processes form a process group of their own, stopped as one.
+
 Anything that goes wrong on the helper's side draws the figure in the command's own
 process, as if there were no helper: an argument that does not pickle or holds anything
 but Python's, NumPy's and the figure modules' own objects (which could import JAX in the
@@ -88,6 +96,8 @@ def start() -> bool:
         ours.close()
         _serve(theirs)
     theirs.close()
+    with contextlib.suppress(OSError):  # its own group (the helper sets it too: whichever runs first)
+        os.setpgid(pid, pid)
     _conn, _pid = ours, pid
     import atexit
 
@@ -106,20 +116,46 @@ def stop() -> None:
     if pid is not None:
         import signal
 
-        with contextlib.suppress(OSError):
-            os.kill(pid, signal.SIGKILL)
+        try:  # the helper's group: the helper and its drawing processes
+            os.killpg(pid, signal.SIGKILL)
+        except OSError:  # not a group leader yet
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
         with contextlib.suppress(OSError):
             os.waitpid(pid, 0)
 
 
+#: The figure functions whose figures the helper splits between its drawing processes
+#: (each takes ``part=(k, n)``: :func:`edla_jax.plots.style.of_part`).
+_PARTED = frozenset({"plot_dispersion", "plot_guided_dispersion", "plot_optimisation", "plot_trajectory"})
+
+
+def _width() -> int:
+    """The helper's drawing processes at once: the command waits while they draw, so
+    every core of this process's affinity is theirs (four at most: a command has a
+    handful of figures)."""
+    return max(1, min(_cores(), 4))
+
+
 def _serve(conn) -> None:
-    """The helper's life: matplotlib's import, then one job after another until the
-    command closes its end of the pipe (it ended, or died)."""
+    """The helper's life: matplotlib's import, then the command's jobs until it closes
+    its end of the pipe (it ended, or died).
+
+    Each job is unpickled here once and drawn by processes forked from this one (so
+    neither matplotlib nor the job's arrays are loaded again), up to :func:`_width` at a
+    time: a function of :data:`_PARTED` as that many parts, each in a process of its own,
+    any other whole. Replies go back in the order the jobs came, one per job."""
     try:
         import signal
 
-        # Ctrl-C reaches the whole process group: the command answers it (and stops this).
+        # Ctrl-C reaches the command's process group: the command answers it (and stops
+        # this one, whose own group holds its drawing processes too).
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        with contextlib.suppress(OSError):
+            os.setpgid(0, 0)
+        # Out of the terminal's foreground group, a write to it (a warning) would stop the
+        # process where the terminal says so (``stty tostop``); ignored, it is written.
+        signal.signal(signal.SIGTTOU, signal.SIG_IGN)
         # The command's files stay the command's: an inherited descriptor (its output
         # folder's lock) would outlive it here.
         fd = conn.fileno()
@@ -127,29 +163,98 @@ def _serve(conn) -> None:
         os.closerange(fd + 1, 1 << 16)
         from . import style  # noqa: F401  (matplotlib, its Agg canvas, the project's style)
 
-        while True:
-            try:
-                job = conn.recv_bytes()
-            except (EOFError, OSError):
-                break
-            conn.send(_run_job(job))
+        _dispatch(conn, _width())
     finally:
         os._exit(0)
+
+
+def _dispatch(conn, width: int) -> None:
+    """:func:`_serve`'s loop: ``conn`` the command's end, ``width`` processes at most."""
+    import importlib
+    import traceback
+    from collections import deque
+    from multiprocessing.connection import wait
+
+    waiting: deque = deque()  # (job number, part, parts, call) not started yet
+    running: dict = {}  # a drawing process's reply end -> (job number, part, its pid)
+    replies: dict[int, list] = {}  # job number -> the replies of its parts, by part
+    received = sent = 0
+    while True:
+        while waiting and len(running) < width:
+            number, k, n, call = waiting.popleft()
+            reader, writer = _pipe()
+            try:
+                pid = os.fork()
+            except OSError:  # no process to spare: drawn here
+                writer.send(_run_part(call, k, n))
+                pid = None
+            if pid == 0:  # a drawing process: one part, then gone
+                try:
+                    conn.close()
+                    reader.close()
+                    writer.send(_run_part(call, k, n))
+                finally:
+                    os._exit(0)
+            writer.close()
+            running[reader] = (number, k, pid)
+        ready = wait([conn, *running])
+        for end in ready:
+            if end is conn:
+                try:
+                    blob = conn.recv_bytes()
+                except (EOFError, OSError):  # the command has ended: so does this
+                    for _, _, pid in running.values():
+                        if pid is not None:
+                            with contextlib.suppress(OSError):
+                                os.kill(pid, 9)
+                    return
+                number, received = received, received + 1
+                try:
+                    module, function, args, kwargs = pickle.loads(blob)
+                    call = (getattr(importlib.import_module(module), function), args, kwargs)
+                    n = width if function in _PARTED else 1
+                except BaseException:  # drawn again in the command's process, where it is reported
+                    replies[number] = [("failed", traceback.format_exc())]
+                    continue
+                replies[number] = [None] * n
+                waiting.extend((number, k, n, call) for k in range(n))
+            else:
+                number, k, pid = running.pop(end)
+                try:
+                    reply = end.recv()
+                except (EOFError, OSError):
+                    reply = ("failed", "the figure's drawing process died")
+                end.close()
+                if pid is not None:
+                    with contextlib.suppress(OSError):
+                        os.waitpid(pid, 0)
+                replies[number][k] = reply
+        while sent in replies and all(r is not None for r in replies[sent]):
+            parts = replies.pop(sent)
+            failed = [r for r in parts if r[0] != "done"]
+            conn.send(failed[0] if failed else ("done", [name for r in parts for name in r[1]]))
+            sent += 1
+
+
+def _pipe():
+    from multiprocessing.connection import Pipe
+
+    return Pipe(duplex=False)
 
 
 #: The names a :class:`FolderPaths` was asked for in the helper's current job.
 _asked: list[str] = []
 
 
-def _run_job(blob: bytes) -> tuple:
-    """``("done", names)``, the file names the figures asked for, or ``("failed", text)``."""
-    import importlib
+def _run_part(call: tuple, k: int, n: int) -> tuple:
+    """``("done", names)``, the file names part ``k`` of ``n`` of the call asked for, or
+    ``("failed", text)``."""
     import traceback
 
+    function, args, kwargs = call
     _asked.clear()
     try:
-        module, name, args, kwargs = pickle.loads(blob)
-        getattr(importlib.import_module(module), name)(*args, **kwargs)
+        function(*args, **kwargs, **({"part": (k, n)} if n > 1 else {}))
         return ("done", list(_asked))
     except BaseException:  # drawn again in the command's process, where it is reported
         return ("failed", traceback.format_exc())

@@ -17,11 +17,13 @@ optimisation's result, :func:`plot_optimisation` computes that first.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .optimise_data import OptimisationFigureData, figure_data
-from .style import LABELS, LIMIT_STYLE, MARKERS, QUANTITIES, limit_label, new_figure, save_figure
-from .trajectory import CONSTANT_TOLERANCE_DEG, plot_trajectory
+from .style import LABELS, LIMIT_STYLE, MARKERS, QUANTITIES, limit_label, new_figure, of_part, save_figure
+from .trajectory import CONSTANT_TOLERANCE_DEG, trajectory_figures
 
 
 def plot_optimal_controls(result, path) -> None:
@@ -126,10 +128,11 @@ def plot_convergence(result, path) -> None:
     save_figure(fig, path)
 
 
-def plot_optimisation(result, out_path_fn) -> list[str]:
+def plot_optimisation(result, out_path_fn, part: tuple[int, int] | None = None) -> list[str]:
     """Write every optimise figure (and the trajectory figures) of ``result`` (an
     :class:`~edla_jax.jobs.OptimiseResult`, or its
-    :class:`~edla_jax.plots.optimise_data.OptimisationFigureData`); returns the names."""
+    :class:`~edla_jax.plots.optimise_data.OptimisationFigureData`); returns the names.
+    ``part``: ``(k, n)``, only the figures of that part (:func:`~edla_jax.plots.style.of_part`)."""
     if not isinstance(result, OptimisationFigureData):
         result = figure_data(result)
     c = result.controls
@@ -138,14 +141,16 @@ def plot_optimisation(result, out_path_fn) -> list[str]:
         nodes = {name: (np.asarray(c[f"{key}_node_positions"], float), np.asarray(c[f"{key}_nodes_deg"], float))
                  for name, key in (("alpha_rad", "alpha"), ("sigma_rad", "bank"))
                  if np.size(c[f"{key}_nodes_deg"]) > 1}
-    written = plot_trajectory(result.arrays, out_path_fn, limits=result.limits or None,
-                              config=result.summary.get("config"), nodes=nodes)
-    for name, draw in (
+    figures = trajectory_figures(result.arrays, limits=result.limits or None, config=result.summary.get("config"),
+                                 nodes=nodes)
+    figures += [(name, functools.partial(draw, result)) for name, draw in (
         ("optimal_controls.png", plot_optimal_controls),
         ("altitude_speed_limits.png", plot_altitude_speed_limits),
         ("path_constraints.png", plot_path_constraints),
         ("convergence.png", plot_convergence),
-    ):
-        draw(result, out_path_fn(name))
+    )]
+    written = []
+    for name, draw in of_part(figures, part):
+        draw(out_path_fn(name))
         written.append(name)
     return written

@@ -14,8 +14,9 @@ their plotting scale and unit in :data:`QUANTITIES`.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -34,8 +35,11 @@ __all__ = [
     "label_miss_distribution",
     "limit_label",
     "new_figure",
+    "of_part",
     "save_figure",
 ]
+
+T = TypeVar("T")
 
 DPI = 120
 LIMIT_STYLE = dict(color="tab:red", linestyle="--", linewidth=1.2)
@@ -185,6 +189,18 @@ def save_figure(fig: Figure, path: str | os.PathLike[str]) -> None:
     fig.canvas.draw()
     imsave(path, fig.canvas.buffer_rgba(), format="png", origin="upper", dpi=DPI,
            pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+
+
+def of_part(figures: Sequence[T], part: tuple[int, int] | None) -> list[T]:
+    """The figures of ``part`` ``(k, n)`` of a list: ``figures[k::n]`` (every one where
+    ``part`` is None), so that ``n`` processes drawing the parts ``k = 0 ... n - 1`` of one
+    call between them draw each of its figures once (:mod:`edla_jax.plots.helper`)."""
+    if part is None:
+        return list(figures)
+    k, n = (int(x) for x in part)
+    if not 0 <= k < n:
+        raise ValueError(f"part (k, n) needs 0 <= k < n, got {part!r}")
+    return list(figures[k::n])
 
 
 def label_miss_distribution(ax_exceedance, ax_histogram) -> None:

@@ -13,8 +13,9 @@ a panel only for the controls that vary, the schedule's nodes marked.
 
 from __future__ import annotations
 
+import functools
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -22,7 +23,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
 from .maps import draw_graticule, east_north_km, map_axes, mark_point, wrap_lon_deg
-from .style import LABELS, LIMIT_STYLE, MARKERS, QUANTITIES, PathFn, limit_label, new_figure, save_figure
+from .style import LABELS, LIMIT_STYLE, MARKERS, QUANTITIES, PathFn, limit_label, new_figure, of_part, save_figure
 
 __all__ = [
     "plot_trajectory",
@@ -31,6 +32,7 @@ __all__ = [
     "plot_ground_track",
     "plot_controls",
     "schedule_nodes",
+    "trajectory_figures",
 ]
 
 #: The sphere radius (m) of a ground track drawn without the planet's: the Earth's mean.
@@ -257,7 +259,7 @@ def plot_controls(arrays: Mapping[str, Any], path: str | os.PathLike[str], nodes
 def plot_trajectory(
     arrays: Mapping[str, Any], out_path_fn: PathFn, limits: Mapping[str, float] | None = None,
     target: tuple[float, float] | None = None, config: Mapping[str, Any] | None = None,
-    guided: bool = False, nodes: Mapping[str, Any] | None = None,
+    guided: bool = False, nodes: Mapping[str, Any] | None = None, part: tuple[int, int] | None = None,
 ) -> list[str]:
     """Write the trajectory figures and return their file names.
 
@@ -276,7 +278,22 @@ def plot_trajectory(
         guided: the bank was commanded by guidance: its schedule's nodes are not marked.
         nodes: the nodes to mark on the controls (:func:`schedule_nodes`' form), in
             place of the config's (e.g. an optimisation's optimal nodes).
+        part: ``(k, n)``: only the figures of that part (:func:`~edla_jax.plots.style.of_part`).
     """
+    written = []
+    for name, draw in of_part(trajectory_figures(arrays, limits, target, config, guided, nodes), part):
+        draw(out_path_fn(name))
+        written.append(name)
+    return written
+
+
+def trajectory_figures(
+    arrays: Mapping[str, Any], limits: Mapping[str, float] | None = None,
+    target: tuple[float, float] | None = None, config: Mapping[str, Any] | None = None,
+    guided: bool = False, nodes: Mapping[str, Any] | None = None,
+) -> list[tuple[str, Callable[[str | os.PathLike[str]], None]]]:
+    """:func:`plot_trajectory`'s figures, in its order: ``(file name, draw)`` pairs, where
+    ``draw(path)`` writes that figure (for a caller that draws them among its own)."""
     config = config or {}
     planet = config.get("planet") or {}
     if nodes is None:
@@ -287,8 +304,4 @@ def plot_trajectory(
         ("ground_track.png", plot_ground_track, {"target": target, "radius_m": planet.get("radius_m")}),
         ("controls.png", plot_controls, {"nodes": nodes}),
     )
-    written = []
-    for name, draw, kwargs in figures:
-        draw(arrays, out_path_fn(name), **kwargs)
-        written.append(name)
-    return written
+    return [(name, functools.partial(draw, arrays, **kwargs)) for name, draw, kwargs in figures]

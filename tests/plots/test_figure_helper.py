@@ -28,9 +28,9 @@ from edla_jax.plots.trajectory import plot_trajectory
 ROOT = Path(__file__).resolve().parents[2]
 
 #: The child's script: the arrays from ``arrays.npz``, the helper forked, then the
-#: figures of ``plot_trajectory`` drawn in a writer's block; ``before``, ``after`` and
-#: ``end`` are statements run after the fork, after the figures were handed over, and
-#: after the block.
+#: figures of ``plot_trajectory`` drawn in a writer's block; ``setup``, ``before``,
+#: ``after`` and ``end`` are statements run before the fork, after it, after the figures
+#: were handed over, and after the block.
 SCRIPT = """
 import json, os, sys
 import numpy as np
@@ -40,6 +40,7 @@ arrays = dict(np.load(sys.argv[1]))
 limits = json.loads(sys.argv[3])
 held = os.open(sys.argv[1], os.O_RDONLY)  # a descriptor of the command's, as its output lock
 helper.allow()
+{setup}
 forked = helper.start()
 {before}
 with ResultWriter(sys.argv[2]) as w, helper.figures_drawn(w) as figures:
@@ -51,9 +52,9 @@ print(json.dumps({{"forked": forked, "written": w.written, "jax": "jax" in sys.m
 
 
 def _child(tmp_path: Path, before: str = "", after: str = "pass", end: str = "",
-           arrays: str = "arrays") -> subprocess.CompletedProcess:
+           arrays: str = "arrays", setup: str = "") -> subprocess.CompletedProcess:
     np.savez(tmp_path / "arrays.npz", **synthetic_arrays())
-    script = SCRIPT.format(before=before, after=after, end=end, arrays=arrays)
+    script = SCRIPT.format(before=before, after=after, end=end, arrays=arrays, setup=setup)
     return subprocess.run([sys.executable, "-c", script, str(tmp_path / "arrays.npz"), str(tmp_path / "out"),
                            json.dumps(LIMITS)], capture_output=True, text=True, timeout=300, cwd=ROOT,
                           env={**_environment(), "EDLA_JAX_FIGURE_HELPER": "1"})
@@ -89,6 +90,32 @@ def test_the_helper_draws_the_figures_drawn_in_process_into_the_writer_s_folder(
     report = json.loads(done.stdout.splitlines()[-1])
     assert report["forked"] and not report["jax"]
     assert sorted(report["written"]) == sorted(drawn_here)  # the writer's names, committed
+    assert _pngs(tmp_path / "out") == drawn_here
+
+
+#: Run before the fork: two cores for the helper's drawing processes, and each figure's
+#: file says which process drew it (in ``<name>.pid`` beside it).
+TWO_DRAWERS_SAYING_WHO_DREW = (
+    "import edla_jax.plots.trajectory as t; helper._cores = lambda: 2; save = t.save_figure\n"
+    "def saying(fig, path):\n"
+    "    save(fig, path); open(str(path) + '.pid', 'w').write(str(os.getpid()))\n"
+    "t.save_figure = saying")
+
+#: Run after the block: the helper has reaped every drawing process, and neither it nor
+#: the command drew a figure.
+DRAWN_BY_TWO_OTHERS = (
+    "children = open(f'/proc/{helper._pid}/task/{helper._pid}/children').read().split(); assert not children, children\n"
+    "pids = {open(p).read() for p in __import__('glob').glob(sys.argv[2] + '/*.pid')}\n"
+    "assert len(pids) == 2 and not pids & {str(os.getpid()), str(helper._pid)}, pids")
+
+
+def test_two_processes_of_the_helper_draw_a_call_s_figures_between_them(tmp_path, drawn_here):
+    # The helper forks a process per part of plot_trajectory's four figures, two at a
+    # time: the same PNGs, each drawn once, and none of those processes left running.
+    done = _child(tmp_path, setup=TWO_DRAWERS_SAYING_WHO_DREW, end=DRAWN_BY_TWO_OTHERS)
+    assert done.returncode == 0, done.stderr[-3000:]
+    report = json.loads(done.stdout.splitlines()[-1])
+    assert report["forked"] and sorted(report["written"]) == sorted(drawn_here)
     assert _pngs(tmp_path / "out") == drawn_here
 
 

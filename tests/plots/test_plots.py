@@ -61,6 +61,28 @@ def test_plot_trajectory_writes_all_pngs(tmp_path):
         _assert_png(tmp_path / name)
 
 
+def test_the_parts_of_a_figure_call_draw_each_of_its_figures_once(tmp_path):
+    # Parts (k, n) split a call's figures between n processes: every figure in one part,
+    # the same pixels as drawn whole.
+    from edla_jax.plots.style import of_part
+
+    arrays = synthetic_arrays()
+    for folder in ("whole", "2", "3"):
+        (tmp_path / folder).mkdir()
+    whole = plot_trajectory(arrays, lambda name: tmp_path / "whole" / name, limits=LIMITS)
+    for n in (2, 3):
+        parts = [plot_trajectory(arrays, lambda name: tmp_path / f"{n}" / name, limits=LIMITS, part=(k, n))
+                 for k in range(n)]
+        assert sorted(name for part in parts for name in part) == sorted(whole)
+        assert parts[0] == whole[::n]
+        for name in whole:
+            assert (tmp_path / f"{n}" / name).read_bytes() == (tmp_path / "whole" / name).read_bytes(), name
+    assert of_part("abcde", (1, 2)) == ["b", "d"] and of_part("ab", None) == ["a", "b"]
+    for bad in ((2, 2), (-1, 2), (0, 0)):
+        with pytest.raises(ValueError, match="0 <= k < n"):
+            of_part("ab", bad)
+
+
 def test_plot_trajectory_through_the_result_writer(tmp_path):
     out = tmp_path / "out"
     with ResultWriter(out) as w:
