@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .ascent_data import radius_m, staging_curves
-from .style import LABELS, LIMIT_STYLE, PathFn, limit_label, new_figure, save_figure
+from .style import LABELS, LIMIT_STYLE, PathFn, limit_label, new_figure, of_part, save_figure
 
 __all__ = ["plot_ascent", "plot_staging", "staging_figures"]
 
@@ -28,15 +28,28 @@ def _stage_changes(t: np.ndarray, stage: np.ndarray) -> list[float]:
 
 
 def plot_ascent(arrays: Mapping[str, Any], summary: Mapping[str, Any], path: PathFn,
-                planet_radius_m: float | None = None) -> list[str]:
+                planet_radius_m: float | None = None, part: tuple[int, int] | None = None) -> list[str]:
     """Write the ascent figures; ``path(name)`` gives where each PNG goes. Returns the names.
     ``planet_radius_m``: the radius of the downrange distance (default: the config's, or
-    its planet preset's, :func:`~edla_jax.plots.ascent_data.radius_m`)."""
+    its planet preset's, :func:`~edla_jax.plots.ascent_data.radius_m`). ``part``:
+    ``(k, n)``, only the figures of that part (:func:`~edla_jax.plots.style.of_part`)."""
     a = {k: np.asarray(v, float) for k, v in arrays.items()}
+    figures = (
+        ("ascent_time_histories.png", lambda p: _time_histories(a, summary, p)),
+        ("ascent_profile.png", lambda p: _profile(a, summary, planet_radius_m, p)),
+        ("ascent_dynamic_pressure.png", lambda p: _dynamic_pressure(a, summary, p)),
+        ("ascent_delta_v_budget.png", lambda p: _delta_v_budget(summary, p)),
+    )
+    names = []
+    for name, draw in of_part(figures, part):
+        draw(path(name))
+        names.append(name)
+    return names
+
+
+def _time_histories(a: Mapping[str, np.ndarray], summary: Mapping[str, Any], path) -> None:
     t = a["t_s"]
     changes = _stage_changes(t, a["stage"])
-    names = []
-
     fig = new_figure(9.0, 11.0)
     axes = fig.subplots(5, 1, sharex=True)
     panels = [
@@ -58,9 +71,10 @@ def plot_ascent(arrays: Mapping[str, Any], summary: Mapping[str, Any], path: Pat
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel(LABELS["time_since_liftoff"])
     fig.suptitle(f"staged ascent: {summary.get('status', '')} (dotted: stage changes)")
-    save_figure(fig, path("ascent_time_histories.png"))
-    names.append("ascent_time_histories.png")
+    save_figure(fig, path)
 
+
+def _profile(a: Mapping[str, np.ndarray], summary: Mapping[str, Any], planet_radius_m: float | None, path) -> None:
     radius = float(summary["config"]["planet"].get("radius_m") or 0.0) or None
     fig = new_figure(8.0, 4.5)
     ax = fig.subplots()
@@ -74,9 +88,11 @@ def plot_ascent(arrays: Mapping[str, Any], summary: Mapping[str, Any], path: Pat
     ax.set_ylabel(LABELS["altitude"])
     ax.grid(True, alpha=0.3)
     ax.set_title("altitude against downrange")
-    save_figure(fig, path("ascent_profile.png"))
-    names.append("ascent_profile.png")
+    save_figure(fig, path)
 
+
+def _dynamic_pressure(a: Mapping[str, np.ndarray], summary: Mapping[str, Any], path) -> None:
+    t = a["t_s"]
     fig = new_figure(8.0, 5.5)
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
     ax1.plot(t, a["dynamic_pressure_Pa"] / 1e3)
@@ -90,9 +106,10 @@ def plot_ascent(arrays: Mapping[str, Any], summary: Mapping[str, Any], path: Pat
     ax2.set_xlabel(LABELS["time_since_liftoff"])
     for ax in (ax1, ax2):
         ax.grid(True, alpha=0.3)
-    save_figure(fig, path("ascent_dynamic_pressure.png"))
-    names.append("ascent_dynamic_pressure.png")
+    save_figure(fig, path)
 
+
+def _delta_v_budget(summary: Mapping[str, Any], path) -> None:
     b = summary["delta_v_budget"]
     fig = new_figure(8.0, 4.5)
     ax = fig.subplots()
@@ -106,9 +123,7 @@ def plot_ascent(arrays: Mapping[str, Any], summary: Mapping[str, Any], path: Pat
     ax.set_ylabel(LABELS["velocity_increment"])
     ax.set_title(f"delta-v budget (closes to {b['closure_error_fraction']:.1e} of the characteristic velocity)")
     ax.tick_params(axis="x", labelrotation=15)
-    save_figure(fig, path("ascent_delta_v_budget.png"))
-    names.append("ascent_delta_v_budget.png")
-    return names
+    save_figure(fig, path)
 
 
 def _drawable(entry: Mapping[str, Any], key: str) -> bool:

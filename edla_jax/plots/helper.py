@@ -19,7 +19,7 @@ The command waits while its figures are drawn, so the helper draws on every core
 use: it forks a drawing process per job (matplotlib imported and the job's arrays
 unpickled once, in the helper, and shared), as many at once as there are cores (four at
 most), and splits the calls that draw several figures (``plot_trajectory``,
-``plot_optimisation``, ``plot_dispersion``, ``plot_guided_dispersion``) into that many
+``plot_optimisation``, ``plot_dispersion``, ``plot_guided_dispersion``, ``plot_ascent``) into that many
 parts (their ``part=(k, n)``), each drawn by a process of its own. The helper and its
 drawing processes form a process group of their own, stopped as one.
 
@@ -127,7 +127,7 @@ def stop() -> None:
 
 #: The figure functions whose figures the helper splits between its drawing processes
 #: (each takes ``part=(k, n)``: :func:`edla_jax.plots.style.of_part`).
-_PARTED = frozenset({"plot_dispersion", "plot_guided_dispersion", "plot_optimisation", "plot_trajectory"})
+_PARTED = frozenset({"plot_ascent", "plot_dispersion", "plot_guided_dispersion", "plot_optimisation", "plot_trajectory"})
 
 
 def _width() -> int:

@@ -119,6 +119,15 @@ def test_two_processes_of_the_helper_draw_a_call_s_figures_between_them(tmp_path
     assert _pngs(tmp_path / "out") == drawn_here
 
 
+def test_every_call_the_helper_splits_takes_its_part():
+    import inspect
+
+    import edla_jax.plots as plots
+
+    for name in helper._PARTED:
+        assert "part" in inspect.signature(getattr(plots, name)).parameters, name
+
+
 def test_a_figure_that_fails_on_the_helper_is_drawn_in_process_and_raises_there(tmp_path):
     # Arrays without the altitude: the helper's figure fails; drawn again in the
     # command's process, it raises there, and the writer commits nothing.

@@ -328,6 +328,16 @@ def _ascent_inputs(n=50):
     return arrays, summary
 
 
+def test_the_parts_of_the_ascent_figures_draw_each_of_them_once(tmp_path):
+    whole = ascent_plots.plot_ascent(*_ascent_inputs(), lambda name: tmp_path / name)
+    parts = [ascent_plots.plot_ascent(*_ascent_inputs(), lambda name: tmp_path / f"{k}-{name}", part=(k, 3))
+             for k in range(3)]
+    assert sorted(name for part in parts for name in part) == sorted(whole) and parts[1] == whole[1::3]
+    for k, part in enumerate(parts):
+        for name in part:
+            assert (tmp_path / f"{k}-{name}").read_bytes() == (tmp_path / name).read_bytes(), name
+
+
 def test_every_axis_label_speaks_one_vocabulary(tmp_path, monkeypatch):
     """The entry, dispersion and ascent figures' axis labels: 'quantity (unit)', never
     'quantity, unit'; the shared quantities spelt as in LABELS; limits with units."""
