@@ -15,6 +15,14 @@ from edla_jax.lazy_imports import import_in_background, lazy_import
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _in_a_fresh_interpreter(script: str, modules: Path) -> subprocess.CompletedProcess:
+    """``script`` run by a new Python that finds the package and the modules of ``modules``."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(modules), str(ROOT)]))
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, env=env)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done
+
+
 def test_the_module_loads_on_first_use_and_is_the_one_in_sys_modules(tmp_path):
     # A module of its own that says when its code runs, in a fresh interpreter.
     (tmp_path / "announcing.py").write_text("print('loaded')\nVALUE = 42\n")
@@ -28,9 +36,7 @@ def test_the_module_loads_on_first_use_and_is_the_one_in_sys_modules(tmp_path):
         "import announcing\n"
         "assert announcing is m and lazy_import('announcing') is m\n"
     )
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), str(ROOT)]))
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, env=env)
-    assert done.returncode == 0, done.stderr[-2000:]
+    done = _in_a_fresh_interpreter(script, tmp_path)
     assert done.stdout.split() == ["bound", "loaded", "42"]
 
 
@@ -51,22 +57,20 @@ def test_a_module_imported_in_the_background_is_the_one_a_later_import_gets(tmp_
     # module; a missing module is left for a later import to raise.
     (tmp_path / "slow_to_import.py").write_text(
         "import threading, time\ntime.sleep(0.3)\nTHREAD = threading.current_thread().name\n")
-    script = (
-        "import sys, time\n"
-        "from edla_jax.lazy_imports import import_in_background\n"
-        "thread = import_in_background('slow_to_import', 'no_such_module_here')\n"
-        "while 'slow_to_import' not in sys.modules:\n"
-        "    time.sleep(0.001)\n"
-        "import slow_to_import\n"
-        "print(slow_to_import.THREAD, sys.modules['slow_to_import'] is slow_to_import)\n"
-        "thread.join()\n"
-        "try:\n"
-        "    import no_such_module_here\n"
-        "except ModuleNotFoundError:\n"
-        "    print('missing')\n"
-    )
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), str(ROOT)]))
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, env=env)
-    assert done.returncode == 0, done.stderr[-2000:]
+    script = """if True:
+        import sys, time
+        from edla_jax.lazy_imports import import_in_background
+        thread = import_in_background('slow_to_import', 'no_such_module_here')
+        while 'slow_to_import' not in sys.modules:
+            time.sleep(0.001)
+        import slow_to_import
+        print(slow_to_import.THREAD, sys.modules['slow_to_import'] is slow_to_import)
+        thread.join()
+        try:
+            import no_such_module_here
+        except ModuleNotFoundError:
+            print('missing')
+    """
+    done = _in_a_fresh_interpreter(script, tmp_path)
     assert done.stdout.split() == ["edla-import", "True", "missing"]
     assert import_in_background().name == "edla-import"
