@@ -19,9 +19,9 @@ The command waits while its figures are drawn, so the helper draws on every core
 use: it forks a drawing process per job (matplotlib imported and the job's arrays
 unpickled once, in the helper, and shared), as many at once as there are cores (four at
 most), and splits the calls that draw several figures (``plot_trajectory``,
-``plot_optimisation``, ``plot_dispersion``, ``plot_guided_dispersion``, ``plot_ascent``) into that many
-parts (their ``part=(k, n)``), each drawn by a process of its own. The helper and its
-drawing processes form a process group of their own, stopped as one.
+``plot_optimisation``, ``plot_dispersion``, ``plot_guided_dispersion``, ``plot_ascent``)
+into that many parts (their ``part=(k, n)``), each drawn by a process of its own. The
+helper and its drawing processes form a process group of their own, stopped as one.
 
 Anything that goes wrong on the helper's side draws the figure in the command's own
 process, as if there were no helper: an argument that does not pickle or holds anything
@@ -127,7 +127,8 @@ def stop() -> None:
 
 #: The figure functions whose figures the helper splits between its drawing processes
 #: (each takes ``part=(k, n)``: :func:`edla_jax.plots.style.of_part`).
-_PARTED = frozenset({"plot_ascent", "plot_dispersion", "plot_guided_dispersion", "plot_optimisation", "plot_trajectory"})
+_PARTED = frozenset({"plot_ascent", "plot_dispersion", "plot_guided_dispersion", "plot_optimisation",
+                     "plot_trajectory"})
 
 
 def _width() -> int:
@@ -171,9 +172,10 @@ def _serve(conn) -> None:
 def _dispatch(conn, width: int) -> None:
     """:func:`_serve`'s loop: ``conn`` the command's end, ``width`` processes at most."""
     import importlib
+    import signal
     import traceback
     from collections import deque
-    from multiprocessing.connection import wait
+    from multiprocessing.connection import Pipe, wait
 
     waiting: deque = deque()  # (job number, part, parts, call) not started yet
     running: dict = {}  # a drawing process's reply end -> (job number, part, its pid)
@@ -182,7 +184,7 @@ def _dispatch(conn, width: int) -> None:
     while True:
         while waiting and len(running) < width:
             number, k, n, call = waiting.popleft()
-            reader, writer = _pipe()
+            reader, writer = Pipe(duplex=False)
             try:
                 pid = os.fork()
             except OSError:  # no process to spare: drawn here
@@ -206,7 +208,7 @@ def _dispatch(conn, width: int) -> None:
                     for _, _, pid in running.values():
                         if pid is not None:
                             with contextlib.suppress(OSError):
-                                os.kill(pid, 9)
+                                os.kill(pid, signal.SIGKILL)
                     return
                 number, received = received, received + 1
                 try:
@@ -234,12 +236,6 @@ def _dispatch(conn, width: int) -> None:
             failed = [r for r in parts if r[0] != "done"]
             conn.send(failed[0] if failed else ("done", [name for r in parts for name in r[1]]))
             sent += 1
-
-
-def _pipe():
-    from multiprocessing.connection import Pipe
-
-    return Pipe(duplex=False)
 
 
 #: The names a :class:`FolderPaths` was asked for in the helper's current job.
