@@ -26,13 +26,19 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from typing import Any
-from xml.sax.saxutils import escape
+from html import escape as _html_escape
 
 import numpy as np
 
 from .results import _OPTIONAL_COLUMNS, TABLE_COLUMNS, _convert, wrap_deg
 
 __all__ = ["TABLE_COLUMNS", "footprint_geojson", "footprint_kml", "track_geojson", "track_kml", "trajectory_table"]
+
+def _xml_text(text: str) -> str:
+    """``&``, ``<`` and ``>`` escaped for XML character data (what
+    ``xml.sax.saxutils.escape`` does; that module's import pulls in ``urllib`` and ``ssl``)."""
+    return _html_escape(text, quote=False)
+
 
 def trajectory_table(arrays: Mapping[str, Any]) -> tuple[list[str], np.ndarray]:
     """(header, rows (n, k)) of the tidy trajectory table."""
@@ -122,7 +128,7 @@ def track_kml(arrays: Mapping[str, Any], name: str = "edla_jax flight",
     )
     return ('<?xml version="1.0" encoding="UTF-8"?>\n'
             '<kml xmlns="http://www.opengis.net/kml/2.2"><Document>'
-            f"<name>{escape(name)}</name>"
+            f"<name>{_xml_text(name)}</name>"
             f"<Placemark><name>track</name><MultiGeometry>{lines}</MultiGeometry></Placemark>"
             f"{placemarks}</Document></kml>\n")
 
@@ -197,4 +203,4 @@ def footprint_kml(landing_lon_deg: np.ndarray, landing_lat_deg: np.ndarray,
               for label, x, y in marks]
     return ('<?xml version="1.0" encoding="UTF-8"?>\n'
             '<kml xmlns="http://www.opengis.net/kml/2.2"><Document>'
-            f"<name>{escape(name)}</name>{''.join(parts)}</Document></kml>\n")
+            f"<name>{_xml_text(name)}</name>{''.join(parts)}</Document></kml>\n")

@@ -53,12 +53,12 @@ def test_a_track_across_the_antimeridian_is_split_there():
 
 
 def test_kml_parses_with_the_track_and_placemarks():
-    text = track_kml(_arrays(np.linspace(0.0, 5.0, 6), np.linspace(0.0, 1.0, 6)), name="a <flight>", target=(1.0, 5.5))
+    text = track_kml(_arrays(np.linspace(0.0, 5.0, 6), np.linspace(0.0, 1.0, 6)), name="a <flight> & \"its\" 'name'", target=(1.0, 5.5))
     root = ET.fromstring(text.encode())
     ns = {"k": "http://www.opengis.net/kml/2.2"}
     names = [e.text for e in root.iterfind(".//k:Placemark/k:name", ns)]
     assert names == ["track", "start", "end", "target"]
-    assert root.find(".//k:Document/k:name", ns).text == "a <flight>"
+    assert root.find(".//k:Document/k:name", ns).text == "a <flight> & \"its\" 'name'"
     line = root.find(".//k:LineString/k:coordinates", ns).text.split()
     assert len(line) == 6 and line[0].split(",")[:2] == ["0.000000000", "0.000000000"]
 
