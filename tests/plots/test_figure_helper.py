@@ -217,3 +217,34 @@ def test_a_job_holding_anything_but_plain_objects_is_refused_for_the_helper():
         helper._dumps_without_jax(("m", "f", ({**arrays, "h_m": jnp.asarray(arrays["h_m"])},), {}))
     with pytest.raises(TypeError, match="edla_jax.config"):
         helper._dumps_without_jax(("m", "f", (load_config(ROOT / "configs" / "apollo10.toml"),), {}))
+
+
+#: A console run of ``edla-jax`` (``main()`` on this process's arguments, as the entry
+#: point runs it) that says at its exit whether its own process imported matplotlib's
+#: figures: it has not where every figure went to the helper.
+CONSOLE_RUN = """
+import atexit, sys
+atexit.register(lambda: print("matplotlib.figure in the command:", "matplotlib.figure" in sys.modules, file=sys.stderr))
+sys.argv = ["edla-jax", *sys.argv[1:]]
+from edla_jax.cli.main import main
+main()
+"""
+
+
+@pytest.mark.slow  # five commands in fresh processes, each compiling its programs
+@pytest.mark.parametrize("args, figures", [
+    (["simulate", "configs/apollo10.toml"], 4),
+    (["dispersion", "configs/apollo10_dispersion.toml", "--samples", "200", "--batch-size", "200"], 5),
+    (["optimise", "configs/shuttle_crossrange.toml"], 8),
+    (["staging", "configs/staging_saturn_v.toml"], 2),
+    (["ascent", "configs/saturn_v.toml"], 4),
+], ids=lambda v: v[0] if isinstance(v, list) else None)
+def test_a_console_command_hands_every_figure_to_the_helper(tmp_path, args, figures):
+    # Nothing a command hands over may fall back to its own process unnoticed: a job
+    # holding one JAX array would be drawn there, slower, with the same files.
+    env = {k: v for k, v in _environment().items() if k not in (helper.ENV_HELPER, "EDLA_JAX_FIGURE_WORKERS")}
+    done = subprocess.run([sys.executable, "-c", CONSOLE_RUN, *args, "--out", str(tmp_path / "out")],
+                          capture_output=True, text=True, timeout=600, cwd=ROOT, env=env)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stderr.rstrip().splitlines()[-1] == "matplotlib.figure in the command: False", done.stderr[-3000:]
+    assert len(list((tmp_path / "out").glob("*.png"))) >= figures
