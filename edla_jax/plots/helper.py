@@ -125,12 +125,6 @@ def stop() -> None:
             os.waitpid(pid, 0)
 
 
-#: The figure functions whose figures the helper splits between its drawing processes
-#: (each takes ``part=(k, n)``: :func:`edla_jax.plots.style.of_part`).
-_PARTED = frozenset({"plot_ascent", "plot_dispersion", "plot_guided_dispersion", "plot_optimisation",
-                     "plot_trajectory"})
-
-
 def _width() -> int:
     """The helper's drawing processes at once: the command waits while they draw, so
     every core of this process's affinity is theirs (four at most: a command has a
@@ -144,8 +138,8 @@ def _serve(conn) -> None:
 
     Each job is unpickled here once and drawn by processes forked from this one (so
     neither matplotlib nor the job's arrays are loaded again), up to :func:`_width` at a
-    time: a function of :data:`_PARTED` as that many parts, each in a process of its own,
-    any other whole. Replies go back in the order the jobs came, one per job."""
+    time: a function that takes ``part`` (:func:`_parts`) as that many parts, each in a
+    process of its own, any other whole. Replies go back in the order the jobs came, one per job."""
     try:
         import signal
 
@@ -169,13 +163,21 @@ def _serve(conn) -> None:
         os._exit(0)
 
 
+def _parts(function, width: int) -> int:
+    """The parts a call of ``function`` is drawn in: ``width`` for a figure function that
+    takes ``part=(k, n)`` (:func:`edla_jax.plots.style.of_part`), else one."""
+    import inspect
+
+    return width if "part" in inspect.signature(function).parameters else 1
+
+
 def _dispatch(conn, width: int) -> None:
     """:func:`_serve`'s loop: ``conn`` the command's end, ``width`` processes at most."""
     import importlib
     import signal
     import traceback
     from collections import deque
-    from multiprocessing.connection import Pipe, wait
+    from multiprocessing.connection import wait
 
     waiting: deque = deque()  # (job number, part, parts, call) not started yet
     running: dict = {}  # a drawing process's reply end -> (job number, part, its pid)
@@ -184,58 +186,73 @@ def _dispatch(conn, width: int) -> None:
     while True:
         while waiting and len(running) < width:
             number, k, n, call = waiting.popleft()
-            reader, writer = Pipe(duplex=False)
-            try:
-                pid = os.fork()
-            except OSError:  # no process to spare: drawn here
-                writer.send(_run_part(call, k, n))
-                pid = None
-            if pid == 0:  # a drawing process: one part, then gone
-                try:
-                    conn.close()
-                    reader.close()
-                    writer.send(_run_part(call, k, n))
-                finally:
-                    os._exit(0)
-            writer.close()
+            reader, pid = _start_part(conn, call, k, n)
             running[reader] = (number, k, pid)
-        ready = wait([conn, *running])
-        for end in ready:
-            if end is conn:
-                try:
-                    blob = conn.recv_bytes()
-                except (EOFError, OSError):  # the command has ended: so does this
-                    for _, _, pid in running.values():
-                        if pid is not None:
-                            with contextlib.suppress(OSError):
-                                os.kill(pid, signal.SIGKILL)
-                    return
-                number, received = received, received + 1
-                try:
-                    module, function, args, kwargs = pickle.loads(blob)
-                    call = (getattr(importlib.import_module(module), function), args, kwargs)
-                    n = width if function in _PARTED else 1
-                except BaseException:  # drawn again in the command's process, where it is reported
-                    replies[number] = [("failed", traceback.format_exc())]
-                    continue
-                replies[number] = [None] * n
-                waiting.extend((number, k, n, call) for k in range(n))
-            else:
+        for end in wait([conn, *running]):
+            if end is not conn:
                 number, k, pid = running.pop(end)
-                try:
-                    reply = end.recv()
-                except (EOFError, OSError):
-                    reply = ("failed", "the figure's drawing process died")
-                end.close()
-                if pid is not None:
-                    with contextlib.suppress(OSError):
-                        os.waitpid(pid, 0)
-                replies[number][k] = reply
+                replies[number][k] = _reply_of(end, pid)
+                continue
+            try:
+                blob = conn.recv_bytes()
+            except (EOFError, OSError):  # the command has ended: so does this
+                for _, _, pid in running.values():
+                    if pid is not None:
+                        with contextlib.suppress(OSError):
+                            os.kill(pid, signal.SIGKILL)
+                return
+            number, received = received, received + 1
+            try:
+                module, function, args, kwargs = pickle.loads(blob)
+                call = (getattr(importlib.import_module(module), function), args, kwargs)
+                n = _parts(call[0], width)
+            except BaseException:  # drawn again in the command's process, where it is reported
+                replies[number] = [("failed", traceback.format_exc())]
+                continue
+            replies[number] = [None] * n
+            waiting.extend((number, k, n, call) for k in range(n))
         while sent in replies and all(r is not None for r in replies[sent]):
             parts = replies.pop(sent)
             failed = [r for r in parts if r[0] != "done"]
             conn.send(failed[0] if failed else ("done", [name for r in parts for name in r[1]]))
             sent += 1
+
+
+def _start_part(conn, call: tuple, k: int, n: int):
+    """Part ``k`` of ``n`` of ``call`` drawn by a process forked from the helper: (the end
+    its reply comes from, its pid); drawn in the helper itself (pid None) where no process
+    can be forked."""
+    from multiprocessing.connection import Pipe
+
+    reader, writer = Pipe(duplex=False)
+    try:
+        pid = os.fork()
+    except OSError:  # no process to spare: drawn here
+        writer.send(_run_part(call, k, n))
+        pid = None
+    if pid == 0:  # a drawing process: one part, then gone
+        try:
+            conn.close()
+            reader.close()
+            writer.send(_run_part(call, k, n))
+        finally:
+            os._exit(0)
+    writer.close()
+    return reader, pid
+
+
+def _reply_of(end, pid: int | None) -> tuple:
+    """The reply of the drawing process ``pid`` on ``end`` (a failure where it died), the
+    process reaped."""
+    try:
+        reply = end.recv()
+    except (EOFError, OSError):
+        reply = ("failed", "the figure's drawing process died")
+    end.close()
+    if pid is not None:
+        with contextlib.suppress(OSError):
+            os.waitpid(pid, 0)
+    return reply
 
 
 #: The names a :class:`FolderPaths` was asked for in the helper's current job.

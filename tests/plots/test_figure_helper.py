@@ -119,13 +119,13 @@ def test_two_processes_of_the_helper_draw_a_call_s_figures_between_them(tmp_path
     assert _pngs(tmp_path / "out") == drawn_here
 
 
-def test_every_call_the_helper_splits_takes_its_part():
-    import inspect
-
+def test_the_helper_splits_the_figure_calls_that_take_a_part():
     import edla_jax.plots as plots
 
-    for name in helper._PARTED:
-        assert "part" in inspect.signature(getattr(plots, name)).parameters, name
+    for name in ("plot_trajectory", "plot_optimisation", "plot_dispersion", "plot_guided_dispersion", "plot_ascent"):
+        assert helper._parts(getattr(plots, name), 3) == 3, name
+    for name in ("plot_bank_command", "plot_descent", "plot_staging"):
+        assert helper._parts(getattr(plots, name), 3) == 1, name
 
 
 def test_a_figure_that_fails_on_the_helper_is_drawn_in_process_and_raises_there(tmp_path):
