@@ -74,15 +74,21 @@ def _load() -> str:
         return "load: unknown (no uptime)"
 
 
-def _run(argv: list[str], env: dict, tree: Path = ROOT) -> tuple[float, float, str]:
-    """Wall and CPU seconds of one fresh ``python -m edla_jax`` process, and its stderr."""
+def _timed(run):
+    """``run()``'s result and the wall and CPU seconds it took, the CPU time that of the
+    child processes it waited for (user + system)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    done = subprocess.run([sys.executable, "-m", "edla_jax", *argv], capture_output=True, text=True, env=env,
-                          cwd=tree)
+    result = run()
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return result, wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def _run(argv: list[str], env: dict, tree: Path = ROOT) -> tuple[float, float, str]:
+    """Wall and CPU seconds of one fresh ``python -m edla_jax`` process, and its stderr."""
+    done, wall, cpu = _timed(lambda: subprocess.run([sys.executable, "-m", "edla_jax", *argv], capture_output=True,
+                                                    text=True, env=env, cwd=tree))
     if done.returncode not in (0, 1):  # optimise exits 1 on a non-converged run: still a timing
         raise SystemExit(f"edla-jax {' '.join(argv)} failed ({done.returncode}):\n{done.stderr[-2000:]}")
     return wall, cpu, done.stderr
@@ -95,12 +101,9 @@ def _jax_start(env: dict, repeats: int = 3) -> tuple[float, float]:
     code = "import jax, jax.numpy as jnp; jnp.zeros(1).block_until_ready()"
     runs = []
     for _ in range(repeats):
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        start = time.perf_counter()
-        subprocess.run([sys.executable, "-c", code], check=True, env=env, capture_output=True)
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        runs.append((time.perf_counter() - start,
-                     (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)))
+        _, wall, cpu = _timed(lambda: subprocess.run([sys.executable, "-c", code], check=True, env=env,
+                                                     capture_output=True))
+        runs.append((wall, cpu))
     return statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
 
 
@@ -408,17 +411,16 @@ def _distributed(env: dict, tree: Path, scratch: Path) -> None:
     argv = [sys.executable, "-m", "edla_jax", "dispersion", str(config), "--no-plots"]
 
     def timed(commands: list[tuple[list[str], dict]]) -> tuple[float, float]:
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        start = time.perf_counter()
-        procs = [subprocess.Popen(c, env=e, cwd=tree, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-                 for c, e in commands]
-        errs = [p.communicate()[1] for p in procs]
-        wall = time.perf_counter() - start
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        def together():
+            procs = [subprocess.Popen(c, env=e, cwd=tree, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                      text=True) for c, e in commands]
+            return procs, [p.communicate()[1] for p in procs]
+
+        (procs, errs), wall, cpu = _timed(together)
         for p, err in zip(procs, errs):
             if p.returncode != 0:
                 raise SystemExit(f"{' '.join(p.args)} failed ({p.returncode}):\n{err[-2000:]}")
-        return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+        return wall, cpu
 
     one = timed([(argv + ["--out", str(scratch / "dist_one")],
                   {**base, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"})])
@@ -488,14 +490,11 @@ def _peer(script: str | None, peer_python: str | None, scratch: Path, repeats: i
     times, result = [], {}
     for k in range(max(1, repeats)):
         report = scratch / f"peer{k}.json"
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        start = time.perf_counter()
-        done = subprocess.run([python, script_path, "--json", str(report)], capture_output=True, text=True, cwd=ROOT)
-        wall = time.perf_counter() - start
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        done, wall, cpu = _timed(lambda: subprocess.run([python, script_path, "--json", str(report)],
+                                                        capture_output=True, text=True, cwd=ROOT))
         if done.returncode != 0:
             raise SystemExit(f"peer {script} failed ({done.returncode}):\n{done.stderr[-2000:]}{done.stdout[-2000:]}")
-        times.append((wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)))
+        times.append((wall, cpu))
         result = json.loads(report.read_text()) if report.exists() else {}
     wall, cpu = statistics.median(t[0] for t in times), statistics.median(t[1] for t in times)
     _line("CasADi/IPOPT peer, whole script", wall, cpu)
