@@ -407,7 +407,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "serve" and (args.status or args.stop):
         return _control_servers(args)
     if argv is None:
-        from .server import forward
+        from .server_client import forward
 
         # A running server of this environment answers, if there is one.
         served = forward(args, sys.argv[1:], flavour_of, SERVED_COMMANDS)

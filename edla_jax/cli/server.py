@@ -27,15 +27,23 @@ installed dependencies (JAX, Equinox, ...) have changed since it started answers
 the client runs the command itself and the server exits. An interrupt (Ctrl-C) of the
 client interrupts the command in the server, which cleans up as an interrupted run does
 (exit status 130); a client that goes away interrupts it too. A server runs one command
-at a time: a shell whose server is busy runs its command itself. A server exits after
+at a time: a shell whose server is busy runs its command itself, and the threads a command
+started (the package's own, named ``edla-...``: a compilation ahead of its use, an
+executable being kept) end before the server takes the next one. A server exits after
 ``--idle-timeout`` seconds without a request.
+
+A server's SIGINT is its own: a client's interrupt reaches the command it sent, and only
+while that runs (one that arrives as it ends is dropped, not taken for a Ctrl-C of the
+server's); a Ctrl-C where the server runs stops it, unless the server was started with
+SIGINT ignored (``edla-jax serve &`` in a script: a shell without job control ignores
+SIGINT for the commands it starts in the background), where client interrupts still work.
 
 Frames on the socket: a tag byte, a 4-byte little-endian length and the payload. The
 server greets a connection it takes with ``r``; a client not greeted within half a second
-(the server is running another shell's command) runs its command itself. The client then
-sends one JSON line of request; ``o``/``e`` frames carry stdout/stderr text (UTF-8), ``x``
-the exit status (a decimal), ``s`` says stale. The client sends the byte ``i`` to
-interrupt.
+(the server is running another shell's command) runs its command itself. The client
+(:mod:`edla_jax.cli.server_client`) then sends one JSON line of request; ``o``/``e``
+frames carry stdout/stderr text (UTF-8), ``x`` the exit status (a decimal), ``s`` says
+stale. The client sends the byte ``i`` to interrupt.
 """
 
 from __future__ import annotations
@@ -55,7 +63,7 @@ from pathlib import Path
 
 from .cache_location import cache_folder
 
-__all__ = ["forward", "pid_file", "serve", "socket_path"]
+__all__ = ["pid_file", "serve", "socket_path"]
 
 #: Environment variables that change what a command computes, on which devices, or where
 #: it keeps things.
@@ -143,139 +151,6 @@ class _Relay:
         return True
 
 
-# -- the client ----------------------------------------------------------------------
-
-def forward(args, argv: list[str], flavour_of, served_commands, environ=None) -> int | None:
-    """Run the command ``argv`` (parsed: ``args``, so usage errors and ``--help`` never
-    get here) in a running server of its flavour and return its exit status, relaying its
-    output; None when it is not to be served or no server answers (the caller runs it
-    itself). ``flavour_of(command)`` names a command's flavour; ``served_commands`` are
-    the commands a server runs."""
-    environ = _USER_ENVIRONMENT if environ is None else environ
-    if environ.get(_SWITCH, "").lower() in ("off", "0", "no", "false"):
-        return None
-    if args.command not in served_commands or not hasattr(socket, "AF_UNIX"):
-        return None
-    from .. import distributed
-
-    if distributed.requested(getattr(args, "coordinator", None), getattr(args, "processes", None),
-                             getattr(args, "process_id", None)):
-        return None
-    path = socket_path(flavour_of(args.command), environ)
-    if path is None or not path.exists():
-        return None
-    conn = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-    try:
-        conn.settimeout(2.0)
-        conn.connect(str(path))
-    except OSError:  # a server that has gone (killed) leaves its socket behind
-        conn.close()
-        return None
-    except KeyboardInterrupt:  # before anything ran
-        conn.close()
-        return 130
-    with conn:
-        # A server greets each connection it takes; one that is running another shell's
-        # command takes none until that has ended, so the command runs here instead.
-        try:
-            conn.settimeout(_BUSY_WAIT_S)
-            greeted = conn.recv(5) == _READY
-        except socket.timeout:
-            greeted = False
-        except OSError:
-            return None
-        except KeyboardInterrupt:
-            return 130
-        if not greeted:
-            print(f"edla-jax: the server at {path} is running another command; running this one here",
-                  file=sys.stderr)
-            return None
-        conn.settimeout(None)
-        request = {"argv": list(argv), "cwd": os.getcwd(), "tty": bool(sys.stderr.isatty())}
-        with _InterruptsPassedOn(conn) as interrupts:
-            try:
-                conn.sendall(json.dumps(request).encode() + b"\n")
-            except OSError:
-                return None
-            interrupts.request_sent()
-            return _relay_answer(conn, interrupts)
-
-
-class _InterruptsPassedOn:
-    """While a request is served, Ctrl-C does not raise in the client: each one is sent to
-    the server as ``i`` (the command there cleans up and answers 130), and the client reads
-    on. A raised ``KeyboardInterrupt`` could land anywhere in the relay loop (between two
-    frames, inside a write), where catching it would be a matter of luck; a handler that
-    only sends a byte cannot."""
-
-    def __init__(self, conn: socket.socket):
-        self._conn = conn
-        self._sent = False
-        self._pending = 0
-        self.interrupted = False
-        self._previous = None
-
-    def __enter__(self) -> "_InterruptsPassedOn":
-        import signal
-
-        if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._on_interrupt)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        import signal
-
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
-
-    def _on_interrupt(self, signum, frame) -> None:
-        self.interrupted = True
-        if self._sent:
-            self._pass_on()
-        else:  # sent with the request, so it never splits the request's line
-            self._pending += 1
-
-    def request_sent(self) -> None:
-        self._sent = True
-        while self._pending:
-            self._pending -= 1
-            self._pass_on()
-
-    def _pass_on(self) -> None:
-        try:
-            self._conn.sendall(b"i")
-        except OSError:  # the server has gone: the relay sees the closed socket
-            pass
-
-
-def _relay_answer(conn: socket.socket, interrupts: _InterruptsPassedOn) -> int | None:
-    """Write the server's frames to this process's streams until its exit status (or its
-    "stale")."""
-    streams = {b"o": sys.stdout, b"e": sys.stderr}
-    buffer = bytearray()
-    while True:
-        while len(buffer) >= 5 and len(buffer) >= 5 + (size := struct.unpack("<I", buffer[1:5])[0]):
-            tag, payload = bytes(buffer[:1]), bytes(buffer[5:5 + size])
-            del buffer[:5 + size]
-            if tag == b"x":
-                return int(payload.decode())
-            if tag == b"s":  # stale: nothing was run
-                return None
-            stream = streams.get(tag)
-            if stream is not None:
-                stream.write(payload.decode("utf-8", "replace"))
-                stream.flush()
-        try:
-            chunk = conn.recv(1 << 16)
-        except OSError:
-            chunk = b""
-        if not chunk:
-            print("edla-jax: error: the server ended without an answer (its log says why); run with "
-                  "EDLA_JAX_SERVER=off to run the command here", file=sys.stderr)
-            return 130 if interrupts.interrupted else 1
-        buffer += chunk
-
-
 # -- the server ----------------------------------------------------------------------
 
 #: The installed packages whose upgrade makes a running server stale (their versions are
@@ -324,10 +199,21 @@ def _listener(path: Path) -> socket.socket:
         else:
             probe.close()
             raise RuntimeError(f"a server already listens at {path}")
+    # Bound and listening under a name of its own first, then renamed into place: a
+    # client that finds the socket can connect (between bind and listen a connection is
+    # refused, and the client would run its command itself).
+    making = path.with_name(f"{path.name}.{os.getpid()}")
+    making.unlink(missing_ok=True)
     listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-    listener.bind(str(path))
-    os.chmod(path, 0o600)
-    listener.listen(16)
+    try:
+        listener.bind(str(making))
+        os.chmod(making, 0o600)
+        listener.listen(16)
+        os.replace(making, path)
+    except BaseException:
+        listener.close()
+        making.unlink(missing_ok=True)
+        raise
     return listener
 
 
@@ -345,7 +231,10 @@ class _Watch:
     :data:`_REFIRE_S` is delivered again, as a user at a console would press Ctrl-C again."""
 
     def __init__(self, conn: socket.socket):
-        self.conn, self.lock, self.ended, self.fired = conn, threading.Lock(), False, False
+        # Reentrant: the SIGINT handler (:meth:`claim`) runs in the main thread, which may
+        # hold the lock at that moment (in :meth:`end`).
+        self.conn, self.lock, self.ended, self.fired = conn, threading.RLock(), False, False
+        self.owed = False  # an interrupt fired that the SIGINT handler has not claimed yet
         self._done = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True, name="edla-serve-watch")
 
@@ -353,7 +242,7 @@ class _Watch:
         import _thread
 
         first = not self.fired
-        self.fired = True
+        self.fired = self.owed = True
         _thread.interrupt_main()
         if first:
             threading.Thread(target=self._fire_again, daemon=True, name="edla-serve-refire").start()
@@ -365,7 +254,18 @@ class _Watch:
             with self.lock:
                 if self.ended:
                     return
+                self.owed = True
                 _thread.interrupt_main()
+
+    def claim(self) -> bool | None:
+        """For the server's SIGINT handler: True for an interrupt of the client's that the
+        running command is to take, False for one that the handler takes only after the
+        command has ended (dropped), None where none is owed (a Ctrl-C of the server's)."""
+        with self.lock:
+            if not self.owed:
+                return None
+            self.owed = False
+            return not self.ended
 
     def _run(self) -> None:
         while True:  # each ``i`` interrupts again
@@ -387,6 +287,48 @@ class _Watch:
         self._done.set()
 
 
+#: The watch of the command running or last run: the SIGINT handler asks it whose an
+#: interrupt is.
+_watch: _Watch | None = None
+
+
+def _sigint_handler(ctrl_c_stops: bool):
+    """The server's SIGINT handler. A client's interrupt is delivered by
+    ``_thread.interrupt_main``, which calls this handler; Python takes it when the main
+    thread next runs, which may be after the command has ended (the thread was out of the
+    interpreter, in XLA's code): that one is dropped rather than taken for a Ctrl-C of the
+    server's. ``ctrl_c_stops``: whether a Ctrl-C where the server runs (no client's
+    interrupt owed) raises ``KeyboardInterrupt`` (it stops the server); not for a server
+    started with SIGINT ignored."""
+
+    def handle(signum, frame):
+        watch = _watch
+        whose = None if watch is None else watch.claim()
+        if whose is False:
+            return
+        if whose or ctrl_c_stops:
+            raise KeyboardInterrupt
+
+    return handle
+
+
+#: How long a server waits for the threads a command started before it takes the next
+#: command anyway (a compilation ahead of its use takes seconds).
+_THREADS_WAIT_S = 120.0
+
+
+def _own_threads() -> set[threading.Thread]:
+    """The package's threads running now (the server's own watches aside)."""
+    return {t for t in threading.enumerate()
+            if t.name.startswith("edla-") and not t.name.startswith("edla-serve-") and t.is_alive()}
+
+
+def _join_threads(threads, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    for thread in threads:
+        thread.join(max(0.0, deadline - time.monotonic()))
+
+
 def _answer(conn: socket.socket, request: dict, run, log, interrupted: bool = False) -> int:
     """Run the request's command here (``run(argv)``) with its output relayed, log it and
     answer its exit status (logged first: once answered, the client may read the log);
@@ -400,7 +342,9 @@ def _answer(conn: socket.socket, request: dict, run, log, interrupted: bool = Fa
             _send(conn, b"e", b"edla-jax: interrupted; no partial results were kept\n")
             _send(conn, b"x", b"130")
         return 130
-    watch = _Watch(conn)
+    global _watch
+    watch = _watch = _Watch(conn)
+    before = _own_threads()
     saved = sys.stdout, sys.stderr, os.getcwd()
     tty = bool(request.get("tty"))
     code = 1
@@ -436,6 +380,10 @@ def _answer(conn: socket.socket, request: dict, run, log, interrupted: bool = Fa
         _send(conn, b"x", str(int(code or 0)).encode())
     except OSError:
         pass
+    # Answered first (an interrupted client returns at once); the next command then finds
+    # no thread of this one still writing into the stderr of the moment or competing for
+    # the cores.
+    _join_threads(_own_threads() - before, _THREADS_WAIT_S)
     return int(code or 0)
 
 
@@ -477,6 +425,9 @@ def _serve_one(flavour: str, idle_timeout_s: float, run, log) -> int:
         raise _Terminated
 
     signal.signal(signal.SIGTERM, terminate)  # the socket is removed on the way out
+    # Started with SIGINT ignored (in the background), a Ctrl-C does not stop it.
+    ctrl_c_stops = signal.getsignal(signal.SIGINT) is not signal.SIG_IGN
+    signal.signal(signal.SIGINT, _sigint_handler(ctrl_c_stops))
     try:
         collect = False  # the last command's garbage: collected once no client is waiting
         while not stopping:
@@ -568,7 +519,10 @@ def serve(flavours: list[str], idle_timeout_s: float, set_up, run, log=None) -> 
         for child in children:
             child.send_signal(signum)
 
+    # A SIGINT ignored (a server started in the background) stays ignored here; the
+    # children inherit that too.
     for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, stop)
+        if signal.getsignal(signum) is not signal.SIG_IGN:
+            signal.signal(signum, stop)
     codes = [child.wait() for child in children]
     return max(codes)

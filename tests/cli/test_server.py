@@ -14,6 +14,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -34,14 +35,21 @@ def _environment(tmp: Path) -> dict:
     return env
 
 
+#: A command line that runs ``edla-jax ARGV`` with SIGINT ignored, as a shell starts a
+#: command in the background (``edla-jax serve &``); the process keeps its id.
+_IGNORING_SIGINT = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+                    "os.execv(sys.executable, [sys.executable, '-m', 'edla_jax', *sys.argv[1:]])")
+
+
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    """A server of the flavour of staging and optimise, its environment and its log."""
+    """A server of the flavour of staging and optimise, started as in the background
+    (SIGINT ignored), its environment and its log."""
     tmp = tmp_path_factory.mktemp("served")
     env = _environment(tmp)
     log = tmp / "server.log"
     with open(log, "w") as f:
-        proc = subprocess.Popen([sys.executable, "-m", "edla_jax", "serve", "--commands", "staging,optimise",
+        proc = subprocess.Popen([sys.executable, "-c", _IGNORING_SIGINT, "serve", "--commands", "staging,optimise",
                                  "--idle-timeout", "300"], env=env, stdout=f, stderr=subprocess.STDOUT, cwd=tmp)
     path = socket_path(STAGING_FLAVOUR, env)
     deadline = time.monotonic() + 120
@@ -62,6 +70,21 @@ def _run(argv, env, cwd, timeout=600):
 
 def _requests(log: Path) -> list[str]:
     return [ln for ln in log.read_text().splitlines() if " -> exit " in ln]
+
+
+def _state(server) -> str:
+    """What a failed assertion shows: whether the server runs, and its log's end."""
+    return f"server exit status {server['proc'].poll()}; its log:\n{server['log'].read_text()[-3000:]}"
+
+
+def _wait_until_free(server, timeout_s: float = 120.0) -> None:
+    """Until the server greets a connection: it has ended its last command, and the
+    threads that command started."""
+    probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    with probe:
+        probe.settimeout(timeout_s)
+        probe.connect(str(server["socket"]))
+        assert probe.recv(5) == b"r" + bytes(4), _state(server)
 
 
 def test_a_served_command_writes_and_says_what_it_does_on_its_own(server):
@@ -95,7 +118,7 @@ def test_a_shell_of_another_environment_runs_its_command_itself(server):
     # Another setting (here EQX_ON_ERROR) names another server, which is not running:
     # the client answers None and runs the command itself, the server sees nothing.
     from edla_jax.cli.main import SERVED_COMMANDS, build_parser, flavour_of
-    from edla_jax.cli.server import forward
+    from edla_jax.cli.server_client import forward
 
     before = len(_requests(server["log"]))
     other = dict(server["env"], EQX_ON_ERROR="raise")
@@ -172,18 +195,37 @@ def test_an_interrupted_client_interrupts_the_command_and_the_server_goes_on(ser
     assert client.returncode == 130, err[-2000:]
     assert "interrupted" in err.strip().splitlines()[-1]
     assert not (tmp / "cut" / "summary.json").exists()
-    assert " -> exit 130 in " in _requests(server["log"])[-1]
-    assert len(_requests(server["log"])) == before + 1  # the optimisation's only
-    assert server["proc"].poll() is None  # the server goes on, and serves the next command
+    assert " -> exit 130 in " in _requests(server["log"])[-1], _state(server)
+    assert len(_requests(server["log"])) == before + 1, _state(server)  # the optimisation's only
+    # The server goes on, and serves the next command once the interrupted one's threads
+    # (its programs compiled ahead) have ended.
+    _wait_until_free(server)
+    assert server["proc"].poll() is None, _state(server)
     again = _run(["staging", STAGING, "--no-plots", "--out", "after"], env, tmp)
     assert again.returncode == 0 and (tmp / "after" / "summary.json").exists(), again.stderr[-2000:]
     assert "running this one here" not in again.stderr
-    assert len(_requests(server["log"])) == before + 2
+    assert len(_requests(server["log"])) == before + 2, _state(server)
+    # Nothing of the interrupted command's reached the next one's streams.
+    assert "dense_check" not in again.stderr, again.stderr[-2000:]
+
+
+def test_a_server_started_in_the_background_ignores_a_ctrl_c_of_its_own(server):
+    # Started with SIGINT ignored (as `edla-jax serve &`), a SIGINT sent to the server
+    # itself is ignored, as its shell asked; the interrupts of its clients still work
+    # (the test above).
+    tmp, env = server["tmp"], server["env"]
+    server["proc"].send_signal(signal.SIGINT)
+    time.sleep(0.5)
+    assert server["proc"].poll() is None, _state(server)
+    before = len(_requests(server["log"]))
+    served = _run(["staging", STAGING, "--no-plots", "--out", "ignored"], env, tmp)
+    assert served.returncode == 0, served.stderr[-2000:]
+    assert len(_requests(server["log"])) == before + 1, _state(server)
 
 
 _INTERRUPTED_RELAY = r"""
 import os, signal, socket, struct, sys, threading, time
-from edla_jax.cli import server
+from edla_jax.cli import server_client as server
 
 client, fake = socket.socketpair()
 sys.stderr = open(os.devnull, "w")  # the relay writes the flood here
@@ -233,6 +275,116 @@ def test_every_interrupt_of_a_relaying_client_is_passed_on_wherever_it_lands():
                           capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.split() == ["130", str(count)]
+
+
+def test_a_ctrl_c_where_the_server_runs_stops_it(tmp_path):
+    env = _environment(tmp_path)
+    path = socket_path(STAGING_FLAVOUR, env)
+    proc = subprocess.Popen([sys.executable, "-m", "edla_jax", "serve", "--commands", "staging", "--idle-timeout",
+                             "300"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    deadline = time.monotonic() + 120
+    while not path.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert path.exists(), proc.communicate(timeout=60)[0][-2000:]
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0 and f"{STAGING_FLAVOUR}: stopped" in out, out[-2000:]
+    assert not path.exists()
+
+
+def test_a_client_interrupt_that_python_takes_after_its_command_ended_is_dropped():
+    # Python takes an interrupt sent by interrupt_main when the main thread next runs
+    # Python code, which can be after the command ended: the server must not take it for
+    # a Ctrl-C of its own (which stops it), nor for one of the next command's client.
+    import _thread
+    from io import StringIO
+
+    from edla_jax.cli import server as srv
+
+    client, there = socket.socketpair()
+    previous = signal.signal(signal.SIGINT, srv._sigint_handler(ctrl_c_stops=True))
+    saved = srv._watch
+    try:
+        taken = []
+
+        def command(argv):  # interrupted by its client while it runs
+            client.sendall(b"i")
+            try:
+                time.sleep(30.0)
+            except KeyboardInterrupt:
+                taken.append("command")
+                raise
+            return 0
+
+        log = StringIO()
+        assert srv._answer(there, {"argv": ["staging", "x.toml"], "cwd": os.getcwd()}, command, log) == 130
+        assert taken == ["command"] and "-> exit 130" in log.getvalue()
+        watch = srv._watch
+        assert watch.ended
+        watch.owed = True  # fired as the command ended; taken only now
+        _thread.interrupt_main()
+        time.sleep(0.2)  # the handler runs here, and drops it
+        assert not watch.owed
+        with pytest.raises(KeyboardInterrupt):  # a Ctrl-C of the server's (none owed) still stops it
+            signal.raise_signal(signal.SIGINT)
+            time.sleep(5.0)
+        quiet = srv._sigint_handler(ctrl_c_stops=False)  # a server started in the background
+        quiet(signal.SIGINT, None)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        srv._watch = saved
+        client.close()
+        there.close()
+
+
+def test_a_served_command_is_answered_before_the_server_waits_for_the_threads_it_started():
+    from io import StringIO
+
+    from edla_jax.cli import server as srv
+
+    client, there = socket.socketpair()
+    release = threading.Event()
+    started = []
+
+    def command(argv):  # leaves a thread of the package's behind (a compilation ahead, say)
+        thread = threading.Thread(target=release.wait, args=(60.0,), name="edla-ahead", daemon=True)
+        thread.start()
+        started.append(thread)
+        return 0
+
+    with client, there:
+        answering = threading.Thread(target=srv._answer, args=(there, {"argv": ["staging", "x.toml"],
+                                                                       "cwd": os.getcwd()}, command, StringIO()))
+        answering.start()
+        client.settimeout(30.0)
+        frames = b""
+        while not frames.endswith(b"x" + (1).to_bytes(4, "little") + b"0"):
+            frames += client.recv(1 << 16)
+        time.sleep(0.2)
+        assert answering.is_alive() and started[0].is_alive()  # answered, and waiting for it
+        release.set()
+        answering.join(30.0)
+        assert not answering.is_alive() and not started[0].is_alive()
+
+
+def test_a_socket_appears_once_it_listens(tmp_path, monkeypatch):
+    # A client that finds a server's socket connects at once: between bind and listen a
+    # connection is refused, and the client would run its command itself.
+    from edla_jax.cli import server as srv
+
+    path = tmp_path / "s.sock"
+    seen = []
+    listen = socket.socket.listen
+
+    def listening(self, backlog):
+        seen.append(path.exists())
+        return listen(self, backlog)
+
+    monkeypatch.setattr(socket.socket, "listen", listening)
+    with srv._listener(path):
+        assert seen == [False] and [p.name for p in tmp_path.iterdir()] == ["s.sock"]
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as probe:
+            probe.connect(str(path))
 
 
 def test_a_stopped_server_removes_its_socket(tmp_path):
@@ -315,7 +467,7 @@ def test_a_served_command_s_figures_are_drawn_by_the_server_s_workers_into_the_c
     before = len(_requests(server["log"]))
     served = _run(["staging", STAGING, "--out", "figures"], env, elsewhere)
     assert served.returncode == 0, served.stderr[-2000:]
-    assert len(_requests(server["log"])) == before + 1
+    assert len(_requests(server["log"])) == before + 1, _state(server)
     from edla_jax.plots.ascent import plot_staging
 
     (tmp / "here").mkdir()
