@@ -25,7 +25,7 @@ import threading
 from collections.abc import Callable, Mapping
 from types import ModuleType
 
-__all__ = ["import_in_background", "lazy_attributes", "lazy_import"]
+__all__ = ["being_imported", "import_in_background", "lazy_attributes", "lazy_import"]
 
 
 def lazy_import(name: str) -> ModuleType:
@@ -45,6 +45,18 @@ def lazy_import(name: str) -> ModuleType:
     sys.modules[name] = module
     loader.exec_module(module)
     return module
+
+
+def being_imported(*names: str) -> bool:
+    """Whether one of the modules ``names`` is being imported at this moment: in
+    :data:`sys.modules` already, its module code still running. An exception raised
+    inside JAX's import (a signal's) unwinds through its C++ extensions, which aborts the
+    process, so a signal handler asks this first."""
+    for name in names:
+        spec = getattr(sys.modules.get(name), "__spec__", None)
+        if spec is not None and getattr(spec, "_initializing", False):
+            return True
+    return False
 
 
 def import_in_background(*names: str) -> threading.Thread:

@@ -444,6 +444,9 @@ def _run(argv: list[str] | None, args=None) -> int:
     if args is None:
         args = build_parser().parse_args(argv)
     if argv is None:
+        from .interrupts import install_console
+
+        install_console()  # Ctrl-C waits for an XLA compilation under way to end
         _error_checks_without_callbacks()
         _set_up_flavour(flavour_of(args.command))
     # Several processes: their runtime starts before any other JAX use. The processes other
@@ -474,25 +477,32 @@ def _run(argv: list[str] | None, args=None) -> int:
     from ..config import ConfigError
     from ..io import FormatError, OutputFolderError, check_output_folder, output_lock, require_formats
 
+    from .interrupts import taken, unanswered
+
     try:
         if args.out is not None:
             check_output_folder(args.out)  # before any work: a run must not fail at its last step
         require_formats(getattr(args, "formats", None) or ())  # a missing extra, likewise
         with output_lock(args.out):  # one running process per --out
             return args.func(args)
-    except ConfigError as err:
-        for line in err.lines():  # every problem the validation found, one line each
-            print(f"edla-jax: error: {line}", file=sys.stderr)
-        return 2
-    except OutputFolderError as err:
-        print(f"edla-jax: error: --out {args.out!r}: {err}", file=sys.stderr)
-        return 2
-    except FormatError as err:
-        print(f"edla-jax: error: --format: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("edla-jax: interrupted; no partial results were kept", file=sys.stderr)
-        return 130
+    except (KeyboardInterrupt, Exception) as err:
+        # An interrupt raised inside compiled code (pydantic's, JAX's) can come out as that
+        # code's own error: after a Ctrl-C, whatever ends the command is the interrupt.
+        if isinstance(err, KeyboardInterrupt) or unanswered():
+            taken()
+            print("edla-jax: interrupted; no partial results were kept", file=sys.stderr)
+            return 130
+        if isinstance(err, ConfigError):
+            for line in err.lines():  # every problem the validation found, one line each
+                print(f"edla-jax: error: {line}", file=sys.stderr)
+            return 2
+        if isinstance(err, OutputFolderError):
+            print(f"edla-jax: error: --out {args.out!r}: {err}", file=sys.stderr)
+            return 2
+        if isinstance(err, FormatError):
+            print(f"edla-jax: error: --format: {err}", file=sys.stderr)
+            return 2
+        raise
 
 
 if __name__ == "__main__":

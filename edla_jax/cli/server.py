@@ -80,9 +80,6 @@ _BUSY_WAIT_S = 0.5
 #: How long a server that has answered a command waits for the next client before it
 #: collects the command's garbage (a few tenths of a second in a process holding JAX).
 _COLLECT_AFTER_S = 0.05
-#: How long an interrupted command has to answer its interrupt before it is delivered
-#: again (an interrupted run cleans up in well under this).
-_REFIRE_S = 2.0
 #: The environment as the user set it: the command line sets variables of its own before
 #: JAX starts (the cache's, EQX_ON_ERROR, XLA_FLAGS), and a server's identity must be
 #: that of the shells it serves. Taken when the command line first imports this module,
@@ -226,36 +223,29 @@ class _Watch:
     the command has ended; ``fired`` tells an interrupt of the client's from the server's
     own (a Ctrl-C where it runs, which stops it).
 
-    An interrupt can land where Python ignores it (a garbage-collector callback, a
-    callback of the compiler's): one that the command has not answered within
-    :data:`_REFIRE_S` is delivered again, as a user at a console would press Ctrl-C again."""
+    An interrupt that lands where Python ignores it (a garbage-collector callback) is
+    delivered again (:meth:`redeliver`, by :func:`edla_jax.cli.interrupts.on_lost`);
+    none is delivered twice otherwise, so a command's clean-up runs to its end."""
 
     def __init__(self, conn: socket.socket):
         # Reentrant: the SIGINT handler (:meth:`claim`) runs in the main thread, which may
         # hold the lock at that moment (in :meth:`end`).
         self.conn, self.lock, self.ended, self.fired = conn, threading.RLock(), False, False
         self.owed = False  # an interrupt fired that the SIGINT handler has not claimed yet
-        self._done = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True, name="edla-serve-watch")
 
     def _fire(self) -> None:
-        import _thread
+        from .interrupts import deliver
 
-        first = not self.fired
         self.fired = self.owed = True
-        _thread.interrupt_main()
-        if first:
-            threading.Thread(target=self._fire_again, daemon=True, name="edla-serve-refire").start()
+        deliver()
 
-    def _fire_again(self) -> None:
-        import _thread
-
-        while not self._done.wait(_REFIRE_S):
-            with self.lock:
-                if self.ended:
-                    return
-                self.owed = True
-                _thread.interrupt_main()
+    def redeliver(self) -> None:
+        """Deliver again an interrupt of the client's that Python had to ignore, while the
+        command runs."""
+        with self.lock:
+            if self.fired and not self.ended:
+                self._fire()
 
     def claim(self) -> bool | None:
         """For the server's SIGINT handler: True for an interrupt of the client's that the
@@ -284,7 +274,6 @@ class _Watch:
     def end(self) -> None:
         with self.lock:
             self.ended = True
-        self._done.set()
 
 
 #: The watch of the command running or last run: the SIGINT handler asks it whose an
@@ -293,15 +282,16 @@ _watch: _Watch | None = None
 
 
 def _sigint_handler(ctrl_c_stops: bool):
-    """The server's SIGINT handler. A client's interrupt is delivered by
-    ``_thread.interrupt_main``, which calls this handler; Python takes it when the main
-    thread next runs, which may be after the command has ended (the thread was out of the
-    interpreter, in XLA's code): that one is dropped rather than taken for a Ctrl-C of the
-    server's. ``ctrl_c_stops``: whether a Ctrl-C where the server runs (no client's
+    """The server's SIGINT handler. A client's interrupt is a SIGINT sent to the main
+    thread (:func:`edla_jax.cli.interrupts.deliver`); Python takes it when the main thread
+    next runs Python code, which may be after the command has ended (the thread was in
+    XLA's code): that one is dropped rather than taken for a Ctrl-C of the server's. ``ctrl_c_stops``: whether a Ctrl-C where the server runs (no client's
     interrupt owed) raises ``KeyboardInterrupt`` (it stops the server); not for a server
-    started with SIGINT ignored."""
+    started with SIGINT ignored. Either waits for a compilation under way to end
+    (:mod:`edla_jax.cli.interrupts`)."""
+    from .interrupts import handler
 
-    def handle(signum, frame):
+    def take():
         watch = _watch
         whose = None if watch is None else watch.claim()
         if whose is False:
@@ -309,7 +299,7 @@ def _sigint_handler(ctrl_c_stops: bool):
         if whose or ctrl_c_stops:
             raise KeyboardInterrupt
 
-    return handle
+    return handler(take)
 
 
 #: How long a server waits for the threads a command started before it takes the next
@@ -361,11 +351,15 @@ def _answer(conn: socket.socket, request: dict, run, log, interrupted: bool = Fa
             code = 130
         except SystemExit as exc:  # argparse, a refused setting
             code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
-        except Exception:  # a failure of the command: its traceback, as a console run shows it
-            import traceback
+        except Exception:
+            if watch.fired:  # the client's interrupt, come out of compiled code as its error
+                print("edla-jax: interrupted; no partial results were kept", file=sys.stderr)
+                code = 130
+            else:  # a failure of the command: its traceback, as a console run shows it
+                import traceback
 
-            traceback.print_exc()
-            code = 1
+                traceback.print_exc()
+                code = 1
         finally:
             watch.end()
     except KeyboardInterrupt:  # the client's interrupt, arriving as the command ended
@@ -389,6 +383,12 @@ def _answer(conn: socket.socket, request: dict, run, log, interrupted: bool = Fa
 
 def _serve_one(flavour: str, idle_timeout_s: float, run, log) -> int:
     """The server of one flavour, in this process (set up for that flavour already)."""
+    import faulthandler
+
+    # A resident process that crashes (a fault in compiled code) leaves every thread's
+    # stack in its log, where its user looks for why the commands run alone now.
+    with contextlib.suppress(AttributeError, OSError, ValueError):  # a log without a file descriptor
+        faulthandler.enable(file=log, all_threads=True)
     started_source = _source_digest()
     path = socket_path(flavour)
     if not hasattr(socket, "AF_UNIX"):
@@ -428,6 +428,10 @@ def _serve_one(flavour: str, idle_timeout_s: float, run, log) -> int:
     # Started with SIGINT ignored (in the background), a Ctrl-C does not stop it.
     ctrl_c_stops = signal.getsignal(signal.SIGINT) is not signal.SIG_IGN
     signal.signal(signal.SIGINT, _sigint_handler(ctrl_c_stops))
+    from .interrupts import listen, on_lost
+
+    listen(sys.modules["jax"])  # imported by the warm-up
+    on_lost(lambda: _watch is not None and _watch.redeliver())
     try:
         collect = False  # the last command's garbage: collected once no client is waiting
         while not stopping:

@@ -28,6 +28,7 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from ..lazy_imports import being_imported
 from .writer import OutputFolderError
 
 __all__ = ["OutputLockedError", "lock_path", "output_lock"]
@@ -186,18 +187,8 @@ def _release(lock: Path, token: str) -> None:
             os.unlink(lock)
 
 
-def _importing_jax() -> bool:
-    """Whether JAX (or jaxlib) is being imported at this moment (its module is in
-    ``sys.modules`` but still initialising)."""
-    for name in ("jax", "jaxlib"):
-        spec = getattr(sys.modules.get(name), "__spec__", None)
-        if spec is not None and getattr(spec, "_initializing", False):
-            return True
-    return False
-
-
 def _terminate(signum, frame):
-    if _importing_jax():
+    if being_imported("jax", "jaxlib"):
         # An exception raised inside JAX's import unwinds through its C++ extension, which
         # aborts the process (no clean-up: the lock and the temporary folder left behind).
         # The signal is sent again shortly, to be taken once the import has finished.

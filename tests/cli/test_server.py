@@ -277,15 +277,22 @@ def test_every_interrupt_of_a_relaying_client_is_passed_on_wherever_it_lands():
     assert proc.stdout.split() == ["130", str(count)]
 
 
-def test_a_ctrl_c_where_the_server_runs_stops_it(tmp_path):
-    env = _environment(tmp_path)
+def _staging_server(env: dict, cwd: Path) -> subprocess.Popen:
+    """A server of staging's flavour for ``env``, once it listens (its output piped)."""
     path = socket_path(STAGING_FLAVOUR, env)
     proc = subprocess.Popen([sys.executable, "-m", "edla_jax", "serve", "--commands", "staging", "--idle-timeout",
-                             "300"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+                             "300"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=cwd)
     deadline = time.monotonic() + 120
     while not path.exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.1)
     assert path.exists(), proc.communicate(timeout=60)[0][-2000:]
+    return proc
+
+
+def test_a_ctrl_c_where_the_server_runs_stops_it(tmp_path):
+    env = _environment(tmp_path)
+    path = socket_path(STAGING_FLAVOUR, env)
+    proc = _staging_server(env, tmp_path)
     proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=120)
     assert proc.returncode == 0 and f"{STAGING_FLAVOUR}: stopped" in out, out[-2000:]
@@ -308,8 +315,8 @@ def test_a_client_interrupt_that_python_takes_after_its_command_ended_is_dropped
         taken = []
 
         def command(argv):  # interrupted by its client while it runs
-            client.sendall(b"i")
             try:
+                client.sendall(b"i")
                 time.sleep(30.0)
             except KeyboardInterrupt:
                 taken.append("command")
@@ -333,6 +340,46 @@ def test_a_client_interrupt_that_python_takes_after_its_command_ended_is_dropped
     finally:
         signal.signal(signal.SIGINT, previous)
         srv._watch = saved
+        client.close()
+        there.close()
+
+
+class _LosesAnInterrupt:
+    """Its finaliser takes a SIGINT: what a ``__del__`` raises, Python ignores."""
+
+    def __del__(self):
+        signal.raise_signal(signal.SIGINT)
+
+
+def test_a_client_interrupt_python_had_to_ignore_is_delivered_again(monkeypatch):
+    # Landed in a garbage-collector callback, a client's interrupt is reported to
+    # sys.unraisablehook and lost; the server delivers it again (a server started in the
+    # background, which ignores a SIGINT of its own, too).
+    from io import StringIO
+
+    from edla_jax.cli import interrupts
+    from edla_jax.cli import server as srv
+
+    monkeypatch.setattr(sys, "unraisablehook", sys.unraisablehook)  # restored after
+    monkeypatch.setattr(srv, "_watch", None)
+    interrupts.on_lost(lambda: srv._watch is not None and srv._watch.redeliver())
+    client, there = socket.socketpair()
+    previous = signal.signal(signal.SIGINT, srv._sigint_handler(ctrl_c_stops=False))
+    try:
+        def command(argv):
+            with srv._watch.lock:  # the client's interrupt, fired: taken in the finaliser, and lost
+                srv._watch.fired = srv._watch.owed = True
+            _LosesAnInterrupt()
+            time.sleep(30.0)
+            return 0
+
+        log = StringIO()
+        t0 = time.monotonic()
+        assert srv._answer(there, {"argv": ["staging", "x.toml"], "cwd": os.getcwd()}, command, log) == 130
+        assert time.monotonic() - t0 < 10.0 and "-> exit 130" in log.getvalue()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        interrupts.on_lost(interrupts.redeliver_console)
         client.close()
         there.close()
 
@@ -402,12 +449,7 @@ def test_serve_status_names_the_running_server_and_stop_ends_it(tmp_path):
     path = socket_path(STAGING_FLAVOUR, env)
     status = _run(["serve", "--status"], env, tmp_path, timeout=60)
     assert status.returncode == 0 and "no server runs for this environment" in status.stdout
-    proc = subprocess.Popen([sys.executable, "-m", "edla_jax", "serve", "--commands", "staging", "--idle-timeout",
-                             "300"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
-    deadline = time.monotonic() + 120
-    while not path.exists() and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert path.exists(), proc.communicate(timeout=60)[0][-2000:]
+    proc = _staging_server(env, tmp_path)
     status = _run(["serve", "--status"], env, tmp_path, timeout=60)
     assert status.returncode == 0
     assert f"{STAGING_FLAVOUR} server running at {path} (pid {proc.pid})" in status.stdout
