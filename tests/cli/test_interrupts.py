@@ -98,6 +98,7 @@ _COMPILED_THEN_INTERRUPTED = r"""
 import os, signal, threading, time
 from edla_jax.cli import interrupts
 
+signal.signal(signal.SIGINT, signal.default_int_handler)  # a terminal's foreground, whatever this run's is
 assert interrupts.install_console()
 import jax
 import jax.numpy as jnp

@@ -35,10 +35,16 @@ def _environment(tmp: Path) -> dict:
     return env
 
 
-#: A command line that runs ``edla-jax ARGV`` with SIGINT ignored, as a shell starts a
-#: command in the background (``edla-jax serve &``); the process keeps its id.
-_IGNORING_SIGINT = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); "
-                    "os.execv(sys.executable, [sys.executable, '-m', 'edla_jax', *sys.argv[1:]])")
+def _with_sigint(disposition: str) -> str:
+    """A ``python -c`` program that runs ``edla-jax ARGV`` with SIGINT's disposition set
+    first (the process keeps its id): ``SIG_IGN`` as a shell starts a command in the
+    background (``edla-jax serve &`` in a script), ``SIG_DFL`` as in a terminal's
+    foreground, whatever this test run's own is."""
+    return (f"import os, signal, sys; signal.signal(signal.SIGINT, signal.{disposition}); "
+            "os.execv(sys.executable, [sys.executable, '-m', 'edla_jax', *sys.argv[1:]])")
+
+
+_IGNORING_SIGINT = _with_sigint("SIG_IGN")
 
 
 @pytest.fixture(scope="module")
@@ -280,8 +286,9 @@ def test_every_interrupt_of_a_relaying_client_is_passed_on_wherever_it_lands():
 def _staging_server(env: dict, cwd: Path) -> subprocess.Popen:
     """A server of staging's flavour for ``env``, once it listens (its output piped)."""
     path = socket_path(STAGING_FLAVOUR, env)
-    proc = subprocess.Popen([sys.executable, "-m", "edla_jax", "serve", "--commands", "staging", "--idle-timeout",
-                             "300"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=cwd)
+    proc = subprocess.Popen([sys.executable, "-c", _with_sigint("SIG_DFL"), "serve", "--commands", "staging",
+                             "--idle-timeout", "300"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, cwd=cwd)
     deadline = time.monotonic() + 120
     while not path.exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.1)
