@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .ascent_data import radius_m, staging_curves
-from .style import LABELS, LIMIT_STYLE, PathFn, limit_label, new_figure, of_part, save_figure
+from .style import LABELS, LIMIT_STYLE, PathFn, draw_figures, limit_label, new_figure, save_figure
 
 __all__ = ["plot_ascent", "plot_staging", "staging_figures"]
 
@@ -40,11 +40,7 @@ def plot_ascent(arrays: Mapping[str, Any], summary: Mapping[str, Any], path: Pat
         ("ascent_dynamic_pressure.png", lambda p: _dynamic_pressure(a, summary, p)),
         ("ascent_delta_v_budget.png", lambda p: _delta_v_budget(summary, p)),
     )
-    names = []
-    for name, draw in of_part(figures, part):
-        draw(path(name))
-        names.append(name)
-    return names
+    return draw_figures(figures, path, part)
 
 
 def _time_histories(a: Mapping[str, np.ndarray], summary: Mapping[str, Any], path) -> None:

@@ -26,9 +26,9 @@ from .style import (
     PERCENTILE_STYLES,
     QUANTITIES,
     PathFn,
+    draw_figures,
     limit_label,
     new_figure,
-    of_part,
     save_figure,
 )
 
@@ -408,7 +408,4 @@ def plot_dispersion(samples: Mapping[str, Any], summary: Mapping[str, Any], out_
         ("convergence.png", lambda p: plot_convergence(samples, p)),
         ("inputs.png", lambda p: plot_inputs(samples, summary, p)),
     )
-    figures = of_part(figures, part)
-    for name, fn in figures:
-        fn(out_path_fn(name))
-    return [name for name, _ in figures]
+    return draw_figures(figures, out_path_fn, part)

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from .dispersion import scatter_landing_points
-from .style import LABELS, MARKERS, PathFn, label, new_figure, of_part, save_figure
+from .style import LABELS, MARKERS, PathFn, draw_figures, label, new_figure, save_figure
 
 __all__ = [
     "MISS_CIRCLES",
@@ -153,7 +153,4 @@ def plot_guided_dispersion(samples: Mapping[str, Any], summary: Mapping[str, Any
     ]
     if histories:
         figures.append(("bank_histories.png", lambda p: plot_bank_histories(histories, p)))
-    figures = of_part(figures, part)
-    for name, fn in figures:
-        fn(out_path_fn(name))
-    return [name for name, _ in figures]
+    return draw_figures(figures, out_path_fn, part)

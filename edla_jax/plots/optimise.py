@@ -22,7 +22,8 @@ import functools
 import numpy as np
 
 from .optimise_data import OptimisationFigureData, figure_data
-from .style import LABELS, LIMIT_STYLE, MARKERS, QUANTITIES, limit_label, new_figure, of_part, save_figure
+from .style import (LABELS, LIMIT_STYLE, MARKERS, QUANTITIES, draw_figures, limit_label, new_figure,
+                    save_figure)
 from .trajectory import CONSTANT_TOLERANCE_DEG, trajectory_figures
 
 
@@ -149,8 +150,4 @@ def plot_optimisation(result, out_path_fn, part: tuple[int, int] | None = None) 
         ("path_constraints.png", plot_path_constraints),
         ("convergence.png", plot_convergence),
     )]
-    written = []
-    for name, draw in of_part(figures, part):
-        draw(out_path_fn(name))
-        written.append(name)
-    return written
+    return draw_figures(figures, out_path_fn, part)

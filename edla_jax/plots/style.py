@@ -33,6 +33,7 @@ __all__ = [
     "Quantity",
     "label",
     "label_miss_distribution",
+    "draw_figures",
     "limit_label",
     "new_figure",
     "of_part",
@@ -201,6 +202,16 @@ def of_part(figures: Sequence[T], part: tuple[int, int] | None) -> list[T]:
     if not 0 <= k < n:
         raise ValueError(f"part (k, n) needs 0 <= k < n, got {part!r}")
     return list(figures[k::n])
+
+
+def draw_figures(figures: Sequence[tuple[str, Callable[[str | os.PathLike[str]], None]]], path: PathFn,
+                 part: tuple[int, int] | None = None) -> list[str]:
+    """Draw the ``(file name, draw)`` pairs of ``part`` (:func:`of_part`; every one where
+    ``part`` is None), each by ``draw(path(name))``, in order; returns the names drawn."""
+    chosen = of_part(figures, part)
+    for name, draw in chosen:
+        draw(path(name))
+    return [name for name, _ in chosen]
 
 
 def label_miss_distribution(ax_exceedance, ax_histogram) -> None:

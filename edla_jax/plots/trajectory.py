@@ -23,7 +23,8 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
 from .maps import draw_graticule, east_north_km, map_axes, mark_point, wrap_lon_deg
-from .style import LABELS, LIMIT_STYLE, MARKERS, QUANTITIES, PathFn, limit_label, new_figure, of_part, save_figure
+from .style import (LABELS, LIMIT_STYLE, MARKERS, QUANTITIES, PathFn, draw_figures, limit_label, new_figure,
+                    save_figure)
 
 __all__ = [
     "plot_trajectory",
@@ -280,11 +281,7 @@ def plot_trajectory(
             place of the config's (e.g. an optimisation's optimal nodes).
         part: ``(k, n)``: only the figures of that part (:func:`~edla_jax.plots.style.of_part`).
     """
-    written = []
-    for name, draw in of_part(trajectory_figures(arrays, limits, target, config, guided, nodes), part):
-        draw(out_path_fn(name))
-        written.append(name)
-    return written
+    return draw_figures(trajectory_figures(arrays, limits, target, config, guided, nodes), out_path_fn, part)
 
 
 def trajectory_figures(
