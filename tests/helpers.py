@@ -9,6 +9,7 @@ scale and states the tolerance that follows.
 from __future__ import annotations
 
 import os
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -118,3 +119,12 @@ def assert_a_nan_iterate_stops_with_the_best(problem, solver) -> None:
     np.testing.assert_array_equal(np.asarray(state.best.z), finite_best)
     again, _ = step(problem, solver, state)
     assert int(again.iteration) == int(state.iteration)
+
+
+class LosesAnInterrupt:
+    """An object whose finaliser takes a SIGINT: what a ``__del__`` raises (as what a
+    garbage-collector callback raises) Python ignores, so an interrupt is lost there.
+    Made and dropped in one statement, it loses one at once."""
+
+    def __del__(self):
+        signal.raise_signal(signal.SIGINT)

@@ -36,8 +36,11 @@ import sys
 import threading
 from typing import Callable
 
-__all__ = ["compiling", "deliver", "handler", "install_console", "listen", "on_lost", "redeliver_console",
-           "taken", "unanswered"]
+__all__ = ["INTERRUPTED", "compiling", "deliver", "handler", "install_console", "listen", "on_lost",
+           "redeliver_console", "taken", "unanswered"]
+
+#: What an interrupted command says last on stderr (exit status 130).
+INTERRUPTED = "edla-jax: interrupted; no partial results were kept"
 
 #: JAX's event around each backend compilation (jax._src.dispatch.BACKEND_COMPILE_EVENT).
 COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
@@ -81,11 +84,9 @@ def _deliver_deferred() -> None:
     global _deferred
     if _deferred and not _waiting():
         _deferred = False
-        import _thread
-
         # Taken by the handler at the next step of the main thread's Python code (the
         # compilation's caller, the importer of JAX), now that XLA is done.
-        _thread.interrupt_main()
+        deliver()
 
 
 def _finished(event: str, duration_s: float, **kwargs) -> None:
@@ -172,10 +173,6 @@ def _say_waiting() -> None:
         pass
 
 
-def _raise() -> None:
-    raise KeyboardInterrupt
-
-
 def _raise_until_taken() -> None:
     """A console run's interrupt: raised, and noted until :func:`taken` (so that one
     Python had to ignore is delivered again: :func:`on_lost`)."""
@@ -184,11 +181,11 @@ def _raise_until_taken() -> None:
     raise KeyboardInterrupt
 
 
-def handler(take: Callable[[], None] = _raise, notice: Callable[[], None] | None = _say_waiting):
+def handler(take: Callable[[], None], notice: Callable[[], None] | None = _say_waiting):
     """A SIGINT handler that holds a SIGINT arriving during a compilation in the main
     thread (or JAX's import) until it ends (``notice()`` says so, once per wait) and
-    otherwise calls ``take()``: it raises ``KeyboardInterrupt`` to interrupt (the
-    default), or returns to drop the signal."""
+    otherwise calls ``take()``: it raises ``KeyboardInterrupt`` to interrupt, or returns
+    to drop the signal."""
 
     def handle(signum, frame):
         global _deferred

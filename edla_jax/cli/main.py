@@ -477,7 +477,7 @@ def _run(argv: list[str] | None, args=None) -> int:
     from ..config import ConfigError
     from ..io import FormatError, OutputFolderError, check_output_folder, output_lock, require_formats
 
-    from .interrupts import taken, unanswered
+    from .interrupts import INTERRUPTED, taken, unanswered
 
     try:
         if args.out is not None:
@@ -490,7 +490,7 @@ def _run(argv: list[str] | None, args=None) -> int:
         # code's own error: after a Ctrl-C, whatever ends the command is the interrupt.
         if isinstance(err, KeyboardInterrupt) or unanswered():
             taken()
-            print("edla-jax: interrupted; no partial results were kept", file=sys.stderr)
+            print(INTERRUPTED, file=sys.stderr)
             return 130
         if isinstance(err, ConfigError):
             for line in err.lines():  # every problem the validation found, one line each

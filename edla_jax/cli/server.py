@@ -62,6 +62,7 @@ import time
 from pathlib import Path
 
 from .cache_location import cache_folder
+from .interrupts import INTERRUPTED
 
 __all__ = ["pid_file", "serve", "socket_path"]
 
@@ -285,9 +286,10 @@ def _sigint_handler(ctrl_c_stops: bool):
     """The server's SIGINT handler. A client's interrupt is a SIGINT sent to the main
     thread (:func:`edla_jax.cli.interrupts.deliver`); Python takes it when the main thread
     next runs Python code, which may be after the command has ended (the thread was in
-    XLA's code): that one is dropped rather than taken for a Ctrl-C of the server's. ``ctrl_c_stops``: whether a Ctrl-C where the server runs (no client's
-    interrupt owed) raises ``KeyboardInterrupt`` (it stops the server); not for a server
-    started with SIGINT ignored. Either waits for a compilation under way to end
+    XLA's code): that one is dropped rather than taken for a Ctrl-C of the server's.
+    ``ctrl_c_stops``: whether a Ctrl-C where the server runs (no client's interrupt owed)
+    raises ``KeyboardInterrupt`` (it stops the server); not for a server started with
+    SIGINT ignored. Either waits for a compilation under way to end
     (:mod:`edla_jax.cli.interrupts`)."""
     from .interrupts import handler
 
@@ -329,7 +331,7 @@ def _answer(conn: socket.socket, request: dict, run, log, interrupted: bool = Fa
         print(f"edla-jax serve: {' '.join(request['argv'])} -> exit 130 in 0.00 s (interrupted before it ran)",
               file=log, flush=True)
         with contextlib.suppress(OSError):
-            _send(conn, b"e", b"edla-jax: interrupted; no partial results were kept\n")
+            _send(conn, b"e", INTERRUPTED.encode() + b"\n")
             _send(conn, b"x", b"130")
         return 130
     global _watch
@@ -344,17 +346,14 @@ def _answer(conn: socket.socket, request: dict, run, log, interrupted: bool = Fa
             watch.thread.start()
             os.chdir(request["cwd"])
             code = run(list(request["argv"]))
-        except KeyboardInterrupt:
-            if not watch.fired:
-                raise
-            print("edla-jax: interrupted; no partial results were kept", file=sys.stderr)
-            code = 130
         except SystemExit as exc:  # argparse, a refused setting
             code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
-        except Exception:
-            if watch.fired:  # the client's interrupt, come out of compiled code as its error
-                print("edla-jax: interrupted; no partial results were kept", file=sys.stderr)
+        except (KeyboardInterrupt, Exception) as err:
+            if watch.fired:  # the client's interrupt (come out of compiled code as its error, maybe)
+                print(INTERRUPTED, file=sys.stderr)
                 code = 130
+            elif isinstance(err, KeyboardInterrupt):  # a Ctrl-C where the server runs: it stops
+                raise
             else:  # a failure of the command: its traceback, as a console run shows it
                 import traceback
 

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import LosesAnInterrupt
 
 from edla_jax.cli import interrupts
 
@@ -34,13 +35,6 @@ def console_handler(monkeypatch):
     interrupts.taken()
     signal.signal(signal.SIGINT, previous)
 
-
-class _Interrupted:
-    """An object whose finaliser takes a SIGINT: Python ignores what a ``__del__`` raises
-    (as what a garbage-collector callback raises), so the interrupt is lost there."""
-
-    def __del__(self):
-        signal.raise_signal(signal.SIGINT)
 
 
 def _sleep_until_interrupted(seconds: float) -> float:
@@ -68,7 +62,7 @@ def test_a_sigint_during_a_compilation_waits_for_its_end(console_handler):
 
 def test_a_console_interrupt_python_had_to_ignore_is_delivered_again(console_handler, capsys):
     def lose_one():
-        _Interrupted()  # made and finalised at once: the interrupt raised in __del__ is lost
+        LosesAnInterrupt()  # the interrupt raised in its __del__ is lost
 
     lose_one()
     assert interrupts.unanswered()

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers import without_wall_times
+from helpers import LosesAnInterrupt, without_wall_times
 
 from edla_jax.cli.main import flavour_of
 from edla_jax.cli.server import socket_path
@@ -351,13 +351,6 @@ def test_a_client_interrupt_that_python_takes_after_its_command_ended_is_dropped
         there.close()
 
 
-class _LosesAnInterrupt:
-    """Its finaliser takes a SIGINT: what a ``__del__`` raises, Python ignores."""
-
-    def __del__(self):
-        signal.raise_signal(signal.SIGINT)
-
-
 def test_a_client_interrupt_python_had_to_ignore_is_delivered_again(monkeypatch):
     # Landed in a garbage-collector callback, a client's interrupt is reported to
     # sys.unraisablehook and lost; the server delivers it again (a server started in the
@@ -376,7 +369,7 @@ def test_a_client_interrupt_python_had_to_ignore_is_delivered_again(monkeypatch)
         def command(argv):
             with srv._watch.lock:  # the client's interrupt, fired: taken in the finaliser, and lost
                 srv._watch.fired = srv._watch.owed = True
-            _LosesAnInterrupt()
+            LosesAnInterrupt()
             time.sleep(30.0)
             return 0
 
